@@ -1,0 +1,210 @@
+"""Lie-group geometry used throughout dvs: SO(3), SE(3) and SL(3).
+
+Conventions (DESIGN.md §2, pinned by tests/test_geometry.py):
+
+* ``skew``/``vex`` are the operators of the paper's (1).
+* A pose is a 4×4 homogeneous matrix.  ``T_wc`` is the pose of camera c in the world w: it maps
+  camera coordinates to world coordinates.
+* The paper's (R, t) map reference-camera coordinates to current-camera coordinates,
+  m = R m* + t, i.e. ``[R|t] = T_cw · T_wc*`` (see :func:`relative_rt`).
+* A camera twist ξ = (v, ω) is expressed in the current camera frame and integrated as
+  ``T_wc ← T_wc · exp(ξ^ dt)`` (:func:`se3_exp`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+
+__all__ = [
+    "SL3_GENERATORS",
+    "compose",
+    "inv_pose",
+    "make_pose",
+    "relative_rt",
+    "rotation_angle_deg",
+    "se3_exp",
+    "se3_log",
+    "skew",
+    "sl3_exp",
+    "sl3_normalise",
+    "so3_exp",
+    "so3_log",
+    "theta_u",
+    "vex",
+]
+
+
+def skew(w: ArrayLike) -> F64:
+    """Skew-symmetric matrix [w]× of the paper's (1)."""
+    w1, w2, w3 = np.asarray(w, dtype=float).reshape(3)
+    return np.array([[0.0, -w3, w2], [w3, 0.0, -w1], [-w2, w1, 0.0]])
+
+
+def vex(W: ArrayLike) -> F64:
+    """Inverse of :func:`skew`, (1): the vector of a skew-symmetric matrix."""
+    W = np.asarray(W, dtype=float)
+    return np.array([W[2, 1], W[0, 2], W[1, 0]])
+
+
+def so3_exp(w: ArrayLike) -> F64:
+    """Rotation R = exp([w]×) for the rotation vector w = θu (Rodrigues' formula)."""
+    w = np.asarray(w, dtype=float).reshape(3)
+    theta = float(np.linalg.norm(w))
+    W = skew(w)
+    if theta < 1e-8:
+        return np.eye(3) + W + 0.5 * W @ W
+    a = np.sin(theta) / theta
+    b = (1.0 - np.cos(theta)) / theta**2
+    return np.eye(3) + a * W + b * (W @ W)
+
+
+def theta_u(R: ArrayLike) -> tuple[float, F64]:
+    """Angle θ and unit axis u of R exactly as the paper's (5)–(7).
+
+    r = ½ vex(R − Rᵀ) (5); θ = arcsin‖r‖ if tr(R) ≥ 1, else π − arcsin‖r‖ (6); u = r/‖r‖ (7),
+    with u = [0, 0, 1] when ‖r‖ = 0.  Near θ = π the axis from (7) is ill-conditioned; see
+    :func:`so3_log` for the robust rotation vector.
+    """
+    R = np.asarray(R, dtype=float)
+    r = 0.5 * vex(R - R.T)
+    nr = float(np.linalg.norm(r))
+    s = np.arcsin(min(nr, 1.0))
+    theta = float(s if np.trace(R) >= 1.0 else np.pi - s)
+    u = r / nr if nr > 0.0 else np.array([0.0, 0.0, 1.0])
+    return theta, u
+
+
+def so3_log(R: ArrayLike) -> F64:
+    """Rotation vector θu of R, the angle taken from (5)–(6).
+
+    The axis is (7) except when sin θ is small and θ near π, where it is read from the symmetric
+    part (sym(R) − cos θ I)/(1 − cos θ) = u uᵀ (sign fixed by r), so the log stays accurate up to θ = π.
+    """
+    R = np.asarray(R, dtype=float)
+    theta, u = theta_u(R)
+    if theta > np.pi / 2 and np.sin(theta) < 1e-3:
+        c = np.cos(theta)
+        B = (0.5 * (R + R.T) - c * np.eye(3)) / (1.0 - c)  # = u uᵀ
+        k = int(np.argmax(np.diag(B)))
+        u = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
+        r = 0.5 * vex(R - R.T)
+        if float(u @ r) < 0.0:
+            u = -u
+        u = u / np.linalg.norm(u)
+    return theta * u
+
+
+def rotation_angle_deg(R: ArrayLike) -> float:
+    """Rotation angle of R in degrees (numerically safe for all angles)."""
+    R = np.asarray(R, dtype=float)
+    c = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
+    s = np.linalg.norm(0.5 * vex(R - R.T))
+    return float(np.degrees(np.arctan2(s, c)))
+
+
+def make_pose(R: ArrayLike | None = None, t: ArrayLike | None = None) -> F64:
+    """4×4 pose from a rotation matrix and a translation."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = np.asarray(R, dtype=float)
+    if t is not None:
+        T[:3, 3] = np.asarray(t, dtype=float).reshape(3)
+    return T
+
+
+def inv_pose(T: ArrayLike) -> F64:
+    """Inverse of a rigid transformation."""
+    T = np.asarray(T, dtype=float)
+    R = T[:3, :3]
+    return make_pose(R.T, -R.T @ T[:3, 3])
+
+
+def compose(*poses: ArrayLike) -> F64:
+    """Product of poses, left to right."""
+    out = np.eye(4)
+    for T in poses:
+        out = out @ np.asarray(T, dtype=float)
+    return out
+
+
+def _so3_left_jacobian(w: F64) -> F64:
+    theta = float(np.linalg.norm(w))
+    W = skew(w)
+    if theta < 1e-6:
+        return np.eye(3) + 0.5 * W + W @ W / 6.0
+    return (
+        np.eye(3)
+        + (1.0 - np.cos(theta)) / theta**2 * W
+        + (theta - np.sin(theta)) / theta**3 * (W @ W)
+    )
+
+
+def se3_exp(xi: ArrayLike) -> F64:
+    """exp(ξ^) for the twist ξ = (v, ω) (translation first), exact for constant twists."""
+    xi = np.asarray(xi, dtype=float).reshape(6)
+    v, w = xi[:3], xi[3:]
+    return make_pose(so3_exp(w), _so3_left_jacobian(w) @ v)
+
+
+def se3_log(T: ArrayLike) -> F64:
+    """Twist ξ = (v, ω) with exp(ξ^) = T."""
+    T = np.asarray(T, dtype=float)
+    w = so3_log(T[:3, :3])
+    v = np.linalg.solve(_so3_left_jacobian(w), T[:3, 3])
+    return np.concatenate([v, w])
+
+
+def relative_rt(T_wc: ArrayLike, T_wc_ref: ArrayLike) -> tuple[F64, F64]:
+    """The paper's (R, t): m = R m* + t with m* in the reference frame c*, m in the current c.
+
+    [R|t] = T_cw · T_wc*.
+    """
+    T = inv_pose(T_wc) @ np.asarray(T_wc_ref, dtype=float)
+    return T[:3, :3].copy(), T[:3, 3].copy()
+
+
+def _sl3_generators() -> F64:
+    E = np.zeros((8, 3, 3))
+    E[0, 0, 2] = 1.0  # A1: x translation
+    E[1, 1, 2] = 1.0  # A2: y translation
+    E[2, 0, 1] = 1.0  # A3: shear
+    E[3, 1, 0] = 1.0  # A4: shear
+    E[4, 0, 0], E[4, 1, 1] = 1.0, -1.0  # A5: aspect
+    E[5, 1, 1], E[5, 2, 2] = -1.0, 1.0  # A6: scale
+    E[6, 2, 0] = 1.0  # A7: projective
+    E[7, 2, 1] = 1.0  # A8: projective
+    E.setflags(write=False)
+    return E
+
+
+SL3_GENERATORS: F64 = _sl3_generators()
+"""The 8 traceless generators A_k of sl(3) used by the ESM update G ← G · exp(Σ x_k A_k)."""
+
+
+def sl3_exp(x: ArrayLike) -> F64:
+    """exp(Σ x_k A_k) ∈ SL(3) for x ∈ R⁸ (scaling and squaring Taylor; det = 1 to rounding)."""
+    x = np.asarray(x, dtype=float).reshape(8)
+    A = np.tensordot(x, SL3_GENERATORS, axes=1)
+    norm = float(np.abs(A).sum(axis=1).max())
+    k = max(0, int(np.ceil(np.log2(norm))) + 1) if norm > 0.5 else 0
+    A = A / (2.0**k)
+    E = np.eye(3)
+    term = np.eye(3)
+    for i in range(1, 13):
+        term = term @ A / i
+        E = E + term
+    for _ in range(k):
+        E = E @ E
+    return sl3_normalise(E)
+
+
+def sl3_normalise(G: ArrayLike) -> F64:
+    """Scale a non-singular 3×3 matrix to det = 1 (the SL(3) representative, sign kept)."""
+    G = np.asarray(G, dtype=float)
+    d = float(np.linalg.det(G))
+    if not np.isfinite(d) or d == 0.0:
+        raise ValueError("matrix is singular; it has no SL(3) representative")
+    return G / np.cbrt(d)
