@@ -1,0 +1,183 @@
+"""The controller the closed loop calls once per image: error → (planned) law → saturation.
+
+``Controller.command`` sees only the estimate g = {G, e, ρ*(p*)} and the assumed K̂ (plus the true
+pose for the ORACLE error "pose" alone).  The returned twist ξ = (v, ω) is in the current camera
+frame, to be integrated as T_wc ← T_wc · exp(ξ^ dt) (DESIGN.md §2); the gain sign is positive
+(Remark 3.4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dvs_core.camera import Camera
+from dvs_core.control.control_point import image_position
+from dvs_core.control.errors import CONTROL_ERRORS, normalise, translational_error
+from dvs_core.control.inputs import as_intrinsics, as_pixel
+from dvs_core.control.laws import proportional, saturate, time_varying, variable_gain
+from dvs_core.control.planning import PlannedPath
+
+F64 = NDArray[np.float64]
+
+__all__ = ["ControlOutput", "Controller", "ControllerConfig", "converged"]
+
+LawName = Literal["proportional", "planned"]
+ErrorName = Literal["nonmetric", "modified", "plane", "pose"]
+
+
+def _positive(name: str, value: float) -> float:
+    v = float(value)
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True, kw_only=True)
+class ControllerConfig:
+    """Validated controller settings (each bad field raises a ValueError naming it).
+
+    error:        name in CONTROL_ERRORS ("pose" is the oracle baseline reading the true pose).
+    law:          "proportional" (20)–(21) with lambda_v, lambda_w; or "planned", the time-varying
+                  law (27) with the variable gain (28) (lam, gamma) along the path (24)/(26).
+    waypoints:    T as a number of samples; T = waypoints · dt seconds.
+    dt:           sampling period T_s [s] (one command per image).
+    geodesic:     replan the rotational part by (26) (else the linear path (24) for all six).
+    max_linear, max_angular: saturation of ‖v‖ [m/s] and ‖ω‖ [rad/s]; None = no limit.
+    """
+
+    error: ErrorName = "nonmetric"
+    law: LawName = "proportional"
+    lambda_v: float = 1.0
+    lambda_w: float = 1.0
+    lam: float = 10.0
+    gamma: float = 10.0
+    waypoints: int = 100
+    dt: float = 1.0 / 30.0
+    geodesic: bool = True
+    max_linear: float | None = None
+    max_angular: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.error not in CONTROL_ERRORS:
+            raise ValueError(f"error must be one of {sorted(CONTROL_ERRORS)}, got {self.error!r}")
+        if self.law not in ("proportional", "planned"):
+            raise ValueError(f"law must be 'proportional' or 'planned', got {self.law!r}")
+        for name in ("lambda_v", "lambda_w", "lam", "dt"):
+            _positive(name, getattr(self, name))
+        if not (np.isfinite(self.gamma) and self.gamma >= 0):
+            raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma!r}")
+        if isinstance(self.waypoints, bool) or not isinstance(self.waypoints, int) or self.waypoints < 1:
+            raise ValueError(f"waypoints must be an integer >= 1, got {self.waypoints!r}")
+        if not isinstance(self.geodesic, bool):
+            raise ValueError(f"geodesic must be a bool, got {self.geodesic!r}")
+        for name in ("max_linear", "max_angular"):
+            if getattr(self, name) is not None:
+                _positive(name, getattr(self, name))
+
+    @property
+    def duration(self) -> float:
+        """T = waypoints · T_s [s]."""
+        return self.waypoints * self.dt
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One control step.
+
+    twist:      (6,) ξ = (v, ω) in the current camera frame, after saturation.
+    eps:        (6,) the selected control error ε.
+    eps_star:   (6,) desired signal ε*(t) (zero for the proportional law and for t ≥ T).
+    eps_r:      (6,) ε^r = ε − ε* (22).
+    lambda_w:   rotational gain used (λ_ω of (21), or λ exp(−γ‖ε_v‖) of (28)).
+    planned_px: (2,) planned control-point pixel K̂(m*' + ε*_v): the linear path (24) of the nonmetric
+                ε_v for law="planned" (the path tracked when error="nonmetric"), else p* itself.
+    actual_px:  (2,) current control-point pixel K̂(m*' + ε_v) (nonmetric ε_v, = G p* + ρ* e).
+    saturated:  whether the twist was scaled down by the velocity limits.
+    """
+
+    twist: F64
+    eps: F64
+    eps_star: F64
+    eps_r: F64
+    lambda_w: float
+    planned_px: F64
+    actual_px: F64
+    saturated: bool
+
+
+def converged(eps: ArrayLike, tol_v: float, tol_w: float) -> bool:
+    """‖ε_v‖ < tol_v and ‖ε_ω‖ < tol_w (e.g. the paper's ‖ε_v‖ < 0.01 termination)."""
+    eps = np.asarray(eps, dtype=float).reshape(6)
+    return bool(np.linalg.norm(eps[:3]) < tol_v and np.linalg.norm(eps[3:]) < tol_w)
+
+
+class Controller:
+    """Direct visual servoing controller (Section III) for a fixed control point p* and K̂.
+
+    >>> ctl = Controller(K_hat, p_star, law="planned", lam=10.0, gamma=10.0, dt=1 / 30)
+    >>> out = ctl.command(G, e, rho_p, k)          # k = 0, 1, 2, ... image index
+    The first call (k = 0) fixes ε*(0) = ε(0) for the planned path; ``reset()`` forgets it.
+    """
+
+    def __init__(self, K_hat: Camera | ArrayLike, p_star: ArrayLike, **config: object) -> None:
+        self.config = ControllerConfig(**config)  # type: ignore[arg-type]
+        self.K_hat = as_intrinsics(K_hat)
+        self.p_star = as_pixel(p_star)[:2]
+        self.m_star_prime = np.linalg.solve(self.K_hat, as_pixel(p_star))
+        self._spec = CONTROL_ERRORS[self.config.error]
+        self._path: PlannedPath | None = None
+        self._eps_v0 = np.zeros(3)
+
+    def reset(self) -> None:
+        """Forget the planned path; the next call must be k = 0."""
+        self._path = None
+
+    def command(
+        self,
+        G: ArrayLike,
+        e: ArrayLike,
+        rho_p: float,
+        k: int,
+        pose_rt: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> ControlOutput:
+        """Twist for image k (time t = k·dt) from the estimate g = {G, e, ρ*(p*)}.
+
+        ``pose_rt`` = (R, t), the TRUE pose, is read only by the oracle error "pose".
+        """
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
+            raise ValueError(f"k must be an integer >= 0, got {k!r}")
+        cfg = self.config
+        n = normalise(G, e, rho_p, self.p_star, self.K_hat)
+        eps_v_nm = translational_error(n)
+        eps = self._spec.evaluate(G, e, rho_p, self.p_star, self.K_hat, pose_rt)
+        if k == 0:
+            self._path = PlannedPath(eps, cfg.duration, cfg.geodesic)
+            self._eps_v0 = eps_v_nm
+        elif self._path is None:
+            raise ValueError(f"command(k={k}) before command(k=0): the first call fixes ε*(0)")
+        t = k * cfg.dt
+        if cfg.law == "proportional":
+            eps_star = np.zeros(6)
+            lambda_w = cfg.lambda_w
+            raw = proportional(eps, cfg.lambda_v, lambda_w)
+            planned_v = np.zeros(3)
+        else:
+            eps_star, deps_star = self._path.desired(t, eps)
+            lambda_v, lambda_w = variable_gain(eps[:3], cfg.lam, cfg.gamma)
+            raw = time_varying(eps - eps_star, deps_star, lambda_v, lambda_w)
+            planned_v = self._eps_v0 * self._path.fraction_left(t)
+        twist, saturated = saturate(raw, cfg.max_linear, cfg.max_angular)
+        return ControlOutput(
+            twist=twist,
+            eps=eps,
+            eps_star=eps_star,
+            eps_r=eps - eps_star,
+            lambda_w=lambda_w,
+            planned_px=image_position(self.K_hat, self.m_star_prime, planned_v),
+            actual_px=image_position(self.K_hat, self.m_star_prime, eps_v_nm),
+            saturated=saturated,
+        )
