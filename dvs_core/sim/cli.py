@@ -1,0 +1,52 @@
+"""``dvs run SCENARIO [--set key=value ...] [--out DIR]``: a headless run with figures."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..scenarios import list_scenarios, load_scenario
+from .loop import Simulation
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="dvs run", description=__doc__)
+    p.add_argument("scenario", help=f"name ({', '.join(list_scenarios())}) or path to a YAML file")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field, e.g. --set assumed.au=900 --set control.law=proportional",
+    )
+    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/SCENARIO-TIME)")
+    p.add_argument("--no-figures", action="store_true", help="write telemetry only")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    try:
+        sc = load_scenario(args.scenario).with_overrides(args.overrides)
+    except ValueError as exc:
+        print(f"dvs run: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    sim = Simulation(sc)
+    bar = tqdm(total=sc.stop.max_steps, disable=args.quiet, unit="step", desc=sc.name)
+
+    def progress(k, info):
+        eps = info.eps
+        bar.update(1)
+        bar.set_postfix_str(f"|ev|={float((eps[:3] ** 2).sum() ** 0.5):.2e} {info.phase}")
+
+    result = sim.run(progress=progress)
+    bar.close()
+    result.save(out, figures=not args.no_figures)
+    s = result.summary()
+    print(json.dumps(s, indent=2, default=float))
+    print(f"run folder: {out}")
+    return 0 if result.status == "converged" else 1

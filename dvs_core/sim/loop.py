@@ -1,0 +1,332 @@
+"""The closed loop of direct visual servoing (paper Sections III–V).
+
+Each step:  render (true camera, world)  →  register (estimator: images + template + K̂ only)
+→  control error (12) and law (20)/(27)  →  robot  →  integrate.
+
+The boundary between what the method may know and ground truth is kept visible here: the estimator is
+built from the reference *image*, the template box and the ASSUMED camera; the controller from K̂ and
+the estimate.  The true camera, depth and poses are used by the renderer and by the telemetry only
+(``_ground_truth_*`` methods).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera
+from ..control import Controller, converged
+from ..estimation import DirectEstimator, EstimatorOptions, Registration
+from ..geometry import inv_pose, relative_rt, so3_log
+from ..scenarios import Scenario
+from ..world.renderer import Frame, Renderer
+from ..world.robots import make_robot
+from ..world.scene import make_scene, reference_pose
+from .lighting import lighting_at
+from .telemetry import RunResult, Telemetry
+
+LIVE_PREFIXES = (
+    "control.lambda_v",
+    "control.lambda_w",
+    "control.lam",
+    "control.gamma",
+    "control.max_linear",
+    "control.max_angular",
+    "assumed.",
+    "world.lighting",
+    "world.noise_sigma",
+    "stop.",
+)
+PHASES = ("ready", "running", "converged", "failed", "budget", "stopped")
+
+
+@dataclass
+class StepInfo:
+    """What one step did (also kept in the telemetry)."""
+
+    k: int
+    phase: str
+    reason: str
+    registration: Registration
+    twist: np.ndarray
+    eps: np.ndarray
+
+
+class Simulation:
+    """One closed-loop run of a :class:`~dvs_core.scenarios.Scenario`, stepped by the caller.
+
+    >>> sim = Simulation(load_scenario("paper-fig2-saddle"))
+    >>> result = sim.run()          # or: while sim.active: sim.step()
+    >>> result.plot()
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        s = scenario
+        # ---- the world (ground truth lives here) -------------------------------------------------
+        self.true_camera: Camera = s.camera.camera()
+        self.scene = make_scene(
+            s.world.shape,
+            size=s.world.size,
+            curvature=s.world.curvature,
+            texture=s.world.texture,
+            background=s.world.background,
+            background_texture=s.world.background_texture,
+            seed=s.world.seed,
+        )
+        self.renderer = Renderer(self.scene, self.true_camera)
+        self.rng = np.random.default_rng(s.world.seed)
+        self.T_wc_ref = reference_pose(s.world.distance)
+        self.reference_frame = self._render(self.T_wc_ref, 0)
+        self.template_box = self._template_box(self.reference_frame)
+        self.T_wc_initial = self.T_wc_ref @ s.initial.pose()
+        self.robot = make_robot(
+            s.robot.kind,
+            self.T_wc_initial,
+            **self._robot_kwargs(),
+        )
+        # ---- what the method is given: images, the template and K̂ --------------------------------
+        self.assumed_camera: Camera = s.assumed.camera(s.camera)
+        self._build_method()
+        self.telemetry = Telemetry()
+        self.k = 0
+        self.phase = "ready"
+        self.reason = ""
+        self.last: StepInfo | None = None
+        self.current_frame: Frame | None = None
+        self.initial_image: np.ndarray | None = None
+        self._twist = np.zeros(6)
+        self._t0 = time.perf_counter()
+
+    # ------------------------------------------------------------------ construction helpers
+    def _robot_kwargs(self) -> dict:
+        r = self.scenario.robot
+        if r.kind != "unicycle":
+            return {}
+        return {
+            "mounting_offset": r.mounting_offset,
+            "true_mounting_offset": r.true_mounting_offset,
+            "axle_length": r.axle_length,
+        }
+
+    def _template_box(self, ref: Frame) -> tuple[int, int, int, int]:
+        """The template rectangle: a central fraction of the object's box in the reference image.
+
+        This plays the role of the paper's manually selected region (Section IV-C).
+        """
+        ys, xs = np.nonzero(ref.mask)
+        if xs.size == 0:
+            raise ValueError("the object is not visible from the reference pose")
+        f = self.scenario.estimator.template_fraction
+        cx, cy = 0.5 * (xs.min() + xs.max()), 0.5 * (ys.min() + ys.max())
+        w, h = f * (xs.max() - xs.min() + 1), f * (ys.max() - ys.min() + 1)
+        x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
+        return x0, y0, int(round(w)), int(round(h))
+
+    def _build_method(self) -> None:
+        s = self.scenario
+        e = s.estimator
+        opts = EstimatorOptions(
+            parallax=e.parallax,
+            photometric=e.photometric,
+            color=s.world.color,
+            robust=e.robust,
+            pyramid_levels=e.pyramid_levels,
+        )
+        self.estimator = DirectEstimator(
+            self.reference_frame.image, self.template_box, self.assumed_camera, options=opts
+        )
+        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
+
+    def _make_controller(self, reg: Registration) -> Controller:
+        from ..control import choose_control_point
+
+        c = self.scenario.control
+        p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
+        return Controller(
+            self.assumed_camera,
+            p_star,
+            error=c.error,
+            law=c.law,
+            lambda_v=c.lambda_v,
+            lambda_w=c.lambda_w,
+            lam=c.lam,
+            gamma=c.gamma,
+            waypoints=c.waypoints,
+            dt=self.scenario.dt,
+            geodesic=c.geodesic,
+            max_linear=c.max_linear,
+            max_angular=c.max_angular,
+        )
+
+    # ------------------------------------------------------------------ ground truth (telemetry only)
+    def _render(self, T_wc: np.ndarray, k: int) -> Frame:
+        w = self.scenario.world
+        return self.renderer.render(
+            T_wc,
+            lighting=lighting_at(w, k),
+            color=w.color,
+            noise_sigma=w.noise_sigma,
+            rng=self.rng,
+        )
+
+    def _ground_truth_pose_error(self) -> tuple[np.ndarray, np.ndarray]:
+        """Translation (m) and θu (rad) of the current camera in the reference frame, T_c*c."""
+        T = inv_pose(self.T_wc_ref) @ self.robot.T_wc
+        return T[:3, 3].copy(), so3_log(T[:3, :3])
+
+    def _ground_truth_control_point(self, p_star: np.ndarray) -> np.ndarray:
+        """Where the 3-D point seen at p* in the reference image projects now."""
+        ref = self.reference_frame
+        u, v = int(round(p_star[0])), int(round(p_star[1]))
+        m_ref = ref.camera.backproject([[u, v]], [ref.depth[v, u]])[0]
+        R, t = relative_rt(self.robot.T_wc, self.T_wc_ref)
+        return self.true_camera.project(R @ m_ref + t)[0]
+
+    # ------------------------------------------------------------------ live changes
+    def update(self, overrides: dict) -> Scenario:
+        """Apply dotted-key overrides that can change while running (next step on).
+
+        Live: control gains and saturation (``control.lambda_v|lambda_w|lam|gamma|max_linear|
+        max_angular``), the assumed intrinsics K̂ (``assumed.*``), the lighting and noise
+        (``world.lighting*``, ``world.noise_sigma``, ``world.lighting_changes``) and the stopping rules
+        (``stop.*``).  Anything else defines a new run: raises ValueError naming the key (build a new
+        Simulation).  Values are validated first; a bad value changes nothing.
+        """
+        new = self.scenario.with_overrides(overrides)
+        for key in overrides:
+            if not key.startswith(LIVE_PREFIXES):
+                raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
+        self.scenario = new
+        self.assumed_camera = new.assumed.camera(new.camera)
+        self.estimator.K_hat = self.assumed_camera
+        if self.controller is not None:
+            c = new.control
+            self.controller.reconfigure(
+                K_hat=self.assumed_camera,
+                lambda_v=c.lambda_v,
+                lambda_w=c.lambda_w,
+                lam=c.lam,
+                gamma=c.gamma,
+                max_linear=c.max_linear,
+                max_angular=c.max_angular,
+            )
+        return new
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def active(self) -> bool:
+        return self.phase in ("ready", "running")
+
+    def stop(self, reason: str = "stopped by the user") -> None:
+        if self.active:
+            self._finish("stopped", reason)
+
+    def _finish(self, phase: str, reason: str) -> None:
+        self.phase, self.reason = phase, reason
+        self._twist = np.zeros(6)  # the robot is stopped
+
+    def step(self) -> StepInfo:
+        """Advance the loop by one control period (no-op once finished)."""
+        if not self.active:
+            raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
+        s = self.scenario
+        t_loop = time.perf_counter()
+        self.phase = "running"
+        frame = self._render(self.robot.T_wc, self.k)
+        render_ms = (time.perf_counter() - t_loop) * 1e3
+        self.current_frame = frame
+        if self.k == 0:
+            self.initial_image = frame.image
+            reg = self.estimator.initialise(frame.image)
+        else:
+            reg = self.estimator.track(frame.image, twist=self._twist, dt=s.dt)
+        twist = np.zeros(6)
+        eps = np.full(6, np.nan)
+        out = None
+        if not reg.ok:
+            self._finish("failed", f"registration failed: {reg.failure}")
+        elif reg.visible_fraction < s.stop.min_visible:
+            self._finish(
+                "failed",
+                f"the object left the view: {reg.visible_fraction:.0%} of the template visible",
+            )
+        else:
+            if self.controller is None:
+                self.controller = self._make_controller(reg)
+            p_star = self.controller.p_star
+            pose_rt = relative_rt(self.robot.T_wc, self.T_wc_ref) if s.control.error == "pose" else None
+            out = self.controller.command(
+                reg.G, reg.e, float(reg.rho_at(p_star[None])[0]), self.k, pose_rt=pose_rt
+            )
+            eps = out.eps
+            if not np.all(np.isfinite(out.twist)):
+                self._finish("failed", "the control law produced a non-finite twist")
+            elif converged(eps, s.stop.tol_v, s.stop.tol_w):
+                self._finish("converged", f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}")
+            else:
+                twist = out.twist
+        t_err, r_err = self._ground_truth_pose_error()
+        cp_true = (
+            self._ground_truth_control_point(self.controller.p_star)
+            if self.controller
+            else np.full(2, np.nan)
+        )
+        if self.active and self.k + 1 >= s.stop.max_steps:
+            self._finish("budget", f"step budget of {s.stop.max_steps} steps reached")
+            twist = np.zeros(6)
+        self._twist = twist
+        if np.any(twist):
+            self.robot.step(twist, s.dt)
+        loop_ms = (time.perf_counter() - t_loop) * 1e3
+        self.telemetry.append(
+            t=self.k * s.dt,
+            eps=eps,
+            eps_star=out.eps_star if out is not None else np.full(6, np.nan),
+            twist=twist,
+            t_err=t_err,
+            r_err=r_err,
+            t_err_norm=np.linalg.norm(t_err),
+            r_err_deg=np.degrees(np.linalg.norm(r_err)),
+            cp_actual=out.actual_px if out is not None else np.full(2, np.nan),
+            cp_planned=out.planned_px if out is not None else np.full(2, np.nan),
+            cp_true=cp_true,
+            rms=reg.rms,
+            reg_iterations=reg.iterations,
+            reg_ms=reg.ms,
+            render_ms=render_ms,
+            loop_ms=loop_ms,
+            lambda_w=out.lambda_w if out is not None else np.nan,
+            visible=reg.visible_fraction,
+        )
+        info = StepInfo(self.k, self.phase, self.reason, reg, twist, eps)
+        self.last = info
+        self.k += 1
+        return info
+
+    def run(self, *, progress=None) -> RunResult:
+        """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""
+        while self.active:
+            info = self.step()
+            if progress is not None:
+                progress(self.k, info)
+        return self.result()
+
+    def result(self) -> RunResult:
+        ref = self.reference_frame.image
+        return RunResult(
+            scenario=self.scenario.model_dump(mode="json"),
+            arrays=self.telemetry.arrays(),
+            status=self.phase,
+            reason=self.reason,
+            steps=len(self.telemetry),
+            wall_s=time.perf_counter() - self._t0,
+            reference=ref,
+            initial=self.initial_image if self.initial_image is not None else ref,
+            final=self.current_frame.image if self.current_frame is not None else ref,
+            template_box=self.template_box,
+            control_point=tuple(self.controller.p_star) if self.controller else (np.nan, np.nan),
+            meta={"estimator": self.scenario.estimator.kind, "robot": self.scenario.robot.kind},
+        )

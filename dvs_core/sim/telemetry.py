@@ -1,0 +1,150 @@
+"""Per-step telemetry of a closed-loop run, kept as arrays in a :class:`RunResult`.
+
+Like Corke's toolbox, a run keeps its whole history: ``result.plot()`` draws the paper-style figure,
+``result.save(dir)`` writes CSV/JSON/NPZ telemetry and PNG figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# name -> width of each per-step field
+FIELDS: dict[str, int] = {
+    "t": 1,
+    "eps": 6,  # control error (12) (or the selected one)
+    "eps_star": 6,  # planned error ε*(t) (24)/(26)
+    "twist": 6,  # commanded camera twist (v, ω), camera frame
+    "t_err": 3,  # ground truth: translation of T_c*c, m (telemetry only)
+    "r_err": 3,  # ground truth: θu of T_c*c, rad (telemetry only)
+    "t_err_norm": 1,
+    "r_err_deg": 1,
+    "cp_actual": 2,  # control point image position from the estimate
+    "cp_planned": 2,  # planned control point image position
+    "cp_true": 2,  # ground truth projection of the control point's 3-D point
+    "rms": 1,  # RMS grey-level error of the registration
+    "reg_iterations": 1,
+    "reg_ms": 1,
+    "render_ms": 1,
+    "loop_ms": 1,
+    "lambda_w": 1,
+    "visible": 1,
+}
+
+
+def columns() -> list[str]:
+    """Flat column names for CSV export (eps_0 ... eps_5, ...)."""
+    out = []
+    for name, width in FIELDS.items():
+        out += [name] if width == 1 else [f"{name}_{i}" for i in range(width)]
+    return out
+
+
+@dataclass
+class Telemetry:
+    """Growable per-step record; ``append`` one dict of FIELDS per step."""
+
+    rows: list[np.ndarray] = field(default_factory=list)
+
+    def append(self, **values: Any) -> None:
+        row = []
+        for name, width in FIELDS.items():
+            v = np.asarray(values.get(name, np.full(width, np.nan)), dtype=float).reshape(-1)
+            if v.size != width:
+                raise ValueError(f"telemetry field {name!r} needs {width} values, got {v.size}")
+            row.append(v)
+        self.rows.append(np.concatenate(row))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def matrix(self, since: int = 0) -> np.ndarray:
+        if not self.rows[since:]:
+            return np.zeros((0, sum(FIELDS.values())))
+        return np.vstack(self.rows[since:])
+
+    def arrays(self, since: int = 0) -> dict[str, np.ndarray]:
+        M = self.matrix(since)
+        out, i = {}, 0
+        for name, width in FIELDS.items():
+            block = M[:, i : i + width]
+            out[name] = block[:, 0] if width == 1 else block
+            i += width
+        return out
+
+
+@dataclass
+class RunResult:
+    """What a run leaves: telemetry arrays, images, the outcome and the scenario that made it."""
+
+    scenario: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+    status: str  # "converged" | "failed" | "budget" | "stopped"
+    reason: str
+    steps: int
+    wall_s: float
+    reference: np.ndarray
+    initial: np.ndarray
+    final: np.ndarray
+    template_box: tuple[int, int, int, int]
+    control_point: tuple[float, float]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def final_translation_mm(self) -> float:
+        return float(self.arrays["t_err_norm"][-1] * 1000.0) if self.steps else float("nan")
+
+    @property
+    def final_rotation_deg(self) -> float:
+        return float(self.arrays["r_err_deg"][-1]) if self.steps else float("nan")
+
+    def summary(self) -> dict[str, Any]:
+        a = self.arrays
+        return {
+            "scenario": self.scenario.get("name"),
+            "status": self.status,
+            "reason": self.reason,
+            "steps": self.steps,
+            "sim_time_s": float(a["t"][-1]) if self.steps else 0.0,
+            "wall_s": round(self.wall_s, 3),
+            "final_translation_mm": self.final_translation_mm,
+            "final_rotation_deg": self.final_rotation_deg,
+            "final_eps_v": float(np.linalg.norm(a["eps"][-1, :3])) if self.steps else float("nan"),
+            "final_eps_w": float(np.linalg.norm(a["eps"][-1, 3:])) if self.steps else float("nan"),
+            "final_rms_grey": float(a["rms"][-1]) if self.steps else float("nan"),
+            "median_loop_ms": float(np.median(a["loop_ms"])) if self.steps else float("nan"),
+            **self.meta,
+        }
+
+    def plot(self, path: str | Path | None = None):
+        """The paper's Fig. 2 layout; returns the matplotlib Figure (saved to ``path`` if given)."""
+        from .figures import paper_figure
+
+        return paper_figure(self, path)
+
+    def save(self, out_dir: str | Path, *, figures: bool = True) -> Path:
+        """Write telemetry.csv, telemetry.npz, summary.json, scenario.json and PNG figures."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / "telemetry.npz", **self.arrays)
+        with open(out / "telemetry.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(columns())
+            M = np.column_stack([v.reshape(len(v), -1) for v in self.arrays.values()]) if self.steps else []
+            w.writerows(np.round(M, 9).tolist() if self.steps else [])
+        (out / "summary.json").write_text(json.dumps(self.summary(), indent=2, default=float))
+        (out / "scenario.json").write_text(json.dumps(self.scenario, indent=2))
+        if figures:
+            from .figures import save_figures
+
+            save_figures(self, out)
+        return out
