@@ -61,14 +61,15 @@ def choose_control_point(
     mask_or_region: ArrayLike | tuple[int, int, int, int],
     rho_at: RhoSource | None = None,
     *,
-    weight: float = 1.0,
+    weight: float = 0.25,
 ) -> F64:
     """Control point p* (2,) of a template: near its centre, with small parallax |ρ*| (Corollary 3.2).
 
     Minimises  |ρ*(p)| / max|ρ*| + weight · ‖p − c‖ / max‖p − c‖  over the template pixels, c being
-    their centroid (both terms scaled to [0, 1]).  Without ``rho_at`` this is the pixel nearest the
-    centroid.  ``rho_at`` is an image-indexed array ρ*[v, u] or a callable mapping pixels (N, 2) to
-    ρ* (N,).  ``mask_or_region`` is a boolean H×W mask or a box (u_min, v_min, u_max, v_max).
+    their centroid (both terms scaled to [0, 1]); the default weight 0.25 favours a small parallax
+    (the stability condition of Theorem 3.2) over centrality.  Without ``rho_at`` this is the pixel
+    nearest the centroid.  ``rho_at`` is an image-indexed array ρ*[v, u] or a callable mapping
+    pixels (N, 2) to ρ* (N,).  ``mask_or_region`` is a boolean H×W mask or a box (u_min, v_min, u_max, v_max).
     """
     if not (np.isfinite(weight) and weight > 0):
         raise ValueError(f"weight must be > 0, got {weight}")
