@@ -26,7 +26,8 @@ def wrap_angle(a: ArrayLike) -> F64:
 
 
 def _symmetric(name: str, A: F64) -> None:
-    if not np.allclose(A, np.swapaxes(A, -1, -2), rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(A).max()))):
+    scale = max(1.0, float(np.abs(A).max(initial=0.0)))
+    if not np.allclose(A, np.swapaxes(A, -1, -2), rtol=1e-9, atol=1e-12 * scale):
         raise ValueError(f"{name} must be symmetric")
 
 
