@@ -42,7 +42,9 @@ class ControllerConfig:
 
     error:        name in CONTROL_ERRORS ("pose" is the oracle baseline reading the true pose).
     law:          "proportional" (20)–(21) with lambda_v, lambda_w; or "planned", the time-varying
-                  law (27) with the variable gain (28) (lam, gamma) along the path (24)/(26).
+                  law (27) with the variable gain (28) (lam, gamma) along the path (24)/(26);
+                  for t ≥ T, ε* = 0 and it is (20) with Λ(t) of (28) still evaluated at the
+                  current ‖ε_v‖ (equal to Λ(T) at t = T, and → λ I as ε_v → 0).
     waypoints:    T as a number of samples; T = waypoints · dt seconds.
     dt:           sampling period T_s [s] (one command per image).
     geodesic:     replan the rotational part by (26) (else the linear path (24) for all six).
@@ -124,6 +126,7 @@ class Controller:
     """
 
     def __init__(self, K_hat: Camera | ArrayLike, p_star: ArrayLike, **config: object) -> None:
+        """``config``: the keyword-only fields of :class:`ControllerConfig` (validated there)."""
         self.config = ControllerConfig(**config)  # type: ignore[arg-type]
         self.K_hat = as_intrinsics(K_hat)
         self.p_star = as_pixel(p_star)[:2]
