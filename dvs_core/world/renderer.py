@@ -1,0 +1,266 @@
+"""Renderer: the images a real camera would see of a :class:`~dvs_core.world.scene.Scene`.
+
+Pipeline per frame: camera-frame vertices → numba z-buffer rasteriser (exact ray/triangle depth and
+perspective-correct barycentrics, :mod:`dvs_core.world.raster`) → UV → trilinear mip-mapped texture
+sampling (level from the texel footprint of the pixel, so minified textures do not alias) →
+lighting (:mod:`dvs_core.world.lighting`) → optional k×k supersampling (area average) → grey
+conversion, Gaussian noise and 8-bit quantisation.  The scene is frozen when the renderer is built.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from dvs_core.camera import Camera
+from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
+from dvs_core.world.raster import rasterise, warm_up
+from dvs_core.world.scene import Scene
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+
+__all__ = ["Frame", "Renderer"]
+
+
+@dataclass
+class Frame:
+    """One rendered image with its ground truth (depth and mask are for tests and telemetry only)."""
+
+    image: F32  # (H, W) grey or (H, W, 3) RGB, values in [0, 255]
+    depth: F64  # (H, W) camera-frame z, np.inf where no surface
+    mask: NDArray[np.bool_]  # (H, W): the object of interest (scene.objects[0]) is visible
+    T_wc: F64
+    camera: Camera
+
+
+def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
+    levels = [texture.astype(np.float32)]
+    while min(levels[-1].shape[:2]) > 8:
+        levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
+    return levels
+
+
+def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
+    """All mip levels of all textures in one flat float32 buffer + (obj, level) → (offset, w, h, count)."""
+    depth = max(len(p) for p in pyramids)
+    meta = np.zeros((len(pyramids), depth, 4), np.int64)
+    chunks, offset = [], 0
+    for k, pyramid in enumerate(pyramids):
+        for level, img in enumerate(pyramid):
+            h, w = img.shape[:2]
+            meta[k, level] = (offset, w, h, len(pyramid))
+            chunks.append(img.ravel())
+            offset += img.size
+    return np.concatenate(chunks), meta
+
+
+@numba.njit(cache=True, inline="always")
+def _bilinear(tex, offset, w, h, x, y):  # type: ignore[no-untyped-def]
+    """Bilinear RGB texel colour at (x, y) (texel centres at integers), wrapping around (tiling)."""
+    x -= np.floor(x / w) * w
+    y -= np.floor(y / h) * h
+    x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
+    fx, fy = x - x0, y - y0
+    x1 = x0 + 1 if x0 + 1 < w else 0
+    y1 = y0 + 1 if y0 + 1 < h else 0
+    a, b = offset + (y0 * w + x0) * 3, offset + (y0 * w + x1) * 3
+    c, d = offset + (y1 * w + x0) * 3, offset + (y1 * w + x1) * 3
+    w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+    return (
+        w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d],
+        w00 * tex[a + 1] + w01 * tex[b + 1] + w10 * tex[c + 1] + w11 * tex[d + 1],
+        w00 * tex[a + 2] + w01 * tex[b + 2] + w10 * tex[c + 2] + w11 * tex[d + 2],
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _level(tex, meta, k, lv, x0, y0):  # type: ignore[no-untyped-def]
+    """Bilinear colour at mip level ``lv`` of texture ``k`` for level-0 texel coordinates (x0, y0)."""
+    s = 1.0 / (1 << lv)
+    return _bilinear(tex, meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], x0 * s - 0.5, y0 * s - 0.5)
+
+
+@numba.njit(cache=True)
+def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, out):  # type: ignore[no-untyped-def]
+    """Trilinear mip-mapped texture colour of each pixel's hit (out: (H·W, 3), untouched where empty).
+
+    UV is the barycentric blend of the vertex UVs (trimesh convention, v up).  The mip level is
+    log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
+    ray d and the face normal (the geometric mean of the footprint's two axes).
+    """
+    height, width = tri.shape
+    for r in range(height):
+        dy = kinv[1, 1] * r + kinv[1, 2]
+        for c in range(width):
+            f = tri[r, c]
+            if f < 0:
+                continue
+            b1, b2 = bary[r, c, 0], bary[r, c, 1]
+            b0 = 1.0 - b1 - b2
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            u = b0 * uv[i0, 0] + b1 * uv[i1, 0] + b2 * uv[i2, 0]
+            v = b0 * uv[i0, 1] + b1 * uv[i1, 1] + b2 * uv[i2, 1]
+            dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
+            dnorm = np.sqrt(dx * dx + dy * dy + 1.0)
+            cos = abs(face_n[f, 0] * dx + face_n[f, 1] * dy + face_n[f, 2]) / dnorm
+            footprint = texdens[f] * zbuf[r, c] * dnorm / (focal * np.sqrt(max(cos, 0.05)))
+            k = face_obj[f]
+            top = meta[k, 0, 3] - 1
+            lod = min(np.log2(max(footprint, 1.0)), float(top))
+            lv = min(int(lod), max(top - 1, 0))
+            x0 = u * meta[k, 0, 1]
+            y0 = (1.0 - v) * meta[k, 0, 2]
+            R, G, B = _level(tex, meta, k, lv, x0, y0)
+            if top > 0:
+                t = lod - lv
+                R2, G2, B2 = _level(tex, meta, k, lv + 1, x0, y0)
+                R, G, B = R + t * (R2 - R), G + t * (G2 - G), B + t * (B2 - B)
+            p = r * width + c
+            out[p, 0], out[p, 1], out[p, 2] = R, G, B
+
+
+class Renderer:
+    """Renders a scene seen by ``camera`` (the TRUE intrinsics) from any pose ``T_wc``.
+
+    ``supersample`` = k renders at k× the resolution and area-averages (anti-aliasing); depth and
+    mask are always exact at the pixel centres.  ``compile_seconds`` is the JIT warm-up time (first
+    run: compilation; later runs: numba's on-disk cache).
+    """
+
+    def __init__(self, scene: Scene, camera: Camera, *, supersample: int = 1, near: float = 1e-3) -> None:
+        if int(supersample) != supersample or supersample < 1:
+            raise ValueError(f"supersample must be a positive integer, got {supersample}")
+        if not near > 0:
+            raise ValueError(f"near must be positive, got {near}")
+        self.scene, self.camera, self.supersample, self.near = scene, camera, int(supersample), float(near)
+        verts, faces, uv, vnorm, fnorm, dens, obj = [], [], [], [], [], [], []
+        offset = 0
+        for k, o in enumerate(scene.objects):
+            R = o.T_wo[:3, :3]
+            v = o.world_vertices()
+            f = np.asarray(o.mesh.faces, dtype=np.int64)
+            t = np.asarray(o.mesh.visual.uv, dtype=float)
+            verts.append(v)
+            faces.append(f + offset)
+            uv.append(t)
+            vnorm.append(np.asarray(o.mesh.vertex_normals) @ R.T)
+            fnorm.append(np.asarray(o.mesh.face_normals) @ R.T)
+            h, w = o.texture.shape[:2]
+            duv = t[f[:, 1:]] - t[f[:, :1]]
+            uv_area = 0.5 * np.abs(duv[:, 0, 0] * duv[:, 1, 1] - duv[:, 0, 1] * duv[:, 1, 0]) * w * h
+            dens.append(np.sqrt(uv_area / np.maximum(o.mesh.area_faces, 1e-300)))
+            obj.append(np.full(len(f), k, dtype=np.int32))
+            offset += len(v)
+        self._verts = np.concatenate(verts)
+        self._faces = np.concatenate(faces).astype(np.int32)
+        self._uv = np.concatenate(uv)
+        self._vnorm = np.concatenate(vnorm)
+        self._fnorm = np.concatenate(fnorm)
+        self._texdens = np.concatenate(dens)
+        self._face_obj = np.concatenate(obj)
+        self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects])
+        t0 = time.perf_counter()
+        warm_up()
+        self._shade(np.eye(4), Camera.centred(4, 4, 4.0), Lighting.uniform())
+        self.compile_seconds = time.perf_counter() - t0
+
+    def _raster(self, T_wc: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
+        R, t = T_wc[:3, :3], T_wc[:3, 3]
+        verts_cam = (self._verts - t) @ R  # Rᵀ (X − t)
+        return rasterise(verts_cam, self._faces, camera.K, camera.width, camera.height, self.near)
+
+    def depth(self, T_wc: F64) -> tuple[F64, NDArray[np.int32]]:
+        """Exact depth (np.inf where empty) and object index (−1) at the pixel centres of ``camera``."""
+        zbuf, tri, _ = self._raster(_check_pose(T_wc), self.camera)
+        return zbuf, self._object_index(tri)
+
+    def _object_index(self, tri: NDArray[np.int32]) -> NDArray[np.int32]:
+        return np.where(tri >= 0, self._face_obj[np.maximum(tri, 0)], -1)
+
+    def _shade(self, T_wc: F64, camera: Camera, lighting: Lighting) -> tuple[F32, F64, NDArray[np.int32]]:
+        """RGB image (H, W, 3) float32 of ``camera``'s view, its depth and triangle index per pixel."""
+        zbuf, tri, bary = self._raster(T_wc, camera)
+        R = T_wc[:3, :3]
+        image = np.zeros((camera.height * camera.width, 3), np.float32)
+        focal = float(np.sqrt(camera.au * camera.av))
+        _texture(
+            tri, bary, zbuf, self._faces, self._uv, self._fnorm @ R, self._texdens, self._face_obj,
+            camera.K_inv, focal, self._tex, self._tex_meta, image,
+        )
+        if lighting.is_uniform:
+            return image.reshape(camera.height, camera.width, 3), zbuf, tri
+        idx = np.flatnonzero(tri.ravel() >= 0)
+        faces_hit = tri.ravel()[idx]
+        colours = image[idx]
+        if lighting.needs_geometry:
+            pix = np.stack([idx % camera.width, idx // camera.width], axis=1)
+            points = camera.backproject(pix, zbuf.ravel()[idx]) @ R.T + T_wc[:3, 3]
+            b = bary.reshape(-1, 2)[idx]
+            tri_v = self._faces[faces_hit]
+            normals = (
+                (1.0 - b[:, :1] - b[:, 1:]) * self._vnorm[tri_v[:, 0]]
+                + b[:, :1] * self._vnorm[tri_v[:, 1]]
+                + b[:, 1:] * self._vnorm[tri_v[:, 2]]
+            )
+            normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+            mult, add = lighting.shade(points, normals, T_wc[:3, 3])
+            colours = colours * mult[:, None].astype(np.float32)
+        M = lighting.channel_matrix()
+        if not np.array_equal(M, np.eye(3)):
+            colours = colours @ M.T.astype(np.float32)
+        colours += np.float32(lighting.bias)
+        if lighting.needs_geometry:
+            colours += add[:, None].astype(np.float32)
+        image[idx] = colours
+        return image.reshape(camera.height, camera.width, 3), zbuf, tri
+
+    def render(
+        self,
+        T_wc: F64,
+        *,
+        lighting: Lighting | None = None,
+        color: bool = False,
+        noise_sigma: float = 0.0,
+        quantise: bool = True,
+        rng: np.random.Generator | None = None,
+    ) -> Frame:
+        """The image seen from ``T_wc`` (camera → world) with its depth and object mask.
+
+        grey = 0.299 R + 0.587 G + 0.114 B; then Gaussian noise of σ = ``noise_sigma`` grey levels,
+        clipping to [0, 255] and, when ``quantise``, rounding to integers (8-bit camera).
+        """
+        T_wc = _check_pose(T_wc)
+        if not (np.isfinite(noise_sigma) and noise_sigma >= 0):
+            raise ValueError(f"noise_sigma must be non-negative, got {noise_sigma}")
+        lighting = Lighting.uniform() if lighting is None else lighting
+        if self.supersample == 1:
+            rgb, depth, tri = self._shade(T_wc, self.camera, lighting)
+            obj = self._object_index(tri)
+        else:
+            big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting)
+            rgb = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            depth, obj = self.depth(T_wc)
+        image = rgb if color else rgb @ GREY_WEIGHTS.astype(np.float32)
+        if noise_sigma > 0:
+            rng = np.random.default_rng() if rng is None else rng
+            image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
+        image = np.clip(image, 0.0, 255.0)
+        if quantise:
+            image = np.rint(image)
+        return Frame(image.astype(np.float32), depth, obj == 0, T_wc, self.camera)
+
+
+def _check_pose(T_wc: F64) -> F64:
+    T = np.asarray(T_wc, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError("T_wc must be a finite 4×4 pose")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
+        raise ValueError("T_wc's rotation block is not a rotation matrix")
+    return T
