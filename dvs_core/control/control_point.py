@@ -84,7 +84,12 @@ def choose_control_point(
 
 def image_position(K_hat: Camera | ArrayLike, m_star_prime: ArrayLike, eps_v: ArrayLike) -> F64:
     """Pixel (2,) of K̂ (m*' + ε_v) dehomogenised: the control point's image for the error ε_v."""
-    q = as_intrinsics(K_hat) @ (as_vector(m_star_prime, 3, "m_star_prime") + as_vector(eps_v, 3, "eps_v"))
+    m = as_vector(m_star_prime, 3, "m_star_prime") + as_vector(eps_v, 3, "eps_v")
+    return dehomogenise(as_intrinsics(K_hat) @ m)
+
+
+def dehomogenise(q: F64) -> F64:
+    """(q₁/q₃, q₂/q₃); a ValueError if q₃ ≤ 0 (the point would be behind the camera)."""
     if not q[2] > 1e-12:
         raise ValueError(f"the control point maps behind the camera (third coordinate {q[2]:.3g})")
     return q[:2] / q[2]

@@ -15,8 +15,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera
-from dvs_core.control.control_point import image_position
-from dvs_core.control.errors import CONTROL_ERRORS, normalise, translational_error
+from dvs_core.control.control_point import dehomogenise
+from dvs_core.control.errors import CONTROL_ERRORS, normalise_validated_k, translational_error
 from dvs_core.control.inputs import as_intrinsics, as_pixel
 from dvs_core.control.laws import proportional, saturate, time_varying, variable_gain
 from dvs_core.control.planning import PlannedPath
@@ -129,8 +129,9 @@ class Controller:
         """``config``: the keyword-only fields of :class:`ControllerConfig` (validated there)."""
         self.config = ControllerConfig(**config)  # type: ignore[arg-type]
         self.K_hat = as_intrinsics(K_hat)
+        self._K_inv = np.linalg.inv(self.K_hat)
         self.p_star = as_pixel(p_star)[:2]
-        self.m_star_prime = np.linalg.solve(self.K_hat, as_pixel(p_star))
+        self.m_star_prime = self._K_inv @ as_pixel(p_star)
         self._spec = CONTROL_ERRORS[self.config.error]
         self._path: PlannedPath | None = None
         self._eps_v0 = np.zeros(3)
@@ -154,9 +155,9 @@ class Controller:
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
             raise ValueError(f"k must be an integer >= 0, got {k!r}")
         cfg = self.config
-        n = normalise(G, e, rho_p, self.p_star, self.K_hat)
+        n = normalise_validated_k(self.K_hat, self._K_inv, self.m_star_prime, G, e, rho_p)
         eps_v_nm = translational_error(n)
-        eps = self._spec.evaluate(G, e, rho_p, self.p_star, self.K_hat, pose_rt)
+        eps = self._spec.evaluate(n, pose_rt)
         if k == 0:
             self._path = PlannedPath(eps, cfg.duration, cfg.geodesic)
             self._eps_v0 = eps_v_nm
@@ -180,7 +181,7 @@ class Controller:
             eps_star=eps_star,
             eps_r=eps - eps_star,
             lambda_w=lambda_w,
-            planned_px=image_position(self.K_hat, self.m_star_prime, planned_v),
-            actual_px=image_position(self.K_hat, self.m_star_prime, eps_v_nm),
+            planned_px=dehomogenise(self.K_hat @ (self.m_star_prime + planned_v)),
+            actual_px=dehomogenise(self.K_hat @ (self.m_star_prime + eps_v_nm)),
             saturated=saturated,
         )

@@ -37,9 +37,12 @@ __all__ = [
     "ControlErrorSpec",
     "Normalised",
     "modified_error",
+    "modified_from",
     "nonmetric_error",
+    "nonmetric_from",
     "normalise",
     "plane_error",
+    "plane_from",
     "pose_error",
 ]
 
@@ -60,11 +63,17 @@ def normalise(
     """Normalisation (11): H = K̂⁻¹ G K̂, e' = K̂⁻¹ e, m*' = K̂⁻¹ p* (m*' has third coordinate 1)."""
     K = as_intrinsics(K_hat)
     K_inv = np.linalg.inv(K)
-    G = as_sl3(G)
+    return normalise_validated_k(K, K_inv, K_inv @ as_pixel(p_star), G, e, rho_p)
+
+
+def normalise_validated_k(
+    K: F64, K_inv: F64, m_star_prime: F64, G: ArrayLike, e: ArrayLike, rho_p: float
+) -> Normalised:
+    """(11) for an already validated K̂, K̂⁻¹ and m*' (the Controller's per-step path)."""
     return Normalised(
-        H=K_inv @ G @ K,
+        H=K_inv @ as_sl3(G) @ K,
         e_prime=K_inv @ as_vector(e, 3, "e"),
-        m_star_prime=K_inv @ as_pixel(p_star),
+        m_star_prime=m_star_prime,
         rho=as_scalar(rho_p, "rho_p"),
     )
 
@@ -85,31 +94,43 @@ def projective_rotation(H: F64) -> F64:
     return theta * mu
 
 
+def nonmetric_from(n: Normalised) -> F64:
+    """The proposed nonmetric control error ε = [ε_v; ε_ω] of (12)–(15)."""
+    return np.concatenate([translational_error(n), projective_rotation(n.H)])
+
+
+def modified_from(n: Normalised) -> F64:
+    """The modified error ε' = [e'; vex(H − Hᵀ)] of Remark 3.2, (16)–(17) (ρ* and p* unused)."""
+    return np.concatenate([n.e_prime, vex(n.H - n.H.T)])
+
+
+def plane_from(n: Normalised) -> F64:
+    """The plane-based error ε_Π = [(H − I) m*'; vex(H − Hᵀ)] of (9)–(10) (Benhimane & Malis).
+
+    It assumes ρ* e = 0 (planar object or pure rotation, Remark 2.1), so e and ρ* are unused.
+    """
+    return np.concatenate([(n.H - np.eye(3)) @ n.m_star_prime, vex(n.H - n.H.T)])
+
+
 def nonmetric_error(
     G: ArrayLike, e: ArrayLike, rho_p: float, p_star: ArrayLike, K_hat: Camera | ArrayLike
 ) -> F64:
-    """The proposed nonmetric control error ε = [ε_v; ε_ω] of (12)–(15)."""
-    n = normalise(G, e, rho_p, p_star, K_hat)
-    return np.concatenate([translational_error(n), projective_rotation(n.H)])
+    """(12)–(15) from g = {G, e, ρ*(p*)}, the control point p* (pixel) and K̂."""
+    return nonmetric_from(normalise(G, e, rho_p, p_star, K_hat))
 
 
 def modified_error(
     G: ArrayLike, e: ArrayLike, rho_p: float, p_star: ArrayLike, K_hat: Camera | ArrayLike
 ) -> F64:
-    """The modified error ε' = [e'; vex(H − Hᵀ)] of Remark 3.2, (16)–(17) (ρ* and p* unused)."""
-    n = normalise(G, e, rho_p, p_star, K_hat)
-    return np.concatenate([n.e_prime, vex(n.H - n.H.T)])
+    """(16)–(17) from g, p* and K̂ (see :func:`modified_from`)."""
+    return modified_from(normalise(G, e, rho_p, p_star, K_hat))
 
 
 def plane_error(
     G: ArrayLike, e: ArrayLike, rho_p: float, p_star: ArrayLike, K_hat: Camera | ArrayLike
 ) -> F64:
-    """The plane-based error ε_Π = [(H − I) m*'; vex(H − Hᵀ)] of (9)–(10) (Benhimane & Malis).
-
-    It assumes ρ* e = 0 (planar object or pure rotation, Remark 2.1), so e and ρ* are unused.
-    """
-    n = normalise(G, e, rho_p, p_star, K_hat)
-    return np.concatenate([(n.H - np.eye(3)) @ n.m_star_prime, vex(n.H - n.H.T)])
+    """(9)–(10) from g, p* and K̂ (see :func:`plane_from`)."""
+    return plane_from(normalise(G, e, rho_p, p_star, K_hat))
 
 
 def pose_error(R: ArrayLike, t: ArrayLike) -> F64:
@@ -126,34 +147,29 @@ def pose_error(R: ArrayLike, t: ArrayLike) -> F64:
 
 @dataclass(frozen=True)
 class ControlErrorSpec:
-    """A control error selectable by name; an ``oracle`` error reads the TRUE pose, the others g and K̂."""
+    """A control error selectable by name.
+
+    ``fn`` maps the normalised g (:class:`Normalised`) to ε, or, if ``oracle``, the TRUE (R, t) to ε.
+    """
 
     label: str
     equations: str
     oracle: bool
     fn: Callable[..., F64]
 
-    def evaluate(
-        self,
-        G: ArrayLike,
-        e: ArrayLike,
-        rho_p: float,
-        p_star: ArrayLike,
-        K_hat: Camera | ArrayLike,
-        pose_rt: tuple[ArrayLike, ArrayLike] | None = None,
-    ) -> F64:
-        """The error (6,) from g = {G, e, ρ*(p*)} and K̂, or from ``pose_rt`` = (R, t) if oracle."""
+    def evaluate(self, n: Normalised, pose_rt: tuple[ArrayLike, ArrayLike] | None = None) -> F64:
+        """The error (6,) from the normalised g (11), or from ``pose_rt`` = (R, t) if oracle."""
         if not self.oracle:
-            return self.fn(G, e, rho_p, p_star, K_hat)
+            return self.fn(n)
         if pose_rt is None:
             raise ValueError(f"error {self.label!r} is an oracle: pass pose_rt=(R, t), the true pose")
         return self.fn(*pose_rt)
 
 
 CONTROL_ERRORS: dict[str, ControlErrorSpec] = {
-    "nonmetric": ControlErrorSpec("proposed nonmetric error", "(12)-(15)", False, nonmetric_error),
-    "modified": ControlErrorSpec("modified nonmetric error", "(16)-(17)", False, modified_error),
-    "plane": ControlErrorSpec("plane-based error (Benhimane & Malis)", "(9)-(10)", False, plane_error),
+    "nonmetric": ControlErrorSpec("proposed nonmetric error", "(12)-(15)", False, nonmetric_from),
+    "modified": ControlErrorSpec("modified nonmetric error", "(16)-(17)", False, modified_from),
+    "plane": ControlErrorSpec("plane-based error (Benhimane & Malis)", "(9)-(10)", False, plane_from),
     "pose": ControlErrorSpec("pose-based error, ORACLE (true pose)", "(4)-(7)", True, pose_error),
 }
 """Control errors selectable by name (Controller(error=...))."""

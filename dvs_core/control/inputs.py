@@ -29,7 +29,7 @@ def as_intrinsics(K_hat: Camera | ArrayLike, name: str = "K_hat") -> F64:
     if isinstance(K_hat, Camera):
         return K_hat.K
     K = _finite_array(K_hat, (3, 3), name)
-    if not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0 and np.allclose(np.tril(K, -1), 0.0)):
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] == 1.0 and K[1, 0] == K[2, 0] == K[2, 1] == 0.0):
         raise ValueError(f"{name} must be [[αu,s,u0], [0, αv, v0], [0, 0, 1]], αu, αv > 0: got {K.tolist()}")
     return K
 

@@ -30,7 +30,7 @@ def random_pose(rng: np.random.Generator, trans: float, angle: float) -> np.ndar
 
 def eps_of(T_wc: np.ndarray, m_star: np.ndarray, kind: str = "nonmetric", K_hat=CAMERA) -> np.ndarray:
     g = projective_truth(T_wc, m_star)
-    return CONTROL_ERRORS[kind].evaluate(g.G, g.e, g.rho, pixel_of(m_star), K_hat, (g.R, g.t))
+    return CONTROL_ERRORS[kind].evaluate(normalise(g.G, g.e, g.rho, pixel_of(m_star), K_hat), (g.R, g.t))
 
 
 @pytest.mark.parametrize("m_star", [ON_PLANE, OFF_PLANE], ids=["plane", "nonplanar"])
@@ -156,7 +156,7 @@ def test_registry_labels_the_oracle():
     assert set(CONTROL_ERRORS) == {"nonmetric", "modified", "plane", "pose"}
     assert [k for k, s in CONTROL_ERRORS.items() if s.oracle] == ["pose"]
     with pytest.raises(ValueError, match="oracle"):
-        CONTROL_ERRORS["pose"].evaluate(np.eye(3), np.zeros(3), 0.0, [1.0, 2.0], K_HAT)
+        CONTROL_ERRORS["pose"].evaluate(normalise(np.eye(3), np.zeros(3), 0.0, [1.0, 2.0], K_HAT))
 
 
 @pytest.mark.parametrize(
