@@ -69,6 +69,10 @@ def test_planned_law_follows_the_straight_image_line(point):
     assert straight_line_deviation(run, goal) < 6.5  # measured 5.7 / 5.0 px
     assert np.linalg.norm(run.eps[-1]) < 1e-4
     assert np.linalg.norm(run.outputs[100].eps) < 0.05  # near the goal at t = T
+    proportional = closed_loop(
+        Controller(K_HAT, goal, dt=DT, **LAWS["proportional"]), fig2_initial_pose(), m_star, 150
+    )
+    assert straight_line_deviation(proportional, goal) > 3 * straight_line_deviation(run, goal)  # 25–27 px
 
 
 def test_feed_forward_sign_printed_in_27_tracks_worse():
