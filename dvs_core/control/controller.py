@@ -161,7 +161,8 @@ class Controller:
         if k == 0:
             self._path = PlannedPath(eps, cfg.duration, cfg.geodesic)
             self._eps_v0 = eps_v_nm
-        elif self._path is None:
+        path = self._path
+        if path is None:
             raise ValueError(f"command(k={k}) before command(k=0): the first call fixes ε*(0)")
         t = k * cfg.dt
         if cfg.law == "proportional":
@@ -170,10 +171,10 @@ class Controller:
             raw = proportional(eps, cfg.lambda_v, lambda_w)
             planned_v = np.zeros(3)
         else:
-            eps_star, deps_star = self._path.desired(t, eps)
+            eps_star, deps_star = path.desired(t, eps)
             lambda_v, lambda_w = variable_gain(eps[:3], cfg.lam, cfg.gamma)
             raw = time_varying(eps - eps_star, deps_star, lambda_v, lambda_w)
-            planned_v = self._eps_v0 * self._path.fraction_left(t)
+            planned_v = self._eps_v0 * path.fraction_left(t)
         twist, saturated = saturate(raw, cfg.max_linear, cfg.max_angular)
         return ControlOutput(
             twist=twist,
