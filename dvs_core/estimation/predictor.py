@@ -1,0 +1,60 @@
+"""Predictor for tracking between frames (Section IV-C): the commanded camera twist moves the estimate.
+
+The twist ξ = (v, ω) is expressed in the current camera frame (DESIGN.md §2) and integrated as
+T_wc ← T_wc·exp(ξ^ dt), so reference coordinates move as (R, t) ← (exp(−[ω dt]×) R, exp(−[ω dt]×) t − v dt).
+With the assumed K̂: G ← K̂ exp(−[ω dt]×) K̂⁻¹ G (the rotation part, exact for a pure rotation) and
+e ∝ K̂ t ← K̂ exp(−[ω dt]×) K̂⁻¹ e − κ K̂ v dt, where κ (the unknown scale between metres and the gauge of
+e) is learnt online from the observed changes of e.  Without κ the translation only seeds the direction
+of e when e is still 0 (the saddle of the bilinear ρ* e term).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dvs_core.camera import Camera
+from dvs_core.geometry import sl3_normalise, so3_exp
+
+F64 = NDArray[np.float64]
+
+__all__ = ["TwistPredictor"]
+
+
+class TwistPredictor:
+    """Predict (G, e) in pixel coordinates from the twist; learn κ from the registrations."""
+
+    def __init__(self, K_hat: Camera) -> None:
+        self.K = K_hat.K
+        self.K_inv = K_hat.K_inv
+        self._num = 0.0
+        self._den = 0.0
+        self._pending: tuple[F64, F64] | None = None
+
+    @property
+    def kappa(self) -> float | None:
+        return self._num / self._den if self._den > 1e-12 else None
+
+    def predict(self, G: F64, e: F64, twist: F64, dt: float) -> tuple[F64, F64]:
+        xi = np.asarray(twist, dtype=float).reshape(6)
+        if not np.all(np.isfinite(xi)) or not (np.isfinite(dt) and dt > 0):
+            raise ValueError("twist must be 6 finite numbers and dt a positive time step")
+        Hw = self.K @ so3_exp(-xi[3:] * dt) @ self.K_inv
+        G_new = sl3_normalise(Hw @ G)
+        e_rot = Hw @ e
+        step = -self.K @ xi[:3] * dt
+        self._pending = (e_rot, step)
+        k = self.kappa
+        if k is not None:
+            return G_new, e_rot + k * step
+        return G_new, e_rot
+
+    def observe(self, e_estimated: F64) -> None:
+        """Accumulate κ from e_estimated − e_rotated ≈ κ · step (least squares over frames)."""
+        if self._pending is None:
+            return
+        e_rot, step = self._pending
+        self._pending = None
+        if float(step @ step) > 0 and float(e_rot @ e_rot) > 0:
+            self._num += float(step @ (e_estimated - e_rot))
+            self._den += float(step @ step)

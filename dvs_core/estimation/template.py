@@ -1,0 +1,197 @@
+"""The reference template T* ⊆ I* of (32) and its precomputed pyramid.
+
+Pixel coordinates (u, v) have the centre of the top-left pixel at (0, 0) (DESIGN.md §2).  Internally
+the estimator works in *normalised template coordinates* p_n = (p − c)/s (c the centre of the region's
+bounding box, s half its larger side), which keeps the SL(3), epipole and polynomial parameters well
+conditioned.  Level l of the pyramid is ``cv2.pyrDown`` applied l times: level pixel p_l ↔ p = 2^l p_l.
+Everything here depends on the reference image only and is computed once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dvs_core.estimation.bases import PolyBasis, parallax_basis, surface_basis
+from dvs_core.geometry import SL3_GENERATORS
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+__all__ = ["Level", "Template", "as_channels", "normaliser"]
+
+_GREY = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+def as_channels(image: ArrayLike, color: bool, shape: tuple[int, int] | None = None) -> F32:
+    """Validate an image (grey (H, W) or RGB (H, W, 3), values 0..255) → float32 (H, W[, 3]).
+
+    With ``color`` False an RGB image is converted to grey; with ``color`` True a grey image is refused.
+    """
+    img = np.asarray(image)
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
+        raise ValueError(f"image must be (H, W) grey or (H, W, 3) RGB, got shape {img.shape}")
+    if shape is not None and img.shape[:2] != shape:
+        raise ValueError(f"image size {img.shape[:2]} differs from the reference image size {shape}")
+    img = img.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(img)):
+        raise ValueError("image contains NaN or infinite values")
+    if color:
+        if img.ndim != 3:
+            raise ValueError("options.color is True but the image is grey")
+        return np.ascontiguousarray(img)
+    return np.ascontiguousarray(img @ _GREY if img.ndim == 3 else img)
+
+
+def normaliser(centre: tuple[float, float], scale: float) -> F64:
+    """N with p_n = N p (homogeneous): the similarity to normalised template coordinates."""
+    cx, cy = centre
+    return np.array([[1.0 / scale, 0.0, -cx / scale], [0.0, 1.0 / scale, -cy / scale], [0.0, 0.0, 1.0]])
+
+
+def _region_mask(region: object, shape: tuple[int, int]) -> NDArray[np.bool_]:
+    H, W = shape
+    if isinstance(region, np.ndarray) and region.dtype == bool:
+        if region.shape != shape:
+            raise ValueError(f"region mask shape {region.shape} differs from the image size {shape}")
+        return region.copy()
+    try:
+        x0, y0, w, h = (int(round(float(v))) for v in region)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise ValueError("region must be a rectangle (x0, y0, w, h) or a bool mask of the image size") from None
+    if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W or y0 + h > H:
+        raise ValueError(f"region rectangle {(x0, y0, w, h)} is empty or outside the {W}×{H} image")
+    mask = np.zeros(shape, dtype=bool)
+    mask[y0 : y0 + h, x0 : x0 + w] = True
+    return mask
+
+
+@dataclass(frozen=True)
+class Level:
+    """Precomputed data of one pyramid level (all arrays over the N selected template pixels).
+
+    ``box`` = (x0, y0, w, h) in level pixels: the patch of the current image warped each iteration.
+    ``sel`` indexes the selected pixels in the flattened patch.  ``to_level`` = s / 2^l and ``origin``
+    map normalised coordinates to level pixels, p_l = p_n·to_level + origin.  ``grad`` is ∇I* in normalised units (C, N, 2); ``Ap`` = A_k p_n
+    (N, 3, 8) and ``M0`` the constant identity-warp derivative (N, 2, 8) of ESM for pure homographies.
+    """
+
+    index: int
+    box: tuple[int, int, int, int]
+    sel: NDArray[np.intp]
+    pn_box: F64
+    pn: F64
+    ref: F32
+    grad: F32
+    rho_box: F64
+    rho: F64
+    rho_du: F64
+    rho_dv: F64
+    phi: F64
+    Ap: F64
+    M0: F32
+    to_level: float
+    origin: F64
+
+
+class Template:
+    """Reference template: image, region mask, pixel selection and the per-level precomputation."""
+
+    def __init__(
+        self,
+        reference_image: ArrayLike,
+        region: object,
+        *,
+        color: bool,
+        levels: int,
+        parallax_degree: int,
+        surface_degree: int,
+        max_pixels: int | None,
+    ) -> None:
+        self.image = as_channels(reference_image, color)
+        self.shape: tuple[int, int] = self.image.shape[:2]
+        self.channels = 3 if color else 1
+        self.mask = _region_mask(region, self.shape)
+        ys, xs = np.nonzero(self.mask)
+        if len(xs) < 400:
+            raise ValueError(f"template region has {len(xs)} pixels; at least 400 are needed")
+        x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+        self.bbox = (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
+        self.centre = (float(xs.mean()), float(ys.mean()))
+        self.scale = 0.5 * float(max(x1 - x0, y1 - y0))
+        self.N = normaliser(((x0 + x1) / 2.0, (y0 + y1) / 2.0), self.scale)
+        self.N_inv = np.linalg.inv(self.N)
+        pn_full = self.to_normalised(np.stack([xs, ys], axis=1).astype(float))
+        self.rho_basis: PolyBasis = parallax_basis(pn_full, parallax_degree)
+        self.surface: PolyBasis = surface_basis(pn_full, surface_degree)
+        self.n_pixels = len(xs)
+        self.levels: list[Level] = []
+        img, mask = self.image, self.mask.astype(np.float32)
+        for lv in range(levels):
+            if lv > 0:
+                img, mask = cv2.pyrDown(img), cv2.pyrDown(mask)
+            level = self._level(lv, img, mask > 0.999, max_pixels)
+            if level is None:
+                break
+            self.levels.append(level)
+
+    def to_normalised(self, pixels: F64) -> F64:
+        return (pixels - self.N_inv[:2, 2]) / self.scale
+
+    def to_pixels(self, pn: F64) -> F64:
+        return pn * self.scale + self.N_inv[:2, 2]
+
+    def _level(self, lv: int, img: F32, mask: NDArray[np.bool_], max_pixels: int | None) -> Level | None:
+        H, W = mask.shape
+        ys, xs = np.nonzero(mask)
+        if len(xs) < 150:
+            return None
+        bx0, by0 = max(xs.min() - 2, 0), max(ys.min() - 2, 0)
+        bx1, by1 = min(xs.max() + 3, W), min(ys.max() + 3, H)
+        box = (int(bx0), int(by0), int(bx1 - bx0), int(by1 - by0))
+        inner = np.zeros_like(mask)
+        inner[by0 + 1 : by1 - 1, bx0 + 1 : bx1 - 1] = True
+        mask = mask & inner
+        patch = np.ascontiguousarray(img[by0:by1, bx0:bx1])
+        to_level = self.scale / 2.0**lv
+        gx, gy = sobel(patch)
+        mag = np.abs(gx) + np.abs(gy)
+        if mag.ndim == 3:
+            mag = mag.sum(axis=2)
+        mloc = mask[by0:by1, bx0:bx1].ravel()
+        sel = np.flatnonzero(mloc)
+        if max_pixels is not None and len(sel) > max_pixels:
+            strongest = np.argpartition(-mag.ravel()[sel], max_pixels - 1)[:max_pixels]
+            sel = np.sort(sel[strongest])
+        gu, gv = np.meshgrid(np.arange(bx0, bx1, dtype=float), np.arange(by0, by1, dtype=float))
+        pn_box = self.to_normalised(np.stack([gu.ravel(), gv.ravel()], axis=1) * 2.0**lv)
+        pn = pn_box[sel]
+        ref = _flat(patch, sel)
+        grad = np.stack([_flat(gx, sel), _flat(gy, sel)], axis=2) * np.float32(to_level)
+        ph = np.concatenate([pn, np.ones((len(pn), 1))], axis=1)
+        Ap = np.einsum("kij,nj->nik", SL3_GENERATORS, ph)
+        M0 = np.stack([Ap[:, 0] - pn[:, 0:1] * Ap[:, 2], Ap[:, 1] - pn[:, 1:2] * Ap[:, 2]], axis=1)
+        M0 = M0.astype(np.float32)
+        du, dv = self.rho_basis.gradients(pn)
+        return Level(
+            index=lv, box=box, sel=sel, pn_box=pn_box, pn=pn, ref=ref, grad=grad,
+            rho_box=self.rho_basis.values(pn_box), rho=self.rho_basis.values(pn), rho_du=du, rho_dv=dv,
+            phi=self.surface.values(pn), Ap=Ap, M0=M0, to_level=to_level, origin=self.N_inv[:2, 2] / 2.0**lv,
+        )  # fmt: skip
+
+
+def sobel(patch: F32) -> tuple[F32, F32]:
+    """Image derivatives ∂I/∂u, ∂I/∂v per pixel (3×3 Sobel / 8), channels kept."""
+    gx = cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    return gx, gy
+
+
+def _flat(img: F32, sel: NDArray[np.intp]) -> F32:
+    """(C, N) values of the selected pixels of a (h, w[, C]) patch."""
+    if img.ndim == 2:
+        return img.reshape(1, -1)[:, sel]
+    return np.ascontiguousarray(img.reshape(-1, img.shape[2])[sel].T)
