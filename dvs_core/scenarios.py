@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from .camera import Camera
 from .geometry import make_pose, so3_exp
@@ -93,7 +93,7 @@ class WorldSpec(_Model):
     size: float = Field(0.5, gt=0.01, le=5.0)
     curvature: float = Field(1.0, ge=-20.0, le=20.0)
     texture: str = "bark"
-    background_texture: str = "gravel"
+    background_texture: str = "granite"
     background: bool = True
     distance: float = Field(1.0, gt=0.1, le=10.0, description="reference camera to object centre, m")
     seed: int = 0
@@ -101,6 +101,15 @@ class WorldSpec(_Model):
     color: bool = False
     lighting: LightingSpec = LightingSpec()
     lighting_changes: list[LightingChange] = []
+
+    @field_validator("texture", "background_texture")
+    @classmethod
+    def _known_texture(cls, name: str) -> str:
+        from .world.textures import TEXTURES
+
+        if name not in TEXTURES and not Path(name).is_file():
+            raise ValueError(f"unknown texture {name!r}; choose from {', '.join(sorted(TEXTURES))}")
+        return name
 
 
 class InitialPose(_Model):

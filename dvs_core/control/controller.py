@@ -8,7 +8,7 @@ frame, to be integrated as T_wc ← T_wc · exp(ξ^ dt) (DESIGN.md §2); the gai
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -135,6 +135,19 @@ class Controller:
         self._spec = CONTROL_ERRORS[self.config.error]
         self._path: PlannedPath | None = None
         self._eps_v0 = np.zeros(3)
+
+    def reconfigure(self, *, K_hat: Camera | ArrayLike | None = None, **config: object) -> None:
+        """Change K̂ and/or settings while running (validated first; a bad value changes nothing).
+
+        The planned path keeps its start ε*(0); a new error type or law takes effect after reset().
+        """
+        new = replace(self.config, **config)  # type: ignore[arg-type]
+        if K_hat is not None:
+            K = as_intrinsics(K_hat)
+            self.m_star_prime = np.linalg.solve(K, as_pixel(self.p_star))
+            self.K_hat = K
+        self.config = new
+        self._spec = CONTROL_ERRORS[new.error]
 
     def reset(self) -> None:
         """Forget the planned path; the next call must be k = 0."""
