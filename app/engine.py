@@ -1,0 +1,336 @@
+"""The engine: the one thread that owns the live :class:`~dvs_core.sim.Simulation`.
+
+Everything else (viser callbacks, REST handlers) talks to it in two ways only:
+
+* it **reads** :class:`Snapshot` s — immutable records the engine publishes after every step and
+  every command (state, settings, telemetry prefix, display images at ≤ ``view_hz``);
+* it **posts** commands (start, pause, step, reset, update, select) to a queue that the engine drains
+  between steps; each command returns a Future that resolves to the snapshot after it was applied
+  or raises the ValueError that rejected it (a rejected command changes nothing).
+
+The Scenario in the snapshot is the single source of truth for every setting shown by the GUI and
+the REST API.
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import trimesh
+
+from dvs_core.camera import Camera
+from dvs_core.geometry import inv_pose, so3_log
+from dvs_core.scenarios import Scenario, load_scenario
+from dvs_core.sim import Simulation, Telemetry
+from dvs_core.sim.loop import LIVE_PREFIXES
+
+from .overlay import error_rgb, to_rgb8
+
+CommandKind = Literal["start", "pause", "step", "reset", "update", "select", "close"]
+
+
+class TelemetryLog:
+    """Append-only per-step rows: the engine appends, readers read the prefix a snapshot names."""
+
+    def __init__(self) -> None:
+        self._rows: list[np.ndarray] = []
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def extend(self, rows: list[np.ndarray]) -> None:
+        for r in rows:
+            r = np.array(r, dtype=float)
+            r.flags.writeable = False
+            self._rows.append(r)
+
+    def telemetry(self, since: int, until: int) -> Telemetry:
+        if since < 0:
+            raise ValueError(f"since must be >= 0, got {since}")
+        return Telemetry(rows=self._rows[since:until])
+
+
+@dataclass(frozen=True)
+class SceneInfo:
+    """What the viewer draws once per run: textured objects (name, mesh, texture, T_wo), the true
+    camera, the reference pose and the robot kind (copies taken by the engine)."""
+
+    objects: tuple[tuple[str, trimesh.Trimesh, np.ndarray, np.ndarray], ...]
+    camera: Camera
+    T_wc_ref: np.ndarray
+    robot: str
+
+
+@dataclass(frozen=True)
+class Views:
+    """Display images, RGB uint8: reference, current and photometric error (None before step 0)."""
+
+    reference: np.ndarray
+    current: np.ndarray | None = None
+    error: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything readers may know about the live run at one instant (never mutated)."""
+
+    version: int
+    run: int  # increments on every new Simulation (reset / select / non-live change)
+    scenario: Scenario
+    phase: str
+    reason: str
+    k: int
+    playing: bool
+    hz: float  # measured loop rate while playing (median of recent steps), 0 when paused
+    eps: np.ndarray  # control error (12) of the last step (NaN before step 0)
+    twist: np.ndarray  # (v, ω) commanded at the last step
+    t_err: np.ndarray  # ground truth T_c*c translation, m
+    r_err: np.ndarray  # ground truth T_c*c θu, rad
+    T_wc: np.ndarray
+    links: np.ndarray  # (K, 3) robot chain, world
+    template_box: tuple[int, int, int, int]
+    p_star: tuple[float, float] | None
+    scene: SceneInfo
+    views: Views
+    log: TelemetryLog = field(repr=False)
+    n: int = 0  # telemetry rows of this snapshot: log rows [0, n)
+    message: str = ""  # the last engine fault, if any
+
+    def telemetry(self, since: int = 0) -> dict[str, np.ndarray]:
+        """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..n-1."""
+        return self.log.telemetry(since, self.n).arrays()
+
+    def matrix(self, since: int = 0) -> np.ndarray:
+        return self.log.telemetry(since, self.n).matrix()
+
+
+def _ro(a: Any) -> np.ndarray:
+    out = np.array(a, dtype=float)
+    out.flags.writeable = False
+    return out
+
+
+def _scene_info(sim: Simulation) -> SceneInfo:
+    objs = tuple((o.name, o.mesh.copy(), o.texture.copy(), _ro(o.T_wo)) for o in sim.scene.objects)
+    return SceneInfo(objs, sim.true_camera, _ro(sim.T_wc_ref), sim.scenario.robot.kind)
+
+
+@dataclass
+class _Command:
+    kind: CommandKind
+    arg: Any
+    done: Future
+
+
+class Engine:
+    """Owns and steps the live Simulation at ``rate`` Hz (None: real time 1/dt; 0: flat out).
+
+    >>> eng = Engine(load_scenario("plane")); eng.start()
+    >>> eng.call("start"); snap = eng.wait(lambda s: s.k >= 10)
+    >>> eng.call("update", {"control.lam": 5.0}); eng.close()
+    """
+
+    def __init__(self, scenario: Scenario, *, rate: float | None = None, view_hz: float = 10.0) -> None:
+        if rate is not None and not (np.isfinite(rate) and rate >= 0):
+            raise ValueError(f"rate must be None or a finite number >= 0, got {rate!r}")
+        if not (np.isfinite(view_hz) and view_hz > 0):
+            raise ValueError(f"view_hz must be > 0, got {view_hz!r}")
+        self.rate = rate
+        self.view_period = 1.0 / view_hz
+        self._q: queue.Queue[_Command] = queue.Queue()
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._loop, name="dvs-engine", daemon=True)
+        self._playing = False
+        self._intervals: deque[float] = deque(maxlen=30)
+        self._last_step_t = 0.0
+        self._views_t = -np.inf
+        self._version = 0
+        self._run = 0
+        self._message = ""
+        self._build(scenario)  # in the caller's thread: the engine thread does not run yet
+
+    # ------------------------------------------------------------------ public (any thread)
+    @property
+    def snapshot(self) -> Snapshot:
+        return self._snap
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def submit(self, kind: CommandKind, arg: Any = None) -> Future:
+        """Queue a command; the Future gives the snapshot after it, or the error that rejected it."""
+        fut: Future = Future()
+        if kind == "close" or self._thread.is_alive():
+            self._q.put(_Command(kind, arg, fut))
+        else:
+            fut.set_exception(RuntimeError("the engine is not running"))
+        return fut
+
+    def call(self, kind: CommandKind, arg: Any = None, *, timeout: float = 120.0) -> Snapshot:
+        """Submit and wait; raises what the engine raised (ValueError for a rejected change)."""
+        return self.submit(kind, arg).result(timeout)
+
+    def wait(self, predicate, *, timeout: float = 60.0) -> Snapshot:
+        """Block until a published snapshot satisfies ``predicate`` (TimeoutError otherwise)."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not predicate(self._snap):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"engine: condition not met within {timeout:g} s")
+                self._cond.wait(left)
+            return self._snap
+
+    def close(self, timeout: float = 30.0) -> None:
+        if self._thread.is_alive():
+            self.submit("close").result(timeout)
+            self._thread.join(timeout)
+
+    # ------------------------------------------------------------------ engine thread only
+    def _build(self, scenario: Scenario) -> None:
+        """A new Simulation (a reset); raises, leaving the old one in place, if it cannot be built."""
+        sim = Simulation(scenario)
+        self.sim = sim
+        self._run += 1
+        self._playing = False
+        self._intervals.clear()
+        self._log = TelemetryLog()
+        self._scene = _scene_info(sim)
+        self._ref_view = to_rgb8(sim.reference_frame.image)
+        self._views = Views(self._ref_view)
+        self._publish(views=True)
+
+    def _publish(self, *, views: bool = False) -> None:
+        sim = self.sim
+        self._log.extend(sim.telemetry.rows[len(self._log) :])
+        now = time.perf_counter()
+        if views or now - self._views_t >= self.view_period:
+            self._views = self._make_views()
+            self._views_t = now
+        last = sim.last
+        nan6 = np.full(6, np.nan)
+        T_rc = inv_pose(sim.T_wc_ref) @ sim.robot.T_wc  # ground truth T_c*c (display only)
+        self._version += 1
+        snap = Snapshot(
+            version=self._version,
+            run=self._run,
+            scenario=sim.scenario,
+            phase=sim.phase,
+            reason=sim.reason,
+            k=sim.k,
+            playing=self._playing,
+            hz=1.0 / float(np.median(self._intervals)) if self._playing and self._intervals else 0.0,
+            eps=_ro(last.eps if last else nan6),
+            twist=_ro(last.twist if last else np.zeros(6)),
+            t_err=_ro(T_rc[:3, 3]),
+            r_err=_ro(so3_log(T_rc[:3, :3])),
+            T_wc=_ro(sim.robot.T_wc),
+            links=_ro(np.asarray(sim.robot.link_points(), dtype=float).reshape(-1, 3)),
+            template_box=tuple(int(v) for v in sim.template_box),
+            p_star=tuple(float(v) for v in sim.controller.p_star) if sim.controller else None,
+            scene=self._scene,
+            views=self._views,
+            log=self._log,
+            n=len(self._log),
+            message=self._message,
+        )
+        with self._cond:
+            self._snap = snap
+            self._cond.notify_all()
+
+    def _make_views(self) -> Views:
+        sim = self.sim
+        if sim.current_frame is None or sim.last is None:
+            return Views(self._ref_view)
+        img = sim.current_frame.image
+        crop = sim.estimator.error_image(img, sim.last.registration)  # over the template's box
+        full = np.full(img.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
+        x0, y0 = sim.template_box[:2]
+        full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
+        return Views(self._ref_view, to_rgb8(img), error_rgb(full))
+
+    def _apply(self, overrides: dict[str, Any]) -> None:
+        """Live keys change the running loop; any other key defines a new run (reset)."""
+        if not isinstance(overrides, dict) or not overrides:
+            raise ValueError("update: expected a non-empty dict of dotted scenario keys")
+        new = self.sim.scenario.with_overrides(overrides)  # validates everything first
+        if all(k.startswith(LIVE_PREFIXES) for k in overrides):
+            self.sim.update(overrides)
+        else:
+            self._build(new)
+
+    def _handle(self, cmd: _Command) -> None:
+        kind, arg = cmd.kind, cmd.arg
+        if kind == "start":
+            if not self.sim.active:
+                self._build(self.sim.scenario)
+            self._playing = True
+            self._intervals.clear()
+        elif kind == "pause":
+            self._playing = False
+        elif kind == "step":
+            self._playing = False
+            if not self.sim.active:
+                raise ValueError(f"the run has finished ({self.sim.phase}); reset to run again")
+            self._step()
+        elif kind == "reset":
+            self._build(self.sim.scenario)
+        elif kind == "update":
+            self._apply(arg)
+        elif kind == "select":
+            name, overrides = arg
+            self._build(load_scenario(name).with_overrides(overrides or {}))
+        else:
+            raise ValueError(f"unknown engine command {kind!r}")
+        self._publish(views=True)
+
+    def _step(self) -> None:
+        t = time.perf_counter()
+        if self._playing and self._last_step_t:
+            self._intervals.append(t - self._last_step_t)
+        self._last_step_t = t
+        try:
+            self.sim.step()
+        except Exception as exc:  # a fault of the library: keep serving, report it, stop playing
+            traceback.print_exc(file=sys.stderr)
+            self._message = f"step {self.sim.k} failed: {type(exc).__name__}: {exc}"
+            self._playing = False
+        if not self.sim.active:
+            self._playing = False
+        self._publish(views=not self._playing)
+
+    def _period(self) -> float:
+        rate = 1.0 / self.sim.scenario.dt if self.rate is None else self.rate
+        return 0.0 if rate == 0 else 1.0 / rate
+
+    def _loop(self) -> None:
+        while True:
+            wait = None  # paused: block until a command comes
+            if self._playing:
+                wait = max(0.0, self._last_step_t + self._period() - time.perf_counter())
+            try:
+                cmd = self._q.get_nowait() if wait == 0.0 else self._q.get(timeout=wait)
+            except queue.Empty:
+                cmd = None
+            if cmd is None:
+                self._step()  # playing, and the step is due
+                continue
+            if cmd.kind == "close":
+                self._playing = False
+                cmd.done.set_result(self._snap)
+                return
+            try:
+                self._handle(cmd)
+            except Exception as exc:  # rejected: nothing changed; the caller gets the reason
+                cmd.done.set_exception(exc)
+            else:
+                cmd.done.set_result(self._snap)

@@ -1,0 +1,198 @@
+"""The demonstrator's settings: REST/GUI sections over the engine's one source of truth, the Scenario.
+
+Each section (gains, calibration, lighting, method) is a pydantic model whose fields carry the
+scenario's own constraints (a bad value is a 422 naming the field and its range), a reader that
+builds it from a Scenario and a writer that turns a partial update (None = unchanged) into the
+dotted-key overrides the engine applies.
+
+Live sections — the gains of (20)-(21) and (28), the assumed K̂, the lighting — change the running
+loop.  The method section (control error (12)/(16)/(9)/(4), planned path (24)/(26) on/off and its
+length T, estimator options) defines a new run: applying it resets.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic.fields import FieldInfo
+
+from dvs_core.scenarios import AssumedCamera, ControlSpec, EstimatorSpec, LightingSpec, Scenario, SpotSpec
+
+Overrides = dict[str, Any]
+
+
+def _optional(info: FieldInfo) -> tuple[Any, FieldInfo]:
+    """A scenario field's type and constraints, made optional (None = leave unchanged)."""
+    f = copy.copy(info)
+    f.default = None
+    return info.annotation | None, f
+
+
+def _get(sc: Scenario, dotted: str) -> Any:
+    node: Any = sc
+    for part in dotted.split("."):
+        node = getattr(node, part)
+    return node
+
+
+@dataclass(frozen=True)
+class Section:
+    """One group of settings: its model, how to read it from a Scenario and how to write it back."""
+
+    name: str
+    model: type[BaseModel]
+    read: Callable[[Scenario], BaseModel]
+    overrides: Callable[[Scenario, BaseModel], Overrides]
+    live: bool
+
+
+def _mapped(
+    name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool
+) -> Section:
+    """A section whose fields are scenario fields one-to-one; ``fields``: name -> (model, dotted key)."""
+    spec = {f: _optional(model.model_fields[key.rsplit(".", 1)[1]]) for f, (model, key) in fields.items()}
+    model = create_model(name, __doc__=doc, __config__=ConfigDict(extra="forbid"), **spec)
+    keys = {f: key for f, (_, key) in fields.items()}
+
+    def read(sc: Scenario) -> BaseModel:
+        return model(**{f: _get(sc, key) for f, key in keys.items()})
+
+    def overrides(_: Scenario, update: BaseModel) -> Overrides:
+        return {keys[f]: v for f, v in update.model_dump(exclude_none=True).items()}
+
+    return Section(name.lower(), model, read, overrides, live)
+
+
+GAINS = _mapped(
+    "Gains",
+    "Gains of the laws: λ_v, λ_ω of (20)-(21); λ, γ of the variable gain (28). Live.",
+    {
+        "lambda_v": (ControlSpec, "control.lambda_v"),
+        "lambda_w": (ControlSpec, "control.lambda_w"),
+        "lam": (ControlSpec, "control.lam"),
+        "gamma": (ControlSpec, "control.gamma"),
+    },
+    live=True,
+)
+
+METHOD = _mapped(
+    "Method",
+    "The method: control error, law ('planned' = path (24)/(26) on, of T = waypoints steps) and the "
+    "estimator options. Changing any of these starts a new run (reset).",
+    {
+        "error": (ControlSpec, "control.error"),
+        "law": (ControlSpec, "control.law"),
+        "waypoints": (ControlSpec, "control.waypoints"),
+        "parallax": (EstimatorSpec, "estimator.parallax"),
+        "photometric": (EstimatorSpec, "estimator.photometric"),
+        "robust": (EstimatorSpec, "estimator.robust"),
+        "pyramid_levels": (EstimatorSpec, "estimator.pyramid_levels"),
+    },
+    live=False,
+)
+
+Pixel = Annotated[float, Field(ge=-4096.0, le=4096.0)]
+
+
+class Calibration(BaseModel):
+    """The assumed intrinsics K̂ (αu, αv, u0, v0) of the estimator and the controller. Live.
+
+    Reads report the principal point resolved (the image centre when the scenario leaves it unset).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    au: float | None = _optional(AssumedCamera.model_fields["au"])[1]
+    av: float | None = _optional(AssumedCamera.model_fields["av"])[1]
+    u0: Pixel | None = Field(None, description="principal point u0 of K̂, px")
+    v0: Pixel | None = Field(None, description="principal point v0 of K̂, px")
+
+
+def _read_calibration(sc: Scenario) -> Calibration:
+    K = sc.assumed.camera(sc.camera)
+    return Calibration(au=K.au, av=K.av, u0=K.u0, v0=K.v0)
+
+
+CALIBRATION = Section(
+    "calibration",
+    Calibration,
+    _read_calibration,
+    lambda _, u: {f"assumed.{k}": v for k, v in u.model_dump(exclude_none=True).items()},
+    live=True,
+)
+
+ChannelGain = Annotated[float, Field(ge=0.0, le=5.0)]
+_SPOT = SpotSpec.model_fields
+_SPOT_KEYS = {"spot_position": "position", "spot_radius": "radius", "spot_strength": "strength"}
+
+
+class Lighting(BaseModel):
+    """Lighting of the world: gain and bias, per-channel colour gain, the spot light. Live."""
+
+    model_config = ConfigDict(extra="forbid")
+    gain: float | None = _optional(LightingSpec.model_fields["gain"])[1]
+    bias: float | None = _optional(LightingSpec.model_fields["bias"])[1]
+    color_gain: tuple[ChannelGain, ChannelGain, ChannelGain] | None = Field(None, description="(r, g, b)")
+    spot: bool | None = Field(None, description="spot light on/off")
+    spot_position: tuple[float, float, float] | None = Field(None, description="world frame, m")
+    spot_radius: float | None = _optional(_SPOT["radius"])[1]
+    spot_strength: float | None = _optional(_SPOT["strength"])[1]
+
+
+def _read_lighting(sc: Scenario) -> Lighting:
+    li = sc.world.lighting
+    spot = li.spot or SpotSpec()
+    return Lighting(
+        gain=li.gain,
+        bias=li.bias,
+        color_gain=li.color_gain,
+        spot=li.spot is not None,
+        spot_position=spot.position,
+        spot_radius=spot.radius,
+        spot_strength=spot.strength,
+    )
+
+
+def _lighting_overrides(sc: Scenario, update: BaseModel) -> Overrides:
+    """The spot is written as a whole: the scenario may have none."""
+    u = update.model_dump(exclude_none=True)
+    out: Overrides = {f"world.lighting.{k}": u[k] for k in ("gain", "bias", "color_gain") if k in u}
+    if "spot" in u or any(k in u for k in _SPOT_KEYS):
+        on = u.get("spot", sc.world.lighting.spot is not None)
+        spot = (sc.world.lighting.spot or SpotSpec()).model_dump()
+        spot.update({attr: u[k] for k, attr in _SPOT_KEYS.items() if k in u})
+        out["world.lighting.spot"] = spot if on else None
+    return out
+
+
+LIGHTING = Section("lighting", Lighting, _read_lighting, _lighting_overrides, live=True)
+
+SECTIONS: dict[str, Section] = {s.name: s for s in (GAINS, CALIBRATION, LIGHTING, METHOD)}
+
+
+def _allowed(prop: dict[str, Any]) -> str | None:
+    """'0 < value ≤ 100', 'one of …' or None, from a JSON-schema property (tuples: their items)."""
+    for alt in prop.get("anyOf", [prop]):
+        alt = alt.get("prefixItems", [alt])[0]
+        if "enum" in alt:
+            return "one of " + ", ".join(map(str, alt["enum"]))
+        lo = f"{alt['minimum']:g} ≤ " if "minimum" in alt else ""
+        lo = f"{alt['exclusiveMinimum']:g} < " if "exclusiveMinimum" in alt else lo
+        hi = f" ≤ {alt['maximum']:g}" if "maximum" in alt else ""
+        hi = f" < {alt['exclusiveMaximum']:g}" if "exclusiveMaximum" in alt else hi
+        if lo or hi:
+            return f"{lo}value{hi}"
+    return None
+
+
+def allowed_ranges() -> dict[str, str]:
+    """Field name -> allowed range of every settings field (added to the 422 messages)."""
+    out: dict[str, str] = {}
+    for s in SECTIONS.values():
+        for name, prop in s.model.model_json_schema()["properties"].items():
+            if rng := _allowed(prop):
+                out[name] = rng
+    return out
