@@ -1,0 +1,74 @@
+"""``dvs snapshot --out DIR``: render the reference and the displaced image of a scene to PNG.
+
+Defaults reproduce the paper's Fig. 2 set-up: a 640×480 camera with αu = αv = 500 px, the saddle at
+1 m, and the displaced camera at the initial pose T_c*c (translation [−20.95, 21.77, −58.94] cm,
+rotation vector θu = [12.00, −9.60, 30.00]°), i.e. T_wc = T_wc* · T_c*c (DESIGN.md §2).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from dvs_core.camera import Camera
+from dvs_core.geometry import make_pose, so3_exp
+from dvs_core.world.renderer import Renderer
+from dvs_core.world.scene import make_scene, reference_pose
+from dvs_core.world.shapes import SHAPES
+from dvs_core.world.textures import TEXTURES
+
+FIG2_TRANSLATION_CM = (-20.95, 21.77, -58.94)
+FIG2_ROTATION_DEG = (12.00, -9.60, 30.00)
+
+__all__ = ["FIG2_ROTATION_DEG", "FIG2_TRANSLATION_CM", "displaced_pose", "main"]
+
+
+def displaced_pose(
+    translation_cm: tuple[float, float, float] = FIG2_TRANSLATION_CM,
+    rotation_deg: tuple[float, float, float] = FIG2_ROTATION_DEG,
+    distance: float = 1.0,
+) -> NDArray[np.float64]:
+    """T_wc = T_wc* · T_c*c for a displacement given in the reference camera frame (cm, θu in °)."""
+    T_rel = make_pose(so3_exp(np.radians(rotation_deg)), np.asarray(translation_cm, dtype=float) / 100.0)
+    return reference_pose(distance) @ T_rel
+
+
+def _write(path: Path, image: NDArray[np.float32]) -> None:
+    img = np.clip(np.rint(image), 0, 255).astype(np.uint8)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"cannot write {path}")
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="dvs snapshot", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True, help="output directory (created)")
+    parser.add_argument("--shape", default="saddle", choices=sorted(SHAPES))
+    parser.add_argument("--texture", default="pebbles", choices=sorted(TEXTURES))
+    parser.add_argument("--size", type=float, default=0.5, help="object side in metres")
+    parser.add_argument("--curvature", type=float, default=1.0, help="saddle z = c (x² − y²)")
+    parser.add_argument("--distance", type=float, default=1.0, help="reference distance in metres")
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--focal", type=float, default=500.0, help="αu = αv in pixels")
+    parser.add_argument("--supersample", type=int, default=2)
+    parser.add_argument("--grey", action="store_true", help="write grey images instead of RGB")
+    args = parser.parse_args(argv)
+    scene = make_scene(args.shape, size=args.size, curvature=args.curvature, texture=args.texture)
+    camera = Camera.centred(args.width, args.height, args.focal)
+    renderer = Renderer(scene, camera, supersample=args.supersample)
+    args.out.mkdir(parents=True, exist_ok=True)
+    poses = {"reference": reference_pose(args.distance), "displaced": displaced_pose(distance=args.distance)}
+    for name, T_wc in poses.items():
+        frame = renderer.render(T_wc, color=not args.grey)
+        path = args.out / f"{name}.png"
+        _write(path, frame.image)
+        rows, cols = np.nonzero(frame.mask)
+        box = f"u {cols.min()}–{cols.max()}, v {rows.min()}–{rows.max()}" if rows.size else "none"
+        print(f"{path}  object pixels {rows.size}, bounding box {box}")
+    return 0
