@@ -157,8 +157,8 @@ class StopSpec(_Model):
 
 class RobotSpec(_Model):
     kind: Literal["free", "arm", "unicycle"] = "free"
-    mounting_offset: float = Field(0.08, ge=0.0, le=1.0, description="unicycle: assumed off-axle distance m")
-    true_mounting_offset: float | None = Field(None, ge=0.0, le=1.0)
+    mounting_offset: float = Field(0.08, ge=0.005, le=1.0, description="unicycle: assumed off-axle distance m")
+    true_mounting_offset: float | None = Field(None, ge=0.005, le=1.0)
     axle_length: float = Field(0.40, gt=0.0, le=2.0)
 
 

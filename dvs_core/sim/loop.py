@@ -22,7 +22,7 @@ from ..estimation import DirectEstimator, EstimatorOptions, Registration
 from ..geometry import inv_pose, relative_rt, so3_log
 from ..scenarios import Scenario
 from ..world.renderer import Frame, Renderer
-from ..world.robots import make_robot
+from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
@@ -105,10 +105,10 @@ class Simulation:
         r = self.scenario.robot
         if r.kind != "unicycle":
             return {}
+        true_offset = r.mounting_offset if r.true_mounting_offset is None else r.true_mounting_offset
         return {
-            "mounting_offset": r.mounting_offset,
-            "true_mounting_offset": r.true_mounting_offset,
-            "axle_length": r.axle_length,
+            "assumed": Mounting(forward=r.mounting_offset, axle=r.axle_length),
+            "mount": Mounting(forward=true_offset, axle=r.axle_length),
         }
 
     def _template_box(self, ref: Frame) -> tuple[int, int, int, int]:

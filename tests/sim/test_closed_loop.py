@@ -1,0 +1,75 @@
+"""Real closed-loop runs: real renderer, real estimator, real controller, real robot."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from dvs_core.scenarios import load_scenario
+from dvs_core.sim import Simulation
+
+SMALL = {  # 320×240 keeps these runs short; K̂ is still wrong by 10 % / 4 %
+    "camera.width": 320, "camera.height": 240, "camera.au": 250, "camera.av": 250,
+    "assumed.au": 275, "assumed.av": 260,
+}
+
+
+@pytest.fixture(scope="module")
+def plane_run():
+    sc = load_scenario("plane").with_overrides({**SMALL, "stop.max_steps": 400})
+    sim = Simulation(sc)
+    return sim, sim.run()
+
+
+def test_plane_run_converges_to_sub_millimetre(plane_run):
+    _, res = plane_run
+    s = res.summary()
+    assert res.status == "converged", s
+    assert s["final_translation_mm"] < 0.5 and s["final_rotation_deg"] < 0.05, s
+    a = res.arrays
+    # the translation error decreases overall and the control point ends where it started in I*
+    assert a["t_err_norm"][-1] < 0.01 * a["t_err_norm"][0]
+    assert np.linalg.norm(a["cp_actual"][-1] - np.asarray(res.control_point)) < 0.05
+
+
+def test_result_saves_telemetry_and_figures(plane_run, tmp_path):
+    _, res = plane_run
+    out = res.save(tmp_path / "run")
+    for name in ("telemetry.csv", "telemetry.npz", "summary.json", "scenario.json", "figure.png", "errors.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / "summary.json").read_text())["status"] == "converged"
+    rows = (out / "telemetry.csv").read_text().strip().splitlines()
+    assert len(rows) == res.steps + 1
+    fig = cv2.imread(str(out / "figure.png"))
+    assert fig.shape[0] > 400 and fig.std() > 20  # a real picture, not a blank canvas
+    assert np.load(out / "telemetry.npz")["eps"].shape == (res.steps, 6)
+
+
+def test_live_gain_change_and_non_live_key_refused():
+    sc = load_scenario("plane").with_overrides({**SMALL, "stop.max_steps": 5})
+    sim = Simulation(sc)
+    sim.step()
+    sim.update({"control.lam": 3.0, "assumed.au": 300.0})
+    assert sim.controller.config.lam == 3.0
+    assert sim.assumed_camera.au == 300.0
+    with pytest.raises(ValueError, match="world.shape"):
+        sim.update({"world.shape": "saddle"})
+    with pytest.raises(ValueError, match="lam"):
+        sim.update({"control.lam": -2})
+    assert sim.controller.config.lam == 3.0  # a bad value changed nothing
+    while sim.active:
+        sim.step()
+    assert sim.phase == "budget" and "budget" in sim.reason
+    assert not np.any(sim.result().arrays["twist"][-1])  # the robot is stopped at the end
+
+
+def test_object_leaving_the_view_stops_the_robot_with_a_reason():
+    # a lateral start 60 cm to the side: the object is barely in view and the run cannot register
+    sc = load_scenario("plane").with_overrides(
+        {**SMALL, "initial.translation_cm": [45.0, 0.0, 0.0], "stop.max_steps": 20}
+    )
+    res = Simulation(sc).run()
+    assert res.status == "failed", res.summary()
+    assert "view" in res.reason or "registration" in res.reason
+    assert not np.any(res.arrays["twist"][-1])

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from dvs_core.geometry import rotation_angle_deg
+from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, parse_assignments
+from dvs_core.sim.lighting import spec_at
+
+
+def test_shipped_scenarios_validate_and_include_the_papers():
+    names = list_scenarios()
+    for required in ("paper-fig2-saddle", "paper-fig3-mobile", "plane", "lighting-change", "color"):
+        assert required in names
+    for n in names:
+        assert load_scenario(n).name == n
+
+
+def test_fig2_initial_displacement_matches_the_paper():
+    sc = load_scenario("paper-fig2-saddle")
+    T = sc.initial.pose()
+    assert np.linalg.norm(T[:3, 3]) * 100 == pytest.approx(66.2, abs=0.05)
+    assert rotation_angle_deg(T[:3, :3]) == pytest.approx(33.7, abs=0.05)
+    assert (sc.camera.au, sc.assumed.au, sc.assumed.av) == (500, 900, 800)
+    assert (sc.control.waypoints, sc.control.lam, sc.control.gamma) == (100, 10, 10)
+
+
+def test_overrides_are_validated_and_name_the_field():
+    sc = load_scenario("plane")
+    new = sc.with_overrides(["assumed.au=900", "control.law=proportional"])
+    assert new.assumed.au == 900 and new.control.law == "proportional" and sc.assumed.au != 900
+    with pytest.raises(ValueError, match="unknown scenario field 'control.nope'"):
+        sc.with_overrides({"control.nope": 1})
+    with pytest.raises(ValidationError, match="lam"):
+        sc.with_overrides({"control.lam": -1})
+    with pytest.raises(ValueError, match="key=value"):
+        parse_assignments(["control.lam"])
+    with pytest.raises(ValueError, match="unknown scenario"):
+        load_scenario("no-such-scenario")
+
+
+def test_unknown_keys_in_files_are_rejected(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("world: {shap: saddle}\n")
+    with pytest.raises(ValidationError, match="shap"):
+        load_scenario(p)
+    p.write_text("world: [unclosed\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_scenario(p)
+
+
+def test_lighting_schedule_blends_linearly():
+    sc = Scenario.model_validate(
+        {"world": {"lighting": {"gain": 1.0}, "lighting_changes": [{"at_step": 10, "ramp_steps": 10,
+                                                                      "to": {"gain": 0.5, "bias": 20}}]}}
+    )
+    assert spec_at(sc.world, 0).gain == 1.0
+    assert spec_at(sc.world, 15).gain == pytest.approx(0.75)
+    assert spec_at(sc.world, 15).bias == pytest.approx(10.0)
+    assert spec_at(sc.world, 25).gain == 0.5
