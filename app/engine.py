@@ -139,12 +139,20 @@ class Engine:
     >>> eng.call("update", {"control.lam": 5.0}); eng.close()
     """
 
-    def __init__(self, scenario: Scenario, *, rate: float | None = None, view_hz: float = 10.0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        rate: float | None = None,
+        view_hz: float = 10.0,
+        defaults: dict[str, Any] | None = None,
+    ) -> None:
         if rate is not None and not (np.isfinite(rate) and rate >= 0):
             raise ValueError(f"rate must be None or a finite number >= 0, got {rate!r}")
         if not (np.isfinite(view_hz) and view_hz > 0):
             raise ValueError(f"view_hz must be > 0, got {view_hz!r}")
         self.rate = rate
+        self.defaults = dict(defaults or {})  # overrides applied to every scenario selected later
         self.view_period = 1.0 / view_hz
         self._q: queue.Queue[_Command] = queue.Queue()
         self._cond = threading.Condition()
@@ -288,7 +296,7 @@ class Engine:
             self._apply(arg)
         elif kind == "select":
             name, overrides = arg
-            self._build(load_scenario(name).with_overrides(overrides or {}))
+            self._build(load_scenario(name).with_overrides({**self.defaults, **(overrides or {})}))
         else:
             raise ValueError(f"unknown engine command {kind!r}")
         self._publish(views=True)

@@ -50,9 +50,7 @@ class Section:
     live: bool
 
 
-def _mapped(
-    name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool
-) -> Section:
+def _mapped(name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool) -> Section:
     """A section whose fields are scenario fields one-to-one; ``fields``: name -> (model, dotted key)."""
     spec = {f: _optional(model.model_fields[key.rsplit(".", 1)[1]]) for f, (model, key) in fields.items()}
     model = create_model(name, __doc__=doc, __config__=ConfigDict(extra="forbid"), **spec)
@@ -196,3 +194,11 @@ def allowed_ranges() -> dict[str, str]:
             if rng := _allowed(prop):
                 out[name] = rng
     return out
+
+
+def describe(exc: BaseException) -> str:
+    """One line per problem, 'field: message', for a ValidationError or a ValueError."""
+    errors = getattr(exc, "errors", None)
+    if callable(errors):
+        return "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors())
+    return str(exc)

@@ -1,0 +1,282 @@
+"""The REST API (FastAPI; OpenAPI at /docs).  Handlers only read engine snapshots and post commands.
+
+Live run:   GET/PUT /gains /calibration /lighting (live) and /method (resets); GET/PUT /scenario;
+            POST /run/{start,pause,step,reset}; GET /state; GET /telemetry?since=K[&format=csv];
+            GET /images/{reference,current,error}.png
+Scripted:   POST /runs; GET /runs; GET /runs/{id}; GET /runs/{id}/telemetry;
+            GET /runs/{id}/figures/{figure,errors}.png; DELETE /runs/{id}
+
+Invalid input is a 422 whose items name the field (``loc``) and, for settings, its ``allowed`` range.
+"""
+
+# no `from __future__ import annotations`: FastAPI reads the generated section models' annotations
+
+import csv
+import io
+from typing import Any, Literal
+
+import numpy as np
+from fastapi import FastAPI, HTTPException, Query, Request, Response
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field, field_validator
+
+from dvs_core.scenarios import Scenario, list_scenarios, load_scenario
+from dvs_core.sim.telemetry import columns
+
+from .engine import Engine, Snapshot
+from .overlay import annotate, png
+from .runs import FIGURES, Busy, Full, NotReady, RunManager
+from .settings import SECTIONS, Section, allowed_ranges, describe
+
+RANGES = allowed_ranges()
+
+
+def _num(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+class State(BaseModel):
+    """The live run: phase, step, control error ε (12), commanded twist, ground-truth pose error."""
+
+    scenario: str
+    phase: Literal["ready", "running", "converged", "failed", "budget", "stopped"]
+    playing: bool
+    step: int
+    hz: float = Field(description="measured loop rate while playing, Hz")
+    eps: list[float | None] = Field(description="control error (ε_v, ε_ω) of the last step")
+    eps_v_norm: float | None
+    eps_w_norm: float | None
+    v: list[float] = Field(description="commanded translational velocity, camera frame, m/s")
+    omega: list[float] = Field(description="commanded rotational velocity, camera frame, rad/s")
+    translation_error_mm: float
+    rotation_error_deg: float
+    reason: str = Field(description="why the run ended (or failed)")
+    message: str = Field(description="the last engine fault, if any")
+
+
+def state_of(s: Snapshot) -> State:
+    return State(
+        scenario=s.scenario.name,
+        phase=s.phase,
+        playing=s.playing,
+        step=s.k,
+        hz=s.hz,
+        eps=[_num(e) for e in s.eps],
+        eps_v_norm=_num(np.linalg.norm(s.eps[:3])),
+        eps_w_norm=_num(np.linalg.norm(s.eps[3:])),
+        v=s.twist[:3].tolist(),
+        omega=s.twist[3:].tolist(),
+        translation_error_mm=1000.0 * float(np.linalg.norm(s.t_err)),
+        rotation_error_deg=float(np.degrees(np.linalg.norm(s.r_err))),
+        reason=s.reason,
+        message=s.message,
+    )
+
+
+def _scenario_name(name: str) -> str:
+    if name not in list_scenarios():
+        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(list_scenarios())}")
+    return name
+
+
+class ScenarioChoice(BaseModel):
+    """Select a scenario (a reset), with optional dotted-key overrides, e.g. {"stop.max_steps": 30}."""
+
+    name: str
+    overrides: dict[str, Any] = {}
+
+    _check = field_validator("name")(_scenario_name)
+
+
+class ScenarioInfo(BaseModel):
+    name: str
+    available: list[str]
+    scenario: dict[str, Any] = Field(description="the full live scenario, including live changes")
+
+
+class RunRequest(BaseModel):
+    """A headless run of a scenario with dotted-key overrides, beside the live one."""
+
+    scenario: str = "plane"
+    overrides: dict[str, Any] = {}
+
+    _check = field_validator("scenario")(_scenario_name)
+
+
+def _unprocessable(loc: list[str], exc: BaseException) -> HTTPException:
+    return HTTPException(422, detail=[{"loc": loc, "msg": describe(exc), "type": "value_error"}])
+
+
+def _table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, accept: str) -> Response:
+    """Telemetry from step ``since`` on, as JSON (NaN → null) or CSV (one row per step)."""
+    n = len(arrays["t"])
+    k = list(range(since, since + n))
+    if fmt == "csv" or (fmt is None and "text/csv" in accept):
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["k", *columns()])
+        if n:
+            M = np.column_stack([a.reshape(n, -1) for a in arrays.values()])
+            w.writerows([i, *row] for i, row in zip(k, M.tolist(), strict=True))
+        return Response(buf.getvalue(), media_type="text/csv")
+    data = {name: np.where(np.isfinite(a), a, None).tolist() for name, a in arrays.items()}
+    return JSONResponse({"since": since, "next": since + n, "k": k, "data": data})
+
+
+def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> FastAPI:
+    """The FastAPI application over a running engine and a scripted-run manager."""
+    app = FastAPI(
+        title="dvs — direct visual servoing demonstrator",
+        description="Drive the live closed loop (Silveira & Malis 2012) and run headless scripted runs.",
+        version="0.1.0",
+    )
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        items = []
+        for e in jsonable_encoder(exc.errors()):
+            names = [p for p in e.get("loc", []) if isinstance(p, str) and p in RANGES]
+            items.append({**e, "allowed": RANGES[names[0]]} if names else e)
+        return JSONResponse({"detail": items}, status_code=422)
+
+    def command(kind: str, arg: Any = None, loc: list[str] | None = None) -> Snapshot:
+        try:
+            return engine.call(kind, arg)  # type: ignore[arg-type]
+        except ValueError as exc:
+            raise _unprocessable(loc or ["body"], exc) from exc
+
+    @app.get("/", summary="links")
+    def index() -> dict[str, str]:
+        return {"docs": "/docs", "viewer": viewer_url, "state": "/state"}
+
+    @app.get("/state", summary="state of the live run")
+    def state() -> State:
+        return state_of(engine.snapshot)
+
+    def add_section(section: Section) -> None:
+        model = section.model
+        effect = "applied to the running loop" if section.live else "starts a new run (reset)"
+
+        def get_section():
+            return section.read(engine.snapshot.scenario)
+
+        def put_section(update):
+            ov = section.overrides(engine.snapshot.scenario, update)
+            snap = command("update", ov, ["body"]) if ov else engine.snapshot
+            return section.read(snap.scenario)
+
+        get_section.__annotations__ = {"return": model}
+        put_section.__annotations__ = {"update": model, "return": model}
+        path = f"/{section.name}"
+        app.get(path, summary=f"{section.name} (live values)")(get_section)
+        app.put(path, summary=f"change {section.name}: {effect}; omitted fields unchanged")(put_section)
+
+    for section in SECTIONS.values():
+        add_section(section)
+
+    def scenario_info(sc: Scenario) -> ScenarioInfo:
+        return ScenarioInfo(name=sc.name, available=list_scenarios(), scenario=sc.model_dump(mode="json"))
+
+    @app.get("/scenario", summary="the live scenario and the list of scenarios")
+    def get_scenario() -> ScenarioInfo:
+        return scenario_info(engine.snapshot.scenario)
+
+    @app.put("/scenario", summary="select a scenario (reset)")
+    def put_scenario(choice: ScenarioChoice) -> ScenarioInfo:
+        snap = command("select", (choice.name, choice.overrides), ["body", "overrides"])
+        return scenario_info(snap.scenario)
+
+    @app.post("/run/{action}", summary="start, pause, single-step or reset the live run")
+    def run(action: Literal["start", "pause", "step", "reset"]) -> State:
+        try:
+            return state_of(engine.call(action))
+        except ValueError as exc:
+            raise HTTPException(409, detail=describe(exc)) from exc
+
+    @app.get("/telemetry", summary="per-step telemetry of the live run (JSON, or CSV)")
+    def telemetry(
+        request: Request,
+        since: int = Query(0, ge=0, description="first step"),
+        format: Literal["json", "csv"] | None = Query(
+            None, description="default: JSON unless Accept: text/csv"
+        ),
+    ) -> Response:
+        return _table(engine.snapshot.telemetry(since), since, format, request.headers.get("accept", ""))
+
+    @app.get("/images/{which}.png", summary="reference, current or photometric error image")
+    def image(
+        which: Literal["reference", "current", "error"],
+        overlay: bool = Query(True, description="draw the template and the control-point paths"),
+    ) -> Response:
+        snap = engine.snapshot
+        img = getattr(snap.views, which)
+        if img is None:
+            raise HTTPException(404, detail=f"no {which} image before the first step")
+        if overlay:
+            tel = snap.telemetry()
+            box = snap.template_box if which != "current" else None
+            img = annotate(
+                img, box=box, planned=tel["cp_planned"], actual=tel["cp_actual"], p_star=snap.p_star
+            )
+        return Response(png(img), media_type="image/png")
+
+    # ------------------------------------------------------------------ scripted runs
+    def record(run_id: str):
+        try:
+            return runs.get(run_id)
+        except KeyError as exc:
+            raise HTTPException(404, detail=str(exc.args[0])) from exc
+
+    @app.post("/runs", status_code=202, summary="start a headless scripted run")
+    def create_run(req: RunRequest) -> dict[str, Any]:
+        try:
+            sc = load_scenario(req.scenario).with_overrides(req.overrides)
+        except ValueError as exc:
+            raise _unprocessable(["body", "overrides"], exc) from exc
+        try:
+            return runs.submit(sc).describe()
+        except Busy as exc:
+            raise HTTPException(429, detail=str(exc)) from exc
+        except Full as exc:
+            raise HTTPException(409, detail=str(exc)) from exc
+
+    @app.get("/runs", summary="all scripted runs")
+    def list_runs() -> list[dict[str, Any]]:
+        return [r.describe() for r in runs.records()]
+
+    @app.get("/runs/{run_id}", summary="status and summary of a scripted run")
+    def get_run(run_id: str) -> dict[str, Any]:
+        return record(run_id).describe()
+
+    @app.get("/runs/{run_id}/telemetry", summary="telemetry of a finished scripted run")
+    def run_telemetry(
+        run_id: str,
+        request: Request,
+        since: int = Query(0, ge=0),
+        format: Literal["json", "csv"] | None = Query(None),
+    ) -> Response:
+        rec = record(run_id)
+        if rec.result is None:
+            raise HTTPException(409, detail=f"run {run_id} has no result yet (status {rec.status})")
+        arrays = {k: v[since:] for k, v in rec.result.arrays.items()}
+        return _table(arrays, since, format, request.headers.get("accept", ""))
+
+    @app.get("/runs/{run_id}/figures/{name}.png", summary=f"figure of a finished run: {', '.join(FIGURES)}")
+    def run_figure(run_id: str, name: str) -> Response:
+        record(run_id)
+        try:
+            return Response(runs.figure(run_id, name), media_type="image/png")
+        except KeyError as exc:
+            raise HTTPException(404, detail=str(exc.args[0])) from exc
+        except NotReady as exc:
+            raise HTTPException(409, detail=str(exc)) from exc
+
+    @app.delete("/runs/{run_id}", status_code=204, summary="cancel (if running) and delete a scripted run")
+    def delete_run(run_id: str) -> Response:
+        record(run_id)
+        runs.delete(run_id)
+        return Response(status_code=204)
+
+    return app

@@ -1,0 +1,178 @@
+"""The viser control panel: run buttons, scenario choice and every settings section, two-way bound
+to the engine's Scenario.
+
+A user's change posts an engine command; the engine's snapshot is the one source of truth, and
+:meth:`Controls.sync` writes it back into the handles (so a REST change shows here too).  While
+``sync`` assigns, the callbacks ignore the echo; a handle the user touched in the last
+``HOLD_S`` seconds is left alone until the engine has had time to apply it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import viser
+
+from dvs_core.scenarios import list_scenarios
+
+from .engine import Engine, Snapshot
+from .settings import SECTIONS, describe
+
+HOLD_S = 0.5
+
+
+@dataclass(frozen=True)
+class Binding:
+    """A GUI handle bound to one field of a settings section."""
+
+    section: str
+    field: str
+    handle: Any
+    to_gui: Callable[[Any], Any] = lambda v: v
+    from_gui: Callable[[Any], Any] = lambda v: v
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, tuple | list) and isinstance(b, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float | int) and isinstance(b, float | int) and not isinstance(a, bool):
+        return abs(float(a) - float(b)) <= 1e-9 * max(1.0, abs(float(a)))
+    return a == b
+
+
+class Controls:
+    """Builds the panel on ``server.gui`` and keeps it consistent with the engine."""
+
+    def __init__(self, server: viser.ViserServer, engine: Engine) -> None:
+        self.engine = engine
+        self.error = ""  # the last rejected GUI change, shown in the status line
+        self._local = threading.local()
+        gui = server.gui
+        snap = engine.snapshot
+        sc = snap.scenario
+        self.status = gui.add_markdown("starting …")
+        self.scenario = gui.add_dropdown("Scenario", list_scenarios(), initial_value=sc.name)
+        self.run = gui.add_button_group("Run", ("Start", "Pause", "Step", "Reset"))
+        self.run.on_click(lambda ev: self._post(ev.target.value.lower()))
+        self.scenario.on_update(lambda _: self._echo_safe(self._select))
+        g = {s: SECTIONS[s].read(sc) for s in SECTIONS}
+        self.bindings: list[Binding] = []
+        with gui.add_folder("Gains (20), (28)"):
+            self._bind("gains", "lambda_v", gui.add_number("λv", g["gains"].lambda_v, min=0.001, max=100.0))
+            self._bind("gains", "lambda_w", gui.add_number("λω", g["gains"].lambda_w, min=0.001, max=100.0))
+            self._bind("gains", "lam", gui.add_number("λ", g["gains"].lam, min=0.001, max=100.0))
+            self._bind("gains", "gamma", gui.add_number("γ", g["gains"].gamma, min=0.0, max=1000.0))
+        m = g["method"]
+        with gui.add_folder("Method (resets)", expand_by_default=False):
+            self._bind(
+                "method",
+                "law",
+                gui.add_checkbox("Path planning (24)/(26)", m.law == "planned"),
+                to_gui=lambda v: v == "planned",
+                from_gui=lambda on: "planned" if on else "proportional",
+            )
+            self._bind(
+                "method", "waypoints", gui.add_number("T (steps)", m.waypoints, min=1, max=100000, step=1)
+            )
+            errors = ("nonmetric", "modified", "plane", "pose")
+            self._bind("method", "error", gui.add_dropdown("Control error", errors, initial_value=m.error))
+            self._bind(
+                "method",
+                "parallax",
+                gui.add_dropdown("Parallax ρ*", ("auto", "on", "off"), initial_value=m.parallax),
+            )
+            photometric = ("none", "gain_bias", "surface")
+            self._bind(
+                "method",
+                "photometric",
+                gui.add_dropdown("Photometric (30)", photometric, initial_value=m.photometric),
+            )
+            self._bind("method", "robust", gui.add_checkbox("Robust weights", m.robust))
+            self._bind(
+                "method", "pyramid_levels", gui.add_slider("Pyramid levels", 1, 6, 1, m.pyramid_levels)
+            )
+        c = g["calibration"]
+        with gui.add_folder("Calibration K̂", expand_by_default=False):
+            for f, label in (("au", "αu"), ("av", "αv")):
+                self._bind("calibration", f, gui.add_number(label, getattr(c, f), min=10.001, max=10000.0))
+            for f in ("u0", "v0"):
+                self._bind("calibration", f, gui.add_number(f, getattr(c, f), min=-4096.0, max=4096.0))
+        li = g["lighting"]
+        with gui.add_folder("Lighting", expand_by_default=False):
+            self._bind("lighting", "gain", gui.add_slider("Gain", 0.0, 5.0, 0.01, li.gain))
+            self._bind("lighting", "bias", gui.add_slider("Bias", -255.0, 255.0, 1.0, li.bias))
+            self._bind(
+                "lighting",
+                "color_gain",
+                gui.add_vector3("Colour gain", li.color_gain, min=(0, 0, 0), max=(5, 5, 5), step=0.01),
+            )
+            self._bind("lighting", "spot", gui.add_checkbox("Spot light", li.spot))
+            self._bind(
+                "lighting", "spot_position", gui.add_vector3("Spot position", li.spot_position, step=0.01)
+            )
+            self._bind(
+                "lighting", "spot_strength", gui.add_slider("Spot strength", 0.0, 5.0, 0.01, li.spot_strength)
+            )
+
+    # ------------------------------------------------------------------ GUI → engine
+    def _bind(self, section: str, field: str, handle: Any, **conv: Callable[[Any], Any]) -> None:
+        b = Binding(section, field, handle, **conv)
+        self.bindings.append(b)
+        handle.on_update(lambda _: self._echo_safe(lambda: self._changed(b)))
+
+    def _echo_safe(self, fn: Callable[[], None]) -> None:
+        if not getattr(self._local, "syncing", False):
+            fn()
+
+    def _done(self, fut: Future) -> None:
+        exc = fut.exception()
+        self.error = "" if exc is None else f"rejected: {describe(exc)}"
+
+    def _post(self, kind: str, arg: Any = None) -> None:
+        self.engine.submit(kind, arg).add_done_callback(self._done)  # type: ignore[arg-type]
+
+    def _select(self) -> None:
+        self._post("select", (self.scenario.value, None))
+
+    def _changed(self, b: Binding) -> None:
+        section = SECTIONS[b.section]
+        try:
+            update = section.model(**{b.field: b.from_gui(b.handle.value)})
+        except ValueError as exc:
+            self.error = f"rejected: {describe(exc)}"
+            return
+        self._post("update", section.overrides(self.engine.snapshot.scenario, update))
+
+    # ------------------------------------------------------------------ engine → GUI
+    def sync(self, snap: Snapshot) -> None:
+        """Write the snapshot's settings into every handle not touched by the user just now."""
+        sc = snap.scenario
+        values = {s: SECTIONS[s].read(sc) for s in SECTIONS}
+        now = time.time()
+        self._local.syncing = True
+        try:
+            if sc.name in self.scenario.options and self.scenario.value != sc.name:
+                self.scenario.value = sc.name
+            for b in self.bindings:
+                want = b.to_gui(getattr(values[b.section], b.field))
+                if now - b.handle.update_timestamp < HOLD_S or _same(b.handle.value, want):
+                    continue
+                b.handle.value = tuple(want) if isinstance(want, list | np.ndarray) else want
+        finally:
+            self._local.syncing = False
+
+    def value(self, section: str, field: str) -> Any:
+        """The GUI's current value of a settings field, in the section's units (for tests)."""
+        b = next(b for b in self.bindings if (b.section, b.field) == (section, field))
+        return b.from_gui(b.handle.value)
+
+    def set_value(self, section: str, field: str, value: Any) -> None:
+        """Assign a handle server-side as a user would (fires its callback)."""
+        b = next(b for b in self.bindings if (b.section, b.field) == (section, field))
+        b.handle.value = b.to_gui(value)

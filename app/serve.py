@@ -1,0 +1,135 @@
+"""``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
+
+    dvs serve [--scenario plane] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
+              [--rate HZ] [--paused] [--set KEY=VALUE ...]
+
+Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs, then exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import uvicorn
+
+from dvs_core.scenarios import list_scenarios, load_scenario, parse_assignments
+
+from .api import create_app
+from .engine import Engine
+from .runs import RunManager
+from .viewer import Viewer
+
+
+class Demo:
+    """The whole demonstrator in one object; ``start()`` runs it in background threads, ``close()`` ends it.
+
+    >>> demo = Demo("plane", api_port=8001, viser_port=8081, overrides={"stop.max_steps": 50})
+    >>> demo.start(); ...; demo.close()
+    """
+
+    def __init__(
+        self,
+        scenario: str = "plane",
+        *,
+        host: str = "127.0.0.1",
+        viser_port: int = 8080,
+        api_port: int = 8000,
+        rate: float | None = None,
+        overrides: dict[str, Any] | None = None,
+        max_runs: int = 2,
+        max_stored: int = 20,
+    ) -> None:
+        sc = load_scenario(scenario).with_overrides(overrides or {})
+        self.host = host
+        self.engine = Engine(sc, rate=rate, defaults=overrides)
+        self.viewer = Viewer(self.engine, host=host, port=viser_port)
+        self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
+        self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
+        self.api_url = f"http://{host}:{api_port}"
+        self.app = create_app(self.engine, self.runs, viewer_url=self.viewer_url)
+        config = uvicorn.Config(self.app, host=host, port=api_port, log_level="warning", lifespan="off")
+        self.http = uvicorn.Server(config)
+        self._http_thread = threading.Thread(target=self.http.run, name="dvs-rest", daemon=True)
+
+    def start(self, *, play: bool = True, timeout: float = 30.0) -> None:
+        """Start the engine, the view's refresh and the REST server (returns once it listens)."""
+        self.engine.start()
+        self.viewer.start()
+        self._http_thread.start()
+        deadline = time.monotonic() + timeout
+        while not self.http.started:
+            if not self._http_thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError(f"the REST server did not start on {self.api_url}")
+            time.sleep(0.02)
+        if play:
+            self.engine.call("start")
+
+    def close(self) -> None:
+        """Stop accepting requests, cancel scripted runs, stop the loop and the view."""
+        self.http.should_exit = True
+        if self._http_thread.is_alive():
+            self._http_thread.join(10.0)
+        self.runs.close()
+        self.engine.close()
+        self.viewer.stop()
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="dvs serve", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    p.add_argument("--scenario", default="plane", help=f"one of {', '.join(list_scenarios())} or a YAML path")
+    p.add_argument("--host", default="127.0.0.1", help="bind address of both servers (default 127.0.0.1)")
+    p.add_argument("--viser-port", type=int, default=8080, help="browser view (default 8080)")
+    p.add_argument("--api-port", type=int, default=8000, help="REST API, docs at /docs (default 8000)")
+    p.add_argument(
+        "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
+    )
+    p.add_argument("--paused", action="store_true", help="do not start the run on launch")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override for every scenario of the session, e.g. --set camera.width=320",
+    )
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        overrides = parse_assignments(args.overrides)
+        demo = Demo(
+            args.scenario,
+            host=args.host,
+            viser_port=args.viser_port,
+            api_port=args.api_port,
+            rate=args.rate,
+            overrides=overrides,
+        )
+    except (ValueError, OSError) as exc:
+        print(f"dvs serve: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        demo.start(play=not args.paused)
+        print(f"dvs serve: view  {demo.viewer_url}", flush=True)
+        print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
+        print("dvs serve: Ctrl-C to stop", flush=True)
+        stop.wait()
+    except RuntimeError as exc:
+        print(f"dvs serve: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        demo.close()
+    print("dvs serve: stopped", flush=True)
+    return 0

@@ -1,0 +1,237 @@
+"""The browser view (viser): 3-D scene, image panels, live plots and the control panel.
+
+A refresh thread reads the engine's snapshots at ``fps`` (≤ 10 Hz by default) and updates every
+handle in place — one trajectory node whose points are replaced, one frustum per camera whose pose
+and image change — never a new node per step.  Nothing here touches the Simulation.
+
+Scene (world frame of dvs_core.world.scene, y down): the textured object and background, world axes,
+the reference camera c* (green frustum with I*) and the current camera c (blue frustum with I), the
+camera trajectory so far and the robot's links.  Panels: the reference image with the template, the
+current image and the photometric error, each with the control point's planned (green) and actual
+(blue) paths as in Fig. 2; uPlot charts of v, ω, ε (12), the pose error and the RMS grey-level error.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import trimesh
+import viser
+import viser.transforms as vtf
+from PIL import Image
+
+from .controls import Controls
+from .engine import Engine, SceneInfo, Snapshot
+from .overlay import annotate, shrink
+
+PANEL_WIDTH = 320  # display width of the panel images and frustum textures, px
+MAX_POINTS = 1500  # plot samples sent per refresh (decimated beyond)
+FRUSTUM_SCALE = 0.12
+XYZ = ("x", "y", "z")
+COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
+
+NODES = ("/world/axes", "/cameras/reference", "/cameras/current", "/trajectory", "/robot")
+
+
+def _wxyz(T: np.ndarray) -> np.ndarray:
+    return vtf.SO3.from_matrix(T[:3, :3]).wxyz
+
+
+def textured(mesh: trimesh.Trimesh, texture: np.ndarray) -> trimesh.Trimesh:
+    """A copy of ``mesh`` whose UV visual carries ``texture`` (for the glTF export viser sends)."""
+    out = mesh.copy()
+    out.visual = trimesh.visual.TextureVisuals(uv=np.asarray(mesh.visual.uv), image=Image.fromarray(texture))
+    return out
+
+
+def _segments(points: np.ndarray) -> np.ndarray:
+    """(N, 3) polyline → (max(N−1, 1), 2, 3) segments (a zero-length one for fewer than 2 points)."""
+    p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    if len(p) < 2:
+        p = np.vstack([p, p]) if len(p) else np.zeros((2, 3), np.float32)
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def _decimate(n: int) -> slice:
+    return slice(None, None, max(1, -(-n // MAX_POINTS)))
+
+
+class Viewer:
+    """The viser server of the demonstrator; ``start()`` launches its refresh thread."""
+
+    def __init__(
+        self, engine: Engine, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 10.0
+    ) -> None:
+        if not (np.isfinite(fps) and 0 < fps <= 60):
+            raise ValueError(f"fps must be in (0, 60], got {fps!r}")
+        self.engine = engine
+        self.period = 1.0 / fps
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.scene.set_up_direction("-y")
+        self.server.initial_camera.position = (1.2, -0.9, -2.2)
+        self.server.initial_camera.look_at = (0.0, 0.0, -0.4)
+        self.server.initial_camera.up = (0.0, -1.0, 0.0)
+        self.server.gui.configure_theme(control_width="large")
+        self.controls = Controls(self.server, engine)
+        self._build_panels(engine.snapshot)
+        self._drawn_run = -1
+        self._drawn_version = -1
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
+
+    # ------------------------------------------------------------------ construction
+    def _build_panels(self, snap: Snapshot) -> None:
+        gui = self.server.gui
+        blank, _ = shrink(snap.views.reference, PANEL_WIDTH)
+        with gui.add_folder("Images"):
+            self.img_reference = gui.add_image(blank, label="reference I* + template", format="jpeg")
+            self.img_current = gui.add_image(blank, label="current I", format="jpeg")
+            self.img_error = gui.add_image(blank, label="photometric error", format="jpeg")
+        z = np.zeros(1)
+        x_axis = {"x": {"time": False}}
+        with gui.add_folder("Plots"):
+            self.plot_v = gui.add_uplot(
+                (z, z, z, z), self._series("t (s)", [f"v{a} m/s" for a in XYZ]), title="v", scales=x_axis
+            )
+            self.plot_w = gui.add_uplot(
+                (z, z, z, z), self._series("t (s)", [f"ω{a} rad/s" for a in XYZ]), title="ω", scales=x_axis
+            )
+            self.plot_eps = gui.add_uplot(
+                (z,) * 7,
+                self._series("t (s)", [f"εv{a}" for a in XYZ] + [f"εω{a}" for a in XYZ]),
+                title="control error ε (12)",
+                scales=x_axis,
+            )
+            self.plot_pose = gui.add_uplot(
+                (z, z, z),
+                (
+                    {"label": "t (s)"},
+                    {"label": "|t| mm", "stroke": COLOURS[0], "scale": "mm"},
+                    {"label": "|θu| deg", "stroke": COLOURS[2], "scale": "deg"},
+                ),
+                title="pose error (ground truth)",
+                scales={**x_axis, "mm": {"auto": True}, "deg": {"auto": True}},
+                axes=({}, {"scale": "mm", "side": 3}, {"scale": "deg", "side": 1, "grid": {"show": False}}),
+            )
+            self.plot_rms = gui.add_uplot(
+                (z, z), self._series("t (s)", ["RMS grey"]), title="RMS grey-level error", scales=x_axis
+            )
+
+    @staticmethod
+    def _series(x: str, labels: list[str]) -> tuple[dict, ...]:
+        return (
+            {"label": x},
+            *({"label": lab, "stroke": COLOURS[i], "width": 1.5} for i, lab in enumerate(labels)),
+        )
+
+    def _draw_scene(self, info: SceneInfo, snap: Snapshot) -> None:
+        """(Re)create the static part of the scene for a new run; names are fixed, so nodes are replaced."""
+        scene = self.server.scene
+        for name, mesh, texture, T_wo in info.objects:
+            scene.add_mesh_trimesh(
+                f"/world/{name}", textured(mesh, texture), wxyz=_wxyz(T_wo), position=T_wo[:3, 3]
+            )
+        scene.add_frame("/world/axes", axes_length=0.15, axes_radius=0.004)
+        cam = info.camera
+        fov, aspect = 2.0 * np.arctan2(cam.height / 2.0, cam.av), cam.width / cam.height
+        ref, _ = shrink(snap.views.reference, PANEL_WIDTH)
+        scene.add_camera_frustum(
+            "/cameras/reference",
+            fov,
+            aspect,
+            scale=FRUSTUM_SCALE,
+            color=(0, 170, 0),
+            image=ref,
+            wxyz=_wxyz(info.T_wc_ref),
+            position=info.T_wc_ref[:3, 3],
+        )
+        self.frustum = scene.add_camera_frustum(
+            "/cameras/current", fov, aspect, scale=FRUSTUM_SCALE, color=(40, 90, 255), image=ref
+        )
+        self.trajectory = scene.add_line_segments(
+            "/trajectory", _segments(snap.T_wc[None, :3, 3]), (40, 90, 255), thickness=0.004
+        )
+        self.robot = scene.add_line_segments("/robot", _segments(snap.links), (255, 140, 0), thickness=0.012)
+
+    # ------------------------------------------------------------------ refresh
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(10.0)
+        self.server.stop()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            t = time.perf_counter()
+            self.refresh()
+            self._stop.wait(max(0.0, self.period - (time.perf_counter() - t)))
+
+    def refresh(self) -> None:
+        """Bring every handle up to the latest snapshot (no-op if nothing changed)."""
+        snap = self.engine.snapshot
+        if snap.version == self._drawn_version:
+            return
+        if snap.run != self._drawn_run:
+            self._draw_scene(snap.scene, snap)
+            self._drawn_run = snap.run
+        self._drawn_version = snap.version
+        self.controls.sync(snap)
+        self.controls.status.content = status_line(snap, self.controls.error)
+        tel = snap.telemetry()
+        positions = self._trajectory(snap, tel["t_err"])
+        with self.server.atomic():
+            self.frustum.wxyz, self.frustum.position = _wxyz(snap.T_wc), snap.T_wc[:3, 3]
+            self.trajectory.points = _segments(positions)
+            self.robot.points = _segments(snap.links)
+            self._images(snap, tel)
+            self._plots(tel)
+
+    @staticmethod
+    def _trajectory(snap: Snapshot, t_err: np.ndarray) -> np.ndarray:
+        """Camera centres so far in the world: T_wc* · t of each T_c*c, then the current one."""
+        T = snap.scene.T_wc_ref
+        return np.vstack([t_err @ T[:3, :3].T + T[:3, 3], snap.T_wc[None, :3, 3]])
+
+    def _images(self, snap: Snapshot, tel: dict[str, np.ndarray]) -> None:
+        v = snap.views
+        paths = {"planned": tel["cp_planned"], "actual": tel["cp_actual"], "p_star": snap.p_star}
+        ref, s = shrink(v.reference, PANEL_WIDTH)
+        self.img_reference.image = annotate(ref, box=snap.template_box, scale=s, **paths)
+        if v.current is not None and v.error is not None:
+            cur, s = shrink(v.current, PANEL_WIDTH)
+            self.img_current.image = annotate(cur, scale=s, **paths)
+            self.frustum.image = cur
+            err, s = shrink(v.error, PANEL_WIDTH)
+            self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
+
+    def _plots(self, tel: dict[str, np.ndarray]) -> None:
+        n = len(tel["t"])
+        if n == 0:
+            return
+        d = _decimate(n)
+        t = tel["t"][d]
+        tw, eps = tel["twist"][d], tel["eps"][d]
+        self.plot_v.data = (t, *tw[:, :3].T)
+        self.plot_w.data = (t, *tw[:, 3:].T)
+        self.plot_eps.data = (t, *eps.T)
+        self.plot_pose.data = (t, 1000.0 * tel["t_err_norm"][d], tel["r_err_deg"][d])
+        self.plot_rms.data = (t, tel["rms"][d])
+
+
+def status_line(snap: Snapshot, gui_error: str = "") -> str:
+    """Markdown: phase, step, loop rate, ‖ε_v‖/‖ε_ω‖ and the pose error (final errors when done)."""
+    ev, ew = (float(np.linalg.norm(snap.eps[i : i + 3])) for i in (0, 3))
+    t_mm, r_deg = 1000.0 * float(np.linalg.norm(snap.t_err)), float(np.degrees(np.linalg.norm(snap.r_err)))
+    done = snap.phase not in ("ready", "running")
+    head = f"**{snap.scenario.name}** · **{snap.phase}**{' (playing)' if snap.playing else ''}"
+    lines = [
+        f"{head} · step {snap.k} · {snap.hz:.1f} Hz",
+        f"{'final ' if done else ''}‖εv‖ {ev:.2e} · ‖εω‖ {ew:.2e} · error {t_mm:.2f} mm / {r_deg:.3f}°",
+    ]
+    lines += [f"_{m}_" for m in (snap.reason, snap.message, gui_error) if m]
+    return "  \n".join(lines)
