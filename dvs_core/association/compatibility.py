@@ -15,6 +15,7 @@ the density of the observations given the association, the quantity the optimal 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -29,6 +30,7 @@ LOG_2PI = float(np.log(2.0 * np.pi))
 __all__ = ["IndividualCompatibility", "Metric", "chi2_threshold", "individual_compatibility", "joint_metrics"]
 
 
+@lru_cache(maxsize=4096)
 def chi2_threshold(gate: float, dof: int) -> float:
     """Gate on d²: the ``gate`` quantile of the chi² distribution with ``dof`` degrees of freedom."""
     if not 0.0 < gate < 1.0:

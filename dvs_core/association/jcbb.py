@@ -8,7 +8,8 @@ of pairings and breaks ties by the best joint metric (minimum joint d², or maxi
 Blanco et al. 2012 advocate).
 
 The joint test is incremental: a node keeps W = L⁻¹ (L the Cholesky factor of its joint covariance S)
-and the whitened innovation y = W ν.  Adding the pairing (i, j) with cross-covariance block C and
+and the whitened innovation y = W ν; being depth-first, the search stores them once for the current
+path (a node at depth n owns block row n).  Adding the pairing (i, j) with cross-covariance block C and
 diagonal block D = P_jj + R:
 
     A = W C,  L22 L22ᵀ = D − Aᵀ A,  y₂ = L22⁻¹ (ν_ij − Aᵀ y),
@@ -18,12 +19,15 @@ diagonal block D = P_jj + R:
 Bounds: a node with n pairings at observation i can reach at most n + (number of later observations
 with a compatible prediction) pairings; it is pruned when that is below the best count found, and
 when it only equals it and its metric cannot beat the best one: the joint d² never decreases along a
-branch, and each further pairing adds to the log ML at most −½(k ln 2π + ln det S_cond), where the
-conditional covariance S_cond ⪰ R (⪰ S_jj exactly for independent predictions).
+branch, and each further pairing (i, j) adds to the log ML at most −½(k ln 2π + ln det S_j|rest), with
+S_j|rest = ((Σ⁻¹)_jj)⁻¹ the covariance of ν_j conditioned on the innovations of all other candidate
+predictions (Σ their joint covariance): conditioning on more variables never increases a Gaussian
+covariance, so this is below the conditional covariance given any node's pairings.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,29 +40,36 @@ __all__ = ["JCBBResult", "jcbb"]
 
 
 @dataclass(frozen=True)
-class _Node:
-    """A hypothesis: its pairings (observation → prediction), used predictions and joint-test state."""
-
-    pairs: tuple[tuple[int, int], ...]
-    rows: NDArray[np.int_]  # rows of P of the paired predictions, in pairing order
-    W: F64  # inverse Cholesky factor of the joint innovation covariance
-    y: F64  # whitened joint innovation
-    d2: float
-    log_det: float
-
-    def cost(self, metric: Metric, k: int) -> float:
-        """Joint cost to minimise: d², or −log ML = ½ (d² + n·k ln 2π + ln det S)."""
-        if metric == "smd":
-            return self.d2
-        return 0.5 * (self.d2 + len(self.pairs) * k * LOG_2PI + self.log_det)
-
-
-@dataclass(frozen=True)
 class JCBBResult:
     pairing: NDArray[np.int_]
     d2: float
     log_ml: float
     nodes: int
+
+
+def _inv_cholesky(S: F64) -> tuple[F64, float]:
+    """L⁻¹ and ln det S for a small SPD matrix S = L Lᵀ (k×k, k = observation size).
+
+    Plain-Python Cholesky: for k of 1 to 3 numpy's per-call overhead would dominate the search.
+    """
+    k = S.shape[0]
+    A = S.tolist()
+    L = [[0.0] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            s = A[i][j] - sum(L[i][m] * L[j][m] for m in range(j))
+            if i == j:
+                if not s > 0.0:
+                    raise ValueError("cov: joint innovation covariance is not positive definite")
+                L[i][i] = math.sqrt(s)
+            else:
+                L[i][j] = s / L[j][j]
+    Li = [[0.0] * k for _ in range(k)]
+    for i in range(k):
+        Li[i][i] = 1.0 / L[i][i]
+        for j in range(i):
+            Li[i][j] = -sum(L[i][m] * Li[m][j] for m in range(j, i)) / L[i][i]
+    return np.array(Li), 2.0 * sum(math.log(L[i][i]) for i in range(k))
 
 
 class _Search:
@@ -76,87 +87,88 @@ class _Search:
         self.threshold = [np.inf] + [chi2_threshold(gate, self.k * n) for n in range(1, N + 1)]
         self.ml_bound = self._ml_bounds(preds, has) if metric == "ml" else np.zeros(N + 1)
         self.used = np.zeros(preds.M, dtype=bool)
-        self.best: _Node | None = None
-        self.best_cost = np.inf
+        size = self.k * min(N, preds.M)
+        self.W, self.y, self.rows = np.zeros((size, size)), np.zeros(size), np.zeros(size, dtype=int)
+        self.pairs: list[tuple[int, int]] = []
+        self.best: list[tuple[int, int]] = []
+        self.best_n, self.best_cost, self.best_d2, self.best_log_det = -1, np.inf, 0.0, 0.0
         self.nodes = 0
 
     def _ml_bounds(self, preds: Predictions, has: NDArray[np.int_]) -> F64:
         """Suffix sums over observations of the largest log-ML increment one more pairing can add."""
         k = self.k
-        if preds.independent:
-            log_det = np.linalg.slogdet(preds.S)[1]
-        else:
-            sign, ld = np.linalg.slogdet(self.R)
-            log_det = np.full(preds.M, ld if sign > 0 else -np.inf)
+        cand = np.array(sorted({j for c in self.candidates for j in c}), dtype=int)
+        m = cand.size
+        log_det = np.full(preds.M, -np.inf)  # no bound where the conditional covariance is unknown
+        if m:
+            try:
+                info = np.linalg.inv(np.linalg.cholesky(preds.joint_cov(cand)))
+                info = info.T @ info  # Σ⁻¹
+                blocks = info.reshape(m, k, m, k)[np.arange(m), :, np.arange(m)]
+                log_det[cand] = -np.linalg.slogdet(blocks)[1]
+            except np.linalg.LinAlgError:
+                pass
         gain = -0.5 * (k * LOG_2PI + log_det)
         per_obs = np.array([max((gain[j] for j in c), default=0.0) for c in self.candidates])
         per_obs = np.where(has > 0, per_obs, 0.0)
         return np.append(np.cumsum(per_obs[::-1])[::-1], 0.0)
 
-    def extend(self, node: _Node, i: int, j: int) -> _Node | None:
-        """The child hypothesis with the pairing (i, j), or None if it fails the joint chi² test."""
-        k = self.k
-        cols = slice(j * k, (j + 1) * k)
-        A = node.W @ self.P[node.rows, cols]
-        schur = self.P[cols, cols] + self.R - A.T @ A
-        try:
-            L22 = np.linalg.cholesky(schur)
-        except np.linalg.LinAlgError as exc:
-            raise ValueError("cov: joint innovation covariance is not positive definite") from exc
-        L22_inv = np.linalg.inv(L22)
-        y2 = L22_inv @ (self.nu[i, j] - A.T @ node.y)
-        d2 = node.d2 + float(y2 @ y2)
-        n = len(node.pairs) + 1
-        if not d2 < self.threshold[n]:
-            return None
-        m = node.y.size
-        W = np.zeros((m + k, m + k))
-        W[:m, :m] = node.W
-        W[m:, :m] = -L22_inv @ A.T @ node.W
-        W[m:, m:] = L22_inv
-        return _Node(
-            pairs=(*node.pairs, (i, j)),
-            rows=np.concatenate([node.rows, np.arange(j * k, (j + 1) * k)]),
-            W=W,
-            y=np.concatenate([node.y, y2]),
-            d2=d2,
-            log_det=node.log_det + 2.0 * float(np.log(np.diag(L22)).sum()),
-        )
+    def cost(self, n: int, d2: float, log_det: float) -> float:
+        """Joint cost to minimise: d², or −log ML = ½ (d² + n·k ln 2π + ln det S)."""
+        return d2 if self.metric == "smd" else 0.5 * (d2 + n * self.k * LOG_2PI + log_det)
 
-    def run(self, node: _Node, i: int) -> None:
-        n = len(node.pairs)
+    def extend(self, n: int, d2: float, i: int, j: int) -> tuple[float, float] | None:
+        """Add the pairing (i, j) at depth n of the path: (d², Δ ln det S) of the child, or None if it
+        fails the joint chi² test.  Writes block row n of W, y and the rows of P on success."""
+        k, m = self.k, n * self.k
+        cols = slice(j * k, (j + 1) * k)
+        W = self.W[:m, :m]
+        A = W @ self.P[self.rows[:m], cols]
+        L22_inv, log_det = _inv_cholesky(self.P[cols, cols] + self.R - A.T @ A)
+        y2 = L22_inv @ (self.nu[i, j] - A.T @ self.y[:m])
+        d2 += float(y2 @ y2)
+        if not d2 < self.threshold[n + 1]:
+            return None
+        new = slice(m, m + k)
+        self.W[new, :m] = -L22_inv @ (A.T @ W)
+        self.W[new, new] = L22_inv
+        self.y[new] = y2
+        self.rows[new] = np.arange(j * k, (j + 1) * k)
+        return d2, log_det
+
+    def run(self, i: int, d2: float, log_det: float) -> None:
+        n = len(self.pairs)
         reachable = n + int(self.remaining[i])
-        best_n = -1 if self.best is None else len(self.best.pairs)
-        cost = node.cost(self.metric, self.k)
-        if reachable < best_n or (reachable == best_n and cost - self.ml_bound[i] >= self.best_cost):
+        cost = self.cost(n, d2, log_det)
+        if reachable < self.best_n or (
+            reachable == self.best_n and cost - self.ml_bound[i] >= self.best_cost
+        ):
             return
         self.nodes += 1
         if i == len(self.candidates):  # a leaf within the bounds beats the best hypothesis so far
-            self.best, self.best_cost = node, cost
+            self.best, self.best_n, self.best_cost = list(self.pairs), n, cost
+            self.best_d2, self.best_log_det = d2, log_det
             return
         for j in self.candidates[i]:
-            if self.used[j]:
+            if self.used[j] or n + 1 + self.remaining[i + 1] < self.best_n:
                 continue
-            child = self.extend(node, i, j)
+            child = self.extend(n, d2, i, j)
             if child is not None:
                 self.used[j] = True
-                self.run(child, i + 1)
+                self.pairs.append((i, j))
+                self.run(i + 1, child[0], log_det + child[1])
+                self.pairs.pop()
                 self.used[j] = False
-        self.run(node, i + 1)
+        self.run(i + 1, d2, log_det)
 
 
 def jcbb(ic: IndividualCompatibility, preds: Predictions, *, metric: Metric, gate: float) -> JCBBResult:
     """Run JCBB on precomputed individual compatibility ``ic``; returns the best pairing vector
     (−1 = new), its joint d² and log ML, and the number of search nodes visited (not pruned)."""
     search = _Search(ic, preds, metric, gate)
-    root = _Node(
-        pairs=(), rows=np.zeros(0, dtype=int), W=np.zeros((0, 0)), y=np.zeros(0), d2=0.0, log_det=0.0
-    )
-    search.run(root, 0)
-    best = search.best
-    assert best is not None  # the all-unpaired leaf is always reachable
+    search.run(0, 0.0, 0.0)
     pairing = np.full(ic.compatible.shape[0], -1, dtype=int)
-    for i, j in best.pairs:
+    for i, j in search.best:
         pairing[i] = j
-    log_ml = -best.cost("ml", preds.k) if best.pairs else 0.0
-    return JCBBResult(pairing=pairing, d2=best.d2, log_ml=log_ml, nodes=search.nodes)
+    log_ml = -0.5 * (search.best_d2 + search.best_n * preds.k * LOG_2PI + search.best_log_det)
+    return JCBBResult(pairing=pairing, d2=search.best_d2, log_ml=log_ml, nodes=search.nodes)

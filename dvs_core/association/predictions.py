@@ -43,8 +43,7 @@ class Predictions:
         R: (k, k) observation noise added to every innovation covariance (default: zero).
         angular: indices of the components that are angles; their innovations are wrapped to (−π, π].
 
-    ``P`` is the joint covariance (M·k, M·k) in either case (block-diagonal for independent input);
-    ``independent`` records which form was given.
+    ``P`` is the joint covariance (M·k, M·k) in either case (block-diagonal for independent input).
     """
 
     h: F64
@@ -52,7 +51,6 @@ class Predictions:
     R: F64 | None = None
     angular: tuple[int, ...] = ()
     P: F64 = field(init=False, repr=False)
-    independent: bool = field(init=False)
 
     def __post_init__(self) -> None:
         h = np.asarray(self.h, dtype=float)
@@ -64,12 +62,11 @@ class Predictions:
         if R.shape != (k, k):
             raise ValueError(f"R must be ({k}, {k}) for k={k}, got shape {R.shape}")
         if cov.shape == (M, k, k):
-            independent = True
             P = np.zeros((M * k, M * k))
             for j in range(M):
                 P[j * k : (j + 1) * k, j * k : (j + 1) * k] = cov[j]
         elif cov.shape == (M * k, M * k):
-            independent, P = False, cov
+            P = cov
         else:
             raise ValueError(
                 f"cov must be the joint ({M * k}, {M * k}) covariance or per-prediction ({M}, {k}, {k}), "
@@ -89,7 +86,6 @@ class Predictions:
             raise ValueError(f"cov: S_jj + R of prediction {bad} is not positive definite")
         for name, value in (("h", h), ("cov", cov), ("R", R), ("angular", angular), ("P", P)):
             object.__setattr__(self, name, value)
-        object.__setattr__(self, "independent", independent)
 
     @staticmethod
     def marginal(P: F64, R: F64, M: int, k: int) -> F64:
