@@ -94,9 +94,9 @@ class Lighting:
         return self.diffuse != 0.0 or self.spot is not None or self.specular != 0.0
 
     def channel_matrix(self) -> F64:
-        """gain · diag(color_gain) · color_mix: the linear map applied to shaded RGB."""
+        """diag(color_gain) · color_mix: the per-channel map applied to shaded RGB (before ``gain``)."""
         M = np.eye(3) if self.color_mix is None else np.asarray(self.color_mix)
-        return self.gain * (np.asarray(self.color_gain)[:, None] * M)
+        return np.asarray(self.color_gain)[:, None] * M
 
     def shade(self, points: F64, normals: F64, eye: F64) -> tuple[F64, F64]:
         """(multiplicative shade·spot, additive specular in grey levels) at world ``points`` (N, 3).

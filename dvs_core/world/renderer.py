@@ -47,7 +47,8 @@ def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
 
 
 def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
-    """All mip levels of all textures in one flat float32 buffer + (obj, level) → (offset, w, h, count)."""
+    """All mip levels of all RGB textures in one flat float32 buffer, and the table
+    meta[object, level] = (first texel, width, height, number of levels)."""
     depth = max(len(p) for p in pyramids)
     meta = np.zeros((len(pyramids), depth, 4), np.int64)
     chunks, offset = [], 0
@@ -56,45 +57,37 @@ def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
             h, w = img.shape[:2]
             meta[k, level] = (offset, w, h, len(pyramid))
             chunks.append(img.ravel())
-            offset += img.size
+            offset += h * w
     return np.concatenate(chunks), meta
 
 
 @numba.njit(cache=True, inline="always")
-def _bilinear(tex, offset, w, h, x, y):  # type: ignore[no-untyped-def]
-    """Bilinear RGB texel colour at (x, y) (texel centres at integers), wrapping around (tiling)."""
+def _bilinear(tex, nch, first, w, h, x, y, weight, out, p):  # type: ignore[no-untyped-def]
+    """out[p] += weight · bilinear texel value at (x, y) (texel centres at integers), wrapping around."""
     x -= np.floor(x / w) * w
     y -= np.floor(y / h) * h
     x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
     fx, fy = x - x0, y - y0
     x1 = x0 + 1 if x0 + 1 < w else 0
     y1 = y0 + 1 if y0 + 1 < h else 0
-    a, b = offset + (y0 * w + x0) * 3, offset + (y0 * w + x1) * 3
-    c, d = offset + (y1 * w + x0) * 3, offset + (y1 * w + x1) * 3
-    w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
-    return (
-        w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d],
-        w00 * tex[a + 1] + w01 * tex[b + 1] + w10 * tex[c + 1] + w11 * tex[d + 1],
-        w00 * tex[a + 2] + w01 * tex[b + 2] + w10 * tex[c + 2] + w11 * tex[d + 2],
-    )
-
-
-@numba.njit(cache=True, inline="always")
-def _level(tex, meta, k, lv, x0, y0):  # type: ignore[no-untyped-def]
-    """Bilinear colour at mip level ``lv`` of texture ``k`` for level-0 texel coordinates (x0, y0)."""
-    s = 1.0 / (1 << lv)
-    return _bilinear(tex, meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], x0 * s - 0.5, y0 * s - 0.5)
+    a, b = (first + y0 * w + x0) * nch, (first + y0 * w + x1) * nch
+    c, d = (first + y1 * w + x0) * nch, (first + y1 * w + x1) * nch
+    w00, w01 = weight * (1 - fx) * (1 - fy), weight * fx * (1 - fy)
+    w10, w11 = weight * (1 - fx) * fy, weight * fx * fy
+    for ch in range(nch):
+        out[p, ch] += w00 * tex[a + ch] + w01 * tex[b + ch] + w10 * tex[c + ch] + w11 * tex[d + ch]
 
 
 @numba.njit(cache=True)
 def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, out):  # type: ignore[no-untyped-def]
-    """Trilinear mip-mapped texture colour of each pixel's hit (out: (H·W, 3), untouched where empty).
+    """Trilinear mip-mapped texture value of each pixel's hit; ``out`` (H·W, channels) starts at 0.
 
     UV is the barycentric blend of the vertex UVs (trimesh convention, v up).  The mip level is
     log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
     ray d and the face normal (the geometric mean of the footprint's two axes).
     """
     height, width = tri.shape
+    nch = out.shape[1]
     for r in range(height):
         dy = kinv[1, 1] * r + kinv[1, 2]
         for c in range(width):
@@ -114,15 +107,15 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
             top = meta[k, 0, 3] - 1
             lod = min(np.log2(max(footprint, 1.0)), float(top))
             lv = min(int(lod), max(top - 1, 0))
+            t = lod - lv if top > 0 else 0.0
             x0 = u * meta[k, 0, 1]
             y0 = (1.0 - v) * meta[k, 0, 2]
-            R, G, B = _level(tex, meta, k, lv, x0, y0)
-            if top > 0:
-                t = lod - lv
-                R2, G2, B2 = _level(tex, meta, k, lv + 1, x0, y0)
-                R, G, B = R + t * (R2 - R), G + t * (G2 - G), B + t * (B2 - B)
             p = r * width + c
-            out[p, 0], out[p, 1], out[p, 2] = R, G, B
+            for step in range(2 if top > 0 else 1):
+                s = 1.0 / (1 << (lv + step))
+                weight = t if step else 1.0 - t
+                m = meta[k, lv + step]
+                _bilinear(tex, nch, m[0], m[1], m[2], x0 * s - 0.5, y0 * s - 0.5, weight, out, p)
 
 
 class Renderer:
@@ -165,10 +158,21 @@ class Renderer:
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
         self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects])
+        self._grey_tex: dict[tuple[float, float, float], F32] = {}
         t0 = time.perf_counter()
         warm_up()
-        self._shade(np.eye(4), Camera.centred(4, 4, 4.0), Lighting.uniform())
+        for color in (False, True):
+            self._shade(np.eye(4), Camera.centred(4, 4, 4.0), Lighting.uniform(), color)
         self.compile_seconds = time.perf_counter() - t0
+
+    def _grey_texture(self, weights: F64) -> F32:
+        """The packed mip pyramids turned into one channel, Σ_c weights_c · RGB_c (cached)."""
+        key = (float(weights[0]), float(weights[1]), float(weights[2]))
+        if key not in self._grey_tex:
+            if len(self._grey_tex) >= 4:
+                self._grey_tex.pop(next(iter(self._grey_tex)))
+            self._grey_tex[key] = self._tex.reshape(-1, 3) @ weights.astype(np.float32)
+        return self._grey_tex[key]
 
     def _raster(self, T_wc: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
         R, t = T_wc[:3, :3], T_wc[:3, 3]
@@ -183,42 +187,49 @@ class Renderer:
     def _object_index(self, tri: NDArray[np.int32]) -> NDArray[np.int32]:
         return np.where(tri >= 0, self._face_obj[np.maximum(tri, 0)], -1)
 
-    def _shade(self, T_wc: F64, camera: Camera, lighting: Lighting) -> tuple[F32, F64, NDArray[np.int32]]:
-        """RGB image (H, W, 3) float32 of ``camera``'s view, its depth and triangle index per pixel."""
+    def _shade(
+        self, T_wc: F64, camera: Camera, lighting: Lighting, color: bool
+    ) -> tuple[F32, F64, NDArray[np.int32]]:
+        """Image (H, W, 3) RGB or (H, W, 1) grey of ``camera``'s view, its depth and triangle per pixel.
+
+        Grey images sample a grey texture (weights 0.299, 0.587, 0.114 through the colour matrix), which
+        equals the grey of the RGB image because shading and sampling are linear.
+        """
         zbuf, tri, bary = self._raster(T_wc, camera)
         R = T_wc[:3, :3]
-        image = np.zeros((camera.height * camera.width, 3), np.float32)
-        focal = float(np.sqrt(camera.au * camera.av))
+        M = lighting.channel_matrix()
+        tex = self._tex if color else self._grey_texture(M.T @ GREY_WEIGHTS)
+        nch = 3 if color else 1
+        image = np.zeros((camera.height * camera.width, nch), np.float32)
         _texture(
             tri, bary, zbuf, self._faces, self._uv, self._fnorm @ R, self._texdens, self._face_obj,
-            camera.K_inv, focal, self._tex, self._tex_meta, image,
+            camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, image,
         )
         if lighting.is_uniform:
-            return image.reshape(camera.height, camera.width, 3), zbuf, tri
+            return image.reshape(camera.height, camera.width, nch), zbuf, tri
         idx = np.flatnonzero(tri.ravel() >= 0)
-        faces_hit = tri.ravel()[idx]
         colours = image[idx]
+        add = None
         if lighting.needs_geometry:
-            pix = np.stack([idx % camera.width, idx // camera.width], axis=1)
-            points = camera.backproject(pix, zbuf.ravel()[idx]) @ R.T + T_wc[:3, 3]
+            faces_hit = self._faces[tri.ravel()[idx]]
             b = bary.reshape(-1, 2)[idx]
-            tri_v = self._faces[faces_hit]
             normals = (
-                (1.0 - b[:, :1] - b[:, 1:]) * self._vnorm[tri_v[:, 0]]
-                + b[:, :1] * self._vnorm[tri_v[:, 1]]
-                + b[:, 1:] * self._vnorm[tri_v[:, 2]]
+                (1.0 - b[:, :1] - b[:, 1:]) * self._vnorm[faces_hit[:, 0]]
+                + b[:, :1] * self._vnorm[faces_hit[:, 1]]
+                + b[:, 1:] * self._vnorm[faces_hit[:, 2]]
             )
             normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+            pix = np.stack([idx % camera.width, idx // camera.width], axis=1)
+            points = camera.backproject(pix, zbuf.ravel()[idx]) @ R.T + T_wc[:3, 3]
             mult, add = lighting.shade(points, normals, T_wc[:3, 3])
             colours = colours * mult[:, None].astype(np.float32)
-        M = lighting.channel_matrix()
-        if not np.array_equal(M, np.eye(3)):
+        if color and not np.array_equal(M, np.eye(3)):
             colours = colours @ M.T.astype(np.float32)
-        colours += np.float32(lighting.bias)
-        if lighting.needs_geometry:
+        colours = colours * np.float32(lighting.gain) + np.float32(lighting.bias)
+        if add is not None:
             colours += add[:, None].astype(np.float32)
         image[idx] = colours
-        return image.reshape(camera.height, camera.width, 3), zbuf, tri
+        return image.reshape(camera.height, camera.width, nch), zbuf, tri
 
     def render(
         self,
@@ -240,13 +251,14 @@ class Renderer:
             raise ValueError(f"noise_sigma must be non-negative, got {noise_sigma}")
         lighting = Lighting.uniform() if lighting is None else lighting
         if self.supersample == 1:
-            rgb, depth, tri = self._shade(T_wc, self.camera, lighting)
+            image, depth, tri = self._shade(T_wc, self.camera, lighting, color)
             obj = self._object_index(tri)
         else:
-            big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting)
-            rgb = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting, color)
+            image = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
             depth, obj = self.depth(T_wc)
-        image = rgb if color else rgb @ GREY_WEIGHTS.astype(np.float32)
+        image = image.reshape(self.camera.height, self.camera.width, -1)
+        image = image if color else image[..., 0]
         if noise_sigma > 0:
             rng = np.random.default_rng() if rng is None else rng
             image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)

@@ -83,3 +83,15 @@ def test_bad_lighting_raises():
         Lighting(color_mix=np.eye(2))
     with pytest.raises(ValueError, match="finite"):
         Lighting(gain=np.nan)
+
+
+def test_grey_is_the_grey_of_the_rgb_image_under_any_lighting(saddle_renderer, T_moved):
+    M = np.array([[0.7, 0.3, 0.0], [0.1, 0.9, 0.0], [0.0, 0.2, 0.8]])
+    light = Lighting(
+        ambient=0.3, diffuse=0.7, position=(0.3, -0.2, -0.5), gain=0.9, bias=-5.0,
+        spot=Spot((0.0, 0.1, 0.0), 0.05, 0.5), color_gain=(1.1, 0.9, 0.7), color_mix=M, specular=0.2,
+    )
+    rgb = saddle_renderer.render(T_moved, lighting=light, color=True, quantise=False).image
+    grey = saddle_renderer.render(T_moved, lighting=light, quantise=False).image
+    inside = (rgb.min(axis=2) > 0) & (rgb.max(axis=2) < 255)  # clipping is not linear
+    assert np.allclose(grey[inside], (rgb @ [0.299, 0.587, 0.114])[inside], atol=1e-2)
