@@ -9,8 +9,8 @@ Blanco et al. 2012 advocate).
 
 The joint test is incremental: a node keeps W = L⁻¹ (L the Cholesky factor of its joint covariance S)
 and the whitened innovation y = W ν; being depth-first, the search stores them once for the current
-path (a node at depth n owns block row n).  Adding the pairing (i, j) with cross-covariance block C and
-diagonal block D = P_jj + R:
+path (a node at depth n owns block row n; y is kept as the last column next to W).  Adding the
+pairing (i, j) with cross-covariance block C and diagonal block D = P_jj + R:
 
     A = W C,  L22 L22ᵀ = D − Aᵀ A,  y₂ = L22⁻¹ (ν_ij − Aᵀ y),
     d²  ← d² + |y₂|²,   ln det S ← ln det S + 2 Σ ln diag L22,
@@ -52,30 +52,37 @@ def _inv_cholesky(S: F64) -> tuple[F64, float]:
 
     Plain-Python Cholesky: for k of 1 to 3 numpy's per-call overhead would dominate the search.
     """
-    k = S.shape[0]
     A = S.tolist()
+    k = len(A)
     L = [[0.0] * k for _ in range(k)]
-    for i in range(k):
-        for j in range(i + 1):
-            s = A[i][j] - sum(L[i][m] * L[j][m] for m in range(j))
-            if i == j:
-                if not s > 0.0:
-                    raise ValueError("cov: joint innovation covariance is not positive definite")
-                L[i][i] = math.sqrt(s)
-            else:
-                L[i][j] = s / L[j][j]
     Li = [[0.0] * k for _ in range(k)]
+    log_det = 0.0
     for i in range(k):
-        Li[i][i] = 1.0 / L[i][i]
-        for j in range(i):
-            Li[i][j] = -sum(L[i][m] * Li[m][j] for m in range(j, i)) / L[i][i]
-    return np.array(Li), 2.0 * sum(math.log(L[i][i]) for i in range(k))
+        Ai, Lrow = A[i], L[i]
+        for j in range(i + 1):
+            s, Lj = Ai[j], L[j]
+            for m in range(j):
+                s -= Lrow[m] * Lj[m]
+            if j < i:
+                Lrow[j] = s / Lj[j]
+            elif s > 0.0:
+                Lrow[i] = math.sqrt(s)
+                log_det += 2.0 * math.log(Lrow[i])
+            else:
+                raise ValueError("cov: joint innovation covariance is not positive definite")
+        Li[i][i] = 1.0 / Lrow[i]
+        for j in range(i):  # forward substitution for row i of L⁻¹
+            s = 0.0
+            for m in range(j, i):
+                s -= Lrow[m] * Li[m][j]
+            Li[i][j] = s / Lrow[i]
+    return np.array(Li), log_det
 
 
 class _Search:
     def __init__(self, ic: IndividualCompatibility, preds: Predictions, metric: Metric, gate: float) -> None:
         assert preds.R is not None
-        self.nu, self.P, self.R, self.k, self.metric = ic.nu, preds.P, preds.R, preds.k, metric
+        self.nu, self.P, self.S, self.k, self.metric = ic.nu, preds.P, preds.S, preds.k, metric
         N = ic.compatible.shape[0]
         score = ic.score(metric)
         self.candidates = [
@@ -88,7 +95,7 @@ class _Search:
         self.ml_bound = self._ml_bounds(preds, has) if metric == "ml" else np.zeros(N + 1)
         self.used = np.zeros(preds.M, dtype=bool)
         size = self.k * min(N, preds.M)
-        self.W, self.y, self.rows = np.zeros((size, size)), np.zeros(size), np.zeros(size, dtype=int)
+        self.Wy, self.rows = np.zeros((size, size + 1)), np.zeros(size, dtype=int)
         self.pairs: list[tuple[int, int]] = []
         self.best: list[tuple[int, int]] = []
         self.best_n, self.best_cost, self.best_d2, self.best_log_det = -1, np.inf, 0.0, 0.0
@@ -119,20 +126,21 @@ class _Search:
 
     def extend(self, n: int, d2: float, i: int, j: int) -> tuple[float, float] | None:
         """Add the pairing (i, j) at depth n of the path: (d², Δ ln det S) of the child, or None if it
-        fails the joint chi² test.  Writes block row n of W, y and the rows of P on success."""
+        fails the joint chi² test.  Writes block row n of [W | y] and the rows of P on success."""
         k, m = self.k, n * self.k
         cols = slice(j * k, (j + 1) * k)
-        W = self.W[:m, :m]
-        A = W @ self.P[self.rows[:m], cols]
-        L22_inv, log_det = _inv_cholesky(self.P[cols, cols] + self.R - A.T @ A)
-        y2 = L22_inv @ (self.nu[i, j] - A.T @ self.y[:m])
+        Wy = self.Wy[:m]  # rows of W beyond their diagonal block are zero
+        A = Wy[:, :m] @ self.P[self.rows[:m], cols]
+        B = A.T @ Wy  # [Aᵀ W | Aᵀ y]
+        L22_inv, log_det = _inv_cholesky(self.S[j] - A.T @ A)
+        y2 = L22_inv @ (self.nu[i, j] - B[:, -1])
         d2 += float(y2 @ y2)
         if not d2 < self.threshold[n + 1]:
             return None
         new = slice(m, m + k)
-        self.W[new, :m] = -L22_inv @ (A.T @ W)
-        self.W[new, new] = L22_inv
-        self.y[new] = y2
+        self.Wy[new] = -L22_inv @ B
+        self.Wy[new, new] = L22_inv
+        self.Wy[new, -1] = y2
         self.rows[new] = np.arange(j * k, (j + 1) * k)
         return d2, log_det
 
