@@ -44,12 +44,15 @@ def test_depth_back_projects_onto_the_analytic_saddle(saddle_renderer, T_moved):
 
 
 @pytest.mark.parametrize(
-    "rotvec_deg, t",
-    [([4.0, -3.0, 8.0], [0.05, -0.04, -0.04]), ([0.0, 70.0, 0.0], [-0.6, 0.0, 0.75])],
+    "rotvec_deg, t, behind",
+    [([4.0, -3.0, 8.0], [0.05, -0.04, -0.04], False), ([0.0, 70.0, 0.0], [-0.6, 0.0, 0.75], True)],
     ids=["moderate", "grazing-near-plane"],
 )
-def test_depth_matches_trimesh_ray_casting(saddle_renderer, T_ref, rotvec_deg, t):
+def test_depth_matches_trimesh_ray_casting(saddle_renderer, T_ref, rotvec_deg, t, behind):
     T = T_ref @ make_pose(so3_exp(np.radians(rotvec_deg)), t)
+    verts = np.concatenate([o.world_vertices() for o in saddle_renderer.scene.objects])
+    z_cam = ((verts - T[:3, 3]) @ T[:3, :3])[:, 2]
+    assert (z_cam.min() < 0) == behind  # some triangles straddle the near plane: clipping is exercised
     frame = saddle_renderer.render(T)
     flat = np.random.default_rng(1).choice(frame.depth.size, 400, replace=False)
     z_ray = _raycast_depth(saddle_renderer, T, flat)
