@@ -12,5 +12,5 @@ assumed: {au: 600, av: 560}
 initial: {translation_cm: [-8.0, 6.0, -25.0], rotation_deg: [6.0, -5.0, 12.0]}
 estimator: {photometric: gain_bias}
 control: {error: nonmetric, law: planned, lam: 10, gamma: 10, waypoints: 100}
-stop: {tol_v: 1.0e-5, tol_w: 1.0e-5, max_steps: 600}
+stop: {tol_v: 1.0e-4, tol_w: 1.0e-4, max_steps: 600}
 dt: 0.01

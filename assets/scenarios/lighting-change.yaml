@@ -14,5 +14,5 @@ camera: {width: 640, height: 480, au: 500, av: 500}
 assumed: {au: 600, av: 560}
 initial: {translation_cm: [-8.0, 6.0, -25.0], rotation_deg: [6.0, -5.0, 12.0]}
 control: {error: nonmetric, law: planned, lam: 10, gamma: 10, waypoints: 100}
-stop: {tol_v: 1.0e-5, tol_w: 1.0e-5, max_steps: 600}
+stop: {tol_v: 1.0e-4, tol_w: 1.0e-4, max_steps: 600}
 dt: 0.01
