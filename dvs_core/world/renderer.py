@@ -62,25 +62,37 @@ def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
 
 
 @numba.njit(cache=True, inline="always")
-def _bilinear(tex, nch, first, w, h, x, y, weight, out, p):  # type: ignore[no-untyped-def]
-    """out[p] += weight · bilinear texel value at (x, y) (texel centres at integers), wrapping around."""
-    x -= np.floor(x / w) * w
-    y -= np.floor(y / h) * h
+def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-untyped-def]
+    """Bilinear texel value at (x, y) (texel centres at integers), wrapping around; (c0, c1, c2)
+    with c1 = c2 = 0 for a one-channel texture."""
+    x -= np.floor(x * inv_w) * w
+    y -= np.floor(y * inv_h) * h
     x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
     fx, fy = x - x0, y - y0
     x1 = x0 + 1 if x0 + 1 < w else 0
     y1 = y0 + 1 if y0 + 1 < h else 0
     a, b = (first + y0 * w + x0) * nch, (first + y0 * w + x1) * nch
     c, d = (first + y1 * w + x0) * nch, (first + y1 * w + x1) * nch
-    w00, w01 = weight * (1 - fx) * (1 - fy), weight * fx * (1 - fy)
-    w10, w11 = weight * (1 - fx) * fy, weight * fx * fy
-    for ch in range(nch):
-        out[p, ch] += w00 * tex[a + ch] + w01 * tex[b + ch] + w10 * tex[c + ch] + w11 * tex[d + ch]
+    w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+    c0 = w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d]
+    if nch == 1:
+        return c0, 0.0, 0.0
+    c1 = w00 * tex[a + 1] + w01 * tex[b + 1] + w10 * tex[c + 1] + w11 * tex[d + 1]
+    c2 = w00 * tex[a + 2] + w01 * tex[b + 2] + w10 * tex[c + 2] + w11 * tex[d + 2]
+    return c0, c1, c2
+
+
+@numba.njit(cache=True, inline="always")
+def _level(tex, nch, meta, k, lv, x0, y0):  # type: ignore[no-untyped-def]
+    """Bilinear value at mip level ``lv`` of texture ``k`` for level-0 texel coordinates (x0, y0)."""
+    w, h = meta[k, lv, 1], meta[k, lv, 2]
+    s = 1.0 / (1 << lv)
+    return _bilinear(tex, nch, meta[k, lv, 0], w, h, 1.0 / w, 1.0 / h, x0 * s - 0.5, y0 * s - 0.5)
 
 
 @numba.njit(cache=True)
 def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, out):  # type: ignore[no-untyped-def]
-    """Trilinear mip-mapped texture value of each pixel's hit; ``out`` (H·W, channels) starts at 0.
+    """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels).
 
     UV is the barycentric blend of the vertex UVs (trimesh convention, v up).  The mip level is
     log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
@@ -100,22 +112,27 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
             u = b0 * uv[i0, 0] + b1 * uv[i1, 0] + b2 * uv[i2, 0]
             v = b0 * uv[i0, 1] + b1 * uv[i1, 1] + b2 * uv[i2, 1]
             dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
-            dnorm = np.sqrt(dx * dx + dy * dy + 1.0)
-            cos = abs(face_n[f, 0] * dx + face_n[f, 1] * dy + face_n[f, 2]) / dnorm
-            footprint = texdens[f] * zbuf[r, c] * dnorm / (focal * np.sqrt(max(cos, 0.05)))
+            dn2 = dx * dx + dy * dy + 1.0
+            dn = np.sqrt(dn2)
+            ndotd = max(abs(face_n[f, 0] * dx + face_n[f, 1] * dy + face_n[f, 2]), 0.05 * dn)
+            scale = texdens[f] * zbuf[r, c] / focal
+            lod = 0.5 * np.log2(max(scale * scale * dn2 * dn / ndotd, 1.0))  # footprint² = scale² ‖d‖³/|nᵀd|
             k = face_obj[f]
             top = meta[k, 0, 3] - 1
-            lod = min(np.log2(max(footprint, 1.0)), float(top))
+            lod = min(lod, float(top))
             lv = min(int(lod), max(top - 1, 0))
-            t = lod - lv if top > 0 else 0.0
             x0 = u * meta[k, 0, 1]
             y0 = (1.0 - v) * meta[k, 0, 2]
+            c0, c1, c2 = _level(tex, nch, meta, k, lv, x0, y0)
+            if top > 0:
+                t = lod - lv
+                d0, d1, d2 = _level(tex, nch, meta, k, lv + 1, x0, y0)
+                c0, c1, c2 = c0 + t * (d0 - c0), c1 + t * (d1 - c1), c2 + t * (d2 - c2)
             p = r * width + c
-            for step in range(2 if top > 0 else 1):
-                s = 1.0 / (1 << (lv + step))
-                weight = t if step else 1.0 - t
-                m = meta[k, lv + step]
-                _bilinear(tex, nch, m[0], m[1], m[2], x0 * s - 0.5, y0 * s - 0.5, weight, out, p)
+            out[p, 0] = c0
+            if nch == 3:
+                out[p, 1] = c1
+                out[p, 2] = c2
 
 
 class Renderer:
