@@ -441,8 +441,8 @@ class UnicycleRobot:
         mount: Mounting | None = None,
         assumed: Mounting | None = None,
         wheel_speed_max: float = 0.5,
-        pan_rate_max: float = np.pi / 2,
-        tilt_rate_max: float = np.pi / 2,
+        pan_rate_max: float = np.pi,
+        tilt_rate_max: float = np.pi,
     ):
         self.mount = Mounting() if mount is None else mount
         self.assumed = self.mount if assumed is None else assumed
