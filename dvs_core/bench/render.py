@@ -2,8 +2,8 @@
 
 The peer renders the same frame the straightforward way: one embree ray per pixel
 (``mesh.ray.intersects_id``), barycentric UV of the hit, bilinear texture lookup (cv2.remap, no
-mip-mapping) and grey conversion.  Figures are medians over ``--runs`` frames of the Fig. 2 saddle
-scene seen from the reference pose.
+mip-mapping) and grey conversion; "rays only" is the ray casting alone.  Figures are medians
+over ``--runs`` frames of the Fig. 2 saddle scene seen from the reference pose.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ from numpy.typing import NDArray
 from dvs_core.bench import machine_line
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS
-from dvs_core.world.raster import warm_up
 from dvs_core.world.renderer import Renderer
 from dvs_core.world.scene import Scene, make_scene, reference_pose
 
@@ -45,11 +44,16 @@ class RayCastPeer:
         self.camera = camera
         self.uses_embree = "embree" in type(self.mesh.ray).__module__
 
-    def render(self, T_wc: NDArray[np.float64], color: bool) -> NDArray[np.float32]:
+    def cast(self, T_wc: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+        """First hit of every pixel's ray: (triangle, ray index, location)."""
         cam = self.camera
         dirs = cam.rays(cam.pixel_grid()) @ T_wc[:3, :3].T
         origins = np.broadcast_to(T_wc[:3, 3], dirs.shape)
-        tri, ray, loc = self.mesh.ray.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
+        return self.mesh.ray.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
+
+    def render(self, T_wc: NDArray[np.float64], color: bool) -> NDArray[np.float32]:
+        cam = self.camera
+        tri, ray, loc = self.cast(T_wc)
         bary = trimesh.triangles.points_to_barycentric(self.mesh.triangles[tri], loc)
         uv = np.einsum("nk,nkj->nj", bary, self._uv[self.mesh.faces[tri]])
         rgb = np.zeros((cam.width * cam.height, 3), np.float32)
@@ -92,17 +96,20 @@ def main(argv: list[str]) -> int:
     if args.runs < 10 or args.peer_runs < 1:
         parser.error("--runs must be at least 10 and --peer-runs at least 1")
     print(machine_line())
-    print(f"numba JIT warm-up (cached after the first run): {warm_up():.2f} s")
     scene = make_scene("saddle")
+    t0 = time.perf_counter()
+    Renderer(scene, Camera.centred(32, 24, 25.0))
+    print(f"renderer JIT warm-up {time.perf_counter() - t0:.2f} s (compiles once, then cached)")
     T = reference_pose(1.0)
-    print(f"{'frame':<16}{'dvs ms':>10}{'ray-cast ms':>14}{'speed-up':>10}")
+    print(f"{'frame':<16}{'dvs ms':>10}{'peer ms':>10}{'speed-up':>10}{'peer rays only ms':>20}")
     for w, h, f in ((320, 240, 250.0), (640, 480, 500.0)):
         cam = Camera.centred(w, h, f)
         renderer, peer = Renderer(scene, cam), RayCastPeer(scene, cam)
         for color in (False, True):
             ours = _median_ms(partial(renderer.render, T, color=color), args.runs)
             theirs = _median_ms(partial(peer.render, T, color), args.peer_runs)
+            rays = _median_ms(partial(peer.cast, T), args.peer_runs)
             label = f"{w}x{h} {'RGB' if color else 'grey'}"
-            print(f"{label:<16}{ours:>10.2f}{theirs:>14.2f}{theirs / ours:>9.1f}x")
+            print(f"{label:<16}{ours:>10.2f}{theirs:>10.2f}{theirs / ours:>9.1f}x{rays:>20.2f}")
     print(f"peer: trimesh {trimesh.__version__} ray casting, embree: {peer.uses_embree}")
     return 0
