@@ -55,9 +55,11 @@ class PhotometricModel:
                 sw = float(np.std(warped[j]))
                 theta[n] = float(np.std(ref[i])) / sw if sw > 1e-3 else 1.0
         nt = len(self.terms)
-        gains = self.gains(theta, np.ones((warped.shape[1], 1)))
-        pred = np.einsum("ijn,jn->in", gains, warped)
-        theta[nt:] = (ref - pred).mean(axis=1)
+        S0 = np.zeros((self.channels, self.channels))
+        for n, (i, j, k) in enumerate(self.terms):
+            if k == 0:
+                S0[i, j] = theta[n]
+        theta[nt:] = (ref - S0 @ warped).mean(axis=1)
         return theta
 
     def gains(self, theta: F64, phi: F64) -> F64:

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.estimation.kernels import normal_equations
+from dvs_core.estimation.kernels import matvec, normal_equations
 from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.template import Level, _flat, sobel
 from dvs_core.estimation.warp import GeoState, project, tangent_basis, warp_jacobian
@@ -80,7 +80,7 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64) -> Evaluation:
     lv = pb.level
     _, _, w, h = lv.box
     warping = bool(np.any(geo.e != 0.0))
-    rho_box = lv.rho_box @ geo.c if warping else np.zeros(len(lv.pn_box))
+    rho_box = matvec(lv.rho_box, geo.c) if warping else np.zeros(len(lv.pn_box))
     pw, q3 = project(geo.G, geo.e, lv.pn_box, rho_box)
     maps = pw * lv.to_level + lv.origin
     bad = ~np.isfinite(maps).all(axis=1) | (q3 * np.sign(np.median(q3)) <= 0)
@@ -140,7 +140,7 @@ def _normal_equations(pb: Problem, ev: Evaluation, geo: GeoState, sigma: float) 
     """Gauss–Newton system per visible pixel with the ESM Jacobian J = [½(∇I* + S•∇I_w)·M, ∂I'/∂h]."""
     lv = pb.level
     if np.any(geo.e != 0.0) or geo.e_free:
-        M = warp_jacobian(geo, ev.p, lv.Ap, lv.rho, lv.rho_du, lv.rho_dv).astype(np.float32)
+        M = warp_jacobian(geo, ev.p, lv.Ap, lv.rho, lv.rho_du, lv.rho_dv)
     else:
         M = lv.M0
     if ev.gains.shape[0] == 1:
@@ -206,9 +206,9 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             cost = _cost(pb, ev, geo, sigma)
             costs.append(cost)
             converged = shift < pb.tol_px or stalled
-        else:
+        else:  # an undamped step that is tiny and does not lower the cost: at the minimum
+            converged = lam == 0.0 and shift < pb.tol_px
             lam = max(10.0 * lam, 1e-4)
-            converged = shift < pb.tol_px
             if lam > 1e6:
                 break
     vis = ev.visible

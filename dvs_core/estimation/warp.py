@@ -13,9 +13,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from dvs_core.estimation.kernels import warp_jacobian_kernel
 from dvs_core.geometry import sl3_exp
 
 F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
 
 __all__ = ["GeoState", "project", "tangent_basis", "warp_jacobian"]
 
@@ -63,32 +65,13 @@ def project(G: F64, e: F64, pn: F64, rho: F64) -> tuple[F64, F64]:
         return q[:, :2] / q3[:, None], q3
 
 
-def warp_jacobian(state: GeoState, p: F64, Ap: F64, rho_basis: F64, du: F64, dv: F64) -> F64:
+def warp_jacobian(state: GeoState, p: F64, Ap: F64, rho_basis: F64, du: F64, dv: F64) -> F32:
     """M = (∂p/∂p*)⁻¹ ∂p/∂x (N, 2, P): parameter derivatives pulled back to the reference image.
 
     With it the ESM Jacobian is J = ½(∇I* + ∇I_w)·M, ∇I_w the gradient of the warped current image in
     reference coordinates (Benhimane & Malis).  For ρ* ≡ 0 this reduces to the constant ∂w(exp(A x))/∂x
-    at the identity; the 1/q₃ of the projection cancels between the two factors.
+    at the identity; the 1/q₃ of the projection cancels between the two factors.  Columns: ∂q/∂x_G =
+    G A_k p*, ∂q/∂e = ρ* I, ∂q/∂c = e b(p*)ᵀT (T the tangent basis of the unit sphere at c).
     """
-    G, e = state.G, state.e
-    cols = [np.einsum("ij,njk->nik", G, Ap)]
-    if state.e_free:
-        cols.append(np.broadcast_to(np.eye(3), (len(p), 3, 3)))
-    if state.c_free:
-        bt = rho_basis @ tangent_basis(state.c)
-        cols.append(e[None, :, None] * bt[:, None, :])
-    dq = np.concatenate(cols, axis=2)
-    u, v = p[:, 0:1], p[:, 1:2]
-    m1 = dq[:, 0] - u * dq[:, 2]
-    m2 = dq[:, 1] - v * dq[:, 2]
-    rho_u, rho_v = du @ state.c, dv @ state.c
-    qa = G[:, 0][None] + rho_u[:, None] * e  # ∂q/∂u*
-    qb = G[:, 1][None] + rho_v[:, None] * e  # ∂q/∂v*
-    a11, a21 = qa[:, 0] - p[:, 0] * qa[:, 2], qa[:, 1] - p[:, 1] * qa[:, 2]
-    a12, a22 = qb[:, 0] - p[:, 0] * qb[:, 2], qb[:, 1] - p[:, 1] * qb[:, 2]
-    det = a11 * a22 - a12 * a21
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-    r1 = (a22 * inv)[:, None] * m1 - (a12 * inv)[:, None] * m2
-    r2 = (a11 * inv)[:, None] * m2 - (a21 * inv)[:, None] * m1
-    return np.stack([r1, r2], axis=1)
+    T = tangent_basis(state.c) if state.c_free else np.zeros((len(state.c), 1))
+    return warp_jacobian_kernel(state.G, state.e, Ap, p, rho_basis, du, dv, state.c, T, state.e_free, state.c_free)

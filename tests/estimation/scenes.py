@@ -144,5 +144,5 @@ def warp_error(r: object, scene: Scene, T_wc: F64, region: tuple[int, int, int, 
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
-__all__ = ["K_HAT", "TRUE_CAMERA", "T_WC_REF", "Lighting", "Scene", "displaced", "inv_pose", "render",
+__all__ = ["K_HAT", "TRUE_CAMERA", "T_WC_REF", "Lighting", "Scene", "displaced", "inv_pose", "render", "template_pixels",
            "true_warp", "warp_error"]  # fmt: skip
