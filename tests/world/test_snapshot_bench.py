@@ -1,0 +1,44 @@
+import cv2
+import numpy as np
+
+from dvs_core.bench import render as render_bench
+from dvs_core.geometry import relative_rt, so3_log
+from dvs_core.world import snapshot
+
+
+def test_fig2_displaced_pose_is_the_papers_initial_pose():
+    T = snapshot.displaced_pose()
+    T_rel = np.linalg.inv(snapshot.reference_pose(1.0)) @ T  # T_c*c
+    assert np.allclose(T_rel[:3, 3] * 100, [-20.95, 21.77, -58.94])
+    assert np.allclose(np.degrees(so3_log(T_rel[:3, :3])), [12.0, -9.6, 30.0])
+    assert np.isclose(np.linalg.norm(T_rel[:3, 3]) * 100, 66.2, atol=0.05)
+    R, t = relative_rt(T, snapshot.reference_pose(1.0))  # the paper's (R, t) is the inverse of T_c*c
+    assert np.allclose(R, T_rel[:3, :3].T) and np.allclose(t, -T_rel[:3, :3].T @ T_rel[:3, 3])
+
+
+def test_snapshot_writes_both_views_with_the_saddle_fully_in_view(tmp_path, capsys):
+    assert snapshot.main(["--out", str(tmp_path), "--supersample", "1"]) == 0
+    printed = capsys.readouterr().out
+    for name in ("reference", "displaced"):
+        path = tmp_path / f"{name}.png"
+        assert str(path) in printed
+        img = cv2.imread(str(path))
+        assert img.shape == (480, 640, 3) and img.std() > 20
+    # the saddle stays inside the image in both views (its bounding box is printed)
+    for line in printed.splitlines():
+        box = line.split("bounding box ")[1]
+        u, v = box.split(", ")
+        u0, u1 = (int(x) for x in u[2:].split("–"))
+        v0, v1 = (int(x) for x in v[2:].split("–"))
+        assert 0 < u0 < u1 < 639 and 0 < v0 < v1 < 479
+
+
+def test_render_bench_prints_the_machine_and_a_row_per_frame_kind(capsys):
+    assert render_bench.main(["--runs", "10", "--peer-runs", "1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("machine:")
+    rows = [line for line in out if line.startswith(("320x240", "640x480"))]
+    assert len(rows) == 4
+    for row in rows:
+        ours, peer = (float(x) for x in row.split()[2:4])
+        assert ours > 0 and peer > 0
