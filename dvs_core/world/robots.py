@@ -527,11 +527,11 @@ class UnicycleRobot:
         """Base (x, z, θ) on the ground, pan, tilt, the applied inputs (forward speed, turn rate, pan and
         tilt rates), the wheel rim speeds, the saturation factor and the unreachable twist residual."""
         return {
-            "x": self.x,
-            "z": self.z,
-            "theta": self.theta,
-            "pan": self.pan,
-            "tilt": self.tilt,
+            "x": float(self.x),
+            "z": float(self.z),
+            "theta": float(self.theta),
+            "pan": float(self.pan),
+            "tilt": float(self.tilt),
             "forward_speed": float(self._u[0]),
             "turn_rate": float(self._u[1]),
             "pan_rate": float(self._u[2]),
