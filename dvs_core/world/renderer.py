@@ -83,11 +83,10 @@ def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-unt
 
 
 @numba.njit(cache=True, inline="always")
-def _level(tex, nch, meta, k, lv, x0, y0):  # type: ignore[no-untyped-def]
-    """Bilinear value at mip level ``lv`` of texture ``k`` for level-0 texel coordinates (x0, y0)."""
+def _level(tex, nch, meta, k, lv, u, v):  # type: ignore[no-untyped-def]
+    """Bilinear value at mip level ``lv`` of texture ``k`` at UV (u, v) (v up, texel centres at +½)."""
     w, h = meta[k, lv, 1], meta[k, lv, 2]
-    s = 1.0 / (1 << lv)
-    return _bilinear(tex, nch, meta[k, lv, 0], w, h, 1.0 / w, 1.0 / h, x0 * s - 0.5, y0 * s - 0.5)
+    return _bilinear(tex, nch, meta[k, lv, 0], w, h, 1.0 / w, 1.0 / h, u * w - 0.5, (1.0 - v) * h - 0.5)
 
 
 @numba.njit(cache=True)
@@ -121,12 +120,10 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
             top = meta[k, 0, 3] - 1
             lod = min(lod, float(top))
             lv = min(int(lod), max(top - 1, 0))
-            x0 = u * meta[k, 0, 1]
-            y0 = (1.0 - v) * meta[k, 0, 2]
-            c0, c1, c2 = _level(tex, nch, meta, k, lv, x0, y0)
+            c0, c1, c2 = _level(tex, nch, meta, k, lv, u, v)
             if top > 0:
                 t = lod - lv
-                d0, d1, d2 = _level(tex, nch, meta, k, lv + 1, x0, y0)
+                d0, d1, d2 = _level(tex, nch, meta, k, lv + 1, u, v)
                 c0, c1, c2 = c0 + t * (d0 - c0), c1 + t * (d1 - c1), c2 + t * (d2 - c2)
             p = r * width + c
             out[p, 0] = c0

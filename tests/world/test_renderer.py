@@ -4,7 +4,8 @@ import trimesh
 
 from dvs_core.camera import Camera
 from dvs_core.geometry import make_pose, so3_exp
-from dvs_core.world import Lighting, Renderer, make_scene
+from dvs_core.world import Lighting, Renderer, Scene, SceneObject, make_scene
+from dvs_core.world.shapes import make_plane
 
 
 def _world_points(frame, pixels_flat):
@@ -107,3 +108,18 @@ def test_bad_inputs_raise(saddle_renderer, camera):
     with pytest.raises(ValueError, match="supersample"):
         Renderer(make_scene("plane", background=False), camera, supersample=0)
     assert isinstance(camera, Camera)
+
+
+def test_texture_orientation_on_screen_any_texture_size(camera, T_ref):
+    """Texture row 0 / column 0 land at the top-left of the reference image (odd-sized texture)."""
+    tex = np.zeros((203, 301, 3), np.uint8)
+    tex[:101, :150] = (255, 0, 0)  # top-left quadrant red
+    tex[101:, 150:] = (0, 0, 255)  # bottom-right quadrant blue
+    scene = Scene([SceneObject(make_plane(0.5), tex, np.eye(4), "card")])
+    img = Renderer(scene, camera).render(T_ref, color=True).image
+    # the card spans u, v = 159.5 ± 62.5, 119.5 ± 62.5; sample well inside each quadrant
+    assert np.allclose(img[90, 130], (255, 0, 0), atol=1) and np.allclose(img[150, 190], (0, 0, 255), atol=1)
+    assert np.allclose(img[90, 190], 0, atol=1) and np.allclose(img[150, 130], 0, atol=1)
+    row = img[90, :, 0]
+    edge = np.flatnonzero(np.diff((row > 127).astype(int)) == -1)  # red → black across the card centre
+    assert np.abs(edge - 159.5).min() < 1.5
