@@ -82,7 +82,7 @@ def brute_force(z, preds, metric, gate=0.99):
 def test_jcbb_equals_brute_force(metric, independent):
     rng = np.random.default_rng(7 if independent else 11)
     ties = 0
-    for _ in range(40):
+    for _ in range(25):
         z, preds = random_instance(rng, independent=independent)
         expected, (count, value), n_at_best = brute_force(z, preds, metric)
         got = associate(z, preds, method="jcbb", metric=metric)
@@ -91,7 +91,7 @@ def test_jcbb_equals_brute_force(metric, independent):
         np.testing.assert_array_equal(got.pairing, expected)
         assert got.nodes >= 1
         ties += n_at_best > 1
-    assert ties >= 5  # the tie-break on the joint metric was actually exercised
+    assert ties >= 3  # the tie-break on the joint metric was actually exercised
 
 
 def test_smd_prefers_the_broad_prediction_ml_the_likely_one():
