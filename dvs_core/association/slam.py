@@ -253,10 +253,14 @@ class EKFSlam:
 
 @dataclass(frozen=True)
 class RunCounts:
-    """Per-step counts of one run (arrays of length ``steps``) and the final position error (m)."""
+    """Per-step counts of one run (arrays of length ``steps``) and the final position error (m).
+
+    ``fp_clutter`` counts the false positives whose observation was a spurious reading.
+    """
 
     tp: NDArray[np.int_]
     fp: NDArray[np.int_]
+    fp_clutter: NDArray[np.int_]
     fn: NDArray[np.int_]
     tn: NDArray[np.int_]
     nodes: NDArray[np.int_]
@@ -267,7 +271,7 @@ def simulate(world: World, cfg: SlamConfig, *, method: Method, metric: Metric) -
     """Run the EKF-SLAM over ``world`` with one data-association method and metric; score every step."""
     f = cfg.overestimate**2
     ekf = EKFSlam(world.poses[0], Q=f * cfg.Q_true, R=f * cfg.R_true)
-    counts = np.zeros((cfg.steps, 5), dtype=int)
+    counts = np.zeros((cfg.steps, 6), dtype=int)
     for t, (u, z, ids) in enumerate(zip(world.odometry, world.z, world.ids, strict=True)):
         ekf.predict(u)
         ms = ekf.visible(cfg)
@@ -280,7 +284,8 @@ def simulate(world: World, cfg: SlamConfig, *, method: Method, metric: Metric) -
         new = np.flatnonzero(res.pairing < 0)
         known = np.isin(ids[new], truth[truth >= 0])
         n_fn = int(np.count_nonzero(known))
-        counts[t] = [tp, paired.size - tp, n_fn, new.size - n_fn, res.nodes]
+        clutter = int(np.count_nonzero(ids[paired] < 0))
+        counts[t] = [tp, paired.size - tp, clutter, n_fn, new.size - n_fn, res.nodes]
         ekf.update(z[paired], ms[res.pairing[paired]])
         ekf.add_landmarks(z[new], ids[new])
     err = float(np.hypot(*(ekf.x[:2] - world.poses[-1, :2])))

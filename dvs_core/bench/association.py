@@ -23,7 +23,7 @@ from dvs_core.association.slam import EKFSlam, SlamConfig, make_world, observe, 
 from dvs_core.bench import machine_line
 
 COMBOS = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
-FIELDS = ("tp", "fp", "fn", "tn")
+FIELDS = ("tp", "fp", "fp_clutter", "fn", "tn")
 
 
 def one_run(args: tuple[SlamConfig, int]) -> dict[str, dict[str, float]]:
@@ -59,8 +59,9 @@ def run_monte_carlo(cfg: SlamConfig, runs: int, seed: int, workers: int) -> list
 
 def table(results: list[dict[str, dict[str, float]]]) -> str:
     lines = [
-        "| method | metric | TP/step | FP/step | FN/step | TN/step | JCBB nodes/step | final error (m) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| method | metric | TP/step | FP/step | of which clutter | FN/step | TN/step | JCBB nodes/step "
+        "| final error (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for method, metric in COMBOS:
         key = f"{method}-{metric}"
@@ -149,12 +150,16 @@ def plot(results: list[dict[str, dict[str, float]]], path: str) -> None:
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="dvs bench association", description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", type=int, default=20, help="Monte-Carlo runs (default 20)")
+    parser = argparse.ArgumentParser(
+        prog="dvs bench association",
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--runs", type=int, default=20, help="Monte-Carlo runs")
     parser.add_argument("--steps", type=int, default=SlamConfig.steps, help="steps per loop")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--spurious", type=float, default=2.0, help="mean spurious readings per step")
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--workers", type=int, default=2, help="processes")
     parser.add_argument("--repeats", type=int, default=50, help="repeats of the JCBB timing")
     parser.add_argument("--plot", metavar="PATH", help="save a bar chart of FP/FN per step (PNG)")
     args = parser.parse_args(argv)
