@@ -172,21 +172,12 @@ class Renderer:
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
         self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects])
-        self._grey_tex: dict[tuple[float, float, float], F32] = {}
+        self._grey = self._tex.reshape(-1, 3) @ GREY_WEIGHTS.astype(np.float32)  # same mip layout
         t0 = time.perf_counter()
         warm_up()
         for color in (False, True):
             self._shade(np.eye(4), Camera.centred(4, 4, 4.0), Lighting.uniform(), color)
         self.compile_seconds = time.perf_counter() - t0
-
-    def _grey_texture(self, weights: F64) -> F32:
-        """The packed mip pyramids turned into one channel, Σ_c weights_c · RGB_c (cached)."""
-        key = (float(weights[0]), float(weights[1]), float(weights[2]))
-        if key not in self._grey_tex:
-            if len(self._grey_tex) >= 4:
-                self._grey_tex.pop(next(iter(self._grey_tex)))
-            self._grey_tex[key] = self._tex.reshape(-1, 3) @ weights.astype(np.float32)
-        return self._grey_tex[key]
 
     def _raster(self, T_wc: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
         R, t = T_wc[:3, :3], T_wc[:3, 3]
@@ -206,19 +197,21 @@ class Renderer:
     ) -> tuple[F32, F64, NDArray[np.int32]]:
         """Image (H, W, 3) RGB or (H, W, 1) grey of ``camera``'s view, its depth and triangle per pixel.
 
-        Grey images sample a grey texture (weights 0.299, 0.587, 0.114 through the colour matrix), which
-        equals the grey of the RGB image because shading and sampling are linear.
+        Without colour gains or mixing, grey images sample the grey mip pyramid (one channel instead of
+        three), which equals the grey of the RGB image because shading and sampling are linear.
         """
         zbuf, tri, bary = self._raster(T_wc, camera)
         R = T_wc[:3, :3]
         M = lighting.channel_matrix()
-        tex = self._tex if color else self._grey_texture(M.T @ GREY_WEIGHTS)
-        nch = 3 if color else 1
-        image = np.zeros((camera.height * camera.width, nch), np.float32)
+        mixed = not np.array_equal(M, np.eye(3))
+        rgb = color or mixed
+        image = np.zeros((camera.height * camera.width, 3 if rgb else 1), np.float32)
         _texture(
             tri, bary, zbuf, self._faces, self._uv, self._fnorm @ R, self._texdens, self._face_obj,
-            camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, image,
+            camera.K_inv, float(np.sqrt(camera.au * camera.av)), self._tex if rgb else self._grey,
+            self._tex_meta, image,
         )
+        nch = 3 if color else 1
         if lighting.is_uniform:
             return image.reshape(camera.height, camera.width, nch), zbuf, tri
         idx = np.flatnonzero(tri.ravel() >= 0)
@@ -237,13 +230,16 @@ class Renderer:
             points = camera.backproject(pix, zbuf.ravel()[idx]) @ R.T + T_wc[:3, 3]
             mult, add = lighting.shade(points, normals, T_wc[:3, 3])
             colours = colours * mult[:, None].astype(np.float32)
-        if color and not np.array_equal(M, np.eye(3)):
+        if mixed:
             colours = colours @ M.T.astype(np.float32)
+        if rgb and not color:
+            colours = colours @ GREY_WEIGHTS[:, None].astype(np.float32)
         colours = colours * np.float32(lighting.gain) + np.float32(lighting.bias)
         if add is not None:
             colours += add[:, None].astype(np.float32)
-        image[idx] = colours
-        return image.reshape(camera.height, camera.width, nch), zbuf, tri
+        out = np.zeros((camera.height * camera.width, nch), np.float32)
+        out[idx] = colours
+        return out.reshape(camera.height, camera.width, nch), zbuf, tri
 
     def render(
         self,

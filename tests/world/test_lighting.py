@@ -85,11 +85,13 @@ def test_bad_lighting_raises():
         Lighting(gain=np.nan)
 
 
-def test_grey_is_the_grey_of_the_rgb_image_under_any_lighting(saddle_renderer, T_moved):
+@pytest.mark.parametrize("colour_change", [False, True], ids=["grey-pyramid", "rgb-then-grey"])
+def test_grey_is_the_grey_of_the_rgb_image_under_any_lighting(saddle_renderer, T_moved, colour_change):
     M = np.array([[0.7, 0.3, 0.0], [0.1, 0.9, 0.0], [0.0, 0.2, 0.8]])
+    colour = {"color_gain": (1.1, 0.9, 0.7), "color_mix": M} if colour_change else {}
     light = Lighting(
         ambient=0.3, diffuse=0.7, position=(0.3, -0.2, -0.5), gain=0.9, bias=-5.0,
-        spot=Spot((0.0, 0.1, 0.0), 0.05, 0.5), color_gain=(1.1, 0.9, 0.7), color_mix=M, specular=0.2,
+        spot=Spot((0.0, 0.1, 0.0), 0.05, 0.5), specular=0.2, **colour,
     )
     rgb = saddle_renderer.render(T_moved, lighting=light, color=True, quantise=False).image
     grey = saddle_renderer.render(T_moved, lighting=light, quantise=False).image
