@@ -47,29 +47,34 @@ def _same(a: Any, b: Any) -> bool:
 
 
 class Controls:
-    """Builds the panel on ``server.gui`` and keeps it consistent with the engine."""
+    """The panel on ``server.gui``, kept consistent with the engine: ``__init__`` adds the status
+    line, the scenario choice and the run buttons; :meth:`add_settings` the settings folders (called
+    where they should go, e.g. inside a tab)."""
 
     def __init__(self, server: viser.ViserServer, engine: Engine) -> None:
         self.engine = engine
         self.error = ""  # the last rejected GUI change, shown in the status line
         self._local = threading.local()
-        gui = server.gui
-        snap = engine.snapshot
-        sc = snap.scenario
+        self.gui = gui = server.gui
         self.status = gui.add_markdown("starting …")
-        self.scenario = gui.add_dropdown("Scenario", list_scenarios(), initial_value=sc.name)
+        names = list_scenarios()
+        name = engine.snapshot.scenario.name
+        self.scenario = gui.add_dropdown("Scenario", names, initial_value=name if name in names else names[0])
         self.run = gui.add_button_group("Run", ("Start", "Pause", "Step", "Reset"))
         self.run.on_click(lambda ev: self._post(ev.target.value.lower()))
         self.scenario.on_update(lambda _: self._echo_safe(self._select))
-        g = {s: SECTIONS[s].read(sc) for s in SECTIONS}
         self.bindings: list[Binding] = []
+
+    def add_settings(self) -> None:
+        gui = self.gui
+        g = {s: SECTIONS[s].read(self.engine.snapshot.scenario) for s in SECTIONS}
         with gui.add_folder("Gains (20), (28)"):
             self._bind("gains", "lambda_v", gui.add_number("λv", g["gains"].lambda_v, min=0.001, max=100.0))
             self._bind("gains", "lambda_w", gui.add_number("λω", g["gains"].lambda_w, min=0.001, max=100.0))
             self._bind("gains", "lam", gui.add_number("λ", g["gains"].lam, min=0.001, max=100.0))
             self._bind("gains", "gamma", gui.add_number("γ", g["gains"].gamma, min=0.0, max=1000.0))
         m = g["method"]
-        with gui.add_folder("Method (resets)", expand_by_default=False):
+        with gui.add_folder("Method (changes reset)"):
             self._bind(
                 "method",
                 "law",
@@ -98,13 +103,13 @@ class Controls:
                 "method", "pyramid_levels", gui.add_slider("Pyramid levels", 1, 6, 1, m.pyramid_levels)
             )
         c = g["calibration"]
-        with gui.add_folder("Calibration K̂", expand_by_default=False):
+        with gui.add_folder("Calibration K̂"):
             for f, label in (("au", "αu"), ("av", "αv")):
                 self._bind("calibration", f, gui.add_number(label, getattr(c, f), min=10.001, max=10000.0))
             for f in ("u0", "v0"):
                 self._bind("calibration", f, gui.add_number(f, getattr(c, f), min=-4096.0, max=4096.0))
         li = g["lighting"]
-        with gui.add_folder("Lighting", expand_by_default=False):
+        with gui.add_folder("Lighting"):
             self._bind("lighting", "gain", gui.add_slider("Gain", 0.0, 5.0, 0.01, li.gain))
             self._bind("lighting", "bias", gui.add_slider("Bias", -255.0, 255.0, 1.0, li.bias))
             self._bind(

@@ -68,12 +68,13 @@ class RunManager:
             raise ValueError(f"need 1 <= max_active <= max_stored, got {max_active}, {max_stored}")
         self.max_active, self.max_stored = max_active, max_stored
         self._runs: dict[str, RunRecord] = {}
+        self._working: set[str] = set()  # workers still stepping (a deleted run counts until it stops)
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
 
     def submit(self, scenario: Scenario) -> RunRecord:
         with self._lock:
-            active = sum(r.status == "running" for r in self._runs.values())
+            active = len(self._working)
             if active >= self.max_active:
                 raise Busy(f"{active} scripted runs in progress (limit {self.max_active}); retry later")
             if len(self._runs) >= self.max_stored:
@@ -82,10 +83,18 @@ class RunManager:
                 )
             rec = RunRecord(f"r{next(self._ids)}", scenario)
             self._runs[rec.id] = rec
+            self._working.add(rec.id)
         threading.Thread(target=self._work, args=(rec,), name=f"dvs-run-{rec.id}", daemon=True).start()
         return rec
 
     def _work(self, rec: RunRecord) -> None:
+        try:
+            self._step_through(rec)
+        finally:
+            with self._lock:
+                self._working.discard(rec.id)
+
+    def _step_through(self, rec: RunRecord) -> None:
         try:
             sim = Simulation(rec.scenario)
             while sim.active and not rec.cancel.is_set():

@@ -70,13 +70,18 @@ class Viewer:
         self.period = 1.0 / fps
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("-y")
-        self.server.initial_camera.position = (1.2, -0.9, -2.2)
-        self.server.initial_camera.look_at = (0.0, 0.0, -0.4)
+        self.server.initial_camera.position = (0.75, -0.55, -1.75)
+        self.server.initial_camera.look_at = (0.0, 0.0, -0.45)
         self.server.initial_camera.up = (0.0, -1.0, 0.0)
         self.server.gui.configure_theme(control_width="large")
         self.controls = Controls(self.server, engine)
-        self._build_panels(engine.snapshot)
+        tabs = self.server.gui.add_tab_group()
+        with tabs.add_tab("View"):
+            self._build_panels(engine.snapshot)
+        with tabs.add_tab("Settings"):
+            self.controls.add_settings()
         self._drawn_run = -1
+        self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._drawn_version = -1
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
@@ -85,7 +90,7 @@ class Viewer:
     def _build_panels(self, snap: Snapshot) -> None:
         gui = self.server.gui
         blank, _ = shrink(snap.views.reference, PANEL_WIDTH)
-        with gui.add_folder("Images"):
+        with gui.add_folder("Images (Fig. 2: planned path green, actual blue)"):
             self.img_reference = gui.add_image(blank, label="reference I* + template", format="jpeg")
             self.img_current = gui.add_image(blank, label="current I", format="jpeg")
             self.img_error = gui.add_image(blank, label="photometric error", format="jpeg")
@@ -93,16 +98,25 @@ class Viewer:
         x_axis = {"x": {"time": False}}
         with gui.add_folder("Plots"):
             self.plot_v = gui.add_uplot(
-                (z, z, z, z), self._series("t (s)", [f"v{a} m/s" for a in XYZ]), title="v", scales=x_axis
+                (z, z, z, z),
+                self._series("t (s)", [f"v{a} m/s" for a in XYZ]),
+                title="v",
+                scales=x_axis,
+                aspect=2.0,
             )
             self.plot_w = gui.add_uplot(
-                (z, z, z, z), self._series("t (s)", [f"ω{a} rad/s" for a in XYZ]), title="ω", scales=x_axis
+                (z, z, z, z),
+                self._series("t (s)", [f"ω{a} rad/s" for a in XYZ]),
+                title="ω",
+                scales=x_axis,
+                aspect=2.0,
             )
             self.plot_eps = gui.add_uplot(
                 (z,) * 7,
                 self._series("t (s)", [f"εv{a}" for a in XYZ] + [f"εω{a}" for a in XYZ]),
                 title="control error ε (12)",
                 scales=x_axis,
+                aspect=2.0,
             )
             self.plot_pose = gui.add_uplot(
                 (z, z, z),
@@ -112,11 +126,16 @@ class Viewer:
                     {"label": "|θu| deg", "stroke": COLOURS[2], "scale": "deg"},
                 ),
                 title="pose error (ground truth)",
+                aspect=2.0,
                 scales={**x_axis, "mm": {"auto": True}, "deg": {"auto": True}},
                 axes=({}, {"scale": "mm", "side": 3}, {"scale": "deg", "side": 1, "grid": {"show": False}}),
             )
             self.plot_rms = gui.add_uplot(
-                (z, z), self._series("t (s)", ["RMS grey"]), title="RMS grey-level error", scales=x_axis
+                (z, z),
+                self._series("t (s)", ["RMS grey"]),
+                title="RMS grey-level error",
+                scales=x_axis,
+                aspect=2.0,
             )
 
     @staticmethod
@@ -127,12 +146,18 @@ class Viewer:
         )
 
     def _draw_scene(self, info: SceneInfo, snap: Snapshot) -> None:
-        """(Re)create the static part of the scene for a new run; names are fixed, so nodes are replaced."""
+        """(Re)create the static part of the scene for a new run; names are fixed, so nodes are replaced.
+
+        The textured meshes (a glTF export each) are re-sent only when the world's geometry or
+        textures changed — a reset of the same scenario keeps them."""
         scene = self.server.scene
-        for name, mesh, texture, T_wo in info.objects:
-            scene.add_mesh_trimesh(
-                f"/world/{name}", textured(mesh, texture), wxyz=_wxyz(T_wo), position=T_wo[:3, 3]
-            )
+        world = snap.scenario.world.model_dump_json(exclude={"lighting", "lighting_changes", "noise_sigma"})
+        if world != self._drawn_world:
+            for name, mesh, texture, T_wo in info.objects:
+                scene.add_mesh_trimesh(
+                    f"/world/{name}", textured(mesh, texture), wxyz=_wxyz(T_wo), position=T_wo[:3, 3]
+                )
+            self._drawn_world = world
         scene.add_frame("/world/axes", axes_length=0.15, axes_radius=0.004)
         cam = info.camera
         fov, aspect = 2.0 * np.arctan2(cam.height / 2.0, cam.av), cam.width / cam.height

@@ -1,0 +1,139 @@
+"""A headless Chromium driven over the DevTools protocol: open the view, wait in real time, screenshot.
+
+Used by the browser test and by the loop-rate measurement (``python -m app.bench``).  The CLI's
+``--screenshot`` flag runs on virtual time, which races the websocket that fills viser's scene;
+DevTools lets the page load for real.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+from websockets.sync.client import connect
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = (
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--remote-debugging-port=0",
+)
+
+
+def available() -> str | None:
+    """Path of the chromium binary, or None."""
+    return shutil.which("chromium") or (CHROMIUM if Path(CHROMIUM).exists() else None)
+
+
+class Browser:
+    """``with Browser() as b: b.open(url); b.wait_for("…js…"); png = b.screenshot()``."""
+
+    def __init__(self, *, width: int = 1280, height: int = 800, timeout: float = 30.0) -> None:
+        exe = available()
+        if exe is None:
+            raise RuntimeError("chromium is not installed (apt-get install chromium)")
+        self.timeout = timeout
+        self._profile = tempfile.mkdtemp(prefix="dvs-chromium-")
+        self._proc = subprocess.Popen(
+            [
+                exe,
+                *FLAGS,
+                f"--window-size={width},{height}",
+                f"--user-data-dir={self._profile}",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        self._ids = itertools.count(1)
+        try:
+            self._ws = connect(self._page_socket(), max_size=64 * 2**20, open_timeout=timeout)
+            self.send(
+                "Emulation.setDeviceMetricsOverride",
+                width=width,
+                height=height,
+                deviceScaleFactor=1,
+                mobile=False,
+            )
+        except Exception:
+            self.close()
+            raise
+
+    def _page_socket(self) -> str:
+        marker = Path(self._profile) / "DevToolsActivePort"
+        deadline = time.monotonic() + self.timeout
+        while time.monotonic() < deadline:
+            if marker.exists() and marker.read_text().count("\n") >= 1:
+                port = int(marker.read_text().splitlines()[0])
+                pages = [
+                    t for t in httpx.get(f"http://127.0.0.1:{port}/json/list").json() if t["type"] == "page"
+                ]
+                if pages:
+                    return pages[0]["webSocketDebuggerUrl"]
+            if self._proc.poll() is not None:
+                raise RuntimeError(f"chromium exited with code {self._proc.returncode}")
+            time.sleep(0.1)
+        raise TimeoutError("chromium's DevTools endpoint did not appear")
+
+    def send(self, method: str, **params: Any) -> dict[str, Any]:
+        """One DevTools command; returns its result (events in between are skipped)."""
+        i = next(self._ids)
+        self._ws.send(json.dumps({"id": i, "method": method, "params": params}))
+        deadline = time.monotonic() + self.timeout
+        while True:
+            msg = json.loads(self._ws.recv(timeout=max(0.1, deadline - time.monotonic())))
+            if msg.get("id") == i:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def open(self, url: str) -> None:
+        self.send("Page.navigate", url=url)
+
+    def evaluate(self, expression: str) -> Any:
+        return self.send("Runtime.evaluate", expression=expression, returnByValue=True)["result"].get("value")
+
+    def wait_for(self, expression: str, *, timeout: float | None = None) -> Any:
+        """Poll a JS expression until truthy; returns its value."""
+        deadline = time.monotonic() + (timeout or self.timeout)
+        while time.monotonic() < deadline:
+            value = self.evaluate(expression)
+            if value:
+                return value
+            time.sleep(0.25)
+        raise TimeoutError(f"page condition not met: {expression}")
+
+    def screenshot(self) -> bytes:
+        return base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
+
+    def close(self) -> None:
+        if getattr(self, "_ws", None) is not None:
+            self._ws.close()
+        self._proc.terminate()
+        try:
+            self._proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(5)
+        shutil.rmtree(self._profile, ignore_errors=True)
+
+    def __enter__(self) -> Browser:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()

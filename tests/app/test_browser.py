@@ -1,0 +1,50 @@
+"""A real headless Chromium opens the viser view while a run is going.
+
+Client side: the page connects (the server sees the client), receives the GUI (the status line) and
+draws a non-blank WebGL canvas.  Server side: the scene has the expected nodes.  The screenshot is
+kept as artifacts/browser.png.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from app.browser import Browser, available
+from app.viewer import NODES
+
+if available() is None:
+    pytest.skip(
+        "CHROMIUM IS NOT INSTALLED: the browser test did not run (apt-get install chromium; .ci/run does)",
+        allow_module_level=True,
+    )
+
+
+def test_view_in_a_real_browser(api, demo, artifacts):
+    api.post("/run/start")
+    server = demo.viewer.server
+    with Browser(timeout=60) as b:
+        b.open(demo.viewer_url)
+        deadline = time.monotonic() + 60
+        while not server.get_clients():
+            assert time.monotonic() < deadline, "the page never connected"
+            time.sleep(0.1)
+        b.wait_for("document.body.innerText.includes('plane ·')")  # our status line arrived
+        b.wait_for("document.querySelectorAll('canvas').length > 0")
+        step = api.get("/state").json()["step"]
+        time.sleep(3.0)  # let textures and images arrive and the scene render
+        shot = b.screenshot()
+        assert api.get("/state").json()["step"] > step  # the loop kept running with the page open
+    api.post("/run/pause")
+    (artifacts / "browser.png").write_bytes(shot)
+    img = cv2.imdecode(np.frombuffer(shot, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape[:2] == (800, 1280)
+    scene = img[200:, 350:850]  # the 3-D canvas: right of the notification, left of the control panel
+    assert scene.std() > 10, f"the 3-D view looks blank (pixel std {scene.std():.1f})"
+    names = set(server.scene._handle_from_node_name)  # viser keeps no public node list
+    for node in (*NODES, "/world/plane", "/world/background"):
+        assert node in names, node
+    assert len(demo.viewer.trajectory.points) >= 1  # one node, its points replaced in place
