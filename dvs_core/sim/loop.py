@@ -135,9 +135,20 @@ class Simulation:
             robust=e.robust,
             pyramid_levels=e.pyramid_levels,
         )
-        self.estimator = DirectEstimator(
-            self.reference_frame.image, self.template_box, self.assumed_camera, options=opts
-        )
+        if e.kind == "features":  # the feature-based baseline (Blanco et al. association)
+            from ..association.feature_estimator import FeatureEstimator
+
+            self.estimator = FeatureEstimator(
+                self.reference_frame.image,
+                self.template_box,
+                self.assumed_camera,
+                method=e.association,
+                metric=e.association_metric,
+            )
+        else:
+            self.estimator = DirectEstimator(
+                self.reference_frame.image, self.template_box, self.assumed_camera, options=opts
+            )
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
 
     def _make_controller(self, reg: Registration) -> Controller:
