@@ -197,7 +197,7 @@ class DirectEstimator:
         pb = self._problem(pyr, 0, None)
         geo = replace(res.geo, c_free=True)
         ev = evaluate(pb, geo, res.theta)
-        H, _ = _normal_equations(pb, ev, geo, 1.0)
+        H, _ = _normal_equations(pb, ev, geo, res.theta, 1.0)
         k = 8 + (3 if geo.e_free else 0)
         T = tangent_basis(geo.c)
         Htt = H[k : k + T.shape[1], k : k + T.shape[1]] * float(ev.visible.sum())
@@ -244,21 +244,17 @@ class DirectEstimator:
         else:
             rho_map[:] = 0.0
         rho_map[~t.mask[y0 : y0 + h, x0 : x0 + w]] = np.nan
-        nt = len(self.model.terms)
-        C = t.channels
-        gain = np.eye(C)
-        for n, (i, j, k) in enumerate(self.model.terms):
-            if k == 0:
-                gain[i, j] = final.theta[n]
+        M, a, beta = self.model.split(final.theta)
         photometric: dict[str, object] = {
             "kind": self.model.kind,
-            "gain": gain,
-            "bias": final.theta[nt:].copy() if self.model.n_params else np.zeros(C),
+            "gain": M.copy(),
+            "bias": beta.copy(),
+            "surface": a.copy(),
             "theta": final.theta.copy(),
         }
         failure = final.failure
-        if failure is None and final.rms > max(0.5 * float(np.std(t.levels[0].ref)), 5.0):
-            failure = f"diverged: final RMS error {final.rms:.1f} grey levels"
+        if failure is None and final.median_abs > max(0.35 * float(np.std(t.levels[0].ref)), 4.0):
+            failure = f"diverged: median absolute error {final.median_abs:.1f} grey levels after registration"
         return Registration(
             G=G, e=e, coefficients=geo.c.copy(), photometric=photometric, iterations=total,
             cost_history=history, rms=final.rms, converged=final.converged, visible_fraction=final.visible_fraction,

@@ -44,7 +44,7 @@ class EstimatorOptions:
     max_iterations: int = 40
     tolerance: float = 2e-3
     parallax_degree: int = 3
-    surface_degree: int = 2
+    surface_degree: int = 3
     max_pixels: int | None = None
     min_visible: float = 0.25
     parallax_gain: float = 0.1

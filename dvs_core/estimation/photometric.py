@@ -1,9 +1,10 @@
-"""Photometric model (30): I'_h = S • I + β, per-channel bias and smooth (optionally mixing) gains.
+"""Photometric model (30): I'_h = S • I + β with per-channel bias and smooth, channel-mixing gains.
 
-S_ij(p*) = Σ_k θ_ijk φ_k(p*) with φ the orthonormal surface basis of the template (φ₀ ≡ 1).  Diagonal
-gains use the full basis for ``"surface"`` and only φ₀ for ``"gain_bias"`` (the paper's 10-parameter
-case with the 8 SL(3) parameters in grey); with colour, the off-diagonal gains S_ij (i ≠ j) are global
-constants (channel mixing).  ``"none"`` fixes S = identity and β = 0.
+S_ij(p*) = s(p*) M_ij: a global gain M (the scalar gain in grey; with colour the 3×3 channel mixing
+I'_i = Σ_j S_ij I_j + β_i) times a relative gain surface s(p*) = 1 + Σ_{k≥1} a_k φ_k(p*) shared by the
+channels (φ the orthonormal surface basis of the template, φ₀ ≡ 1), which models a local light such
+as a spot.  ``"gain_bias"`` has s ≡ 1: with the 8 SL(3) parameters it is the paper's 10-parameter case
+in grey.  ``"none"`` fixes S = identity and β = 0.  Parameters h = [vec M, a, β].
 """
 
 from __future__ import annotations
@@ -21,73 +22,82 @@ __all__ = ["PhotometricModel"]
 
 @dataclass(frozen=True)
 class PhotometricModel:
-    """Layout of h = {S, β}: ``terms`` lists (i, j, k) of the gain parameters, then C biases."""
+    """Layout of h: ``n_mix`` entries of M (1 in grey, 9 in colour), ``n_surface − 1`` of a, C of β."""
 
     kind: str
     channels: int
     n_surface: int
 
     @property
-    def terms(self) -> list[tuple[int, int, int]]:
-        if self.kind == "none":
-            return []
-        nd = self.n_surface if self.kind == "surface" else 1
-        C = self.channels
-        return [(i, j, k) for i in range(C) for j in range(C) for k in range(nd if i == j else 1)]
+    def n_mix(self) -> int:
+        return 0 if self.kind == "none" else self.channels**2
+
+    @property
+    def n_shape(self) -> int:
+        return self.n_surface - 1 if self.kind == "surface" else 0
 
     @property
     def n_params(self) -> int:
-        return 0 if self.kind == "none" else len(self.terms) + self.channels
+        return 0 if self.kind == "none" else self.n_mix + self.n_shape + self.channels
+
+    def split(self, theta: F64) -> tuple[F64, F64, F64]:
+        """(M (C, C), a, β) from h."""
+        C = self.channels
+        if self.kind == "none":
+            return np.eye(C), np.zeros(0), np.zeros(C)
+        M = theta[: self.n_mix].reshape(C, C)
+        a = theta[self.n_mix : self.n_mix + self.n_shape]
+        return M, a, theta[self.n_mix + self.n_shape :]
 
     def identity(self) -> F64:
-        theta = np.zeros(self.n_params)
-        for n, (i, j, k) in enumerate(self.terms):
-            theta[n] = 1.0 if (i == j and k == 0) else 0.0
-        return theta
+        if self.kind == "none":
+            return np.zeros(0)
+        return np.concatenate([np.eye(self.channels).ravel(), np.zeros(self.n_shape + self.channels)])
 
     def initial(self, warped: F32, ref: F32) -> F64:
         """Per-channel gain and bias matching the mean and spread of the warped current pixels."""
         theta = self.identity()
         if self.kind == "none":
             return theta
-        for n, (i, j, k) in enumerate(self.terms):
-            if i == j and k == 0:
-                sw = float(np.std(warped[j]))
-                theta[n] = float(np.std(ref[i])) / sw if sw > 1e-3 else 1.0
-        nt = len(self.terms)
-        S0 = np.zeros((self.channels, self.channels))
-        for n, (i, j, k) in enumerate(self.terms):
-            if k == 0:
-                S0[i, j] = theta[n]
-        theta[nt:] = (ref - S0 @ warped).mean(axis=1)
+        C = self.channels
+        sw, sr = np.std(warped, axis=1), np.std(ref, axis=1)
+        gain = np.where(sw > 1e-3, sr / np.maximum(sw, 1e-3), 1.0)
+        M = np.diag(gain)
+        theta[: self.n_mix] = M.ravel()
+        theta[self.n_mix + self.n_shape :] = (ref - M @ warped).mean(axis=1)
+        assert theta.shape == (self.n_mix + self.n_shape + C,)
         return theta
+
+    def surface(self, theta: F64, phi: F64) -> F64:
+        """s(p*) (N,)."""
+        _, a, _ = self.split(theta)
+        return 1.0 + phi[:, 1 : 1 + len(a)] @ a if len(a) else np.ones(len(phi))
 
     def gains(self, theta: F64, phi: F64) -> F64:
         """S_ij at each pixel, (C, C, N)."""
-        C, N = self.channels, len(phi)
-        S = np.zeros((C, C, N))
-        if self.kind == "none":
-            S[np.arange(C), np.arange(C)] = 1.0
-            return S
-        for n, (i, j, k) in enumerate(self.terms):
-            S[i, j] += theta[n] * phi[:, k]
-        return S
+        M, _, _ = self.split(theta)
+        return M[:, :, None] * self.surface(theta, phi)[None, None, :]
 
     def apply(self, theta: F64, phi: F64, warped: F32) -> tuple[F64, F64]:
         """(31): S(p*) • I(w(p*)) + β, (C, N); also returns the gains (C, C, N)."""
-        S = self.gains(theta, phi)
-        out = np.einsum("ijn,jn->in", S, warped)
-        if self.kind != "none":
-            out += theta[len(self.terms) :, None]
-        return out, S
+        M, _, beta = self.split(theta)
+        s = self.surface(theta, phi)
+        return s[None, :] * (M @ warped) + beta[:, None], M[:, :, None] * s[None, None, :]
 
-    def jacobian(self, phi: F64, warped: F32) -> F64:
+    def jacobian(self, theta: F64, phi: F64, warped: F32) -> F32:
         """∂(S • I + β)/∂h, (C, N, n_params)."""
         C, N = warped.shape
         J = np.zeros((C, N, self.n_params), dtype=np.float32)
-        for n, (i, j, k) in enumerate(self.terms):
-            J[i, :, n] = phi[:, k] * warped[j]
-        nt = len(self.terms)
-        for i in range(self.n_params - nt):
-            J[i, :, nt + i] = 1.0
+        if self.kind == "none":
+            return J
+        M, a, _ = self.split(theta)
+        s = self.surface(theta, phi)
+        for i in range(C):
+            for j in range(C):
+                J[i, :, i * C + j] = s * warped[j]
+        mixed = M @ warped
+        for k in range(len(a)):
+            J[:, :, self.n_mix + k] = phi[None, :, 1 + k] * mixed
+        for i in range(C):
+            J[i, :, self.n_mix + self.n_shape + i] = 1.0
         return J

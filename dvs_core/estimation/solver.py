@@ -73,6 +73,7 @@ class LevelResult:
     failure: str | None
     visible_fraction: float
     rms: float
+    median_abs: float = float("nan")
 
 
 def evaluate(pb: Problem, geo: GeoState, theta: F64) -> Evaluation:
@@ -136,7 +137,9 @@ def _cost(pb: Problem, ev: Evaluation, geo: GeoState, sigma: float) -> float:
     return data
 
 
-def _normal_equations(pb: Problem, ev: Evaluation, geo: GeoState, sigma: float) -> tuple[F64, F64]:
+def _normal_equations(
+    pb: Problem, ev: Evaluation, geo: GeoState, theta: F64, sigma: float
+) -> tuple[F64, F64]:
     """Gauss–Newton system per visible pixel with the ESM Jacobian J = [½(∇I* + S•∇I_w)·M, ∂I'/∂h]."""
     lv = pb.level
     if np.any(geo.e != 0.0) or geo.e_free:
@@ -147,7 +150,7 @@ def _normal_equations(pb: Problem, ev: Evaluation, geo: GeoState, sigma: float) 
         g = 0.5 * (lv.grad + (ev.gains[0, 0][:, None] * ev.grad_w[0])[None]).astype(np.float32)
     else:
         g = 0.5 * (lv.grad + np.einsum("ijn,jnd->ind", ev.gains, ev.grad_w)).astype(np.float32)
-    Jp = pb.model.jacobian(lv.phi, ev.warped)
+    Jp = pb.model.jacobian(theta, lv.phi, ev.warped)
     w = _weights(ev.r, pb.robust, sigma)
     H, b = normal_equations(g, M, Jp, ev.r, w, ev.visible)
     n = float(ev.visible.sum())
@@ -181,7 +184,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     lam, converged, it = 0.0, False, 0
     while it < pb.max_iterations and not converged:
         it += 1
-        H, b = _normal_equations(pb, ev, geo, sigma)
+        H, b = _normal_equations(pb, ev, geo, theta, sigma)
         A = H + lam * np.diag(np.maximum(np.diag(H), 1e-9))
         try:
             dx = -np.linalg.solve(A, b)
@@ -195,7 +198,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         ev_new = evaluate(pb, geo_new, theta_new)
         cost_new = _cost(pb, ev_new, geo_new, sigma) if ev_new.visible.any() else float("inf")
         if np.isfinite(cost_new) and cost_new <= cost:
-            stalled = cost - cost_new <= 1e-9 * cost
+            stalled = cost - cost_new <= 1e-6 * cost
             geo, theta, ev = geo_new, theta_new, ev_new
             lam = lam / 10.0 if lam > 1e-6 else 0.0
             failure = _check(pb, ev, geo)
@@ -212,8 +215,10 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             if lam > 1e6:
                 break
     vis = ev.visible
-    rms = float(np.sqrt(np.mean(ev.r[:, vis] ** 2))) if vis.any() else float("nan")
-    return LevelResult(geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms)
+    rv = ev.r[:, vis]
+    rms = float(np.sqrt(np.mean(rv**2))) if vis.any() else float("nan")
+    med = float(np.median(np.abs(rv))) if vis.any() else float("nan")
+    return LevelResult(geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med)
 
 
 def _check(pb: Problem, ev: Evaluation, geo: GeoState) -> str | None:

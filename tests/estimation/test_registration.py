@@ -64,7 +64,7 @@ def test_auto_mode_detects_the_saddle():
 def test_lighting_gain_bias_and_spot(color):
     scene = Scene(k=1.0, size=0.5, color=color)
     mix = np.array([[0.9, 0.15, 0.0], [0.05, 0.8, 0.1], [0.0, 0.2, 0.7]]) if color else None
-    light = Lighting(gain=0.6, bias=25.0, spot=(0.05, -0.05, 0.08, 0.5), mix=mix)
+    light = Lighting(gain=0.6, bias=25.0, spot=(0.05, -0.05, 0.12, 0.4), mix=mix)
     T = displaced([3.0, -2.0, -3.0], [1.0, 2.0, 3.0])
     r, err = _register(scene, T, light, parallax="on", parallax_degree=4, photometric="surface", color=color)
     r0, err0 = _register(scene, T, light, parallax="on", parallax_degree=4, photometric="gain_bias",
