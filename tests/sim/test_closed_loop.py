@@ -65,9 +65,10 @@ def test_live_gain_change_and_non_live_key_refused():
 
 
 def test_object_leaving_the_view_stops_the_robot_with_a_reason():
-    # a lateral start 60 cm to the side: the object is barely in view and the run cannot register
+    # turned 45° away (the half field of view is 33°): the object is out of the image
     sc = load_scenario("plane").with_overrides(
-        {**SMALL, "initial.translation_cm": [45.0, 0.0, 0.0], "stop.max_steps": 20}
+        {**SMALL, "initial.translation_cm": [0.0, 0.0, 0.0], "initial.rotation_deg": [0.0, 45.0, 0.0],
+         "stop.max_steps": 20}
     )
     res = Simulation(sc).run()
     assert res.status == "failed", res.summary()
