@@ -42,7 +42,10 @@ def _wxyz(T: np.ndarray) -> np.ndarray:
 def textured(mesh: trimesh.Trimesh, texture: np.ndarray) -> trimesh.Trimesh:
     """A copy of ``mesh`` whose UV visual carries ``texture`` (for the glTF export viser sends)."""
     out = mesh.copy()
-    out.visual = trimesh.visual.TextureVisuals(uv=np.asarray(mesh.visual.uv), image=Image.fromarray(texture))
+    matte = trimesh.visual.material.PBRMaterial(
+        baseColorTexture=Image.fromarray(texture), metallicFactor=0.0, roughnessFactor=1.0
+    )
+    out.visual = trimesh.visual.TextureVisuals(uv=np.asarray(mesh.visual.uv), material=matte)
     return out
 
 
@@ -70,9 +73,7 @@ class Viewer:
         self.period = 1.0 / fps
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("-y")
-        self.server.initial_camera.position = (0.75, -0.55, -1.75)
-        self.server.initial_camera.look_at = (0.0, 0.0, -0.45)
-        self.server.initial_camera.up = (0.0, -1.0, 0.0)
+        self.server.scene.add_light_ambient("/light", intensity=0.6)
         self.server.gui.configure_theme(control_width="large")
         self.controls = Controls(self.server, engine)
         tabs = self.server.gui.add_tab_group()
@@ -159,6 +160,7 @@ class Viewer:
                 )
             self._drawn_world = world
         scene.add_frame("/world/axes", axes_length=0.15, axes_radius=0.004)
+        self._frame_view(info, snap)
         cam = info.camera
         fov, aspect = 2.0 * np.arctan2(cam.height / 2.0, cam.av), cam.width / cam.height
         ref, _ = shrink(snap.views.reference, PANEL_WIDTH)
@@ -179,6 +181,17 @@ class Viewer:
             "/trajectory", _segments(snap.T_wc[None, :3, 3]), (40, 90, 255), thickness=0.004
         )
         self.robot = scene.add_line_segments("/robot", _segments(snap.links), (255, 140, 0), thickness=0.012)
+
+    def _frame_view(self, info: SceneInfo, snap: Snapshot) -> None:
+        """Point the initial viewpoint of new clients at the object, both cameras and the robot."""
+        pts = np.vstack([np.zeros((1, 3)), info.T_wc_ref[None, :3, 3], snap.T_wc[None, :3, 3], snap.links])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre, extent = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+        side = np.array([1.0, -0.7, -1.0]) / np.linalg.norm([1.0, -0.7, -1.0])  # right, above, behind
+        cam = self.server.initial_camera
+        cam.position = centre + side * (0.8 * extent + 0.35)
+        cam.look_at = centre
+        cam.up = (0.0, -1.0, 0.0)
 
     # ------------------------------------------------------------------ refresh
     def start(self) -> None:
