@@ -28,7 +28,7 @@ from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
 from dvs_core.estimation.solver import _CONTROL, LevelResult, Prior, Problem, evaluate, solve_level
 from dvs_core.estimation.template import Template, as_channels
-from dvs_core.estimation.warp import GeoState, tangent_basis
+from dvs_core.estimation.warp import GeoState, project, tangent_basis
 from dvs_core.geometry import sl3_normalise
 
 F64 = NDArray[np.float64]
@@ -158,10 +158,10 @@ class DirectEstimator:
             pyr.append(cv2.pyrDown(pyr[-1]))
         return pyr
 
-    def _problem(self, pyr: list[F32], lv: int, prior: Prior | None) -> Problem:
+    def _problem(self, pyr: list[F32], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
         o = self.options
         return Problem(
-            level=self.template.levels[lv], image=pyr[lv], model=self.model, control_rho=self._control_rho,
+            level=self.template.levels_for_scale(scale)[lv], image=pyr[lv], model=self.model, control_rho=self._control_rho,
             robust=o.robust_kernel if o.robust else None, min_visible=o.min_visible,
             max_iterations=o.max_iterations, tol_px=o.tolerance * 2.0**lv, px_per_unit=self.template.scale,
             prior=prior,
@@ -178,17 +178,27 @@ class DirectEstimator:
             theta = self.model.initial(ev.warped[:, vis], pb.level.ref[:, vis])
         total, history = 0, []
         res: LevelResult | None = None
+        scale = 1.0
         for lv in levels:
-            pb = self._problem(pyr, lv, prior)
+            pb = self._problem(pyr, lv, prior, scale)
             res = solve_level(pb, geo, theta)
             total += res.iterations
             history.extend(res.costs)
             if res.failure is not None:
                 break
             geo, theta = res.geo, res.theta
+            scale = self._scale(geo)
         assert res is not None
         info = self._information(pyr, res) if res.failure is None and not np.all(res.geo.e == 0) else None
         return res, total, info, history
+
+    def _scale(self, geo: GeoState) -> float:
+        """Linear magnification of the template in the current image (area ratio of a small triangle)."""
+        h = 0.05
+        pts = np.array([[0.0, 0.0], [h, 0.0], [0.0, h]])
+        p, _ = project(geo.G, geo.e, pts, self.template.rho_basis.values(pts) @ geo.c)
+        a, b = p[1] - p[0], p[2] - p[0]
+        return float(np.sqrt(abs(a[0] * b[1] - a[1] * b[0])) / h)
 
     def _information(self, pyr: list[F32], res: LevelResult) -> F64:
         """Information Λ (sum over pixels) the finest level carries about the parallax coefficients c."""

@@ -58,8 +58,11 @@ def normal_equations(g, M, Jp, r, w, vis):  # type: ignore[no-untyped-def]  # pr
         b[i] = acc
         for j in range(i, P):
             s = 0.0
-            for t in range(R):
-                s += np.float64(WJ[i, t]) * np.float64(JT[j, t])
+            for t0 in range(0, R, 512):  # float32 SIMD within blocks, float64 across blocks
+                s32 = np.float32(0.0)
+                for t in range(t0, min(t0 + 512, R)):
+                    s32 += WJ[i, t] * JT[j, t]
+                s += s32
             H[i, j] = s
             H[j, i] = s
     return H, b
@@ -125,13 +128,44 @@ def warp_jacobian_kernel(G, e, Ap, p, B, Bu, Bv, c, T, e_free, c_free):  # type:
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
-def matvec(A, x):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    """A @ x for a tall (N, m) A on one thread (the parallax field on the warped patch)."""
-    N, m = A.shape
-    out = np.empty(N)
+def warp_maps(G, e, pn, B, c, parallax, to_level, ox, oy, sign):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Warp (29) of the patch pixels p_n (N, 2) to level-pixel maps for ``cv2.remap``.
+
+    q = G p* + ρ*(p*) e with ρ* = B c when ``parallax``; p = (q₁/q₃, q₂/q₃)·to_level + origin.
+    Returns float32 maps (N,), the warped normalised positions (N, 2) and a validity flag (q₃ of the
+    expected ``sign``, i.e. in front of the camera).
+    """
+    N = pn.shape[0]
+    nb = B.shape[1]
+    mx = np.empty(N, np.float32)
+    my = np.empty(N, np.float32)
+    pw = np.empty((N, 2))
+    ok = np.empty(N, np.bool_)
     for n in range(N):
-        acc = 0.0
-        for k in range(m):
-            acc += A[n, k] * x[k]
-        out[n] = acc
-    return out
+        u = pn[n, 0]
+        v = pn[n, 1]
+        q0 = G[0, 0] * u + G[0, 1] * v + G[0, 2]
+        q1 = G[1, 0] * u + G[1, 1] * v + G[1, 2]
+        q2 = G[2, 0] * u + G[2, 1] * v + G[2, 2]
+        if parallax:
+            rho = 0.0
+            for k in range(nb):
+                rho += B[n, k] * c[k]
+            q0 += rho * e[0]
+            q1 += rho * e[1]
+            q2 += rho * e[2]
+        if q2 * sign > 1e-12:
+            a = q0 / q2
+            b = q1 / q2
+            pw[n, 0] = a
+            pw[n, 1] = b
+            mx[n] = a * to_level + ox
+            my[n] = b * to_level + oy
+            ok[n] = True
+        else:
+            pw[n, 0] = np.nan
+            pw[n, 1] = np.nan
+            mx[n] = -1e4
+            my[n] = -1e4
+            ok[n] = False
+    return mx, my, pw, ok

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.estimation.kernels import matvec, normal_equations
+from dvs_core.estimation.kernels import normal_equations, warp_maps
 from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.template import Level, _flat, sobel
 from dvs_core.estimation.warp import GeoState, project, tangent_basis, warp_jacobian
@@ -80,21 +80,17 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64) -> Evaluation:
     """Warp the current patch with (29), apply (30) and return the residual of (32)."""
     lv = pb.level
     _, _, w, h = lv.box
-    warping = bool(np.any(geo.e != 0.0))
-    rho_box = matvec(lv.rho_box, geo.c) if warping else np.zeros(len(lv.pn_box))
-    pw, q3 = project(geo.G, geo.e, lv.pn_box, rho_box)
-    maps = pw * lv.to_level + lv.origin
-    bad = ~np.isfinite(maps).all(axis=1) | (q3 * np.sign(np.median(q3)) <= 0)
-    maps[bad] = -1e4
-    mx = maps[:, 0].astype(np.float32).reshape(h, w)
-    my = maps[:, 1].astype(np.float32).reshape(h, w)
+    sign = 1.0 if geo.G[2, 2] + float(pb.control_rho[4] @ geo.c) * geo.e[2] >= 0 else -1.0  # q₃ at the centre
+    mx, my, pw, ok = warp_maps(geo.G, geo.e, lv.pn_box, lv.rho_box, geo.c, bool(np.any(geo.e != 0.0)),
+                               lv.to_level, lv.origin[0], lv.origin[1], sign)  # fmt: skip
+    mx, my = mx.reshape(h, w), my.reshape(h, w)
     patch = cv2.remap(pb.image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     gx, gy = sobel(patch)
     warped = _flat(patch, lv.sel)
     grad_w = np.stack([_flat(gx, lv.sel), _flat(gy, lv.sel)], axis=2) * np.float32(lv.to_level)
     H, W = pb.image.shape[:2]
-    ps = maps[lv.sel]
-    visible = ~bad[lv.sel] & (ps[:, 0] >= 1) & (ps[:, 0] <= W - 2) & (ps[:, 1] >= 1) & (ps[:, 1] <= H - 2)
+    sx, sy = mx.ravel()[lv.sel], my.ravel()[lv.sel]
+    visible = ok[lv.sel] & (sx >= 1) & (sx <= W - 2) & (sy >= 1) & (sy <= H - 2)
     pred, gains = pb.model.apply(theta, lv.phi, warped)
     return Evaluation(r=pred - lv.ref, visible=visible, warped=warped, grad_w=grad_w, gains=gains, p=pw[lv.sel])
 
@@ -206,7 +202,8 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
                 break
             if pb.robust:
                 sigma = _sigma(ev)
-            cost = _cost(pb, ev, geo, sigma)
+                cost_new = _cost(pb, ev, geo, sigma)
+            cost = cost_new
             costs.append(cost)
             converged = shift < pb.tol_px or stalled
         else:  # an undamped step that is tiny and does not lower the cost: at the minimum

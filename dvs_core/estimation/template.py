@@ -128,15 +128,36 @@ class Template:
         self.rho_basis: PolyBasis = parallax_basis(pn_full, parallax_degree)
         self.surface: PolyBasis = surface_basis(pn_full, surface_degree)
         self.n_pixels = len(xs)
-        self.levels: list[Level] = []
-        img, mask = self.image, self.mask.astype(np.float32)
-        for lv in range(levels):
+        self._n_levels, self._max_pixels = levels, max_pixels
+        self.levels: list[Level] = self._build(self.image)
+        self._smoothed: dict[float, list[Level]] = {}
+
+    def _build(self, image: F32) -> list[Level]:
+        out: list[Level] = []
+        img, mask = image, self.mask.astype(np.float32)
+        for lv in range(self._n_levels):
             if lv > 0:
                 img, mask = cv2.pyrDown(img), cv2.pyrDown(mask)
-            level = self._level(lv, img, mask > 0.999, max_pixels)
+            level = self._level(lv, img, mask > 0.999, self._max_pixels)
             if level is None:
                 break
-            self.levels.append(level)
+            out.append(level)
+        return out[: len(self.levels)] if hasattr(self, "levels") else out
+
+    def levels_for_scale(self, scale: float) -> list[Level]:
+        """Levels of I* blurred to the resolution of a current image that shows it ``scale`` times smaller.
+
+        A minified current image integrates 1/scale reference pixels per pixel; comparing it with the
+        sharp template biases (32).  The reference is smoothed by σ = ½·sqrt(1/scale² − 1) pixels
+        (rounded to 0.25 px, cached); for scale ≥ 0.85 the sharp levels are returned.
+        """
+        if not np.isfinite(scale) or scale >= 0.85:
+            return self.levels
+        sigma = round(4.0 * 0.5 * np.sqrt(1.0 / max(scale, 0.1) ** 2 - 1.0)) / 4.0
+        if sigma not in self._smoothed:
+            blurred = cv2.GaussianBlur(self.image, (0, 0), sigma)
+            self._smoothed[sigma] = self._build(np.ascontiguousarray(blurred))
+        return self._smoothed[sigma]
 
     def to_normalised(self, pixels: F64) -> F64:
         return (pixels - self.N_inv[:2, 2]) / self.scale

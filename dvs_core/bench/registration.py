@@ -1,0 +1,168 @@
+"""``dvs bench registration``: ESM photogeometric registration vs OpenCV's ECC (MOTION_HOMOGRAPHY).
+
+Pairs are rendered by :mod:`dvs_core.world` (true α = 500 px, 640×480; the estimator gets K̂ = 900/800)
+and scored with the true correspondences: error = RMS over the template of |warp(p*) − true p|.
+Reported per pair family and method (medians over ``--trials`` random poses around the nominal one):
+ms per iteration, iterations and total ms to converge, final error, success rate (error < 0.5 px).
+ECC starts from the identity for the small-motion pairs and from the same SIFT homography as ours for
+the Fig. 2 family; its iteration count is total time / time per iteration (measured with a fixed count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from dvs_core.bench import machine_line
+from dvs_core.camera import Camera
+from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core.estimation.features import ReferenceFeatures
+from dvs_core.estimation.solver import solve_level
+from dvs_core.estimation.warp import GeoState
+from dvs_core.geometry import make_pose, sl3_exp, so3_exp
+from dvs_core.world.groundtruth import true_correspondences
+from dvs_core.world.renderer import Frame, Renderer
+from dvs_core.world.scene import make_scene, reference_pose
+
+F64 = NDArray[np.float64]
+CAMERA = Camera.centred(640, 480, 500.0)
+K_HAT = CAMERA.with_intrinsics(au=900.0, av=800.0)
+REGION = (212, 132, 216, 216)
+FAMILIES: dict[str, tuple[str, list[float], list[float], float]] = {
+    # name: (shape, t cm, θu deg, random spread)
+    "plane-small": ("plane", [1.5, -1.0, -2.0], [1.0, -1.5, 2.0], 0.5),
+    "saddle-small": ("saddle", [14.0, -10.0, -4.0], [2.0, 3.0, 4.0], 0.3),
+    "saddle-fig2": ("saddle", [-20.95, 21.77, -58.94], [12.0, -9.6, 30.0], 0.1),
+}
+
+
+def _pose(t_cm: list[float], rot_deg: list[float], spread: float, rng: np.random.Generator) -> F64:
+    t = np.asarray(t_cm) * (1 + spread * rng.uniform(-1, 1, 3))
+    w = np.asarray(rot_deg) * (1 + spread * rng.uniform(-1, 1, 3))
+    return reference_pose() @ make_pose(so3_exp(np.radians(w)), t / 100.0)
+
+
+def _error(ref: Frame, T_wc: F64, warp: Callable[[F64], F64]) -> float:
+    pix, ok = true_correspondences(ref, T_wc)
+    x0, y0, w, h = REGION
+    grid = np.zeros(ref.image.shape[:2], dtype=bool)
+    grid[y0 : y0 + h, x0 : x0 + w] = True
+    sel = grid.ravel() & ok
+    d = warp(CAMERA.pixel_grid()[sel]) - pix[sel]
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+def _homography_warp(W: F64) -> Callable[[F64], F64]:
+    def f(p: F64) -> F64:
+        q = np.c_[p, np.ones(len(p))] @ W.T
+        return q[:, :2] / q[:, 2:]
+
+    return f
+
+
+def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, float, float]:
+    """(W, total ms, ms per iteration) of cv2.findTransformECC on the template rectangle."""
+    x0, y0, w, h = REGION
+    tmpl = ref.image[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
+    shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
+    Wt = (W0 @ shift).astype(np.float32)
+    crit_fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
+    t0 = time.perf_counter()
+    try:
+        cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit_fixed, None, 1)
+    except cv2.error:
+        pass
+    per_it = 1e3 * (time.perf_counter() - t0) / 10
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-6)
+    t0 = time.perf_counter()
+    try:
+        _, W = cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
+    except cv2.error:
+        return None, 1e3 * (time.perf_counter() - t0), per_it
+    total = 1e3 * (time.perf_counter() - t0)
+    return W.astype(float) @ np.linalg.inv(shift), total, per_it
+
+
+def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64, n: int = 7) -> float:
+    """Median time of one ESM iteration on the finest level: 10 iterations from a 1-px perturbation."""
+    pyr = est._pyramid(cur)
+    pb = est._problem(pyr, 0, None)
+    pb = type(pb)(**{**pb.__dict__, "max_iterations": 10, "tol_px": 0.0})
+    start = replace(geo, G=geo.G @ sl3_exp(np.r_[1.0, -1.0, 0, 0, 0, 0, 0, 0] / est.template.scale))
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        res = solve_level(pb, start, theta)
+        times.append(1e3 * (time.perf_counter() - t0) / max(res.iterations, 1))
+    return float(np.median(times))
+
+
+def _configs() -> dict[str, EstimatorOptions]:
+    return {
+        "ESM 10 par (30k px)": EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000),
+        "ESM full (parallax+surface)": EstimatorOptions(parallax="auto", photometric="surface", parallax_degree=5),
+    }
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="dvs bench registration", description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=4, help="random poses per family (default 4)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--supersample", type=int, default=2, help="renderer supersampling (default 2)")
+    args = ap.parse_args(argv)
+    print(machine_line())
+    rng = np.random.default_rng(args.seed)
+    renderers = {s: Renderer(make_scene(s, size=0.5), CAMERA, supersample=args.supersample) for s in ("plane", "saddle")}
+    refs = {s: r.render(reference_pose()) for s, r in renderers.items()}
+    feats = {s: ReferenceFeatures(f.image, _mask()) for s, f in refs.items()}
+    rows: dict[tuple[str, str], list[tuple[float, float, float, float]]] = {}
+    for fam, (shape, t, w, spread) in FAMILIES.items():
+        ref = refs[shape]
+        for _ in range(args.trials):
+            T = _pose(t, w, spread, rng)
+            cur = renderers[shape].render(T).image
+            for name, opts in _configs().items():
+                est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
+                r = est.initialise(cur)
+                geo = GeoState(est.template.N @ r.G @ est.template.N_inv, est.template.N @ r.e, r.coefficients,
+                               e_free=not r.planar, c_free=False)  # fmt: skip
+                per = _ms_per_iteration(est, cur, geo, np.asarray(r.photometric["theta"]))
+                err = _error(ref, T, r.warp) if r.ok else float("inf")
+                rows.setdefault((fam, name), []).append((per, r.iterations, r.ms, err))
+            t0 = time.perf_counter()
+            W0 = np.eye(3)
+            sift_ms = 0.0
+            if fam == "saddle-fig2":
+                m = feats[shape].match(cur)
+                W0 = m.H if m is not None and m.H is not None else np.eye(3)
+                sift_ms = 1e3 * (time.perf_counter() - t0)
+            W, total, per = _ecc(ref, cur, W0)
+            err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
+            rows.setdefault((fam, "ECC homography"), []).append((per, total / per, total + sift_ms, err))
+    _print(rows)
+    return 0
+
+
+def _mask() -> NDArray[np.bool_]:
+    x0, y0, w, h = REGION
+    m = np.zeros((CAMERA.height, CAMERA.width), dtype=bool)
+    m[y0 : y0 + h, x0 : x0 + w] = True
+    return m
+
+
+def _print(rows: dict[tuple[str, str], list[tuple[float, float, float, float]]]) -> None:
+    print(f"template {REGION[2]}x{REGION[3]} = {REGION[2] * REGION[3]} px (30k selected for the 10-parameter row)")
+    head = f"{'family':<13} {'method':<28} {'ms/iter':>8} {'iters':>6} {'total ms':>9} {'error px':>9} {'success':>8}"
+    print(head)
+    print("-" * len(head))
+    for (fam, name), vals in rows.items():
+        a = np.array(vals)
+        ok = np.isfinite(a[:, 3]) & (a[:, 3] < 0.5)
+        med = np.median(a, axis=0)
+        print(f"{fam:<13} {name:<28} {med[0]:8.2f} {med[1]:6.0f} {med[2]:9.1f} {med[3]:9.4f} {ok.mean():8.0%}")

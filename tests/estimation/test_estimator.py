@@ -1,0 +1,108 @@
+"""API behaviour: validation, failures, gauges of ρ*, error image, tracking with the twist predictor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scenes import K_HAT, T_WC_REF, Scene, displaced, render, template_pixels, warp_error
+
+from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core.geometry import se3_exp
+
+REGION = (200, 120, 240, 240)
+SADDLE = Scene(k=1.0, size=0.5)
+
+
+@pytest.fixture(scope="module")
+def ref() -> np.ndarray:
+    return render(SADDLE, T_WC_REF)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [({"parallax": "maybe"}, "parallax"), ({"photometric": "gamma"}, "photometric"), ({"pyramid_levels": 0}, "pyramid_levels"),
+     ({"tolerance": -1.0}, "tolerance"), ({"min_visible": 1.5}, "min_visible"), ({"max_pixels": 10}, "max_pixels"),
+     ({"color": "yes"}, "color")],  # fmt: skip
+)
+def test_options_are_validated_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        EstimatorOptions(**kwargs)
+
+
+def test_bad_inputs_raise_clear_errors(ref):
+    with pytest.raises(ValueError, match="region"):
+        DirectEstimator(ref, (600, 400, 100, 100), K_HAT)
+    with pytest.raises(ValueError, match="K_hat"):
+        DirectEstimator(ref, REGION, K_HAT.K)
+    with pytest.raises(ValueError, match="grey"):
+        DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(color=True))
+    est = DirectEstimator(ref, REGION, K_HAT)
+    bad = ref.copy()
+    bad[10, 10] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        est.initialise(bad)
+    with pytest.raises(ValueError, match="size"):
+        est.initialise(ref[:100])
+    with pytest.raises(ValueError, match=r"\(N, 2\)"):
+        est.initialise(ref).warp(np.zeros(3))
+
+
+def test_unrelated_image_gives_a_failure_result_not_an_exception(ref):
+    noise = np.random.default_rng(1).uniform(0, 255, ref.shape).astype(np.float32)
+    r = DirectEstimator(ref, REGION, K_HAT).initialise(noise)
+    assert not r.ok and isinstance(r.failure, str) and r.failure
+
+
+def test_template_out_of_view_is_reported(ref):
+    T = displaced([60.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # object leaves the image
+    r = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off")).initialise(render(SADDLE, T))
+    assert not r.ok
+
+
+def test_parallax_gauges_and_maps(ref):
+    T = displaced([14.0, -10.0, -4.0], [2.0, 3.0, 4.0])
+    est = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="on", parallax_degree=4))
+    r = est.initialise(render(SADDLE, T))
+    assert r.ok and not r.planar
+    assert abs(np.linalg.det(r.G) - 1.0) < 1e-9
+    p = template_pixels(REGION)
+    rho = r.rho_at(p)
+    A = np.c_[np.ones(len(p)), p - p.mean(axis=0)]
+    assert np.abs(A.T @ rho / len(p)).max() < 1e-6  # plane gauge: orthogonal to {1, u, v}
+    assert np.sqrt(np.mean(rho**2)) == pytest.approx(1.0, abs=1e-6)  # scale gauge: unit RMS
+    x0, y0, w, h = REGION
+    assert r.rho_map.shape == (h, w) and r.rho_map.dtype == np.float32
+    np.testing.assert_allclose(r.rho_map.ravel(), rho, atol=1e-4)
+    err = est.error_image(render(SADDLE, T), r)
+    assert err.shape == (h, w) and err.dtype == np.float32
+    ident = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off", max_iterations=1,
+                            pyramid_levels=1)).initialise(ref)  # fmt: skip
+    err_id = est.error_image(render(SADDLE, T), ident)
+    rms = float(np.sqrt(np.nanmean(err**2)))
+    assert rms < 0.25 * float(np.sqrt(np.nanmean(err_id**2)))
+    assert rms == pytest.approx(r.rms, rel=0.3)
+
+
+def test_tracking_with_the_twist_predictor_keeps_rho_and_follows_the_motion(ref):
+    T0 = displaced([14.0, -10.0, -4.0], [2.0, 3.0, 4.0])
+    twist, dt = np.array([0.02, -0.01, 0.03, 0.05, -0.08, 0.1]), 0.1
+    frames, T = [], T0
+    for _ in range(4):
+        T = T @ se3_exp(twist * dt)
+        frames.append((T, render(SADDLE, T)))
+    runs = {}
+    for use_twist in (True, False):
+        est = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="on", parallax_degree=4))
+        r0 = est.initialise(render(SADDLE, T0))
+        its, errs = 0, []
+        for Tk, img in frames:
+            r = est.track(img, twist=twist if use_twist else None, dt=dt if use_twist else None)
+            assert r.ok and r.converged
+            its += r.iterations
+            errs.append(warp_error(r, SADDLE, Tk, REGION))
+        runs[use_twist] = (its, max(errs), float(np.linalg.norm(r.coefficients - r0.coefficients)))
+    print("tracking (iterations, max error px, |Δc|):", runs)
+    for its, err, dc in runs.values():
+        assert err <= 0.1
+        assert dc < 0.2  # ρ* is refined, not re-solved
+    assert runs[True][0] <= runs[False][0]
