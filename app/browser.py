@@ -90,6 +90,10 @@ class Browser:
             time.sleep(0.1)
         raise TimeoutError("chromium's DevTools endpoint did not appear")
 
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
     def send(self, method: str, **params: Any) -> dict[str, Any]:
         """One DevTools command; returns its result (events in between are skipped)."""
         i = next(self._ids)

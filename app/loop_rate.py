@@ -3,17 +3,23 @@
     python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--set KEY=VALUE ...]
     python -m app.loop_rate --screenshot artifacts/screenshot.png --scenario paper-fig2-arm --steps 60
 
-The engine runs flat out (rate 0).  Rounds alternate "none" / "browser" (a headless Chromium on the
-viser page); each round resets the run, warms up for 2 s and counts steps for ``--seconds``.
-Reported per condition: median steps/s over rounds and the median per-step compute time (telemetry
-loop_ms: render + registration + control).
+The engine runs flat out (rate 0).  Rounds cycle through "none", "socket" (a bare websocket client in
+another process that only receives viser's messages: the server-side cost of a client) and "browser"
+(a headless Chromium on the viser page: adds its software-WebGL rendering on the same cores); each
+round resets the run, warms up for 2 s and counts steps for ``--seconds``.
+Reported per condition (medians over rounds): steps/s, the per-step compute time (telemetry loop_ms:
+render + registration + control), this process's CPU seconds per step (all its threads: engine, view
+refresh, servers) and the CPU load of the client's processes (cores busy), which share the machine.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -36,40 +42,86 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _round(demo: Demo, seconds: float) -> tuple[float, float]:
-    """(steps per second, median loop_ms) of one reset-and-run round."""
+def _tree_cpu_s(root: int) -> float:
+    """CPU seconds (user + system) used so far by process ``root`` and its descendants (Linux /proc)."""
+    parent, cpu = {}, {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parent[int(d.name)], cpu[int(d.name)] = int(fields[1]), (int(fields[11]) + int(fields[12])) / tick
+    total = 0.0
+    for pid, seconds in cpu.items():
+        p = pid
+        while p not in (0, 1, root) and p in parent:
+            p = parent[p]
+        total += seconds if p == root else 0.0
+    return total
+
+
+def _round(demo: Demo, seconds: float, client_pid: int) -> dict[str, float]:
+    """One reset-and-run round: steps/s, median loop_ms, own CPU s per step, client cores busy."""
     eng = demo.engine
     eng.call("reset")
     eng.call("start")
     time.sleep(WARMUP_S)
-    s0, t0 = eng.snapshot, time.perf_counter()
+    s0, t0, c0, b0 = eng.snapshot, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
     time.sleep(seconds)
-    s1, t1 = eng.snapshot, time.perf_counter()
+    s1, t1, c1, b1 = eng.snapshot, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
     eng.call("pause")
-    if not s1.playing or s1.k - s0.k < 2:
+    steps = s1.k - s0.k
+    if not s1.playing or steps < 2:
         raise RuntimeError(
             f"the run stopped during the round ({s1.phase}: {s1.reason}); use a longer scenario"
         )
-    loop_ms = s1.telemetry(s0.k)["loop_ms"]
-    return (s1.k - s0.k) / (t1 - t0), float(np.median(loop_ms))
+    return {
+        "steps_per_s": steps / (t1 - t0),
+        "loop_ms": float(np.median(s1.telemetry(s0.k)["loop_ms"])),
+        "cpu_s_per_step": (c1 - c0) / steps,
+        "client_cores": (b1 - b0) / (t1 - t0),
+    }
+
+
+def drain(url: str) -> None:
+    """Receive viser's messages forever, printing the bytes received once a second."""
+    import viser
+    from websockets.sync.client import connect
+
+    with connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
+        total, t = 0, time.monotonic()
+        while True:
+            total += len(ws.recv())
+            if time.monotonic() - t >= 1.0:
+                print(total, flush=True)
+                t = time.monotonic()
 
 
 def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, float]]:
-    rates: dict[str, list[tuple[float, float]]] = {"none": [], "browser": []}
+    rows: dict[str, list[dict[str, float]]] = {"none": [], "socket": [], "browser": []}
+    ws_url = demo.viewer_url.replace("http://", "ws://")
     with Browser(timeout=60) as b:
         for _ in range(rounds):
             b.open("about:blank")
-            rates["none"].append(_round(demo, seconds))
+            rows["none"].append(_round(demo, seconds, b.pid))
+            cmd = [sys.executable, "-m", "app.loop_rate", "--drain", ws_url]
+            client = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+            t0 = time.perf_counter()
+            try:
+                rows["socket"].append(_round(demo, seconds, client.pid))
+            finally:
+                client.terminate()
+                out, _ = client.communicate(timeout=10)
+            received = [int(n) for n in out.split()]
+            rows["socket"][-1]["kbytes_per_s"] = received[-1] / 1e3 / (time.perf_counter() - t0)
             b.open(demo.viewer_url)
             b.wait_for("document.body.innerText.includes('Connected')")
-            rates["browser"].append(_round(demo, seconds))
+            rows["browser"].append(_round(demo, seconds, b.pid))
     return {
-        cond: {
-            "steps_per_s": float(np.median([r for r, _ in v])),
-            "loop_ms": float(np.median([m for _, m in v])),
-            "rounds": len(v),
-        }
-        for cond, v in rates.items()
+        cond: {key: round(float(np.median([r[key] for r in v])), 3) for key in v[0]} | {"rounds": len(v)}
+        for cond, v in rows.items()
     }
 
 
@@ -95,7 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--screenshot", type=Path, default=None, help="only take the README screenshot")
     p.add_argument("--steps", type=int, default=60, help="screenshot after this many steps")
+    p.add_argument("--drain", metavar="WS_URL", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.drain:
+        drain(args.drain)
+        return 0
     overrides = {"stop.max_steps": 100000, **parse_assignments(args.overrides)}
     demo = Demo(args.scenario, viser_port=_port(), api_port=_port(), rate=0, overrides=overrides)
     try:
