@@ -4,8 +4,10 @@ Pairs are rendered by :mod:`dvs_core.world` (true α = 500 px, 640×480; the est
 and scored with the true correspondences: error = RMS over the template of |warp(p*) − true p|.
 Reported per pair family and method (medians over ``--trials`` random poses around the nominal one):
 ms per iteration, iterations and total ms to converge, final error, success rate (error < 0.5 px).
-ECC starts from the identity for the small-motion pairs and from the same SIFT homography as ours for
-the Fig. 2 family; its iteration count is total time / time per iteration (measured with a fixed count).
+ECC starts from the identity for the small-motion pairs and from the SIFT homography for the Fig. 2
+family; its iteration count is total time / time per iteration (measured with a fixed count).  Our
+``initialise`` rows include SIFT + RANSAC and the F-vs-H / parallax model selection; the row "same start
+as ECC" is the direct coarse-to-fine refinement alone from ECC's starting homography (+ the SIFT time).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.features import ReferenceFeatures
 from dvs_core.estimation.solver import solve_level
 from dvs_core.estimation.warp import GeoState
-from dvs_core.geometry import make_pose, sl3_exp, so3_exp
+from dvs_core.geometry import make_pose, sl3_exp, sl3_normalise, so3_exp
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
@@ -103,10 +105,28 @@ def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64,
     return float(np.median(times))
 
 
+def _refine_only(ref: Frame, cur: F64, T: F64, W0: F64, extra_ms: float) -> tuple[float, float, float, float]:
+    """Coarse-to-fine ESM (8 SL(3) + gain + bias, 30k px) from the homography ECC starts from."""
+    est = DirectEstimator(ref.image, REGION, K_HAT, options=_configs()["ESM 10 par (30k px)"])
+    t = est.template
+    start = GeoState(
+        sl3_normalise(t.N @ W0 @ t.N_inv), np.zeros(3), np.eye(t.rho_basis.size)[0], False, False
+    )
+    t0 = time.perf_counter()
+    pyr = est._pyramid(cur)
+    res = est._register(pyr, start, None, range(len(t.levels) - 1, -1, -1), None)
+    ms = 1e3 * (time.perf_counter() - t0)
+    r = est._result(res, t0)
+    per = _ms_per_iteration(est, cur, res[0].geo, res[0].theta)
+    return per, res[1], ms + extra_ms, _error(ref, T, r.warp) if r.ok else float("inf")
+
+
 def _configs() -> dict[str, EstimatorOptions]:
     return {
         "ESM 10 par (30k px)": EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000),
-        "ESM full (parallax+surface)": EstimatorOptions(parallax="auto", photometric="surface", parallax_degree=5),
+        "ESM full (parallax+surface)": EstimatorOptions(
+            parallax="auto", photometric="surface", parallax_degree=5
+        ),
     }
 
 
@@ -118,7 +138,10 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     print(machine_line())
     rng = np.random.default_rng(args.seed)
-    renderers = {s: Renderer(make_scene(s, size=0.5), CAMERA, supersample=args.supersample) for s in ("plane", "saddle")}
+    renderers = {
+        s: Renderer(make_scene(s, size=0.5), CAMERA, supersample=args.supersample)
+        for s in ("plane", "saddle")
+    }
     refs = {s: r.render(reference_pose()) for s, r in renderers.items()}
     feats = {s: ReferenceFeatures(f.image, _mask()) for s, f in refs.items()}
     rows: dict[tuple[str, str], list[tuple[float, float, float, float]]] = {}
@@ -130,8 +153,13 @@ def main(argv: list[str]) -> int:
             for name, opts in _configs().items():
                 est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
                 r = est.initialise(cur)
-                geo = GeoState(est.template.N @ r.G @ est.template.N_inv, est.template.N @ r.e, r.coefficients,
-                               e_free=not r.planar, c_free=False)  # fmt: skip
+                geo = GeoState(
+                    est.template.N @ r.G @ est.template.N_inv,
+                    est.template.N @ r.e,
+                    r.coefficients,
+                    e_free=not r.planar,
+                    c_free=False,
+                )
                 per = _ms_per_iteration(est, cur, geo, np.asarray(r.photometric["theta"]))
                 err = _error(ref, T, r.warp) if r.ok else float("inf")
                 rows.setdefault((fam, name), []).append((per, r.iterations, r.ms, err))
@@ -142,6 +170,9 @@ def main(argv: list[str]) -> int:
                 m = feats[shape].match(cur)
                 W0 = m.H if m is not None and m.H is not None else np.eye(3)
                 sift_ms = 1e3 * (time.perf_counter() - t0)
+            rows.setdefault((fam, "ESM 10 par, same start as ECC"), []).append(
+                _refine_only(ref, cur, T, W0, sift_ms)
+            )
             W, total, per = _ecc(ref, cur, W0)
             err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
             rows.setdefault((fam, "ECC homography"), []).append((per, total / per, total + sift_ms, err))
@@ -157,12 +188,18 @@ def _mask() -> NDArray[np.bool_]:
 
 
 def _print(rows: dict[tuple[str, str], list[tuple[float, float, float, float]]]) -> None:
-    print(f"template {REGION[2]}x{REGION[3]} = {REGION[2] * REGION[3]} px (30k selected for the 10-parameter row)")
-    head = f"{'family':<13} {'method':<28} {'ms/iter':>8} {'iters':>6} {'total ms':>9} {'error px':>9} {'success':>8}"
+    print(
+        f"template {REGION[2]}x{REGION[3]} = {REGION[2] * REGION[3]} px "
+        "(30k selected for the 10-parameter row)"
+    )
+    cols = ("ms/iter", 8), ("iters", 6), ("total ms", 9), ("error px", 9), ("success", 8)
+    head = f"{'family':<13} {'method':<28} " + " ".join(f"{c:>{n}}" for c, n in cols)
     print(head)
     print("-" * len(head))
     for (fam, name), vals in rows.items():
         a = np.array(vals)
         ok = np.isfinite(a[:, 3]) & (a[:, 3] < 0.5)
         med = np.median(a, axis=0)
-        print(f"{fam:<13} {name:<28} {med[0]:8.2f} {med[1]:6.0f} {med[2]:9.1f} {med[3]:9.4f} {ok.mean():8.0%}")
+        print(
+            f"{fam:<13} {name:<28} {med[0]:8.2f} {med[1]:6.0f} {med[2]:9.1f} {med[3]:9.4f} {ok.mean():8.0%}"
+        )

@@ -48,7 +48,7 @@ class PolyBasis:
 
 def _orthonormal(pn: F64, exps: NDArray[np.int_], drop: int) -> PolyBasis:
     V = _monomials(pn, exps)[0] / np.sqrt(len(pn))
-    Q, R = np.linalg.qr(V)
+    R = np.linalg.qr(V, mode="r")
     sign = np.sign(np.diag(R))
     sign[sign == 0] = 1.0
     R = R * sign[:, None]

@@ -55,9 +55,14 @@ class DirectEstimator:
             raise ValueError("options must be an EstimatorOptions")
         o = self.options
         self.template = Template(
-            reference_image, region, color=o.color, levels=o.pyramid_levels,
-            parallax_degree=o.parallax_degree, surface_degree=o.surface_degree, max_pixels=o.max_pixels,
-        )  # fmt: skip
+            reference_image,
+            region,
+            color=o.color,
+            levels=o.pyramid_levels,
+            parallax_degree=o.parallax_degree,
+            surface_degree=o.surface_degree,
+            max_pixels=o.max_pixels,
+        )
         t = self.template
         self.model = PhotometricModel(o.photometric, t.channels, t.surface.size)
         self.predictor = TwistPredictor(K_hat)
@@ -99,7 +104,9 @@ class DirectEstimator:
                 self._prior = Prior(final.geo.c.copy(), best[2])
         return self._result(best, t0)
 
-    def track(self, image: ArrayLike, twist: ArrayLike | None = None, dt: float | None = None) -> Registration:
+    def track(
+        self, image: ArrayLike, twist: ArrayLike | None = None, dt: float | None = None
+    ) -> Registration:
         """Register from the last estimate moved by the predictor (twist ξ = (v, ω) over dt, current frame).
 
         Falls back to :meth:`initialise` when not initialised yet or when tracking fails.
@@ -161,11 +168,17 @@ class DirectEstimator:
     def _problem(self, pyr: list[F32], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
         o = self.options
         return Problem(
-            level=self.template.levels_for_scale(scale)[lv], image=pyr[lv], model=self.model, control_rho=self._control_rho,
-            robust=o.robust_kernel if o.robust else None, min_visible=o.min_visible,
-            max_iterations=o.max_iterations, tol_px=o.tolerance * 2.0**lv, px_per_unit=self.template.scale,
+            level=self.template.levels_for_scale(scale)[lv],
+            image=pyr[lv],
+            model=self.model,
+            control_rho=self._control_rho,
+            robust=o.robust_kernel if o.robust else None,
+            min_visible=o.min_visible,
+            max_iterations=o.max_iterations,
+            tol_px=o.tolerance * 2.0**lv,
+            px_per_unit=self.template.scale,
             prior=prior,
-        )  # fmt: skip
+        )
 
     def _register(
         self, pyr: list[F32], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None
@@ -223,7 +236,9 @@ class DirectEstimator:
             return None
         inl = fm.F_inliers
         F_n = t.N_inv.T @ fm.F @ t.N_inv
-        G, e, c, disp = parallax_seed(F_n, t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl]), t.rho_basis)
+        G, e, c, disp = parallax_seed(
+            F_n, t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl]), t.rho_basis
+        )
         if self.options.parallax == "auto" and disp * t.scale < 0.3:
             return None
         return GeoState(G, e, c, e_free=True, c_free=True)
@@ -266,8 +281,19 @@ class DirectEstimator:
         if failure is None and final.median_abs > max(0.35 * float(np.std(t.levels[0].ref)), 4.0):
             failure = f"diverged: median absolute error {final.median_abs:.1f} grey levels after registration"
         return Registration(
-            G=G, e=e, coefficients=geo.c.copy(), photometric=photometric, iterations=total,
-            cost_history=history, rms=final.rms, converged=final.converged, visible_fraction=final.visible_fraction,
-            ms=1e3 * (time.perf_counter() - t0), failure=failure, planar=planar, rho_map=rho_map,
-            _basis=t.rho_basis, _N=t.N,
-        )  # fmt: skip
+            G=G,
+            e=e,
+            coefficients=geo.c.copy(),
+            photometric=photometric,
+            iterations=total,
+            cost_history=history,
+            rms=final.rms,
+            converged=final.converged,
+            visible_fraction=final.visible_fraction,
+            ms=1e3 * (time.perf_counter() - t0),
+            failure=failure,
+            planar=planar,
+            rho_map=rho_map,
+            _basis=t.rho_basis,
+            _N=t.N,
+        )

@@ -76,9 +76,13 @@ class ReferenceFeatures:
             F = F[:3]
         ok = np.zeros(len(ref), dtype=bool)
         return FeatureMatch(
-            ref=ref, cur=cur, H=H, H_inliers=ok if hin is None else hin.ravel() > 0,
-            F=F, F_inliers=ok if fin is None else fin.ravel() > 0,
-        )  # fmt: skip
+            ref=ref,
+            cur=cur,
+            H=H,
+            H_inliers=ok if hin is None else hin.ravel() > 0,
+            F=F,
+            F_inliers=ok if fin is None else fin.ravel() > 0,
+        )
 
 
 def parallax_seed(

@@ -81,8 +81,18 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64) -> Evaluation:
     lv = pb.level
     _, _, w, h = lv.box
     sign = 1.0 if geo.G[2, 2] + float(pb.control_rho[4] @ geo.c) * geo.e[2] >= 0 else -1.0  # q₃ at the centre
-    mx, my, pw, ok = warp_maps(geo.G, geo.e, lv.pn_box, lv.rho_box, geo.c, bool(np.any(geo.e != 0.0)),
-                               lv.to_level, lv.origin[0], lv.origin[1], sign)  # fmt: skip
+    mx, my, pw, ok = warp_maps(
+        geo.G,
+        geo.e,
+        lv.pn_box,
+        lv.rho_box,
+        geo.c,
+        bool(np.any(geo.e != 0.0)),
+        lv.to_level,
+        lv.origin[0],
+        lv.origin[1],
+        sign,
+    )
     mx, my = mx.reshape(h, w), my.reshape(h, w)
     patch = cv2.remap(pb.image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     gx, gy = sobel(patch)
@@ -92,7 +102,9 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64) -> Evaluation:
     sx, sy = mx.ravel()[lv.sel], my.ravel()[lv.sel]
     visible = ok[lv.sel] & (sx >= 1) & (sx <= W - 2) & (sy >= 1) & (sy <= H - 2)
     pred, gains = pb.model.apply(theta, lv.phi, warped)
-    return Evaluation(r=pred - lv.ref, visible=visible, warped=warped, grad_w=grad_w, gains=gains, p=pw[lv.sel])
+    return Evaluation(
+        r=pred - lv.ref, visible=visible, warped=warped, grad_w=grad_w, gains=gains, p=pw[lv.sel]
+    )
 
 
 def _sigma(ev: Evaluation) -> float:
@@ -187,8 +199,16 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         except np.linalg.LinAlgError:
             dx = -np.linalg.lstsq(A, b, rcond=None)[0]
         if not np.all(np.isfinite(dx)):
-            return LevelResult(geo, theta, it, costs, False, "non-finite step (singular system)",
-                               ev.visible_fraction, float("nan"))  # fmt: skip
+            return LevelResult(
+                geo,
+                theta,
+                it,
+                costs,
+                False,
+                "non-finite step (singular system)",
+                ev.visible_fraction,
+                float("nan"),
+            )
         geo_new, theta_new = geo.updated(dx[:ng]), theta + dx[ng:]
         shift = float(np.abs(control_points(geo_new, pb) - control_points(geo, pb)).max())
         ev_new = evaluate(pb, geo_new, theta_new)
@@ -215,7 +235,9 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     rv = ev.r[:, vis]
     rms = float(np.sqrt(np.mean(rv**2))) if vis.any() else float("nan")
     med = float(np.median(np.abs(rv))) if vis.any() else float("nan")
-    return LevelResult(geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med)
+    return LevelResult(
+        geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med
+    )
 
 
 def _check(pb: Problem, ev: Evaluation, geo: GeoState) -> str | None:
@@ -224,5 +246,6 @@ def _check(pb: Problem, ev: Evaluation, geo: GeoState) -> str | None:
     if np.linalg.cond(geo.G) > 1e7:
         return "degenerate homography G (condition number above 1e7)"
     if ev.visible_fraction < pb.min_visible:
-        return f"only {100 * ev.visible_fraction:.0f} % of the template is visible (< {100 * pb.min_visible:.0f} %)"
+        seen, need = 100 * ev.visible_fraction, 100 * pb.min_visible
+        return f"only {seen:.0f} % of the template is visible (< {need:.0f} %)"
     return None

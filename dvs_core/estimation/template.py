@@ -61,7 +61,9 @@ def _region_mask(region: object, shape: tuple[int, int]) -> NDArray[np.bool_]:
     try:
         x0, y0, w, h = (int(round(float(v))) for v in region)  # type: ignore[union-attr]
     except (TypeError, ValueError):
-        raise ValueError("region must be a rectangle (x0, y0, w, h) or a bool mask of the image size") from None
+        raise ValueError(
+            "region must be a rectangle (x0, y0, w, h) or a bool mask of the image size"
+        ) from None
     if w <= 0 or h <= 0 or x0 < 0 or y0 < 0 or x0 + w > W or y0 + h > H:
         raise ValueError(f"region rectangle {(x0, y0, w, h)} is empty or outside the {W}×{H} image")
     mask = np.zeros(shape, dtype=bool)
@@ -75,8 +77,9 @@ class Level:
 
     ``box`` = (x0, y0, w, h) in level pixels: the patch of the current image warped each iteration.
     ``sel`` indexes the selected pixels in the flattened patch.  ``to_level`` = s / 2^l and ``origin``
-    map normalised coordinates to level pixels, p_l = p_n·to_level + origin.  ``grad`` is ∇I* in normalised units (C, N, 2); ``Ap`` = A_k p_n
-    (N, 3, 8) and ``M0`` the constant identity-warp derivative (N, 2, 8) of ESM for pure homographies.
+    map normalised coordinates to level pixels, p_l = p_n·to_level + origin.  ``grad`` is ∇I* in
+    normalised units (C, N, 2); ``Ap`` = A_k p_n (N, 3, 8) and ``M0`` the constant identity-warp
+    derivative (N, 2, 8) of ESM for pure homographies.
     """
 
     index: int
@@ -198,10 +201,23 @@ class Template:
         M0 = M0.astype(np.float32)
         du, dv = self.rho_basis.gradients(pn)
         return Level(
-            index=lv, box=box, sel=sel, pn_box=pn_box, pn=pn, ref=ref, grad=grad,
-            rho_box=self.rho_basis.values(pn_box), rho=self.rho_basis.values(pn), rho_du=du, rho_dv=dv,
-            phi=self.surface.values(pn), Ap=Ap, M0=M0, to_level=to_level, origin=self.N_inv[:2, 2] / 2.0**lv,
-        )  # fmt: skip
+            index=lv,
+            box=box,
+            sel=sel,
+            pn_box=pn_box,
+            pn=pn,
+            ref=ref,
+            grad=grad,
+            rho_box=self.rho_basis.values(pn_box),
+            rho=self.rho_basis.values(pn),
+            rho_du=du,
+            rho_dv=dv,
+            phi=self.surface.values(pn),
+            Ap=Ap,
+            M0=M0,
+            to_level=to_level,
+            origin=self.N_inv[:2, 2] / 2.0**lv,
+        )
 
 
 def sobel(patch: F32) -> tuple[F32, F32]:

@@ -74,4 +74,6 @@ def warp_jacobian(state: GeoState, p: F64, Ap: F64, rho_basis: F64, du: F64, dv:
     G A_k p*, ∂q/∂e = ρ* I, ∂q/∂c = e b(p*)ᵀT (T the tangent basis of the unit sphere at c).
     """
     T = tangent_basis(state.c) if state.c_free else np.zeros((len(state.c), 1))
-    return warp_jacobian_kernel(state.G, state.e, Ap, p, rho_basis, du, dv, state.c, T, state.e_free, state.c_free)
+    return warp_jacobian_kernel(
+        state.G, state.e, Ap, p, rho_basis, du, dv, state.c, T, state.e_free, state.c_free
+    )

@@ -99,13 +99,19 @@ def _shade(scene: Scene, X: F64, ok: NDArray[np.bool_], light: Lighting) -> F64:
     return out
 
 
-def render(scene: Scene, T_wc: F64, light: Lighting = Lighting(), camera: Camera = TRUE_CAMERA,
-           noise: float = 0.0, seed: int = 0) -> NDArray[np.float32]:  # fmt: skip
+def render(
+    scene: Scene,
+    T_wc: F64,
+    light: Lighting = Lighting(),
+    camera: Camera = TRUE_CAMERA,
+    noise: float = 0.0,
+    seed: int = 0,
+) -> NDArray[np.float32]:
     """Image (H, W) or (H, W, 3), 0..255, supersampled 2×2."""
     acc = 0.0
     for du in (-0.25, 0.25):
         for dv in (-0.25, 0.25):
-            pix = camera.pixel_grid() + [du, dv]
+            pix = camera.pixel_grid() + np.array([du, dv])
             dirs = camera.rays(pix) @ T_wc[:3, :3].T
             X, ok = scene.intersect(T_wc[:3, 3], dirs)
             acc = acc + _shade(scene, X, ok, light)
@@ -116,7 +122,20 @@ def render(scene: Scene, T_wc: F64, light: Lighting = Lighting(), camera: Camera
     return img[..., 0] if img.shape[2] == 1 else img
 
 
-def true_warp(scene: Scene, T_wc: F64, pixels: F64, camera: Camera = TRUE_CAMERA) -> tuple[F64, NDArray[np.bool_]]:
+_REFERENCES: dict[tuple[float, float, bool], NDArray[np.float32]] = {}
+
+
+def reference(scene: Scene) -> NDArray[np.float32]:
+    """The reference image of ``scene`` (rendered once per scene kind)."""
+    key = (scene.k, scene.size, scene.color)
+    if key not in _REFERENCES:
+        _REFERENCES[key] = render(scene, T_WC_REF)
+    return _REFERENCES[key].copy()
+
+
+def true_warp(
+    scene: Scene, T_wc: F64, pixels: F64, camera: Camera = TRUE_CAMERA
+) -> tuple[F64, NDArray[np.bool_]]:
     """Exact current-image positions of reference pixels (N, 2) and a validity flag."""
     dirs = camera.rays(pixels) @ T_WC_REF[:3, :3].T
     X, ok = scene.intersect(T_WC_REF[:3, 3], dirs)
@@ -144,5 +163,17 @@ def warp_error(r: object, scene: Scene, T_wc: F64, region: tuple[int, int, int, 
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
-__all__ = ["K_HAT", "TRUE_CAMERA", "T_WC_REF", "Lighting", "Scene", "displaced", "inv_pose", "render", "template_pixels",
-           "true_warp", "warp_error"]  # fmt: skip
+__all__ = [
+    "K_HAT",
+    "TRUE_CAMERA",
+    "T_WC_REF",
+    "Lighting",
+    "Scene",
+    "displaced",
+    "inv_pose",
+    "reference",
+    "render",
+    "template_pixels",
+    "true_warp",
+    "warp_error",
+]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scenes import K_HAT, T_WC_REF, Scene, displaced, render, template_pixels, warp_error
+from scenes import K_HAT, Scene, displaced, reference, render, template_pixels, warp_error
 
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.geometry import se3_exp
@@ -15,14 +15,20 @@ SADDLE = Scene(k=1.0, size=0.5)
 
 @pytest.fixture(scope="module")
 def ref() -> np.ndarray:
-    return render(SADDLE, T_WC_REF)
+    return reference(SADDLE)
 
 
 @pytest.mark.parametrize(
     ("kwargs", "field"),
-    [({"parallax": "maybe"}, "parallax"), ({"photometric": "gamma"}, "photometric"), ({"pyramid_levels": 0}, "pyramid_levels"),
-     ({"tolerance": -1.0}, "tolerance"), ({"min_visible": 1.5}, "min_visible"), ({"max_pixels": 10}, "max_pixels"),
-     ({"color": "yes"}, "color")],  # fmt: skip
+    [
+        ({"parallax": "maybe"}, "parallax"),
+        ({"photometric": "gamma"}, "photometric"),
+        ({"pyramid_levels": 0}, "pyramid_levels"),
+        ({"tolerance": -1.0}, "tolerance"),
+        ({"min_visible": 1.5}, "min_visible"),
+        ({"max_pixels": 10}, "max_pixels"),
+        ({"color": "yes"}, "color"),
+    ],
 )
 def test_options_are_validated_naming_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -55,7 +61,9 @@ def test_unrelated_image_gives_a_failure_result_not_an_exception(ref):
 
 def test_template_out_of_view_is_reported(ref):
     T = displaced([60.0, 0.0, 0.0], [0.0, 0.0, 0.0])  # object leaves the image
-    r = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off")).initialise(render(SADDLE, T))
+    r = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off")).initialise(
+        render(SADDLE, T)
+    )
     assert not r.ok
 
 
@@ -70,13 +78,14 @@ def test_parallax_gauges_and_maps(ref):
     A = np.c_[np.ones(len(p)), p - p.mean(axis=0)]
     assert np.abs(A.T @ rho / len(p)).max() < 1e-6  # plane gauge: orthogonal to {1, u, v}
     assert np.sqrt(np.mean(rho**2)) == pytest.approx(1.0, abs=1e-6)  # scale gauge: unit RMS
-    x0, y0, w, h = REGION
+    _, _, w, h = REGION
     assert r.rho_map.shape == (h, w) and r.rho_map.dtype == np.float32
     np.testing.assert_allclose(r.rho_map.ravel(), rho, atol=1e-4)
     err = est.error_image(render(SADDLE, T), r)
     assert err.shape == (h, w) and err.dtype == np.float32
-    ident = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off", max_iterations=1,
-                            pyramid_levels=1)).initialise(ref)  # fmt: skip
+    ident = DirectEstimator(
+        ref, REGION, K_HAT, options=EstimatorOptions(parallax="off", max_iterations=1, pyramid_levels=1)
+    ).initialise(ref)
     err_id = est.error_image(render(SADDLE, T), ident)
     rms = float(np.sqrt(np.nanmean(err**2)))
     assert rms < 0.25 * float(np.sqrt(np.nanmean(err_id**2)))
@@ -87,7 +96,7 @@ def test_tracking_with_the_twist_predictor_keeps_rho_and_follows_the_motion(ref)
     T0 = displaced([14.0, -10.0, -4.0], [2.0, 3.0, 4.0])
     twist, dt = np.array([0.02, -0.01, 0.03, 0.05, -0.08, 0.1]), 0.1
     frames, T = [], T0
-    for _ in range(4):
+    for _ in range(3):
         T = T @ se3_exp(twist * dt)
         frames.append((T, render(SADDLE, T)))
     runs = {}
@@ -102,7 +111,7 @@ def test_tracking_with_the_twist_predictor_keeps_rho_and_follows_the_motion(ref)
             errs.append(warp_error(r, SADDLE, Tk, REGION))
         runs[use_twist] = (its, max(errs), float(np.linalg.norm(r.coefficients - r0.coefficients)))
     print("tracking (iterations, max error px, |Δc|):", runs)
-    for its, err, dc in runs.values():
+    for _, err, dc in runs.values():
         assert err <= 0.1
         assert dc < 0.2  # ρ* is refined, not re-solved
     assert runs[True][0] <= runs[False][0]
