@@ -116,6 +116,8 @@ class RunResult:
             "steps": self.steps,
             "sim_time_s": float(a["t"][-1]) if self.steps else 0.0,
             "wall_s": round(self.wall_s, 3),
+            "initial_translation_mm": float(a["t_err_norm"][0] * 1000.0) if self.steps else float("nan"),
+            "initial_rotation_deg": float(a["r_err_deg"][0]) if self.steps else float("nan"),
             "final_translation_mm": self.final_translation_mm,
             "final_rotation_deg": self.final_rotation_deg,
             "final_eps_v": float(np.linalg.norm(a["eps"][-1, :3])) if self.steps else float("nan"),

@@ -1,0 +1,59 @@
+"""`dvs run` and `dvs sweep` end to end (real runs, kept short)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dvs_core.scenarios import load_scenario
+from dvs_core.sim.sweep import VARIANTS, format_table, report, run_sweep
+
+SMALL = [
+    "camera.width=320", "camera.height=240", "camera.au=250", "camera.av=250",
+    "assumed.au=275", "assumed.av=260",
+]
+
+
+def test_dvs_run_writes_a_run_folder(tmp_path):
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "app.cli", "run", "plane", "--quiet", "--out", str(out)]
+    for s in [*SMALL, "stop.max_steps=25"]:
+        args += ["--set", s]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr  # 25 steps: out of budget, not converged
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "budget" and summary["steps"] == 25
+    assert summary["final_translation_mm"] < summary["initial_translation_mm"]
+    assert (out / "figure.png").stat().st_size > 10_000
+    assert "run folder" in proc.stdout
+
+
+def test_dvs_run_rejects_a_bad_override():
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", "plane", "--set", "control.lam=-1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "lam" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def dask_cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        yield cluster
+
+
+def test_sweep_on_a_local_dask_cluster(dask_cluster):
+    base = load_scenario("plane").with_overrides([*SMALL, "stop.max_steps=40"])
+    outcomes = run_sweep(base, 1, seed=3, dask_address=dask_cluster.scheduler_address,
+                         variants=["nonmetric", "plane"], focal_error=0.1, pp_error=0.01)
+    assert [o.variant for o in outcomes] == ["nonmetric", "plane"]
+    assert all(o.status in ("converged", "budget") for o in outcomes), outcomes
+    # each variant moved the camera towards the goal from the same sampled start (22.4 cm away)
+    start_mm = 10 * float(np.linalg.norm(base.initial.translation_cm))
+    assert all(o.translation_mm < 0.9 * start_mm for o in outcomes), outcomes
+    table = report(outcomes)
+    assert set(table) == {"nonmetric", "plane"} and all(r["runs"] == 1 for r in table.values())
+    assert "| nonmetric | 1 |" in format_table(table)
+    assert set(VARIANTS) >= set(table)
