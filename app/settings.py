@@ -128,7 +128,10 @@ _SPOT_KEYS = {"spot_position": "position", "spot_radius": "radius", "spot_streng
 
 
 class Lighting(BaseModel):
-    """Lighting of the world: gain and bias, per-channel colour gain, the spot light. Live."""
+    """Lighting of the world: gain and bias, per-channel colour gain, the spot light. Live.
+
+    ``spot_*`` shape the spot light and take effect while ``spot`` is on (with the spot off the
+    scenario holds no spot, so they read back as the defaults)."""
 
     model_config = ConfigDict(extra="forbid")
     gain: float | None = _optional(LightingSpec.model_fields["gain"])[1]

@@ -26,8 +26,11 @@ from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
 from .overlay import annotate, shrink
 
-PANEL_WIDTH = 320  # display width of the panel images and frustum textures, px
-MAX_POINTS = 1500  # plot samples sent per refresh (decimated beyond)
+PANEL_WIDTH = 320  # display width of the panel images, px
+FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
+JPEG_QUALITY = 75
+MAX_POINTS = 600  # plot samples per series (decimated beyond)
+PLOT_PERIOD_S = 0.5  # the plots are re-sent at most this often while the run is playing
 FRUSTUM_SCALE = 0.12
 XYZ = ("x", "y", "z")
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
@@ -84,6 +87,7 @@ class Viewer:
         self._drawn_run = -1
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._drawn_version = -1
+        self._plots_t = -np.inf
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
 
@@ -92,9 +96,15 @@ class Viewer:
         gui = self.server.gui
         blank, _ = shrink(snap.views.reference, PANEL_WIDTH)
         with gui.add_folder("Images (Fig. 2: planned path green, actual blue)"):
-            self.img_reference = gui.add_image(blank, label="reference I* + template", format="jpeg")
-            self.img_current = gui.add_image(blank, label="current I", format="jpeg")
-            self.img_error = gui.add_image(blank, label="photometric error", format="jpeg")
+            self.img_reference = gui.add_image(
+                blank, label="reference I* + template", format="jpeg", jpeg_quality=JPEG_QUALITY
+            )
+            self.img_current = gui.add_image(
+                blank, label="current I", format="jpeg", jpeg_quality=JPEG_QUALITY
+            )
+            self.img_error = gui.add_image(
+                blank, label="photometric error", format="jpeg", jpeg_quality=JPEG_QUALITY
+            )
         z = np.zeros(1)
         x_axis = {"x": {"time": False}}
         with gui.add_folder("Plots"):
@@ -163,7 +173,7 @@ class Viewer:
         self._frame_view(info, snap)
         cam = info.camera
         fov, aspect = 2.0 * np.arctan2(cam.height / 2.0, cam.av), cam.width / cam.height
-        ref, _ = shrink(snap.views.reference, PANEL_WIDTH)
+        ref, _ = shrink(snap.views.reference, FRUSTUM_WIDTH)
         scene.add_camera_frustum(
             "/cameras/reference",
             fov,
@@ -227,7 +237,10 @@ class Viewer:
             self.trajectory.points = _segments(positions)
             self.robot.points = _segments(snap.links)
             self._images(snap, tel)
-            self._plots(tel)
+            now = time.perf_counter()
+            if not snap.playing or now - self._plots_t >= PLOT_PERIOD_S:
+                self._plots(tel)
+                self._plots_t = now
 
     @staticmethod
     def _trajectory(snap: Snapshot, t_err: np.ndarray) -> np.ndarray:
@@ -243,7 +256,7 @@ class Viewer:
         if v.current is not None and v.error is not None:
             cur, s = shrink(v.current, PANEL_WIDTH)
             self.img_current.image = annotate(cur, scale=s, **paths)
-            self.frustum.image = cur
+            self.frustum.image = shrink(v.current, FRUSTUM_WIDTH)[0]
             err, s = shrink(v.error, PANEL_WIDTH)
             self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
 
