@@ -50,9 +50,9 @@ def test_sweep_on_a_local_dask_cluster(dask_cluster):
                          variants=["nonmetric", "plane"], focal_error=0.1, pp_error=0.01)
     assert [o.variant for o in outcomes] == ["nonmetric", "plane"]
     assert all(o.status in ("converged", "budget") for o in outcomes), outcomes
-    # each variant moved the camera towards the goal from the same sampled start (22.4 cm away)
-    start_mm = 10 * float(np.linalg.norm(base.initial.translation_cm))
-    assert all(o.translation_mm < 0.9 * start_mm for o in outcomes), outcomes
+    # each variant turned the camera towards the goal from the same sampled start (16.3° away)
+    start_deg = float(np.linalg.norm(base.initial.rotation_deg))
+    assert all(o.rotation_deg < 0.9 * start_deg for o in outcomes), outcomes
     table = report(outcomes)
     assert set(table) == {"nonmetric", "plane"} and all(r["runs"] == 1 for r in table.values())
     assert "| nonmetric | 1 |" in format_table(table)

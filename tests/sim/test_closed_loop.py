@@ -36,7 +36,8 @@ def test_plane_run_converges_to_sub_millimetre(plane_run):
 def test_result_saves_telemetry_and_figures(plane_run, tmp_path):
     _, res = plane_run
     out = res.save(tmp_path / "run")
-    for name in ("telemetry.csv", "telemetry.npz", "summary.json", "scenario.json", "figure.png", "errors.png"):
+    files = ("telemetry.csv", "telemetry.npz", "summary.json", "scenario.json", "figure.png", "errors.png")
+    for name in files:
         assert (out / name).stat().st_size > 0, name
     assert json.loads((out / "summary.json").read_text())["status"] == "converged"
     rows = (out / "telemetry.csv").read_text().strip().splitlines()
@@ -53,7 +54,7 @@ def test_live_gain_change_and_non_live_key_refused():
     sim.update({"control.lam": 3.0, "assumed.au": 300.0})
     assert sim.controller.config.lam == 3.0
     assert sim.assumed_camera.au == 300.0
-    with pytest.raises(ValueError, match="world.shape"):
+    with pytest.raises(ValueError, match=r"world\.shape"):
         sim.update({"world.shape": "saddle"})
     with pytest.raises(ValueError, match="lam"):
         sim.update({"control.lam": -2})

@@ -28,7 +28,7 @@ def test_overrides_are_validated_and_name_the_field():
     sc = load_scenario("plane")
     new = sc.with_overrides(["assumed.au=900", "control.law=proportional"])
     assert new.assumed.au == 900 and new.control.law == "proportional" and sc.assumed.au != 900
-    with pytest.raises(ValueError, match="unknown scenario field 'control.nope'"):
+    with pytest.raises(ValueError, match=r"unknown scenario field 'control\.nope'"):
         sc.with_overrides({"control.nope": 1})
     with pytest.raises(ValidationError, match="lam"):
         sc.with_overrides({"control.lam": -1})
