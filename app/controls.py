@@ -22,7 +22,7 @@ import viser
 from dvs_core.scenarios import list_scenarios
 
 from .engine import Engine, Snapshot
-from .settings import SECTIONS, describe
+from .settings import SECTIONS, bounds, choices, describe
 
 HOLD_S = 0.5
 
@@ -68,61 +68,54 @@ class Controls:
     def add_settings(self) -> None:
         gui = self.gui
         g = {s: SECTIONS[s].read(self.engine.snapshot.scenario) for s in SECTIONS}
+
+        def number(section: str, field: str, label: str, **kw: Any) -> None:
+            lo, hi = bounds(section, field)
+            self._bind(
+                section, field, gui.add_number(label, getattr(g[section], field), min=lo, max=hi, **kw)
+            )
+
+        def dropdown(section: str, field: str, label: str) -> None:
+            opts = choices(section, field)
+            self._bind(
+                section, field, gui.add_dropdown(label, opts, initial_value=getattr(g[section], field))
+            )
+
+        def checkbox(section: str, field: str, label: str) -> None:
+            self._bind(section, field, gui.add_checkbox(label, getattr(g[section], field)))
+
         with gui.add_folder("Gains (20), (28)"):
-            self._bind("gains", "lambda_v", gui.add_number("λv", g["gains"].lambda_v, min=0.001, max=100.0))
-            self._bind("gains", "lambda_w", gui.add_number("λω", g["gains"].lambda_w, min=0.001, max=100.0))
-            self._bind("gains", "lam", gui.add_number("λ", g["gains"].lam, min=0.001, max=100.0))
-            self._bind("gains", "gamma", gui.add_number("γ", g["gains"].gamma, min=0.0, max=1000.0))
-        m = g["method"]
+            for field, label in (("lambda_v", "λv"), ("lambda_w", "λω"), ("lam", "λ"), ("gamma", "γ")):
+                number("gains", field, label)
         with gui.add_folder("Method (changes reset)"):
             self._bind(
                 "method",
                 "law",
-                gui.add_checkbox("Path planning (24)/(26)", m.law == "planned"),
+                gui.add_checkbox("Path planning (24)/(26)", g["method"].law == "planned"),
                 to_gui=lambda v: v == "planned",
                 from_gui=lambda on: "planned" if on else "proportional",
             )
-            self._bind(
-                "method", "waypoints", gui.add_number("T (steps)", m.waypoints, min=1, max=100000, step=1)
-            )
-            errors = ("nonmetric", "modified", "plane", "pose")
-            self._bind("method", "error", gui.add_dropdown("Control error", errors, initial_value=m.error))
-            self._bind(
-                "method",
-                "parallax",
-                gui.add_dropdown("Parallax ρ*", ("auto", "on", "off"), initial_value=m.parallax),
-            )
-            photometric = ("none", "gain_bias", "surface")
-            self._bind(
-                "method",
-                "photometric",
-                gui.add_dropdown("Photometric (30)", photometric, initial_value=m.photometric),
-            )
-            self._bind("method", "robust", gui.add_checkbox("Robust weights", m.robust))
-            self._bind(
-                "method", "pyramid_levels", gui.add_slider("Pyramid levels", 1, 6, 1, m.pyramid_levels)
-            )
-        c = g["calibration"]
+            number("method", "waypoints", "T (steps)", step=1)
+            dropdown("method", "error", "Control error")
+            dropdown("method", "parallax", "Parallax ρ*")
+            dropdown("method", "photometric", "Photometric (30)")
+            checkbox("method", "robust", "Robust weights")
+            number("method", "pyramid_levels", "Pyramid levels", step=1)
         with gui.add_folder("Calibration K̂"):
-            for f, label in (("au", "αu"), ("av", "αv")):
-                self._bind("calibration", f, gui.add_number(label, getattr(c, f), min=10.001, max=10000.0))
-            for f in ("u0", "v0"):
-                self._bind("calibration", f, gui.add_number(f, getattr(c, f), min=-4096.0, max=4096.0))
+            for field, label in (("au", "αu"), ("av", "αv"), ("u0", "u0"), ("v0", "v0")):
+                number("calibration", field, label)
         li = g["lighting"]
         with gui.add_folder("Lighting"):
             self._bind("lighting", "gain", gui.add_slider("Gain", 0.0, 5.0, 0.01, li.gain))
             self._bind("lighting", "bias", gui.add_slider("Bias", -255.0, 255.0, 1.0, li.bias))
-            self._bind(
-                "lighting",
-                "color_gain",
-                gui.add_vector3("Colour gain", li.color_gain, min=(0, 0, 0), max=(5, 5, 5), step=0.01),
-            )
-            self._bind("lighting", "spot", gui.add_checkbox("Spot light", li.spot))
+            colour = gui.add_vector3("Colour gain", li.color_gain, min=(0, 0, 0), max=(5, 5, 5), step=0.01)
+            self._bind("lighting", "color_gain", colour)
+            checkbox("lighting", "spot", "Spot light")
             self._bind(
                 "lighting", "spot_position", gui.add_vector3("Spot position", li.spot_position, step=0.01)
             )
             self._bind(
-                "lighting", "spot_strength", gui.add_slider("Spot strength", 0.0, 5.0, 0.01, li.spot_strength)
+                "lighting", "spot_strength", gui.add_slider("Strength", 0.0, 5.0, 0.01, li.spot_strength)
             )
 
     # ------------------------------------------------------------------ GUI → engine

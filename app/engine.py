@@ -48,10 +48,7 @@ class TelemetryLog:
         return len(self._rows)
 
     def extend(self, rows: list[np.ndarray]) -> None:
-        for r in rows:
-            r = np.array(r, dtype=float)
-            r.flags.writeable = False
-            self._rows.append(r)
+        self._rows.extend(_ro(r) for r in rows)
 
     def telemetry(self, since: int, until: int) -> Telemetry:
         if since < 0:
@@ -113,10 +110,14 @@ class Snapshot:
         return self.log.telemetry(since, self.n).matrix()
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 def _ro(a: Any) -> np.ndarray:
-    out = np.array(a, dtype=float)
-    out.flags.writeable = False
-    return out
+    """A read-only float copy."""
+    return _frozen(np.array(a, dtype=float))
 
 
 def _scene_info(sim: Simulation) -> SceneInfo:
@@ -209,11 +210,12 @@ class Engine:
         sim = Simulation(scenario)
         self.sim = sim
         self._run += 1
+        self._message = ""
         self._playing = False
         self._intervals.clear()
         self._log = TelemetryLog()
         self._scene = _scene_info(sim)
-        self._ref_view = to_rgb8(sim.reference_frame.image)
+        self._ref_view = _frozen(to_rgb8(sim.reference_frame.image))
         self._views = Views(self._ref_view)
         self._publish(views=True)
 
@@ -264,7 +266,7 @@ class Engine:
         full = np.full(img.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
         x0, y0 = sim.template_box[:2]
         full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
-        return Views(self._ref_view, to_rgb8(img), error_rgb(full))
+        return Views(self._ref_view, _frozen(to_rgb8(img)), _frozen(error_rgb(full)))
 
     def _apply(self, overrides: dict[str, Any]) -> None:
         """Live keys change the running loop; any other key defines a new run (reset)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 from pydantic.fields import FieldInfo
@@ -205,3 +205,19 @@ def describe(exc: BaseException) -> str:
     if callable(errors):
         return "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors())
     return str(exc)
+
+
+def choices(section: str, field: str) -> tuple[Any, ...]:
+    """The allowed values of a Literal settings field (for dropdowns)."""
+    ann = SECTIONS[section].model.model_fields[field].annotation
+    literal = next(a for a in get_args(ann) if get_origin(a) is Literal)
+    return get_args(literal)
+
+
+def bounds(section: str, field: str) -> tuple[float | None, float | None]:
+    """(min, max) of a numeric settings field; an exclusive bound is nudged inside by 1e-3."""
+    prop = SECTIONS[section].model.model_json_schema()["properties"][field]
+    alt = next(a for a in prop.get("anyOf", [prop]) if a.get("type") in ("number", "integer"))
+    lo = alt.get("minimum", alt["exclusiveMinimum"] + 1e-3 if "exclusiveMinimum" in alt else None)
+    hi = alt.get("maximum", alt["exclusiveMaximum"] - 1e-3 if "exclusiveMaximum" in alt else None)
+    return lo, hi

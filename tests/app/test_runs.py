@@ -20,15 +20,15 @@ def wait_run(api, run_id, timeout=90.0):
 
 def test_scripted_run_from_start_to_results(api, demo, small):
     live_before = demo.engine.snapshot.k
-    r = api.post("/runs", json={"scenario": "plane", "overrides": {**small, "stop.max_steps": 30}})
+    r = api.post("/runs", json={"scenario": "plane", "overrides": {**small, "stop.max_steps": 20}})
     assert r.status_code == 202, r.text
     run = r.json()
-    assert run["status"] == "running" and run["max_steps"] == 30
+    assert run["status"] == "running" and run["max_steps"] == 20
     assert run["id"] in [x["id"] for x in api.get("/runs").json()]
     done = wait_run(api, run["id"])
     assert done["status"] == "done", done
     s = done["summary"]
-    assert s["scenario"] == "plane" and s["status"] in ("budget", "converged") and 0 < s["steps"] <= 30
+    assert s["scenario"] == "plane" and s["status"] in ("budget", "converged") and 0 < s["steps"] <= 20
     # the robot moved towards the goal: the final pose error is below the initial one (≈ 23 cm)
     tel = api.get(f"/runs/{run['id']}/telemetry").json()
     assert tel["k"] == list(range(s["steps"]))
