@@ -1,8 +1,8 @@
-"""A real headless Chromium opens the viser view while a run is going.
+"""A real headless Chromium opens the viser view and a run goes.
 
-Client side: the page connects (the server sees the client), receives the GUI (the status line) and
-draws a non-blank WebGL canvas.  Server side: the scene has the expected nodes.  The screenshot is
-kept as artifacts/browser.png.
+Client side: the page connects (the server sees the client), receives the GUI (the status line),
+starts the run with its Start button and draws a non-blank WebGL canvas.  Server side: the scene
+has the expected nodes.  The screenshot is kept as artifacts/browser.png.
 """
 
 from __future__ import annotations
@@ -23,8 +23,14 @@ if available() is None:
     )
 
 
+CLICK_START = """(() => {
+  const b = [...document.querySelectorAll('button')].find(x => x.innerText.trim() === 'Start');
+  if (b) b.click();
+  return b !== undefined;
+})()"""
+
+
 def test_view_in_a_real_browser(api, demo, artifacts):
-    api.post("/run/start")
     server = demo.viewer.server
     with Browser(timeout=60) as b:
         b.open(demo.viewer_url)
@@ -34,6 +40,9 @@ def test_view_in_a_real_browser(api, demo, artifacts):
             time.sleep(0.1)
         b.wait_for("document.body.innerText.includes('plane ·')")  # our status line arrived
         b.wait_for("document.querySelectorAll('canvas').length > 0")
+        assert api.get("/state").json()["playing"] is False
+        assert b.evaluate(CLICK_START)  # the page's Start button drives the engine
+        demo.engine.wait(lambda s: s.playing, timeout=30)
         step = api.get("/state").json()["step"]
         time.sleep(3.0)  # let textures and images arrive and the scene render
         shot = b.screenshot()
