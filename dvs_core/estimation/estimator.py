@@ -232,15 +232,13 @@ class DirectEstimator:
         t = self.template
         if not isinstance(fm, FeatureMatch) or fm.F is None or fm.F_inliers.sum() < 15:
             return None
-        if self.options.parallax == "auto" and fm.prefers_plane:
-            return None
         inl = fm.F_inliers
         F_n = t.N_inv.T @ fm.F @ t.N_inv
         G, e, c, disp = parallax_seed(
             F_n, t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl]), t.rho_basis
         )
-        if self.options.parallax == "auto" and disp * t.scale < 0.3:
-            return None
+        if self.options.parallax == "auto" and fm.prefers_plane and disp * t.scale < 0.5:
+            return None  # F-vs-H: the homography explains the matches and the parallax is sub-pixel
         return GeoState(G, e, c, e_free=True, c_free=True)
 
     def _parallax_wins(self, par: tuple[LevelResult, ...], pl: tuple[LevelResult, ...]) -> bool:

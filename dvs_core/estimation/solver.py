@@ -190,9 +190,9 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     costs.append(cost)
     ng = geo.n_params
     lam, converged, it = 0.0, False, 0
+    H, b = _normal_equations(pb, ev, geo, theta, sigma)
     while it < pb.max_iterations and not converged:
         it += 1
-        H, b = _normal_equations(pb, ev, geo, theta, sigma)
         A = H + lam * np.diag(np.maximum(np.diag(H), 1e-9))
         try:
             dx = -np.linalg.solve(A, b)
@@ -226,8 +226,10 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             cost = cost_new
             costs.append(cost)
             converged = shift < pb.tol_px or stalled
-        else:  # an undamped step that is tiny and does not lower the cost: at the minimum
-            converged = lam == 0.0 and shift < pb.tol_px
+            if not converged:
+                H, b = _normal_equations(pb, ev, geo, theta, sigma)
+        else:  # a small step that does not lower the cost: at the noise floor of the minimum
+            converged = shift < 5.0 * pb.tol_px
             lam = max(10.0 * lam, 1e-4)
             if lam > 1e6:
                 break

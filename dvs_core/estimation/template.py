@@ -123,6 +123,7 @@ class Template:
             raise ValueError(f"template region has {len(xs)} pixels; at least 400 are needed")
         x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
         self.bbox = (int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1))
+        """(x0, y0, w, h) of the region; ``mask`` is the region itself, ``centre`` its centroid pixel."""
         self.centre = (float(xs.mean()), float(ys.mean()))
         self.scale = 0.5 * float(max(x1 - x0, y1 - y0))
         self.N = normaliser(((x0 + x1) / 2.0, (y0 + y1) / 2.0), self.scale)
