@@ -88,6 +88,7 @@ class Viewer:
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._drawn_version = -1
         self._plots_t = -np.inf
+        self._refresh_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
 
@@ -221,15 +222,21 @@ class Viewer:
 
     def refresh(self) -> None:
         """Bring every handle up to the latest snapshot (no-op if nothing changed)."""
-        snap = self.engine.snapshot
+        with self._refresh_lock:  # the refresh thread, or a caller that wants it done now
+            self._refresh(self.engine.snapshot)
+
+    def _refresh(self, snap: Snapshot) -> None:
+        # every tick: the settings (a rejected GUI edit is put back) and the status line
+        self.controls.sync(snap)
+        status = status_line(snap, self.controls.error)
+        if self.controls.status.content != status:
+            self.controls.status.content = status
         if snap.version == self._drawn_version:
             return
         if snap.run != self._drawn_run:
             self._draw_scene(snap.scene, snap)
             self._drawn_run = snap.run
         self._drawn_version = snap.version
-        self.controls.sync(snap)
-        self.controls.status.content = status_line(snap, self.controls.error)
         tel = snap.telemetry()
         positions = self._trajectory(snap, tel["t_err"])
         with self.server.atomic():
