@@ -128,7 +128,7 @@ def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, f
 def screenshot(demo: Demo, path: Path, steps: int) -> None:
     eng = demo.engine
     eng.call("start")
-    with Browser(width=1600, height=1000, timeout=120) as b:
+    with Browser(width=1600, height=1400, timeout=120) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('Connected')")
         eng.wait(lambda s: s.k >= steps or not s.playing, timeout=600)

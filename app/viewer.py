@@ -199,10 +199,12 @@ class Viewer:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         centre, extent = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
         side = np.array([1.0, -0.7, -1.0]) / np.linalg.norm([1.0, -0.7, -1.0])  # right, above, behind
+        up = np.array([0.0, -1.0, 0.0])
+        right = np.cross(-side, up)  # screen-right of a camera looking along −side
         cam = self.server.initial_camera
         cam.position = centre + side * (0.8 * extent + 0.35)
-        cam.look_at = centre
-        cam.up = (0.0, -1.0, 0.0)
+        cam.look_at = centre + right / np.linalg.norm(right) * 0.25 * extent  # content left of the panel
+        cam.up = tuple(up)
 
     # ------------------------------------------------------------------ refresh
     def start(self) -> None:
