@@ -106,9 +106,6 @@ class Snapshot:
         """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..n-1."""
         return self.log.telemetry(since, self.n).arrays()
 
-    def matrix(self, since: int = 0) -> np.ndarray:
-        return self.log.telemetry(since, self.n).matrix()
-
 
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
