@@ -12,7 +12,7 @@ degrees; everything inside is metres and radians.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 import yaml
@@ -157,7 +157,7 @@ class StopSpec(_Model):
 
 class RobotSpec(_Model):
     kind: Literal["free", "arm", "unicycle"] = "free"
-    mounting_offset: float = Field(0.08, ge=0.005, le=1.0, description="unicycle: assumed off-axle distance m")
+    mounting_offset: float = Field(0.08, ge=0.005, le=1.0, description="unicycle: assumed off-axle m")
     true_mounting_offset: float | None = Field(None, ge=0.005, le=1.0)
     axle_length: float = Field(0.40, gt=0.0, le=2.0)
 
@@ -186,16 +186,28 @@ class Scenario(_Model):
         data = self.model_dump()
         items = parse_assignments(overrides) if isinstance(overrides, list) else overrides
         for key, value in items.items():
-            node = data
+            node, model = data, Scenario
             parts = key.split(".")
             for p in parts[:-1]:
-                if not isinstance(node, dict) or p not in node:
+                if not isinstance(node, dict) or p not in node or model is None:
                     raise ValueError(f"unknown scenario field {key!r}")
-                node = node[p] if node[p] is not None else node.setdefault(p, {})
+                model = _submodel(model, p)
+                if node[p] is None and model is not None:  # e.g. world.lighting.spot.radius, no spot yet
+                    node[p] = model().model_dump()
+                node = node[p]
             if not isinstance(node, dict) or parts[-1] not in node:
                 raise ValueError(f"unknown scenario field {key!r}")
             node[parts[-1]] = value
         return Scenario.model_validate(data)
+
+
+def _submodel(model: type[BaseModel], name: str) -> type[BaseModel] | None:
+    """The pydantic model class of field ``name`` (unwrapping ``X | None``), or None."""
+    ann = model.model_fields[name].annotation
+    for cand in (ann, *get_args(ann)):
+        if isinstance(cand, type) and issubclass(cand, BaseModel):
+            return cand
+    return None
 
 
 def parse_assignments(items: list[str]) -> dict[str, Any]:

@@ -32,6 +32,9 @@ def test_overrides_are_validated_and_name_the_field():
         sc.with_overrides({"control.nope": 1})
     with pytest.raises(ValidationError, match="lam"):
         sc.with_overrides({"control.lam": -1})
+    # a sub-key of an absent optional section starts from that section's defaults
+    spot = sc.with_overrides({"world.lighting.spot.radius": 0.2}).world.lighting.spot
+    assert spot is not None and spot.radius == 0.2 and spot.strength == 0.6
     with pytest.raises(ValueError, match="key=value"):
         parse_assignments(["control.lam"])
     with pytest.raises(ValueError, match="unknown scenario"):
