@@ -8,5 +8,5 @@ assumed: {au: 900, av: 800}
 initial: {translation_cm: [-20.95, 21.77, -58.94], rotation_deg: [12.00, -9.60, 30.00]}
 robot: {kind: free}
 control: {error: nonmetric, law: planned, lam: 10, gamma: 10, waypoints: 100}
-stop: {tol_v: 1.0e-4, tol_w: 1.0e-4, max_steps: 600}
+stop: {tol_v: 5.0e-5, tol_w: 1.0e-4, max_steps: 600}
 dt: 0.01

@@ -47,6 +47,6 @@ def main(argv: list[str]) -> int:
     bar.close()
     result.save(out, figures=not args.no_figures)
     s = result.summary()
-    print(json.dumps(s, indent=2, default=float))
+    print(json.dumps(s, indent=2, default=float, ensure_ascii=False))
     print(f"run folder: {out}")
     return 0 if result.status == "converged" else 1

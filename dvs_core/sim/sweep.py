@@ -207,7 +207,7 @@ def main(argv: list[str]) -> int:
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "outcomes.json").write_text(
-            json.dumps([asdict(o) for o in outcomes], indent=1, default=float)
+            json.dumps([asdict(o) for o in outcomes], indent=1, default=float, ensure_ascii=False)
         )
         (args.out / "table.md").write_text(md + "\n")
     return 0

@@ -143,8 +143,10 @@ class RunResult:
             w.writerow(columns())
             M = np.column_stack([v.reshape(len(v), -1) for v in self.arrays.values()]) if self.steps else []
             w.writerows(np.round(M, 9).tolist() if self.steps else [])
-        (out / "summary.json").write_text(json.dumps(self.summary(), indent=2, default=float))
-        (out / "scenario.json").write_text(json.dumps(self.scenario, indent=2))
+        (out / "summary.json").write_text(
+            json.dumps(self.summary(), indent=2, default=float, ensure_ascii=False)
+        )
+        (out / "scenario.json").write_text(json.dumps(self.scenario, indent=2, ensure_ascii=False))
         if figures:
             from .figures import save_figures
 
