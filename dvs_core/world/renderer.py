@@ -40,6 +40,9 @@ class Frame:
 
 
 def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
+    """Mip levels by Gaussian pyrDown (5-tap binomial, wrapping).  pyrDown keeps every even sample, so
+    texel i of level k is centred on level-0 texel 2^k·i (not on 2^k(i + ½) − ½ as for 2×2 averaging):
+    :func:`_level` maps UV to level-k texels accordingly, else minified views shift by up to ½ pixel."""
     levels = [texture.astype(np.float32)]
     while min(levels[-1].shape[:2]) > 8:
         levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
@@ -84,9 +87,15 @@ def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-unt
 
 @numba.njit(cache=True, inline="always")
 def _level(tex, nch, meta, k, lv, u, v):  # type: ignore[no-untyped-def]
-    """Bilinear value at mip level ``lv`` of texture ``k`` at UV (u, v) (v up, texel centres at +½)."""
+    """Bilinear value at mip level ``lv`` of texture ``k`` at UV (u, v) (v up).
+
+    Level-0 texel centres are at UV (i + ½)/W; level-k texel i sits on level-0 texel 2^k·i (pyrDown,
+    :func:`_mip_pyramid`), so the level-k texel coordinate is (u·W − ½)/2^k with W the level-0 width.
+    """
     w, h = meta[k, lv, 1], meta[k, lv, 2]
-    return _bilinear(tex, nch, meta[k, lv, 0], w, h, 1.0 / w, 1.0 / h, u * w - 0.5, (1.0 - v) * h - 0.5)
+    s = 1.0 / (1 << lv)
+    x, y = (u * meta[k, 0, 1] - 0.5) * s, ((1.0 - v) * meta[k, 0, 2] - 0.5) * s
+    return _bilinear(tex, nch, meta[k, lv, 0], w, h, 1.0 / w, 1.0 / h, x, y)
 
 
 @numba.njit(cache=True)
