@@ -55,10 +55,12 @@ def test_lambert_shading_follows_the_light_position(plane_renderer, T_ref, base)
     assert np.allclose(head_on.image[mask], base.image[mask], atol=1e-3)
 
 
-def test_specular_highlight_is_additive(plane_renderer, T_ref, base):
-    light = Lighting(specular=0.5, shininess=50.0, position=(0.0, 0.0, -1.0))
+def test_specular_highlight_is_additive(plane_renderer, T_ref):
+    # gain 0.4 keeps texture + highlight below 255, so the 8-bit clipping cannot hide the added term
+    light = Lighting(gain=0.4, specular=0.5, shininess=50.0, position=(0.0, 0.0, -1.0))
     lit = plane_renderer.render(T_ref, color=True, quantise=False, lighting=light)
-    extra = (lit.image - base.image).mean(axis=2)
+    dim = plane_renderer.render(T_ref, color=True, quantise=False, lighting=Lighting(gain=0.4))
+    extra = (lit.image - dim.image).mean(axis=2)
     assert np.isclose(extra[120, 160], 0.5 * 255, rtol=0.01) and extra[120, 40] < 0.5 * 255 * 0.5
 
 
