@@ -1,0 +1,516 @@
+"""FeatureEstimator: the feature-based baseline the DVS paper argues against (Silveira & Malis, Sec. I).
+
+Same interface as :class:`dvs_core.estimation.DirectEstimator` and the same result type
+(:class:`dvs_core.estimation.Registration`): ``initialise(image)``, ``track(image, twist, dt)``,
+``error_image(image, reg)``, ``template.mask``, ``K_hat``.  The estimate is the warp (29)
+p ∝ G p* + ρ*(p*) e, but computed from sparse keypoints instead of all the template's pixels:
+
+* SIFT (or ORB) keypoints are detected ONCE in the reference template: positions p*_i, descriptors;
+  each gets a parallax ρ*_i at initialisation.
+* ``initialise``: descriptor matches (ratio test) + RANSAC homography / fundamental matrix
+  (:mod:`dvs_core.estimation.features`); planar model (ρ* = 0, e = 0) when the homography explains the
+  epipolar inliers, otherwise the epipole, ρ*_i and a smooth field ρ*(p*) (same gauge as the direct
+  estimator: orthogonal to {1, u, v} over the template, unit RMS), refined by Gauss–Newton.
+* ``track``: the last estimate is moved by the twist predictor; each feature's predicted position
+  h_i = w(p*_i) comes with the joint covariance J (P + Q) Jᵀ + blockdiag(σ²_ρi j_ρ j_ρᵀ + σ_f² I)
+  (J = ∂w/∂(x_G, e) of the 8 + 3 parameters, P the covariance of the last fit, Q the motion
+  uncertainty); keypoints detected near the predictions whose descriptors look like a reference feature
+  are the observations z, and :func:`dvs_core.association.associate` (NN or JCBB, SMD or matching
+  likelihood, Blanco et al. 2012) decides the pairings.  (G, e) are re-estimated by robust
+  Gauss–Newton on the paired reprojection errors, ρ*_i refined recursively.
+* ``rms`` is the photometric RMS over the template after warping the current image with the estimate
+  (with a least-squares gain and bias), the same figure as the direct method's.
+
+Boundary as the direct estimator: images, the template and K̂ only (K̂ feeds the twist predictor).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from dvs_core.association.api import Association, Method, associate
+from dvs_core.association.compatibility import Metric, chi2_threshold
+from dvs_core.association.feature_model import Fit, fit_pose, jacobians, refine_parallax, regauge
+from dvs_core.association.predictions import Predictions
+from dvs_core.camera import Camera
+from dvs_core.estimation.features import FeatureMatch, parallax_seed
+from dvs_core.estimation.predictor import TwistPredictor
+from dvs_core.estimation.result import Registration
+from dvs_core.estimation.template import Template, as_channels
+from dvs_core.estimation.warp import project
+from dvs_core.geometry import sl3_normalise
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+Detector = Literal["sift", "orb"]
+
+__all__ = ["FeatureEstimator"]
+
+
+@dataclass(frozen=True)
+class _State:
+    """The last estimate in normalised coordinates with its tangent covariance and image motion (px)."""
+
+    G: F64
+    e: F64
+    cov: F64
+    motion_px: float
+
+
+class FeatureEstimator:
+    """Feature-based estimate of the warp (29) with data association by :func:`associate`.
+
+    Args:
+        reference_image: I*, grey (H, W) or RGB (H, W, 3), values 0..255 (RGB is converted to grey).
+        region: template rectangle (x0, y0, w, h) or a bool mask of the image size.
+        K_hat: the assumed intrinsics (used by the twist predictor only).
+        method, metric, gate: passed to :func:`associate` ("jcbb"/"nn", "ml"/"smd", IC gate).
+        n_features: keypoints kept in the reference template (the strongest).
+        detector: "sift" (L2 descriptors) or "orb" (Hamming).
+        ratio: Lowe ratio test of the descriptor matches.
+        sigma_px: keypoint localisation noise R = σ² I of the observations (pixels).
+        floor_px: independent prediction uncertainty per feature (model error, pixels).
+        motion_gain: the correlated motion uncertainty Q has an RMS image effect of
+            ``motion_gain`` × the larger of the predicted and the last observed image motion.
+        huber_px: Huber threshold of the robust Gauss–Newton (pixels).
+        min_pairings: fewer pairings (or matches at initialisation) is a failure.
+        min_parallax_px: the parallax model is used only when ρ* e moves the matches by this RMS.
+        min_separation_px: keypoints closer than this to a stronger one are dropped (SIFT twins).
+        reinitialise: when tracking fails, try a global initialisation before reporting the failure.
+    """
+
+    def __init__(
+        self,
+        reference_image: ArrayLike,
+        region: object,
+        K_hat: Camera,
+        *,
+        method: Method = "jcbb",
+        metric: Metric = "ml",
+        n_features: int = 300,
+        detector: Detector = "sift",
+        ratio: float = 0.8,
+        sigma_px: float = 0.5,
+        floor_px: float = 1.0,
+        motion_gain: float = 0.5,
+        huber_px: float = 1.0,
+        gate: float = 0.99,
+        min_pairings: int = 12,
+        min_parallax_px: float = 0.5,
+        min_separation_px: float = 5.0,
+        reinitialise: bool = True,
+    ) -> None:
+        if method not in ("nn", "jcbb"):
+            raise ValueError(f"method must be 'nn' or 'jcbb', got {method!r}")
+        if metric not in ("smd", "ml"):
+            raise ValueError(f"metric must be 'smd' or 'ml', got {metric!r}")
+        if detector not in ("sift", "orb"):
+            raise ValueError(f"detector must be 'sift' or 'orb', got {detector!r}")
+        if isinstance(n_features, bool) or not isinstance(n_features, int) or n_features < 12:
+            raise ValueError(f"n_features must be an integer >= 12, got {n_features!r}")
+        if not 0.0 < ratio <= 1.0:
+            raise ValueError(f"ratio must be in (0, 1], got {ratio!r}")
+        for name, v in (("sigma_px", sigma_px), ("floor_px", floor_px), ("huber_px", huber_px)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number of pixels, got {v!r}")
+        if not (np.isfinite(motion_gain) and motion_gain >= 0):
+            raise ValueError(f"motion_gain must be >= 0, got {motion_gain!r}")
+        if not 0.0 < gate < 1.0:
+            raise ValueError(f"gate must be a probability in (0, 1), got {gate!r}")
+        if isinstance(min_pairings, bool) or not isinstance(min_pairings, int) or min_pairings < 6:
+            raise ValueError(f"min_pairings must be an integer >= 6, got {min_pairings!r}")
+        self.method, self.metric, self.gate = method, metric, gate
+        self.detector, self.ratio = detector, ratio
+        self.sigma_px, self.floor_px, self.huber_px = sigma_px, floor_px, huber_px
+        self.motion_gain, self.min_pairings, self.reinitialise = motion_gain, min_pairings, reinitialise
+        self.min_parallax_px, self.min_separation_px = min_parallax_px, min_separation_px
+        self.template = Template(
+            reference_image, region, color=False, levels=1, parallax_degree=3, surface_degree=1,
+            max_pixels=None,
+        )  # fmt: skip
+        t = self.template
+        self._norm = cv2.NORM_L2 if detector == "sift" else cv2.NORM_HAMMING
+        self.points, self.descriptors = self._detect(t.image, t.mask, n_features)
+        if len(self.points) < min_pairings:
+            raise ValueError(f"only {len(self.points)} keypoints in the template; {min_pairings} needed")
+        self._pn = t.to_normalised(self.points)
+        self.rho = np.zeros(len(self.points))
+        self.rho_info = np.zeros(len(self.points))
+        self._coef = np.eye(t.rho_basis.size)[0]
+        x0, y0, w, h = t.bbox
+        gu, gv = np.meshgrid(np.arange(x0, x0 + w, dtype=float), np.arange(y0, y0 + h, dtype=float))
+        self._box_pixels = np.stack([gu.ravel(), gv.ravel()], axis=1)
+        self._box_mask = t.mask[y0 : y0 + h, x0 : x0 + w]
+        self._ref_box = t.image[y0 : y0 + h, x0 : x0 + w]
+        self.K_hat = K_hat
+        self.planar: bool | None = None
+        self._state: _State | None = None
+        self.last_association: Association | None = None
+        self.last_pairs: tuple[NDArray[np.intp], F64] = (np.zeros(0, dtype=np.intp), np.zeros((0, 2)))
+
+    # ----------------------------------------------------------------------------------- public
+    @property
+    def K_hat(self) -> Camera:
+        return self._K_hat
+
+    @K_hat.setter
+    def K_hat(self, camera: Camera) -> None:
+        if not isinstance(camera, Camera):
+            raise ValueError("K_hat must be a dvs_core.camera.Camera (the assumed intrinsics)")
+        self._K_hat = camera
+        if not hasattr(self, "predictor"):
+            self.predictor = TwistPredictor(camera)
+        else:
+            self.predictor.K, self.predictor.K_inv = camera.K, camera.K_inv
+
+    def initialise(self, image: ArrayLike) -> Registration:
+        """Global registration: descriptor matches + RANSAC (H and F) → G, e, ρ*_i, then Gauss–Newton."""
+        t0 = time.perf_counter()
+        img = as_channels(image, False, self.template.shape)
+        self._state, self.planar = None, None
+        fit, failure = self._initialise(img)
+        if failure is not None:
+            return self._failed(failure, t0)
+        assert fit is not None
+        return self._result(img, fit, t0)
+
+    def track(
+        self, image: ArrayLike, twist: ArrayLike | None = None, dt: float | None = None
+    ) -> Registration:
+        """Predict from the last estimate (twist ξ = (v, ω) over dt, current frame), associate, re-fit.
+
+        Not initialised yet → :meth:`initialise`.  On failure (too few pairings, divergence) a global
+        initialisation is tried when ``reinitialise``; otherwise the failure is reported (``ok`` False).
+        """
+        if self._state is None:
+            return self.initialise(image)
+        t0 = time.perf_counter()
+        img = as_channels(image, False, self.template.shape)
+        if twist is not None and dt is None:
+            raise ValueError("dt is required with a twist")
+        G, e = self._predict(twist, dt)
+        fit, failure = self._track(img, G, e)
+        if failure is not None:
+            if self.reinitialise:
+                return self.initialise(img)
+            self._state = None
+            return self._failed(failure, t0)
+        assert fit is not None
+        return self._result(img, fit, t0)
+
+    def error_image(self, image: ArrayLike, r: Registration) -> F32:
+        """Photometric error g·I(w(p*)) + b − I*(p*) over the template's bounding box (NaN outside)."""
+        img = as_channels(image, False, self.template.shape)
+        gain = float(np.asarray(r.photometric["gain"]).ravel()[0])
+        bias = float(np.asarray(r.photometric["bias"]).ravel()[0])
+        err = (gain * self._warped(img, r.warp(self._box_pixels)) + bias - self._ref_box).astype(np.float32)
+        err[~self._box_mask] = np.nan
+        return err
+
+    # ------------------------------------------------------------------------- initialisation
+    def _initialise(self, img: F32) -> tuple[Fit | None, str | None]:
+        t = self.template
+        kp_pts, des = self._detect(img, None, None)
+        idx, cur = self._ratio_matches(self.descriptors, des, kp_pts)
+        if len(idx) < self.min_pairings:
+            return None, f"too few descriptor matches: {len(idx)} < {self.min_pairings}"
+        fm = _ransac(self.points[idx], cur)
+        if fm.H is None or fm.H_inliers.sum() < self.min_pairings:
+            return None, "no homography explains the matches"
+        z = t.to_normalised(cur)
+        hin = fm.H_inliers
+        G0 = sl3_normalise(t.N @ fm.H @ t.N_inv)
+        fit = self._fit(G0, np.zeros(3), idx[hin], np.zeros(len(self._pn)), z[hin], e_free=False)
+        planar = True
+        parallax = self._parallax_init(fm, idx, z)
+        if parallax is not None:
+            fit, planar = parallax, False
+        elif fit.failure is not None:
+            return None, f"initialisation: {fit.failure}"
+        if planar:
+            self.rho[:] = 0.0
+            self.rho_info[:] = 0.0
+            self._coef = np.eye(t.rho_basis.size)[0]
+        self.planar = planar
+        used = hin if planar else fm.F_inliers
+        self.last_pairs = (idx[used], cur[used])
+        self._state = _State(fit.G, fit.e, fit.cov, 0.0)
+        return fit, None
+
+    def _parallax_init(self, fm: FeatureMatch, idx: NDArray[np.intp], z: F64) -> Fit | None:
+        """Parallax model from F (epipole, ρ*_i, smooth field); None when the scene looks planar."""
+        t = self.template
+        if fm.prefers_plane or fm.F is None or fm.F_inliers.sum() < max(15, self.min_pairings):
+            return None
+        fin = fm.F_inliers
+        F_n = t.N_inv.T @ fm.F @ t.N_inv
+        sel, zs = idx[fin], z[fin]
+        G, e, c, disp = parallax_seed(F_n, self._pn[sel], zs, t.rho_basis)
+        if disp * t.scale < self.min_parallax_px:
+            return None
+        rho = t.rho_basis.values(self._pn) @ c
+        info = np.zeros(len(rho))
+        for _ in range(5):  # alternate: (G, e) with ρ* held, then each ρ*_i with (G, e) held
+            fit = self._fit(G, e, sel, rho, zs, e_free=True)
+            if fit.failure is not None:
+                return None
+            G, e = fit.G, fit.e
+            rho[sel], info[sel] = refine_parallax(
+                G, e, self._pn[sel], rho[sel], np.zeros(len(sel)), zs, scale=t.scale, sigma_px=self.sigma_px,
+                prior=rho[sel], prior_info=1.0,
+            )  # fmt: skip
+        try:
+            G, e, rho, self._coef = regauge(G, e, self._pn, rho, t.rho_basis, info > 0)
+        except ValueError:
+            return None
+        unseen = info == 0
+        rho[unseen] = t.rho_basis.values(self._pn[unseen]) @ self._coef
+        fit = self._fit(G, e, sel, rho, zs, e_free=True)
+        if fit.failure is not None:
+            return None
+        self.rho, self.rho_info = rho, info
+        return fit
+
+    # ------------------------------------------------------------------------------- tracking
+    def _predict(self, twist: ArrayLike | None, dt: float | None) -> tuple[F64, F64]:
+        assert self._state is not None
+        t = self.template
+        G, e = self._state.G, self._state.e
+        if twist is None:
+            return G, e
+        xi = np.asarray(twist, dtype=float)
+        G_px, e_px = self.predictor.predict(t.N_inv @ G @ t.N, t.N_inv @ e, xi, float(dt))  # type: ignore[arg-type]
+        return sl3_normalise(t.N @ G_px @ t.N_inv), (e if self.planar else t.N @ e_px)
+
+    def predictions(self, G: F64, e: F64) -> tuple[NDArray[np.intp], F64, F64]:
+        """Visible features, their predicted positions h (pixels) and the joint covariance (2M, 2M).
+
+        Joint covariance = J (P + Q) Jᵀ + blockdiag(σ²_ρi j_ρi j_ρiᵀ + σ_f² I): J = ∂w/∂(x_G, e) of the warp
+        (29) in pixels, P the tangent covariance of the last fit, Q the motion uncertainty (the correlated
+        part of the prediction error: the same parameters move all the features), σ_ρi the parallax
+        uncertainty of feature i (1/information, or the unit RMS of the field when never observed).
+        """
+        assert self._state is not None
+        t = self.template
+        e_free = not self.planar
+        p, q3, J, jr = jacobians(G, e, self._pn, self.rho, e_free)
+        px = t.to_pixels(p)
+        H, W = t.shape
+        ok = np.isfinite(px).all(axis=1) & (q3 > 0)
+        ok &= (px[:, 0] >= 8) & (px[:, 0] <= W - 9) & (px[:, 1] >= 8) & (px[:, 1] <= H - 9)
+        vis = np.flatnonzero(ok)
+        J, jr = J[vis] * t.scale, jr[vis] * t.scale
+        n_par = J.shape[2]
+        Jf = J.reshape(-1, n_par)
+        last = project(self._state.G, self._state.e, self._pn[vis], self.rho[vis])[0]
+        moved = float(np.sqrt(np.mean(np.sum((p[vis] - last) ** 2, axis=1)))) * t.scale if len(vis) else 0.0
+        sigma_m = self.motion_gain * max(moved, self._state.motion_px)
+        mean_info = np.einsum("nik,nil->kl", J, J) / max(len(vis), 1)
+        Q = sigma_m**2 * (2.0 / n_par) * np.linalg.pinv(mean_info)  # RMS image effect σ_m per axis
+        cov = Jf @ (self._state.cov + Q) @ Jf.T
+        blocks = np.broadcast_to(self.floor_px**2 * np.eye(2), (len(vis), 2, 2)).copy()
+        if e_free:
+            var_rho = np.where(self.rho_info[vis] > 0, 1.0 / np.maximum(self.rho_info[vis], 1e-12), 1.0)
+            blocks += var_rho[:, None, None] * np.einsum("ni,nj->nij", jr, jr)
+        a = np.arange(len(vis))
+        rows = np.stack([2 * a, 2 * a + 1], axis=1)
+        cov[rows[:, :, None], rows[:, None, :]] += blocks
+        return vis, px[vis], 0.5 * (cov + cov.T)
+
+    def associate(self, z: ArrayLike, G: F64, e: F64) -> tuple[NDArray[np.intp], F64, Association]:
+        """Pair detections z (N, 2, pixels) with the features predicted by (G, e) (normalised).
+
+        Returns (feature index per pairing, paired detections (n, 2), the :class:`Association`).
+        Predictions and detections that cannot pass the individual gate (|ν|² > χ²·λ_max(S_j)) are
+        dropped before :func:`associate` — an exact reduction that keeps JCBB's matrices small.
+        """
+        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        vis, h, cov = self.predictions(G, e)
+        R = self.sigma_px**2 * np.eye(2)
+        diag = np.arange(len(vis))
+        lam = np.linalg.eigvalsh(cov.reshape(len(vis), 2, len(vis), 2)[diag, :, diag] + R)[:, 1]
+        near = np.sum((z[:, None, :] - h[None]) ** 2, axis=2) <= chi2_threshold(self.gate, 2) * lam[None, :]
+        keep_p, keep_z = np.flatnonzero(near.any(axis=0)), np.flatnonzero(near.any(axis=1))
+        rows = (2 * keep_p[:, None] + np.arange(2)).ravel()
+        preds = Predictions(h[keep_p], cov[np.ix_(rows, rows)], R=R)
+        assoc = associate(z[keep_z], preds, method=self.method, metric=self.metric, gate=self.gate)
+        obs = np.flatnonzero(assoc.pairing >= 0)
+        return vis[keep_p[assoc.pairing[obs]]], z[keep_z[obs]], assoc
+
+    def _track(self, img: F32, G: F64, e: F64) -> tuple[Fit | None, str | None]:
+        t = self.template
+        vis, h, cov = self.predictions(G, e)
+        if len(vis) < self.min_pairings:
+            return None, f"too few features predicted inside the image: {len(vis)} < {self.min_pairings}"
+        radius = 3.0 * float(np.sqrt(np.max(np.linalg.eigvalsh(cov)))) + 4.0
+        lo = np.maximum(np.floor(h.min(axis=0) - radius), 0).astype(int)
+        hi = np.ceil(h.max(axis=0) + radius).astype(int)
+        roi = np.zeros(t.shape, dtype=bool)
+        roi[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] = True
+        kp_pts, des = self._detect(img, roi, None)
+        feat, z, assoc = self.associate(self._look_like_reference(des, kp_pts), G, e)
+        self.last_association, self.last_pairs = assoc, (feat, z)
+        n_par = 8 if self.planar else 11
+        if len(feat) < max(self.min_pairings, n_par):
+            return None, f"too few pairings: {len(feat)} of {len(vis)} predicted features"
+        zn = t.to_normalised(z)
+        fit = self._fit(G, e, feat, self.rho, zn, e_free=not self.planar)
+        if fit.failure is not None:
+            return None, fit.failure
+        med = float(np.median(np.linalg.norm(fit.residuals, axis=1)))
+        if not np.isfinite(med) or med > 3.0 * self.huber_px:
+            return None, f"diverged: median reprojection error {med:.2f} px over {len(feat)} pairings"
+        G_new, e_new = fit.G, fit.e
+        if not self.planar:
+            G_new, e_new = self._refine_parallax(G_new, e_new, feat, zn)
+        old = project(self._state.G, self._state.e, self._pn[feat], self.rho[feat])[0]
+        new = project(G_new, e_new, self._pn[feat], self.rho[feat])[0]
+        motion = float(np.sqrt(np.mean(np.sum((new - old) ** 2, axis=1)))) * t.scale
+        if not self.planar:
+            self.predictor.observe(t.N_inv @ e_new)
+        self._state = _State(G_new, e_new, fit.cov, motion)
+        return replace(fit, G=G_new, e=e_new), None
+
+    def _refine_parallax(self, G: F64, e: F64, feat: NDArray[np.intp], zn: F64) -> tuple[F64, F64]:
+        """Recursive ρ*_i update of the paired features, then the gauge fixed again (warp unchanged)."""
+        t = self.template
+        prior = t.rho_basis.values(self._pn[feat]) @ self._coef
+        self.rho[feat], self.rho_info[feat] = refine_parallax(
+            G, e, self._pn[feat], self.rho[feat], self.rho_info[feat], zn, scale=t.scale,
+            sigma_px=self.sigma_px, prior=prior, prior_info=1.0,
+        )  # fmt: skip
+        G, e, self.rho, self._coef = regauge(G, e, self._pn, self.rho, t.rho_basis, self.rho_info > 0)
+        return G, e
+
+    # ------------------------------------------------------------------------------- helpers
+    def _fit(self, G: F64, e: F64, feat: NDArray[np.intp], rho: F64, zn: F64, *, e_free: bool) -> Fit:
+        """Robust Gauss–Newton of (G[, e]) on features ``feat`` (``rho[feat]`` held) paired with ``zn``."""
+        return fit_pose(G, e, self._pn[feat], rho[feat], zn, scale=self.template.scale, e_free=e_free,
+                        huber_px=self.huber_px)  # fmt: skip
+
+    def _detect(self, img: F32, mask: NDArray[np.bool_] | None, n: int | None) -> tuple[F64, NDArray]:
+        u8 = np.clip(img, 0, 255).astype(np.uint8)
+        if self.detector == "sift":  # no nfeatures cap: OpenCV 5 then drops most keypoints
+            det = cv2.SIFT_create(contrastThreshold=0.02)
+        else:
+            det = cv2.ORB_create(nfeatures=5000, edgeThreshold=15, patchSize=15, fastThreshold=10)
+        kp, des = det.detectAndCompute(u8, None if mask is None else mask.astype(np.uint8))
+        keep = _separated(kp, self.min_separation_px)
+        if n is not None and len(keep) > n:
+            keep = sorted(sorted(keep, key=lambda i: -kp[i].response)[:n])
+        kp = [kp[i] for i in keep]
+        des = None if des is None else des[keep]
+        pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
+        if des is None:
+            sift = self.detector == "sift"
+            des = np.zeros((0, 128 if sift else 32), np.float32 if sift else np.uint8)
+        return pts, des
+
+    def _ratio_matches(self, query: NDArray, train: NDArray, train_pts: F64) -> tuple[NDArray[np.intp], F64]:
+        """Indices of ``query`` descriptors with a ratio-test match in ``train``, and the matched points."""
+        if len(query) == 0 or len(train) < 2:
+            return np.zeros(0, dtype=np.intp), np.zeros((0, 2))
+        pairs = cv2.BFMatcher(self._norm).knnMatch(query, train, k=2)
+        good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
+        idx = np.array([m.queryIdx for m in good], dtype=np.intp)
+        return idx, train_pts[[m.trainIdx for m in good]].reshape(-1, 2)
+
+    def _look_like_reference(self, des: NDArray, pts: F64) -> F64:
+        """Detections whose descriptor passes the ratio test against the reference features.
+
+        Only this filter uses the descriptors; which feature a detection is paired with is decided by
+        :func:`associate` on positions and covariances.
+        """
+        idx, _ = self._ratio_matches(des, self.descriptors, self.points)
+        return pts[idx].reshape(-1, 2)
+
+    def _warped(self, img: F32, p: F64) -> F32:
+        """I(w(p*)) over the bounding box by bilinear interpolation (NaN outside the image)."""
+        _, _, w, h = self.template.bbox
+        p = np.where(np.isfinite(p), p, -1e4)
+        mx, my = (p[:, k].astype(np.float32).reshape(h, w) for k in (0, 1))
+        return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+
+    def _result(self, img: F32, fit: Fit, t0: float) -> Registration:
+        t = self.template
+        G, e = t.N_inv @ fit.G @ t.N, t.N_inv @ fit.e
+        planar = bool(self.planar)
+        rho_box = np.zeros(len(self._box_pixels)) if planar else t.rho_basis.values(
+            t.to_normalised(self._box_pixels)) @ self._coef  # fmt: skip
+        q = self._box_pixels @ G[:, :2].T + G[:, 2] + rho_box[:, None] * e
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = q[:, :2] / q[:, 2:3]
+        warped = self._warped(img, p)
+        vis = self._box_mask & np.isfinite(warped)
+        n_mask = int(self._box_mask.sum())
+        visible = float(vis.sum()) / n_mask
+        failure = None
+        if vis.sum() < 10:
+            gain, bias, rms = 1.0, 0.0, float("nan")
+            failure = "the template left the image"
+        else:
+            A = np.stack([warped[vis], np.ones(int(vis.sum()))], axis=1).astype(float)
+            (gain, bias), *_ = np.linalg.lstsq(A, self._ref_box[vis].astype(float), rcond=None)
+            rms = float(np.sqrt(np.mean((A @ [gain, bias] - self._ref_box[vis]) ** 2)))
+        rho_map = rho_box.reshape(self._box_mask.shape).astype(np.float32)
+        rho_map[~self._box_mask] = np.nan
+        return Registration(
+            G=G, e=e, coefficients=self._coef.copy(),
+            photometric={"kind": "gain_bias", "gain": np.array([[gain]]), "bias": np.array([bias]),
+                         "surface": np.zeros(0), "theta": np.array([gain, bias])},
+            iterations=fit.iterations, cost_history=list(fit.costs), rms=rms, converged=fit.converged,
+            visible_fraction=visible, ms=1e3 * (time.perf_counter() - t0), failure=failure, planar=planar,
+            rho_map=rho_map, _basis=t.rho_basis, _N=t.N,
+        )  # fmt: skip
+
+    def _failed(self, reason: str, t0: float) -> Registration:
+        t = self.template
+        nan_map = np.full(self._box_mask.shape, np.nan, dtype=np.float32)
+        return Registration(
+            G=np.eye(3), e=np.zeros(3), coefficients=np.eye(t.rho_basis.size)[0],
+            photometric={"kind": "gain_bias", "gain": np.eye(1), "bias": np.zeros(1), "surface": np.zeros(0),
+                         "theta": np.array([1.0, 0.0])},
+            iterations=0, cost_history=[], rms=float("nan"), converged=False, visible_fraction=0.0,
+            ms=1e3 * (time.perf_counter() - t0), failure=reason, planar=True, rho_map=nan_map,
+            _basis=t.rho_basis, _N=t.N,
+        )  # fmt: skip
+
+
+def _separated(kp: list, radius: float) -> list[int]:
+    """Indices of keypoints, strongest first, with no stronger keypoint within ``radius`` pixels.
+
+    SIFT reports several orientations (and nearby scales) at one location; such twins would be
+    ambiguous predictions that no association can tell apart.
+    """
+    pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
+    neighbours: list[list[int]] = [[] for _ in kp]
+    for i, j in cKDTree(pts).query_pairs(radius) if len(kp) else ():
+        neighbours[i].append(j)
+        neighbours[j].append(i)
+    suppressed = np.zeros(len(kp), dtype=bool)
+    for i in sorted(range(len(kp)), key=lambda i: -kp[i].response):
+        if not suppressed[i]:
+            suppressed[neighbours[i]] = True
+    return list(np.flatnonzero(~suppressed))
+
+
+def _ransac(ref: F64, cur: F64) -> FeatureMatch:
+    """RANSAC homography (2 px) and fundamental matrix (0.7 px) of matched points, as the direct init."""
+    H, hin = cv2.findHomography(ref, cur, cv2.RANSAC, 2.0, maxIters=4000, confidence=0.999)
+    F, fin = (None, None)
+    if len(ref) >= 8:
+        F, fin = cv2.findFundamentalMat(ref, cur, cv2.FM_RANSAC, 0.7, 0.999, 4000)
+    if F is not None and F.shape != (3, 3):
+        F = F[:3]
+    none = np.zeros(len(ref), dtype=bool)
+    return FeatureMatch(
+        ref=ref, cur=cur, H=H, H_inliers=none if hin is None else hin.ravel() > 0,
+        F=F, F_inliers=none if fin is None else fin.ravel() > 0,
+    )  # fmt: skip
