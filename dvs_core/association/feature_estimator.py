@@ -83,6 +83,7 @@ class FeatureEstimator:
         min_pairings: fewer pairings (or matches at initialisation) is a failure.
         min_parallax_px: the parallax model is used only when ρ* e moves the matches by this RMS.
         min_separation_px: keypoints closer than this to a stronger one are dropped (SIFT twins).
+        parallax_gain: the parallax model must lower the homography's reprojection cost by this fraction.
         reinitialise: when tracking fails, try a global initialisation before reporting the failure.
     """
 
@@ -105,6 +106,7 @@ class FeatureEstimator:
         min_pairings: int = 12,
         min_parallax_px: float = 0.5,
         min_separation_px: float = 5.0,
+        parallax_gain: float = 0.2,
         reinitialise: bool = True,
     ) -> None:
         if method not in ("nn", "jcbb"):
@@ -124,6 +126,8 @@ class FeatureEstimator:
             raise ValueError(f"motion_gain must be >= 0, got {motion_gain!r}")
         if not 0.0 < gate < 1.0:
             raise ValueError(f"gate must be a probability in (0, 1), got {gate!r}")
+        if not 0.0 <= parallax_gain < 1.0:
+            raise ValueError(f"parallax_gain must be in [0, 1), got {parallax_gain!r}")
         if isinstance(min_pairings, bool) or not isinstance(min_pairings, int) or min_pairings < 6:
             raise ValueError(f"min_pairings must be an integer >= 6, got {min_pairings!r}")
         self.method, self.metric, self.gate = method, metric, gate
@@ -131,6 +135,7 @@ class FeatureEstimator:
         self.sigma_px, self.floor_px, self.huber_px = sigma_px, floor_px, huber_px
         self.motion_gain, self.min_pairings, self.reinitialise = motion_gain, min_pairings, reinitialise
         self.min_parallax_px, self.min_separation_px = min_parallax_px, min_separation_px
+        self.parallax_gain = parallax_gain
         self.template = Template(
             reference_image, region, color=False, levels=1, parallax_degree=3, surface_degree=1,
             max_pixels=None,
@@ -144,6 +149,7 @@ class FeatureEstimator:
         self.rho = np.zeros(len(self.points))
         self.rho_info = np.zeros(len(self.points))
         self._coef = np.eye(t.rho_basis.size)[0]
+        self._rho_spread = 1.0  # variance of ρ*_i about the smooth field (features never observed)
         x0, y0, w, h = t.bbox
         gu, gv = np.meshgrid(np.arange(x0, x0 + w, dtype=float), np.arange(y0, y0 + h, dtype=float))
         self._box_pixels = np.stack([gu.ravel(), gv.ravel()], axis=1)
@@ -229,7 +235,7 @@ class FeatureEstimator:
         G0 = sl3_normalise(t.N @ fm.H @ t.N_inv)
         fit = self._fit(G0, np.zeros(3), idx[hin], np.zeros(len(self._pn)), z[hin], e_free=False)
         planar = True
-        parallax = self._parallax_init(fm, idx, z)
+        parallax = self._parallax_init(fm, idx, z, G0)
         if parallax is not None:
             fit, planar = parallax, False
         elif fit.failure is not None:
@@ -244,10 +250,15 @@ class FeatureEstimator:
         self._state = _State(fit.G, fit.e, fit.cov, 0.0)
         return fit, None
 
-    def _parallax_init(self, fm: FeatureMatch, idx: NDArray[np.intp], z: F64) -> Fit | None:
-        """Parallax model from F (epipole, ρ*_i, smooth field); None when the scene looks planar."""
+    def _parallax_init(self, fm: FeatureMatch, idx: NDArray[np.intp], z: F64, G_h: F64) -> Fit | None:
+        """Parallax model from F (epipole, ρ*_i, smooth field); None when the scene looks planar.
+
+        Model selection on the epipolar inliers: the parallax model is kept when the smooth field alone
+        (7 coefficients, not the per-feature ρ*_i that can absorb any epipolar residual) lowers the
+        robust reprojection cost of the homography ``G_h`` by the fraction ``parallax_gain``.
+        """
         t = self.template
-        if fm.prefers_plane or fm.F is None or fm.F_inliers.sum() < max(15, self.min_pairings):
+        if fm.F is None or fm.F_inliers.sum() < max(15, self.min_pairings):
             return None
         fin = fm.F_inliers
         F_n = t.N_inv.T @ fm.F @ t.N_inv
@@ -270,8 +281,16 @@ class FeatureEstimator:
             G, e, rho, self._coef = regauge(G, e, self._pn, rho, t.rho_basis, info > 0)
         except ValueError:
             return None
+        field = t.rho_basis.values(self._pn) @ self._coef
+        smooth = self._fit(G, e, sel, field, zs, e_free=True)
+        plane = self._fit(G_h, np.zeros(3), sel, np.zeros(len(field)), zs, e_free=False)
+        if smooth.failure is not None or (
+            plane.failure is None and smooth.costs[-1] > (1.0 - self.parallax_gain) * plane.costs[-1]
+        ):
+            return None
         unseen = info == 0
-        rho[unseen] = t.rho_basis.values(self._pn[unseen]) @ self._coef
+        rho[unseen] = field[unseen]
+        self._rho_spread = max(float(np.mean((rho[~unseen] - field[~unseen]) ** 2)), 1e-4)
         fit = self._fit(G, e, sel, rho, zs, e_free=True)
         if fit.failure is not None:
             return None
@@ -295,7 +314,8 @@ class FeatureEstimator:
         Joint covariance = J (P + Q) Jᵀ + blockdiag(σ²_ρi j_ρi j_ρiᵀ + σ_f² I): J = ∂w/∂(x_G, e) of the warp
         (29) in pixels, P the tangent covariance of the last fit, Q the motion uncertainty (the correlated
         part of the prediction error: the same parameters move all the features), σ_ρi the parallax
-        uncertainty of feature i (1/information, or the unit RMS of the field when never observed).
+        uncertainty of feature i (1/information, or the spread of the observed ρ*_i about the smooth
+        field when feature i was never observed).
         """
         assert self._state is not None
         t = self.template
@@ -317,7 +337,8 @@ class FeatureEstimator:
         cov = Jf @ (self._state.cov + Q) @ Jf.T
         blocks = np.broadcast_to(self.floor_px**2 * np.eye(2), (len(vis), 2, 2)).copy()
         if e_free:
-            var_rho = np.where(self.rho_info[vis] > 0, 1.0 / np.maximum(self.rho_info[vis], 1e-12), 1.0)
+            info = self.rho_info[vis]
+            var_rho = np.where(info > 0, 1.0 / np.maximum(info, 1e-12), self._rho_spread)
             blocks += var_rho[:, None, None] * np.einsum("ni,nj->nij", jr, jr)
         a = np.arange(len(vis))
         rows = np.stack([2 * a, 2 * a + 1], axis=1)
@@ -384,7 +405,7 @@ class FeatureEstimator:
         prior = t.rho_basis.values(self._pn[feat]) @ self._coef
         self.rho[feat], self.rho_info[feat] = refine_parallax(
             G, e, self._pn[feat], self.rho[feat], self.rho_info[feat], zn, scale=t.scale,
-            sigma_px=self.sigma_px, prior=prior, prior_info=1.0,
+            sigma_px=self.sigma_px, prior=prior, prior_info=1.0 / self._rho_spread,
         )  # fmt: skip
         G, e, self.rho, self._coef = regauge(G, e, self._pn, self.rho, t.rho_basis, self.rho_info > 0)
         return G, e
