@@ -93,7 +93,7 @@ def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, float, float]:
 
 def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64, n: int = 7) -> float:
     """Median time of one ESM iteration on the finest level: 10 iterations from a 1-px perturbation."""
-    pyr = est._pyramid(cur)
+    pyr = est._pyramid(np.asarray(cur, dtype=np.float32), len(est.template.levels))
     pb = est._problem(pyr, 0, None)
     pb = type(pb)(**{**pb.__dict__, "max_iterations": 10, "tol_px": 0.0})
     start = replace(geo, G=geo.G @ sl3_exp(np.r_[1.0, -1.0, 0, 0, 0, 0, 0, 0] / est.template.scale))
@@ -113,7 +113,7 @@ def _refine_only(ref: Frame, cur: F64, T: F64, W0: F64, extra_ms: float) -> tupl
         sl3_normalise(t.N @ W0 @ t.N_inv), np.zeros(3), np.eye(t.rho_basis.size)[0], False, False
     )
     t0 = time.perf_counter()
-    pyr = est._pyramid(cur)
+    pyr = est._pyramid(np.asarray(cur, dtype=np.float32), len(est.template.levels))
     res = est._register(pyr, start, None, range(len(t.levels) - 1, -1, -1), None)
     ms = 1e3 * (time.perf_counter() - t0)
     r = est._result(res, t0)

@@ -8,7 +8,9 @@ parallax model, each refined coarse to fine; with ``parallax="auto"`` the parall
 it lowers the direct cost (32) by the fraction ``parallax_gain`` (a planar object is detected this way
 and e is then held at 0).  ρ* belongs to the reference image: once estimated it is kept, and each
 ``track`` call refines it recursively under a Gaussian prior that accumulates the information of the
-previous frames.  ``track`` starts from the last estimate moved by the twist predictor.
+previous frames.  ``track`` starts from the last estimate moved by the twist predictor, on the finest
+level alone when the previous frame's prediction was good (its correction below ``_SINGLE_LEVEL_PX``),
+else on ``track_levels`` levels coarse to fine.
 """
 
 from __future__ import annotations
@@ -26,15 +28,26 @@ from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
-from dvs_core.estimation.solver import _CONTROL, LevelResult, Prior, Problem, evaluate, solve_level
-from dvs_core.estimation.template import Template, as_channels
-from dvs_core.estimation.warp import GeoState, project, tangent_basis
+from dvs_core.estimation.solver import (
+    _CONTROL,
+    LevelResult,
+    Prior,
+    Problem,
+    c_information,
+    evaluate,
+    solve_level,
+)
+from dvs_core.estimation.template import Template, as_channels, gradient_stack
+from dvs_core.estimation.warp import GeoState, project
 from dvs_core.geometry import sl3_normalise
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 __all__ = ["DirectEstimator"]
+
+_SINGLE_LEVEL_PX = 2.0
+"""Correction (full-res px) of the last tracked frame below which tracking uses the finest level only."""
 
 
 class DirectEstimator:
@@ -70,17 +83,19 @@ class DirectEstimator:
         self._features: ReferenceFeatures | None = None
         self._state: tuple[GeoState, F64] | None = None
         self._prior: Prior | None = None
+        self._correction = float("inf")
         self.planar: bool | None = None if o.parallax == "auto" else o.parallax == "off"
 
     # ----------------------------------------------------------------------------------- public
     def initialise(self, image: ArrayLike) -> Registration:
         """Global initialisation (features + RANSAC) followed by coarse-to-fine direct refinement."""
         t0 = time.perf_counter()
-        pyr = self._pyramid(image)
         t = self.template
+        img = as_channels(image, self.options.color, t.shape)
+        pyr = self._pyramid(img, len(t.levels))
         if self._features is None:
             self._features = ReferenceFeatures(t.image, t.mask)
-        fm = self._features.match(pyr[0])
+        fm = self._features.match(img)
         nb = t.rho_basis.size
         c0 = np.eye(nb)[0]
         G_h = sl3_normalise(t.N @ fm.H @ t.N_inv) if fm is not None and fm.H is not None else np.eye(3)
@@ -98,6 +113,7 @@ class DirectEstimator:
             best_planar = False
         self.planar = best_planar
         self._prior = None
+        self._correction = float("inf")
         if final.failure is None:
             self._state = (replace(final.geo, e_free=not best_planar, c_free=False), final.theta)
             if not best_planar:
@@ -114,7 +130,7 @@ class DirectEstimator:
         if self._state is None:
             return self.initialise(image)
         t0 = time.perf_counter()
-        pyr = self._pyramid(image)
+        img = as_channels(image, self.options.color, self.template.shape)
         geo, theta = self._state
         if twist is not None:
             if dt is None:
@@ -125,11 +141,19 @@ class DirectEstimator:
             geo = replace(geo, G=sl3_normalise(t.N @ G_px @ t.N_inv), e=geo.e if self.planar else t.N @ e_px)
         refine = self.options.refine_parallax and not self.planar
         geo = replace(geo, c_free=refine)
-        levels = range(min(self.options.track_levels, len(self.template.levels)) - 1, -1, -1)
-        res = self._register(pyr, geo, theta, levels, self._prior if refine else None)
+        prior = self._prior if refine else None
+        n_track = min(self.options.track_levels, len(self.template.levels))
+        n = 1 if self._correction < _SINGLE_LEVEL_PX else n_track
+        pyr = self._pyramid(img, n)
+        res = self._register(pyr, geo, theta, range(n - 1, -1, -1), prior)
+        if res[0].failure is not None and n < n_track:  # the prediction was worse than the last one
+            pyr = self._pyramid(img, n_track)
+            again = self._register(pyr, geo, theta, range(n_track - 1, -1, -1), prior)
+            res = (again[0], res[1] + again[1], again[2], res[3] + again[3])
         final = res[0]
         if final.failure is not None:
             return self.initialise(image)
+        self._correction = float(np.abs(self._corners(final.geo) - self._corners(geo)).max())
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
             self._prior = Prior(final.geo.c.copy(), self._prior.info + res[2])
@@ -151,25 +175,30 @@ class DirectEstimator:
         warped = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
         flat = warped.reshape(h * w, -1).T
         theta = np.asarray(r.photometric["theta"], dtype=float)
-        pred, _ = self.model.apply(theta, t.surface.values(t.to_normalised(pix)), flat)
+        pred = self.model.apply(theta, t.surface.values(t.to_normalised(pix)), flat)
         ref = t.image[y0 : y0 + h, x0 : x0 + w].reshape(h * w, -1).T
         err = (pred - ref).T.reshape((h, w) if t.channels == 1 else (h, w, 3)).astype(np.float32)
         err[~t.mask[y0 : y0 + h, x0 : x0 + w]] = np.nan
         return err
 
     # ---------------------------------------------------------------------------------- internal
-    def _pyramid(self, image: ArrayLike) -> list[F32]:
-        img = as_channels(image, self.options.color, self.template.shape)
+    def _pyramid(self, img: F32, n: int) -> list[F32]:
+        """Gradient stacks (:func:`gradient_stack`) of the n finest levels of a validated current image."""
         pyr = [img]
-        for _ in range(1, len(self.template.levels)):
+        for _ in range(1, n):
             pyr.append(cv2.pyrDown(pyr[-1]))
-        return pyr
+        return [gradient_stack(p) for p in pyr]
+
+    def _corners(self, geo: GeoState) -> F64:
+        """Warped template corners and centre in full-resolution pixels."""
+        p, _ = project(geo.G, geo.e, _CONTROL, self._control_rho @ geo.c)
+        return p * self.template.scale
 
     def _problem(self, pyr: list[F32], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
         o = self.options
         return Problem(
             level=self.template.levels_for_scale(scale)[lv],
-            image=pyr[lv],
+            stack=pyr[lv],
             model=self.model,
             control_rho=self._control_rho,
             robust=o.robust_kernel if o.robust else None,
@@ -188,7 +217,8 @@ class DirectEstimator:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
             vis = ev.visible if ev.visible.any() else np.ones_like(ev.visible)
-            theta = self.model.initial(ev.warped[:, vis], pb.level.ref[:, vis])
+            warped = np.nan_to_num(ev.r + pb.level.ref)  # identity h: the residual is I(w(p*)) − I*(p*)
+            theta = self.model.initial(warped[:, vis], pb.level.ref[:, vis])
         total, history = 0, []
         res: LevelResult | None = None
         scale = 1.0
@@ -202,7 +232,9 @@ class DirectEstimator:
             geo, theta = res.geo, res.theta
             scale = self._scale(geo)
         assert res is not None
-        info = self._information(pyr, res) if res.failure is None and not np.all(res.geo.e == 0) else None
+        info = None
+        if res.failure is None and not np.all(res.geo.e == 0):
+            info = res.c_information if res.c_information is not None else self._information(pyr, res)
         return res, total, info, history
 
     def _scale(self, geo: GeoState) -> float:
@@ -215,16 +247,8 @@ class DirectEstimator:
 
     def _information(self, pyr: list[F32], res: LevelResult) -> F64:
         """Information Λ (sum over pixels) the finest level carries about the parallax coefficients c."""
-        from dvs_core.estimation.solver import _normal_equations
-
-        pb = self._problem(pyr, 0, None)
         geo = replace(res.geo, c_free=True)
-        ev = evaluate(pb, geo, res.theta)
-        H, _ = _normal_equations(pb, ev, geo, res.theta, 1.0)
-        k = 8 + (3 if geo.e_free else 0)
-        T = tangent_basis(geo.c)
-        Htt = H[k : k + T.shape[1], k : k + T.shape[1]] * float(ev.visible.sum())
-        return T @ Htt @ T.T
+        return c_information(evaluate(self._problem(pyr, 0, None), geo, res.theta), geo)
 
     def _parallax_seed(self, fm: object, planar: GeoState) -> GeoState | None:
         from dvs_core.estimation.features import FeatureMatch

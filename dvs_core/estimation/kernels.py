@@ -1,7 +1,16 @@
-"""Numba kernel for the Gauss–Newton normal equations of (32) with the ESM Jacobian.
+"""One fused numba pass per ESM iteration of (32): warp (29), interpolation, (30), residual, Jacobian, JᵀWJ.
 
-Fusing J = [g·M, J_h] with the accumulation of JᵀWJ and JᵀWr avoids forming J and keeps the work on
-one thread (multi-threaded BLAS on a busy 2-core machine was 5–10× slower for these tall products).
+For each selected template pixel p* the pass computes q = G p* + ρ*(p*) e, samples the current image and
+its gradient bilinearly at p = (q₁/q₃, q₂/q₃), applies the photometric model (30), forms the residual of
+(32) and the ESM Jacobian row J = ½(∇I* + S•∇I_w)·M (Benhimane & Malis) and accumulates JᵀWJ (upper
+triangle only) and JᵀWr.  No per-pixel Jacobian is stored: rows are buffered in blocks of ``_BLOCK``
+(float32, vectorised dot products within a block, float64 across blocks).
+
+The Jacobian never forms M = (∂p/∂p*)⁻¹ ∂p/∂x explicitly.  With A = J'[∂q/∂u*, ∂q/∂v*],
+J' = [[1, 0, −u], [0, 1, −v]] and ∇I_w = ∇I(p) A/q₃ (chain rule), one has for every parameter x_k
+    J_k = g·J' ∂q/∂x_k,  g = ½(∇I* A⁻¹ + S•∇I(p)/q₃),
+with ∂q/∂x_G = G A_k p* (A_k of :data:`~dvs_core.geometry.SL3_GENERATORS`, the columns A_k p* written
+out), ∂q/∂e = ρ* I and ∂q/∂c = e bᵀT (T the tangent basis of the unit sphere of c).
 """
 
 from __future__ import annotations
@@ -9,163 +18,209 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["normal_equations"]
+from dvs_core.geometry import SL3_GENERATORS
+
+__all__ = ["esm_pass"]
+
+
+
+def _generator_columns(u: float, v: float) -> np.ndarray:
+    """[A_1 p*, …, A_8 p*] (3, 8) for p* = (u, v, 1), as written out in :func:`esm_pass`."""
+    return np.array(
+        [
+            [1.0, 0.0, v, 0.0, u, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, u, -v, -v, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, u, v],
+        ]
+    )
+
+
+if not np.allclose(SL3_GENERATORS @ np.array([0.3, -0.7, 1.0]), _generator_columns(0.3, -0.7).T):
+    raise RuntimeError("esm_pass writes out A_k p* for dvs_core.geometry.SL3_GENERATORS, which changed")
+
+_BLOCK = 256
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
-def normal_equations(g, M, Jp, r, w, vis):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    """H = Σ wJᵀJ and b = Σ wJᵀr over visible pixels and all channels.
-
-    g (C, N, 2): ESM mean gradient ½(∇I* + S•∇I_w); M (N, 2, Pg): warp derivatives pulled back to the
-    reference; Jp (C, N, Pp): photometric derivatives; r, w (C, N): residuals and weights; vis (N,).
-    Jᵀ is formed column-contiguous so that the P(P+1)/2 dot products vectorise.
-    """
-    C, N = r.shape
-    Pg = M.shape[2]
-    Pp = Jp.shape[2]
-    P = Pg + Pp
-    R = 0
-    for n in range(N):
-        if vis[n]:
-            R += C
-    JT = np.empty((P, R), np.float32)
-    WJ = np.empty((P, R), np.float32)
-    wr = np.empty(R)
-    row = 0
-    for n in range(N):
-        if not vis[n]:
-            continue
-        for c in range(C):
-            gx = g[c, n, 0]
-            gy = g[c, n, 1]
-            wi = w[c, n]
-            for k in range(Pg):
-                a = gx * M[n, 0, k] + gy * M[n, 1, k]
-                JT[k, row] = a
-                WJ[k, row] = a * wi
-            for k in range(Pp):
-                a = Jp[c, n, k]
-                JT[Pg + k, row] = a
-                WJ[Pg + k, row] = a * wi
-            wr[row] = wi * r[c, n]
-            row += 1
-    H = np.zeros((P, P))
-    b = np.zeros(P)
+def _flush(JT, WJ, wr, n, H, b):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """H[i, j] += Σ_t WJ[i, t] JT[j, t] (upper triangle i ≤ j) and b[i] += Σ_t JT[i, t] wr[t], t < n."""
+    P = JT.shape[0]
     for i in range(P):
-        acc = 0.0
-        for t in range(R):
-            acc += JT[i, t] * wr[t]
-        b[i] = acc
+        sb = np.float32(0.0)
+        for t in range(n):
+            sb += JT[i, t] * wr[t]
+        b[i] += sb
         for j in range(i, P):
-            s = 0.0
-            for t0 in range(0, R, 512):  # float32 SIMD within blocks, float64 across blocks
-                s32 = np.float32(0.0)
-                for t in range(t0, min(t0 + 512, R)):
-                    s32 += WJ[i, t] * JT[j, t]
-                s += s32
-            H[i, j] = s
-            H[j, i] = s
-    return H, b
+            s = np.float32(0.0)
+            for t in range(n):
+                s += WJ[i, t] * JT[j, t]
+            H[i, j] += s
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
-def warp_jacobian_kernel(G, e, Ap, p, B, Bu, Bv, c, T, e_free, c_free):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """M = (∂p/∂p*)⁻¹ ∂p/∂x per pixel for the warp (29), (N, 2, P) float32 (see warp.warp_jacobian).
+def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    stack, to_level, ox, oy, G, e, c, T, parallax, e_free, c_free, sign,
+    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma,
+):
+    """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
 
-    Columns: G A_k p* (k = 1..8), then ρ* I (e, if free), then e bᵀT (tangent c, if free); each is
-    projected with J' = [[1, 0, −u], [0, 1, −v]] and multiplied by the inverse of J'[∂q/∂u*, ∂q/∂v*].
+    stack (H, W, 3C) float32: current level [I_c, ∂I_c/∂u, ∂I_c/∂v] per channel (level pixels); level
+    pixel = p_n·to_level + (ox, oy).  pn (N, 2), B/Bu/Bv (N, nb): ρ* basis values and derivatives;
+    ref (C, N), gref (C, N, 2) float32: I* and ∇I* (normalised units); phi (N, ≥1+len(a)) surface basis.
+    Photometric (30): pred_c = s(p*) Σ_j mix[c, j] I_j + β_c, s = 1 + Σ a_k φ_{k+1}; ``n_phot`` = 0 when
+    h is fixed ("none"), else its parameters are [vec mix, a, β].  robust: 0 least squares, 1 Huber,
+    2 Tukey (scale sigma).  Returns (H, b, Σρ(r), visible count, residuals (C, N) float32, visible (N,)).
     """
-    N = p.shape[0]
+    Hh, Ww = stack.shape[0], stack.shape[1]
+    C, N = ref.shape
     nb = B.shape[1]
     nt = T.shape[1]
-    P = 8 + (3 if e_free else 0) + (nt if c_free else 0)
-    M = np.empty((N, 2, P), np.float32)
-    dq = np.empty(3)
+    ns = a.shape[0]
+    Pg = 8 + (3 if e_free else 0) + (nt if c_free else 0)
+    P = Pg + n_phot
+    H = np.zeros((P, P))
+    b = np.zeros(P)
+    r_out = np.empty((C, N), np.float32)
+    vis = np.zeros(N, np.bool_)
+    JT = np.zeros((P, _BLOCK), np.float32)
+    WJ = JT if robust == 0 else np.zeros((P, _BLOCK), np.float32)
+    wr = np.empty(_BLOCK, np.float32)
+    smp = np.empty(3 * C)
     bt = np.empty(nt)
+    cost = 0.0
+    n_vis = 0
+    fill = 0
     for n in range(N):
-        u = p[n, 0]
-        v = p[n, 1]
+        us = pn[n, 0]
+        vs = pn[n, 1]
         rho = 0.0
         rho_u = 0.0
         rho_v = 0.0
-        for m in range(nb):
-            rho += B[n, m] * c[m]
-            rho_u += Bu[n, m] * c[m]
-            rho_v += Bv[n, m] * c[m]
+        if parallax:
+            for m in range(nb):
+                rho += B[n, m] * c[m]
+                rho_u += Bu[n, m] * c[m]
+                rho_v += Bv[n, m] * c[m]
+        q0 = G[0, 0] * us + G[0, 1] * vs + G[0, 2] + rho * e[0]
+        q1 = G[1, 0] * us + G[1, 1] * vs + G[1, 2] + rho * e[1]
+        q2 = G[2, 0] * us + G[2, 1] * vs + G[2, 2] + rho * e[2]
+        iq = 1.0 / q2 if q2 * sign > 1e-12 else 0.0
+        u = q0 * iq
+        v = q1 * iq
+        x = u * to_level + ox
+        y = v * to_level + oy
+        if not (iq != 0.0 and x >= 1.0 and x <= Ww - 2.0 and y >= 1.0 and y <= Hh - 2.0):
+            for ch in range(C):
+                r_out[ch, n] = np.nan
+            continue
+        vis[n] = True
+        n_vis += 1
+        ix = int(x)
+        iy = int(y)
+        fx = x - ix
+        fy = y - iy
+        w00 = (1.0 - fx) * (1.0 - fy)
+        w01 = fx * (1.0 - fy)
+        w10 = (1.0 - fx) * fy
+        w11 = fx * fy
+        for k in range(3 * C):
+            smp[k] = (
+                w00 * stack[iy, ix, k] + w01 * stack[iy, ix + 1, k]
+                + w10 * stack[iy + 1, ix, k] + w11 * stack[iy + 1, ix + 1, k]
+            )
+        # A = J'[∂q/∂u*, ∂q/∂v*] and 1/det A
+        qa2 = G[2, 0] + rho_u * e[2]
+        qb2 = G[2, 1] + rho_v * e[2]
+        a11 = G[0, 0] + rho_u * e[0] - u * qa2
+        a21 = G[1, 0] + rho_u * e[1] - v * qa2
+        a12 = G[0, 1] + rho_v * e[0] - u * qb2
+        a22 = G[1, 1] + rho_v * e[1] - v * qb2
+        idet = 1.0 / (a11 * a22 - a12 * a21)
         if c_free:
             for j in range(nt):
                 acc = 0.0
                 for m in range(nb):
                     acc += B[n, m] * T[m, j]
                 bt[j] = acc
-        qa0 = G[0, 0] + rho_u * e[0]
-        qa1 = G[1, 0] + rho_u * e[1]
-        qa2 = G[2, 0] + rho_u * e[2]
-        qb0 = G[0, 1] + rho_v * e[0]
-        qb1 = G[1, 1] + rho_v * e[1]
-        qb2 = G[2, 1] + rho_v * e[2]
-        a11 = qa0 - u * qa2
-        a21 = qa1 - v * qa2
-        a12 = qb0 - u * qb2
-        a22 = qb1 - v * qb2
-        inv = 1.0 / (a11 * a22 - a12 * a21)
-        for k in range(P):
-            if k < 8:
-                for i in range(3):
-                    dq[i] = G[i, 0] * Ap[n, 0, k] + G[i, 1] * Ap[n, 1, k] + G[i, 2] * Ap[n, 2, k]
-            elif e_free and k < 11:
-                for i in range(3):
-                    dq[i] = rho if i == k - 8 else 0.0
+        s = 1.0
+        for k in range(ns):
+            s += a[k] * phi[n, 1 + k]
+        k_cur = 0.5 * s * to_level * iq
+        for ch in range(C):
+            mixed = 0.0
+            mgu = 0.0
+            mgv = 0.0
+            for j in range(C):
+                mixed += mix[ch, j] * smp[j]
+                mgu += mix[ch, j] * smp[C + j]
+                mgv += mix[ch, j] * smp[2 * C + j]
+            r = s * mixed + beta[ch] - ref[ch, n]
+            r_out[ch, n] = r
+            # ESM gradient (normalised units) g = ½(∇I* A⁻¹ + S•∇I(p)/q₃); h = gJ'; J_k = h·∂q/∂x_k
+            gu0 = gref[ch, n, 0]
+            gv0 = gref[ch, n, 1]
+            h0 = 0.5 * (gu0 * a22 - gv0 * a21) * idet + k_cur * mgu
+            h1 = 0.5 * (gv0 * a11 - gu0 * a12) * idet + k_cur * mgv
+            h2 = -(h0 * u + h1 * v)
+            hg0 = h0 * G[0, 0] + h1 * G[1, 0] + h2 * G[2, 0]
+            hg1 = h0 * G[0, 1] + h1 * G[1, 1] + h2 * G[2, 1]
+            hg2 = h0 * G[0, 2] + h1 * G[1, 2] + h2 * G[2, 2]
+            JT[0, fill] = hg0  # (hᵀG)·A_k p*, A_k p* as in _generator_columns
+            JT[1, fill] = hg1
+            JT[2, fill] = hg0 * vs
+            JT[3, fill] = hg1 * us
+            JT[4, fill] = hg0 * us - hg1 * vs
+            JT[5, fill] = hg2 - hg1 * vs
+            JT[6, fill] = hg2 * us
+            JT[7, fill] = hg2 * vs
+            k = 8
+            if e_free:
+                JT[8, fill] = rho * h0
+                JT[9, fill] = rho * h1
+                JT[10, fill] = rho * h2
+                k = 11
+            if c_free:
+                he = h0 * e[0] + h1 * e[1] + h2 * e[2]
+                for j in range(nt):
+                    JT[k + j, fill] = he * bt[j]
+            if n_phot > 0:
+                for j in range(C):
+                    JT[Pg + ch * C + j, fill] = s * smp[j]
+                for j in range(ns):
+                    JT[Pg + C * C + j, fill] = phi[n, 1 + j] * mixed
+                JT[Pg + C * C + ns + ch, fill] = 1.0
+            # M-estimator weight and cost
+            wgt = 1.0
+            if robust == 0:
+                cost += 0.5 * r * r
             else:
-                col = k - (11 if e_free else 8)
-                for i in range(3):
-                    dq[i] = e[i] * bt[col]
-            m1 = dq[0] - u * dq[2]
-            m2 = dq[1] - v * dq[2]
-            M[n, 0, k] = inv * (a22 * m1 - a12 * m2)
-            M[n, 1, k] = inv * (a11 * m2 - a21 * m1)
-    return M
-
-
-@numba.njit(cache=True, fastmath=True, nogil=True)
-def warp_maps(G, e, pn, B, c, parallax, to_level, ox, oy, sign):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Warp (29) of the patch pixels p_n (N, 2) to level-pixel maps for ``cv2.remap``.
-
-    q = G p* + ρ*(p*) e with ρ* = B c when ``parallax``; p = (q₁/q₃, q₂/q₃)·to_level + origin.
-    Returns float32 maps (N,), the warped normalised positions (N, 2) and a validity flag (q₃ of the
-    expected ``sign``, i.e. in front of the camera).
-    """
-    N = pn.shape[0]
-    nb = B.shape[1]
-    mx = np.empty(N, np.float32)
-    my = np.empty(N, np.float32)
-    pw = np.empty((N, 2))
-    ok = np.empty(N, np.bool_)
-    for n in range(N):
-        u = pn[n, 0]
-        v = pn[n, 1]
-        q0 = G[0, 0] * u + G[0, 1] * v + G[0, 2]
-        q1 = G[1, 0] * u + G[1, 1] * v + G[1, 2]
-        q2 = G[2, 0] * u + G[2, 1] * v + G[2, 2]
-        if parallax:
-            rho = 0.0
-            for k in range(nb):
-                rho += B[n, k] * c[k]
-            q0 += rho * e[0]
-            q1 += rho * e[1]
-            q2 += rho * e[2]
-        if q2 * sign > 1e-12:
-            a = q0 / q2
-            b = q1 / q2
-            pw[n, 0] = a
-            pw[n, 1] = b
-            mx[n] = a * to_level + ox
-            my[n] = b * to_level + oy
-            ok[n] = True
-        else:
-            pw[n, 0] = np.nan
-            pw[n, 1] = np.nan
-            mx[n] = -1e4
-            my[n] = -1e4
-            ok[n] = False
-    return mx, my, pw, ok
+                ar = abs(r) / sigma
+                if robust == 1:
+                    if ar <= 1.345:
+                        cost += 0.5 * r * r
+                    else:
+                        wgt = 1.345 / ar
+                        cost += sigma * sigma * (1.345 * ar - 0.5 * 1.345 * 1.345)
+                elif ar < 4.685:
+                    t2 = 1.0 - (ar / 4.685) ** 2
+                    wgt = t2 * t2
+                    cost += sigma * sigma * 4.685**2 / 6.0 * (1.0 - t2 * t2 * t2)
+                else:
+                    wgt = 0.0
+                    cost += sigma * sigma * 4.685**2 / 6.0
+                for j in range(P):
+                    WJ[j, fill] = JT[j, fill] * wgt
+            wr[fill] = wgt * r
+            fill += 1
+            if fill == _BLOCK:
+                _flush(JT, WJ, wr, fill, H, b)
+                fill = 0
+            if n_phot > 0:  # clear this row's photometric entries (other channels write other columns)
+                for j in range(Pg, P):
+                    JT[j, fill] = 0.0
+    if fill > 0:
+        _flush(JT, WJ, wr, fill, H, b)
+    for i in range(P):
+        for j in range(i):
+            H[i, j] = H[j, i]
+    return H, b, cost, n_vis, r_out, vis

@@ -42,7 +42,7 @@ class EstimatorOptions:
     robust_kernel: Literal["huber", "tukey"] = "huber"
     pyramid_levels: int = 3
     max_iterations: int = 40
-    tolerance: float = 2e-3
+    tolerance: float = 0.01
     parallax_degree: int = 3
     surface_degree: int = 3
     max_pixels: int | None = None

@@ -73,31 +73,8 @@ class PhotometricModel:
         _, a, _ = self.split(theta)
         return 1.0 + phi[:, 1 : 1 + len(a)] @ a if len(a) else np.ones(len(phi))
 
-    def gains(self, theta: F64, phi: F64) -> F64:
-        """S_ij at each pixel, (C, C, N)."""
-        M, _, _ = self.split(theta)
-        return M[:, :, None] * self.surface(theta, phi)[None, None, :]
-
-    def apply(self, theta: F64, phi: F64, warped: F32) -> tuple[F64, F64]:
-        """(31): S(p*) • I(w(p*)) + β, (C, N); also returns the gains (C, C, N)."""
+    def apply(self, theta: F64, phi: F64, warped: F32) -> F64:
+        """(31): S(p*) • I(w(p*)) + β, (C, N).  (The solver's fused pass evaluates the same model and its
+        derivatives ∂/∂h = [s I_j, φ_k M I, 1] per pixel, see :mod:`dvs_core.estimation.kernels`.)"""
         M, _, beta = self.split(theta)
-        s = self.surface(theta, phi)
-        return s[None, :] * (M @ warped) + beta[:, None], M[:, :, None] * s[None, None, :]
-
-    def jacobian(self, theta: F64, phi: F64, warped: F32) -> F32:
-        """∂(S • I + β)/∂h, (C, N, n_params)."""
-        C, N = warped.shape
-        J = np.zeros((C, N, self.n_params), dtype=np.float32)
-        if self.kind == "none":
-            return J
-        M, a, _ = self.split(theta)
-        s = self.surface(theta, phi)
-        for i in range(C):
-            for j in range(C):
-                J[i, :, i * C + j] = s * warped[j]
-        mixed = M @ warped
-        for k in range(len(a)):
-            J[:, :, self.n_mix + k] = phi[None, :, 1 + k] * mixed
-        for i in range(C):
-            J[i, :, self.n_mix + self.n_shape + i] = 1.0
-        return J
+        return self.surface(theta, phi)[None, :] * (M @ warped) + beta[:, None]

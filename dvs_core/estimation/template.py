@@ -16,12 +16,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.estimation.bases import PolyBasis, parallax_basis, surface_basis
-from dvs_core.geometry import SL3_GENERATORS
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-__all__ = ["Level", "Template", "as_channels", "normaliser"]
+__all__ = ["Level", "Template", "as_channels", "gradient_stack", "normaliser"]
 
 _GREY = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
@@ -78,14 +77,13 @@ class Level:
     ``box`` = (x0, y0, w, h) in level pixels: the patch of the current image warped each iteration.
     ``sel`` indexes the selected pixels in the flattened patch.  ``to_level`` = s / 2^l and ``origin``
     map normalised coordinates to level pixels, p_l = p_n·to_level + origin.  ``grad`` is ∇I* in
-    normalised units (C, N, 2); ``Ap`` = A_k p_n (N, 3, 8) and ``M0`` the constant identity-warp
-    derivative (N, 2, 8) of ESM for pure homographies.
+    normalised units (C, N, 2) float32; ``rho``/``rho_du``/``rho_dv`` the ρ* basis and its derivatives
+    and ``phi`` the gain-surface basis at the pixels; ``rho_box`` the ρ* basis over the whole box.
     """
 
     index: int
     box: tuple[int, int, int, int]
     sel: NDArray[np.intp]
-    pn_box: F64
     pn: F64
     ref: F32
     grad: F32
@@ -94,8 +92,6 @@ class Level:
     rho_du: F64
     rho_dv: F64
     phi: F64
-    Ap: F64
-    M0: F32
     to_level: float
     origin: F64
 
@@ -196,16 +192,11 @@ class Template:
         pn = pn_box[sel]
         ref = _flat(patch, sel)
         grad = np.stack([_flat(gx, sel), _flat(gy, sel)], axis=2) * np.float32(to_level)
-        ph = np.concatenate([pn, np.ones((len(pn), 1))], axis=1)
-        Ap = np.einsum("kij,nj->nik", SL3_GENERATORS, ph)
-        M0 = np.stack([Ap[:, 0] - pn[:, 0:1] * Ap[:, 2], Ap[:, 1] - pn[:, 1:2] * Ap[:, 2]], axis=1)
-        M0 = M0.astype(np.float32)
         du, dv = self.rho_basis.gradients(pn)
         return Level(
             index=lv,
             box=box,
             sel=sel,
-            pn_box=pn_box,
             pn=pn,
             ref=ref,
             grad=grad,
@@ -214,8 +205,6 @@ class Template:
             rho_du=du,
             rho_dv=dv,
             phi=self.surface.values(pn),
-            Ap=Ap,
-            M0=M0,
             to_level=to_level,
             origin=self.N_inv[:2, 2] / 2.0**lv,
         )
@@ -226,6 +215,14 @@ def sobel(patch: F32) -> tuple[F32, F32]:
     gx = cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
     gy = cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     return gx, gy
+
+
+def gradient_stack(image: F32) -> F32:
+    """[I_c, ∂I_c/∂u, ∂I_c/∂v] of a level (H, W[, C]) as one (H, W, 3C) float32 array to sample."""
+    gx, gy = sobel(image)
+    if image.ndim == 2:
+        return np.ascontiguousarray(np.stack([image, gx, gy], axis=2))
+    return np.ascontiguousarray(np.concatenate([image, gx, gy], axis=2))
 
 
 def _flat(img: F32, sel: NDArray[np.intp]) -> F32:

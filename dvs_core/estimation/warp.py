@@ -13,13 +13,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.estimation.kernels import warp_jacobian_kernel
 from dvs_core.geometry import sl3_exp
 
 F64 = NDArray[np.float64]
-F32 = NDArray[np.float32]
 
-__all__ = ["GeoState", "project", "tangent_basis", "warp_jacobian"]
+__all__ = ["GeoState", "project", "tangent_basis"]
 
 
 @dataclass(frozen=True)
@@ -63,17 +61,3 @@ def project(G: F64, e: F64, pn: F64, rho: F64) -> tuple[F64, F64]:
     q3 = q[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         return q[:, :2] / q3[:, None], q3
-
-
-def warp_jacobian(state: GeoState, p: F64, Ap: F64, rho_basis: F64, du: F64, dv: F64) -> F32:
-    """M = (∂p/∂p*)⁻¹ ∂p/∂x (N, 2, P): parameter derivatives pulled back to the reference image.
-
-    With it the ESM Jacobian is J = ½(∇I* + ∇I_w)·M, ∇I_w the gradient of the warped current image in
-    reference coordinates (Benhimane & Malis).  For ρ* ≡ 0 this reduces to the constant ∂w(exp(A x))/∂x
-    at the identity; the 1/q₃ of the projection cancels between the two factors.  Columns: ∂q/∂x_G =
-    G A_k p*, ∂q/∂e = ρ* I, ∂q/∂c = e b(p*)ᵀT (T the tangent basis of the unit sphere at c).
-    """
-    T = tangent_basis(state.c) if state.c_free else np.zeros((len(state.c), 1))
-    return warp_jacobian_kernel(
-        state.G, state.e, Ap, p, rho_basis, du, dv, state.c, T, state.e_free, state.c_free
-    )
