@@ -308,8 +308,10 @@ class FeatureEstimator:
         G_px, e_px = self.predictor.predict(t.N_inv @ G @ t.N, t.N_inv @ e, xi, float(dt))  # type: ignore[arg-type]
         return sl3_normalise(t.N @ G_px @ t.N_inv), (e if self.planar else t.N @ e_px)
 
-    def predictions(self, G: F64, e: F64) -> tuple[NDArray[np.intp], F64, F64]:
+    def predictions(self, G: F64 | None = None, e: F64 | None = None) -> tuple[NDArray[np.intp], F64, F64]:
         """Visible features, their predicted positions h (pixels) and the joint covariance (2M, 2M).
+
+        (G, e) in pixel coordinates as in :class:`Registration`; default: the last estimate.
 
         Joint covariance = J (P + Q) Jᵀ + blockdiag(σ²_ρi j_ρi j_ρiᵀ + σ_f² I): J = ∂w/∂(x_G, e) of the warp
         (29) in pixels, P the tangent covariance of the last fit, Q the motion uncertainty (the correlated
@@ -317,8 +319,11 @@ class FeatureEstimator:
         uncertainty of feature i (1/information, or the spread of the observed ρ*_i about the smooth
         field when feature i was never observed).
         """
-        assert self._state is not None
+        if self._state is None:
+            raise ValueError("not initialised: call initialise(image) first")
         t = self.template
+        G = self._state.G if G is None else sl3_normalise(t.N @ np.asarray(G, dtype=float) @ t.N_inv)
+        e = self._state.e if e is None else t.N @ np.asarray(e, dtype=float)
         e_free = not self.planar
         p, q3, J, jr = jacobians(G, e, self._pn, self.rho, e_free)
         px = t.to_pixels(p)
@@ -345,8 +350,10 @@ class FeatureEstimator:
         cov[rows[:, :, None], rows[:, None, :]] += blocks
         return vis, px[vis], 0.5 * (cov + cov.T)
 
-    def associate(self, z: ArrayLike, G: F64, e: F64) -> tuple[NDArray[np.intp], F64, Association]:
-        """Pair detections z (N, 2, pixels) with the features predicted by (G, e) (normalised).
+    def associate(
+        self, z: ArrayLike, G: F64 | None = None, e: F64 | None = None
+    ) -> tuple[NDArray[np.intp], F64, Association]:
+        """Pair detections z (N, 2, pixels) with the features predicted by (G, e) (pixels; default: last).
 
         Returns (feature index per pairing, paired detections (n, 2), the :class:`Association`).
         Predictions and detections that cannot pass the individual gate (|ν|² > χ²·λ_max(S_j)) are
@@ -367,7 +374,8 @@ class FeatureEstimator:
 
     def _track(self, img: F32, G: F64, e: F64) -> tuple[Fit | None, str | None]:
         t = self.template
-        vis, h, cov = self.predictions(G, e)
+        G_px, e_px = t.N_inv @ G @ t.N, t.N_inv @ e
+        vis, h, cov = self.predictions(G_px, e_px)
         if len(vis) < self.min_pairings:
             return None, f"too few features predicted inside the image: {len(vis)} < {self.min_pairings}"
         radius = 3.0 * float(np.sqrt(np.max(np.linalg.eigvalsh(cov)))) + 4.0
@@ -376,7 +384,7 @@ class FeatureEstimator:
         roi = np.zeros(t.shape, dtype=bool)
         roi[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] = True
         kp_pts, des = self._detect(img, roi, None)
-        feat, z, assoc = self.associate(self._look_like_reference(des, kp_pts), G, e)
+        feat, z, assoc = self.associate(self._look_like_reference(des, kp_pts), G_px, e_px)
         self.last_association, self.last_pairs = assoc, (feat, z)
         n_par = 8 if self.planar else 11
         if len(feat) < max(self.min_pairings, n_par):
