@@ -5,8 +5,9 @@ sampling of the current level and its gradient, model (30), residual, ESM Jacobi
 system, all at once; the cost of a trial step and the system for the next step come from the same pass.
 Levenberg damping is used only after a step that raises the cost beyond the floating-point noise; the
 level stops when a step moves the template control points by less than ``tol_px`` (full-resolution
-pixels).  Optional IRLS M-estimator weights (scale from the MAD of the last accepted residuals) and an
-optional Gaussian prior on the parallax coefficients (recursive refinement of ρ*).
+pixels), or when the contraction of the last two steps predicts that the next one would.  Optional IRLS
+M-estimator weights (scale from the MAD of the last accepted residuals) and an optional Gaussian prior
+on the parallax coefficients (recursive refinement of ρ*).
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ _CONTROL = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0
 _ROBUST = {None: 0, "huber": 1, "tukey": 2}
 _NOISE = 1e-5
 """Relative cost increase still accepted: the rounding noise of the float32 sums near the minimum."""
+_FLOOR = 5.0
+"""A step below _FLOOR·tol_px that raises the cost ends the level: the ESM step (mean gradient) and the
+cost (32) disagree at that scale near the minimum, so damping it further only spends iterations."""
 
 
 @dataclass(frozen=True)
@@ -155,7 +159,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         return LevelResult(geo, theta, 0, costs, False, failure, ev.visible_fraction, float("nan"))
     costs.append(ev.cost)
     ng = geo.n_params
-    lam, converged, it = 0.0, False, 0
+    lam, converged, it, last = 0.0, False, 0, float("inf")
     H, b = _system(pb, ev, geo)
     while it < pb.max_iterations and not converged:
         it += 1
@@ -177,12 +181,13 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             if failure:
                 break
             costs.append(ev.cost)
-            converged = shift < pb.tol_px
+            converged = _small(shift, last, pb.tol_px)
+            last = shift
             if pb.robust and not converged:
                 sigma = _sigma(ev)  # IRLS: the next pass weighs with the scale of these residuals
             H, b = _system(pb, ev, geo)
-        else:  # the step raises the cost: a tiny one means the minimum is reached, else damp
-            converged = shift < pb.tol_px
+        else:  # the step raises the cost: a small one means the noise floor of the minimum, else damp
+            converged = shift < _FLOOR * pb.tol_px
             lam = max(10.0 * lam, 1e-4)
             if lam > 1e6:
                 break
@@ -194,6 +199,16 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     return LevelResult(
         geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med, info
     )
+
+
+def _small(shift: float, last: float, tol: float) -> bool:
+    """Stop when this step, or the next one predicted from the contraction shift/last, is below tol px.
+
+    Gauss–Newton near the minimum contracts the steps by a steady ratio κ = shift/last (κ < ½ checked):
+    the remaining displacement is about κ·shift, so a further iteration would move the template < tol.
+    """
+    ratio = shift / last if 0.0 < last < float("inf") else float("inf")
+    return shift < tol or (ratio < 0.5 and ratio * shift < tol)
 
 
 def _check(pb: Problem, ev: Evaluation, geo: GeoState) -> str | None:

@@ -50,9 +50,16 @@ class GeoState:
 
 
 def tangent_basis(c: F64) -> F64:
-    """Orthonormal basis (n, n−1) of the tangent space of the unit sphere at c."""
-    Q, _ = np.linalg.qr(np.concatenate([c[:, None], np.eye(len(c))], axis=1))
-    return Q[:, 1 : len(c)]
+    """Orthonormal basis (n, n−1) of the tangent space of the unit sphere at c (unit vector).
+
+    The Householder reflection H that maps c to ±e₁ is orthogonal and symmetric, so its columns 2..n span
+    c⊥ orthonormally (closed form, no QR per call).
+    """
+    k = int(np.argmax(np.abs(c)))
+    w = c.copy()
+    w[k] += np.copysign(1.0, c[k])
+    H = np.eye(len(c)) - np.outer(w, w) * (2.0 / float(w @ w))
+    return np.delete(H, k, axis=1)
 
 
 def project(G: F64, e: F64, pn: F64, rho: F64) -> tuple[F64, F64]:
