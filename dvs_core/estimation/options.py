@@ -31,8 +31,13 @@ class EstimatorOptions:
     robust
         IRLS with an M-estimator (``robust_kernel``, scale from the MAD of the residuals) in (32).
     pyramid_levels, max_iterations, tolerance
-        Coarse-to-fine levels; iteration guard per level; stop when the update moves the template
-        control points by less than ``tolerance`` pixels (full resolution) or the cost stops decreasing.
+        Coarse-to-fine levels; iteration guard per level; a level stops when a step moves the template
+        corners and centre by less than ``tolerance`` pixels (full resolution), when the contraction of
+        the last two steps predicts that the next one would, or when a step below 5·``tolerance`` raises
+        the cost (the noise floor of the minimum).
+    track_levels
+        Levels used by ``track`` after a frame whose prediction needed a large correction; after a good
+        prediction (correction < 2 px) ``track`` uses the finest level alone.
     """
 
     parallax: Literal["auto", "on", "off"] = "auto"
