@@ -28,7 +28,6 @@ import numpy as np
 import trimesh
 
 from dvs_core.camera import Camera
-from dvs_core.geometry import inv_pose, so3_log
 from dvs_core.scenarios import Scenario, load_scenario
 from dvs_core.sim import Simulation, Telemetry
 from dvs_core.sim.loop import LIVE_PREFIXES
@@ -225,7 +224,7 @@ class Engine:
             self._views_t = now
         last = sim.last
         nan6 = np.full(6, np.nan)
-        T_rc = inv_pose(sim.T_wc_ref) @ sim.robot.T_wc  # ground truth T_c*c (display only)
+        t_err, r_err = sim.ground_truth_pose_error()  # ground truth T_c*c (display only)
         self._version += 1
         snap = Snapshot(
             version=self._version,
@@ -238,8 +237,8 @@ class Engine:
             hz=1.0 / float(np.median(self._intervals)) if self._playing and self._intervals else 0.0,
             eps=_ro(last.eps if last else nan6),
             twist=_ro(last.twist if last else np.zeros(6)),
-            t_err=_ro(T_rc[:3, 3]),
-            r_err=_ro(so3_log(T_rc[:3, :3])),
+            t_err=_ro(t_err),
+            r_err=_ro(r_err),
             T_wc=_ro(sim.robot.T_wc),
             links=_ro(np.asarray(sim.robot.link_points(), dtype=float).reshape(-1, 3)),
             template_box=tuple(int(v) for v in sim.template_box),

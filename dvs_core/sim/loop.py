@@ -20,7 +20,7 @@ from ..camera import Camera
 from ..control import Controller, converged
 from ..estimation import DirectEstimator, EstimatorOptions, Registration
 from ..geometry import inv_pose, relative_rt, so3_log
-from ..scenarios import Scenario
+from ..scenarios import ControlSpec, Scenario
 from ..world.renderer import Frame, Renderer
 from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
@@ -39,6 +39,12 @@ LIVE_PREFIXES = (
     "world.noise_sigma",
     "stop.",
 )
+def _live_gains(c: ControlSpec) -> dict[str, float]:
+    """The controller settings that may change during a run."""
+    names = [key.split(".", 1)[1] for key in LIVE_PREFIXES if key.startswith("control.")]
+    return {name: getattr(c, name) for name in names}
+
+
 PHASES = ("ready", "running", "converged", "failed", "budget", "stopped")
 
 
@@ -161,15 +167,10 @@ class Simulation:
             p_star,
             error=c.error,
             law=c.law,
-            lambda_v=c.lambda_v,
-            lambda_w=c.lambda_w,
-            lam=c.lam,
-            gamma=c.gamma,
             waypoints=c.waypoints,
             dt=self.scenario.dt,
             geodesic=c.geodesic,
-            max_linear=c.max_linear,
-            max_angular=c.max_angular,
+            **_live_gains(c),
         )
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
@@ -183,7 +184,7 @@ class Simulation:
             rng=self.rng,
         )
 
-    def _ground_truth_pose_error(self) -> tuple[np.ndarray, np.ndarray]:
+    def ground_truth_pose_error(self) -> tuple[np.ndarray, np.ndarray]:
         """Translation (m) and θu (rad) of the current camera in the reference frame, T_c*c."""
         T = inv_pose(self.T_wc_ref) @ self.robot.T_wc
         return T[:3, 3].copy(), so3_log(T[:3, :3])
@@ -214,16 +215,7 @@ class Simulation:
         self.assumed_camera = new.assumed.camera(new.camera)
         self.estimator.K_hat = self.assumed_camera
         if self.controller is not None:
-            c = new.control
-            self.controller.reconfigure(
-                K_hat=self.assumed_camera,
-                lambda_v=c.lambda_v,
-                lambda_w=c.lambda_w,
-                lam=c.lam,
-                gamma=c.gamma,
-                max_linear=c.max_linear,
-                max_angular=c.max_angular,
-            )
+            self.controller.reconfigure(K_hat=self.assumed_camera, **_live_gains(new.control))
         return new
 
     # ------------------------------------------------------------------ stepping
@@ -279,7 +271,7 @@ class Simulation:
                 self._finish("converged", f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}")
             else:
                 twist = out.twist
-        t_err, r_err = self._ground_truth_pose_error()
+        t_err, r_err = self.ground_truth_pose_error()
         cp_true = (
             self._ground_truth_control_point(self.controller.p_star)
             if self.controller
