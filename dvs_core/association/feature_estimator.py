@@ -84,6 +84,10 @@ class FeatureEstimator:
         min_parallax_px: the parallax model is used only when ρ* e moves the matches by this RMS.
         min_separation_px: keypoints closer than this to a stronger one are dropped (SIFT twins).
         parallax_gain: the parallax model must lower the homography's reprojection cost by this fraction.
+        max_ambiguous: most detections inside several gates handed to the association (see
+            :meth:`associate`); keeps JCBB's branch and bound tractable.
+        max_jcbb: with ``method="jcbb"``, JCBB pairs at most this many (spread) detections; (G, e) are
+            fitted to them and a guided NN pass with the refined, much tighter gates pairs all the rest.
         reinitialise: when tracking fails, try a global initialisation before reporting the failure.
     """
 
@@ -107,6 +111,8 @@ class FeatureEstimator:
         min_parallax_px: float = 0.5,
         min_separation_px: float = 5.0,
         parallax_gain: float = 0.2,
+        max_ambiguous: int = 8,
+        max_jcbb: int = 40,
         reinitialise: bool = True,
     ) -> None:
         if method not in ("nn", "jcbb"):
@@ -126,6 +132,9 @@ class FeatureEstimator:
             raise ValueError(f"motion_gain must be >= 0, got {motion_gain!r}")
         if not 0.0 < gate < 1.0:
             raise ValueError(f"gate must be a probability in (0, 1), got {gate!r}")
+        for name, v, lo in (("max_ambiguous", max_ambiguous, 0), ("max_jcbb", max_jcbb, 12)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
         if not 0.0 <= parallax_gain < 1.0:
             raise ValueError(f"parallax_gain must be in [0, 1), got {parallax_gain!r}")
         if isinstance(min_pairings, bool) or not isinstance(min_pairings, int) or min_pairings < 6:
@@ -135,7 +144,7 @@ class FeatureEstimator:
         self.sigma_px, self.floor_px, self.huber_px = sigma_px, floor_px, huber_px
         self.motion_gain, self.min_pairings, self.reinitialise = motion_gain, min_pairings, reinitialise
         self.min_parallax_px, self.min_separation_px = min_parallax_px, min_separation_px
-        self.parallax_gain = parallax_gain
+        self.parallax_gain, self.max_ambiguous, self.max_jcbb = parallax_gain, max_ambiguous, max_jcbb
         self.template = Template(
             reference_image, region, color=False, levels=1, parallax_degree=3, surface_degree=1,
             max_pixels=None,
@@ -158,7 +167,8 @@ class FeatureEstimator:
         self.K_hat = K_hat
         self.planar: bool | None = None
         self._state: _State | None = None
-        self.last_association: Association | None = None
+        self.last_association: Association | None = None  # the final pairing of the last track()
+        self.core_association: Association | None = None  # its first (JCBB on ≤ max_jcbb) pass
         self.last_pairs: tuple[NDArray[np.intp], F64] = (np.zeros(0, dtype=np.intp), np.zeros((0, 2)))
 
     # ----------------------------------------------------------------------------------- public
@@ -351,13 +361,20 @@ class FeatureEstimator:
         return vis, px[vis], 0.5 * (cov + cov.T)
 
     def associate(
-        self, z: ArrayLike, G: F64 | None = None, e: F64 | None = None
+        self, z: ArrayLike, G: F64 | None = None, e: F64 | None = None, *, method: Method | None = None,
+        limit: int | None = None,
     ) -> tuple[NDArray[np.intp], F64, Association]:
         """Pair detections z (N, 2, pixels) with the features predicted by (G, e) (pixels; default: last).
 
+        ``method`` overrides the estimator's; ``limit`` caps the detections handed to the association
+        (a spatially spread subset, farthest-point sampling).
+
         Returns (feature index per pairing, paired detections (n, 2), the :class:`Association`).
         Predictions and detections that cannot pass the individual gate (|ν|² > χ²·λ_max(S_j)) are
-        dropped before :func:`associate` — an exact reduction that keeps JCBB's matrices small.
+        dropped before :func:`associate` — an exact reduction that keeps JCBB's matrices small.  JCBB's
+        search grows exponentially with the number of ambiguous detections (inside two or more gates):
+        beyond ``max_ambiguous`` of them, the predictions inside the most ambiguous gates are left out
+        of this image's association (greedily, most ambiguous first).
         """
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         vis, h, cov = self.predictions(G, e)
@@ -365,10 +382,16 @@ class FeatureEstimator:
         diag = np.arange(len(vis))
         lam = np.linalg.eigvalsh(cov.reshape(len(vis), 2, len(vis), 2)[diag, :, diag] + R)[:, 1]
         near = np.sum((z[:, None, :] - h[None]) ** 2, axis=2) <= chi2_threshold(self.gate, 2) * lam[None, :]
-        keep_p, keep_z = np.flatnonzero(near.any(axis=0)), np.flatnonzero(near.any(axis=1))
+        while np.count_nonzero(near.sum(axis=1) > 1) > self.max_ambiguous:
+            amb = near.sum(axis=1) > 1
+            near[:, int(np.argmax(near[amb].sum(axis=0)))] = False
+        keep_z = np.flatnonzero(near.any(axis=1))
+        if limit is not None and len(keep_z) > limit:
+            keep_z = keep_z[_spread(z[keep_z], limit)]
+        keep_p = np.flatnonzero(near[keep_z].any(axis=0))
         rows = (2 * keep_p[:, None] + np.arange(2)).ravel()
         preds = Predictions(h[keep_p], cov[np.ix_(rows, rows)], R=R)
-        assoc = associate(z[keep_z], preds, method=self.method, metric=self.metric, gate=self.gate)
+        assoc = associate(z[keep_z], preds, method=method or self.method, metric=self.metric, gate=self.gate)
         obs = np.flatnonzero(assoc.pairing >= 0)
         return vis[keep_p[assoc.pairing[obs]]], z[keep_z[obs]], assoc
 
@@ -384,15 +407,26 @@ class FeatureEstimator:
         roi = np.zeros(t.shape, dtype=bool)
         roi[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] = True
         kp_pts, des = self._detect(img, roi, None)
-        feat, z, assoc = self.associate(self._look_like_reference(des, kp_pts), G_px, e_px)
-        self.last_association, self.last_pairs = assoc, (feat, z)
+        detections = self._look_like_reference(des, kp_pts)
+        limit = self.max_jcbb if self.method == "jcbb" else None
+        feat, z, assoc = self.associate(detections, G_px, e_px, limit=limit)
+        self.core_association = assoc
         n_par = 8 if self.planar else 11
         if len(feat) < max(self.min_pairings, n_par):
+            self.last_association, self.last_pairs = assoc, (feat, z)
             return None, f"too few pairings: {len(feat)} of {len(vis)} predicted features"
-        zn = t.to_normalised(z)
-        fit = self._fit(G, e, feat, self.rho, zn, e_free=not self.planar)
+        fit = self._fit(G, e, feat, self.rho, t.to_normalised(z), e_free=not self.planar)
         if fit.failure is not None:
             return None, fit.failure
+        if limit is not None and len(detections) > limit:  # guided pass: all detections, refined gates
+            state, self._state = self._state, _State(fit.G, fit.e, fit.cov, 0.0)
+            feat, z, assoc = self.associate(detections, t.N_inv @ fit.G @ t.N, t.N_inv @ fit.e, method="nn")
+            self._state = state
+            fit = self._fit(fit.G, fit.e, feat, self.rho, t.to_normalised(z), e_free=not self.planar)
+            if fit.failure is not None:
+                return None, fit.failure
+        self.last_association, self.last_pairs = assoc, (feat, z)
+        zn = t.to_normalised(z)
         med = float(np.median(np.linalg.norm(fit.residuals, axis=1)))
         if not np.isfinite(med) or med > 3.0 * self.huber_px:
             return None, f"diverged: median reprojection error {med:.2f} px over {len(feat)} pairings"
@@ -528,6 +562,16 @@ def _separated(kp: list, radius: float) -> list[int]:
         if not suppressed[i]:
             suppressed[neighbours[i]] = True
     return list(np.flatnonzero(~suppressed))
+
+
+def _spread(points: F64, n: int) -> NDArray[np.intp]:
+    """Indices of n points spread over the set (farthest-point sampling from the one nearest the mean)."""
+    chosen = [int(np.argmin(np.sum((points - points.mean(axis=0)) ** 2, axis=1)))]
+    dist = np.sum((points - points[chosen[0]]) ** 2, axis=1)
+    for _ in range(n - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.sum((points - points[chosen[-1]]) ** 2, axis=1))
+    return np.sort(np.array(chosen, dtype=np.intp))
 
 
 def _ransac(ref: F64, cur: F64) -> FeatureMatch:

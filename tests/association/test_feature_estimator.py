@@ -118,7 +118,9 @@ def test_tracking_pairs_detections_with_the_right_features(world, metric):
     assert a is not None and a.n_paired == len(feat) >= 40
     truth = _true_positions(ref, T2, fe.points[feat])
     wrong = np.linalg.norm(z - truth, axis=1) > 1.5
-    print(f"\n{metric}: {len(feat)} pairings, {wrong.sum()} wrong, JCBB nodes {a.nodes}, "
+    core = fe.core_association
+    assert core is not None and core.method == "jcbb" and core.n_paired >= 30
+    print(f"\n{metric}: {len(feat)} pairings, {wrong.sum()} wrong, JCBB nodes {core.nodes}, "
           f"error {_error(r, ref, T2):.3f} px")  # fmt: skip
     assert wrong.mean() < 0.03
     assert _error(r, ref, T2) < 1.0
