@@ -401,7 +401,9 @@ class FeatureEstimator:
         vis, h, cov = self.predictions(G_px, e_px)
         if len(vis) < self.min_pairings:
             return None, f"too few features predicted inside the image: {len(vis)} < {self.min_pairings}"
-        radius = 3.0 * float(np.sqrt(np.max(np.linalg.eigvalsh(cov)))) + 4.0
+        n = len(vis)
+        blocks = cov.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n)]
+        radius = 3.0 * float(np.sqrt(np.linalg.eigvalsh(blocks)[:, 1].max())) + 4.0
         lo = np.maximum(np.floor(h.min(axis=0) - radius), 0).astype(int)
         hi = np.ceil(h.max(axis=0) + radius).astype(int)
         roi = np.zeros(t.shape, dtype=bool)
