@@ -3,11 +3,13 @@
 Pairs are rendered by :mod:`dvs_core.world` (true α = 500 px, 640×480; the estimator gets K̂ = 900/800)
 and scored with the true correspondences: error = RMS over the template of |warp(p*) − true p|.
 Reported per pair family and method (medians over ``--trials`` random poses around the nominal one):
-ms per iteration, iterations and total ms to converge, final error, success rate (error < 0.5 px).
-ECC starts from the identity for the small-motion pairs and from the SIFT homography for the Fig. 2
-family; its iteration count is total time / time per iteration (measured with a fixed count).  Our
-``initialise`` rows include SIFT + RANSAC and the F-vs-H / parallax model selection; the row "same start
-as ECC" is the direct coarse-to-fine refinement alone from ECC's starting homography (+ the SIFT time).
+CPU ms per iteration, iterations and total CPU ms to converge, final error, success rate (error < 0.5 px).
+ECC and the rows "ESM 10 par (30k px)" (8 SL(3) + gain + bias on 30 000 selected pixels) and "ESM full
+(parallax+surface)" (ρ* of degree 5 + e, cubic gain surface, all 46 656 pixels) start from the SAME
+homography: the identity for the small-motion pairs, the SIFT + RANSAC homography for the Fig. 2 family
+(its time is added to every row).  ECC's iteration count is total time / time per iteration (measured
+with a fixed count); ESM's ms/iter is the median time of one iteration on the finest level.  "ESM full,
+own initialise" is the estimator's ``initialise`` (SIFT, H and F seeds, F-vs-H model selection).
 """
 
 from __future__ import annotations
@@ -33,6 +35,9 @@ from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
 
 F64 = NDArray[np.float64]
+Row = tuple[float, float, float, float]
+_clock = time.process_time
+"""CPU time of the process (all threads): the 2-core machine is shared, wall time counts other jobs."""
 CAMERA = Camera.centred(640, 480, 500.0)
 K_HAT = CAMERA.with_intrinsics(au=900.0, av=800.0)
 REGION = (212, 132, 216, 216)
@@ -75,19 +80,19 @@ def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, float, float]:
     shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
     Wt = (W0 @ shift).astype(np.float32)
     crit_fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit_fixed, None, 1)
     except cv2.error:
         pass
-    per_it = 1e3 * (time.perf_counter() - t0) / 10
+    per_it = 1e3 * (_clock() - t0) / 10
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-6)
-    t0 = time.perf_counter()
+    t0 = _clock()
     try:
         _, W = cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
     except cv2.error:
-        return None, 1e3 * (time.perf_counter() - t0), per_it
-    total = 1e3 * (time.perf_counter() - t0)
+        return None, 1e3 * (_clock() - t0), per_it
+    total = 1e3 * (_clock() - t0)
     return W.astype(float) @ np.linalg.inv(shift), total, per_it
 
 
@@ -99,35 +104,44 @@ def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64,
     start = replace(geo, G=geo.G @ sl3_exp(np.r_[1.0, -1.0, 0, 0, 0, 0, 0, 0] / est.template.scale))
     times = []
     for _ in range(n):
-        t0 = time.perf_counter()
+        t0 = _clock()
         res = solve_level(pb, start, theta)
-        times.append(1e3 * (time.perf_counter() - t0) / max(res.iterations, 1))
+        times.append(1e3 * (_clock() - t0) / max(res.iterations, 1))
     return float(np.median(times))
 
 
-def _refine_only(ref: Frame, cur: F64, T: F64, W0: F64, extra_ms: float) -> tuple[float, float, float, float]:
-    """Coarse-to-fine ESM (8 SL(3) + gain + bias, 30k px) from the homography ECC starts from."""
-    est = DirectEstimator(ref.image, REGION, K_HAT, options=_configs()["ESM 10 par (30k px)"])
+def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra_ms: float) -> Row:
+    """Coarse-to-fine ESM from ECC's starting homography W0 (ρ* free from the first basis function and
+    e = 0 when the options estimate parallax).  Returns (ms/iter, iterations, total ms, error px)."""
+    est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
     t = est.template
-    start = GeoState(
-        sl3_normalise(t.N @ W0 @ t.N_inv), np.zeros(3), np.eye(t.rho_basis.size)[0], False, False
-    )
-    t0 = time.perf_counter()
-    pyr = est._pyramid(np.asarray(cur, dtype=np.float32), len(est.template.levels))
-    res = est._register(pyr, start, None, range(len(t.levels) - 1, -1, -1), None)
-    ms = 1e3 * (time.perf_counter() - t0)
+    parallax = opts.parallax != "off"
+    c0 = np.eye(t.rho_basis.size)[0]
+    start = GeoState(sl3_normalise(t.N @ W0 @ t.N_inv), np.zeros(3), c0, e_free=parallax, c_free=parallax)
+    t0 = _clock()
+    img = np.asarray(cur, dtype=np.float32)
+    res = est._register(est._pyramid(img, len(t.levels)), start, None, range(len(t.levels) - 1, -1, -1), None)
+    ms = 1e3 * (_clock() - t0)
     r = est._result(res, t0)
-    per = _ms_per_iteration(est, cur, res[0].geo, res[0].theta)
+    per = _ms_per_iteration(est, cur, replace(res[0].geo, c_free=False), res[0].theta)
     return per, res[1], ms + extra_ms, _error(ref, T, r.warp) if r.ok else float("inf")
 
 
-def _configs() -> dict[str, EstimatorOptions]:
-    return {
-        "ESM 10 par (30k px)": EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000),
-        "ESM full (parallax+surface)": EstimatorOptions(
-            parallax="auto", photometric="surface", parallax_degree=5
-        ),
-    }
+def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
+    """The estimator's own global initialisation (SIFT + RANSAC H/F seeds, model selection, ESM)."""
+    est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
+    t0 = _clock()
+    r = est.initialise(cur)
+    ms = 1e3 * (_clock() - t0)
+    t = est.template
+    geo = GeoState(t.N @ r.G @ t.N_inv, t.N @ r.e, r.coefficients, e_free=not r.planar, c_free=False)
+    per = _ms_per_iteration(est, cur, geo, np.asarray(r.photometric["theta"]))
+    return per, r.iterations, ms, _error(ref, T, r.warp) if r.ok else float("inf")
+
+
+TEN = EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000)
+FULL = EstimatorOptions(parallax="on", photometric="surface", parallax_degree=5)
+FULL_AUTO = replace(FULL, parallax="auto")
 
 
 def main(argv: list[str]) -> int:
@@ -144,38 +158,29 @@ def main(argv: list[str]) -> int:
     }
     refs = {s: r.render(reference_pose()) for s, r in renderers.items()}
     feats = {s: ReferenceFeatures(f.image, _mask()) for s, f in refs.items()}
-    rows: dict[tuple[str, str], list[tuple[float, float, float, float]]] = {}
+    rows: dict[tuple[str, str], list[Row]] = {}
     for fam, (shape, t, w, spread) in FAMILIES.items():
         ref = refs[shape]
         for _ in range(args.trials):
             T = _pose(t, w, spread, rng)
             cur = renderers[shape].render(T).image
-            for name, opts in _configs().items():
-                est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
-                r = est.initialise(cur)
-                geo = GeoState(
-                    est.template.N @ r.G @ est.template.N_inv,
-                    est.template.N @ r.e,
-                    r.coefficients,
-                    e_free=not r.planar,
-                    c_free=False,
-                )
-                per = _ms_per_iteration(est, cur, geo, np.asarray(r.photometric["theta"]))
-                err = _error(ref, T, r.warp) if r.ok else float("inf")
-                rows.setdefault((fam, name), []).append((per, r.iterations, r.ms, err))
-            t0 = time.perf_counter()
+            t0 = _clock()
             W0 = np.eye(3)
             sift_ms = 0.0
             if fam == "saddle-fig2":
                 m = feats[shape].match(cur)
                 W0 = m.H if m is not None and m.H is not None else np.eye(3)
-                sift_ms = 1e3 * (time.perf_counter() - t0)
-            rows.setdefault((fam, "ESM 10 par, same start as ECC"), []).append(
-                _refine_only(ref, cur, T, W0, sift_ms)
-            )
+                sift_ms = 1e3 * (_clock() - t0)
             W, total, per = _ecc(ref, cur, W0)
             err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
-            rows.setdefault((fam, "ECC homography"), []).append((per, total / per, total + sift_ms, err))
+            out = {
+                "ECC homography": (per, total / per, total + sift_ms, err),
+                "ESM 10 par (30k px)": _refine(ref, cur, T, W0, TEN, sift_ms),
+                "ESM full (parallax+surface)": _refine(ref, cur, T, W0, FULL, sift_ms),
+                "ESM full, own initialise": _initialise(ref, cur, T, FULL_AUTO),
+            }
+            for name, row in out.items():
+                rows.setdefault((fam, name), []).append(row)
     _print(rows)
     return 0
 
@@ -187,12 +192,12 @@ def _mask() -> NDArray[np.bool_]:
     return m
 
 
-def _print(rows: dict[tuple[str, str], list[tuple[float, float, float, float]]]) -> None:
+def _print(rows: dict[tuple[str, str], list[Row]]) -> None:
     print(
         f"template {REGION[2]}x{REGION[3]} = {REGION[2] * REGION[3]} px "
         "(30k selected for the 10-parameter row)"
     )
-    cols = ("ms/iter", 8), ("iters", 6), ("total ms", 9), ("error px", 9), ("success", 8)
+    cols = ("cpu ms/it", 9), ("iters", 6), ("cpu ms", 9), ("error px", 9), ("success", 8)
     head = f"{'family':<13} {'method':<28} " + " ".join(f"{c:>{n}}" for c, n in cols)
     print(head)
     print("-" * len(head))
@@ -201,5 +206,5 @@ def _print(rows: dict[tuple[str, str], list[tuple[float, float, float, float]]])
         ok = np.isfinite(a[:, 3]) & (a[:, 3] < 0.5)
         med = np.median(a, axis=0)
         print(
-            f"{fam:<13} {name:<28} {med[0]:8.2f} {med[1]:6.0f} {med[2]:9.1f} {med[3]:9.4f} {ok.mean():8.0%}"
+            f"{fam:<13} {name:<28} {med[0]:9.2f} {med[1]:6.0f} {med[2]:9.1f} {med[3]:9.4f} {ok.mean():8.0%}"
         )
