@@ -461,7 +461,7 @@ class FeatureEstimator:
                         huber_px=self.huber_px)  # fmt: skip
 
     def _detect(self, img: F32, mask: NDArray[np.bool_] | None, n: int | None) -> tuple[F64, NDArray]:
-        u8 = np.clip(img, 0, 255).astype(np.uint8)
+        u8 = np.clip(np.rint(img), 0, 255).astype(np.uint8)
         if self.detector == "sift":  # no nfeatures cap: OpenCV 5 then drops most keypoints
             det = cv2.SIFT_create(contrastThreshold=0.02)
         else:
