@@ -60,7 +60,8 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
     box = (int(110 * s), int(70 * s), int(100 * s), int(100 * s))
     score = Scorer(ref, box)
     rng = np.random.default_rng(seed)
-    out: dict[str, list[float]] = {}
+    first = ("direct init error px", "direct init ms", "features init error px", "features init ms")
+    out: dict[str, list[float]] = {k: [] for k in first}
     for _ in range(pairs):
         T1 = reference_pose(1.0) @ make_pose(
             so3_exp(np.radians(rng.uniform(-5, 5, 3))), rng.uniform(-0.08, 0.08, 3)
@@ -69,14 +70,14 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
         T2 = T1 @ make_pose(so3_exp(xi[3:] * 0.02), xi[:3] * 0.02)
         img1, img2 = rd.render(T1).image, rd.render(T2).image
         d = DirectEstimator(ref.image, box, K_hat).initialise(img1)
-        out.setdefault("direct init error px", []).append(score.error(d, T1) if d.ok else np.nan)
-        out.setdefault("direct init ms", []).append(d.ms)
+        out["direct init error px"].append(score.error(d, T1) if d.ok else np.nan)
+        out["direct init ms"].append(d.ms)
         for method, metric in COMBOS:
             est = FeatureEstimator(ref.image, box, K_hat, method=method, metric=metric, reinitialise=False)
             r = est.initialise(img1)
             if (method, metric) == ("jcbb", "ml"):
-                out.setdefault("features init error px", []).append(score.error(r, T1) if r.ok else np.nan)
-                out.setdefault("features init ms", []).append(r.ms)
+                out["features init error px"].append(score.error(r, T1) if r.ok else np.nan)
+                out["features init ms"].append(r.ms)
             if not r.ok:
                 continue
             t = est.track(img2, twist=xi, dt=0.02)
