@@ -4,7 +4,8 @@ Random small displacements of the camera from the reference pose in front of the
 (dvs_core.world); per pair: correspondence error over the template (RMS |w(p*) − true p|, pixels,
 ground truth from the renderer) and time of the direct estimator's and the feature estimator's
 ``initialise``, then one ``track`` step of the feature estimator for each association
-{NN, JCBB} × {SMD, ML} (pairings wrong by > 1.5 px, JCBB nodes).  Medians over the pairs.
+{NN, JCBB} × {SMD, ML} (pairings wrong by > 1.5 px, search nodes of the first association pass).
+Medians over the pairs.
 """
 
 from __future__ import annotations
@@ -86,8 +87,8 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
             out.setdefault(f"{key} track ms", []).append(t.ms)
             out.setdefault(f"{key} pairings", []).append(len(est.last_pairs[0]))
             out.setdefault(f"{key} wrong pairings", []).append(score.wrong(est, T2))
-            if est.last_association is not None:
-                out.setdefault(f"{key} nodes", []).append(est.last_association.nodes)
+            if est.core_association is not None:  # the JCBB pass (≤ max_jcbb detections)
+                out.setdefault(f"{key} nodes", []).append(est.core_association.nodes)
     return out
 
 
