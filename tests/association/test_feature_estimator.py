@@ -171,6 +171,10 @@ def test_clear_failures_and_bad_input(world):
     r = fe.track(blank, twist=np.zeros(6), dt=0.01)
     assert not r.ok and "too few pairings" in r.failure
     assert not fe.initialise(blank).ok and "too few descriptor matches" in fe.initialise(blank).failure
+    fe.K_hat = K_HAT.with_intrinsics(au=300.0)  # live change of K̂ reaches the twist predictor
+    assert fe.predictor.K[0, 0] == 300.0
+    with pytest.raises(ValueError, match="K_hat"):
+        fe.K_hat = "K"
     with pytest.raises(ValueError, match="method"):
         FeatureEstimator(ref.image, BOX, K_HAT, method="greedy")
     with pytest.raises(ValueError, match="metric"):
