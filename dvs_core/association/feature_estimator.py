@@ -88,6 +88,7 @@ class FeatureEstimator:
             :meth:`associate`); keeps JCBB's branch and bound tractable.
         max_jcbb: with ``method="jcbb"``, JCBB pairs at most this many (spread) detections; (G, e) are
             fitted to them and a guided NN pass with the refined, much tighter gates pairs all the rest.
+        refine_parallax: refine the ρ*_i of paired features recursively while tracking (else held).
         reinitialise: when tracking fails, try a global initialisation before reporting the failure.
     """
 
@@ -113,6 +114,7 @@ class FeatureEstimator:
         parallax_gain: float = 0.2,
         max_ambiguous: int = 8,
         max_jcbb: int = 40,
+        refine_parallax: bool = True,
         reinitialise: bool = True,
     ) -> None:
         if method not in ("nn", "jcbb"):
@@ -145,6 +147,7 @@ class FeatureEstimator:
         self.motion_gain, self.min_pairings, self.reinitialise = motion_gain, min_pairings, reinitialise
         self.min_parallax_px, self.min_separation_px = min_parallax_px, min_separation_px
         self.parallax_gain, self.max_ambiguous, self.max_jcbb = parallax_gain, max_ambiguous, max_jcbb
+        self.refine_parallax = refine_parallax
         self.template = Template(
             reference_image, region, color=False, levels=1, parallax_degree=3, surface_degree=1,
             max_pixels=None,
@@ -433,7 +436,7 @@ class FeatureEstimator:
         if not np.isfinite(med) or med > 3.0 * self.huber_px:
             return None, f"diverged: median reprojection error {med:.2f} px over {len(feat)} pairings"
         G_new, e_new = fit.G, fit.e
-        if not self.planar:
+        if not self.planar and self.refine_parallax:
             G_new, e_new = self._refine_parallax(G_new, e_new, feat, zn)
         old = project(self._state.G, self._state.e, self._pn[feat], self.rho[feat])[0]
         new = project(G_new, e_new, self._pn[feat], self.rho[feat])[0]
