@@ -21,11 +21,13 @@ import numpy as np
 
 from ..scenarios import Scenario, list_scenarios, load_scenario
 
+# Without planning the proportional law (20) runs with the same λ = 10 as the planned law (28).
+_PROPORTIONAL = {"control.law": "proportional", "control.lambda_v": 10.0, "control.lambda_w": 10.0}
 VARIANTS: dict[str, dict[str, Any]] = {
     "nonmetric+planning": {"control.error": "nonmetric", "control.law": "planned"},
-    "nonmetric": {"control.error": "nonmetric", "control.law": "proportional"},
+    "nonmetric": {"control.error": "nonmetric", **_PROPORTIONAL},
     "plane+planning": {"control.error": "plane", "control.law": "planned"},
-    "plane": {"control.error": "plane", "control.law": "proportional"},
+    "plane": {"control.error": "plane", **_PROPORTIONAL},
 }
 SUCCESS_MM, SUCCESS_DEG = 1.0, 0.1  # the paper's Fig. 2 accuracy
 
@@ -54,13 +56,42 @@ def _random_unit(rng: np.random.Generator) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def object_in_view(
+    base: Scenario, translation_cm: np.ndarray, rotation_deg: np.ndarray, margin: float = 0.05
+) -> bool:
+    """Whether the object's four corners project inside the initial image (with a margin).
+
+    A servoing task starts with the object in view; samples that lose it are drawn again.
+    """
+    from ..geometry import inv_pose, make_pose, so3_exp
+
+    h = base.world.size / 2.0
+    corners = np.array([[-h, -h, 0.0, 1.0], [h, -h, 0.0, 1.0], [h, h, 0.0, 1.0], [-h, h, 0.0, 1.0]])
+    T_c_star_c = make_pose(so3_exp(np.radians(rotation_deg)), np.asarray(translation_cm) / 100.0)
+    T_cw = inv_pose(T_c_star_c) @ inv_pose(make_pose(t=[0.0, 0.0, -base.world.distance]))
+    m = (corners @ T_cw.T)[:, :3]
+    if np.any(m[:, 2] <= 0.05):
+        return False
+    cam = base.camera.camera()
+    px = cam.project(m)
+    mu, mv = margin * cam.width, margin * cam.height
+    return bool(
+        np.all((px[:, 0] > mu) & (px[:, 0] < cam.width - mu) & (px[:, 1] > mv) & (px[:, 1] < cam.height - mv))
+    )
+
+
 def sample_overrides(
-    base: Scenario, rng: np.random.Generator, *, focal_error: float, pp_error: float
+    base: Scenario, rng: np.random.Generator, *, focal_error: float, pp_error: float, tries: int = 1000
 ) -> dict[str, Any]:
-    """Initial pose of the base's magnitude in a random direction, and random K̂ errors."""
-    t = np.linalg.norm(base.initial.translation_cm) * _random_unit(rng)
-    t[2] = -abs(t[2])  # start further from the object than the reference, as in the paper
-    r = np.linalg.norm(base.initial.rotation_deg) * _random_unit(rng)
+    """Initial pose of the base's magnitude in a random direction (object in view), random K̂ errors."""
+    for _ in range(tries):
+        t = np.linalg.norm(base.initial.translation_cm) * _random_unit(rng)
+        t[2] = -abs(t[2])  # start further from the object than the reference, as in the paper
+        r = np.linalg.norm(base.initial.rotation_deg) * _random_unit(rng)
+        if object_in_view(base, t, r):
+            break
+    else:
+        raise ValueError(f"no initial pose of this magnitude keeps the object in view ({tries} draws)")
     cam = base.camera
     return {
         "initial.translation_cm": [float(x) for x in t],

@@ -11,8 +11,12 @@ from dvs_core.scenarios import load_scenario
 from dvs_core.sim.sweep import VARIANTS, format_table, report, run_sweep
 
 SMALL = [
-    "camera.width=320", "camera.height=240", "camera.au=250", "camera.av=250",
-    "assumed.au=275", "assumed.av=260",
+    "camera.width=320",
+    "camera.height=240",
+    "camera.au=250",
+    "camera.av=250",
+    "assumed.au=275",
+    "assumed.av=260",
 ]
 
 
@@ -31,23 +35,35 @@ def test_dvs_run_writes_a_run_folder(tmp_path):
 
 
 def test_dvs_run_rejects_a_bad_override():
-    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", "plane", "--set", "control.lam=-1"],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "app.cli", "run", "plane", "--set", "control.lam=-1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2 and "lam" in proc.stderr
 
 
 @pytest.fixture(scope="module")
 def dask_cluster():
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
         yield cluster
 
 
 def test_sweep_on_a_local_dask_cluster(dask_cluster):
     base = load_scenario("plane").with_overrides([*SMALL, "stop.max_steps=40"])
-    outcomes = run_sweep(base, 1, seed=3, dask_address=dask_cluster.scheduler_address,
-                         variants=["nonmetric", "plane"], focal_error=0.1, pp_error=0.01)
+    outcomes = run_sweep(
+        base,
+        1,
+        seed=3,
+        dask_address=dask_cluster.scheduler_address,
+        variants=["nonmetric", "plane"],
+        focal_error=0.1,
+        pp_error=0.01,
+    )
     assert [o.variant for o in outcomes] == ["nonmetric", "plane"]
     assert all(o.status in ("converged", "budget") for o in outcomes), outcomes
     # each variant turned the camera towards the goal from the same sampled start (16.3° away)
@@ -57,3 +73,19 @@ def test_sweep_on_a_local_dask_cluster(dask_cluster):
     assert set(table) == {"nonmetric", "plane"} and all(r["runs"] == 1 for r in table.values())
     assert "| nonmetric | 1 |" in format_table(table)
     assert set(VARIANTS) >= set(table)
+
+
+def test_sweep_samples_keep_the_object_in_view():
+    from dvs_core.sim.sweep import object_in_view, sample_overrides
+
+    base = load_scenario("paper-fig2-saddle")
+    assert object_in_view(base, np.array(base.initial.translation_cm), np.array(base.initial.rotation_deg))
+    assert not object_in_view(base, np.zeros(3), np.array([0.0, 45.0, 0.0]))  # turned away
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        ov = sample_overrides(base, rng, focal_error=0.5, pp_error=0.05)
+        t, r = np.array(ov["initial.translation_cm"]), np.array(ov["initial.rotation_deg"])
+        assert np.linalg.norm(t) == pytest.approx(66.2, abs=0.05) and np.linalg.norm(r) == pytest.approx(
+            33.7, abs=0.05
+        )
+        assert object_in_view(base, t, r) and 250 <= ov["assumed.au"] <= 750
