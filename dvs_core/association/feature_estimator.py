@@ -17,7 +17,8 @@ p ∝ G p* + ρ*(p*) e, but computed from sparse keypoints instead of all the te
   uncertainty); keypoints detected near the predictions whose descriptors look like a reference feature
   are the observations z, and :func:`dvs_core.association.associate` (NN or JCBB, SMD or matching
   likelihood, Blanco et al. 2012) decides the pairings.  (G, e) are re-estimated by robust
-  Gauss–Newton on the paired reprojection errors, ρ*_i refined recursively.
+  Gauss–Newton on the paired reprojection errors, ρ*_i held from initialisation (or refined
+  recursively with ``refine_parallax``).
 * ``rms`` is the photometric RMS over the template after warping the current image with the estimate
   (with a least-squares gain and bias), the same figure as the direct method's.
 
@@ -88,7 +89,9 @@ class FeatureEstimator:
             :meth:`associate`); keeps JCBB's branch and bound tractable.
         max_jcbb: with ``method="jcbb"``, JCBB pairs at most this many (spread) detections; (G, e) are
             fitted to them and a guided NN pass with the refined, much tighter gates pairs all the rest.
-        refine_parallax: refine the ρ*_i of paired features recursively while tracking (else held).
+        refine_parallax: refine the ρ*_i of paired features recursively while tracking; off by default
+            (held from initialisation): on paper-fig2-saddle the refinement + re-gauging drifts the final
+            error from ~0.1 cm to ~0.4 cm.
         reinitialise: when tracking fails, try a global initialisation before reporting the failure.
     """
 
@@ -114,7 +117,7 @@ class FeatureEstimator:
         parallax_gain: float = 0.2,
         max_ambiguous: int = 8,
         max_jcbb: int = 40,
-        refine_parallax: bool = True,
+        refine_parallax: bool = False,
         reinitialise: bool = True,
     ) -> None:
         if method not in ("nn", "jcbb"):

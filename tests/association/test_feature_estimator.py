@@ -97,6 +97,16 @@ def test_parallax_gauge_and_planar_detection(world):
     # plane gauge: ρ* ⟂ {1, u, v} over the template; scale gauge: unit RMS
     assert np.abs(basis.T @ rho / len(rho)).max() < 1e-6 * max(xs.max(), ys.max())
     assert np.sqrt(np.mean(rho**2)) == pytest.approx(1.0, rel=1e-6)
+    # recursive refinement of ρ*_i while tracking: more information, the same gauge
+    fe.refine_parallax = True
+    info0 = fe.rho_info.copy()
+    T2 = _pose([0.055, -0.04, -0.08], [3.0, -2.0, 5.2])
+    r2 = fe.track(rd.render(T2).image)
+    assert r2.ok and not r2.planar and np.all(fe.rho_info >= info0) and np.any(fe.rho_info > info0)
+    rho2 = r2.rho_at(np.stack([xs, ys], axis=1).astype(float))
+    assert np.abs(basis.T @ rho2 / len(rho2)).max() < 1e-6 * max(xs.max(), ys.max())
+    assert np.sqrt(np.mean(rho2**2)) == pytest.approx(1.0, rel=1e-6)
+    assert _error(r2, ref, T2) < 1.0
     plane = Renderer(make_scene("plane"), CAMERA)
     fp = FeatureEstimator(plane.render(reference_pose(1.0)).image, BOX, K_HAT)
     rp = fp.initialise(plane.render(_pose([0.05, -0.04, -0.08], [3.0, -2.0, 5.0])).image)
