@@ -69,7 +69,7 @@ def _bilinear(stack, iy, ix, k, w00, w01, w10, w11):  # type: ignore[no-untyped-
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     stack, to_level, ox, oy, G, e, c, T, parallax, e_free, c_free, sign,
-    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma,
+    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, n0, n1, r_out, vis,
 ):
     """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
 
@@ -78,10 +78,12 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     ref (C, N), gref (C, N, 2) float32: I* and ∇I* (normalised units); phi (N, ≥1+len(a)) surface basis.
     Photometric (30): pred_c = s(p*) Σ_j mix[c, j] I_j + β_c, s = 1 + Σ a_k φ_{k+1}; ``n_phot`` = 0 when
     h is fixed ("none"), else its parameters are [vec mix, a, β].  robust: 0 least squares, 1 Huber,
-    2 Tukey (scale sigma).  Returns (H, b, Σρ(r), visible count, residuals (C, N) float32, visible (N,)).
+    2 Tukey (scale sigma).  Pixels n0 ≤ n < n1 only: their residuals go to r_out (C, N) float32 (NaN
+    when not visible) and their visibility to vis (N,) (so that disjoint ranges can run on two threads).
+    Returns (H, b, Σρ(r), visible count) of the range.
     """
     Hh, Ww = stack.shape[0], stack.shape[1]
-    C, N = ref.shape
+    C = ref.shape[0]
     nb = B.shape[1]
     nt = T.shape[1]
     ns = a.shape[0]
@@ -89,8 +91,6 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     P = Pg + n_phot
     H = np.zeros((P, P))
     b = np.zeros(P)
-    r_out = np.empty((C, N), np.float32)
-    vis = np.zeros(N, np.bool_)
     JT = np.zeros((P, _BLOCK), np.float32)
     WJ = JT if robust == 0 else np.zeros((P, _BLOCK), np.float32)
     wr = np.empty(_BLOCK, np.float32)
@@ -99,7 +99,7 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     cost = 0.0
     n_vis = 0
     fill = 0
-    for n in range(N):
+    for n in range(n0, n1):
         us = pn[n, 0]
         vs = pn[n, 1]
         rho = 0.0
@@ -121,6 +121,7 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
         if not (iq != 0.0 and x >= 1.0 and x <= Ww - 2.0 and y >= 1.0 and y <= Hh - 2.0):
             for ch in range(C):
                 r_out[ch, n] = np.nan
+            vis[n] = False
             continue
         vis[n] = True
         n_vis += 1
@@ -234,4 +235,4 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     for i in range(P):
         for j in range(i):
             H[i, j] = H[j, i]
-    return H, b, cost, n_vis, r_out, vis
+    return H, b, cost, n_vis

@@ -12,6 +12,8 @@ on the parallax coefficients (recursive refinement of ρ*).
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +31,10 @@ __all__ = ["Evaluation", "LevelResult", "Prior", "Problem", "evaluate", "solve_l
 
 _CONTROL = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0.0]])
 _ROBUST = {None: 0, "huber": 1, "tukey": 2}
+_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="esm") if (os.cpu_count() or 1) >= 2 else None
+"""Second thread of the fused pass: on the 2-core machine 30k px take 0.78 ms on two threads vs 1.41 ms
+on one when the other core is idle, and about the same as one thread when it is busy."""
+_SPLIT_MIN = 4000
 _NOISE = 1e-5
 """Relative cost increase still accepted: the rounding noise of the float32 sums near the minimum."""
 _FLOOR = 5.0
@@ -100,12 +106,22 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
     sign = 1.0 if geo.G[2, 2] + float(pb.control_rho[4] @ geo.c) * geo.e[2] >= 0 else -1.0  # q₃ at the centre
     T = tangent_basis(geo.c) if geo.c_free else np.zeros((len(geo.c), 1))
     mix, a, beta = pb.model.split(theta)
-    H, b, cost, n_vis, r, vis = esm_pass(
+    N = len(lv.pn)
+    r = np.empty((lv.ref.shape[0], N), np.float32)
+    vis = np.empty(N, np.bool_)
+    args = (
         pb.stack, lv.to_level, lv.origin[0], lv.origin[1], geo.G, geo.e, geo.c, T, parallax,
         geo.e_free, geo.c_free, sign, lv.pn, lv.rho, lv.rho_du, lv.rho_dv, lv.ref, lv.grad, lv.phi,
         np.ascontiguousarray(mix), np.ascontiguousarray(a), np.ascontiguousarray(beta),
         pb.model.n_params, _ROBUST[pb.robust], sigma,
     )  # fmt: skip
+    if _POOL is None or N < _SPLIT_MIN:
+        H, b, cost, n_vis = esm_pass(*args, 0, N, r, vis)
+    else:  # two disjoint pixel ranges on two threads (the kernel releases the GIL)
+        other = _POOL.submit(esm_pass, *args, N // 2, N, r, vis)
+        H, b, cost, n_vis = esm_pass(*args, 0, N // 2, r, vis)
+        H2, b2, cost2, n2 = other.result()
+        H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
     cost = cost / n_vis if n_vis else float("inf")
     if pb.prior is not None and geo.c_free:
         d = geo.c - pb.prior.c0
