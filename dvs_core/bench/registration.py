@@ -3,7 +3,8 @@
 Pairs are rendered by :mod:`dvs_core.world` (true α = 500 px, 640×480; the estimator gets K̂ = 900/800)
 and scored with the true correspondences: error = RMS over the template of |warp(p*) − true p|.
 Reported per pair family and method (medians over ``--trials`` random poses around the nominal one):
-CPU ms per iteration, iterations and total CPU ms to converge, final error, success rate (error < 0.5 px).
+ms per iteration, iterations and total ms to converge (wall and CPU time), final error, success rate
+(error < 0.5 px).
 ECC and the rows "ESM 10 par (30k px)" (8 SL(3) + gain + bias on 30 000 selected pixels) and "ESM full
 (parallax+surface)" (ρ* of degree 5 + e, cubic gain surface, all 46 656 pixels) start from the SAME
 homography: the identity for the small-motion pairs, the SIFT + RANSAC homography for the Fig. 2 family
@@ -35,9 +36,14 @@ from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
 
 F64 = NDArray[np.float64]
-Row = tuple[float, float, float, float]
-_clock = time.process_time
-"""CPU time of the process (all threads): the 2-core machine is shared, wall time counts other jobs."""
+Row = tuple[float, float, float, float, float, float]
+"""(wall ms/iter, CPU ms/iter, iterations, wall ms, CPU ms, error px)."""
+
+
+def _clock() -> F64:
+    """(wall, CPU) seconds: CPU time (all threads of the process) is the figure robust to other jobs on
+    the shared 2-core machine; wall time is what a caller waits (and shows the second ESM thread)."""
+    return np.array([time.perf_counter(), time.process_time()])
 CAMERA = Camera.centred(640, 480, 500.0)
 K_HAT = CAMERA.with_intrinsics(au=900.0, av=800.0)
 REGION = (212, 132, 216, 216)
@@ -73,8 +79,8 @@ def _homography_warp(W: F64) -> Callable[[F64], F64]:
     return f
 
 
-def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, float, float]:
-    """(W, total ms, ms per iteration) of cv2.findTransformECC on the template rectangle."""
+def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, F64, F64]:
+    """(W, total (wall, CPU) ms, (wall, CPU) ms per iteration) of cv2.findTransformECC on the template."""
     x0, y0, w, h = REGION
     tmpl = ref.image[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
     shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
@@ -96,8 +102,8 @@ def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, float, float]:
     return W.astype(float) @ np.linalg.inv(shift), total, per_it
 
 
-def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64, n: int = 7) -> float:
-    """Median time of one ESM iteration on the finest level: 10 iterations from a 1-px perturbation."""
+def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64, n: int = 7) -> F64:
+    """Median (wall, CPU) ms of one ESM iteration on the finest level: 10 iterations from a 1-px offset."""
     pyr = est._pyramid(np.asarray(cur, dtype=np.float32), len(est.template.levels))
     pb = est._problem(pyr, 0, None)
     pb = type(pb)(**{**pb.__dict__, "max_iterations": 10, "tol_px": 0.0})
@@ -107,10 +113,10 @@ def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64,
         t0 = _clock()
         res = solve_level(pb, start, theta)
         times.append(1e3 * (_clock() - t0) / max(res.iterations, 1))
-    return float(np.median(times))
+    return np.median(np.array(times), axis=0)
 
 
-def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra_ms: float) -> Row:
+def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra_ms: F64) -> Row:
     """Coarse-to-fine ESM from ECC's starting homography W0 (ρ* free from the first basis function and
     e = 0 when the options estimate parallax).  Returns (ms/iter, iterations, total ms, error px)."""
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
@@ -122,9 +128,10 @@ def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra
     img = np.asarray(cur, dtype=np.float32)
     res = est._register(est._pyramid(img, len(t.levels)), start, None, range(len(t.levels) - 1, -1, -1), None)
     ms = 1e3 * (_clock() - t0)
-    r = est._result(res, t0)
+    r = est._result(res, float(t0[0]))
     per = _ms_per_iteration(est, cur, replace(res[0].geo, c_free=False), res[0].theta)
-    return per, res[1], ms + extra_ms, _error(ref, T, r.warp) if r.ok else float("inf")
+    err = _error(ref, T, r.warp) if r.ok else float("inf")
+    return per[0], per[1], res[1], ms[0] + extra_ms[0], ms[1] + extra_ms[1], err
 
 
 def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
@@ -136,7 +143,8 @@ def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
     t = est.template
     geo = GeoState(t.N @ r.G @ t.N_inv, t.N @ r.e, r.coefficients, e_free=not r.planar, c_free=False)
     per = _ms_per_iteration(est, cur, geo, np.asarray(r.photometric["theta"]))
-    return per, r.iterations, ms, _error(ref, T, r.warp) if r.ok else float("inf")
+    err = _error(ref, T, r.warp) if r.ok else float("inf")
+    return per[0], per[1], r.iterations, ms[0], ms[1], err
 
 
 TEN = EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000)
@@ -166,15 +174,16 @@ def main(argv: list[str]) -> int:
             cur = renderers[shape].render(T).image
             t0 = _clock()
             W0 = np.eye(3)
-            sift_ms = 0.0
+            sift_ms = np.zeros(2)
             if fam == "saddle-fig2":
                 m = feats[shape].match(cur)
                 W0 = m.H if m is not None and m.H is not None else np.eye(3)
                 sift_ms = 1e3 * (_clock() - t0)
             W, total, per = _ecc(ref, cur, W0)
             err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
+            tot = total + sift_ms
             out = {
-                "ECC homography": (per, total / per, total + sift_ms, err),
+                "ECC homography": (per[0], per[1], total[1] / per[1], tot[0], tot[1], err),
                 "ESM 10 par (30k px)": _refine(ref, cur, T, W0, TEN, sift_ms),
                 "ESM full (parallax+surface)": _refine(ref, cur, T, W0, FULL, sift_ms),
                 "ESM full, own initialise": _initialise(ref, cur, T, FULL_AUTO),
@@ -197,14 +206,17 @@ def _print(rows: dict[tuple[str, str], list[Row]]) -> None:
         f"template {REGION[2]}x{REGION[3]} = {REGION[2] * REGION[3]} px "
         "(30k selected for the 10-parameter row)"
     )
-    cols = ("cpu ms/it", 9), ("iters", 6), ("cpu ms", 9), ("error px", 9), ("success", 8)
+    cols = (
+        ("ms/it", 6), ("cpu ms/it", 9), ("iters", 6), ("ms", 7), ("cpu ms", 7), ("err px", 8), ("success", 8)
+    )
     head = f"{'family':<13} {'method':<28} " + " ".join(f"{c:>{n}}" for c, n in cols)
     print(head)
     print("-" * len(head))
     for (fam, name), vals in rows.items():
         a = np.array(vals)
-        ok = np.isfinite(a[:, 3]) & (a[:, 3] < 0.5)
-        med = np.median(a, axis=0)
+        ok = np.isfinite(a[:, 5]) & (a[:, 5] < 0.5)
+        m = np.median(a, axis=0)
         print(
-            f"{fam:<13} {name:<28} {med[0]:9.2f} {med[1]:6.0f} {med[2]:9.1f} {med[3]:9.4f} {ok.mean():8.0%}"
+            f"{fam:<13} {name:<28} {m[0]:6.2f} {m[1]:9.2f} {m[2]:6.0f} {m[3]:7.1f} {m[4]:7.1f} {m[5]:8.4f} "
+            f"{ok.mean():8.0%}"
         )
