@@ -9,7 +9,7 @@ import importlib
 import os
 import sys
 
-BENCHMARKS = ("render", "registration", "loop", "association")
+BENCHMARKS = ("render", "registration", "loop", "association", "features")
 
 
 def machine_line() -> str:
