@@ -1,4 +1,4 @@
-"""``python -m dvs_core.bench.features``: the feature-based baseline vs direct registration (Section IV).
+"""``dvs bench features``: the feature-based baseline vs direct registration (Section IV).
 
 Random small displacements of the camera from the reference pose in front of the rendered saddle
 (dvs_core.world); per pair: correspondence error over the template (RMS |w(p*) − true p|, pixels,
@@ -94,7 +94,7 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m dvs_core.bench.features",
+        prog="dvs bench features",
         description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
