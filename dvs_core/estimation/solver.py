@@ -31,9 +31,23 @@ __all__ = ["Evaluation", "LevelResult", "Prior", "Problem", "evaluate", "solve_l
 
 _CONTROL = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0.0]])
 _ROBUST = {None: 0, "huber": 1, "tukey": 2}
-_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="esm") if (os.cpu_count() or 1) >= 2 else None
+
+
+def _new_pool() -> ThreadPoolExecutor | None:
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="esm") if (os.cpu_count() or 1) >= 2 else None
+
+
+_POOL = _new_pool()
 """Second thread of the fused pass: on the 2-core machine 30k px take 0.78 ms on two threads vs 1.41 ms
 on one when the other core is idle, and about the same as one thread when it is busy."""
+
+
+def _reset_pool_in_child() -> None:
+    global _POOL  # a forked child does not inherit the worker thread: give it its own pool
+    _POOL = _new_pool()
+
+
+os.register_at_fork(after_in_child=_reset_pool_in_child)
 _SPLIT_MIN = 4000
 _NOISE = 1e-5
 """Relative cost increase still accepted: the rounding noise of the float32 sums near the minimum."""
