@@ -1,0 +1,37 @@
+"""The data-flow boundary of DESIGN.md §1: the method never imports the world (ground truth)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent / "dvs_core"
+
+
+def imported_modules(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: resolve against the package
+                pkg = path.relative_to(ROOT.parent).with_suffix("").parts[: -node.level]
+                base = ".".join([*pkg, base]) if base else ".".join(pkg)
+            out.add(base)
+    return out
+
+
+@pytest.mark.parametrize("package", ["estimation", "control"])
+def test_method_never_imports_the_world(package):
+    files = sorted((ROOT / package).glob("*.py"))
+    assert files
+    for f in files:
+        bad = {m for m in imported_modules(f) if m.startswith(("dvs_core.world", "dvs_core.sim"))}
+        assert not bad, f"{f.name} imports {bad}: the estimator/controller must see only images and K̂"
+
+
+def test_feature_estimator_never_imports_the_world():
+    mods = imported_modules(ROOT / "association" / "feature_estimator.py")
+    assert not {m for m in mods if m.startswith("dvs_core.world")}
