@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/dvs serve
+	$(BIN)/dvs serve --scenario paper-fig2-saddle
 
 test: $(STAMP)
 	$(BIN)/ruff check .
