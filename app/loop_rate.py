@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dvs_core.scenarios import parse_assignments
+from dvs_core.scenarios import add_overrides_argument, parse_assignments
 
 from .browser import Browser
 from .serve import Demo
@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="plane")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--rounds", type=int, default=2)
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    add_overrides_argument(p)
     p.add_argument("--screenshot", type=Path, default=None, help="only take the README screenshot")
     p.add_argument("--steps", type=int, default=60, help="screenshot after this many steps")
     p.add_argument("--drain", metavar="WS_URL", help=argparse.SUPPRESS)

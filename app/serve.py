@@ -17,7 +17,7 @@ from typing import Any
 
 import uvicorn
 
-from dvs_core.scenarios import list_scenarios, load_scenario, parse_assignments
+from dvs_core.scenarios import add_overrides_argument, list_scenarios, load_scenario, parse_assignments
 
 from .api import create_app
 from .engine import Engine
@@ -91,13 +91,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )
     p.add_argument("--paused", action="store_true", help="do not start the run on launch")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="scenario override for every scenario of the session, e.g. --set camera.width=320",
+    add_overrides_argument(
+        p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
     )
     return p.parse_args(argv)
 

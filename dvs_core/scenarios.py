@@ -11,6 +11,7 @@ degrees; everything inside is metres and radians.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -219,6 +220,18 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
         key, value = item.split("=", 1)
         out[key.strip()] = yaml.safe_load(value)
     return out
+
+
+def add_overrides_argument(parser: argparse.ArgumentParser, help: str | None = None) -> None:
+    """The ``--set KEY=VALUE`` option (repeatable) shared by the command-line tools."""
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=help or "override a scenario field, e.g. --set assumed.au=900 --set control.law=proportional",
+    )
 
 
 def list_scenarios() -> list[str]:

@@ -10,21 +10,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..scenarios import list_scenarios, load_scenario
+from ..scenarios import add_overrides_argument, list_scenarios, load_scenario
 from .loop import Simulation
 
 
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="dvs run", description=__doc__)
     p.add_argument("scenario", help=f"name ({', '.join(list_scenarios())}) or path to a YAML file")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field, e.g. --set assumed.au=900 --set control.law=proportional",
-    )
+    add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/SCENARIO-TIME)")
     p.add_argument("--no-figures", action="store_true", help="write telemetry only")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..scenarios import Scenario, list_scenarios, load_scenario
+from ..scenarios import Scenario, add_overrides_argument, list_scenarios, load_scenario
 
 # Without planning the proportional law (20) runs with the same λ = 10 as the planned law (28).
 _PROPORTIONAL = {"control.law": "proportional", "control.lambda_v": 10.0, "control.lambda_w": 10.0}
@@ -205,7 +205,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--focal-error", type=float, default=0.5, help="K̂ focal error, ± fraction")
     p.add_argument("--pp-error", type=float, default=0.05, help="K̂ principal point error, ± image fraction")
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset of variants")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="write outcomes.json and table.md here")
     args = p.parse_args(argv)
     variants = args.variants.split(",")
