@@ -127,6 +127,7 @@ class EstimatorSpec(_Model):
     kind: Literal["direct", "features"] = "direct"
     parallax: Literal["auto", "on", "off"] = "auto"
     photometric: Literal["none", "gain_bias", "surface"] = "gain_bias"
+    surface_degree: int = Field(3, ge=1, le=4, description="degree of the gain surface S of (30)")
     robust: bool = False
     pyramid_levels: int = Field(3, ge=1, le=6)
     template_fraction: float = Field(

@@ -12,7 +12,7 @@ world:
            spot: {position: [0.05, -0.05, -0.1], radius: 0.08, strength: 0.5}}
 camera: {width: 640, height: 480, au: 500, av: 500}
 assumed: {au: 600, av: 560}
-estimator: {photometric: surface}
+estimator: {photometric: surface, surface_degree: 4}
 initial: {translation_cm: [-8.0, 6.0, -25.0], rotation_deg: [6.0, -5.0, 12.0]}
 control: {error: nonmetric, law: planned, lam: 10, gamma: 10, waypoints: 100}
 stop: {tol_v: 1.0e-4, tol_w: 1.0e-4, max_steps: 600}

@@ -24,11 +24,11 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     try:
         sc = load_scenario(args.scenario).with_overrides(args.overrides)
+        sim = Simulation(sc)
     except ValueError as exc:
         print(f"dvs run: {exc}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    sim = Simulation(sc)
     bar = tqdm(total=sc.stop.max_steps, disable=args.quiet, unit="step", desc=sc.name)
 
     def progress(k, info):

@@ -137,6 +137,7 @@ class Simulation:
         opts = EstimatorOptions(
             parallax=e.parallax,
             photometric=e.photometric,
+            surface_degree=e.surface_degree,
             color=s.world.color,
             robust=e.robust,
             pyramid_levels=e.pyramid_levels,
