@@ -44,6 +44,15 @@ def _clock() -> F64:
     """(wall, CPU) seconds: CPU time (all threads of the process) is the figure robust to other jobs on
     the shared 2-core machine; wall time is what a caller waits (and shows the second ESM thread)."""
     return np.array([time.perf_counter(), time.process_time()])
+
+
+def _settle() -> None:
+    """Let OpenCV's worker threads go idle before a timed section: they spin for a while after a parallel
+    call (ECC, rendering), and on the 2-core machine that spinning steals the next method's cores (it
+    doubled the ESM time measured right after ECC)."""
+    time.sleep(0.05)
+
+
 CAMERA = Camera.centred(640, 480, 500.0)
 K_HAT = CAMERA.with_intrinsics(au=900.0, av=800.0)
 REGION = (212, 132, 216, 216)
@@ -86,6 +95,7 @@ def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, F64, F64]:
     shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
     Wt = (W0 @ shift).astype(np.float32)
     crit_fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
+    _settle()
     t0 = _clock()
     try:
         cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit_fixed, None, 1)
@@ -93,6 +103,7 @@ def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, F64, F64]:
         pass
     per_it = 1e3 * (_clock() - t0) / 10
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-6)
+    _settle()
     t0 = _clock()
     try:
         _, W = cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
@@ -124,6 +135,7 @@ def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra
     parallax = opts.parallax != "off"
     c0 = np.eye(t.rho_basis.size)[0]
     start = GeoState(sl3_normalise(t.N @ W0 @ t.N_inv), np.zeros(3), c0, e_free=parallax, c_free=parallax)
+    _settle()
     t0 = _clock()
     img = np.asarray(cur, dtype=np.float32)
     res = est._register(est._pyramid(img, len(t.levels)), start, None, range(len(t.levels) - 1, -1, -1), None)
@@ -137,6 +149,7 @@ def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra
 def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
     """The estimator's own global initialisation (SIFT + RANSAC H/F seeds, model selection, ESM)."""
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
+    _settle()
     t0 = _clock()
     r = est.initialise(cur)
     ms = 1e3 * (_clock() - t0)
@@ -166,12 +179,14 @@ def main(argv: list[str]) -> int:
     }
     refs = {s: r.render(reference_pose()) for s, r in renderers.items()}
     feats = {s: ReferenceFeatures(f.image, _mask()) for s, f in refs.items()}
+    _warm_up(refs["plane"], renderers["plane"])
     rows: dict[tuple[str, str], list[Row]] = {}
     for fam, (shape, t, w, spread) in FAMILIES.items():
         ref = refs[shape]
         for _ in range(args.trials):
             T = _pose(t, w, spread, rng)
             cur = renderers[shape].render(T).image
+            _settle()
             t0 = _clock()
             W0 = np.eye(3)
             sift_ms = np.zeros(2)
@@ -192,6 +207,16 @@ def main(argv: list[str]) -> int:
                 rows.setdefault((fam, name), []).append(row)
     _print(rows)
     return 0
+
+
+def _warm_up(ref: Frame, renderer: Renderer) -> None:
+    """One untimed run of ECC and of each ESM row: the first call of a process loads the compiled numba
+    kernels and OpenCV's thread pool, which no trial should be charged for."""
+    T = reference_pose() @ make_pose(np.eye(3), np.array([0.01, 0.0, 0.0]))
+    cur = renderer.render(T).image
+    _ecc(ref, cur, np.eye(3))
+    for opts in (TEN, FULL):
+        _refine(ref, cur, T, np.eye(3), opts, np.zeros(2))
 
 
 def _mask() -> NDArray[np.bool_]:

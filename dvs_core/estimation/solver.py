@@ -191,6 +191,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     ng = geo.n_params
     lam, converged, it, last = 0.0, False, 0, float("inf")
     H, b = _system(pb, ev, geo)
+    cp = control_points(geo, pb)
     while it < pb.max_iterations and not converged:
         it += 1
         A = H + lam * np.diag(np.maximum(np.diag(H), 1e-9))
@@ -202,10 +203,11 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             failure = "non-finite step (singular system)"
             break
         geo_new, theta_new = geo.updated(dx[:ng]), theta + dx[ng:]
-        shift = float(np.abs(control_points(geo_new, pb) - control_points(geo, pb)).max())
+        cp_new = control_points(geo_new, pb)
+        shift = float(np.abs(cp_new - cp).max())
         ev_new = evaluate(pb, geo_new, theta_new, sigma)
         if np.isfinite(ev_new.cost) and ev_new.cost <= ev.cost * (1.0 + _NOISE):
-            geo, theta, ev = geo_new, theta_new, ev_new
+            geo, theta, ev, cp = geo_new, theta_new, ev_new, cp_new
             lam = lam / 10.0 if lam > 1e-6 else 0.0
             failure = _check(pb, ev, geo)
             if failure:
@@ -244,7 +246,8 @@ def _small(shift: float, last: float, tol: float) -> bool:
 def _check(pb: Problem, ev: Evaluation, geo: GeoState) -> str | None:
     if not (np.all(np.isfinite(geo.G)) and np.all(np.isfinite(geo.e))):
         return "NaN or infinite values in the estimate"
-    if np.linalg.cond(geo.G) > 1e7:
+    sv = np.linalg.svd(geo.G, compute_uv=False)  # the 2-norm condition number without U, V
+    if sv[0] > 1e7 * sv[-1]:
         return "degenerate homography G (condition number above 1e7)"
     if ev.visible_fraction < pb.min_visible:
         seen, need = 100 * ev.visible_fraction, 100 * pb.min_visible
