@@ -89,14 +89,12 @@ class Evaluation:
     b: F64
     r: F32
     visible: NDArray[np.bool_]
+    n_visible: int
+    """Count of True in ``visible`` (the kernel's own count)."""
 
     @property
     def visible_fraction(self) -> float:
-        return float(self.visible.mean())
-
-    @property
-    def n_visible(self) -> int:
-        return int(self.visible.sum())
+        return self.n_visible / len(self.visible)
 
 
 @dataclass
@@ -140,7 +138,7 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
     if pb.prior is not None and geo.c_free:
         d = geo.c - pb.prior.c0
         cost += 0.5 * float(d @ pb.prior.info @ d) / len(vis)
-    return Evaluation(cost=cost, H=H, b=b, r=r, visible=vis)
+    return Evaluation(cost=cost, H=H, b=b, r=r, visible=vis, n_visible=int(n_vis))
 
 
 def _sigma(ev: Evaluation) -> float:

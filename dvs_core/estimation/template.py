@@ -178,7 +178,7 @@ class Template:
         mask = mask & inner
         patch = np.ascontiguousarray(img[by0:by1, bx0:bx1])
         to_level = self.scale / 2.0**lv
-        gx, gy = derivatives(patch)
+        gx, gy = sobel(patch)
         mag = np.abs(gx) + np.abs(gy)
         if mag.ndim == 3:
             mag = mag.sum(axis=2)
@@ -210,24 +210,16 @@ class Template:
         )
 
 
-_CENTRAL = np.array([[-0.5, 0.0, 0.5]], dtype=np.float32)
-
-
-def derivatives(patch: F32) -> tuple[F32, F32]:
-    """Image derivatives ∂I/∂u, ∂I/∂v per pixel (central differences), channels kept.
-
-    Central differences rather than the 3×3 Sobel: the Sobel's cross smoothing attenuates the gradient of
-    fine texture, so the ESM step overshot the minimum by 10-20 % (linear convergence, ratio ≈ 0.3);
-    with central differences the overshoot is 2-10 % and a level needs fewer iterations.
-    """
-    gx = cv2.filter2D(patch, cv2.CV_32F, _CENTRAL)
-    gy = cv2.filter2D(patch, cv2.CV_32F, _CENTRAL.T)
+def sobel(patch: F32) -> tuple[F32, F32]:
+    """Image derivatives ∂I/∂u, ∂I/∂v per pixel (3×3 Sobel / 8), channels kept."""
+    gx = cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
     return gx, gy
 
 
 def gradient_stack(image: F32) -> F32:
     """[I_c, ∂I_c/∂u, ∂I_c/∂v] of a level (H, W[, C]) as one (H, W, 3C) float32 array to sample."""
-    gx, gy = derivatives(image)
+    gx, gy = sobel(image)
     return cv2.merge([image, gx, gy])  # interleaves the channels ~3x faster than np.stack
 
 
