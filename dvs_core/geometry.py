@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import expm
 
 F64 = NDArray[np.float64]
 
@@ -185,20 +186,9 @@ SL3_GENERATORS: F64 = _sl3_generators()
 
 
 def sl3_exp(x: ArrayLike) -> F64:
-    """exp(Σ x_k A_k) ∈ SL(3) for x ∈ R⁸ (scaling and squaring Taylor; det = 1 to rounding)."""
+    """exp(Σ x_k A_k) ∈ SL(3) for x ∈ R⁸ (scipy's Padé expm; det = 1 to rounding, then normalised)."""
     x = np.asarray(x, dtype=float).reshape(8)
-    A = np.tensordot(x, SL3_GENERATORS, axes=1)
-    norm = float(np.abs(A).sum(axis=1).max())
-    k = max(0, int(np.ceil(np.log2(norm))) + 1) if norm > 0.5 else 0
-    A = A / (2.0**k)
-    E = np.eye(3)
-    term = np.eye(3)
-    for i in range(1, 13):
-        term = term @ A / i
-        E = E + term
-    for _ in range(k):
-        E = E @ E
-    return sl3_normalise(E)
+    return sl3_normalise(expm((x @ SL3_GENERATORS.reshape(8, 9)).reshape(3, 3)))
 
 
 def sl3_normalise(G: ArrayLike) -> F64:
