@@ -39,13 +39,12 @@ LIVE_PREFIXES = (
     "world.noise_sigma",
     "stop.",
 )
+
+
 def _live_gains(c: ControlSpec) -> dict[str, float]:
     """The controller settings that may change during a run."""
     names = [key.split(".", 1)[1] for key in LIVE_PREFIXES if key.startswith("control.")]
     return {name: getattr(c, name) for name in names}
-
-
-PHASES = ("ready", "running", "converged", "failed", "budget", "stopped")
 
 
 @dataclass

@@ -63,12 +63,14 @@ def object_in_view(
 
     A servoing task starts with the object in view; samples that lose it are drawn again.
     """
-    from ..geometry import inv_pose, make_pose, so3_exp
+    from ..geometry import inv_pose
+    from ..scenarios import InitialPose
+    from ..world.scene import reference_pose
 
     h = base.world.size / 2.0
     corners = np.array([[-h, -h, 0.0, 1.0], [h, -h, 0.0, 1.0], [h, h, 0.0, 1.0], [-h, h, 0.0, 1.0]])
-    T_c_star_c = make_pose(so3_exp(np.radians(rotation_deg)), np.asarray(translation_cm) / 100.0)
-    T_cw = inv_pose(T_c_star_c) @ inv_pose(make_pose(t=[0.0, 0.0, -base.world.distance]))
+    initial = InitialPose(translation_cm=tuple(translation_cm), rotation_deg=tuple(rotation_deg))
+    T_cw = inv_pose(reference_pose(base.world.distance) @ initial.pose())
     m = (corners @ T_cw.T)[:, :3]
     if np.any(m[:, 2] <= 0.05):
         return False
