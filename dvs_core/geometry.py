@@ -13,9 +13,9 @@ Conventions (DESIGN.md §2, pinned by tests/test_geometry.py):
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import expm
 
 F64 = NDArray[np.float64]
 
@@ -186,9 +186,59 @@ SL3_GENERATORS: F64 = _sl3_generators()
 
 
 def sl3_exp(x: ArrayLike) -> F64:
-    """exp(Σ x_k A_k) ∈ SL(3) for x ∈ R⁸ (scipy's Padé expm; det = 1 to rounding, then normalised)."""
-    x = np.asarray(x, dtype=float).reshape(8)
-    return sl3_normalise(expm((x @ SL3_GENERATORS.reshape(8, 9)).reshape(3, 3)))
+    """exp(Σ x_k A_k) ∈ SL(3) for x ∈ R⁸ (scaling and squaring, then normalised to det = 1)."""
+    G = _sl3_exp(np.asarray(x, dtype=float).reshape(8), SL3_GENERATORS)
+    if not np.isfinite(G[0, 0]):
+        raise ValueError("sl3_exp needs finite coordinates of moderate size")
+    return G
+
+
+@numba.njit(cache=True)
+def _sl3_exp(x: F64, gens: F64) -> F64:  # pragma: no cover - jitted
+    """exp(A), A = Σ x_k gens_k traceless, scaled to det = 1 (det exp(A) = e^tr A = 1 up to rounding);
+    NaN when x is not finite.
+
+    Scaling and squaring: B = A/2^s with ‖B‖₁ ≤ ½, the Taylor series of exp(B) to degree 16 (remainder
+    below ½¹⁷/17! ≈ 2e-20), squared s times.  Agrees with scipy's Padé ``expm`` to 1e-13 (relative) for
+    |x_k| ≤ 1, at 5 µs a call from Python instead of 40 µs: it is in the inner loop of every ESM
+    iteration.
+    """
+    A = np.zeros((3, 3))
+    for k in range(8):
+        A += x[k] * gens[k]
+    norm = 0.0
+    for j in range(3):
+        norm = max(norm, abs(A[0, j]) + abs(A[1, j]) + abs(A[2, j]))
+    if not np.isfinite(norm):
+        return np.full((3, 3), np.nan)
+    s = 0
+    while norm > 0.5:
+        norm *= 0.5
+        s += 1
+    B = A / 2.0**s
+    E = np.eye(3)
+    for k in range(16, 0, -1):  # Horner: E ← I + B·E/k
+        E = _mul3(B, E) / k
+        E[0, 0] += 1.0
+        E[1, 1] += 1.0
+        E[2, 2] += 1.0
+    for _ in range(s):
+        E = _mul3(E, E)
+    d = (
+        E[0, 0] * (E[1, 1] * E[2, 2] - E[1, 2] * E[2, 1])
+        - E[0, 1] * (E[1, 0] * E[2, 2] - E[1, 2] * E[2, 0])
+        + E[0, 2] * (E[1, 0] * E[2, 1] - E[1, 1] * E[2, 0])
+    )
+    return E / np.cbrt(d)
+
+
+@numba.njit(cache=True, inline="always")
+def _mul3(P: F64, Q: F64) -> F64:  # pragma: no cover - jitted
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = P[i, 0] * Q[0, j] + P[i, 1] * Q[1, j] + P[i, 2] * Q[2, j]
+    return R
 
 
 def sl3_normalise(G: ArrayLike) -> F64:

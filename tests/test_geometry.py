@@ -83,3 +83,16 @@ def test_sl3_exp_has_unit_determinant_and_generators_traceless():
 def test_sl3_normalise_rejects_singular():
     with pytest.raises(ValueError, match="singular"):
         g.sl3_normalise(np.zeros((3, 3)))
+
+
+def test_sl3_exp_agrees_with_scipys_pade_expm_and_rejects_non_finite_input():
+    from scipy.linalg import expm
+
+    r = rng()
+    for scale in (1e-6, 1e-2, 0.3, 1.0):
+        for _ in range(50):
+            x = r.normal(size=8) * scale
+            ref = g.sl3_normalise(expm(np.tensordot(x, g.SL3_GENERATORS, 1)))
+            assert np.abs(g.sl3_exp(x) - ref).max() <= 1e-12 * np.abs(ref).max()
+    with pytest.raises(ValueError, match="finite"):
+        g.sl3_exp([np.nan, 0, 0, 0, 0, 0, 0, 0])

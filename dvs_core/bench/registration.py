@@ -5,12 +5,16 @@ and scored with the true correspondences: error = RMS over the template of |warp
 Reported per pair family and method (medians over ``--trials`` random poses around the nominal one):
 ms per iteration, iterations and total ms to converge (wall and CPU time), final error, success rate
 (error < 0.5 px).
-ECC and the rows "ESM 10 par (30k px)" (8 SL(3) + gain + bias on 30 000 selected pixels) and "ESM full
-(parallax+surface)" (ρ* of degree 5 + e, cubic gain surface, all 46 656 pixels) start from the SAME
-homography: the identity for the small-motion pairs, the SIFT + RANSAC homography for the Fig. 2 family
-(its time is added to every row).  ECC's iteration count is total time / time per iteration (measured
-with a fixed count); ESM's ms/iter is the median time of one iteration on the finest level.  "ESM full,
-own initialise" is the estimator's ``initialise`` (SIFT, H and F seeds, F-vs-H model selection).
+"ECC homography" is one call on the full-resolution images (OpenCV's API has no pyramid); "ECC
+homography, 4 levels" runs it coarse to fine on cv2.pyrDown levels, as many as the ESM rows that start
+from the same homography (:data:`LEVELS`).
+Both ECC rows and the rows "ESM 10 par (30k px)" (8 SL(3) + gain + bias on 30 000 selected pixels)
+and "ESM full (parallax+surface)" (ρ* of degree 5 + e, cubic gain surface, all 46 656 pixels) start
+from the SAME homography: the identity for the small-motion pairs, the SIFT + RANSAC homography for
+the Fig. 2 family (its time is added to every row).  ECC's iteration count is total time / time per
+iteration (measured with a fixed count); ESM's ms/iter is the median time of one iteration on the
+finest level.  "ESM full, own initialise" is the estimator's ``initialise`` (SIFT, H and F seeds, F-vs-H
+model selection).
 """
 
 from __future__ import annotations
@@ -88,29 +92,48 @@ def _homography_warp(W: F64) -> Callable[[F64], F64]:
     return f
 
 
-def _ecc(ref: Frame, cur: F64, W0: F64) -> tuple[F64 | None, F64, F64]:
-    """(W, total (wall, CPU) ms, (wall, CPU) ms per iteration) of cv2.findTransformECC on the template."""
+def _ecc(ref: Frame, cur: F64, W0: F64, levels: int = 1) -> tuple[F64 | None, F64, F64]:
+    """(W, total (wall, CPU) ms, (wall, CPU) ms per iteration) of cv2.findTransformECC on the template;
+    with ``levels`` > 1 coarse to fine on cv2.pyrDown pyramids of the template and the image (level l
+    pixel = 2^l pixels, so W_l = S W S⁻¹ with S = diag(2^-l, 2^-l, 1)).  Per iteration: finest level."""
     x0, y0, w, h = REGION
-    tmpl = ref.image[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
+    tmpl = [ref.image[y0 : y0 + h, x0 : x0 + w].astype(np.float32)]
     shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
     Wt = (W0 @ shift).astype(np.float32)
     crit_fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
     _settle()
     t0 = _clock()
     try:
-        cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit_fixed, None, 1)
+        cv2.findTransformECC(tmpl[0], cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit_fixed, None, 1)
     except cv2.error:
         pass
     per_it = 1e3 * (_clock() - t0) / 10
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-6)
     _settle()
     t0 = _clock()
-    try:
-        _, W = cv2.findTransformECC(tmpl, cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
-    except cv2.error:
-        return None, 1e3 * (_clock() - t0), per_it
+    imgs = [np.asarray(cur, dtype=np.float32)]
+    for _ in range(1, levels):
+        tmpl.append(cv2.pyrDown(tmpl[-1]))
+        imgs.append(cv2.pyrDown(imgs[-1]))
+    W = W0 @ shift
+    for lv in range(levels - 1, -1, -1):
+        S = np.diag([0.5**lv, 0.5**lv, 1.0])
+        Wl = (S @ W @ np.linalg.inv(S)).astype(np.float32)
+        try:
+            _, Wl = cv2.findTransformECC(tmpl[lv], imgs[lv], Wl, cv2.MOTION_HOMOGRAPHY, crit, None, 1)
+        except cv2.error:
+            return None, 1e3 * (_clock() - t0), per_it
+        W = np.linalg.inv(S) @ Wl.astype(float) @ S
     total = 1e3 * (_clock() - t0)
-    return W.astype(float) @ np.linalg.inv(shift), total, per_it
+    return W @ np.linalg.inv(shift), total, per_it
+
+
+def _ecc_row(ref: Frame, cur: F64, T: F64, W0: F64, levels: int, extra_ms: F64) -> Row:
+    """ECC's row; its iterations are total CPU time / CPU time per iteration (one level only)."""
+    W, total, per = _ecc(ref, cur, W0, levels)
+    err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
+    iters = total[1] / per[1] if levels == 1 else float("nan")
+    return per[0], per[1], iters, total[0] + extra_ms[0], total[1] + extra_ms[1], err
 
 
 def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64, n: int = 7) -> F64:
@@ -160,9 +183,13 @@ def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
     return per[0], per[1], r.iterations, ms[0], ms[1], err
 
 
-TEN = EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000)
-FULL = EstimatorOptions(parallax="on", photometric="surface", parallax_degree=5)
-FULL_AUTO = replace(FULL, parallax="auto")
+LEVELS = 4
+"""Pyramid levels of the rows that start from the identity, ESM and ECC alike: with 3, the plane pairs
+that move the template by ~20 px (2 of 12 seeds) leave the basin of both methods.  The estimator's
+``initialise`` starts from features and keeps its default of 3."""
+TEN = EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000, pyramid_levels=LEVELS)
+FULL = EstimatorOptions(parallax="on", photometric="surface", parallax_degree=5, pyramid_levels=LEVELS)
+FULL_AUTO = EstimatorOptions(parallax="auto", photometric="surface", parallax_degree=5)
 
 
 def main(argv: list[str]) -> int:
@@ -170,7 +197,12 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--trials", type=int, default=4, help="random poses per family (default 4)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--supersample", type=int, default=2, help="renderer supersampling (default 2)")
+    ap.add_argument(
+        "--family", action="append", choices=list(FAMILIES), help="pair family (repeatable; default all)"
+    )
     args = ap.parse_args(argv)
+    if args.trials < 1:
+        ap.error("--trials must be at least 1")
     print(machine_line())
     rng = np.random.default_rng(args.seed)
     renderers = {
@@ -181,7 +213,8 @@ def main(argv: list[str]) -> int:
     feats = {s: ReferenceFeatures(f.image, _mask()) for s, f in refs.items()}
     _warm_up(refs["plane"], renderers["plane"])
     rows: dict[tuple[str, str], list[Row]] = {}
-    for fam, (shape, t, w, spread) in FAMILIES.items():
+    for fam in args.family or FAMILIES:
+        shape, t, w, spread = FAMILIES[fam]
         ref = refs[shape]
         for _ in range(args.trials):
             T = _pose(t, w, spread, rng)
@@ -194,11 +227,9 @@ def main(argv: list[str]) -> int:
                 m = feats[shape].match(cur)
                 W0 = m.H if m is not None and m.H is not None else np.eye(3)
                 sift_ms = 1e3 * (_clock() - t0)
-            W, total, per = _ecc(ref, cur, W0)
-            err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
-            tot = total + sift_ms
             out = {
-                "ECC homography": (per[0], per[1], total[1] / per[1], tot[0], tot[1], err),
+                "ECC homography": _ecc_row(ref, cur, T, W0, 1, sift_ms),
+                f"ECC homography, {LEVELS} levels": _ecc_row(ref, cur, T, W0, LEVELS, sift_ms),
                 "ESM 10 par (30k px)": _refine(ref, cur, T, W0, TEN, sift_ms),
                 "ESM full (parallax+surface)": _refine(ref, cur, T, W0, FULL, sift_ms),
                 "ESM full, own initialise": _initialise(ref, cur, T, FULL_AUTO),
@@ -242,6 +273,10 @@ def _print(rows: dict[tuple[str, str], list[Row]]) -> None:
         ok = np.isfinite(a[:, 5]) & (a[:, 5] < 0.5)
         m = np.median(a, axis=0)
         print(
-            f"{fam:<13} {name:<28} {m[0]:6.2f} {m[1]:9.2f} {m[2]:6.0f} {m[3]:7.1f} {m[4]:7.1f} {m[5]:8.4f} "
-            f"{ok.mean():8.0%}"
+            f"{fam:<13} {name:<28} {m[0]:6.2f} {m[1]:9.2f} {_count(m[2]):>6} {m[3]:7.1f} {m[4]:7.1f} "
+            f"{m[5]:8.4f} {ok.mean():8.0%}"
         )
+
+
+def _count(x: float) -> str:
+    return "-" if np.isnan(x) else f"{x:.0f}"

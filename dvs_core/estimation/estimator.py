@@ -10,7 +10,12 @@ and e is then held at 0).  ρ* belongs to the reference image: once estimated it
 ``track`` call refines it recursively under a Gaussian prior that accumulates the information of the
 previous frames.  ``track`` starts from the last estimate moved by the twist predictor, on the finest
 level alone when the previous frame's prediction was good (its correction below ``_SINGLE_LEVEL_PX``),
-else on ``track_levels`` levels coarse to fine.
+else on ``track_levels`` levels coarse to fine.  Coarse levels stop at steps of ``_COARSE_TOLERANCE`` of
+their own pixels, the finest at ``tolerance``.
+
+Threads: the fused pass runs on two threads (:mod:`dvs_core.estimation.solver`), and constructing an
+estimator limits BLAS to one thread for the process (:mod:`dvs_core.estimation.blas`: OpenBLAS's
+spinning workers otherwise take the second core).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera
+from dvs_core.estimation.blas import limit_blas_threads
 from dvs_core.estimation.features import ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
@@ -48,6 +54,10 @@ __all__ = ["DirectEstimator"]
 
 _SINGLE_LEVEL_PX = 2.0
 """Correction (full-res px) of the last tracked frame below which tracking uses the finest level only."""
+_COARSE_TOLERANCE = 0.05
+"""Step (in its own pixels) that ends a coarse level: it only has to bring the estimate into the basin of
+the next level, several of its pixels wide; below ~0.05 px its steps follow the noise of the blurred
+cost (on the plane pair the coarsest level spent 12 of its 20 iterations there)."""
 
 
 class DirectEstimator:
@@ -67,6 +77,7 @@ class DirectEstimator:
         if not isinstance(self.options, EstimatorOptions):
             raise ValueError("options must be an EstimatorOptions")
         o = self.options
+        limit_blas_threads()  # the fused pass takes both cores (dvs_core.estimation.blas)
         self.template = Template(
             reference_image,
             region,
@@ -204,7 +215,7 @@ class DirectEstimator:
             robust=o.robust_kernel if o.robust else None,
             min_visible=o.min_visible,
             max_iterations=o.max_iterations,
-            tol_px=o.tolerance * 2.0**lv,
+            tol_px=(o.tolerance if lv == 0 else max(o.tolerance, _COARSE_TOLERANCE)) * 2.0**lv,
             px_per_unit=self.template.scale,
             prior=prior,
         )

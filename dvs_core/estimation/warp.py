@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -63,8 +64,21 @@ def tangent_basis(c: F64) -> F64:
 
 
 def project(G: F64, e: F64, pn: F64, rho: F64) -> tuple[F64, F64]:
-    """Warp (29): q = G p* + ρ* e and p = (q₁/q₃, q₂/q₃).  Returns (p (N, 2), q₃ (N,))."""
-    q = pn @ G[:, :2].T + G[:, 2] + rho[:, None] * e
-    q3 = q[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return q[:, :2] / q3[:, None], q3
+    """Warp (29): q = G p* + ρ* e and p = (q₁/q₃, q₂/q₃).  Returns (p (N, 2), q₃ (N,)); p is ±inf or NaN
+    where q₃ = 0."""
+    f = np.float64
+    return _project(np.asarray(G, f), np.asarray(e, f), np.asarray(pn, f).reshape(-1, 2), np.asarray(rho, f))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _project(G: F64, e: F64, pn: F64, rho: F64) -> tuple[F64, F64]:  # pragma: no cover - jitted
+    n = pn.shape[0]
+    p = np.empty((n, 2))
+    q3 = np.empty(n)
+    for i in range(n):
+        u, v, r = pn[i, 0], pn[i, 1], rho[i]
+        w = G[2, 0] * u + G[2, 1] * v + G[2, 2] + r * e[2]
+        p[i, 0] = (G[0, 0] * u + G[0, 1] * v + G[0, 2] + r * e[0]) / w
+        p[i, 1] = (G[1, 0] * u + G[1, 1] * v + G[1, 2] + r * e[1]) / w
+        q3[i] = w
+    return p, q3
