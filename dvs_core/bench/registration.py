@@ -2,9 +2,9 @@
 
 Pairs are rendered by :mod:`dvs_core.world` (true α = 500 px, 640×480; the estimator gets K̂ = 900/800)
 and scored with the true correspondences: error = RMS over the template of |warp(p*) − true p|.
-Reported per pair family and method (medians over ``--trials`` random poses around the nominal one):
-ms per iteration, iterations and total ms to converge (wall and CPU time), final error, success rate
-(error < 0.5 px).
+Reported per pair family and method, over ``--trials`` random poses around the nominal one: the success
+rate (error < 0.5 px) and, as medians over the successful trials (over all of them when none succeeds),
+ms per iteration, iterations and total ms to converge (wall and CPU time) and the final error.
 "ECC homography" is one call on the full-resolution images (OpenCV's API has no pyramid); "ECC
 homography, 4 levels" runs it coarse to fine on cv2.pyrDown levels, as many as the ESM rows that start
 from the same homography (:data:`LEVELS`).
@@ -95,19 +95,11 @@ def _homography_warp(W: F64) -> Callable[[F64], F64]:
 def _ecc(ref: Frame, cur: F64, W0: F64, levels: int = 1) -> tuple[F64 | None, F64, F64]:
     """(W, total (wall, CPU) ms, (wall, CPU) ms per iteration) of cv2.findTransformECC on the template;
     with ``levels`` > 1 coarse to fine on cv2.pyrDown pyramids of the template and the image (level l
-    pixel = 2^l pixels, so W_l = S W S⁻¹ with S = diag(2^-l, 2^-l, 1)).  Per iteration: finest level."""
+    pixel = 2^l pixels, so W_l = S W S⁻¹ with S = diag(2^-l, 2^-l, 1)).  Per iteration: 10 iterations
+    on the finest level from the result (from W0 when ECC failed; NaN when those raise too)."""
     x0, y0, w, h = REGION
     tmpl = [ref.image[y0 : y0 + h, x0 : x0 + w].astype(np.float32)]
     shift = np.array([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]])
-    Wt = (W0 @ shift).astype(np.float32)
-    crit_fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
-    _settle()
-    t0 = _clock()
-    try:
-        cv2.findTransformECC(tmpl[0], cur, Wt.copy(), cv2.MOTION_HOMOGRAPHY, crit_fixed, None, 1)
-    except cv2.error:
-        pass
-    per_it = 1e3 * (_clock() - t0) / 10
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-6)
     _settle()
     t0 = _clock()
@@ -115,17 +107,27 @@ def _ecc(ref: Frame, cur: F64, W0: F64, levels: int = 1) -> tuple[F64 | None, F6
     for _ in range(1, levels):
         tmpl.append(cv2.pyrDown(tmpl[-1]))
         imgs.append(cv2.pyrDown(imgs[-1]))
-    W = W0 @ shift
+    W: F64 | None = W0 @ shift
     for lv in range(levels - 1, -1, -1):
         S = np.diag([0.5**lv, 0.5**lv, 1.0])
         Wl = (S @ W @ np.linalg.inv(S)).astype(np.float32)
         try:
             _, Wl = cv2.findTransformECC(tmpl[lv], imgs[lv], Wl, cv2.MOTION_HOMOGRAPHY, crit, None, 1)
         except cv2.error:
-            return None, 1e3 * (_clock() - t0), per_it
+            W = None
+            break
         W = np.linalg.inv(S) @ Wl.astype(float) @ S
     total = 1e3 * (_clock() - t0)
-    return W @ np.linalg.inv(shift), total, per_it
+    start = (W0 @ shift if W is None else W).astype(np.float32)
+    _settle()
+    t0 = _clock()
+    try:
+        fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
+        cv2.findTransformECC(tmpl[0], imgs[0], start, cv2.MOTION_HOMOGRAPHY, fixed, None, 1)
+        per_it = 1e3 * (_clock() - t0) / 10
+    except cv2.error:
+        per_it = np.full(2, np.nan)
+    return (None if W is None else W @ np.linalg.inv(shift)), total, per_it
 
 
 def _ecc_row(ref: Frame, cur: F64, T: F64, W0: F64, levels: int, extra_ms: F64) -> Row:
@@ -190,6 +192,7 @@ that move the template by ~20 px (2 of 12 seeds) leave the basin of both methods
 TEN = EstimatorOptions(parallax="off", photometric="gain_bias", max_pixels=30000, pyramid_levels=LEVELS)
 FULL = EstimatorOptions(parallax="on", photometric="surface", parallax_degree=5, pyramid_levels=LEVELS)
 FULL_AUTO = EstimatorOptions(parallax="auto", photometric="surface", parallax_degree=5)
+ESM_TEN = "ESM 10 par (30k px)"
 
 
 def main(argv: list[str]) -> int:
@@ -230,7 +233,7 @@ def main(argv: list[str]) -> int:
             out = {
                 "ECC homography": _ecc_row(ref, cur, T, W0, 1, sift_ms),
                 f"ECC homography, {LEVELS} levels": _ecc_row(ref, cur, T, W0, LEVELS, sift_ms),
-                "ESM 10 par (30k px)": _refine(ref, cur, T, W0, TEN, sift_ms),
+                ESM_TEN: _refine(ref, cur, T, W0, TEN, sift_ms),
                 "ESM full (parallax+surface)": _refine(ref, cur, T, W0, FULL, sift_ms),
                 "ESM full, own initialise": _initialise(ref, cur, T, FULL_AUTO),
             }
@@ -271,11 +274,22 @@ def _print(rows: dict[tuple[str, str], list[Row]]) -> None:
     for (fam, name), vals in rows.items():
         a = np.array(vals)
         ok = np.isfinite(a[:, 5]) & (a[:, 5] < 0.5)
-        m = np.median(a, axis=0)
+        m = np.median(a[ok] if ok.any() else a, axis=0)
         print(
             f"{fam:<13} {name:<28} {m[0]:6.2f} {m[1]:9.2f} {_count(m[2]):>6} {m[3]:7.1f} {m[4]:7.1f} "
             f"{m[5]:8.4f} {ok.mean():8.0%}"
         )
+    print("medians over the successful trials (error < 0.5 px); over all trials in a row at 0 %")
+    for fam in dict.fromkeys(f for f, _ in rows):
+        esm = np.array(rows[(fam, ESM_TEN)])[:, 5]
+        for name in (n for f, n in rows if f == fam and n.startswith("ECC")):
+            ecc = np.array(rows[(fam, name)])[:, 5]
+            both = (esm < 0.5) & (ecc < 0.5)
+            if both.any():
+                print(
+                    f"{fam}: on the {both.sum()} trials both succeed, median error {ESM_TEN} "
+                    f"{np.median(esm[both]):.4f} px, {name} {np.median(ecc[both]):.4f} px"
+                )
 
 
 def _count(x: float) -> str:
