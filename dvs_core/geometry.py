@@ -196,7 +196,7 @@ def sl3_exp(x: ArrayLike) -> F64:
 @numba.njit(cache=True)
 def _sl3_exp(x: F64, gens: F64) -> F64:  # pragma: no cover - jitted
     """exp(A), A = Σ x_k gens_k traceless, scaled to det = 1 (det exp(A) = e^tr A = 1 up to rounding);
-    NaN when x is not finite.
+    NaN when x is not finite or so large that exp(A) overflows.
 
     Scaling and squaring: B = A/2^s with ‖B‖₁ ≤ ½, the Taylor series of exp(B) to degree 16 (remainder
     below ½¹⁷/17! ≈ 2e-20), squared s times.  Agrees with scipy's Padé ``expm`` to 1e-13 (relative) for
@@ -229,6 +229,8 @@ def _sl3_exp(x: F64, gens: F64) -> F64:  # pragma: no cover - jitted
         - E[0, 1] * (E[1, 0] * E[2, 2] - E[1, 2] * E[2, 0])
         + E[0, 2] * (E[1, 0] * E[2, 1] - E[1, 1] * E[2, 0])
     )
+    if not (np.isfinite(d) and d > 0.0):  # overflow of a huge x
+        return np.full((3, 3), np.nan)
     return E / np.cbrt(d)
 
 

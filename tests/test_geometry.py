@@ -96,3 +96,5 @@ def test_sl3_exp_agrees_with_scipys_pade_expm_and_rejects_non_finite_input():
             assert np.abs(g.sl3_exp(x) - ref).max() <= 1e-12 * np.abs(ref).max()
     with pytest.raises(ValueError, match="finite"):
         g.sl3_exp([np.nan, 0, 0, 0, 0, 0, 0, 0])
+    with pytest.raises(ValueError, match="finite"):
+        g.sl3_exp([1e6, 0, 0, 0, 1e6, 0, 0, 0])  # exp overflows

@@ -287,7 +287,7 @@ def _print(rows: dict[tuple[str, str], list[Row]]) -> None:
             both = (esm < 0.5) & (ecc < 0.5)
             if both.any():
                 print(
-                    f"{fam}: on the {both.sum()} trials both succeed, median error {ESM_TEN} "
+                    f"{fam}: on the {both.sum()} trial(s) both succeed, median error {ESM_TEN} "
                     f"{np.median(esm[both]):.4f} px, {name} {np.median(ecc[both]):.4f} px"
                 )
 

@@ -3,10 +3,11 @@ second core of a 2-core machine for itself.
 
 OpenBLAS's worker threads busy-wait for a while after every threaded call (a matrix-vector product over
 the template, the template set-up), and the kernel then leaves the ESM helper thread on the busy core:
-the two halves of the pass run one after the other.  Measured on the 2-core machine (30 000 px ×
-11 parameters): 1.73 ms median with 3.34 ms at the 90th percentile with 2 OpenBLAS threads, 1.73 and
-1.78 ms with one.  The estimator's own linear algebra is on matrices of at most a few hundred rows,
-where the extra BLAS thread gains nothing.
+the two halves of the pass run one after the other.  Measured on the 2-core machine (46 656 px ×
+19 parameters, 300 passes): 1.73 ms median and 3.34 ms at the 90th percentile with 2 OpenBLAS threads,
+1.73 and 1.78 ms with one; in the registration bench the plane pair took 79.5 ms instead of 10.7 ms.
+The estimator's own linear algebra is on matrices of at most a few hundred rows, where the extra BLAS
+thread gains nothing.
 """
 
 from __future__ import annotations
