@@ -234,7 +234,7 @@ def _sl3_exp(x: F64, gens: F64) -> F64:  # pragma: no cover - jitted
     return E / np.cbrt(d)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _mul3(P: F64, Q: F64) -> F64:  # pragma: no cover - jitted
     R = np.empty((3, 3))
     for i in range(3):

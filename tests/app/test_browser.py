@@ -44,9 +44,11 @@ def test_view_in_a_real_browser(api, demo, artifacts):
         assert b.evaluate(CLICK_START)  # the page's Start button drives the engine
         demo.engine.wait(lambda s: s.playing, timeout=30)
         step = api.get("/state").json()["step"]
+        # the loop keeps running with the page open (the first step may compile the kernels: a fresh
+        # clone has no numba cache yet)
+        demo.engine.wait(lambda s: s.k > step + 1, timeout=90)
         time.sleep(3.0)  # let textures and images arrive and the scene render
         shot = b.screenshot()
-        assert api.get("/state").json()["step"] > step  # the loop kept running with the page open
     api.post("/run/pause")
     (artifacts / "browser.png").write_bytes(shot)
     img = cv2.imdecode(np.frombuffer(shot, np.uint8), cv2.IMREAD_COLOR)
