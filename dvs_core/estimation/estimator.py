@@ -40,6 +40,7 @@ from dvs_core.estimation.solver import (
     Prior,
     Problem,
     c_information,
+    control_points,
     evaluate,
     solve_level,
 )
@@ -164,7 +165,8 @@ class DirectEstimator:
         final = res[0]
         if final.failure is not None:
             return self.initialise(image)
-        self._correction = float(np.abs(self._corners(final.geo) - self._corners(geo)).max())
+        before, after = (control_points(g, self._control_rho, self.template.scale) for g in (geo, final.geo))
+        self._correction = float(np.abs(after - before).max())
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
             self._prior = Prior(final.geo.c.copy(), self._prior.info + res[2])
@@ -199,11 +201,6 @@ class DirectEstimator:
         for _ in range(1, n):
             pyr.append(cv2.pyrDown(pyr[-1]))
         return [gradient_stack(p) for p in pyr]
-
-    def _corners(self, geo: GeoState) -> F64:
-        """Warped template corners and centre in full-resolution pixels."""
-        p, _ = project(geo.G, geo.e, _CONTROL, self._control_rho @ geo.c)
-        return p * self.template.scale
 
     def _problem(self, pyr: list[F32], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
         o = self.options

@@ -169,10 +169,11 @@ def c_information(ev: Evaluation, geo: GeoState) -> F64:
     return T @ ev.H[k : k + nt, k : k + nt] @ T.T
 
 
-def control_points(geo: GeoState, pb: Problem) -> F64:
-    """Warped template corners and centre in full-resolution pixels (for the step-size test)."""
-    p, _ = project(geo.G, geo.e, _CONTROL, pb.control_rho @ geo.c)
-    return p * pb.px_per_unit
+def control_points(geo: GeoState, control_rho: F64, px_per_unit: float) -> F64:
+    """Warped template corners and centre in full-resolution pixels (for the step-size tests);
+    ``control_rho`` holds the ρ* basis at the control points :data:`_CONTROL`."""
+    p, _ = project(geo.G, geo.e, _CONTROL, control_rho @ geo.c)
+    return p * px_per_unit
 
 
 def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
@@ -190,7 +191,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     ng = geo.n_params
     lam, converged, it, last = 0.0, False, 0, float("inf")
     H, b = _system(pb, ev, geo)
-    cp = control_points(geo, pb)
+    cp = control_points(geo, pb.control_rho, pb.px_per_unit)
     while it < pb.max_iterations and not converged:
         it += 1
         A = H + lam * np.diag(np.maximum(np.diag(H), 1e-9)) if lam else H
@@ -202,7 +203,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             failure = "non-finite step (singular system)"
             break
         geo_new, theta_new = geo.updated(dx[:ng]), theta + dx[ng:]
-        cp_new = control_points(geo_new, pb)
+        cp_new = control_points(geo_new, pb.control_rho, pb.px_per_unit)
         shift = float(np.abs(cp_new - cp).max())
         ev_new = evaluate(pb, geo_new, theta_new, sigma)
         if np.isfinite(ev_new.cost) and ev_new.cost <= ev.cost * (1.0 + _NOISE):
