@@ -21,7 +21,6 @@ F64 = NDArray[np.float64]
 
 __all__ = [
     "SL3_GENERATORS",
-    "compose",
     "inv_pose",
     "make_pose",
     "relative_rt",
@@ -121,14 +120,6 @@ def inv_pose(T: ArrayLike) -> F64:
     T = np.asarray(T, dtype=float)
     R = T[:3, :3]
     return make_pose(R.T, -R.T @ T[:3, 3])
-
-
-def compose(*poses: ArrayLike) -> F64:
-    """Product of poses, left to right."""
-    out = np.eye(4)
-    for T in poses:
-        out = out @ np.asarray(T, dtype=float)
-    return out
 
 
 def _so3_left_jacobian(w: F64) -> F64:
