@@ -31,6 +31,28 @@ def _symmetric(name: str, A: F64) -> None:
         raise ValueError(f"{name} must be symmetric")
 
 
+def _check_joint(P: F64, R: F64, M: int, k: int) -> None:
+    """The joint innovation covariance of all M predictions, P + blockdiag(R), must be symmetric positive
+    definite: every joint covariance JCBB builds is one of its principal submatrices, hence SPD too."""
+    if M == 0:
+        return
+    joint = P.copy()
+    a = np.arange(M)
+    joint.reshape(M, k, M, k)[a, :, a, :] += R
+    try:
+        np.linalg.cholesky(joint)
+    except np.linalg.LinAlgError:
+        lowest = np.linalg.eigvalsh(Predictions.marginal(P, R, M, k))[:, 0]
+        if np.any(lowest <= 0.0):
+            bad = int(np.argmin(lowest))
+            raise ValueError(f"cov: S_jj + R of prediction {bad} is not positive definite") from None
+        smallest = float(np.linalg.eigvalsh(joint)[0])
+        raise ValueError(
+            f"cov: the joint innovation covariance P + blockdiag(R) ({M * k}x{M * k}) is not positive "
+            f"definite (smallest eigenvalue {smallest:.3g})"
+        ) from None
+
+
 @dataclass(frozen=True)
 class Predictions:
     """M predicted observations of dimension k with their covariance.
@@ -44,6 +66,7 @@ class Predictions:
         angular: indices of the components that are angles; their innovations are wrapped to (−π, π].
 
     ``P`` is the joint covariance (M·k, M·k) in either case (block-diagonal for independent input).
+    ``P + blockdiag(R)`` must be symmetric positive definite (checked here, a ValueError naming ``cov``).
     """
 
     h: F64
@@ -80,10 +103,7 @@ class Predictions:
         angular = tuple(int(c) for c in self.angular)
         if any(not 0 <= c < k for c in angular):
             raise ValueError(f"angular indices must lie in [0, {k}), got {angular}")
-        lowest = np.linalg.eigvalsh(self.marginal(P, R, M, k))[:, 0] if M else np.ones(1)
-        if np.any(lowest <= 0.0):
-            bad = int(np.argmin(lowest))
-            raise ValueError(f"cov: S_jj + R of prediction {bad} is not positive definite")
+        _check_joint(P, R, M, k)
         for name, value in (("h", h), ("cov", cov), ("R", R), ("angular", angular), ("P", P)):
             object.__setattr__(self, name, value)
 

@@ -24,6 +24,7 @@ from dvs_core.bench import machine_line
 
 COMBOS = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
 FIELDS = ("tp", "fp", "fp_clutter", "fn", "tn")
+LOOP_SIGMA_XY, LOOP_SIGMA_THETA_DEG = 0.2, 3.0  # robot drift at the loop closure (m, deg)
 
 
 def one_run(args: tuple[SlamConfig, int]) -> dict[str, dict[str, float]]:
@@ -92,29 +93,57 @@ def fp_reduction(results: list[dict[str, dict[str, float]]]) -> str:
     return "\n".join(lines)
 
 
-def timing_case(rng: np.random.Generator, n_obs: int = 30, n_landmarks: int = 100):
-    """A mapped scene: 100 landmarks initialised by the EKF (correlated through the pose), 30 of them
-    in the sensor field and observed again; returns (z, predictions)."""
-    cfg = SlamConfig()
-    ekf = EKFSlam(np.zeros(3), Q=cfg.Q_true, R=4.0 * cfg.R_true)
-    ekf.P[:3, :3] = np.diag([0.05, 0.05, np.deg2rad(1.0)]) ** 2
-    half_fov = np.deg2rad(cfg.fov_deg) / 2
+def _layout(rng: np.random.Generator, n_obs: int, n_landmarks: int, half_fov: float) -> np.ndarray:
+    """(range, bearing) from the origin of ``n_landmarks`` landmarks: the first ``n_obs`` in the sensor
+    field (0.8-4.8 m, 95 % of the FOV), the others behind it."""
     seen = np.column_stack([rng.uniform(0.8, 4.8, n_obs), rng.uniform(-half_fov, half_fov, n_obs) * 0.95])
     n_out = n_landmarks - n_obs
     unseen = np.column_stack(
         [rng.uniform(0.5, 8.0, n_out), rng.uniform(half_fov * 1.1, 2 * np.pi - half_fov * 1.1, n_out)]
     )
-    rb = np.vstack([seen, unseen])
-    ekf.add_landmarks(rb, np.arange(n_landmarks))
+    return np.vstack([seen, unseen])
+
+
+def timing_case(rng: np.random.Generator, n_obs: int = 30, n_landmarks: int = 100):
+    """A mapped scene while tracking: ``n_landmarks`` landmarks initialised by the EKF (correlated through
+    the pose), ``n_obs`` of them in the sensor field and observed again from the estimated pose; returns
+    (z, predictions, true prediction index per observation)."""
+    cfg = SlamConfig()
+    ekf = EKFSlam(np.zeros(3), Q=cfg.Q_true, R=4.0 * cfg.R_true)
+    ekf.P[:3, :3] = np.diag([0.05, 0.05, np.deg2rad(1.0)]) ** 2
+    ekf.add_landmarks(_layout(rng, n_obs, n_landmarks, np.deg2rad(cfg.fov_deg) / 2), np.arange(n_landmarks))
     preds = ekf.predictions(np.arange(n_landmarks))
     truth = ekf.x[3:].reshape(-1, 2)[:n_obs]
     z = observe(np.zeros(3), truth) + rng.normal(size=(n_obs, 2)) * np.sqrt(np.diag(cfg.R_true))
-    return z[rng.permutation(n_obs)], preds
+    order = rng.permutation(n_obs)
+    return z[order], preds, order
+
+
+def loop_closure_case(
+    rng: np.random.Generator, n_obs: int, n_landmarks: int, *, sigma_xy: float = LOOP_SIGMA_XY,
+    sigma_theta_deg: float = LOOP_SIGMA_THETA_DEG, sigma_map: float = 0.05,
+):  # fmt: skip
+    """An ambiguous scene, as at a loop closure: a map built long ago (independent landmark errors
+    ``sigma_map``, uncorrelated with the robot) and a robot that has drifted: pose prior
+    N(0, diag(σ_xy², σ_xy², σ_θ²)), the TRUE pose and the true landmarks drawn from the filter's own
+    prior.  The common pose error makes the gates large, overlapping and strongly correlated.
+    Returns (z, predictions, true prediction index per observation)."""
+    cfg = SlamConfig()
+    ekf = EKFSlam(np.zeros(3), Q=cfg.Q_true, R=cfg.R_true)
+    ekf.add_landmarks(_layout(rng, n_obs, n_landmarks, np.deg2rad(cfg.fov_deg) / 2), np.arange(n_landmarks))
+    pose_sd = np.array([sigma_xy, sigma_xy, np.deg2rad(sigma_theta_deg)])
+    ekf.P[:] = np.diag(np.r_[pose_sd, np.full(2 * n_landmarks, sigma_map)] ** 2)
+    preds = ekf.predictions(np.arange(n_landmarks))
+    pose = pose_sd * rng.normal(size=3)
+    truth = ekf.x[3:].reshape(-1, 2)[:n_obs] + sigma_map * rng.normal(size=(n_obs, 2))
+    z = observe(pose, truth) + rng.normal(size=(n_obs, 2)) * np.sqrt(np.diag(cfg.R_true))
+    order = rng.permutation(n_obs)
+    return z[order], preds, order
 
 
 def time_jcbb(repeats: int, seed: int) -> str:
     rng = np.random.default_rng(seed)
-    z, preds = timing_case(rng)
+    z, preds, _ = timing_case(rng)
     lines = []
     for method, metric in COMBOS:
         times, res = [], None

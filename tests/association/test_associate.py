@@ -42,31 +42,39 @@ def random_instance(rng, *, independent: bool):
     return z, Predictions(h=h, cov=cov, R=R)
 
 
-def brute_force(z, preds, metric, gate=0.99):
-    """Best pairing over all injective partial pairings whose pairs are individually compatible and whose
-    prefixes in observation order are jointly compatible (the hypotheses JCBB's nodes represent): max
-    count, then min joint d² or max joint log ML.  Returns the best and how many hypotheses had that count."""
-    ic = individual_compatibility(z, preds, gate=gate)
+def brute_force(z, preds, metric, gate=0.99, order=None, cache=None):
+    """Best pairing of the observations z[order] over all injective partial pairings whose pairs are
+    individually compatible and whose prefixes in that order are jointly compatible (the hypotheses
+    JCBB's nodes represent): max count, then min joint d² or max joint log ML.  Returns the best pairing
+    (of z[order]), its key and how many hypotheses had the best count.  ``cache`` holds the joint metrics
+    by set of (original observation, prediction) pairs, shared over orders."""
+    order = np.arange(len(z)) if order is None else np.asarray(order)
+    cache = {} if cache is None else cache
+    zo = z[order]
+    ic = individual_compatibility(zo, preds, gate=gate)
     N = ic.compatible.shape[0]
     options = [[-1, *np.flatnonzero(ic.compatible[i])] for i in range(N)]
     best, best_key, n_at_best = None, None, 0
-    cache: dict[tuple[int, ...], tuple[float, float]] = {}
+    threshold = [chi2.ppf(gate, 2 * n) if n else np.inf for n in range(N + 1)]
 
-    def metrics(pairing):
-        key = tuple(pairing.tolist())
+    def metrics(pairs):  # joint (d², log ML) of a list of (observation in z[order], prediction)
+        key = frozenset((int(order[i]), j) for i, j in pairs)
         if key not in cache:
-            cache[key] = joint_metrics(z, preds, pairing)
+            pairing = np.full(N, -1)
+            for i, j in pairs:
+                pairing[i] = j
+            cache[key] = joint_metrics(zo, preds, pairing)
         return cache[key]
 
     for choice in itertools.product(*options):
-        used = [j for j in choice if j >= 0]
+        pairs = [(i, int(j)) for i, j in enumerate(choice) if j >= 0]
+        used = [j for _, j in pairs]
         if len(set(used)) < len(used):
             continue
-        pairing = np.array(choice, dtype=int)
-        prefixes = (np.where(np.arange(N) <= i, pairing, -1) for i in np.flatnonzero(pairing >= 0))
-        if not all(metrics(p)[0] < chi2.ppf(gate, 2 * np.count_nonzero(p >= 0)) for p in prefixes):
+        if not all(metrics(pairs[:n])[0] < threshold[n] for n in range(1, len(pairs) + 1)):
             continue
-        d2, log_ml = metrics(pairing)
+        pairing = np.array(choice, dtype=int)
+        d2, log_ml = metrics(pairs)
         key = (len(used), -d2 if metric == "smd" else log_ml)
         if best_key is None or key[0] > best_key[0]:
             n_at_best = 0
@@ -92,6 +100,39 @@ def test_jcbb_equals_brute_force(metric, independent):
         assert got.nodes >= 1
         ties += n_at_best > 1
     assert ties >= 3  # the tie-break on the joint metric was actually exercised
+
+
+@pytest.mark.parametrize("metric", ["smd", "ml"])
+def test_jcbb_is_the_prefix_optimum_for_every_order_of_the_observations(metric):
+    """JCBB's optimum (Neira & Tardós 2001) is over the hypotheses whose every prefix in the observation
+    order passes the joint test; checked against brute force for all orders of up to 4 observations."""
+    rng = np.random.default_rng(23)
+    orders = 0
+    for _ in range(8):
+        z, preds = random_instance(rng, independent=False)
+        while len(z) < 3:
+            z, preds = random_instance(rng, independent=False)
+        z, cache = z[:4], {}
+        for order in itertools.permutations(range(len(z))):
+            expected, (count, value), _ = brute_force(z, preds, metric, order=order, cache=cache)
+            got = associate(z[list(order)], preds, method="jcbb", metric=metric)
+            np.testing.assert_array_equal(got.pairing, expected)
+            assert got.n_paired == count and not got.budget_hit
+            assert got.joint_metric == pytest.approx(value if metric == "ml" else -value, rel=1e-9, abs=1e-12)
+            orders += 1
+    assert orders > 100
+
+
+def test_the_optimum_depends_on_the_order_under_the_prefix_test():
+    # 1-D, independent unit predictions: d² = 5, 5 and 0.5.  All three pass the joint test together
+    # (10.5 < chi2.ppf(0.99, 3) = 11.34) but the prefix {a, b} does not (10 > chi2.ppf(0.99, 2) = 9.21).
+    preds = Predictions(h=np.array([[0.0], [10.0], [20.0]]), cov=np.ones((3, 1, 1)))
+    z = np.array([[np.sqrt(5.0)], [10.0 + np.sqrt(5.0)], [20.0 + np.sqrt(0.5)]])
+    for metric in ("smd", "ml"):
+        first = associate(z, preds, method="jcbb", metric=metric)  # order a, b, c
+        assert first.n_paired == 2 and first.pairing.tolist() == [0, -1, 2]
+        last = associate(z[[2, 0, 1]], preds, method="jcbb", metric=metric)  # order c, a, b
+        assert last.pairing.tolist() == [2, 0, 1] and last.d2 == pytest.approx(10.5)
 
 
 def test_smd_prefers_the_broad_prediction_ml_the_likely_one():
@@ -201,8 +242,9 @@ def test_bad_input_raises_naming_the_argument():
         associate(np.zeros((1, 2)), good, method="hungarian")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="metric"):
         associate(np.zeros((1, 2)), good, metric="euclid")  # type: ignore[arg-type]
-    # Each block PD, joint matrix not: caught by the joint test.
+    # Each block PD, the joint matrix not (eigenvalues 3 and −1): refused when Predictions is built.
     bad_joint = np.array([[1.0, 0, 2.0, 0], [0, 1.0, 0, 0], [2.0, 0, 1.0, 0], [0, 0, 0, 1.0]])
-    preds = Predictions(h=np.zeros((2, 2)), cov=bad_joint)
-    with pytest.raises(ValueError, match="cov: joint"):
-        associate(np.zeros((2, 2)), preds, method="jcbb")
+    with pytest.raises(ValueError, match=r"cov: the joint .* positive definite \(smallest eigenvalue -1\)"):
+        Predictions(h=np.zeros((2, 2)), cov=bad_joint)
+    with pytest.raises(ValueError, match="max_nodes"):
+        associate(np.zeros((1, 2)), good, max_nodes=0)

@@ -63,5 +63,5 @@ def test_bench_tables_and_plot_render(tmp_path):
     path = tmp_path / "fp.png"
     bench.plot(results, str(path))
     assert path.stat().st_size > 10_000
-    z, preds = bench.timing_case(np.random.default_rng(0))
-    assert z.shape == (30, 2) and preds.M == 100
+    z, preds, truth = bench.timing_case(np.random.default_rng(0))
+    assert z.shape == (30, 2) and preds.M == 100 and sorted(truth) == list(range(30))
