@@ -87,8 +87,9 @@ class FeatureEstimator:
         parallax_gain: the parallax model must lower the homography's reprojection cost by this fraction.
         max_ambiguous: most detections inside several gates handed to the association (see
             :meth:`associate`); keeps JCBB's branch and bound tractable.
-        max_jcbb: with ``method="jcbb"``, JCBB pairs at most this many (spread) detections; (G, e) are
-            fitted to them and a guided NN pass with the refined, much tighter gates pairs all the rest.
+        jcbb_nodes: JCBB's node budget per association.  When it is hit (``budget_hit`` of the
+            association), (G, e) are fitted to the best hypothesis found so far and the detections are
+            associated again with the refined, much tighter gates.
         refine_parallax: refine the ρ*_i of paired features recursively while tracking; off by default
             (held from initialisation): on paper-fig2-saddle the refinement + re-gauging drifts the final
             error from ~0.1 cm to ~0.4 cm.
@@ -116,7 +117,7 @@ class FeatureEstimator:
         min_separation_px: float = 5.0,
         parallax_gain: float = 0.2,
         max_ambiguous: int = 8,
-        max_jcbb: int = 40,
+        jcbb_nodes: int = 5_000,
         refine_parallax: bool = False,
         reinitialise: bool = True,
     ) -> None:
@@ -137,7 +138,7 @@ class FeatureEstimator:
             raise ValueError(f"motion_gain must be >= 0, got {motion_gain!r}")
         if not 0.0 < gate < 1.0:
             raise ValueError(f"gate must be a probability in (0, 1), got {gate!r}")
-        for name, v, lo in (("max_ambiguous", max_ambiguous, 0), ("max_jcbb", max_jcbb, 12)):
+        for name, v, lo in (("max_ambiguous", max_ambiguous, 0), ("jcbb_nodes", jcbb_nodes, 1)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
         if not 0.0 <= parallax_gain < 1.0:
@@ -149,7 +150,7 @@ class FeatureEstimator:
         self.sigma_px, self.floor_px, self.huber_px = sigma_px, floor_px, huber_px
         self.motion_gain, self.min_pairings, self.reinitialise = motion_gain, min_pairings, reinitialise
         self.min_parallax_px, self.min_separation_px = min_parallax_px, min_separation_px
-        self.parallax_gain, self.max_ambiguous, self.max_jcbb = parallax_gain, max_ambiguous, max_jcbb
+        self.parallax_gain, self.max_ambiguous, self.jcbb_nodes = parallax_gain, max_ambiguous, jcbb_nodes
         self.refine_parallax = refine_parallax
         self.template = Template(
             reference_image, region, color=False, levels=1, parallax_degree=3, surface_degree=1,
@@ -174,7 +175,7 @@ class FeatureEstimator:
         self.planar: bool | None = None
         self._state: _State | None = None
         self.last_association: Association | None = None  # the final pairing of the last track()
-        self.core_association: Association | None = None  # its first (JCBB on ≤ max_jcbb) pass
+        self.core_association: Association | None = None  # its first pass (budget hit: then refined)
         self.last_pairs: tuple[NDArray[np.intp], F64] = (np.zeros(0, dtype=np.intp), np.zeros((0, 2)))
 
     # ----------------------------------------------------------------------------------- public
@@ -367,13 +368,11 @@ class FeatureEstimator:
         return vis, px[vis], 0.5 * (cov + cov.T)
 
     def associate(
-        self, z: ArrayLike, G: F64 | None = None, e: F64 | None = None, *, method: Method | None = None,
-        limit: int | None = None,
+        self, z: ArrayLike, G: F64 | None = None, e: F64 | None = None, *, method: Method | None = None
     ) -> tuple[NDArray[np.intp], F64, Association]:
         """Pair detections z (N, 2, pixels) with the features predicted by (G, e) (pixels; default: last).
 
-        ``method`` overrides the estimator's; ``limit`` caps the detections handed to the association
-        (a spatially spread subset, farthest-point sampling).
+        ``method`` overrides the estimator's; JCBB runs with the node budget ``jcbb_nodes``.
 
         Returns (feature index per pairing, paired detections (n, 2), the :class:`Association`).
         Predictions and detections that cannot pass the individual gate (|ν|² > χ²·λ_max(S_j)) are
@@ -392,12 +391,13 @@ class FeatureEstimator:
             amb = near.sum(axis=1) > 1
             near[:, int(np.argmax(near[amb].sum(axis=0)))] = False
         keep_z = np.flatnonzero(near.any(axis=1))
-        if limit is not None and len(keep_z) > limit:
-            keep_z = keep_z[_spread(z[keep_z], limit)]
         keep_p = np.flatnonzero(near[keep_z].any(axis=0))
         rows = (2 * keep_p[:, None] + np.arange(2)).ravel()
         preds = Predictions(h[keep_p], cov[np.ix_(rows, rows)], R=R)
-        assoc = associate(z[keep_z], preds, method=method or self.method, metric=self.metric, gate=self.gate)
+        assoc = associate(
+            z[keep_z], preds, method=method or self.method, metric=self.metric, gate=self.gate,
+            max_nodes=self.jcbb_nodes,
+        )  # fmt: skip
         obs = np.flatnonzero(assoc.pairing >= 0)
         return vis[keep_p[assoc.pairing[obs]]], z[keep_z[obs]], assoc
 
@@ -416,8 +416,7 @@ class FeatureEstimator:
         roi[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] = True
         kp_pts, des = self._detect(img, roi, None)
         detections = self._look_like_reference(des, kp_pts)
-        limit = self.max_jcbb if self.method == "jcbb" else None
-        feat, z, assoc = self.associate(detections, G_px, e_px, limit=limit)
+        feat, z, assoc = self.associate(detections, G_px, e_px)
         self.core_association = assoc
         n_par = 8 if self.planar else 11
         if len(feat) < max(self.min_pairings, n_par):
@@ -426,9 +425,9 @@ class FeatureEstimator:
         fit = self._fit(G, e, feat, self.rho, t.to_normalised(z), e_free=not self.planar)
         if fit.failure is not None:
             return None, fit.failure
-        if limit is not None and len(detections) > limit:  # guided pass: all detections, refined gates
+        if assoc.budget_hit:  # not proven optimal: associate again with the gates of the refined fit
             state, self._state = self._state, _State(fit.G, fit.e, fit.cov, 0.0)
-            feat, z, assoc = self.associate(detections, t.N_inv @ fit.G @ t.N, t.N_inv @ fit.e, method="nn")
+            feat, z, assoc = self.associate(detections, t.N_inv @ fit.G @ t.N, t.N_inv @ fit.e)
             self._state = state
             fit = self._fit(fit.G, fit.e, feat, self.rho, t.to_normalised(z), e_free=not self.planar)
             if fit.failure is not None:
@@ -570,16 +569,6 @@ def _separated(kp: list, radius: float) -> list[int]:
         if not suppressed[i]:
             suppressed[neighbours[i]] = True
     return list(np.flatnonzero(~suppressed))
-
-
-def _spread(points: F64, n: int) -> NDArray[np.intp]:
-    """Indices of n points spread over the set (farthest-point sampling from the one nearest the mean)."""
-    chosen = [int(np.argmin(np.sum((points - points.mean(axis=0)) ** 2, axis=1)))]
-    dist = np.sum((points - points[chosen[0]]) ** 2, axis=1)
-    for _ in range(n - 1):
-        chosen.append(int(np.argmax(dist)))
-        dist = np.minimum(dist, np.sum((points - points[chosen[-1]]) ** 2, axis=1))
-    return np.sort(np.array(chosen, dtype=np.intp))
 
 
 def _ransac(ref: F64, cur: F64) -> FeatureMatch:

@@ -255,7 +255,8 @@ class EKFSlam:
 class RunCounts:
     """Per-step counts of one run (arrays of length ``steps``) and the final position error (m).
 
-    ``fp_clutter`` counts the false positives whose observation was a spurious reading.
+    ``fp_clutter`` counts the false positives whose observation was a spurious reading; ``nodes`` the
+    JCBB search nodes (0 for NN) and ``budget_hit`` the steps whose search stopped at its node budget.
     """
 
     tp: NDArray[np.int_]
@@ -264,6 +265,7 @@ class RunCounts:
     fn: NDArray[np.int_]
     tn: NDArray[np.int_]
     nodes: NDArray[np.int_]
+    budget_hit: NDArray[np.int_]
     final_error: float
 
 
@@ -271,7 +273,7 @@ def simulate(world: World, cfg: SlamConfig, *, method: Method, metric: Metric) -
     """Run the EKF-SLAM over ``world`` with one data-association method and metric; score every step."""
     f = cfg.overestimate**2
     ekf = EKFSlam(world.poses[0], Q=f * cfg.Q_true, R=f * cfg.R_true)
-    counts = np.zeros((cfg.steps, 6), dtype=int)
+    counts = np.zeros((cfg.steps, 7), dtype=int)
     for t, (u, z, ids) in enumerate(zip(world.odometry, world.z, world.ids, strict=True)):
         ekf.predict(u)
         ms = ekf.visible(cfg)
@@ -285,7 +287,7 @@ def simulate(world: World, cfg: SlamConfig, *, method: Method, metric: Metric) -
         known = np.isin(ids[new], truth[truth >= 0])
         n_fn = int(np.count_nonzero(known))
         clutter = int(np.count_nonzero(ids[paired] < 0))
-        counts[t] = [tp, paired.size - tp, clutter, n_fn, new.size - n_fn, res.nodes]
+        counts[t] = [tp, paired.size - tp, clutter, n_fn, new.size - n_fn, res.nodes, res.budget_hit]
         ekf.update(z[paired], ms[res.pairing[paired]])
         ekf.add_landmarks(z[new], ids[new])
     err = float(np.hypot(*(ekf.x[:2] - world.poses[-1, :2])))

@@ -1,10 +1,13 @@
 """``dvs bench association``: matching likelihood vs Mahalanobis distance in 2-D EKF-SLAM.
 
-Reproduces the experiment of Blanco et al. (T-RO 2012; MRPT's bench, DESIGN.md §5): Monte-Carlo runs
-of :mod:`dvs_core.association.slam` for {NN, JCBB} × {SMD, ML} on the same worlds (common random
-numbers), true/false positives/negatives per step with 95 % confidence intervals over the runs, the
-false-positive reduction of ML over SMD, and the time of JCBB for 30 observations against 100
-landmarks (median over repeats).
+Reproduces the experiment of Blanco et al. (T-RO 2012; MRPT's bench): Monte-Carlo runs of
+:mod:`dvs_core.association.slam` for {NN, JCBB} × {SMD, ML} on the same worlds (common random
+numbers), in batches of ``--runs`` runs from each of the ``--seeds``: true/false positives/negatives per
+step with 95 % confidence intervals over all the runs, the false-positive reduction of ML over SMD per
+batch with its mean ± standard deviation over the batches and pooled over all runs.  Then the time of
+JCBB (median over repeats) on two scenes — tracking (30 observations of 100 landmarks, pose and map
+consistent) and a loop closure (the true pose drawn from a drifted prior: large, overlapping,
+correlated gates) — and its scaling curve with the problem size, under the node budget.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 from scipy.stats import t as student_t
 
 from dvs_core.association import associate
+from dvs_core.association.api import DEFAULT_MAX_NODES
 from dvs_core.association.slam import EKFSlam, SlamConfig, make_world, observe, simulate
 from dvs_core.bench import machine_line
 
@@ -28,7 +32,8 @@ LOOP_SIGMA_XY, LOOP_SIGMA_THETA_DEG = 0.2, 3.0  # robot drift at the loop closur
 
 
 def one_run(args: tuple[SlamConfig, int]) -> dict[str, dict[str, float]]:
-    """All four combinations on one world; per-step means of the counts, nodes and the final error."""
+    """All four combinations on one world; per-step means of the counts and nodes, the number of steps
+    whose JCBB search hit its node budget, and the final error."""
     cfg, seed = args
     world = make_world(cfg, np.random.default_rng(seed))
     out = {}
@@ -37,6 +42,7 @@ def one_run(args: tuple[SlamConfig, int]) -> dict[str, dict[str, float]]:
         out[f"{method}-{metric}"] = {
             **{f: float(getattr(r, f).mean()) for f in FIELDS},
             "nodes": float(r.nodes.mean()),
+            "budget_hits": float(r.budget_hit.sum()),
             "final_error": r.final_error,
         }
     return out
@@ -61,36 +67,59 @@ def run_monte_carlo(cfg: SlamConfig, runs: int, seed: int, workers: int) -> list
 def table(results: list[dict[str, dict[str, float]]]) -> str:
     lines = [
         "| method | metric | TP/step | FP/step | of which clutter | FN/step | TN/step | JCBB nodes/step "
-        "| final error (m) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| budget hits | final error (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for method, metric in COMBOS:
         key = f"{method}-{metric}"
         cells = []
-        for f in (*FIELDS, "nodes", "final_error"):
-            m, h = mean_ci(np.array([r[key][f] for r in results]))
+        for f in (*FIELDS, "nodes", "budget_hits", "final_error"):
+            values = np.array([r[key][f] for r in results])
+            m, h = mean_ci(values)
             if f in FIELDS:
                 cells.append(f"{m:.3f} ± {h:.3f}")
+            elif method == "nn" and f in ("nodes", "budget_hits"):
+                cells.append("–")
             else:
-                cells.append("–" if f == "nodes" and method == "nn" else f"{m:.3g}")
+                cells.append(f"{int(values.sum())}" if f == "budget_hits" else f"{m:.3g}")
         lines.append(f"| {method.upper()} | {metric.upper()} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def fp_reduction(results: list[dict[str, dict[str, float]]]) -> str:
-    """FP reduction of ML over SMD per method: ratio of the means, and the paired per-run difference."""
-    lines = []
+def reduction(results: list[dict[str, dict[str, float]]], method: str) -> float:
+    """FP reduction (%) of ML over SMD: 1 − mean FP(ML) / mean FP(SMD) over the runs."""
+    smd = np.mean([r[f"{method}-smd"]["fp"] for r in results])
+    ml = np.mean([r[f"{method}-ml"]["fp"] for r in results])
+    return 100.0 * (1.0 - ml / smd) if smd > 0 else float("nan")
+
+
+def fp_reduction(batches: dict[int, list[dict[str, dict[str, float]]]]) -> str:
+    """FP reduction of ML over SMD per method: per seed batch, mean ± sd over the batches, pooled (ratio of
+    the means over all runs), and the paired per-run difference over all runs."""
+    pooled = [r for b in batches.values() for r in b]
+    seeds = list(batches)
+    head = " | ".join(f"seed {s}" for s in seeds)
+    lines = [
+        f"| method | {head} | mean ± sd over {len(seeds)} seeds | pooled ({len(pooled)} runs) |",
+        "|---|" + "---|" * (len(seeds) + 2),
+    ]
+    notes = []
     for method in ("nn", "jcbb"):
-        smd = np.array([r[f"{method}-smd"]["fp"] for r in results])
-        ml = np.array([r[f"{method}-ml"]["fp"] for r in results])
-        red = 100.0 * (1.0 - ml.mean() / smd.mean()) if smd.mean() > 0 else float("nan")
+        per = np.array([reduction(batches[s], method) for s in seeds])
+        sd = f"{per.std(ddof=1):.1f}" if per.size > 1 else "–"
+        cells = " | ".join(f"{x:.1f} %" for x in per)
+        pool = reduction(pooled, method)
+        lines.append(f"| {method.upper()} | {cells} | {per.mean():.1f} ± {sd} % | {pool:.1f} % |")
+        smd = np.array([r[f"{method}-smd"]["fp"] for r in pooled])
+        ml = np.array([r[f"{method}-ml"]["fp"] for r in pooled])
         d, h = mean_ci(smd - ml)
-        lines.append(
-            f"{method.upper()}: FP/step SMD {smd.mean():.4f} -> ML {ml.mean():.4f}: reduction {red:.1f} % "
-            f"(paired difference {d:.4f} ± {h:.4f} per step; ML better in {np.sum(ml < smd)}/{smd.size} "
-            f"runs, worse in {np.sum(ml > smd)})"
+        notes.append(
+            f"{method.upper()}: FP/step SMD {smd.mean():.4f} -> ML {ml.mean():.4f}; reduction per seed "
+            f"{per.min():.1f}-{per.max():.1f} %, mean {per.mean():.1f} ± {sd} % (sd over seeds), pooled "
+            f"{pool:.1f} %; paired difference {d:.4f} ± {h:.4f} per step; ML better in "
+            f"{np.sum(ml < smd)}/{smd.size} runs, worse in {np.sum(ml > smd)}"
         )
-    return "\n".join(lines)
+    return "\n".join([*lines, "", *notes])
 
 
 def _layout(rng: np.random.Generator, n_obs: int, n_landmarks: int, half_fov: float) -> np.ndarray:
@@ -141,21 +170,58 @@ def loop_closure_case(
     return z[order], preds, order
 
 
-def time_jcbb(repeats: int, seed: int) -> str:
-    rng = np.random.default_rng(seed)
-    z, preds, _ = timing_case(rng)
+SCENES = {"tracking": timing_case, "loop closure": loop_closure_case}
+SCALING_SIZES = ((10, 20), (20, 40), (40, 70), (60, 100), (80, 120), (100, 150), (120, 170))
+
+
+def time_jcbb(repeats: int, seed: int, max_nodes: int) -> str:
+    """Median time of the four combinations on the 30 × 100 tracking scene and a 30 × 60 loop closure."""
     lines = []
-    for method, metric in COMBOS:
-        times, res = [], None
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            res = associate(z, preds, method=method, metric=metric)
-            times.append(time.perf_counter() - t0)
-        assert res is not None
-        lines.append(
-            f"{method.upper()}-{metric.upper()}: 30 observations x 100 landmarks: median "
-            f"{1e3 * np.median(times):.2f} ms over {repeats} (paired {res.n_paired}/30, nodes {res.nodes})"
-        )
+    for name, n_obs, n_landmarks in (("tracking", 30, 100), ("loop closure", 30, 60)):
+        z, preds, truth = SCENES[name](np.random.default_rng(seed), n_obs, n_landmarks)
+        for method, metric in COMBOS:
+            times, res = [], None
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                res = associate(z, preds, method=method, metric=metric, max_nodes=max_nodes)
+                times.append(time.perf_counter() - t0)
+            assert res is not None
+            lines.append(
+                f"{name}, {method.upper()}-{metric.upper()}: {n_obs} observations x {n_landmarks} landmarks: "
+                f"median {1e3 * np.median(times):.2f} ms over {repeats} (paired {res.n_paired}/{n_obs}, "
+                f"correct {np.count_nonzero(res.pairing == truth)}, nodes {res.nodes}"
+                f"{', budget hit' if res.budget_hit else ''})"
+            )
+    return "\n".join(lines)
+
+
+def scaling(
+    scenes: int, seed: int, max_nodes: int, sizes: tuple[tuple[int, int], ...] = SCALING_SIZES
+) -> str:
+    """JCBB's time and nodes against the problem size on both scenes, ``scenes`` random scenes per size:
+    medians of ms and nodes, budget hits, and the mean fractions of observations paired and paired right."""
+    lines = [
+        "| scene | observations x landmarks | metric | ms | nodes | budget hits | paired | correct |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, make in SCENES.items():
+        for n_obs, n_landmarks in sizes:
+            cases = [make(np.random.default_rng(seed + i), n_obs, n_landmarks) for i in range(scenes)]
+            for metric in ("smd", "ml"):
+                ms, nodes, hits, paired, correct = [], [], 0, [], []
+                for z, preds, truth in cases:
+                    t0 = time.perf_counter()
+                    res = associate(z, preds, method="jcbb", metric=metric, max_nodes=max_nodes)
+                    ms.append(1e3 * (time.perf_counter() - t0))
+                    nodes.append(res.nodes)
+                    hits += res.budget_hit
+                    paired.append(res.n_paired / n_obs)
+                    correct.append(np.count_nonzero(res.pairing == truth) / n_obs)
+                lines.append(
+                    f"| {name} | {n_obs} x {n_landmarks} | {metric.upper()} | {np.median(ms):.1f} | "
+                    f"{int(np.median(nodes))} | {hits}/{scenes} | {100 * np.mean(paired):.0f} % | "
+                    f"{100 * np.mean(correct):.0f} % |"
+                )
     return "\n".join(lines)
 
 
@@ -184,16 +250,21 @@ def main(argv: list[str]) -> int:
         description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--runs", type=int, default=20, help="Monte-Carlo runs")
+    parser.add_argument("--runs", type=int, default=20, help="Monte-Carlo runs per seed")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 100, 200],
+                        help="first seed of each batch of runs (seeds s .. s + runs - 1)")  # fmt: skip
     parser.add_argument("--steps", type=int, default=SlamConfig.steps, help="steps per loop")
-    parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--spurious", type=float, default=2.0, help="mean spurious readings per step")
     parser.add_argument("--workers", type=int, default=2, help="processes")
     parser.add_argument("--repeats", type=int, default=50, help="repeats of the JCBB timing")
+    parser.add_argument("--max-nodes", type=int, default=DEFAULT_MAX_NODES, help="JCBB node budget (timing)")
+    parser.add_argument("--scenes", type=int, default=3, help="random scenes per size of the scaling curve")
     parser.add_argument("--plot", metavar="PATH", help="save a bar chart of FP/FN per step (PNG)")
     args = parser.parse_args(argv)
-    if args.runs < 1 or args.steps < 1 or args.spurious < 0:
-        parser.error("--runs and --steps must be positive, --spurious >= 0")
+    if args.runs < 1 or args.steps < 1 or args.spurious < 0 or args.repeats < 1 or args.scenes < 1:
+        parser.error("--runs, --steps, --repeats and --scenes must be positive, --spurious >= 0")
+    if args.max_nodes < 1 or len(set(args.seeds)) < len(args.seeds):
+        parser.error("--max-nodes must be positive and --seeds distinct")
     print(machine_line())
     cfg = replace(SlamConfig(), steps=args.steps, spurious=args.spurious)
     print(
@@ -201,17 +272,24 @@ def main(argv: list[str]) -> int:
         f"{cfg.map_half_size:g}] m^2, loop radius {cfg.loop_radius:g} m, {cfg.steps} steps, range "
         f"{cfg.range_min:g}-{cfg.range_max:g} m, FOV {cfg.fov_deg:g} deg, sigma {cfg.sigma_range:g} m / "
         f"{cfg.sigma_bearing_deg:g} deg, odometry {cfg.sigma_odo_d:g} m / {cfg.sigma_odo_theta_deg:g} deg, "
-        f"filter noise x{cfg.overestimate:g}, spurious {cfg.spurious:g}/step, {args.runs} runs, gate 0.99"
+        f"filter noise x{cfg.overestimate:g}, spurious {cfg.spurious:g}/step, {args.runs} runs from each of "
+        f"the seeds {', '.join(map(str, args.seeds))}, gate 0.99, JCBB budget {DEFAULT_MAX_NODES} nodes"
     )
     t0 = time.perf_counter()
-    results = run_monte_carlo(cfg, args.runs, args.seed, args.workers)
+    batches = {s: run_monte_carlo(cfg, args.runs, s, args.workers) for s in args.seeds}
+    pooled = [r for b in batches.values() for r in b]
     print(f"Monte-Carlo: {time.perf_counter() - t0:.1f} s wall on {args.workers} worker(s)\n")
-    print(table(results))
-    print()
-    print(fp_reduction(results))
-    print()
-    print(time_jcbb(args.repeats, args.seed))
+    print(f"All {len(pooled)} runs (mean ± 95 % CI over the runs; budget hits: steps in all runs):")
+    print(table(pooled))
+    print("\nFP reduction of ML over SMD:")
+    print(fp_reduction(batches))
+    budget = f"budget {args.max_nodes} nodes"
+    drift = f"pose drift sigma {LOOP_SIGMA_XY:g} m, {LOOP_SIGMA_THETA_DEG:g} deg"
+    print(f"\nJCBB timing ({budget}; loop closure: {drift}):")
+    print(time_jcbb(args.repeats, args.seeds[0], args.max_nodes))
+    print(f"\nJCBB scaling ({args.scenes} scenes per size, {budget}; median ms and nodes):")
+    print(scaling(args.scenes, args.seeds[0], args.max_nodes))
     if args.plot:
-        plot(results, args.plot)
+        plot(pooled, args.plot)
         print(f"plot: {args.plot}")
     return 0

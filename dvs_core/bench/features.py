@@ -87,8 +87,9 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
             out.setdefault(f"{key} track ms", []).append(t.ms)
             out.setdefault(f"{key} pairings", []).append(len(est.last_pairs[0]))
             out.setdefault(f"{key} wrong pairings", []).append(score.wrong(est, T2))
-            if est.core_association is not None:  # the JCBB pass (≤ max_jcbb detections)
+            if est.core_association is not None:  # the first pass (JCBB: nodes, and budget hits)
                 out.setdefault(f"{key} nodes", []).append(est.core_association.nodes)
+                out.setdefault(f"{key} budget hits", []).append(float(est.core_association.budget_hit))
     return out
 
 

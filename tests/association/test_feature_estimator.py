@@ -113,25 +113,29 @@ def test_parallax_gauge_and_planar_detection(world):
     assert rp.ok and rp.planar and np.all(rp.e == 0)
 
 
-@pytest.mark.parametrize("metric", ["ml", "smd"])
-def test_tracking_pairs_detections_with_the_right_features(world, metric):
+@pytest.mark.parametrize(("metric", "budget"), [("ml", 5000), ("smd", 5000), ("ml", 60)])
+def test_tracking_pairs_detections_with_the_right_features(world, metric, budget):
     rd, ref = world
     T1 = _pose([0.05, -0.04, -0.08], [3.0, -2.0, 5.0])
     twist = np.array([0.2, 0.1, 0.3, 0.02, -0.03, 0.05])  # (v, ω) in the current frame, dt = 0.02 s
     T2 = T1 @ make_pose(so3_exp(twist[3:] * 0.02), twist[:3] * 0.02)
-    fe = FeatureEstimator(ref.image, BOX, K_HAT, method="jcbb", metric=metric)
+    fe = FeatureEstimator(ref.image, BOX, K_HAT, method="jcbb", metric=metric, jcbb_nodes=budget)
     assert fe.initialise(rd.render(T1).image).ok
     r = fe.track(rd.render(T2).image, twist=twist, dt=0.02)
     assert r.ok, r.failure
     a = fe.last_association
     feat, z = fe.last_pairs
-    assert a is not None and a.n_paired == len(feat) >= 40
+    assert a is not None and a.n_paired == len(feat)
     truth = _true_positions(ref, T2, fe.points[feat])
     wrong = np.linalg.norm(z - truth, axis=1) > 1.5
     core = fe.core_association
-    assert core is not None and core.method == "jcbb" and core.n_paired >= 30
-    print(f"\n{metric}: {len(feat)} pairings, {wrong.sum()} wrong, JCBB nodes {core.nodes}, "
-          f"error {_error(r, ref, T2):.3f} px")  # fmt: skip
+    assert core is not None and core.method == "jcbb" and core.nodes <= budget
+    print(f"\n{metric}, budget {budget}: {len(feat)} pairings of {len(a.pairing)} detections, {wrong.sum()} "
+          f"wrong, JCBB nodes {core.nodes} (hit: {core.budget_hit}), error {_error(r, ref, T2):.3f} px")
+    if budget > len(core.pairing):  # all the detections in one search, complete within the budget
+        assert not core.budget_hit and a is core and len(feat) >= 100
+    else:  # stopped on the first descent: fitted to the best so far, associated again with refined gates
+        assert core.budget_hit and a is not core and a.budget_hit and len(feat) >= 40
     assert wrong.mean() < 0.03
     assert _error(r, ref, T2) < 1.0
 
@@ -189,6 +193,8 @@ def test_clear_failures_and_bad_input(world):
         FeatureEstimator(ref.image, BOX, K_HAT, method="greedy")
     with pytest.raises(ValueError, match="metric"):
         FeatureEstimator(ref.image, BOX, K_HAT, metric="euclid")
+    with pytest.raises(ValueError, match="jcbb_nodes"):
+        FeatureEstimator(ref.image, BOX, K_HAT, jcbb_nodes=0)
     with pytest.raises(ValueError, match="K_hat"):
         FeatureEstimator(ref.image, BOX, K_HAT.K)
     with pytest.raises(ValueError, match="keypoints"):

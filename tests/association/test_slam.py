@@ -56,12 +56,20 @@ def test_short_slam_runs_associate_correctly(method):
 
 def test_bench_tables_and_plot_render(tmp_path):
     cfg = SlamConfig(steps=15, spurious=1.0)
-    results = [bench.one_run((cfg, s)) for s in (0, 1)]
+    batches = {s: [bench.one_run((cfg, s))] for s in (0, 1, 2)}
+    results = [r for b in batches.values() for r in b]
     text = bench.table(results)
     assert text.count("\n") == 5 and "| JCBB | ML |" in text
-    assert "reduction" in bench.fp_reduction(results)
+    text = bench.fp_reduction(batches)
+    per_seed = [bench.reduction(b, "jcbb") for b in batches.values()]
+    mean, sd = np.mean(per_seed), np.std(per_seed, ddof=1)
+    assert "| seed 0 | seed 1 | seed 2 | mean ± sd over 3 seeds | pooled (3 runs) |" in text
+    assert f"| {mean:.1f} ± {sd:.1f} % | {bench.reduction(results, 'jcbb'):.1f} % |" in text
     path = tmp_path / "fp.png"
     bench.plot(results, str(path))
     assert path.stat().st_size > 10_000
     z, preds, truth = bench.timing_case(np.random.default_rng(0))
     assert z.shape == (30, 2) and preds.M == 100 and sorted(truth) == list(range(30))
+    curve = bench.scaling(1, 0, 200, sizes=((10, 20), (60, 100))).splitlines()
+    assert len(curve) == 2 + 2 * 2 * 2  # header + {tracking, loop closure} x sizes x {SMD, ML}
+    assert "| loop closure | 60 x 100 | ML |" in curve[-1] and "| 200 | 1/1 |" in curve[-1]
