@@ -107,9 +107,9 @@ class _Search:
         self.obs = np.flatnonzero(ic.compatible.any(axis=1))
         self.nu, self.P, self.S, self.k, self.metric = ic.nu[self.obs], preds.P, preds.S, preds.k, metric
         score = ic.score(metric)
-        self.candidates = [
-            [int(j) for j in sorted(np.flatnonzero(ic.compatible[i]), key=lambda j, i=i: score[i, j])]
-            for i in self.obs
+        self.candidates = [  # best individual score first
+            [int(j) for j in np.flatnonzero(c)[np.argsort(s[c], kind="stable")]]
+            for c, s in zip(ic.compatible[self.obs], score[self.obs], strict=True)
         ]
         D = len(self.obs)
         self.remaining = np.arange(D, -1, -1)  # observations at depth ≥ d, all with a candidate

@@ -233,11 +233,11 @@ class EKFSlam:
         x, y, th = self.x[:3]
         r, a = z[:, 0], th + z[:, 1]
         c, s_ = np.cos(a), np.sin(a)
-        Gr = np.zeros((n, 2, 3))
-        Gr[:, 0, 0] = Gr[:, 1, 1] = 1.0
-        Gr[:, 0, 2], Gr[:, 1, 2] = -r * s_, r * c
+        G_pose = np.zeros((n, 2, 3))
+        G_pose[:, 0, 0] = G_pose[:, 1, 1] = 1.0
+        G_pose[:, 0, 2], G_pose[:, 1, 2] = -r * s_, r * c
         Gz = np.stack([np.column_stack([c, -r * s_]), np.column_stack([s_, r * c])], axis=1)
-        Gr = Gr.reshape(2 * n, 3)
+        Gr = G_pose.reshape(2 * n, 3)
         old, new = slice(0, self.dim), slice(self.dim, self.dim + 2 * n)
         P_lx = Gr @ self.P[:3, :]
         noise = Gz @ self.R @ Gz.transpose(0, 2, 1)
@@ -291,4 +291,5 @@ def simulate(world: World, cfg: SlamConfig, *, method: Method, metric: Metric) -
         ekf.update(z[paired], ms[res.pairing[paired]])
         ekf.add_landmarks(z[new], ids[new])
     err = float(np.hypot(*(ekf.x[:2] - world.poses[-1, :2])))
-    return RunCounts(*counts.T, final_error=err)
+    c = counts.T
+    return RunCounts(c[0], c[1], c[2], c[3], c[4], c[5], c[6], final_error=err)

@@ -16,19 +16,22 @@ import argparse
 import multiprocessing as mp
 import os
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 from scipy.stats import t as student_t
 
-from dvs_core.association import associate
-from dvs_core.association.api import DEFAULT_MAX_NODES
+from dvs_core.association import Metric, Predictions, associate
+from dvs_core.association.api import DEFAULT_MAX_NODES, Method
 from dvs_core.association.slam import EKFSlam, SlamConfig, make_world, observe, simulate
 from dvs_core.bench import machine_line
 
-COMBOS = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
+COMBOS: tuple[tuple[Method, Metric], ...] = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
+METRICS: tuple[Metric, ...] = ("smd", "ml")
 FIELDS = ("tp", "fp", "fp_clutter", "fn", "tn")
 LOOP_SIGMA_XY, LOOP_SIGMA_THETA_DEG = 0.2, 3.0  # robot drift at the loop closure (m, deg)
+Scene = tuple[np.ndarray, Predictions, np.ndarray]  # (z, predictions, true prediction per observation)
 
 
 def one_run(args: tuple[SlamConfig, int]) -> dict[str, dict[str, float]]:
@@ -90,7 +93,7 @@ def reduction(results: list[dict[str, dict[str, float]]], method: str) -> float:
     """FP reduction (%) of ML over SMD: 1 − mean FP(ML) / mean FP(SMD) over the runs."""
     smd = np.mean([r[f"{method}-smd"]["fp"] for r in results])
     ml = np.mean([r[f"{method}-ml"]["fp"] for r in results])
-    return 100.0 * (1.0 - ml / smd) if smd > 0 else float("nan")
+    return float(100.0 * (1.0 - ml / smd)) if smd > 0 else float("nan")
 
 
 def fp_reduction(batches: dict[int, list[dict[str, dict[str, float]]]]) -> str:
@@ -133,7 +136,7 @@ def _layout(rng: np.random.Generator, n_obs: int, n_landmarks: int, half_fov: fl
     return np.vstack([seen, unseen])
 
 
-def timing_case(rng: np.random.Generator, n_obs: int = 30, n_landmarks: int = 100):
+def timing_case(rng: np.random.Generator, n_obs: int = 30, n_landmarks: int = 100) -> Scene:
     """A mapped scene while tracking: ``n_landmarks`` landmarks initialised by the EKF (correlated through
     the pose), ``n_obs`` of them in the sensor field and observed again from the estimated pose; returns
     (z, predictions, true prediction index per observation)."""
@@ -151,7 +154,7 @@ def timing_case(rng: np.random.Generator, n_obs: int = 30, n_landmarks: int = 10
 def loop_closure_case(
     rng: np.random.Generator, n_obs: int, n_landmarks: int, *, sigma_xy: float = LOOP_SIGMA_XY,
     sigma_theta_deg: float = LOOP_SIGMA_THETA_DEG, sigma_map: float = 0.05,
-):  # fmt: skip
+) -> Scene:  # fmt: skip
     """An ambiguous scene, as at a loop closure: a map built long ago (independent landmark errors
     ``sigma_map``, uncorrelated with the robot) and a robot that has drifted: pose prior
     N(0, diag(σ_xy², σ_xy², σ_θ²)), the TRUE pose and the true landmarks drawn from the filter's own
@@ -170,7 +173,9 @@ def loop_closure_case(
     return z[order], preds, order
 
 
-SCENES = {"tracking": timing_case, "loop closure": loop_closure_case}
+SCENES: dict[str, Callable[[np.random.Generator, int, int], Scene]] = {
+    "tracking": timing_case, "loop closure": loop_closure_case,
+}  # fmt: skip
 SCALING_SIZES = ((10, 20), (20, 40), (40, 70), (60, 100), (80, 120), (100, 150), (120, 170))
 
 
@@ -207,7 +212,7 @@ def scaling(
     for name, make in SCENES.items():
         for n_obs, n_landmarks in sizes:
             cases = [make(np.random.default_rng(seed + i), n_obs, n_landmarks) for i in range(scenes)]
-            for metric in ("smd", "ml"):
+            for metric in METRICS:
                 ms, nodes, hits, paired, correct = [], [], 0, [], []
                 for z, preds, truth in cases:
                     t0 = time.perf_counter()
