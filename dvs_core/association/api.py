@@ -67,7 +67,8 @@ def associate(
     ``method="nn"``: global greedy nearest neighbour under ``metric``; ``method="jcbb"``: joint
     compatibility branch and bound, maximum number of jointly compatible pairings, ties broken by the
     joint ``metric`` ("smd": minimum joint squared Mahalanobis distance, "ml": maximum joint matching
-    likelihood), over the hypotheses whose prefixes in the order of ``z`` pass the joint test (see
+    likelihood), over the hypotheses whose prefixes in JCBB's search order (fewest individually
+    compatible predictions first, ties in the order of ``z``) pass the joint test (see
     :mod:`dvs_core.association.jcbb`).  ``max_nodes`` bounds JCBB's search (None: unbounded); when it
     is reached the result is the best hypothesis so far, flagged by ``budget_hit``.
     """

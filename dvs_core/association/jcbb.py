@@ -1,19 +1,22 @@
 """Joint Compatibility Branch and Bound (Neira & Tardós 2001) with the SMD or the matching likelihood.
 
 Depth-first search over the observations; observation i is paired with one of its individually
-compatible, not yet used predictions, or left unpaired (the "star" branch).  Observations with no
-individually compatible prediction are left unpaired before the search starts.  Every node passes the
-JOINT chi² test: the stacked innovation of all its pairings, with the joint covariance including the
+compatible, not yet used predictions (best individual score first), or left unpaired (the "star"
+branch).  Observations with no individually compatible prediction are left unpaired before the search
+starts; the others are searched most constrained first: in increasing number of individually
+compatible predictions, ties in the given order (the search order).  The unambiguous pairings then
+fix the common error early and the joint test prunes the ambiguous ones.  Every node passes the JOINT
+chi² test: the stacked innovation of all its pairings, with the joint covariance including the
 cross-covariances of the predictions, has d² < chi2.ppf(gate, k·n).
 
 What is optimal — the prefix joint test.  A hypothesis is reached only if each of its prefixes in the
-observation order (the pairings of observations 0..i, for every paired i) passes the joint test with
-its own degrees of freedom, since each of them is a node on its path.  Among those hypotheses the
-search returns one with the maximum number n of pairings, ties broken by the best joint metric
-(minimum joint d², or maximum joint log ML as Blanco et al. 2012 advocate) — Neira & Tardós' criterion.
+search order (the pairings of the first d searched observations, for every d after a paired one)
+passes the joint test with its own degrees of freedom, since each of them is a node on its path.
+Among those hypotheses the search returns one with the maximum number n of pairings, ties broken by
+the best joint metric (minimum joint d², or maximum joint log ML as Blanco et al. 2012 advocate) —
+Neira & Tardós' criterion.
 A hypothesis whose full set passes the test but one of whose prefixes fails (the threshold per degree
-of freedom falls as n grows) is not considered, so the optimum can depend on the order of the
-observations.
+of freedom falls as n grows) is not considered, so the optimum can depend on the search order.
 
 Budget: ``max_nodes`` bounds the nodes visited (the search is exponential in the number of
 ambiguous observations).  When it is reached the search stops and returns the best hypothesis found
@@ -52,7 +55,7 @@ from numpy.typing import NDArray
 from dvs_core.association.compatibility import LOG_2PI, IndividualCompatibility, Metric, chi2_threshold
 from dvs_core.association.predictions import F64, Predictions
 
-__all__ = ["JCBBResult", "jcbb"]
+__all__ = ["JCBBResult", "jcbb", "search_order"]
 
 
 @dataclass(frozen=True)
@@ -100,11 +103,12 @@ def _inv_cholesky(S: F64) -> tuple[F64, float]:
 
 
 class _Search:
-    """The search over the observations that have a candidate (``obs``), in their original order."""
+    """The search over the observations that have a candidate (``obs``, in the search order)."""
 
     def __init__(self, ic: IndividualCompatibility, preds: Predictions, metric: Metric, gate: float) -> None:
         assert preds.R is not None
-        self.obs = np.flatnonzero(ic.compatible.any(axis=1))
+        counts = ic.compatible.sum(axis=1)
+        self.obs = search_order(counts)
         self.nu, self.P, self.S, self.k, self.metric = ic.nu[self.obs], preds.P, preds.S, preds.k, metric
         score = ic.score(metric)
         self.candidates = [  # best individual score first
@@ -224,6 +228,12 @@ class _Search:
                 if frame[4]:
                     self._undo()
         return False
+
+
+def search_order(counts: NDArray[np.int_]) -> NDArray[np.intp]:
+    """Observations with at least one candidate, fewest candidates first, ties in the given order."""
+    obs = np.flatnonzero(counts > 0)
+    return obs[np.argsort(counts[obs], kind="stable")]
 
 
 def jcbb(

@@ -42,6 +42,11 @@ def random_instance(rng, *, independent: bool):
     return z, Predictions(h=h, cov=cov, R=R)
 
 
+def jcbb_order(z, preds, gate=0.99):
+    """JCBB's documented search order: fewest individually compatible predictions first, ties in z's order."""
+    return np.argsort(individual_compatibility(z, preds, gate=gate).compatible.sum(axis=1), kind="stable")
+
+
 def brute_force(z, preds, metric, gate=0.99, order=None, cache=None):
     """Best pairing of the observations z[order] over all injective partial pairings whose pairs are
     individually compatible and whose prefixes in that order are jointly compatible (the hypotheses
@@ -92,11 +97,12 @@ def test_jcbb_equals_brute_force(metric, independent):
     ties = 0
     for _ in range(25):
         z, preds = random_instance(rng, independent=independent)
-        expected, (count, value), n_at_best = brute_force(z, preds, metric)
+        order = jcbb_order(z, preds)
+        expected, (count, value), n_at_best = brute_force(z, preds, metric, order=order)
         got = associate(z, preds, method="jcbb", metric=metric)
         assert got.n_paired == count
         assert got.joint_metric == pytest.approx(value if metric == "ml" else -value, rel=1e-9, abs=1e-12)
-        np.testing.assert_array_equal(got.pairing, expected)
+        np.testing.assert_array_equal(got.pairing[order], expected)
         assert got.nodes >= 1
         ties += n_at_best > 1
     assert ties >= 3  # the tie-break on the joint metric was actually exercised
@@ -104,8 +110,8 @@ def test_jcbb_equals_brute_force(metric, independent):
 
 @pytest.mark.parametrize("metric", ["smd", "ml"])
 def test_jcbb_is_the_prefix_optimum_for_every_order_of_the_observations(metric):
-    """JCBB's optimum (Neira & Tardós 2001) is over the hypotheses whose every prefix in the observation
-    order passes the joint test; checked against brute force for all orders of up to 4 observations."""
+    """JCBB's optimum (Neira & Tardós 2001) is over the hypotheses whose every prefix in its search order
+    passes the joint test; checked against brute force for all orders of up to 4 observations."""
     rng = np.random.default_rng(23)
     orders = 0
     for _ in range(8):
@@ -113,10 +119,12 @@ def test_jcbb_is_the_prefix_optimum_for_every_order_of_the_observations(metric):
         while len(z) < 3:
             z, preds = random_instance(rng, independent=False)
         z, cache = z[:4], {}
-        for order in itertools.permutations(range(len(z))):
-            expected, (count, value), _ = brute_force(z, preds, metric, order=order, cache=cache)
-            got = associate(z[list(order)], preds, method="jcbb", metric=metric)
-            np.testing.assert_array_equal(got.pairing, expected)
+        for perm in itertools.permutations(range(len(z))):
+            zp = z[list(perm)]
+            q = jcbb_order(zp, preds)
+            expected, (count, value), _ = brute_force(z, preds, metric, order=np.array(perm)[q], cache=cache)
+            got = associate(zp, preds, method="jcbb", metric=metric)
+            np.testing.assert_array_equal(got.pairing[q], expected)
             assert got.n_paired == count and not got.budget_hit
             assert got.joint_metric == pytest.approx(value if metric == "ml" else -value, rel=1e-9, abs=1e-12)
             orders += 1
@@ -124,8 +132,9 @@ def test_jcbb_is_the_prefix_optimum_for_every_order_of_the_observations(metric):
 
 
 def test_the_optimum_depends_on_the_order_under_the_prefix_test():
-    # 1-D, independent unit predictions: d² = 5, 5 and 0.5.  All three pass the joint test together
-    # (10.5 < chi2.ppf(0.99, 3) = 11.34) but the prefix {a, b} does not (10 > chi2.ppf(0.99, 2) = 9.21).
+    # 1-D, independent unit predictions, one candidate each (so the search keeps the order of z):
+    # d² = 5, 5 and 0.5.  All three pass the joint test together (10.5 < chi2.ppf(0.99, 3) = 11.34) but
+    # the prefix {a, b} does not (10 > chi2.ppf(0.99, 2) = 9.21).
     preds = Predictions(h=np.array([[0.0], [10.0], [20.0]]), cov=np.ones((3, 1, 1)))
     z = np.array([[np.sqrt(5.0)], [10.0 + np.sqrt(5.0)], [20.0 + np.sqrt(0.5)]])
     for metric in ("smd", "ml"):
