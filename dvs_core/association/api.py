@@ -19,7 +19,7 @@ from dvs_core.association.nn import nearest_neighbour
 from dvs_core.association.predictions import Predictions
 
 Method = Literal["nn", "jcbb"]
-DEFAULT_MAX_NODES = 20_000  # JCBB's default node budget (about 1 s at 50 µs per node)
+DEFAULT_MAX_NODES = 20_000  # JCBB's default node budget: 1-6 s on 2 cores (50-300 µs a node)
 
 __all__ = ["DEFAULT_MAX_NODES", "Association", "Method", "associate"]
 
