@@ -6,6 +6,13 @@ n = (v1 − v0) × (v2 − v0), and its depth is z = v0ᵀn / dᵀn.  All four d
 pixel coordinates (u, v), so each triangle is scanned over the bounding box of its projection
 (clipped against the near plane z = near) with exact, perspective-correct barycentrics and depth.
 Both windings are drawn (surfaces are two-sided); ties on shared edges go to the first triangle.
+
+Two passes, each split over both cores (:mod:`dvs_core.world.parallel`): the set-up of every face
+(near-plane clipping, screen box, the affine coefficients) over halves of the faces, then the scan over
+bands of rows, each part taking all faces in order over its own rows (so the ties stay the same).
+Faces whose box misses the screen are culled in the set-up.  Within a row the scan starts and ends at
+the columns where the edge functions dᵀc_i change sign (one pixel of margin for rounding), not at the
+box, and each pixel runs the same arithmetic as a full per-pixel test: the images do not change.
 """
 
 from __future__ import annotations
@@ -16,7 +23,12 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from dvs_core.world.parallel import BAND, run_parts
+
 __all__ = ["rasterise", "warm_up"]
+
+_SPAN_MIN = 6
+"""Boxes at most this many columns wide are scanned whole (finding the span would cost more)."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -33,10 +45,14 @@ def _affine(c0, c1, c2, kinv):  # type: ignore[no-untyped-def]
     return A, B, C
 
 
-@numba.njit(cache=True)
-def _rasterise(verts, faces, K, kinv, width, height, near, zbuf, tri, bary):  # type: ignore[no-untyped-def]
+@numba.njit(cache=True, nogil=True)
+def _setup(verts, faces, K, kinv, width, height, near, coef, box, part, parts):  # type: ignore[no-untyped-def]
+    """Per face: box = (c0, c1, r0, r1) of its clipped projection (c0 > c1: culled) and
+    coef = (edge functions 0, 1, 2, dᵀn as (A, B, C) each, v0ᵀn)."""
     poly = np.empty((6, 3))
-    for f in range(faces.shape[0]):
+    n_faces = faces.shape[0]
+    for f in range(n_faces * part // parts, n_faces * (part + 1) // parts):
+        box[f, 0], box[f, 1] = 1, 0
         i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
         zmax = max(verts[i0, 2], verts[i1, 2], verts[i2, 2])
         if zmax < near:
@@ -68,7 +84,7 @@ def _rasterise(verts, faces, K, kinv, width, height, near, zbuf, tri, bary):  # 
         c1 = min(width - 1, int(np.floor(umax)))
         r0 = max(0, int(np.ceil(vmin)))
         r1 = min(height - 1, int(np.floor(vmax)))
-        if c0 > c1 or r0 > r1:
+        if c0 > c1 or r0 > r1:  # outside the view frustum
             continue
         ax, ay, az = verts[i0, 0], verts[i0, 1], verts[i0, 2]
         bx, by, bz = verts[i1, 0], verts[i1, 1], verts[i1, 2]
@@ -77,27 +93,71 @@ def _rasterise(verts, faces, K, kinv, width, height, near, zbuf, tri, bary):  # 
         num = ax * nx + ay * ny + az * nz
         if num == 0.0:  # the triangle's plane passes through the camera centre
             continue
-        e0 = _affine(*_cross(bx, by, bz, cx, cy, cz), kinv)
-        e1 = _affine(*_cross(cx, cy, cz, ax, ay, az), kinv)
-        e2 = _affine(*_cross(ax, ay, az, bx, by, bz), kinv)
-        dn = _affine(nx, ny, nz, kinv)
-        for r in range(r0, r1 + 1):
-            for c in range(c0, c1 + 1):
-                den = dn[0] * c + dn[1] * r + dn[2]
-                if den == 0.0:
-                    continue
-                w0 = (e0[0] * c + e0[1] * r + e0[2]) / den
-                w1 = (e1[0] * c + e1[1] * r + e1[2]) / den
-                w2 = (e2[0] * c + e2[1] * r + e2[2]) / den
-                if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
-                    continue
-                z = num / den
-                if z < near or z >= zbuf[r, c]:
-                    continue
-                zbuf[r, c] = z
-                tri[r, c] = f
-                bary[r, c, 0] = w1
-                bary[r, c, 1] = w2
+        coef[f, 0:3] = _affine(*_cross(bx, by, bz, cx, cy, cz), kinv)
+        coef[f, 3:6] = _affine(*_cross(cx, cy, cz, ax, ay, az), kinv)
+        coef[f, 6:9] = _affine(*_cross(ax, ay, az, bx, by, bz), kinv)
+        coef[f, 9:12] = _affine(nx, ny, nz, kinv)
+        coef[f, 12] = num
+        box[f, 0], box[f, 1], box[f, 2], box[f, 3] = c0, c1, r0, r1
+
+
+@numba.njit(cache=True, inline="always")
+def _span(e, s, r, c0, c1):  # type: ignore[no-untyped-def]
+    """Columns [lo, hi] of row r where s·(A c + B r + C) ≥ 0 for the three edge functions in ``e``,
+    widened by one pixel, within [c0, c1] (lo > hi: none)."""
+    lo, hi = float(c0), float(c1)
+    for i in range(0, 9, 3):
+        A, rest = s * e[i], s * (e[i + 1] * r + e[i + 2])
+        if A > 0.0:
+            lo = max(lo, np.floor(-rest / A) - 1.0)
+        elif A < 0.0:
+            hi = min(hi, np.ceil(-rest / A) + 1.0)
+        elif rest < 0.0:
+            return 1, 0
+    if lo > hi:
+        return 1, 0
+    return int(lo), int(hi)
+
+
+@numba.njit(cache=True, nogil=True)
+def _scan(coef, box, near, zbuf, tri, bary, part, parts):  # type: ignore[no-untyped-def]
+    """Z-buffer the faces in order over this part's rows (bands b ≡ part mod parts)."""
+    height, width = zbuf.shape
+    n_bands = (height + BAND - 1) // BAND
+    for b in range(part, n_bands, parts):
+        for r in range(b * BAND, min((b + 1) * BAND, height)):
+            for c in range(width):
+                zbuf[r, c] = np.inf
+                tri[r, c] = -1
+    for f in range(coef.shape[0]):
+        c0, c1, r0, r1 = box[f, 0], box[f, 1], box[f, 2], box[f, 3]
+        if c0 > c1:
+            continue
+        e = coef[f]
+        num = e[12]
+        s = 1.0 if num > 0.0 else -1.0  # a hit in front (z > 0) has sign(dᵀn) = sign(num)
+        b = r0 // BAND
+        b += (part - b) % parts
+        while b * BAND <= r1:
+            for r in range(max(r0, b * BAND), min(r1, b * BAND + BAND - 1) + 1):
+                lo, hi = (c0, c1) if c1 - c0 < _SPAN_MIN else _span(e, s, r, c0, c1)
+                for c in range(lo, hi + 1):
+                    den = e[9] * c + e[10] * r + e[11]
+                    if not s * den > 0.0:
+                        continue
+                    n0 = e[0] * c + e[1] * r + e[2]
+                    n1 = e[3] * c + e[4] * r + e[5]
+                    n2 = e[6] * c + e[7] * r + e[8]
+                    if s * n0 < 0.0 or s * n1 < 0.0 or s * n2 < 0.0:  # a barycentric b_i = n_i/den < 0
+                        continue
+                    z = num / den
+                    if z < near or z >= zbuf[r, c]:
+                        continue
+                    zbuf[r, c] = z
+                    tri[r, c] = f
+                    bary[r, c, 0] = n1 / den
+                    bary[r, c, 1] = n2 / den
+            b += parts
 
 
 def rasterise(
@@ -112,23 +172,21 @@ def rasterise(
 
     ``verts_cam`` are camera-frame vertices (V, 3); the hit point is b0 v0 + b1 v1 + b2 v2 with
     b0 = 1 − b1 − b2, and equals z · K⁻¹ [u, v, 1]ᵀ (ray casting through the pixel centre).
+    Barycentrics are left undefined where the triangle index is −1.
     """
-    zbuf = np.full((height, width), np.inf)
-    tri = np.full((height, width), -1, dtype=np.int32)
-    bary = np.zeros((height, width, 2))
+    width, height = int(width), int(height)
     K = np.ascontiguousarray(K, dtype=np.float64)
-    _rasterise(
-        np.ascontiguousarray(verts_cam, dtype=np.float64),
-        np.ascontiguousarray(faces, dtype=np.int32),
-        K,
-        np.linalg.inv(K),
-        int(width),
-        int(height),
-        float(near),
-        zbuf,
-        tri,
-        bary,
-    )
+    faces = np.ascontiguousarray(faces, dtype=np.int32)
+    coef = np.empty((len(faces), 13))
+    box = np.empty((len(faces), 4), np.int64)
+    run_parts(
+        _setup, np.ascontiguousarray(verts_cam, dtype=np.float64), faces, K, np.linalg.inv(K),
+        width, height, float(near), coef, box,
+    )  # fmt: skip
+    zbuf = np.empty((height, width))
+    tri = np.empty((height, width), dtype=np.int32)
+    bary = np.empty((height, width, 2))
+    run_parts(_scan, coef, box, float(near), zbuf, tri, bary)
     return zbuf, tri, bary
 
 

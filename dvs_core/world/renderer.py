@@ -10,7 +10,9 @@ conversion, Gaussian noise and 8-bit quantisation.  The scene is frozen when the
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
 
 import cv2
 import numba
@@ -19,6 +21,7 @@ from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
+from dvs_core.world.parallel import BAND, run_parts
 from dvs_core.world.raster import rasterise, warm_up
 from dvs_core.world.scene import Scene
 
@@ -30,19 +33,36 @@ __all__ = ["Frame", "Renderer"]
 
 @dataclass
 class Frame:
-    """One rendered image with its ground truth (depth and mask are for tests and telemetry only)."""
+    """One rendered image with its ground truth (depth and mask are for tests and telemetry only).
+
+    Depth and mask are worked out when first read (``truth`` returns the depth and the object index
+    per pixel): a closed loop that only needs the image does not pay for them.
+    """
 
     image: F32  # (H, W) grey or (H, W, 3) RGB, values in [0, 255]
-    depth: F64  # (H, W) camera-frame z, np.inf where no surface
-    mask: NDArray[np.bool_]  # (H, W): the object of interest (scene.objects[0]) is visible
     T_wc: F64
     camera: Camera
+    truth: Callable[[], tuple[F64, NDArray[np.int32]]] = field(repr=False)
+
+    @cached_property
+    def _truth(self) -> tuple[F64, NDArray[np.int32]]:
+        return self.truth()
+
+    @property
+    def depth(self) -> F64:
+        """(H, W) camera-frame z, np.inf where no surface."""
+        return self._truth[0]
+
+    @property
+    def mask(self) -> NDArray[np.bool_]:
+        """(H, W): the object of interest (scene.objects[0]) is visible."""
+        return self._truth[1] == 0
 
 
 def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
     """Mip levels by Gaussian pyrDown (5-tap binomial, wrapping).  pyrDown keeps every even sample, so
     texel i of level k is centred on level-0 texel 2^k·i (not on 2^k(i + ½) − ½ as for 2×2 averaging):
-    :func:`_level` maps UV to level-k texels accordingly, else minified views shift by up to ½ pixel."""
+    :func:`_texture` maps UV to level-k texels accordingly, else minified views shift by up to ½ pixel."""
     levels = [texture.astype(np.float32)]
     while min(levels[-1].shape[:2]) > 8:
         levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
@@ -85,60 +105,83 @@ def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-unt
     return c0, c1, c2
 
 
+def _level_table(meta: NDArray[np.int64]) -> F64:
+    """Per (object, level) the floats of :func:`_texture`: (1/w, 1/h, 2^−level, W, H), W × H level 0."""
+    table = np.zeros((*meta.shape[:2], 5))
+    used = meta[..., 1] > 0
+    table[..., 0][used] = 1.0 / meta[..., 1][used]
+    table[..., 1][used] = 1.0 / meta[..., 2][used]
+    table[..., 2] = 2.0 ** -np.arange(meta.shape[1])
+    table[..., 3:] = meta[:, :1, 1:3]
+    return table
+
+
 @numba.njit(cache=True, inline="always")
-def _level(tex, nch, meta, k, lv, u, v):  # type: ignore[no-untyped-def]
-    """Bilinear value at mip level ``lv`` of texture ``k`` at UV (u, v) (v up).
-
-    Level-0 texel centres are at UV (i + ½)/W; level-k texel i sits on level-0 texel 2^k·i (pyrDown,
-    :func:`_mip_pyramid`), so the level-k texel coordinate is (u·W − ½)/2^k with W the level-0 width.
-    """
-    w, h = meta[k, lv, 1], meta[k, lv, 2]
-    s = 1.0 / (1 << lv)
-    x, y = (u * meta[k, 0, 1] - 0.5) * s, ((1.0 - v) * meta[k, 0, 2] - 0.5) * s
-    return _bilinear(tex, nch, meta[k, lv, 0], w, h, 1.0 / w, 1.0 / h, x, y)
+def _params(meta, table, k, lv):  # type: ignore[no-untyped-def]
+    """(first texel, w, h, 1/w, 1/h) of mip level ``lv`` of texture ``k``, for :func:`_bilinear`."""
+    return meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], table[k, lv, 0], table[k, lv, 1]
 
 
-@numba.njit(cache=True)
-def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, out):  # type: ignore[no-untyped-def]
-    """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels).
+@numba.njit(cache=True, nogil=True)
+def _texture(  # type: ignore[no-untyped-def]
+    tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, table, out, part, parts
+):
+    """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels), over the
+    rows of ``part`` (bands b ≡ part mod parts, :mod:`dvs_core.world.parallel`).
 
     UV is the barycentric blend of the vertex UVs (trimesh convention, v up).  The mip level is
     log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
-    ray d and the face normal (the geometric mean of the footprint's two axes).
+    ray d and the face normal (the geometric mean of the footprint's two axes).  Level-0 texel centres
+    are at UV (i + ½)/W; level-l texel i sits on level-0 texel 2^l·i (pyrDown, :func:`_mip_pyramid`),
+    so the level-l texel coordinate is (u·W − ½)/2^l, W the level-0 width, and half that on level l + 1.
+    The two levels' constants are looked up again only when the texture or the level changes.
     """
     height, width = tri.shape
     nch = out.shape[1]
-    for r in range(height):
-        dy = kinv[1, 1] * r + kinv[1, 2]
-        for c in range(width):
-            f = tri[r, c]
-            if f < 0:
-                continue
-            b1, b2 = bary[r, c, 0], bary[r, c, 1]
-            b0 = 1.0 - b1 - b2
-            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            u = b0 * uv[i0, 0] + b1 * uv[i1, 0] + b2 * uv[i2, 0]
-            v = b0 * uv[i0, 1] + b1 * uv[i1, 1] + b2 * uv[i2, 1]
-            dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
-            dn2 = dx * dx + dy * dy + 1.0
-            dn = np.sqrt(dn2)
-            ndotd = max(abs(face_n[f, 0] * dx + face_n[f, 1] * dy + face_n[f, 2]), 0.05 * dn)
-            scale = texdens[f] * zbuf[r, c] / focal
-            lod = 0.5 * np.log2(max(scale * scale * dn2 * dn / ndotd, 1.0))  # footprint² = scale² ‖d‖³/|nᵀd|
-            k = face_obj[f]
-            top = meta[k, 0, 3] - 1
-            lod = min(lod, float(top))
-            lv = min(int(lod), max(top - 1, 0))
-            c0, c1, c2 = _level(tex, nch, meta, k, lv, u, v)
-            if top > 0:
-                t = lod - lv
-                d0, d1, d2 = _level(tex, nch, meta, k, lv + 1, u, v)
-                c0, c1, c2 = c0 + t * (d0 - c0), c1 + t * (d1 - c1), c2 + t * (d2 - c2)
-            p = r * width + c
-            out[p, 0] = c0
-            if nch == 3:
-                out[p, 1] = c1
-                out[p, 2] = c2
+    k_now, lv_now, top = -1, -1, 0
+    W = H = s = inv_w0 = inv_h0 = inv_w1 = inv_h1 = 0.0
+    first0 = w0 = h0 = first1 = w1 = h1 = 0
+    for band in range(part, (height + BAND - 1) // BAND, parts):
+        for r in range(band * BAND, min((band + 1) * BAND, height)):
+            dy = kinv[1, 1] * r + kinv[1, 2]
+            for c in range(width):
+                f = tri[r, c]
+                if f < 0:
+                    continue
+                b1, b2 = bary[r, c, 0], bary[r, c, 1]
+                b0 = 1.0 - b1 - b2
+                i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+                u = b0 * uv[i0, 0] + b1 * uv[i1, 0] + b2 * uv[i2, 0]
+                v = b0 * uv[i0, 1] + b1 * uv[i1, 1] + b2 * uv[i2, 1]
+                dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
+                dn2 = dx * dx + dy * dy + 1.0
+                dn = np.sqrt(dn2)
+                ndotd = max(abs(face_n[f, 0] * dx + face_n[f, 1] * dy + face_n[f, 2]), 0.05 * dn)
+                scale = texdens[f] * zbuf[r, c] / focal
+                # footprint² = scale² ‖d‖³/|nᵀd|
+                lod = 0.5 * np.log2(max(scale * scale * dn2 * dn / ndotd, 1.0))
+                k = face_obj[f]
+                if k != k_now:
+                    top = meta[k, 0, 3] - 1
+                lod = min(lod, float(top))
+                lv = min(int(lod), max(top - 1, 0))
+                if k != k_now or lv != lv_now:
+                    k_now, lv_now = k, lv
+                    W, H, s = table[k, 0, 3], table[k, 0, 4], table[k, lv, 2]
+                    first0, w0, h0, inv_w0, inv_h0 = _params(meta, table, k, lv)
+                    if top > 0:
+                        first1, w1, h1, inv_w1, inv_h1 = _params(meta, table, k, lv + 1)
+                x, y = (u * W - 0.5) * s, ((1.0 - v) * H - 0.5) * s
+                c0, c1, c2 = _bilinear(tex, nch, first0, w0, h0, inv_w0, inv_h0, x, y)
+                if top > 0:
+                    t = lod - lv
+                    d0, d1, d2 = _bilinear(tex, nch, first1, w1, h1, inv_w1, inv_h1, 0.5 * x, 0.5 * y)
+                    c0, c1, c2 = c0 + t * (d0 - c0), c1 + t * (d1 - c1), c2 + t * (d2 - c2)
+                p = r * width + c
+                out[p, 0] = c0
+                if nch == 3:
+                    out[p, 1] = c1
+                    out[p, 2] = c2
 
 
 class Renderer:
@@ -181,6 +224,7 @@ class Renderer:
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
         self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects])
+        self._tex_table = _level_table(self._tex_meta)
         self._grey = self._tex.reshape(-1, 3) @ GREY_WEIGHTS.astype(np.float32)  # same mip layout
         t0 = time.perf_counter()
         warm_up()
@@ -190,16 +234,22 @@ class Renderer:
 
     def _raster(self, T_wc: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
         R, t = T_wc[:3, :3], T_wc[:3, 3]
-        verts_cam = (self._verts - t) @ R  # Rᵀ (X − t)
+        return self._rasterise((self._verts - t) @ R, camera)  # Rᵀ (X − t)
+
+    def _rasterise(self, verts_cam: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
         return rasterise(verts_cam, self._faces, camera.K, camera.width, camera.height, self.near)
+
+    def _sample(self, tri, bary, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
+        """Texture of every pixel's hit into ``image`` (H·W, channels) (:func:`_texture`)."""
+        run_parts(
+            _texture, tri, bary, zbuf, self._faces, self._uv, face_n, self._texdens, self._face_obj,
+            camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, self._tex_table, image,
+        )  # fmt: skip
 
     def depth(self, T_wc: F64) -> tuple[F64, NDArray[np.int32]]:
         """Exact depth (np.inf where empty) and object index (−1) at the pixel centres of ``camera``."""
         zbuf, tri, _ = self._raster(_check_pose(T_wc), self.camera)
-        return zbuf, self._object_index(tri)
-
-    def _object_index(self, tri: NDArray[np.int32]) -> NDArray[np.int32]:
-        return np.where(tri >= 0, self._face_obj[np.maximum(tri, 0)], -1)
+        return _with_object_index(zbuf, tri, self._face_obj)
 
     def _shade(
         self, T_wc: F64, camera: Camera, lighting: Lighting, color: bool
@@ -215,11 +265,7 @@ class Renderer:
         mixed = not np.array_equal(M, np.eye(3))
         rgb = color or mixed
         image = np.zeros((camera.height * camera.width, 3 if rgb else 1), np.float32)
-        _texture(
-            tri, bary, zbuf, self._faces, self._uv, self._fnorm @ R, self._texdens, self._face_obj,
-            camera.K_inv, float(np.sqrt(camera.au * camera.av)), self._tex if rgb else self._grey,
-            self._tex_meta, image,
-        )
+        self._sample(tri, bary, zbuf, self._fnorm @ R, camera, self._tex if rgb else self._grey, image)
         nch = 3 if color else 1
         if lighting.is_uniform:
             return image.reshape(camera.height, camera.width, nch), zbuf, tri
@@ -271,20 +317,27 @@ class Renderer:
         lighting = Lighting.uniform() if lighting is None else lighting
         if self.supersample == 1:
             image, depth, tri = self._shade(T_wc, self.camera, lighting, color)
-            obj = self._object_index(tri)
+            truth = partial(_with_object_index, depth, tri, self._face_obj)
         else:
             big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting, color)
             image = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
-            depth, obj = self.depth(T_wc)
+            truth = partial(self.depth, T_wc)
         image = image.reshape(self.camera.height, self.camera.width, -1)
         image = image if color else image[..., 0]
         if noise_sigma > 0:
             rng = np.random.default_rng() if rng is None else rng
             image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
-        image = np.clip(image, 0.0, 255.0)
+        np.clip(image, 0.0, 255.0, out=image)
         if quantise:
-            image = np.rint(image)
-        return Frame(image.astype(np.float32), depth, obj == 0, T_wc, self.camera)
+            np.rint(image, out=image)
+        return Frame(image, T_wc, self.camera, truth)
+
+
+def _with_object_index(
+    depth: F64, tri: NDArray[np.int32], face_obj: NDArray[np.int32]
+) -> tuple[F64, NDArray[np.int32]]:
+    """The depth and, per pixel, the index of the object hit (−1: none)."""
+    return depth, np.where(tri >= 0, face_obj[np.maximum(tri, 0)], -1)
 
 
 def _check_pose(T_wc: F64) -> F64:
