@@ -1,61 +1,209 @@
-"""``dvs bench loop``: closed-loop rate (render + register + control + robot) at 320×240.
+"""``dvs bench loop``: closed-loop rate (render + register + control + robot), previous renderer vs now.
 
-Runs real closed loops (the Fig. 2 task scaled to 320×240: α = 250 px, K̂ = 450/400) and prints the
-per-step medians of each stage and the loop rate, against the 30 Hz target (the paper's rate).
+Runs real closed loops of the Fig. 2 task scaled to ``--size`` (α = 500 px at 640×480, K̂ = 900/800 at
+640×480, both scaled with the width) twice: with the renderer of commit 4846aee
+(:mod:`dvs_core.bench.previous`) and with the current one.  Both see bit-identical images, so both runs
+follow the same trajectory; the table gives the per-step medians of each stage side by side and the loop
+rate against the 30 Hz target (the paper's rate).  The render and the ESM pass take turns on the two
+cores: each splits its work over the calling thread and one helper that sleeps while the other runs.
+
+``--scale`` prints instead how a step's time grows with the image size (320×240, 640×480, 1280×960) and
+the template's pixel count (10k, 30k, 100k, set by the template's fraction of the object's box; a cell
+is empty when the object is too small in that image), with the current renderer.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import time
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..scenarios import Scenario
+from ..world.renderer import Frame, Renderer
 from . import machine_line
+from .render import parse_size
 
 TARGET_HZ = 30.0
+SCALE_SIZES = ((320, 240), (640, 480), (1280, 960))
+SCALE_PIXELS = (10_000, 30_000, 100_000)
+
+
+@dataclass
+class Stages:
+    """Per-step medians (ms) of one run's tracking steps (step 0, the global initialisation, apart)."""
+
+    render: float
+    reg: float
+    other: float
+    loop: float
+    loop_p90: float
+    render_cpu: float
+    """Process CPU time (both threads) of a render; ``loop_cpu`` that of a whole step."""
+    loop_cpu: float
+    iterations: float
+    init_ms: float
+    steps: int
+    status: str
+    final_mm: float
+    final_deg: float
+    template_px: int
+
+    @property
+    def hz(self) -> float:
+        return 1000.0 / self.loop
+
+
+def scenario(name: str, width: int, height: int, steps: int, fraction: float | None = None) -> Scenario:
+    """The scenario ``name`` with its camera and K̂ scaled from 640×480 to ``width`` × ``height``."""
+    from ..scenarios import load_scenario
+
+    base = load_scenario(name)
+    scale = width / base.camera.width
+    overrides = {
+        "camera.width": width,
+        "camera.height": height,
+        "camera.au": base.camera.au * scale,
+        "camera.av": base.camera.av * scale,
+        "assumed.au": base.assumed.au * scale,
+        "assumed.av": base.assumed.av * scale,
+        "stop.max_steps": steps,
+    }
+    if fraction is not None:
+        overrides["estimator.template_fraction"] = fraction
+    return base.with_overrides(overrides)
+
+
+class _CpuTimed:
+    """A renderer whose ``render`` calls record the process CPU time they take (both threads)."""
+
+    def __init__(self, renderer: Renderer) -> None:
+        self.renderer, self.cpu_ms = renderer, []
+
+    def render(self, *args: object, **kwargs: object) -> Frame:
+        c0 = time.process_time()
+        frame = self.renderer.render(*args, **kwargs)
+        self.cpu_ms.append(1e3 * (time.process_time() - c0))
+        return frame
+
+
+def run(sc: Scenario, *, previous: bool = False) -> Stages:
+    """One closed loop of ``sc``; ``previous`` renders its steps with the renderer of commit 4846aee."""
+    from ..sim import Simulation
+    from .previous import PreviousRenderer
+
+    sim = Simulation(sc)  # construction compiles/warms the kernels
+    timed = _CpuTimed(PreviousRenderer(sim.scene, sim.true_camera) if previous else sim.renderer)
+    sim.renderer = timed  # type: ignore[assignment]
+    step_cpu = []
+    while sim.active:
+        c0 = time.process_time()
+        sim.step()
+        step_cpu.append(1e3 * (time.process_time() - c0))
+    res = sim.result()
+    a = res.arrays
+    tracking = slice(1, None)
+    render, reg, loop = (a[k][tracking] for k in ("render_ms", "reg_ms", "loop_ms"))
+    return Stages(
+        render=float(np.median(render)),
+        reg=float(np.median(reg)),
+        other=float(np.median(loop - render - reg)),
+        loop=float(np.median(loop)),
+        loop_p90=float(np.percentile(loop, 90)),
+        render_cpu=float(np.median(timed.cpu_ms[tracking])),
+        loop_cpu=float(np.median(step_cpu[tracking])),
+        iterations=float(np.median(a["reg_iterations"][tracking])),
+        init_ms=float(a["loop_ms"][0]),
+        steps=res.steps,
+        status=res.status,
+        final_mm=res.final_translation_mm,
+        final_deg=res.final_rotation_deg,
+        template_px=int(sim.estimator.template.n_pixels),
+    )
+
+
+def _compare(args: argparse.Namespace) -> None:
+    w, h = args.size
+    sc = scenario(args.scenario, w, h, args.steps)
+    before = run(sc, previous=True)
+    now = run(sc)
+    print(
+        f"scenario {sc.name} at {w}×{h}, {now.steps} steps, template {now.template_px} px, "
+        f"status {before.status} (previous) / {now.status} (now)"
+    )
+    print(
+        f"initialisation step (features + RANSAC + direct refinement): {before.init_ms:.0f} (previous) / "
+        f"{now.init_ms:.0f} ms (now)"
+    )
+    print("| stage (median per step) | previous ms | now ms |")
+    print("|---|---|---|")
+    rows = (
+        ("render", "render"),
+        ("registration", "reg"),
+        ("control + robot + telemetry", "other"),
+        ("loop", "loop"),
+        ("loop, 90th percentile", "loop_p90"),
+        ("render, CPU time of both threads", "render_cpu"),
+        ("loop, CPU time of both threads", "loop_cpu"),
+    )
+    for label, key in rows:
+        print(f"| {label} | {getattr(before, key):.2f} | {getattr(now, key):.2f} |")
+    print(f"| registration iterations | {before.iterations:.0f} | {now.iterations:.0f} |")
+    print(f"| loop rate (median) | {before.hz:.1f} Hz | {now.hz:.1f} Hz |")
+    print(
+        f"| final error | {before.final_mm:.3f} mm, {before.final_deg:.4f}° | "
+        f"{now.final_mm:.3f} mm, {now.final_deg:.4f}° |"
+    )
+    verdict = "met" if now.hz >= TARGET_HZ else "not met"
+    print(
+        f"loop rate now {now.hz:.1f} Hz, target ≥ {TARGET_HZ:.0f} Hz: ratio {now.hz / TARGET_HZ:.2f} "
+        f"({verdict}); speed-up vs previous {before.loop / now.loop:.2f}x"
+    )
+
+
+def _scale(args: argparse.Namespace) -> None:
+    print("loop ms per step, median (render + registration); Hz; ✓ = real time (≥ 30 Hz)")
+    heads = " | ".join(f"{n // 1000}k px template" for n in SCALE_PIXELS)
+    print(f"| image | default template | {heads} |")
+    print("|---|---|" + "---|" * len(SCALE_PIXELS))
+    default = _default_fraction(args.scenario)
+    for w, h in SCALE_SIZES:
+        base = run(scenario(args.scenario, w, h, args.steps))
+        cells = [_cell(base)]
+        for n in SCALE_PIXELS:  # the template's pixel count grows with the square of its fraction
+            fraction = default * float(np.sqrt(n / base.template_px))
+            sc = scenario(args.scenario, w, h, args.steps, fraction)
+            cells.append(_cell(run(sc)) if fraction <= 1 else "—")
+        print(f"| {w}×{h} | " + " | ".join(cells) + " |")
+
+
+def _default_fraction(name: str) -> float:
+    from ..scenarios import load_scenario
+
+    return load_scenario(name).estimator.template_fraction
+
+
+def _cell(s: Stages) -> str:
+    mark = " ✓" if s.hz >= TARGET_HZ else ""
+    return (
+        f"{s.loop:.1f} ms ({s.render:.1f} + {s.reg:.1f}), {s.hz:.0f} Hz{mark}, "
+        f"{s.template_px / 1000:.0f}k px, {s.final_mm:.2f} mm"
+    )
 
 
 def main(argv: list[str]) -> int:
-    from ..scenarios import load_scenario
-    from ..sim import Simulation
-
-    p = argparse.ArgumentParser(prog="dvs bench loop", description=__doc__)
+    p = argparse.ArgumentParser(prog="dvs bench loop", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="paper-fig2-saddle")
     p.add_argument("--steps", type=int, default=300, help="steps per run")
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--size", type=parse_size, default=(320, 240), help="WxH, e.g. 640x480 (default 320x240)")
+    p.add_argument("--scale", action="store_true", help="the table of step time vs image size and template")
     args = p.parse_args(argv)
-    scale = args.width / 640.0
-    base = load_scenario(args.scenario)
-    sc = base.with_overrides(
-        {
-            "camera.width": args.width,
-            "camera.height": args.height,
-            "camera.au": base.camera.au * scale,
-            "camera.av": base.camera.av * scale,
-            "assumed.au": base.assumed.au * scale,
-            "assumed.av": base.assumed.av * scale,
-            "stop.max_steps": args.steps,
-        }
-    )
+    if args.steps < 3:
+        p.error("--steps must be at least 3")
     print(machine_line())
-    sim = Simulation(sc)  # construction compiles/warms the kernels
-    res = sim.run()
-    a = res.arrays
-    tracking = slice(1, None)  # step 0 is the global initialisation (SIFT + RANSAC), reported apart
-    loop = a["loop_ms"][tracking]
-    print(f"scenario {sc.name} at {args.width}×{args.height}, {res.steps} steps, status {res.status}")
-    print(f"  initialisation step: {a['loop_ms'][0]:.1f} ms (features + RANSAC + direct refinement)")
-    print("| stage | median ms | p90 ms |")
-    print("|---|---|---|")
-    for name in ("render_ms", "reg_ms", "loop_ms"):
-        v = a[name][tracking]
-        print(f"| {name[:-3]} | {np.median(v):.2f} | {np.percentile(v, 90):.2f} |")
-    other = loop - a["render_ms"][tracking] - a["reg_ms"][tracking]
-    print(f"| control + robot + telemetry | {np.median(other):.2f} | {np.percentile(other, 90):.2f} |")
-    print(f"| registration iterations | {np.median(a['reg_iterations'][tracking]):.0f} | "
-          f"{np.percentile(a['reg_iterations'][tracking], 90):.0f} |")
-    hz = 1000.0 / np.median(loop)
-    print(f"loop rate: {hz:.1f} Hz (median)  target ≥ {TARGET_HZ:.0f} Hz  ratio {hz / TARGET_HZ:.2f}")
-    print(f"final error: {res.final_translation_mm:.3f} mm, {res.final_rotation_deg:.4f}°")
+    print(f"load average (1 min) at the start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    _scale(args) if args.scale else _compare(args)
+    print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     return 0

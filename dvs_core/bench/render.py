@@ -1,14 +1,18 @@
-"""``dvs bench render``: ms per frame of the renderer vs trimesh + embree ray casting (the peer).
+"""``dvs bench render``: ms per frame of the renderer vs its previous version and vs trimesh + embree.
 
-The peer renders the same frame the straightforward way: one embree ray per pixel
-(``mesh.ray.intersects_id``), barycentric UV of the hit, bilinear texture lookup (cv2.remap, no
-mip-mapping) and grey conversion; "rays only" is the ray casting alone.  Figures are medians
-over ``--runs`` frames of the Fig. 2 saddle scene seen from the reference pose.
+"previous" is the renderer of commit 4846aee (one thread, :mod:`dvs_core.bench.previous`), timed in the
+same run, frame for frame in turn with the current one so that both see the same machine load; "same"
+is the largest pixel difference between their images (0: bit for bit).  The peer renders the same frame
+the straightforward way: one embree ray per pixel (``mesh.ray.intersects_id``), barycentric UV of the
+hit, bilinear texture lookup (cv2.remap, no mip-mapping) and grey conversion; "rays only" is the ray
+casting alone.  Figures are medians over ``--runs`` frames of the Fig. 2 saddle scene seen from the
+reference pose; the targets are the issue's (640×480: 12 ms grey, 15 ms RGB on two cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections.abc import Callable
 from functools import partial
@@ -19,6 +23,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from dvs_core.bench import machine_line
+from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS
 from dvs_core.world.renderer import Renderer
@@ -73,9 +78,17 @@ def _remap_points(img: NDArray[np.float32], x: NDArray[np.float64], y: NDArray[n
     rows = -(-n // cols)
     maps = np.zeros((2, rows * cols), np.float32)
     maps[0, :n], maps[1, :n] = x, y
-    out = cv2.remap(img, maps[0].reshape(rows, cols), maps[1].reshape(rows, cols), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_WRAP)
+    out = cv2.remap(
+        img,
+        maps[0].reshape(rows, cols),
+        maps[1].reshape(rows, cols),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_WRAP,
+    )
     return out.reshape(rows * cols, 3)[:n]
+
+
+TARGET_MS = {(640, 480, False): 12.0, (640, 480, True): 15.0}
 
 
 def _median_ms(fn: Callable[[], object], runs: int) -> float:
@@ -88,28 +101,70 @@ def _median_ms(fn: Callable[[], object], runs: int) -> float:
     return 1e3 * float(np.median(times))
 
 
+def _paired_ms(fns: list[Callable[[], object]], runs: int) -> list[float]:
+    """Median ms of each function, the functions called in turn in every run (same load for all)."""
+    for fn in fns:
+        fn()
+    times = np.zeros((runs, len(fns)))
+    for i in range(runs):
+        for j, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            times[i, j] = time.perf_counter() - t0
+    return [1e3 * float(v) for v in np.median(times, axis=0)]
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'640x480' → (640, 480)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"size must be between 16x16 and 4096x4096, got {text!r}")
+    return w, h
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="dvs bench render", description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=15, help="frames per figure (median; ≥ 10)")
-    parser.add_argument("--peer-runs", type=int, default=10, help="frames per peer figure")
+    parser.add_argument("--peer-runs", type=int, default=5, help="frames per peer figure (0: no peer)")
+    parser.add_argument(
+        "--size", type=parse_size, action="append", help="WxH (repeatable; default 320x240 and 640x480)"
+    )
     args = parser.parse_args(argv)
-    if args.runs < 10 or args.peer_runs < 1:
-        parser.error("--runs must be at least 10 and --peer-runs at least 1")
+    if args.runs < 10 or args.peer_runs < 0:
+        parser.error("--runs must be at least 10 and --peer-runs at least 0")
+    sizes = args.size or [(320, 240), (640, 480)]
     print(machine_line())
+    print(f"load average (1 min) at the start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     scene = make_scene("saddle")
     t0 = time.perf_counter()
     Renderer(scene, Camera.centred(32, 24, 25.0))
+    PreviousRenderer(scene, Camera.centred(32, 24, 25.0))
     print(f"renderer JIT warm-up {time.perf_counter() - t0:.2f} s (compiles once, then cached)")
     T = reference_pose(1.0)
-    print(f"{'frame':<16}{'dvs ms':>10}{'peer ms':>10}{'speed-up':>10}{'peer rays only ms':>20}")
-    for w, h, f in ((320, 240, 250.0), (640, 480, 500.0)):
-        cam = Camera.centred(w, h, f)
-        renderer, peer = Renderer(scene, cam), RayCastPeer(scene, cam)
+    print("| frame | previous ms | dvs ms | speed-up | target ms | same: max abs diff | peer ms | rays ms |")
+    print("|---|---|---|---|---|---|---|---|")
+    for w, h in sizes:
+        cam = Camera.centred(w, h, 500.0 * w / 640)
+        renderer, previous = Renderer(scene, cam), PreviousRenderer(scene, cam)
+        peer = RayCastPeer(scene, cam) if args.peer_runs else None
         for color in (False, True):
-            ours = _median_ms(partial(renderer.render, T, color=color), args.runs)
-            theirs = _median_ms(partial(peer.render, T, color), args.peer_runs)
-            rays = _median_ms(partial(peer.cast, T), args.peer_runs)
-            label = f"{w}x{h} {'RGB' if color else 'grey'}"
-            print(f"{label:<16}{ours:>10.2f}{theirs:>10.2f}{theirs / ours:>9.1f}x{rays:>20.2f}")
-    print(f"peer: trimesh {trimesh.__version__} ray casting, embree: {peer.uses_embree}")
+            now, then = partial(renderer.render, T, color=color), partial(previous.render, T, color=color)
+            ours, before = _paired_ms([now, then], args.runs)
+            diff = np.abs(now().image - then().image).max()
+            target = TARGET_MS.get((w, h, color))
+            peer_ms = rays_ms = "–"
+            if peer is not None:
+                peer_ms = f"{_median_ms(partial(peer.render, T, color), args.peer_runs):.1f}"
+                rays_ms = f"{_median_ms(partial(peer.cast, T), args.peer_runs):.1f}"
+            print(
+                f"| {w}x{h} {'RGB' if color else 'grey'} | {before:.2f} | {ours:.2f} | "
+                f"{before / ours:.2f}x | {'–' if target is None else f'{target:.0f}'} | {diff:g} | "
+                f"{peer_ms} | {rays_ms} |"
+            )
+    if args.peer_runs:
+        print(f"peer: trimesh {trimesh.__version__} ray casting, embree: {peer.uses_embree}")
+    print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     return 0

@@ -1,5 +1,6 @@
 import cv2
 import numpy as np
+import pytest
 
 from dvs_core.bench import render as render_bench
 from dvs_core.geometry import relative_rt, so3_log
@@ -33,12 +34,19 @@ def test_snapshot_writes_both_views_with_the_saddle_fully_in_view(tmp_path, caps
         assert 0 < u0 < u1 < 639 and 0 < v0 < v1 < 479
 
 
-def test_render_bench_prints_the_machine_and_a_row_per_frame_kind(capsys):
-    assert render_bench.main(["--runs", "10", "--peer-runs", "1"]) == 0
+def test_render_bench_prints_previous_and_new_side_by_side_with_identical_images(capsys):
+    assert render_bench.main(["--runs", "10", "--peer-runs", "1", "--size", "320x240"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("machine:")
-    rows = [line for line in out if line.startswith(("320x240", "640x480"))]
-    assert len(rows) == 4
+    rows = [line.strip("|").split("|") for line in out if line.startswith("| 320x240")]
+    assert [r[0].strip() for r in rows] == ["320x240 grey", "320x240 RGB"]
     for row in rows:
-        ours, peer = (float(x) for x in row.split()[2:4])
-        assert ours > 0 and peer > 0
+        previous, ours, speed_up = float(row[1]), float(row[2]), float(row[3].strip(" x"))
+        assert previous > 0 and ours > 0 and np.isclose(speed_up, previous / ours, rtol=0.01)
+        assert float(row[5]) == 0.0  # the same image, bit for bit
+        assert float(row[6]) > 0  # the ray-casting peer ran
+
+
+def test_render_bench_rejects_a_bad_size():
+    with pytest.raises(SystemExit):
+        render_bench.main(["--size", "640by480"])
