@@ -87,21 +87,24 @@ def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
 @numba.njit(cache=True, inline="always")
 def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-untyped-def]
     """Bilinear texel value at (x, y) (texel centres at integers), wrapping around; (c0, c1, c2)
-    with c1 = c2 = 0 for a one-channel texture."""
+    with c1 = c2 = 0 for a one-channel texture.  The indices are unsigned: numba then skips its
+    negative-index test on every load."""
     x -= np.floor(x * inv_w) * w
     y -= np.floor(y * inv_h) * h
     x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
     fx, fy = x - x0, y - y0
     x1 = x0 + 1 if x0 + 1 < w else 0
     y1 = y0 + 1 if y0 + 1 < h else 0
-    a, b = (first + y0 * w + x0) * nch, (first + y0 * w + x1) * nch
-    c, d = (first + y1 * w + x0) * nch, (first + y1 * w + x1) * nch
+    a, b = np.uint64((first + y0 * w + x0) * nch), np.uint64((first + y0 * w + x1) * nch)
+    c, d = np.uint64((first + y1 * w + x0) * nch), np.uint64((first + y1 * w + x1) * nch)
     w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
     c0 = w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d]
     if nch == 1:
         return c0, 0.0, 0.0
-    c1 = w00 * tex[a + 1] + w01 * tex[b + 1] + w10 * tex[c + 1] + w11 * tex[d + 1]
-    c2 = w00 * tex[a + 2] + w01 * tex[b + 2] + w10 * tex[c + 2] + w11 * tex[d + 2]
+    a, b, c, d = a + np.uint64(1), b + np.uint64(1), c + np.uint64(1), d + np.uint64(1)
+    c1 = w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d]
+    a, b, c, d = a + np.uint64(1), b + np.uint64(1), c + np.uint64(1), d + np.uint64(1)
+    c2 = w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d]
     return c0, c1, c2
 
 
