@@ -164,19 +164,23 @@ def _compare(args: argparse.Namespace) -> None:
 
 
 def _scale(args: argparse.Namespace) -> None:
-    print("loop ms per step, median (render + registration); Hz; ✓ = real time (≥ 30 Hz)")
-    heads = " | ".join(f"{n // 1000}k px template" for n in SCALE_PIXELS)
-    print(f"| image | default template | {heads} |")
-    print("|---|---|" + "---|" * len(SCALE_PIXELS))
+    print("medians per tracking step; real time = loop ≥ 30 Hz; CPU counts both threads")
+    print(
+        "| image | template | render ms | registration ms | loop ms | Hz | real time | loop CPU ms | final |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     default = _default_fraction(args.scenario)
     for w, h in SCALE_SIZES:
         base = run(scenario(args.scenario, w, h, args.steps))
-        cells = [_cell(base)]
+        _row(w, h, "default", base)
         for n in SCALE_PIXELS:  # the template's pixel count grows with the square of its fraction
             fraction = default * float(np.sqrt(n / base.template_px))
-            sc = scenario(args.scenario, w, h, args.steps, fraction)
-            cells.append(_cell(run(sc)) if fraction <= 1 else "—")
-        print(f"| {w}×{h} | " + " | ".join(cells) + " |")
+            if fraction > 1.0:
+                print(f"| {w}×{h} | {n // 1000}k px: larger than the object | | | | | | | |")
+            elif abs(fraction - default) < 0.05:
+                _row(w, h, f"{n // 1000}k px ≈ default", base)
+            else:
+                _row(w, h, f"{n // 1000}k px", run(scenario(args.scenario, w, h, args.steps, fraction)))
 
 
 def _default_fraction(name: str) -> float:
@@ -185,11 +189,11 @@ def _default_fraction(name: str) -> float:
     return load_scenario(name).estimator.template_fraction
 
 
-def _cell(s: Stages) -> str:
-    mark = " ✓" if s.hz >= TARGET_HZ else ""
-    return (
-        f"{s.loop:.1f} ms ({s.render:.1f} + {s.reg:.1f}), {s.hz:.0f} Hz{mark}, "
-        f"{s.template_px / 1000:.0f}k px, {s.final_mm:.2f} mm"
+def _row(w: int, h: int, label: str, s: Stages) -> None:
+    print(
+        f"| {w}×{h} | {label}: {s.template_px} px | {s.render:.1f} | {s.reg:.1f} | {s.loop:.1f} | "
+        f"{s.hz:.1f} | {'yes' if s.hz >= TARGET_HZ else 'no'} | {s.loop_cpu:.1f} | "
+        f"{s.final_mm:.2f} mm ({s.status}) |"
     )
 
 
