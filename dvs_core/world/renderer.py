@@ -5,6 +5,8 @@ perspective-correct barycentrics, :mod:`dvs_core.world.raster`) → UV → trili
 sampling (level from the texel footprint of the pixel, so minified textures do not alias) →
 lighting (:mod:`dvs_core.world.lighting`) → optional k×k supersampling (area average) → grey
 conversion, Gaussian noise and 8-bit quantisation.  The scene is frozen when the renderer is built.
+The rasteriser and the texture pass each run on both cores (:mod:`dvs_core.world.parallel`) and give
+the same images, bit for bit, as the single-threaded renderer they replaced (tests/world).
 """
 
 from __future__ import annotations
