@@ -101,17 +101,18 @@ def _median_ms(fn: Callable[[], object], runs: int) -> float:
     return 1e3 * float(np.median(times))
 
 
-def _paired_ms(fns: list[Callable[[], object]], runs: int) -> list[float]:
-    """Median ms of each function, the functions called in turn in every run (same load for all)."""
+def _paired_ms(fns: list[Callable[[], object]], runs: int) -> tuple[list[float], list[float]]:
+    """Median wall ms and process CPU ms (all threads) of each function, the functions called in turn
+    in every run so that all see the same machine load."""
     for fn in fns:
         fn()
-    times = np.zeros((runs, len(fns)))
+    wall, cpu = np.zeros((runs, len(fns))), np.zeros((runs, len(fns)))
     for i in range(runs):
         for j, fn in enumerate(fns):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
-            times[i, j] = time.perf_counter() - t0
-    return [1e3 * float(v) for v in np.median(times, axis=0)]
+            wall[i, j], cpu[i, j] = time.perf_counter() - t0, time.process_time() - c0
+    return [1e3 * float(v) for v in np.median(wall, axis=0)], [1e3 * float(v) for v in np.median(cpu, axis=0)]
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -144,15 +145,18 @@ def main(argv: list[str]) -> int:
     PreviousRenderer(scene, Camera.centred(32, 24, 25.0))
     print(f"renderer JIT warm-up {time.perf_counter() - t0:.2f} s (compiles once, then cached)")
     T = reference_pose(1.0)
-    print("| frame | previous ms | dvs ms | speed-up | target ms | same: max abs diff | peer ms | rays ms |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| frame | previous ms | dvs ms | speed-up | target ms | CPU ms previous / dvs | same: max abs diff "
+        "| peer ms | rays ms |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for w, h in sizes:
         cam = Camera.centred(w, h, 500.0 * w / 640)
         renderer, previous = Renderer(scene, cam), PreviousRenderer(scene, cam)
         peer = RayCastPeer(scene, cam) if args.peer_runs else None
         for color in (False, True):
             now, then = partial(renderer.render, T, color=color), partial(previous.render, T, color=color)
-            ours, before = _paired_ms([now, then], args.runs)
+            (ours, before), (cpu_ours, cpu_before) = _paired_ms([now, then], args.runs)
             diff = np.abs(now().image - then().image).max()
             target = TARGET_MS.get((w, h, color))
             peer_ms = rays_ms = "–"
@@ -161,7 +165,8 @@ def main(argv: list[str]) -> int:
                 rays_ms = f"{_median_ms(partial(peer.cast, T), args.peer_runs):.1f}"
             print(
                 f"| {w}x{h} {'RGB' if color else 'grey'} | {before:.2f} | {ours:.2f} | "
-                f"{before / ours:.2f}x | {'–' if target is None else f'{target:.0f}'} | {diff:g} | "
+                f"{before / ours:.2f}x | {'–' if target is None else f'{target:.0f}'} | "
+                f"{cpu_before:.1f} / {cpu_ours:.1f} | {diff:g} | "
                 f"{peer_ms} | {rays_ms} |"
             )
     if args.peer_runs:
