@@ -164,23 +164,26 @@ def _compare(args: argparse.Namespace) -> None:
 
 
 def _scale(args: argparse.Namespace) -> None:
-    print("medians per tracking step; real time = loop ≥ 30 Hz; CPU counts both threads")
+    print("medians per tracking step; wall ms and Hz as measured (real time: ≥ 30 Hz); CPU ms count both")
+    print("threads; 'two free cores' = 2000 / loop CPU ms, the rate if this loop had both cores to itself")
     print(
-        "| image | template | render ms | registration ms | loop ms | Hz | real time | loop CPU ms | final |"
+        "| image | template px | render ms | registration ms | loop ms | Hz | real time "
+        "| render / loop CPU ms | two free cores Hz |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     default = _default_fraction(args.scenario)
     for w, h in SCALE_SIZES:
         base = run(scenario(args.scenario, w, h, args.steps))
-        _row(w, h, "default", base)
+        rows = {base.template_px: base}
         for n in SCALE_PIXELS:  # the template's pixel count grows with the square of its fraction
             fraction = default * float(np.sqrt(n / base.template_px))
             if fraction > 1.0:
-                print(f"| {w}×{h} | {n // 1000}k px: larger than the object | | | | | | | |")
-            elif abs(fraction - default) < 0.05:
-                _row(w, h, f"{n // 1000}k px ≈ default", base)
-            else:
-                _row(w, h, f"{n // 1000}k px", run(scenario(args.scenario, w, h, args.steps, fraction)))
+                print(f"| {w}×{h} | {n // 1000}k: larger than the object | | | | | | | |")
+            elif abs(fraction - default) > 0.05:
+                s = run(scenario(args.scenario, w, h, args.steps, fraction))
+                rows[s.template_px] = s
+        for px in sorted(rows):
+            _row(w, h, rows[px])
 
 
 def _default_fraction(name: str) -> float:
@@ -189,11 +192,11 @@ def _default_fraction(name: str) -> float:
     return load_scenario(name).estimator.template_fraction
 
 
-def _row(w: int, h: int, label: str, s: Stages) -> None:
+def _row(w: int, h: int, s: Stages) -> None:
     print(
-        f"| {w}×{h} | {label}: {s.template_px} px | {s.render:.1f} | {s.reg:.1f} | {s.loop:.1f} | "
-        f"{s.hz:.1f} | {'yes' if s.hz >= TARGET_HZ else 'no'} | {s.loop_cpu:.1f} | "
-        f"{s.final_mm:.2f} mm ({s.status}) |"
+        f"| {w}×{h} | {s.template_px} | {s.render:.1f} | {s.reg:.1f} | {s.loop:.1f} | {s.hz:.1f} | "
+        f"{'yes' if s.hz >= TARGET_HZ else 'no'} | {s.render_cpu:.1f} / {s.loop_cpu:.1f} | "
+        f"{2000.0 / s.loop_cpu:.0f} |"
     )
 
 
