@@ -18,24 +18,28 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
-__all__ = ["BAND", "run_parts"]
+__all__ = ["BAND", "beside", "run_parts"]
+
+T = TypeVar("T")
 
 BAND = 8
 """Rows per band; bands go to the parts in turn, so both parts get a share of every image region."""
 
 
-def _new_pool() -> ThreadPoolExecutor | None:
+def _new_pool(name: str) -> ThreadPoolExecutor | None:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="render") if cores >= 2 else None
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix=name) if cores >= 2 else None
 
 
-_POOL = _new_pool()
+_POOL = _new_pool("render")
+_BESIDE = _new_pool("render-beside")
 
 
 def _reset_pool_in_child() -> None:
-    global _POOL  # a forked child does not inherit the helper thread: give it its own
-    _POOL = _new_pool()
+    global _POOL, _BESIDE  # a forked child does not inherit the helper threads: give it its own
+    _POOL, _BESIDE = _new_pool("render"), _new_pool("render-beside")
 
 
 os.register_at_fork(after_in_child=_reset_pool_in_child)
@@ -50,3 +54,14 @@ def run_parts(kernel: Callable[..., None], *args: object) -> None:
     kernel(*args, 0, 2)
     other.result()
 
+
+
+def beside(fn: Callable[..., T], *args: object) -> Callable[[], T]:
+    """Start ``fn(*args)`` on a third thread, beside the two parts of the kernels; returns a function that
+    waits for its result.  For serial work that releases the GIL and that the kernels do not need until
+    they finish (the camera noise: numpy's generator fills its array without the GIL).  On one core it
+    runs at once."""
+    if _BESIDE is None:
+        value = fn(*args)
+        return lambda: value
+    return _BESIDE.submit(fn, *args).result

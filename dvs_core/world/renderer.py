@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
-from dvs_core.world.parallel import BAND, run_parts
+from dvs_core.world.parallel import BAND, beside, run_parts
 from dvs_core.world.raster import rasterise, warm_up
 from dvs_core.world.scene import Scene
 
@@ -320,6 +320,12 @@ class Renderer:
         if not (np.isfinite(noise_sigma) and noise_sigma >= 0):
             raise ValueError(f"noise_sigma must be non-negative, got {noise_sigma}")
         lighting = Lighting.uniform() if lighting is None else lighting
+        noise = None
+        if noise_sigma > 0:  # drawn beside the kernels, in the same order from rng as one after them
+            rng = np.random.default_rng() if rng is None else rng
+            h, w = self.camera.height, self.camera.width
+            shape = (h, w, 3) if color else (h, w)
+            noise = beside(rng.normal, 0.0, noise_sigma, shape)
         if self.supersample == 1:
             image, depth, tri = self._shade(T_wc, self.camera, lighting, color)
             truth = partial(_with_object_index, depth, tri, self._face_obj)
@@ -329,9 +335,8 @@ class Renderer:
             truth = partial(self.depth, T_wc)
         image = image.reshape(self.camera.height, self.camera.width, -1)
         image = image if color else image[..., 0]
-        if noise_sigma > 0:
-            rng = np.random.default_rng() if rng is None else rng
-            image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
+        if noise is not None:
+            image = image + noise().astype(np.float32)
         np.clip(image, 0.0, 255.0, out=image)
         if quantise:
             np.rint(image, out=image)
