@@ -1,21 +1,24 @@
 """The renderer as of commit 4846aee (one thread), kept callable as the baseline of ``dvs bench render``
 and ``dvs bench loop`` ("previous" columns) and as the reference of the same-image tests.
 
-:class:`PreviousRenderer` is :class:`~dvs_core.world.renderer.Renderer` with that commit's two kernels:
+:class:`PreviousRenderer` is :class:`~dvs_core.world.renderer.Renderer` with that commit's two kernels,
 the single-threaded z-buffer (every face clipped, then its whole screen box tested pixel by pixel) and
-the single-threaded texture pass (mip-level constants recomputed per sample).  Do not optimise these:
-they are the figures the new kernels are compared with.
+the single-threaded texture pass (mip-level constants recomputed per sample), and its per-frame steps
+(object mask always computed, camera noise drawn after the kernels).  Do not optimise these: they are
+the figures the new renderer is compared with.
 """
 
 from __future__ import annotations
 
+import cv2
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
+from dvs_core.world.lighting import Lighting
 from dvs_core.world.raster import _affine, _cross
-from dvs_core.world.renderer import Renderer
+from dvs_core.world.renderer import Frame, Renderer, _check_pose, _with_object_index
 
 __all__ = ["PreviousRenderer"]
 
@@ -160,7 +163,39 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
 
 
 class PreviousRenderer(Renderer):
-    """:class:`Renderer` with the kernels of commit 4846aee."""
+    """:class:`Renderer` with the kernels and the per-frame steps of commit 4846aee."""
+
+    def render(
+        self,
+        T_wc: NDArray[np.float64],
+        *,
+        lighting: Lighting | None = None,
+        color: bool = False,
+        noise_sigma: float = 0.0,
+        quantise: bool = True,
+        rng: np.random.Generator | None = None,
+    ) -> Frame:
+        """That commit's steps: the object mask always, the noise after the kernels, copies."""
+        T_wc = _check_pose(T_wc)
+        if not (np.isfinite(noise_sigma) and noise_sigma >= 0):
+            raise ValueError(f"noise_sigma must be non-negative, got {noise_sigma}")
+        lighting = Lighting.uniform() if lighting is None else lighting
+        if self.supersample == 1:
+            image, depth, tri = self._shade(T_wc, self.camera, lighting, color)
+            depth, obj = _with_object_index(depth, tri, self._face_obj)
+        else:
+            big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting, color)
+            image = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            depth, obj = self.depth(T_wc)
+        image = image.reshape(self.camera.height, self.camera.width, -1)
+        image = image if color else image[..., 0]
+        if noise_sigma > 0:
+            rng = np.random.default_rng() if rng is None else rng
+            image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
+        image = np.clip(image, 0.0, 255.0)
+        if quantise:
+            image = np.rint(image)
+        return Frame(image.astype(np.float32), T_wc, self.camera, lambda: (depth, obj))
 
     def _rasterise(self, verts_cam: NDArray[np.float64], camera: Camera) -> tuple:
         h, w = camera.height, camera.width
