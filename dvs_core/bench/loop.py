@@ -18,13 +18,14 @@ import argparse
 import os
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from ..scenarios import Scenario
 from ..world.renderer import Frame, Renderer
 from . import machine_line
-from .render import parse_size
+from .render import cpu_times, parse_size
 
 TARGET_HZ = 30.0
 SCALE_SIZES = ((320, 240), (640, 480), (1280, 960))
@@ -43,6 +44,10 @@ class Stages:
     render_cpu: float
     """Process CPU time (both threads) of a render; ``loop_cpu`` that of a whole step."""
     loop_cpu: float
+    render_two_core: float
+    """The render's wall ms estimated for two idle cores (:func:`dvs_core.bench.render.cpu_times`)."""
+    rest_cpu: float
+    """CPU ms of a step besides the render (registration, control, robot, telemetry), both threads."""
     iterations: float
     init_ms: float
     steps: int
@@ -54,6 +59,12 @@ class Stages:
     @property
     def hz(self) -> float:
         return 1000.0 / self.loop
+
+    @property
+    def two_core_range(self) -> tuple[float, float]:
+        """A step's wall ms on two idle cores, estimated from CPU times: the render's estimate plus the
+        rest's CPU time shared perfectly over both cores, or not at all."""
+        return self.render_two_core + self.rest_cpu / 2, self.render_two_core + self.rest_cpu
 
 
 def scenario(name: str, width: int, height: int, steps: int, fraction: float | None = None) -> Scenario:
@@ -77,15 +88,15 @@ def scenario(name: str, width: int, height: int, steps: int, fraction: float | N
 
 
 class _CpuTimed:
-    """A renderer whose ``render`` calls record the process CPU time they take (both threads)."""
+    """A renderer whose ``render`` calls record their process CPU ms and two-idle-cores estimate."""
 
     def __init__(self, renderer: Renderer) -> None:
-        self.renderer, self.cpu_ms = renderer, []
+        self.renderer, self.cpu_ms, self.two_core_ms = renderer, [], []
 
     def render(self, *args: object, **kwargs: object) -> Frame:
-        c0 = time.process_time()
-        frame = self.renderer.render(*args, **kwargs)
-        self.cpu_ms.append(1e3 * (time.process_time() - c0))
+        frame, cpu, two_core = cpu_times(partial(self.renderer.render, *args, **kwargs))
+        self.cpu_ms.append(cpu)
+        self.two_core_ms.append(two_core)
         return frame
 
 
@@ -114,6 +125,8 @@ def run(sc: Scenario, *, previous: bool = False) -> Stages:
         loop_p90=float(np.percentile(loop, 90)),
         render_cpu=float(np.median(timed.cpu_ms[tracking])),
         loop_cpu=float(np.median(step_cpu[tracking])),
+        render_two_core=float(np.median(timed.two_core_ms[tracking])),
+        rest_cpu=float(np.median(np.subtract(step_cpu, timed.cpu_ms)[tracking])),
         iterations=float(np.median(a["reg_iterations"][tracking])),
         init_ms=float(a["loop_ms"][0]),
         steps=res.steps,
@@ -147,6 +160,7 @@ def _compare(args: argparse.Namespace) -> None:
         ("loop, 90th percentile", "loop_p90"),
         ("render, CPU time of both threads", "render_cpu"),
         ("loop, CPU time of both threads", "loop_cpu"),
+        ("render on two idle cores (estimate from CPU times)", "render_two_core"),
     )
     for label, key in rows:
         print(f"| {label} | {getattr(before, key):.2f} | {getattr(now, key):.2f} |")
@@ -156,6 +170,12 @@ def _compare(args: argparse.Namespace) -> None:
         f"| final error | {before.final_mm:.3f} mm, {before.final_deg:.4f}° | "
         f"{now.final_mm:.3f} mm, {now.final_deg:.4f}° |"
     )
+    for label, s in (("previous", before), ("now", now)):
+        lo, hi = s.two_core_range
+        print(
+            f"{label}: a step on two idle cores, estimated from CPU times: {lo:.1f}–{hi:.1f} ms "
+            f"({1000 / hi:.0f}–{1000 / lo:.0f} Hz)"
+        )
     verdict = "met" if now.hz >= TARGET_HZ else "not met"
     print(
         f"loop rate now {now.hz:.1f} Hz, target ≥ {TARGET_HZ:.0f} Hz: ratio {now.hz / TARGET_HZ:.2f} "
@@ -165,10 +185,11 @@ def _compare(args: argparse.Namespace) -> None:
 
 def _scale(args: argparse.Namespace) -> None:
     print("medians per tracking step; wall ms and Hz as measured (real time: ≥ 30 Hz); CPU ms count both")
-    print("threads; 'two free cores' = 2000 / loop CPU ms, the rate if this loop had both cores to itself")
+    print("threads; 'two idle cores' = the step's wall time estimated from CPU times (render estimate + the")
+    print("rest's CPU time shared perfectly over both cores, or not at all) and its rate")
     print(
         "| image | template px | render ms | registration ms | loop ms | Hz | real time "
-        "| render / loop CPU ms | two free cores Hz |"
+        "| render / loop CPU ms | two idle cores ms (Hz) |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     default = _default_fraction(args.scenario)
@@ -196,7 +217,8 @@ def _row(w: int, h: int, s: Stages) -> None:
     print(
         f"| {w}×{h} | {s.template_px} | {s.render:.1f} | {s.reg:.1f} | {s.loop:.1f} | {s.hz:.1f} | "
         f"{'yes' if s.hz >= TARGET_HZ else 'no'} | {s.render_cpu:.1f} / {s.loop_cpu:.1f} | "
-        f"{2000.0 / s.loop_cpu:.0f} |"
+        f"{s.two_core_range[0]:.1f}–{s.two_core_range[1]:.1f} ({1000 / s.two_core_range[1]:.0f}–"
+        f"{1000 / s.two_core_range[0]:.0f}) |"
     )
 
 

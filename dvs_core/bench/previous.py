@@ -90,8 +90,6 @@ def _rasterise(verts, faces, K, kinv, width, height, near, zbuf, tri, bary):  # 
                 bary[r, c, 1] = w2
 
 
-
-
 @numba.njit(cache=True, inline="always")
 def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-untyped-def]
     x -= np.floor(x * inv_w) * w

@@ -6,7 +6,9 @@ is the largest pixel difference between their images (0: bit for bit).  The peer
 the straightforward way: one embree ray per pixel (``mesh.ray.intersects_id``), barycentric UV of the
 hit, bilinear texture lookup (cv2.remap, no mip-mapping) and grey conversion; "rays only" is the ray
 casting alone.  Figures are medians over ``--runs`` frames of the Fig. 2 saddle scene seen from the
-reference pose; the targets are the issue's (640×480: 12 ms grey, 15 ms RGB on two cores).
+reference pose; the targets are the issue's (640×480: 12 ms grey, 15 ms RGB on two cores).  "CPU" is
+the process CPU time per frame (all threads); "two idle cores" estimates the wall time on an unloaded
+machine from thread CPU times (:func:`two_core_ms`), for a machine shared with other work.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 import time
 from collections.abc import Callable
 from functools import partial
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -26,10 +29,13 @@ from dvs_core.bench import machine_line
 from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS
+from dvs_core.world.parallel import part_times
 from dvs_core.world.renderer import Renderer
 from dvs_core.world.scene import Scene, make_scene, reference_pose
 
-__all__ = ["main"]
+__all__ = ["cpu_times", "main", "parse_size", "two_core_ms"]
+
+T = TypeVar("T")
 
 
 class RayCastPeer:
@@ -115,6 +121,24 @@ def _paired_ms(fns: list[Callable[[], object]], runs: int) -> tuple[list[float],
     return [1e3 * float(v) for v in np.median(wall, axis=0)], [1e3 * float(v) for v in np.median(cpu, axis=0)]
 
 
+def cpu_times(fn: Callable[[], T]) -> tuple[T, float, float]:
+    """``fn()``, its process CPU ms (all threads) and an estimate of its wall ms on two idle cores (the
+    machine is shared): the main thread's own CPU time with each two-part pass counted as its slower
+    part, and at least half the CPU time of all the process's threads (the noise thread's too)."""
+    with part_times() as parts:
+        t0, c0 = time.thread_time(), time.process_time()
+        out = fn()
+        main, total = time.thread_time() - t0, time.process_time() - c0
+    path = main - sum(a for a, _ in parts) + sum(max(a, b) for a, b in parts)
+    return out, 1e3 * total, 1e3 * max(path, total / 2)
+
+
+def two_core_ms(fn: Callable[[], object], runs: int) -> float:
+    """Median over ``runs`` calls of :func:`cpu_times`'s two-idle-cores estimate."""
+    fn()
+    return float(np.median([cpu_times(fn)[2] for _ in range(runs)]))
+
+
 def parse_size(text: str) -> tuple[int, int]:
     """'640x480' → (640, 480)."""
     try:
@@ -146,10 +170,10 @@ def main(argv: list[str]) -> int:
     print(f"renderer JIT warm-up {time.perf_counter() - t0:.2f} s (compiles once, then cached)")
     T = reference_pose(1.0)
     print(
-        "| frame | previous ms | dvs ms | speed-up | target ms | CPU ms previous / dvs | same: max abs diff "
-        "| peer ms | rays ms |"
+        "| frame | previous ms | dvs ms | speed-up | target ms | CPU ms previous / dvs "
+        "| two idle cores ms previous / dvs | same: max abs diff | peer ms | rays ms |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for w, h in sizes:
         cam = Camera.centred(w, h, 500.0 * w / 640)
         renderer, previous = Renderer(scene, cam), PreviousRenderer(scene, cam)
@@ -158,6 +182,7 @@ def main(argv: list[str]) -> int:
             now, then = partial(renderer.render, T, color=color), partial(previous.render, T, color=color)
             (ours, before), (cpu_ours, cpu_before) = _paired_ms([now, then], args.runs)
             diff = np.abs(now().image - then().image).max()
+            idle_ours, idle_before = two_core_ms(now, args.runs), two_core_ms(then, args.runs)
             target = TARGET_MS.get((w, h, color))
             peer_ms = rays_ms = "–"
             if peer is not None:
@@ -166,7 +191,7 @@ def main(argv: list[str]) -> int:
             print(
                 f"| {w}x{h} {'RGB' if color else 'grey'} | {before:.2f} | {ours:.2f} | "
                 f"{before / ours:.2f}x | {'–' if target is None else f'{target:.0f}'} | "
-                f"{cpu_before:.1f} / {cpu_ours:.1f} | {diff:g} | "
+                f"{cpu_before:.1f} / {cpu_ours:.1f} | {idle_before:.1f} / {idle_ours:.1f} | {diff:g} | "
                 f"{peer_ms} | {rays_ms} |"
             )
     if args.peer_runs:

@@ -16,11 +16,13 @@ estimator splits its fused pass the same way, :mod:`dvs_core.estimation.solver`)
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import TypeVar
 
-__all__ = ["BAND", "beside", "run_parts"]
+__all__ = ["BAND", "beside", "part_times", "run_parts"]
 
 T = TypeVar("T")
 
@@ -50,10 +52,38 @@ def run_parts(kernel: Callable[..., None], *args: object) -> None:
     if _POOL is None:
         kernel(*args, 0, 1)
         return
+    if _TIMES is not None:
+        other = _POOL.submit(_thread_cpu, kernel, *args, 1, 2)
+        mine = _thread_cpu(kernel, *args, 0, 2)
+        _TIMES.append((mine, other.result()))
+        return
     other = _POOL.submit(kernel, *args, 1, 2)
     kernel(*args, 0, 2)
     other.result()
 
+
+_TIMES: list[tuple[float, float]] | None = None
+
+
+def _thread_cpu(kernel: Callable[..., None], *args: object) -> float:
+    t0 = time.thread_time()
+    kernel(*args)
+    return time.thread_time() - t0
+
+
+@contextmanager
+def part_times() -> Iterator[list[tuple[float, float]]]:
+    """Record the thread CPU seconds (part 0, part 1) of every :func:`run_parts` call in the block.
+
+    For benchmarks on a shared machine: with the main thread's own CPU time they give the critical path
+    of a frame on two idle cores.  One recording at a time, from one thread.
+    """
+    global _TIMES
+    _TIMES = times = []
+    try:
+        yield times
+    finally:
+        _TIMES = None
 
 
 def beside(fn: Callable[..., T], *args: object) -> Callable[[], T]:

@@ -43,8 +43,8 @@ def test_render_bench_prints_previous_and_new_side_by_side_with_identical_images
     for row in rows:
         previous, ours, speed_up = float(row[1]), float(row[2]), float(row[3].strip(" x"))
         assert previous > 0 and ours > 0 and np.isclose(speed_up, previous / ours, rtol=0.01)
-        assert float(row[6]) == 0.0  # the same image, bit for bit
-        assert float(row[7]) > 0  # the ray-casting peer ran
+        assert float(row[7]) == 0.0  # the same image, bit for bit
+        assert float(row[8]) > 0  # the ray-casting peer ran
 
 
 def test_render_bench_rejects_a_bad_size():
