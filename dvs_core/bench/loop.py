@@ -8,8 +8,9 @@ rate against the 30 Hz target (the paper's rate).  The render and the ESM pass t
 cores: each splits its work over the calling thread and one helper that sleeps while the other runs.
 
 ``--scale`` prints instead how a step's time grows with the image size (320×240, 640×480, 1280×960) and
-the template's pixel count (10k, 30k, 100k, set by the template's fraction of the object's box; a cell
-is empty when the object is too small in that image), with the current renderer.
+the template's pixel count (10k, 30k, 100k, set by the template's fraction of the object's box; a row
+says so when the object is too small in that image), with the current renderer, from a small start
+(:data:`SCALE_START`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ from .render import cpu_times, parse_size
 TARGET_HZ = 30.0
 SCALE_SIZES = ((320, 240), (640, 480), (1280, 960))
 SCALE_PIXELS = (10_000, 30_000, 100_000)
+SCALE_START = {"initial.translation_cm": [2.0, 1.0, -3.0], "initial.rotation_deg": [1.0, 0.5, 2.0]}
+"""The scale table's start, 3.7 cm / 2.3° from the reference: from the Fig. 2 start (66.2 cm / 33.7°) the
+estimator's global initialisation diverges at 1280×960 (median residual 22 grey levels)."""
 
 
 @dataclass
@@ -67,8 +71,9 @@ class Stages:
         return self.render_two_core + self.rest_cpu / 2, self.render_two_core + self.rest_cpu
 
 
-def scenario(name: str, width: int, height: int, steps: int, fraction: float | None = None) -> Scenario:
-    """The scenario ``name`` with its camera and K̂ scaled from 640×480 to ``width`` × ``height``."""
+def scenario(name: str, width: int, height: int, steps: int, extra: dict | None = None) -> Scenario:
+    """The scenario ``name`` with its camera and K̂ scaled from 640×480 to ``width`` × ``height``, and
+    the ``extra`` dotted-key overrides."""
     from ..scenarios import load_scenario
 
     base = load_scenario(name)
@@ -82,9 +87,7 @@ def scenario(name: str, width: int, height: int, steps: int, fraction: float | N
         "assumed.av": base.assumed.av * scale,
         "stop.max_steps": steps,
     }
-    if fraction is not None:
-        overrides["estimator.template_fraction"] = fraction
-    return base.with_overrides(overrides)
+    return base.with_overrides({**overrides, **(extra or {})})
 
 
 class _CpuTimed:
@@ -116,6 +119,10 @@ def run(sc: Scenario, *, previous: bool = False) -> Stages:
     res = sim.result()
     a = res.arrays
     tracking = slice(1, None)
+    if res.steps < 2:
+        raise RuntimeError(
+            f"{sc.name} at {sc.camera.width}×{sc.camera.height} stopped at step 0: {res.reason}"
+        )
     render, reg, loop = (a[k][tracking] for k in ("render_ms", "reg_ms", "loop_ms"))
     return Stages(
         render=float(np.median(render)),
@@ -194,17 +201,22 @@ def _scale(args: argparse.Namespace) -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     default = _default_fraction(args.scenario)
     for w, h in SCALE_SIZES:
-        base = run(scenario(args.scenario, w, h, args.steps))
+        base = run(scenario(args.scenario, w, h, args.steps, SCALE_START))
         rows = {base.template_px: base}
         for n in SCALE_PIXELS:  # the template's pixel count grows with the square of its fraction
             fraction = default * float(np.sqrt(n / base.template_px))
             if fraction > 1.0:
                 print(f"| {w}×{h} | {n // 1000}k: larger than the object | | | | | | | |")
             elif abs(fraction - default) > 0.05:
-                s = run(scenario(args.scenario, w, h, args.steps, fraction))
+                extra = {**SCALE_START, "estimator.template_fraction": fraction}
+                s = run(scenario(args.scenario, w, h, args.steps, extra))
                 rows[s.template_px] = s
         for px in sorted(rows):
             _row(w, h, rows[px])
+    print(
+        f"start: {SCALE_START['initial.translation_cm']} cm, {SCALE_START['initial.rotation_deg']}° from the "
+        f"reference pose; {args.steps} steps per run"
+    )
 
 
 def _default_fraction(name: str) -> float:
