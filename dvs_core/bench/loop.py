@@ -209,7 +209,11 @@ def _scale(args: argparse.Namespace) -> None:
                 print(f"| {w}×{h} | {n // 1000}k: larger than the object | | | | | | | |")
             elif abs(fraction - default) > 0.05:
                 extra = {**SCALE_START, "estimator.template_fraction": fraction}
-                s = run(scenario(args.scenario, w, h, args.steps, extra))
+                try:
+                    s = run(scenario(args.scenario, w, h, args.steps, extra))
+                except RuntimeError as exc:  # the run stopped at its initialisation: say why
+                    print(f"| {w}×{h} | {n // 1000}k: {exc} | | | | | | | |")
+                    continue
                 rows[s.template_px] = s
         for px in sorted(rows):
             _row(w, h, rows[px])
