@@ -1,16 +1,23 @@
-"""Procedural natural-looking textures (deterministic by seed, tileable, RGB uint8).
+"""Textures by name: procedural ones the project draws, and real photographs it ships (RGB uint8).
 
 Direct registration lives on image gradients at every scale of the coarse-to-fine pyramid, so each
-texture mixes structure at several scales: large regions (stones, colour clouds, veins), medium
-shading and fine grain.  All are periodic (they tile seamlessly), which lets the large background
-plane repeat them.  Generated with FFT-filtered noise and a jittered-grid Voronoi diagram; nothing
-is downloaded, so there is no licence to track.  ``load_texture`` also reads an image file path.
+procedural texture mixes structure at several scales: large regions (stones, colour clouds, veins),
+medium shading and fine grain.  They are periodic (they tile seamlessly), which lets the large
+background plane repeat them.  Generated with FFT-filtered noise and a jittered-grid Voronoi diagram.
+
+The photographs (:data:`PHOTOS`) are scikit-image's sample images (CC0 or public domain, from the
+BSD-licensed scikit-image wheel; sources in ``assets/README.md``), stored as square crops in
+``assets/textures/``.  They were not drawn for this project: a test on them is a test on data the
+estimator was never tuned on.  Photos do not tile, so a background plane that repeats one shows seams.
+
+Every shipped texture is in :data:`TEXTURES`; :func:`load_texture` also reads an image file path
+(a Python-API convenience: names coming over REST must be checked against :data:`TEXTURES`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import lru_cache
+from functools import lru_cache, partial
 from pathlib import Path
 
 import cv2
@@ -20,9 +27,11 @@ from numpy.typing import NDArray
 U8 = NDArray[np.uint8]
 F32 = NDArray[np.float32]
 
-__all__ = ["TEXTURES", "load_texture"]
+__all__ = ["PHOTOS", "TEXTURES", "TEXTURE_DIR", "load_texture"]
 
 _N = 1024  # texture side (texels); a power of two so that the mip pyramid halves exactly
+TEXTURE_DIR = Path(__file__).resolve().parent.parent.parent / "assets" / "textures"
+"""Where the shipped photographs live (``assets/textures`` next to the package)."""
 
 
 def _fractal_noise(
@@ -118,13 +127,41 @@ def bark(seed: int = 3) -> U8:
     return _to_u8(rgb + 9.0 * _fractal_noise(rng, _N, 0.0, 128, 512)[..., None])
 
 
+def _read_rgb(path: Path) -> U8:
+    """An image file as RGB uint8 (grey files are repeated over the three channels)."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot read texture image {str(path)!r}")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _photo(filename: str) -> U8:
+    """A shipped photograph of ``assets/textures`` (square, 300–512 texels a side)."""
+    return _read_rgb(TEXTURE_DIR / filename)
+
+
+_PHOTO_FILES = {
+    "astronaut": "astronaut.jpg",
+    "brick": "brick.png",
+    "chelsea": "chelsea.jpg",
+    "coffee": "coffee.jpg",
+    "grass": "grass.jpg",
+    "gravel": "gravel.png",
+    "rocket": "rocket.jpg",
+}
+
+PHOTOS: tuple[str, ...] = tuple(_PHOTO_FILES)
+"""Names of the shipped photographs (scikit-image sample images; see ``assets/README.md``)."""
+
 TEXTURES: dict[str, Callable[[], U8]] = {
     "pebbles": pebbles,
     "granite": granite,
     "marble": marble,
     "bark": bark,
+    **{name: partial(_photo, filename) for name, filename in _PHOTO_FILES.items()},
 }
-"""Texture generators by name (each returns a fresh (1024, 1024, 3) uint8 RGB image)."""
+"""Every shipped texture by name: each call returns a fresh (H, W, 3) uint8 RGB image (procedural
+ones 1024 × 1024, photographs square, 300–512 texels)."""
 
 
 @lru_cache(maxsize=16)
@@ -136,10 +173,7 @@ def _cached(name: str) -> U8:
         if not path.is_file():
             choices = sorted(TEXTURES)
             raise ValueError(f"unknown texture {name!r}; choose from {choices} or give an image path")
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise ValueError(f"cannot read texture image {name!r}")
-        img = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        img = _read_rgb(path)
     img.setflags(write=False)
     return img
 
