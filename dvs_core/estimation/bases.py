@@ -3,6 +3,10 @@
 Used for the parallax field ρ*(p*) of the warp (29) and for the gain surfaces S of the photometric
 model (30).  A basis is orthonormalised over the template pixels (RMS inner product), so that
 coefficient vectors have a direct meaning: RMS(Σ c_k b_k) = ‖c‖.
+
+Evaluation is one table of the monomials u^i v^j (built from the power tables of u and v by products,
+no pow) times coefficient matrices: the derivatives of a polynomial are polynomials of the same
+monomials, so ∂b/∂u and ∂b/∂v reuse the values' table with the coefficients D_u W and D_v W.
 """
 
 from __future__ import annotations
@@ -14,48 +18,96 @@ from numpy.typing import NDArray
 
 F64 = NDArray[np.float64]
 
-__all__ = ["PolyBasis", "parallax_basis", "surface_basis"]
+__all__ = ["PolyBasis", "monomial_table", "parallax_basis", "surface_basis"]
 
 
-def _monomials(pn: F64, exps: NDArray[np.int_]) -> tuple[F64, F64, F64]:
-    """Values and u-, v-derivatives (N, M) of the monomials u^i v^j listed in ``exps`` (M, 2)."""
-    u, v = pn[:, 0:1], pn[:, 1:2]
-    i, j = exps[:, 0], exps[:, 1]
-    val = u**i * v**j
-    du = np.where(i > 0, i * u ** np.maximum(i - 1, 0), 0.0) * v**j
-    dv = np.where(j > 0, j * v ** np.maximum(j - 1, 0), 0.0) * u**i
-    return val, du, dv
+def _powers(x: F64, degree: int) -> F64:
+    """(degree + 1, N) table of x^0 … x^degree by repeated products (rows contiguous)."""
+    out = np.empty((degree + 1, len(x)))
+    out[0] = 1.0
+    for k in range(1, degree + 1):
+        np.multiply(out[k - 1], x, out=out[k])
+    return out
+
+
+def _monomials(pn: F64, exps: NDArray[np.int_]) -> F64:
+    """Values (M, N) of the monomials u^i v^j listed in ``exps`` (M, 2) at the N points ``pn``."""
+    d = int(exps.max())
+    U, V = _powers(pn[:, 0], d), _powers(pn[:, 1], d)
+    return U[exps[:, 0]] * V[exps[:, 1]]
+
+
+def monomial_table(pn: F64, degree: int) -> F64:
+    """(M, N) values at the N points ``pn`` of every monomial up to ``degree``, in the order of the bases'
+    ``exps``: a basis of lower degree reads the first rows (:meth:`PolyBasis.values_on`)."""
+    return _monomials(pn, _exponents(degree))
+
+
+def _derivative(exps: NDArray[np.int_], axis: int) -> F64:
+    """D (M, M) with ∂/∂x_axis Σ_m a_m u^i_m v^j_m = Σ_m (D a)_m u^i_m v^j_m (``exps`` must hold every
+    monomial up to its degree, as :func:`_exponents` lists them)."""
+    index = {(int(i), int(j)): m for m, (i, j) in enumerate(exps)}
+    D = np.zeros((len(exps), len(exps)))
+    for m, e in enumerate(exps):
+        if e[axis] > 0:
+            lower = list(map(int, e))
+            lower[axis] -= 1
+            D[index[tuple(lower)], m] = e[axis]
+    return D
 
 
 @dataclass(frozen=True)
 class PolyBasis:
-    """Functions b_k(p_n) = Σ_m W[m, k] u^i_m v^j_m, orthonormal over the template pixels."""
+    """Functions b_k(p_n) = Σ_m W[m, k] u^i_m v^j_m, orthonormal over the template pixels;
+    ``W_du`` = D_u W and ``W_dv`` = D_v W are the coefficients of their derivatives."""
 
     exps: NDArray[np.int_]
     W: F64
+    W_du: F64
+    W_dv: F64
 
     @property
     def size(self) -> int:
         return int(self.W.shape[1])
 
     def values(self, pn: F64) -> F64:
-        return _monomials(pn, self.exps)[0] @ self.W
+        """(N, K) basis values at the N points ``pn`` (normalised coordinates)."""
+        return self.values_on(_monomials(pn, self.exps))
 
     def gradients(self, pn: F64) -> tuple[F64, F64]:
-        _, du, dv = _monomials(pn, self.exps)
-        return du @ self.W, dv @ self.W
+        """(N, K) u- and v-derivatives of the basis functions at ``pn``."""
+        return self.gradients_on(_monomials(pn, self.exps))
+
+    def values_on(self, table: F64) -> F64:
+        """:meth:`values` at the points of a :func:`monomial_table` of this degree or higher."""
+        return table[: len(self.exps)].T @ self.W
+
+    def gradients_on(self, table: F64) -> tuple[F64, F64]:
+        """:meth:`gradients` at the points of a :func:`monomial_table` of this degree or higher."""
+        mono = table[: len(self.exps)].T
+        return mono @ self.W_du, mono @ self.W_dv
 
 
 def _orthonormal(pn: F64, exps: NDArray[np.int_], drop: int) -> PolyBasis:
-    V = _monomials(pn, exps)[0] / np.sqrt(len(pn))
-    R = np.linalg.qr(V, mode="r")
-    sign = np.sign(np.diag(R))
-    sign[sign == 0] = 1.0
-    R = R * sign[:, None]
-    if np.min(np.abs(np.diag(R))) < 1e-9 * np.abs(R[0, 0]):
+    """W = R⁻¹ (first ``drop`` columns dropped) with RᵀR the Gram matrix of the monomials over the
+    points, so that the functions are orthonormal under the RMS inner product.
+
+    R is the Cholesky factor (upper, positive diagonal: the R of the QR factorisation of the monomial
+    matrix).  The Gram matrix needs only the moments mean(u^a v^b), a, b ≤ 2·degree, which are one
+    small matrix product of the power tables: G[m, n] = moment(i_m + i_n, j_m + j_n).
+    """
+    d = 2 * int(exps.max())
+    moments = _powers(pn[:, 0], d) @ _powers(pn[:, 1], d).T / len(pn)
+    i, j = exps[:, 0], exps[:, 1]
+    gram = moments[i[:, None] + i[None, :], j[:, None] + j[None, :]]
+    try:
+        R = np.linalg.cholesky(gram).T
+    except np.linalg.LinAlgError:
+        R = None
+    if R is None or np.min(np.diag(R)) < 1e-9 * R[0, 0]:
         raise ValueError("template too small or degenerate for the requested polynomial degree")
-    Rinv = np.linalg.inv(R)
-    return PolyBasis(exps=exps, W=Rinv[:, drop:])
+    W = np.linalg.inv(R)[:, drop:]
+    return PolyBasis(exps=exps, W=W, W_du=_derivative(exps, 0) @ W, W_dv=_derivative(exps, 1) @ W)
 
 
 def _exponents(degree: int) -> NDArray[np.int_]:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dvs_core.estimation.bases import PolyBasis, parallax_basis, surface_basis
+from dvs_core.estimation.bases import PolyBasis, monomial_table, parallax_basis, surface_basis
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -96,6 +96,23 @@ class Level:
     origin: F64
 
 
+@dataclass(frozen=True)
+class _Footprint:
+    """The image-independent part of a level, shared by the sharp and the smoothed levels: its box,
+    the usable pixels (flat indices into the box: inside the level of the region's mask pyramid and off
+    the box border), their normalised coordinates, the ρ* basis and its derivatives and the gain-surface
+    basis there, and the ρ* basis over the whole box."""
+
+    box: tuple[int, int, int, int]
+    usable: NDArray[np.intp]
+    pn: F64
+    rho: F64
+    rho_du: F64
+    rho_dv: F64
+    phi: F64
+    rho_box: F64
+
+
 class Template:
     """Reference template: image, region mask, pixel selection and the per-level precomputation."""
 
@@ -128,21 +145,57 @@ class Template:
         self.rho_basis: PolyBasis = parallax_basis(pn_full, parallax_degree)
         self.surface: PolyBasis = surface_basis(pn_full, surface_degree)
         self.n_pixels = len(xs)
-        self._n_levels, self._max_pixels = levels, max_pixels
+        self._max_pixels = max_pixels
+        self._degree = max(parallax_degree, surface_degree)
+        self._footprints = self._make_footprints(levels)
         self.levels: list[Level] = self._build(self.image)
         self._smoothed: dict[float, list[Level]] = {}
 
+    def _make_footprints(self, n_levels: int) -> list[_Footprint]:
+        """Footprints of the levels of the region's mask pyramid (cv2.pyrDown, a pixel is in the level's
+        region when fully covered), down to the first level with fewer than 150 pixels (excluded)."""
+        out: list[_Footprint] = []
+        cover = self.mask.astype(np.float32)
+        for lv in range(n_levels):
+            if lv > 0:
+                cover = cv2.pyrDown(cover)
+            mask = cover > 0.999
+            H, W = mask.shape
+            ys, xs = np.nonzero(mask)
+            if len(xs) < 150:
+                break
+            bx0, by0 = max(xs.min() - 2, 0), max(ys.min() - 2, 0)
+            bx1, by1 = min(xs.max() + 3, W), min(ys.max() + 3, H)
+            inner = np.zeros_like(mask)
+            inner[by0 + 1 : by1 - 1, bx0 + 1 : bx1 - 1] = True
+            gu, gv = np.meshgrid(np.arange(bx0, bx1, dtype=float), np.arange(by0, by1, dtype=float))
+            pn_box = self.to_normalised(np.stack([gu.ravel(), gv.ravel()], axis=1) * 2.0**lv)
+            usable = np.flatnonzero((mask & inner)[by0:by1, bx0:bx1])
+            table_box = monomial_table(pn_box, self._degree)  # both bases read it
+            table = np.ascontiguousarray(table_box[:, usable])
+            du, dv = self.rho_basis.gradients_on(table)
+            out.append(
+                _Footprint(
+                    box=(int(bx0), int(by0), int(bx1 - bx0), int(by1 - by0)),
+                    usable=usable,
+                    pn=pn_box[usable],
+                    rho=self.rho_basis.values_on(table),
+                    rho_du=du,
+                    rho_dv=dv,
+                    phi=self.surface.values_on(table),
+                    rho_box=self.rho_basis.values_on(table_box),
+                )
+            )
+        return out
+
     def _build(self, image: F32) -> list[Level]:
         out: list[Level] = []
-        img, mask = image, self.mask.astype(np.float32)
-        for lv in range(self._n_levels):
+        img = image
+        for lv, fp in enumerate(self._footprints):
             if lv > 0:
-                img, mask = cv2.pyrDown(img), cv2.pyrDown(mask)
-            level = self._level(lv, img, mask > 0.999, self._max_pixels)
-            if level is None:
-                break
-            out.append(level)
-        return out[: len(self.levels)] if hasattr(self, "levels") else out
+                img = cv2.pyrDown(img)
+            out.append(self._level(lv, img, fp))
+        return out
 
     def levels_for_scale(self, scale: float) -> list[Level]:
         """Levels of I* blurred to the resolution of a current image that shows it ``scale`` times smaller.
@@ -165,46 +218,34 @@ class Template:
     def to_pixels(self, pn: F64) -> F64:
         return pn * self.scale + self.N_inv[:2, 2]
 
-    def _level(self, lv: int, img: F32, mask: NDArray[np.bool_], max_pixels: int | None) -> Level | None:
-        H, W = mask.shape
-        ys, xs = np.nonzero(mask)
-        if len(xs) < 150:
-            return None
-        bx0, by0 = max(xs.min() - 2, 0), max(ys.min() - 2, 0)
-        bx1, by1 = min(xs.max() + 3, W), min(ys.max() + 3, H)
-        box = (int(bx0), int(by0), int(bx1 - bx0), int(by1 - by0))
-        inner = np.zeros_like(mask)
-        inner[by0 + 1 : by1 - 1, bx0 + 1 : bx1 - 1] = True
-        mask = mask & inner
-        patch = np.ascontiguousarray(img[by0:by1, bx0:bx1])
+    def _level(self, lv: int, img: F32, fp: _Footprint) -> Level:
+        """Level ``lv`` of image ``img`` (that level of its pyramid): the selected pixels (the strongest
+        ``max_pixels`` by |∇I*|₁ when set, else all usable ones), I*, ∇I* and the bases there."""
+        bx0, by0, bw, bh = fp.box
+        patch = np.ascontiguousarray(img[by0 : by0 + bh, bx0 : bx0 + bw])
         to_level = self.scale / 2.0**lv
         gx, gy = sobel(patch)
-        mag = np.abs(gx) + np.abs(gy)
-        if mag.ndim == 3:
-            mag = mag.sum(axis=2)
-        mloc = mask[by0:by1, bx0:bx1].ravel()
-        sel = np.flatnonzero(mloc)
-        if max_pixels is not None and len(sel) > max_pixels:
-            strongest = np.argpartition(-mag.ravel()[sel], max_pixels - 1)[:max_pixels]
-            sel = np.sort(sel[strongest])
-        gu, gv = np.meshgrid(np.arange(bx0, bx1, dtype=float), np.arange(by0, by1, dtype=float))
-        pn_box = self.to_normalised(np.stack([gu.ravel(), gv.ravel()], axis=1) * 2.0**lv)
-        pn = pn_box[sel]
-        ref = _flat(patch, sel)
+        keep = slice(None)  # all usable pixels: the footprint's arrays are shared, not copied
+        if self._max_pixels is not None and len(fp.usable) > self._max_pixels:
+            mag = np.abs(gx) + np.abs(gy)
+            if mag.ndim == 3:
+                mag = mag.sum(axis=2)
+            strongest = np.argpartition(-mag.ravel()[fp.usable], self._max_pixels - 1)[: self._max_pixels]
+            keep = np.sort(strongest)
+        sel = fp.usable[keep]
         grad = np.stack([_flat(gx, sel), _flat(gy, sel)], axis=2) * np.float32(to_level)
-        du, dv = self.rho_basis.gradients(pn)
         return Level(
             index=lv,
-            box=box,
+            box=fp.box,
             sel=sel,
-            pn=pn,
-            ref=ref,
+            pn=fp.pn[keep],
+            ref=_flat(patch, sel),
             grad=grad,
-            rho_box=self.rho_basis.values(pn_box),
-            rho=self.rho_basis.values(pn),
-            rho_du=du,
-            rho_dv=dv,
-            phi=self.surface.values(pn),
+            rho_box=fp.rho_box,
+            rho=fp.rho[keep],
+            rho_du=fp.rho_du[keep],
+            rho_dv=fp.rho_dv[keep],
+            phi=fp.phi[keep],
             to_level=to_level,
             origin=self.N_inv[:2, 2] / 2.0**lv,
         )
