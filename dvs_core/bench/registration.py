@@ -15,6 +15,10 @@ the Fig. 2 family (its time is added to every row).  ECC's iteration count is to
 iteration (measured with a fixed count); ESM's ms/iter is the median time of one iteration on the
 finest level.  "ESM full, own initialise" is the estimator's ``initialise`` (SIFT, H and F seeds, F-vs-H
 model selection).
+
+``--startup`` times the estimator's constructor, ``initialise`` and ``track`` instead, for this tree and
+with ``--before REV`` an older revision (:mod:`dvs_core.bench.startup`); ``--must-show`` runs the
+registration must-shows with the object textured by each ``--texture`` (:mod:`dvs_core.bench.mustshow`).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.bench import machine_line
+from dvs_core.bench import machine_line, mustshow, startup
 from dvs_core.camera import Camera
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.features import ReferenceFeatures
@@ -38,6 +42,7 @@ from dvs_core.geometry import make_pose, sl3_exp, sl3_normalise, so3_exp
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
+from dvs_core.world.textures import PHOTOS, TEXTURES
 
 F64 = NDArray[np.float64]
 Row = tuple[float, float, float, float, float, float]
@@ -203,10 +208,33 @@ def main(argv: list[str]) -> int:
     ap.add_argument(
         "--family", action="append", choices=list(FAMILIES), help="pair family (repeatable; default all)"
     )
+    ap.add_argument(
+        "--startup", action="store_true",
+        help="time the estimator's constructor, initialise and track instead (dvs_core.bench.startup)",
+    )
+    ap.add_argument("--repeats", type=int, default=5, help="--startup: warm repeats (default 5)")
+    ap.add_argument(
+        "--must-show", action="store_true",
+        help="run the registration must-shows by texture instead (dvs_core.bench.mustshow)",
+    )
+    ap.add_argument(
+        "--texture", action="append", choices=sorted(TEXTURES),
+        help="--must-show: object texture (repeatable; default the shipped photographs and pebbles)",
+    )
+    ap.add_argument("--before", metavar="REV", help="--startup: also time this git revision's dvs_core")
     args = ap.parse_args(argv)
-    if args.trials < 1:
-        ap.error("--trials must be at least 1")
+    if args.trials < 1 or args.repeats < 1:
+        ap.error("--trials and --repeats must be at least 1")
     print(machine_line())
+    if args.startup:
+        _, t, w, _ = FAMILIES["saddle-fig2"]
+        T = _pose(t, w, 0.0, rng=np.random.default_rng(0))
+        startup.run(CAMERA, K_HAT, REGION, T, args.repeats, args.before, args.supersample)
+        return 0
+    if args.must_show:
+        textures = args.texture or [*PHOTOS, "pebbles"]
+        mustshow.run(textures, CAMERA, K_HAT, REGION, args.supersample)
+        return 0
     rng = np.random.default_rng(args.seed)
     renderers = {
         s: Renderer(make_scene(s, size=0.5), CAMERA, supersample=args.supersample)

@@ -8,8 +8,11 @@ and a compatible homography H₀ = [e]×F, hence the parallaxes ρ_i of the matc
 
 Cost: SIFT's scale space covers the whole image it is given (a mask only filters the keypoints), so
 the reference is described on the template's bounding box plus a margin, not on the whole frame.  The
-current image is described at full resolution: at half resolution the Fig. 2-sized changes on the
-shipped photographs kept only a third of the matches (20 on ``coffee``) and doubled the corner error.
+strongest 1000 reference and 2000 current keypoints are kept (matching is quadratic in them): on
+Fig. 2-sized changes of the shipped photographs this kept every match, on the rendered Fig. 2 pairs
+~88 % of them (still > 240) and halved the matching time.  The current image is described at full
+resolution: at ×0.75 those photographs lost up to half their matches (18 left on ``chelsea``), at ×0.5
+two thirds, with twice the corner error.
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ F32 = NDArray[np.float32]
 __all__ = ["FeatureMatch", "ReferenceFeatures", "parallax_seed"]
 
 
-_MARGIN = 24
-"""Pixels of image kept around the template's bounding box for the reference's SIFT (the support of the
-descriptors of keypoints near the template border)."""
+_REFERENCE_FEATURES = 1000
+_CURRENT_FEATURES = 2000
+_MARGIN = 48
+"""Pixels of image kept around the template's bounding box for the reference's SIFT: the whole
+descriptor window (radius 3σ·(4 + 1)/2·√2 ≈ 10.6σ) of a keypoint on the template border up to σ = 4.5 px."""
 
 
 def _u8(img: F32) -> NDArray[np.uint8]:
@@ -70,13 +75,14 @@ class ReferenceFeatures:
     """SIFT keypoints of the template, computed once from the reference image."""
 
     def __init__(self, image: F32, mask: NDArray[np.bool_]) -> None:
-        self.sift = cv2.SIFT_create(nfeatures=3000)
+        self.sift = cv2.SIFT_create(nfeatures=_CURRENT_FEATURES)
         ys, xs = np.nonzero(mask)
         H, W = mask.shape
         x0, y0 = max(int(xs.min()) - _MARGIN, 0), max(int(ys.min()) - _MARGIN, 0)
         x1, y1 = min(int(xs.max()) + 1 + _MARGIN, W), min(int(ys.max()) + 1 + _MARGIN, H)
         crop = _u8(image[y0:y1, x0:x1])
-        pts, self.descriptors = _detect(self.sift, crop, mask[y0:y1, x0:x1].astype(np.uint8))
+        sift = cv2.SIFT_create(nfeatures=_REFERENCE_FEATURES)
+        pts, self.descriptors = _detect(sift, crop, mask[y0:y1, x0:x1].astype(np.uint8))
         self.points = pts + np.array([x0, y0], dtype=float)
 
     def match(self, image: F32, ratio: float = 0.75) -> FeatureMatch | None:

@@ -34,7 +34,7 @@ def test_reference_keypoints_lie_in_the_template():
 
 
 def test_a_large_homography_is_recovered_to_a_pixel():
-    """30° rotation, scale 0.7 and a shift (a Fig. 2-sized change): H maps the template corners within 1 px."""
+    """30° rotation, scale 0.7 and a shift (a Fig. 2-sized change): the template corners within 1 px."""
     ref = _reference()
     c = np.array([320.0, 240.0])
     a = np.radians(30.0)
