@@ -5,14 +5,6 @@ and a compatible homography H₀ = [e]×F, hence the parallaxes ρ_i of the matc
 ρ*(p*) = a₀ + a₁u + a₂v + Σ c_k b_k is fitted to them, the plane part absorbed into G = H₀ + e aᵀ
 (plane gauge), and ‖c‖ = 1 (scale gauge).  This breaks the saddle of the bilinear term ρ* e at
 (G, e, ρ*) = (I, 0, 0).  All in normalised template coordinates.
-
-Cost: SIFT's scale space covers the whole image it is given (a mask only filters the keypoints), so
-the reference is described on the template's bounding box plus a margin, not on the whole frame.  The
-strongest 1000 reference and 2000 current keypoints are kept (matching is quadratic in them): on
-Fig. 2-sized changes of the shipped photographs this kept every match, on the rendered Fig. 2 pairs
-~88 % of them (still > 240) and halved the matching time.  The current image is described at full
-resolution: at ×0.75 those photographs lost up to half their matches (18 left on ``chelsea``), at ×0.5
-two thirds, with twice the corner error.
 """
 
 from __future__ import annotations
@@ -32,24 +24,9 @@ F32 = NDArray[np.float32]
 __all__ = ["FeatureMatch", "ReferenceFeatures", "parallax_seed"]
 
 
-_REFERENCE_FEATURES = 1000
-_CURRENT_FEATURES = 2000
-_MARGIN = 48
-"""Pixels of image kept around the template's bounding box for the reference's SIFT: the whole
-descriptor window (radius 3σ·(4 + 1)/2·√2 ≈ 10.6σ) of a keypoint on the template border up to σ = 4.5 px."""
-
-
 def _u8(img: F32) -> NDArray[np.uint8]:
     g = img if img.ndim == 2 else img.mean(axis=2)
     return np.clip(g, 0, 255).astype(np.uint8)
-
-
-def _detect(
-    sift: cv2.SIFT, img: NDArray[np.uint8], mask: NDArray[np.uint8] | None
-) -> tuple[F64, NDArray[np.float32] | None]:
-    """SIFT keypoint positions (pixels, (N, 2)) and descriptors of ``img``."""
-    kp, des = sift.detectAndCompute(img, mask)
-    return np.array([k.pt for k in kp], dtype=float).reshape(-1, 2), des
 
 
 @dataclass(frozen=True)
@@ -75,29 +52,24 @@ class ReferenceFeatures:
     """SIFT keypoints of the template, computed once from the reference image."""
 
     def __init__(self, image: F32, mask: NDArray[np.bool_]) -> None:
-        self.sift = cv2.SIFT_create(nfeatures=_CURRENT_FEATURES)
-        ys, xs = np.nonzero(mask)
-        H, W = mask.shape
-        x0, y0 = max(int(xs.min()) - _MARGIN, 0), max(int(ys.min()) - _MARGIN, 0)
-        x1, y1 = min(int(xs.max()) + 1 + _MARGIN, W), min(int(ys.max()) + 1 + _MARGIN, H)
-        crop = _u8(image[y0:y1, x0:x1])
-        sift = cv2.SIFT_create(nfeatures=_REFERENCE_FEATURES)
-        pts, self.descriptors = _detect(sift, crop, mask[y0:y1, x0:x1].astype(np.uint8))
-        self.points = pts + np.array([x0, y0], dtype=float)
+        self.sift = cv2.SIFT_create(nfeatures=3000)
+        kp, des = self.sift.detectAndCompute(_u8(image), mask.astype(np.uint8))
+        self.points = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
+        self.descriptors = des
 
     def match(self, image: F32, ratio: float = 0.75) -> FeatureMatch | None:
         """Ratio-test matches and RANSAC H / F; None if fewer than 12 matches."""
         if self.descriptors is None or len(self.points) < 12:
             return None
-        pts, des = _detect(self.sift, _u8(image), None)
-        if des is None or len(pts) < 12:
+        kp, des = self.sift.detectAndCompute(_u8(image), None)
+        if des is None or len(kp) < 12:
             return None
         pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(self.descriptors, des, k=2)
         good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
         if len(good) < 12:
             return None
         ref = self.points[[m.queryIdx for m in good]]
-        cur = pts[[m.trainIdx for m in good]]
+        cur = np.array([kp[m.trainIdx].pt for m in good], dtype=float)
         H, hin = cv2.findHomography(ref, cur, cv2.RANSAC, 2.0, maxIters=4000, confidence=0.999)
         F, fin = cv2.findFundamentalMat(ref, cur, cv2.FM_RANSAC, 0.7, 0.999, 4000)
         if F is not None and F.shape != (3, 3):
