@@ -6,28 +6,36 @@ Live run:   GET/PUT /gains /calibration /lighting (live) and /method (resets); G
 Scripted:   POST /runs; GET /runs; GET /runs/{id}; GET /runs/{id}/telemetry;
             GET /runs/{id}/figures/{figure,errors}.png; DELETE /runs/{id}
 
-Invalid input is a 422 whose items name the field (``loc``) and, for settings, its ``allowed`` range.
+Invalid input is a 422 whose items name the field (``loc``) and, for settings, its ``allowed`` range;
+non-finite numbers and unknown fields are invalid everywhere.  Scenarios are named from the shipped
+set, textures too (never a path); a scenario's cost is bounded (dvs_core.scenarios.served).  Every
+request passes the checks of app.security (Host, Origin, JSON body ≤ 64 kB, optional token).  Engine
+commands are queued, bounded and merged (app.engine): 429 when the queue is full, 503 when the
+engine does not take a command in time (it is dropped).
 """
 
 # no `from __future__ import annotations`: FastAPI reads the generated section models' annotations
 
 import csv
 import io
-from typing import Any, Literal
+import sys
+import traceback
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import FastAPI, HTTPException, Query, Request, Response
+from fastapi import FastAPI, HTTPException, Path, Query, Request, Response
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
-from dvs_core.scenarios import Scenario, list_scenarios, load_scenario
+from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim.telemetry import columns
 
-from .engine import Engine, Snapshot
+from .engine import CommandKind, CommandTimeout, Engine, EngineStopped, QueueFull, Snapshot
 from .overlay import annotate, png
 from .runs import FIGURES, Busy, Full, NotReady, RunManager
+from .security import MAX_BODY, Guard, Policy
 from .settings import SECTIONS, Section, allowed_ranges, describe
 
 RANGES = allowed_ranges()
@@ -62,7 +70,7 @@ def state_of(s: Snapshot) -> State:
         phase=s.phase,
         playing=s.playing,
         step=s.k,
-        hz=s.hz,
+        hz=s.rate(),
         eps=[_num(e) for e in s.eps],
         eps_v_norm=_num(np.linalg.norm(s.eps[:3])),
         eps_w_norm=_num(np.linalg.norm(s.eps[3:])),
@@ -75,19 +83,21 @@ def state_of(s: Snapshot) -> State:
     )
 
 
-def _scenario_name(name: str) -> str:
-    if name not in list_scenarios():
-        raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(list_scenarios())}")
-    return name
+ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
+OverrideKey = Annotated[str, StringConstraints(max_length=100)]
+Overrides = Annotated[
+    dict[OverrideKey, Any],
+    Field(max_length=64, description='dotted-key overrides, e.g. {"stop.max_steps": 30}'),
+]
+STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class ScenarioChoice(BaseModel):
-    """Select a scenario (a reset), with optional dotted-key overrides, e.g. {"stop.max_steps": 30}."""
+    """Select a shipped scenario (a reset), with optional dotted-key overrides."""
 
-    name: str
-    overrides: dict[str, Any] = {}
-
-    _check = field_validator("name")(_scenario_name)
+    model_config = STRICT
+    name: ScenarioName
+    overrides: Overrides = {}
 
 
 class ScenarioInfo(BaseModel):
@@ -97,16 +107,89 @@ class ScenarioInfo(BaseModel):
 
 
 class RunRequest(BaseModel):
-    """A headless run of a scenario with dotted-key overrides, beside the live one."""
+    """A headless run of a shipped scenario with dotted-key overrides, beside the live one."""
 
-    scenario: str = "plane"
-    overrides: dict[str, Any] = {}
+    model_config = STRICT
+    scenario: ScenarioName = "plane"
+    overrides: Overrides = {}
 
-    _check = field_validator("scenario")(_scenario_name)
+
+class RunInfo(BaseModel):
+    id: str
+    scenario: str
+    status: Literal["running", "done", "failed", "cancelled"]
+    step: int
+    max_steps: int
+    created: float
+    error: str
+    summary: dict[str, Any] | None
+
+
+class TelemetryTable(BaseModel):
+    """Per-step telemetry (JSON; NaN → null).  ``data``: field name → one value (or list) per step."""
+
+    since: int
+    next: int
+    k: list[int]
+    data: dict[str, list[Any]]
+
+
+class Problem(BaseModel):
+    """An error: a reason, or a list of problems each naming its field (``loc``)."""
+
+    detail: str | list[dict[str, Any]]
+
+
+MAX_PROBLEMS, MAX_MESSAGE = 20, 500  # a 422 body stays small whatever the request
+
+
+def _responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    why = {
+        400: "the body is not parseable JSON (e.g. nested too deep)",
+        401: "the server runs with a token and the request has none (or a wrong one)",
+        403: "Host or Origin is not this server's",
+        404: "no such resource",
+        409: "not possible in the current state",
+        413: f"request body over {MAX_BODY} bytes",
+        415: "request body is not JSON",
+        422: "invalid input: each problem names its field",
+        429: "too many commands or runs pending; retry later",
+        503: "the engine did not take the command in time (dropped), or is stopped",
+    }
+    return {c: {"model": Problem, "description": why[c]} for c in (401, 403, *codes)}
+
+
+READ = _responses(422)
+CHANGE = _responses(400, 413, 415, 422, 429, 503)
+PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
+CSV = {200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON or CSV"}}
+
+
+class PNGResponse(Response):
+    media_type = "image/png"
+
+
+def _clip(text: str) -> str:
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 3] + "..."
+
+
+def _problems(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """At most MAX_PROBLEMS items of loc, msg, type and (for settings) the allowed range; never
+    the input itself (it may be huge, or NaN, which JSON cannot carry)."""
+    items = []
+    for e in errors[:MAX_PROBLEMS]:
+        loc = [p if isinstance(p, int) else _clip(str(p)) for p in e.get("loc", ())]
+        item = {"loc": loc, "msg": _clip(str(e.get("msg", ""))), "type": str(e.get("type", ""))}
+        names = [p for p in loc if isinstance(p, str) and p in RANGES]
+        items.append({**item, "allowed": RANGES[names[0]]} if names else item)
+    if len(errors) > MAX_PROBLEMS:
+        more = len(errors) - MAX_PROBLEMS
+        items.append({"loc": ["body"], "msg": f"and {more} more problems", "type": "too_many_errors"})
+    return items
 
 
 def _unprocessable(loc: list[str], exc: BaseException) -> HTTPException:
-    return HTTPException(422, detail=[{"loc": loc, "msg": describe(exc), "type": "value_error"}])
+    return HTTPException(422, detail=[{"loc": loc, "msg": _clip(describe(exc)), "type": "value_error"}])
 
 
 def _table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, accept: str) -> Response:
@@ -120,58 +203,69 @@ def _table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, accept: s
         if n:
             M = np.column_stack([a.reshape(n, -1) for a in arrays.values()])
             w.writerows([i, *row] for i, row in zip(k, M.tolist(), strict=True))
-        return Response(buf.getvalue(), media_type="text/csv")
+        return Response(buf.getvalue(), media_type="text/csv; charset=utf-8")
     data = {name: np.where(np.isfinite(a), a, None).tolist() for name, a in arrays.items()}
     return JSONResponse({"since": since, "next": since + n, "k": k, "data": data})
 
 
-def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> FastAPI:
-    """The FastAPI application over a running engine and a scripted-run manager."""
+def create_app(
+    engine: Engine, runs: RunManager, *, viewer_url: str = "", policy: Policy | None = None
+) -> FastAPI:
+    """The FastAPI application over a running engine and a scripted-run manager, behind the
+    request checks of ``policy`` (default: loopback only, no token)."""
     app = FastAPI(
         title="dvs — direct visual servoing demonstrator",
         description="Drive the live closed loop (Silveira & Malis 2012) and run headless scripted runs.",
         version="0.1.0",
     )
+    app.add_middleware(Guard, policy=policy or Policy())
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
-        items = []
-        for e in jsonable_encoder(exc.errors()):
-            names = [p for p in e.get("loc", []) if isinstance(p, str) and p in RANGES]
-            items.append({**e, "allowed": RANGES[names[0]]} if names else e)
-        return JSONResponse({"detail": items}, status_code=422)
+        return JSONResponse({"detail": _problems(jsonable_encoder(exc.errors()))}, status_code=422)
 
-    def command(kind: str, arg: Any = None, loc: list[str] | None = None) -> Snapshot:
+    async def command(kind: CommandKind, arg: Any = None, loc: list[str] | None = None) -> Snapshot:
+        """Run an engine command without holding a thread; its failures as 422 / 429 / 503."""
         try:
-            return engine.call(kind, arg)  # type: ignore[arg-type]
+            engine.check(kind, arg)  # a bad change is refused at once, before it queues
+            return await engine.acall(kind, arg)
         except ValueError as exc:
             raise _unprocessable(loc or ["body"], exc) from exc
+        except QueueFull as exc:
+            raise HTTPException(429, detail=str(exc)) from exc
+        except (CommandTimeout, EngineStopped) as exc:
+            raise HTTPException(503, detail=str(exc)) from exc
+        except Exception as exc:  # a scenario the library could not build: still the input's fault
+            traceback.print_exc(file=sys.stderr)
+            raise _unprocessable(loc or ["body"], RuntimeError(f"cannot build it: {exc!r}")) from exc
 
-    @app.get("/", summary="links")
-    def index() -> dict[str, str]:
+    @app.get("/", summary="links", responses=READ)
+    async def index() -> dict[str, str]:
         return {"docs": "/docs", "viewer": viewer_url, "state": "/state"}
 
-    @app.get("/state", summary="state of the live run")
-    def state() -> State:
+    @app.get("/state", summary="state of the live run", responses=READ)
+    async def state() -> State:
         return state_of(engine.snapshot)
 
     def add_section(section: Section) -> None:
         model = section.model
         effect = "applied to the running loop" if section.live else "starts a new run (reset)"
 
-        def get_section():
+        async def get_section():
             return section.read(engine.snapshot.scenario)
 
-        def put_section(update):
+        async def put_section(update):
             ov = section.overrides(engine.snapshot.scenario, update)
-            snap = command("update", ov, ["body"]) if ov else engine.snapshot
+            snap = await command("update", ov, ["body"]) if ov else engine.snapshot
             return section.read(snap.scenario)
 
         get_section.__annotations__ = {"return": model}
         put_section.__annotations__ = {"update": model, "return": model}
         path = f"/{section.name}"
-        app.get(path, summary=f"{section.name} (live values)")(get_section)
-        app.put(path, summary=f"change {section.name}: {effect}; omitted fields unchanged")(put_section)
+        app.get(path, summary=f"{section.name} (live values)", responses=READ)(get_section)
+        app.put(path, summary=f"change {section.name}: {effect}; omitted fields unchanged", responses=CHANGE)(
+            put_section
+        )
 
     for section in SECTIONS.values():
         add_section(section)
@@ -179,37 +273,52 @@ def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> Fas
     def scenario_info(sc: Scenario) -> ScenarioInfo:
         return ScenarioInfo(name=sc.name, available=list_scenarios(), scenario=sc.model_dump(mode="json"))
 
-    @app.get("/scenario", summary="the live scenario and the list of scenarios")
-    def get_scenario() -> ScenarioInfo:
+    @app.get("/scenario", summary="the live scenario and the list of scenarios", responses=READ)
+    async def get_scenario() -> ScenarioInfo:
         return scenario_info(engine.snapshot.scenario)
 
-    @app.put("/scenario", summary="select a scenario (reset)")
-    def put_scenario(choice: ScenarioChoice) -> ScenarioInfo:
-        snap = command("select", (choice.name, choice.overrides), ["body", "overrides"])
+    @app.put("/scenario", summary="select a shipped scenario (reset)", responses=CHANGE)
+    async def put_scenario(choice: ScenarioChoice) -> ScenarioInfo:
+        snap = await command("select", (choice.name, choice.overrides), ["body", "overrides"])
         return scenario_info(snap.scenario)
 
-    @app.post("/run/{action}", summary="start, pause, single-step or reset the live run")
-    def run(action: Literal["start", "pause", "step", "reset"]) -> State:
+    @app.post(
+        "/run/{action}", summary="start, pause, single-step or reset the live run", responses=_responses(
+            400, 409, 413, 415, 422, 429, 503
+        )
+    )
+    async def run(action: Literal["start", "pause", "step", "reset"]) -> State:
         try:
-            return state_of(engine.call(action))
-        except ValueError as exc:
-            raise HTTPException(409, detail=describe(exc)) from exc
+            return state_of(await command(action))
+        except HTTPException as exc:
+            if exc.status_code == 422:  # the action is valid; the run's state does not allow it
+                raise HTTPException(409, detail=exc.detail[0]["msg"]) from exc
+            raise
 
-    @app.get("/telemetry", summary="per-step telemetry of the live run (JSON, or CSV)")
+    @app.get(
+        "/telemetry",
+        summary="per-step telemetry of the live run (JSON, or CSV)",
+        responses={**READ, **CSV},
+    )
     def telemetry(
         request: Request,
-        since: int = Query(0, ge=0, description="first step"),
+        since: int = Query(0, ge=0, le=10**9, description="first step"),
         format: Literal["json", "csv"] | None = Query(
             None, description="default: JSON unless Accept: text/csv"
         ),
-    ) -> Response:
+    ) -> TelemetryTable:
         return _table(engine.snapshot.telemetry(since), since, format, request.headers.get("accept", ""))
 
-    @app.get("/images/{which}.png", summary="reference, current or photometric error image")
+    @app.get(
+        "/images/{which}.png",
+        summary="reference, current or photometric error image",
+        response_class=PNGResponse,
+        responses={**_responses(404, 422), **PNG},
+    )
     def image(
         which: Literal["reference", "current", "error"],
         overlay: bool = Query(True, description="draw the template and the control-point paths"),
-    ) -> Response:
+    ) -> PNGResponse:
         snap = engine.snapshot
         img = getattr(snap.views, which)
         if img is None:
@@ -220,7 +329,7 @@ def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> Fas
             img = annotate(
                 img, box=box, planned=tel["cp_planned"], actual=tel["cp_actual"], p_star=snap.p_star
             )
-        return Response(png(img), media_type="image/png")
+        return PNGResponse(png(img))
 
     # ------------------------------------------------------------------ scripted runs
     def record(run_id: str):
@@ -229,10 +338,17 @@ def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> Fas
         except KeyError as exc:
             raise HTTPException(404, detail=str(exc.args[0])) from exc
 
-    @app.post("/runs", status_code=202, summary="start a headless scripted run")
-    def create_run(req: RunRequest) -> dict[str, Any]:
+    RunId = Annotated[str, Path(max_length=32)]
+
+    @app.post(
+        "/runs", status_code=202, summary="start a headless scripted run", responses=_responses(
+            400, 409, 413, 415, 422, 429
+        )
+    )
+    def create_run(req: RunRequest) -> RunInfo:
+        base = load_scenario(req.scenario)
         try:
-            sc = load_scenario(req.scenario).with_overrides(req.overrides)
+            sc = base.with_overrides(req.overrides, context=served(base))
         except ValueError as exc:
             raise _unprocessable(["body", "overrides"], exc) from exc
         try:
@@ -242,39 +358,53 @@ def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> Fas
         except Full as exc:
             raise HTTPException(409, detail=str(exc)) from exc
 
-    @app.get("/runs", summary="all scripted runs")
-    def list_runs() -> list[dict[str, Any]]:
+    @app.get("/runs", summary="all scripted runs", responses=READ)
+    def list_runs() -> list[RunInfo]:
         return [r.describe() for r in runs.records()]
 
-    @app.get("/runs/{run_id}", summary="status and summary of a scripted run")
-    def get_run(run_id: str) -> dict[str, Any]:
+    @app.get("/runs/{run_id}", summary="status and summary of a scripted run", responses=_responses(404, 422))
+    def get_run(run_id: RunId) -> RunInfo:
         return record(run_id).describe()
 
-    @app.get("/runs/{run_id}/telemetry", summary="telemetry of a finished scripted run")
+    @app.get(
+        "/runs/{run_id}/telemetry",
+        summary="telemetry of a finished scripted run",
+        responses={**_responses(404, 409, 422), **CSV},
+    )
     def run_telemetry(
-        run_id: str,
+        run_id: RunId,
         request: Request,
-        since: int = Query(0, ge=0),
+        since: int = Query(0, ge=0, le=10**9),
         format: Literal["json", "csv"] | None = Query(None),
-    ) -> Response:
+    ) -> TelemetryTable:
         rec = record(run_id)
         if rec.result is None:
             raise HTTPException(409, detail=f"run {run_id} has no result yet (status {rec.status})")
         arrays = {k: v[since:] for k, v in rec.result.arrays.items()}
         return _table(arrays, since, format, request.headers.get("accept", ""))
 
-    @app.get("/runs/{run_id}/figures/{name}.png", summary=f"figure of a finished run: {', '.join(FIGURES)}")
-    def run_figure(run_id: str, name: str) -> Response:
+    @app.get(
+        "/runs/{run_id}/figures/{name}.png",
+        summary=f"figure of a finished run: {', '.join(FIGURES)}",
+        response_class=PNGResponse,
+        responses={**_responses(404, 409, 422), **PNG},
+    )
+    def run_figure(run_id: RunId, name: Literal[FIGURES]) -> PNGResponse:
         record(run_id)
         try:
-            return Response(runs.figure(run_id, name), media_type="image/png")
+            return PNGResponse(runs.figure(run_id, name))
         except KeyError as exc:
             raise HTTPException(404, detail=str(exc.args[0])) from exc
         except NotReady as exc:
             raise HTTPException(409, detail=str(exc)) from exc
 
-    @app.delete("/runs/{run_id}", status_code=204, summary="cancel (if running) and delete a scripted run")
-    def delete_run(run_id: str) -> Response:
+    @app.delete(
+        "/runs/{run_id}",
+        status_code=204,
+        summary="cancel (if running) and delete a scripted run",
+        responses=_responses(404, 422),
+    )
+    def delete_run(run_id: RunId) -> Response:
         record(run_id)
         runs.delete(run_id)
         return Response(status_code=204)

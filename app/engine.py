@@ -14,13 +14,14 @@ the REST API.
 
 from __future__ import annotations
 
-import queue
+import asyncio
 import sys
 import threading
 import time
 import traceback
 from collections import deque
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -28,13 +29,13 @@ import numpy as np
 import trimesh
 
 from dvs_core.camera import Camera
-from dvs_core.scenarios import Scenario, load_scenario
+from dvs_core.scenarios import Scenario, load_scenario, served
 from dvs_core.sim import Simulation, Telemetry
 from dvs_core.sim.loop import LIVE_PREFIXES
 
 from .overlay import error_rgb, to_rgb8
 
-CommandKind = Literal["start", "pause", "step", "reset", "update", "select", "close"]
+CommandKind = Literal["start", "pause", "step", "reset", "update", "select"]
 
 
 class TelemetryLog:
@@ -100,6 +101,15 @@ class Snapshot:
     log: TelemetryLog = field(repr=False)
     n: int = 0  # telemetry rows of this snapshot: log rows [0, n)
     message: str = ""  # the last engine fault, if any
+    stepped_at: float = 0.0  # time.perf_counter() of the last step
+
+    def rate(self, now: float | None = None) -> float:
+        """Loop rate while playing, Hz: 1 / max(median step interval, time since the last step), so a
+        stalled loop reads as slow at once instead of showing its last rate."""
+        if self.hz <= 0:
+            return 0.0
+        since = (time.perf_counter() if now is None else now) - self.stepped_at
+        return min(self.hz, 1.0 / since) if since > 0 else self.hz
 
     def telemetry(self, since: int = 0) -> dict[str, np.ndarray]:
         """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..n-1."""
@@ -123,13 +133,34 @@ def _scene_info(sim: Simulation) -> SceneInfo:
 
 @dataclass
 class _Command:
+    """A queued command: one kind, and the (argument, future) of every request merged into it."""
+
     kind: CommandKind
-    arg: Any
-    done: Future
+    parts: list[tuple[Any, Future]]
+
+
+class QueueFull(RuntimeError):
+    """The engine's command queue is full: retry later (HTTP 429)."""
+
+
+class EngineStopped(RuntimeError):
+    """The engine is not running (not started yet, or closed)."""
+
+
+class CommandTimeout(TimeoutError):
+    """The engine did not take a command in time; the command was dropped, nothing changed (HTTP 503)."""
+
+
+MERGED: tuple[CommandKind, ...] = ("update", "reset", "start", "pause")  # a repeat joins the pending one
 
 
 class Engine:
     """Owns and steps the live Simulation at ``rate`` Hz (None: real time 1/dt; 0: flat out).
+
+    Commands are bounded: at most ``max_queue`` pending (then :class:`QueueFull`), a command that
+    repeats the last pending one's kind (update, reset, start, pause) is merged into it, and a step
+    that is due runs before the next command.  Changes asked for over the network (update, select)
+    are validated with :func:`~dvs_core.scenarios.served`: shipped texture names only, bounded cost.
 
     >>> eng = Engine(load_scenario("plane")); eng.start()
     >>> eng.call("start"); snap = eng.wait(lambda s: s.k >= 10)
@@ -143,15 +174,23 @@ class Engine:
         rate: float | None = None,
         view_hz: float = 10.0,
         defaults: dict[str, Any] | None = None,
+        max_queue: int = 16,
+        max_merged: int = 256,
+        command_timeout: float = 15.0,
     ) -> None:
         if rate is not None and not (np.isfinite(rate) and rate >= 0):
             raise ValueError(f"rate must be None or a finite number >= 0, got {rate!r}")
         if not (np.isfinite(view_hz) and view_hz > 0):
             raise ValueError(f"view_hz must be > 0, got {view_hz!r}")
+        if max_queue < 1 or max_merged < 1 or not command_timeout > 0:
+            raise ValueError("max_queue, max_merged and command_timeout must be positive")
         self.rate = rate
         self.defaults = dict(defaults or {})  # overrides applied to every scenario selected later
         self.view_period = 1.0 / view_hz
-        self._q: queue.Queue[_Command] = queue.Queue()
+        self.max_queue, self.max_merged, self.command_timeout = max_queue, max_merged, command_timeout
+        self._pending: deque[_Command] = deque()
+        self._qcond = threading.Condition()
+        self._closing = False
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._loop, name="dvs-engine", daemon=True)
         self._playing = False
@@ -171,18 +210,56 @@ class Engine:
     def start(self) -> None:
         self._thread.start()
 
+    def check(self, kind: CommandKind, arg: Any = None) -> None:
+        """Raise the ValueError the engine would reject ``update`` / ``select`` with, now (cheap)."""
+        if kind == "update":
+            self._updated(self._snap.scenario, arg)
+        elif kind == "select":
+            self._selected(arg)
+
     def submit(self, kind: CommandKind, arg: Any = None) -> Future:
-        """Queue a command; the Future gives the snapshot after it, or the error that rejected it."""
+        """Queue a command; the Future gives the snapshot after it, or the error that rejected it
+        (:class:`QueueFull` when the queue is full).  Cancelling the Future before the engine takes
+        the command drops it."""
         fut: Future = Future()
-        if kind == "close" or self._thread.is_alive():
-            self._q.put(_Command(kind, arg, fut))
-        else:
-            fut.set_exception(RuntimeError("the engine is not running"))
+        with self._qcond:
+            last = self._pending[-1] if self._pending else None
+            if self._closing or not self._thread.is_alive():
+                fut.set_exception(EngineStopped("the engine is not running"))
+            elif kind in MERGED and last and last.kind == kind and len(last.parts) < self.max_merged:
+                last.parts.append((arg, fut))
+            elif len(self._pending) >= self.max_queue:
+                fut.set_exception(QueueFull(f"{len(self._pending)} engine commands pending; retry later"))
+            else:
+                self._pending.append(_Command(kind, [(arg, fut)]))
+                self._qcond.notify()
         return fut
 
-    def call(self, kind: CommandKind, arg: Any = None, *, timeout: float = 120.0) -> Snapshot:
-        """Submit and wait; raises what the engine raised (ValueError for a rejected change)."""
-        return self.submit(kind, arg).result(timeout)
+    def call(self, kind: CommandKind, arg: Any = None, *, timeout: float | None = None) -> Snapshot:
+        """Submit and wait; raises what the engine raised (ValueError for a rejected change), or
+        :class:`CommandTimeout` — the command dropped — if the engine did not take it in time."""
+        timeout = self.command_timeout if timeout is None else timeout
+        fut = self.submit(kind, arg)
+        try:
+            return fut.result(timeout)
+        except FutureTimeout:
+            if fut.cancel():
+                raise CommandTimeout(self._late(kind, timeout)) from None
+            return fut.result()  # the engine is applying it right now: its outcome comes soon
+
+    async def acall(self, kind: CommandKind, arg: Any = None, *, timeout: float | None = None) -> Snapshot:
+        """:meth:`call` for an event loop: waits without holding a thread."""
+        timeout = self.command_timeout if timeout is None else timeout
+        fut = self.submit(kind, arg)
+        waiter = asyncio.wrap_future(fut)
+        done, _ = await asyncio.wait({waiter}, timeout=timeout)
+        if not done and fut.cancel():
+            raise CommandTimeout(self._late(kind, timeout))
+        return await waiter
+
+    @staticmethod
+    def _late(kind: str, timeout: float) -> str:
+        return f"the engine did not take the {kind!r} command within {timeout:g} s; it was dropped"
 
     def wait(self, predicate, *, timeout: float = 60.0) -> Snapshot:
         """Block until a published snapshot satisfies ``predicate`` (TimeoutError otherwise)."""
@@ -195,9 +272,12 @@ class Engine:
                 self._cond.wait(left)
             return self._snap
 
-    def close(self, timeout: float = 30.0) -> None:
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the loop after its current step or command; pending commands fail."""
+        with self._qcond:
+            self._closing = True
+            self._qcond.notify()
         if self._thread.is_alive():
-            self.submit("close").result(timeout)
             self._thread.join(timeout)
 
     # ------------------------------------------------------------------ engine thread only
@@ -248,6 +328,7 @@ class Engine:
             log=self._log,
             n=len(self._log),
             message=self._message,
+            stepped_at=self._last_step_t,
         )
         with self._cond:
             self._snap = snap
@@ -264,25 +345,37 @@ class Engine:
         full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
         return Views(self._ref_view, _frozen(to_rgb8(img)), _frozen(error_rgb(full)))
 
-    def _apply(self, overrides: dict[str, Any]) -> None:
-        """Live keys change the running loop; any other key defines a new run (reset)."""
+    def _updated(self, current: Scenario, overrides: Any) -> Scenario:
         if not isinstance(overrides, dict) or not overrides:
             raise ValueError("update: expected a non-empty dict of dotted scenario keys")
-        new = self.sim.scenario.with_overrides(overrides)  # validates everything first
+        return current.with_overrides(overrides, context=served(current))
+
+    def _selected(self, arg: Any) -> Scenario:
+        name, overrides = arg
+        base = load_scenario(name).with_overrides(self.defaults)  # the session's own --set: trusted
+        return base.with_overrides(overrides or {}, context=served(base))
+
+    def _apply(self, overrides: dict[str, Any]) -> None:
+        """Live keys change the running loop; any other key defines a new run (reset)."""
+        new = self._updated(self.sim.scenario, overrides)  # validates everything first
         if all(k.startswith(LIVE_PREFIXES) for k in overrides):
             self.sim.update(overrides)
+            self._publish()
         else:
             self._build(new)
 
-    def _handle(self, cmd: _Command) -> None:
-        kind, arg = cmd.kind, cmd.arg
+    def _handle(self, kind: CommandKind, arg: Any) -> None:
+        """Apply one command; a build or a step publishes with fresh views, the rest without."""
         if kind == "start":
             if not self.sim.active:
                 self._build(self.sim.scenario)
             self._playing = True
             self._intervals.clear()
+            self._last_step_t = 0.0  # the first step is due now and measures no interval
+            self._publish()
         elif kind == "pause":
             self._playing = False
+            self._publish()
         elif kind == "step":
             self._playing = False
             if not self.sim.active:
@@ -293,11 +386,27 @@ class Engine:
         elif kind == "update":
             self._apply(arg)
         elif kind == "select":
-            name, overrides = arg
-            self._build(load_scenario(name).with_overrides({**self.defaults, **(overrides or {})}))
+            self._build(self._selected(arg))
         else:
             raise ValueError(f"unknown engine command {kind!r}")
-        self._publish(views=True)
+
+    def _run_command(self, cmd: _Command) -> None:
+        """Run a (merged) command for the requests still waiting; a cancelled one is dropped."""
+        parts = [(arg, fut) for arg, fut in cmd.parts if fut.set_running_or_notify_cancel()]
+        if not parts:
+            return
+        if cmd.kind == "update":  # merged live updates: later keys win, as if applied in turn
+            arg: Any = {k: v for a, _ in parts for k, v in (a if isinstance(a, dict) else {}).items()}
+        else:
+            arg = parts[-1][0]
+        try:
+            self._handle(cmd.kind, arg)
+        except Exception as exc:  # rejected: nothing changed; the callers get the reason
+            for _, fut in parts:
+                fut.set_exception(exc)
+        else:
+            for _, fut in parts:
+                fut.set_result(self._snap)
 
     def _step(self) -> None:
         t = time.perf_counter()
@@ -318,25 +427,34 @@ class Engine:
         rate = 1.0 / self.sim.scenario.dt if self.rate is None else self.rate
         return 0.0 if rate == 0 else 1.0 / rate
 
+    def _next_step_in(self) -> float | None:
+        """Seconds until the next step is due (0: due now), None while paused."""
+        if not self._playing:
+            return None
+        return max(0.0, self._last_step_t + self._period() - time.perf_counter())
+
+    def _take(self) -> _Command | None:
+        """The next command, waiting for one at most until the next step is due."""
+        with self._qcond:
+            wait = self._next_step_in()
+            if not self._pending and not self._closing and wait != 0.0:
+                self._qcond.wait(wait)
+            return self._pending.popleft() if self._pending and not self._closing else None
+
     def _loop(self) -> None:
-        while True:
-            wait = None  # paused: block until a command comes
-            if self._playing:
-                wait = max(0.0, self._last_step_t + self._period() - time.perf_counter())
-            try:
-                cmd = self._q.get_nowait() if wait == 0.0 else self._q.get(timeout=wait)
-            except queue.Empty:
-                cmd = None
-            if cmd is None:
-                self._step()  # playing, and the step is due
-                continue
-            if cmd.kind == "close":
-                self._playing = False
-                cmd.done.set_result(self._snap)
-                return
-            try:
-                self._handle(cmd)
-            except Exception as exc:  # rejected: nothing changed; the caller gets the reason
-                cmd.done.set_exception(exc)
-            else:
-                cmd.done.set_result(self._snap)
+        """One command at a time, each step that is due first (a flood of commands cannot starve it)."""
+        try:
+            while not self._closing:
+                if self._next_step_in() == 0.0:
+                    self._step()
+                cmd = self._take()
+                if cmd is not None:
+                    self._run_command(cmd)
+        finally:
+            self._playing = False
+            with self._qcond:
+                pending, self._pending = list(self._pending), deque()
+            for cmd in pending:
+                for _, fut in cmd.parts:
+                    if fut.set_running_or_notify_cancel():
+                        fut.set_exception(EngineStopped("the engine stopped"))

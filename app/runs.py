@@ -68,7 +68,7 @@ class RunManager:
             raise ValueError(f"need 1 <= max_active <= max_stored, got {max_active}, {max_stored}")
         self.max_active, self.max_stored = max_active, max_stored
         self._runs: dict[str, RunRecord] = {}
-        self._working: set[str] = set()  # workers still stepping (a deleted run counts until it stops)
+        self._working: dict[str, threading.Thread] = {}  # workers still stepping (a deleted run too)
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
 
@@ -83,8 +83,9 @@ class RunManager:
                 )
             rec = RunRecord(f"r{next(self._ids)}", scenario)
             self._runs[rec.id] = rec
-            self._working.add(rec.id)
-        threading.Thread(target=self._work, args=(rec,), name=f"dvs-run-{rec.id}", daemon=True).start()
+            worker = threading.Thread(target=self._work, args=(rec,), name=f"dvs-run-{rec.id}", daemon=True)
+            self._working[rec.id] = worker
+        worker.start()
         return rec
 
     def _work(self, rec: RunRecord) -> None:
@@ -92,7 +93,7 @@ class RunManager:
             self._step_through(rec)
         finally:
             with self._lock:
-                self._working.discard(rec.id)
+                self._working.pop(rec.id, None)
 
     def _step_through(self, rec: RunRecord) -> None:
         try:
@@ -151,6 +152,12 @@ class RunManager:
             rec.figures[name] = buf.getvalue()
         return rec.figures[name]
 
-    def close(self) -> None:
+    def close(self, timeout: float = 2.0) -> None:
+        """Cancel every run and wait (at most ``timeout`` s in all) for the workers to stop."""
         for rec in self.records():
             rec.cancel.set()
+        with self._lock:
+            workers = list(self._working.values())
+        deadline = time.monotonic() + timeout
+        for w in workers:
+            w.join(max(0.0, deadline - time.monotonic()))

@@ -1,14 +1,21 @@
 """``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
 
     dvs serve [--scenario plane] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
-              [--rate HZ] [--paused] [--set KEY=VALUE ...]
+              [--rate HZ] [--paused] [--token TOKEN] [--set KEY=VALUE ...]
 
-Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs, then exits 0.
+Both servers bind --host (loopback by default) and answer only requests that name this server in
+Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
+loopback, --token (or the DVS_TOKEN environment variable) makes every REST request carry
+``Authorization: Bearer TOKEN``.
+
+Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs within a few seconds (the ports
+are free again), then exits 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -22,6 +29,7 @@ from dvs_core.scenarios import add_overrides_argument, list_scenarios, load_scen
 from .api import create_app
 from .engine import Engine
 from .runs import RunManager
+from .security import LOOPBACK, TOKEN_ENV, Policy, guarded_websockets
 from .viewer import Viewer
 
 
@@ -43,16 +51,27 @@ class Demo:
         overrides: dict[str, Any] | None = None,
         max_runs: int = 2,
         max_stored: int = 20,
+        token: str | None = None,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         self.host = host
+        self.policy = Policy.for_bind(host, token)
         self.engine = Engine(sc, rate=rate, defaults=overrides)
-        self.viewer = Viewer(self.engine, host=host, port=viser_port)
+        with guarded_websockets(self.policy):
+            self.viewer = Viewer(self.engine, host=host, port=viser_port)
         self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
         self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
         self.api_url = f"http://{host}:{api_port}"
-        self.app = create_app(self.engine, self.runs, viewer_url=self.viewer_url)
-        config = uvicorn.Config(self.app, host=host, port=api_port, log_level="warning", lifespan="off")
+        self.app = create_app(self.engine, self.runs, viewer_url=self.viewer_url, policy=self.policy)
+        config = uvicorn.Config(
+            self.app,
+            host=host,
+            port=api_port,
+            log_level="warning",
+            lifespan="off",
+            limit_concurrency=256,  # beyond: 503 at once
+            timeout_graceful_shutdown=1,  # then open connections are closed
+        )
         self.http = uvicorn.Server(config)
         self._http_thread = threading.Thread(target=self.http.run, name="dvs-rest", daemon=True)
 
@@ -70,12 +89,12 @@ class Demo:
             self.engine.call("start")
 
     def close(self) -> None:
-        """Stop accepting requests, cancel scripted runs, stop the loop and the view."""
+        """Stop accepting requests, cancel scripted runs, stop the loop and the view (≈ 5 s at most)."""
         self.http.should_exit = True
+        self.runs.close(timeout=2.0)
+        self.engine.close(timeout=2.0)
         if self._http_thread.is_alive():
-            self._http_thread.join(10.0)
-        self.runs.close()
-        self.engine.close()
+            self._http_thread.join(2.0)
         self.viewer.stop()
 
 
@@ -91,6 +110,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )
     p.add_argument("--paused", action="store_true", help="do not start the run on launch")
+    p.add_argument(
+        "--token",
+        default=os.environ.get(TOKEN_ENV),
+        help=f"REST requests must carry 'Authorization: Bearer TOKEN' (default: ${TOKEN_ENV}, if set)",
+    )
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
     )
@@ -108,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             api_port=args.api_port,
             rate=args.rate,
             overrides=overrides,
+            token=args.token,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)
@@ -119,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         demo.start(play=not args.paused)
         print(f"dvs serve: view  {demo.viewer_url}", flush=True)
         print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
+        if args.host.strip("[]") not in LOOPBACK and not args.token:
+            print(f"dvs serve: bound beyond loopback without a token (--token or ${TOKEN_ENV})", flush=True)
         print("dvs serve: Ctrl-C to stop", flush=True)
         stop.wait()
     except RuntimeError as exc:

@@ -15,14 +15,25 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, Literal, get_args, get_origin
+from typing import Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 from pydantic.fields import FieldInfo
 
-from dvs_core.scenarios import AssumedCamera, ControlSpec, EstimatorSpec, LightingSpec, Scenario, SpotSpec
+from dvs_core.scenarios import (
+    AssumedCamera,
+    ChannelGain,
+    ControlSpec,
+    EstimatorSpec,
+    LightingSpec,
+    Pixel,
+    Scenario,
+    SpotSpec,
+    Vec3,
+)
 
 Overrides = dict[str, Any]
+STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)  # unknown fields and NaN/±inf are a 422
 
 
 def _optional(info: FieldInfo) -> tuple[Any, FieldInfo]:
@@ -53,7 +64,7 @@ class Section:
 def _mapped(name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool) -> Section:
     """A section whose fields are scenario fields one-to-one; ``fields``: name -> (model, dotted key)."""
     spec = {f: _optional(model.model_fields[key.rsplit(".", 1)[1]]) for f, (model, key) in fields.items()}
-    model = create_model(name, __doc__=doc, __config__=ConfigDict(extra="forbid"), **spec)
+    model = create_model(name, __doc__=doc, __config__=STRICT, **spec)
     keys = {f: key for f, (_, key) in fields.items()}
 
     def read(sc: Scenario) -> BaseModel:
@@ -93,7 +104,7 @@ METHOD = _mapped(
     live=False,
 )
 
-Pixel = Annotated[float, Field(ge=-4096.0, le=4096.0)]
+_K = AssumedCamera.model_fields
 
 
 class Calibration(BaseModel):
@@ -102,9 +113,9 @@ class Calibration(BaseModel):
     Reads report the principal point resolved (the image centre when the scenario leaves it unset).
     """
 
-    model_config = ConfigDict(extra="forbid")
-    au: float | None = _optional(AssumedCamera.model_fields["au"])[1]
-    av: float | None = _optional(AssumedCamera.model_fields["av"])[1]
+    model_config = STRICT
+    au: float | None = _optional(_K["au"])[1]
+    av: float | None = _optional(_K["av"])[1]
     u0: Pixel | None = Field(None, description="principal point u0 of K̂, px")
     v0: Pixel | None = Field(None, description="principal point v0 of K̂, px")
 
@@ -122,8 +133,8 @@ CALIBRATION = Section(
     live=True,
 )
 
-ChannelGain = Annotated[float, Field(ge=0.0, le=5.0)]
 _SPOT = SpotSpec.model_fields
+_LIGHT = LightingSpec.model_fields
 _SPOT_KEYS = {"spot_position": "position", "spot_radius": "radius", "spot_strength": "strength"}
 
 
@@ -133,12 +144,12 @@ class Lighting(BaseModel):
     ``spot_*`` shape the spot light and take effect while ``spot`` is on (with the spot off the
     scenario holds no spot, so they read back as the defaults)."""
 
-    model_config = ConfigDict(extra="forbid")
-    gain: float | None = _optional(LightingSpec.model_fields["gain"])[1]
-    bias: float | None = _optional(LightingSpec.model_fields["bias"])[1]
+    model_config = STRICT
+    gain: float | None = _optional(_LIGHT["gain"])[1]
+    bias: float | None = _optional(_LIGHT["bias"])[1]
     color_gain: tuple[ChannelGain, ChannelGain, ChannelGain] | None = Field(None, description="(r, g, b)")
     spot: bool | None = Field(None, description="spot light on/off")
-    spot_position: tuple[float, float, float] | None = Field(None, description="world frame, m")
+    spot_position: Vec3 | None = Field(None, description="world frame, m")
     spot_radius: float | None = _optional(_SPOT["radius"])[1]
     spot_strength: float | None = _optional(_SPOT["strength"])[1]
 

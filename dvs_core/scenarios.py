@@ -13,22 +13,34 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from .camera import Camera
 from .geometry import make_pose, so3_exp
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "assets" / "scenarios"
 
-Vec3 = tuple[float, float, float]
+Position = Annotated[float, Field(ge=-100.0, le=100.0, description="m")]
+Vec3 = tuple[Position, Position, Position]
+Pixel = Annotated[float, Field(ge=-4096.0, le=4096.0, description="px")]
+ChannelGain = Annotated[float, Field(ge=0.0, le=5.0)]
+Cm = Annotated[float, Field(ge=-1000.0, le=1000.0)]
+Deg = Annotated[float, Field(ge=-360.0, le=360.0)]
+Steps = Annotated[int, Field(ge=0, le=100_000)]
+
+# The cost bound of a scenario named over the network (see :func:`served`): a run costs about
+# pixels × steps (one render and one registration per step; supersampling is a renderer option, not
+# a scenario field, so its factor is 1; mesh resolutions are fixed per shape, not scenario fields).
+MAX_PIXELS = 1024 * 768
+MAX_PIXEL_STEPS = 1_000_000_000
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 class TrueCamera(_Model):
@@ -38,8 +50,8 @@ class TrueCamera(_Model):
     height: int = Field(480, ge=32, le=2048)
     au: float = Field(500.0, gt=10.0, le=10000.0)
     av: float = Field(500.0, gt=10.0, le=10000.0)
-    u0: float | None = None
-    v0: float | None = None
+    u0: Pixel | None = None
+    v0: Pixel | None = None
 
     def camera(self) -> Camera:
         u0 = (self.width - 1) / 2.0 if self.u0 is None else self.u0
@@ -52,8 +64,8 @@ class AssumedCamera(_Model):
 
     au: float = Field(500.0, gt=10.0, le=10000.0)
     av: float = Field(500.0, gt=10.0, le=10000.0)
-    u0: float | None = None
-    v0: float | None = None
+    u0: Pixel | None = None
+    v0: Pixel | None = None
 
     def camera(self, true: TrueCamera) -> Camera:
         u0 = (true.width - 1) / 2.0 if self.u0 is None else self.u0
@@ -77,15 +89,15 @@ class LightingSpec(_Model):
     gain: float = Field(1.0, ge=0.0, le=5.0)
     bias: float = Field(0.0, ge=-255.0, le=255.0)
     spot: SpotSpec | None = None
-    color_gain: Vec3 = (1.0, 1.0, 1.0)
+    color_gain: tuple[ChannelGain, ChannelGain, ChannelGain] = (1.0, 1.0, 1.0)
     specular: float = Field(0.0, ge=0.0, le=5.0)
 
 
 class LightingChange(_Model):
     """From step ``at_step`` on, blend linearly over ``ramp_steps`` steps to ``to``."""
 
-    at_step: int = Field(0, ge=0)
-    ramp_steps: int = Field(1, ge=1)
+    at_step: Steps = 0
+    ramp_steps: int = Field(1, ge=1, le=100_000)
     to: LightingSpec
 
 
@@ -93,31 +105,44 @@ class WorldSpec(_Model):
     shape: Literal["saddle", "plane", "sphere_cap", "cylinder", "terrain"] = "saddle"
     size: float = Field(0.5, gt=0.01, le=5.0)
     curvature: float = Field(1.0, ge=-20.0, le=20.0)
-    texture: str = "bark"
-    background_texture: str = "granite"
+    texture: str = Field("bark", max_length=4096, description="a shipped texture name (or, locally, a path)")
+    background_texture: str = Field("granite", max_length=4096)
     background: bool = True
     distance: float = Field(1.0, gt=0.1, le=10.0, description="reference camera to object centre, m")
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=2**32 - 1)
     noise_sigma: float = Field(0.5, ge=0.0, le=50.0, description="camera noise, grey levels")
     color: bool = False
     lighting: LightingSpec = LightingSpec()
-    lighting_changes: list[LightingChange] = []
+    lighting_changes: list[LightingChange] = Field([], max_length=32)
 
     @field_validator("texture", "background_texture")
     @classmethod
-    def _known_texture(cls, name: str) -> str:
+    def _known_texture(cls, name: str, info: ValidationInfo) -> str:
+        """A name of the shipped set; an image file path only where the context allows it.
+
+        Served (see :func:`served`), only the paths its trusted base already holds are allowed and the
+        file system is never consulted, so the answer does not depend on what exists on disk."""
         from .world.textures import TEXTURES
 
-        if name not in TEXTURES and not Path(name).is_file():
-            raise ValueError(f"unknown texture {name!r}; choose from {', '.join(sorted(TEXTURES))}")
-        return name
+        files = (info.context or {}).get("texture_files")
+        if name in TEXTURES or (name in files if files is not None else _is_file(name)):
+            return name
+        shown = name if len(name) <= 64 else name[:61] + "..."
+        raise ValueError(f"unknown texture {shown!r}; choose from {', '.join(sorted(TEXTURES))}")
+
+
+def _is_file(name: str) -> bool:
+    try:
+        return Path(name).is_file()
+    except (OSError, ValueError):  # too long, embedded NUL, ...
+        return False
 
 
 class InitialPose(_Model):
     """T_c*c: initial camera in the reference camera frame (cm, degrees)."""
 
-    translation_cm: Vec3 = (0.0, 0.0, 0.0)
-    rotation_deg: Vec3 = (0.0, 0.0, 0.0)
+    translation_cm: tuple[Cm, Cm, Cm] = (0.0, 0.0, 0.0)
+    rotation_deg: tuple[Deg, Deg, Deg] = (0.0, 0.0, 0.0)
 
     def pose(self) -> np.ndarray:
         return make_pose(so3_exp(np.radians(self.rotation_deg)), np.asarray(self.translation_cm) / 100.0)
@@ -165,8 +190,8 @@ class RobotSpec(_Model):
 
 
 class Scenario(_Model):
-    name: str = "custom"
-    description: str = ""
+    name: str = Field("custom", max_length=64)
+    description: str = Field("", max_length=2000)
     world: WorldSpec = WorldSpec()
     camera: TrueCamera = TrueCamera()
     assumed: AssumedCamera = AssumedCamera()
@@ -178,13 +203,39 @@ class Scenario(_Model):
     dt: float = Field(0.01, gt=0.0, le=1.0, description="control period, s")
 
     @model_validator(mode="after")
-    def _check(self) -> Scenario:
+    def _check(self, info: ValidationInfo) -> Scenario:
         if self.control.law == "planned" and self.control.waypoints * self.dt <= 0:
             raise ValueError("control.waypoints: must be positive for the planned law")
+        limits = (info.context or {}).get("cost")
+        if limits is not None:
+            self._check_cost(*limits)
         return self
 
-    def with_overrides(self, overrides: dict[str, Any] | list[str]) -> Scenario:
-        """A validated copy with dotted-key overrides, e.g. {"control.lam": 5} or ["assumed.au=900"]."""
+    @property
+    def pixels(self) -> int:
+        return self.camera.width * self.camera.height
+
+    def _check_cost(self, max_pixels: int, max_pixel_steps: int) -> None:
+        if self.pixels > max_pixels:
+            raise ValueError(
+                f"camera: {self.camera.width}×{self.camera.height} = {self.pixels} pixels is over the bound "
+                f"of {max_pixels} pixels"
+            )
+        cost = self.pixels * self.stop.max_steps
+        if cost > max_pixel_steps:
+            raise ValueError(
+                f"stop.max_steps: pixels × steps = {self.pixels} × {self.stop.max_steps} = {cost:.3g} is "
+                f"over the bound of {max_pixel_steps:.3g} (at most {max_pixel_steps // self.pixels} steps "
+                "at this image size)"
+            )
+
+    def with_overrides(
+        self, overrides: dict[str, Any] | list[str], *, context: dict[str, Any] | None = None
+    ) -> Scenario:
+        """A validated copy with dotted-key overrides, e.g. {"control.lam": 5} or ["assumed.au=900"].
+
+        ``context`` is the pydantic validation context, e.g. :func:`served` for a request from the
+        network."""
         data = self.model_dump()
         items = parse_assignments(overrides) if isinstance(overrides, list) else overrides
         for key, value in items.items():
@@ -200,7 +251,26 @@ class Scenario(_Model):
             if not isinstance(node, dict) or parts[-1] not in node:
                 raise ValueError(f"unknown scenario field {key!r}")
             node[parts[-1]] = value
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context=context)
+
+
+def served(base: Scenario | None = None) -> dict[str, Any]:
+    """The validation context for a scenario asked for over the network (REST, the browser view).
+
+    Textures are names of the shipped set only (an image path stays a CLI and library feature: those
+    the trusted ``base`` — e.g. the scenario ``dvs serve`` was started with — already holds stay
+    allowed) and the run is bounded: at most MAX_PIXELS pixels and MAX_PIXEL_STEPS pixels × steps
+    (or ``base``'s own, if larger).
+    """
+    from .world.textures import TEXTURES
+
+    files = set()
+    pixels, pixel_steps = MAX_PIXELS, MAX_PIXEL_STEPS
+    if base is not None:
+        files = {t for t in (base.world.texture, base.world.background_texture) if t not in TEXTURES}
+        pixels = max(pixels, base.pixels)
+        pixel_steps = max(pixel_steps, base.pixels * base.stop.max_steps)
+    return {"texture_files": frozenset(files), "cost": (pixels, pixel_steps)}
 
 
 def _submodel(model: type[BaseModel], name: str) -> type[BaseModel] | None:

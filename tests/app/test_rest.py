@@ -102,7 +102,8 @@ def test_invalid_requests_do_not_disturb_a_running_loop(api, demo):
     for body in ({"lam": 0}, {"nope": 1}, {"lambda_w": "fast"}):
         assert api.put("/gains", json=body).status_code == 422
     r = api.put("/scenario", json={"name": "no-such-scenario"})
-    assert r.status_code == 422 and "choose from" in r.json()["detail"][0]["msg"]
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "name"]
+    assert "'paper-fig2-saddle'" in r.json()["detail"][0]["msg"]  # the shipped names
     r = api.put("/scenario", json={"name": "plane", "overrides": {"control.lam": -2}})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "overrides"]
     assert "control.lam" in r.json()["detail"][0]["msg"]

@@ -41,7 +41,7 @@ def test_scripted_run_from_start_to_results(api, demo, small):
         assert fig.status_code == 200 and fig.headers["content-type"] == "image/png"
         img = cv2.imdecode(np.frombuffer(fig.content, np.uint8), cv2.IMREAD_COLOR)
         assert img.shape[0] > 200 and img.shape[1] > 200 and img.std() > 10
-    assert api.get(f"/runs/{run['id']}/figures/nope.png").status_code == 404
+    assert api.get(f"/runs/{run['id']}/figures/nope.png").status_code == 422  # not one of the figures
     assert demo.engine.snapshot.k == live_before  # the paused live run was not touched
     assert api.delete(f"/runs/{run['id']}").status_code == 204
     assert api.get(f"/runs/{run['id']}").status_code == 404
@@ -60,7 +60,9 @@ def test_invalid_scripted_run_is_422(api):
 
 def test_limits_on_concurrent_and_stored_runs(api, small):
     """The test demo allows 1 concurrent run and 2 stored results."""
-    long = {**small, "stop.max_steps": 100000}
+    r = api.post("/runs", json={"overrides": {**small, "stop.max_steps": 100000}})
+    assert r.status_code == 422 and "at most 13020 steps at this image size" in r.json()["detail"][0]["msg"]
+    long = {**small, "stop.max_steps": 13000}  # pixels × steps ≤ 1e9: 320 × 240 × 13 000 ≈ 1.0e9
     a = api.post("/runs", json={"overrides": long}).json()
     r = api.post("/runs", json={"overrides": long})
     assert r.status_code == 429 and "limit 1" in r.json()["detail"]

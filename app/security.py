@@ -1,0 +1,171 @@
+"""Who may drive the demonstrator: the request checks in front of the REST API and viser's websocket.
+
+* **Host** — every request must name one of the server's own hosts (the loopback names and the bind
+  address): a page of another site that rebinds its DNS name to 127.0.0.1 is refused (403).
+* **Origin** — a state-changing request (POST, PUT, DELETE, PATCH) or a websocket that carries an
+  ``Origin`` must come from the server's own origin (scheme://Host); ``Sec-Fetch-Site: cross-site``
+  is refused as well (403).  Clients that send no Origin (curl, scripts) are not browsers: allowed.
+* **Body** — a body must be JSON (``Content-Type: application/json``, else 415) and at most
+  ``max_body`` bytes (else 413): a cross-site HTML form can send neither.
+* **Token** — optional (``dvs serve --token`` or the DVS_TOKEN environment variable), for a bind
+  beyond loopback: every REST request but the docs must carry ``Authorization: Bearer <token>`` (401).
+  The browser view cannot send one (viser's client has no such option); it keeps the Host/Origin
+  checks only.
+
+viser has no option for Origin or Host checks, so :func:`guarded_websockets` wraps the handshake hook
+(``process_request``) of the websockets server viser starts.
+"""
+
+from __future__ import annotations
+
+import hmac
+import json
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from http import HTTPStatus
+from typing import Any
+from urllib.parse import urlsplit
+
+LOOPBACK = frozenset({"localhost", "127.0.0.1", "::1"})
+ANY_ADDRESS = frozenset({"0.0.0.0", "::", ""})
+MAX_BODY = 64 * 1024  # bytes
+TOKEN_ENV = "DVS_TOKEN"
+CHANGES = frozenset({"POST", "PUT", "DELETE", "PATCH"})
+PUBLIC = frozenset({"/docs", "/docs/oauth2-redirect", "/openapi.json"})  # readable without the token
+
+
+def _hostname(netloc: str) -> str | None:
+    """'127.0.0.1:8000' → '127.0.0.1', '[::1]:80' → '::1', None if malformed."""
+    try:
+        parts = urlsplit(f"//{netloc}")
+        parts.port  # noqa: B018 - raises ValueError on a bad port
+    except ValueError:
+        return None
+    return parts.hostname
+
+
+@dataclass(frozen=True)
+class Policy:
+    """The checks of one server: its allowed host names, the optional token and the body bound."""
+
+    hosts: frozenset[str] = LOOPBACK
+    token: str | None = None
+    max_body: int = MAX_BODY
+
+    @classmethod
+    def for_bind(cls, host: str, token: str | None = None) -> Policy:
+        """Loopback names plus the bind address (unless it is the any-address 0.0.0.0 / ::)."""
+        name = host.strip("[]").lower()
+        return cls(LOOPBACK | ({name} - ANY_ADDRESS), token or None)
+
+    def refuse(
+        self, path: str, headers: Mapping[str, str], *, token: bool, origin: bool
+    ) -> tuple[int, str] | None:
+        """(status, reason) if the request must be refused, None if it may go on; ``token``: check
+        the token (if any), ``origin``: check Origin and Sec-Fetch-Site (a change or a websocket)."""
+        host = headers.get("host", "")
+        if _hostname(host) not in self.hosts:
+            return 403, f"Host {host[:100]!r} is not this server (allowed: {', '.join(sorted(self.hosts))})"
+        if token and self.token and path not in PUBLIC:
+            given = headers.get("authorization", "")
+            if not hmac.compare_digest(given.encode(), f"Bearer {self.token}".encode()):
+                return 401, "this server needs 'Authorization: Bearer <token>'"
+        if origin:
+            given = headers.get("origin")
+            if given is not None:
+                parts = urlsplit(given)
+                if parts.scheme not in ("http", "https") or parts.netloc.lower() != host.lower():
+                    return 403, f"Origin {given[:100]!r} is not this server's"
+            if headers.get("sec-fetch-site", "same-origin") not in ("same-origin", "none"):
+                return 403, "cross-site requests are refused"
+        return None
+
+
+# ---------------------------------------------------------------------------------------- REST (ASGI)
+async def _answer(send: Any, status: int, detail: str, headers: tuple = ()) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    head = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), *headers]
+    await send({"type": "http.response.start", "status": status, "headers": head})
+    await send({"type": "http.response.body", "body": body})
+
+
+def _is_json(content_type: str) -> bool:
+    media = content_type.split(";", 1)[0].strip().lower()
+    return media == "application/json" or (media.startswith("application/") and media.endswith("+json"))
+
+
+class Guard:
+    """ASGI middleware: the checks of :class:`Policy`, and a bounded, JSON-only request body."""
+
+    def __init__(self, app: Any, policy: Policy) -> None:
+        self.app, self.policy = app, policy
+
+    async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        method = scope["method"]
+        refused = self.policy.refuse(scope["path"], headers, token=True, origin=method in CHANGES)
+        if refused:
+            auth = ((b"www-authenticate", b"Bearer"),) if refused[0] == 401 else ()
+            await _answer(send, *refused, auth)
+            return
+        ctype = headers.get("content-type")
+        length = headers.get("content-length", "0")
+        limit = self.policy.max_body
+        has_body = ctype is not None or length != "0" or "transfer-encoding" in headers
+        if method in CHANGES and has_body and not _is_json(ctype or ""):
+            await _answer(send, 415, "a request body must be JSON (Content-Type: application/json)")
+            return
+        if not length.isdigit() or int(length) > limit:
+            await _answer(send, 413, f"the request body is limited to {limit} bytes")
+            return
+        body, more = b"", True
+        while more:
+            msg = await receive()
+            if msg["type"] != "http.request":
+                return  # the client went away
+            body += msg.get("body", b"")
+            more = msg.get("more_body", False)
+            if len(body) > limit:
+                await _answer(send, 413, f"the request body is limited to {limit} bytes")
+                return
+        sent = False
+
+        async def replay() -> dict:
+            nonlocal sent
+            if not sent:
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+
+# ------------------------------------------------------------------------------ viser's websocket
+@contextmanager
+def guarded_websockets(policy: Policy) -> Iterator[None]:
+    """Within the block, websockets servers (viser's) check :class:`Policy` in their handshake:
+    Host on every request, Origin on every websocket.  Start the ViserServer inside it."""
+    import websockets.asyncio.server as wss
+
+    real = wss.serve
+
+    def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        def check(connection: Any, request: Any) -> Any:
+            headers = {k.lower(): v for k, v in request.headers.raw_items()}
+            websocket = headers.get("upgrade", "").lower() == "websocket"
+            refused = policy.refuse(request.path, headers, token=False, origin=websocket)
+            if refused:
+                return connection.respond(HTTPStatus(refused[0]), refused[1] + "\n")
+            return process_request(connection, request) if process_request else None
+
+        return real(*args, process_request=check, **kwargs)
+
+    wss.serve = serve
+    try:
+        yield
+    finally:
+        wss.serve = real
