@@ -4,7 +4,7 @@ VENV    ?= .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: demo test lint bench venv clean
+.PHONY: demo test fuzz lint bench venv clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -20,6 +20,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# The REST fuzz run and the load test alone, with their figures (both are also part of `make test`).
+fuzz: $(STAMP)
+	$(BIN)/python -m pytest -q -s tests/app/test_fuzz.py tests/app/test_load.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -143,7 +143,9 @@ class Problem(BaseModel):
 MAX_PROBLEMS, MAX_MESSAGE = 20, 500  # a 422 body stays small whatever the request
 
 
-def _responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+def _responses(*codes: int, png: bool = False) -> dict[int | str, dict[str, Any]]:
+    """Documented errors (with 401 and 403, which any request can meet).  ``png``: for a route whose
+    own media type is PNG, under which FastAPI would file the error model."""
     why = {
         400: "the body is not parseable JSON (e.g. nested too deep)",
         401: "the server runs with a token and the request has none (or a wrong one)",
@@ -156,6 +158,9 @@ def _responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         429: "too many commands or runs pending; retry later",
         503: "the engine did not take the command in time (dropped), or is stopped",
     }
+    if png:
+        problem = {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+        return {c: {"description": why[c], "content": problem} for c in (401, 403, *codes)}
     return {c: {"model": Problem, "description": why[c]} for c in (401, 403, *codes)}
 
 
@@ -313,7 +318,7 @@ def create_app(
         "/images/{which}.png",
         summary="reference, current or photometric error image",
         response_class=PNGResponse,
-        responses={**_responses(404, 422), **PNG},
+        responses={**_responses(404, 422, png=True), **PNG},
     )
     def image(
         which: Literal["reference", "current", "error"],
@@ -387,7 +392,7 @@ def create_app(
         "/runs/{run_id}/figures/{name}.png",
         summary=f"figure of a finished run: {', '.join(FIGURES)}",
         response_class=PNGResponse,
-        responses={**_responses(404, 409, 422), **PNG},
+        responses={**_responses(404, 409, 422, png=True), **PNG},
     )
     def run_figure(run_id: RunId, name: Literal[FIGURES]) -> PNGResponse:
         record(run_id)

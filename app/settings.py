@@ -15,9 +15,9 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, get_args, get_origin
+from typing import Annotated, Any, Literal, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, WithJsonSchema, create_model
 from pydantic.fields import FieldInfo
 
 from dvs_core.scenarios import (
@@ -27,9 +27,9 @@ from dvs_core.scenarios import (
     EstimatorSpec,
     LightingSpec,
     Pixel,
+    Position,
     Scenario,
     SpotSpec,
-    Vec3,
 )
 
 Overrides = dict[str, Any]
@@ -41,6 +41,14 @@ def _optional(info: FieldInfo) -> tuple[Any, FieldInfo]:
     f = copy.copy(info)
     f.default = None
     return info.annotation | None, f
+
+
+def _triple(item: Any) -> Any:
+    """(a, b, c) of ``item``, documented as an array of 3 items (schemathesis 4 mis-reads the
+    ``prefixItems`` pydantic writes for a tuple)."""
+    one = TypeAdapter(item).json_schema()
+    schema = {"type": "array", "items": one, "minItems": 3, "maxItems": 3}
+    return Annotated[tuple[item, item, item], WithJsonSchema(schema)]
 
 
 def _get(sc: Scenario, dotted: str) -> Any:
@@ -147,9 +155,9 @@ class Lighting(BaseModel):
     model_config = STRICT
     gain: float | None = _optional(_LIGHT["gain"])[1]
     bias: float | None = _optional(_LIGHT["bias"])[1]
-    color_gain: tuple[ChannelGain, ChannelGain, ChannelGain] | None = Field(None, description="(r, g, b)")
+    color_gain: _triple(ChannelGain) | None = Field(None, description="(r, g, b)")
     spot: bool | None = Field(None, description="spot light on/off")
-    spot_position: Vec3 | None = Field(None, description="world frame, m")
+    spot_position: _triple(Position) | None = Field(None, description="world frame, m")
     spot_radius: float | None = _optional(_SPOT["radius"])[1]
     spot_strength: float | None = _optional(_SPOT["strength"])[1]
 
@@ -188,7 +196,7 @@ SECTIONS: dict[str, Section] = {s.name: s for s in (GAINS, CALIBRATION, LIGHTING
 def _allowed(prop: dict[str, Any]) -> str | None:
     """'0 < value ≤ 100', 'one of …' or None, from a JSON-schema property (tuples: their items)."""
     for alt in prop.get("anyOf", [prop]):
-        alt = alt.get("prefixItems", [alt])[0]
+        alt = alt.get("prefixItems", [alt.get("items", alt)])[0]
         if "enum" in alt:
             return "one of " + ", ".join(map(str, alt["enum"]))
         lo = f"{alt['minimum']:g} ≤ " if "minimum" in alt else ""

@@ -5,8 +5,12 @@ Small images (320×240, focal lengths halved so the view is the same) keep each 
 
 from __future__ import annotations
 
+import signal
 import socket
-from collections.abc import Iterator
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import httpx
@@ -22,7 +26,8 @@ SMALL = {
     "assumed.au": 275.0,
     "assumed.av": 260.0,
 }
-ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
+ROOT = Path(__file__).resolve().parents[2]
+ARTIFACTS = ROOT / "artifacts"
 
 
 def free_port() -> int:
@@ -69,3 +74,52 @@ def api(demo: Demo) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=demo.api_url, timeout=60.0) as c:
         assert c.post("/run/reset").status_code == 200
         yield c
+
+
+class Served:
+    """A real `dvs serve` process on free loopback ports (``api``: its REST base URL)."""
+
+    def __init__(self, args: list[str], api_port: int, viser_port: int) -> None:
+        ports = ["--api-port", str(api_port), "--viser-port", str(viser_port)]
+        cmd = [sys.executable, "-m", "app.cli", "serve", *ports, *args]  # this checkout's code
+        self.ports = (api_port, viser_port)
+        self.api = f"http://127.0.0.1:{api_port}"
+        self.proc = subprocess.Popen(
+            cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        deadline = time.monotonic() + 90
+        while True:
+            assert self.proc.poll() is None, self.proc.stdout.read()
+            try:
+                httpx.get(f"{self.api}/state", timeout=2).raise_for_status()
+                return
+            except httpx.TransportError:
+                assert time.monotonic() < deadline, "dvs serve did not answer"
+                time.sleep(0.2)
+
+    def stop(self) -> str:
+        """SIGTERM, then the output (killed if it did not exit within 30 s)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=30)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+        return out
+
+
+@pytest.fixture()
+def spawn(small) -> Iterator[Callable[..., Served]]:
+    """Start `dvs serve` processes (small images, extra CLI args); all are stopped after the test."""
+    started: list[Served] = []
+
+    def start(*args: str) -> Served:
+        sets = [a for k, v in small.items() for a in ("--set", f"{k}={v}")]
+        started.append(Served([*sets, *args], free_port(), free_port()))
+        return started[-1]
+
+    yield start
+    for s in started:
+        s.stop()
