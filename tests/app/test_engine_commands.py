@@ -1,0 +1,89 @@
+"""The engine's command queue (issue 12 item 3) on a real Engine and Simulation (320×240): bounded,
+repeats merged, a command that times out is dropped and never applied, due steps run first, hz is live."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from app.engine import CommandTimeout, Engine, QueueFull
+from dvs_core.scenarios import load_scenario
+
+BIG = {"camera.width": 640, "camera.height": 480, "camera.au": 500.0, "camera.av": 500.0}
+
+
+@pytest.fixture()
+def engine(small) -> Iterator[Engine]:
+    eng = Engine(load_scenario("plane").with_overrides(small), rate=0, defaults=small, max_queue=3)
+    eng.start()
+    yield eng
+    eng.close()
+
+
+def busy(eng: Engine):
+    """Keep the engine thread busy with a scenario build (≈ 0.5–2 s); returns its Future once taken."""
+    fut = eng.submit("select", ("plane", BIG))
+    deadline = time.monotonic() + 10
+    while not fut.running() and not fut.done():
+        assert time.monotonic() < deadline
+        time.sleep(0.001)
+    return fut
+
+
+def test_repeated_updates_merge_and_the_queue_is_bounded(engine):
+    build = busy(engine)
+    updates = [engine.submit("update", {"control.lam": 1.0 + i}) for i in range(20)]
+    steps = [engine.submit(kind) for kind in ("step", "pause")]  # 3 pending groups: the bound
+    with pytest.raises(QueueFull):
+        engine.submit("step").result(1)
+    build.result(30)
+    snaps = [f.result(30) for f in updates]
+    assert len({s.version for s in snaps}) == 1  # one merged update answered all 20
+    assert snaps[0].scenario.control.lam == 20.0  # the last one wins, as if applied in turn
+    assert steps[0].result(30).k == 1 and steps[1].result(30).playing is False
+
+
+def test_a_command_that_times_out_is_dropped_not_applied_later(engine):
+    build = busy(engine)
+    with pytest.raises(CommandTimeout, match="dropped"):
+        engine.call("update", {"control.lam": 42.0}, timeout=0.05)
+    after = build.result(30)
+    engine.call("pause")  # drains the queue
+    assert after.scenario.control.lam != 42.0 and engine.snapshot.scenario.control.lam != 42.0
+
+
+def test_a_flood_of_updates_does_not_starve_the_loop(engine):
+    engine.call("start")
+    engine.wait(lambda s: s.k >= 3, timeout=60)
+
+    def steps_per_s(seconds: float) -> float:
+        k0, t0 = engine.snapshot.k, time.perf_counter()
+        time.sleep(seconds)
+        return (engine.snapshot.k - k0) / (time.perf_counter() - t0)
+
+    quiet = steps_per_s(2.0)
+    stop = threading.Event()
+
+    def flood(lam: float) -> None:
+        while not stop.is_set():
+            engine.call("update", {"control.lam": lam})
+
+    threads = [threading.Thread(target=flood, args=(lam,)) for lam in (9.0, 11.0)]
+    for t in threads:
+        t.start()
+    try:
+        flooded = steps_per_s(2.0)
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
+    snap = engine.snapshot
+    print(f"\nloop: {quiet:.1f} steps/s quiet, {flooded:.1f} under a flood of updates from 2 threads")
+    assert flooded > 0.3 * quiet > 0  # the bug was ~1 %: queued commands ran before any due step
+    # hz is measured from the time since the last step: a stalled loop reads as slow at once
+    assert snap.rate(snap.stepped_at + 10.0) == pytest.approx(0.1)
+    engine.call("pause")
+    assert engine.snapshot.rate() == 0.0
