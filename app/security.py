@@ -28,7 +28,6 @@ from typing import Any
 from urllib.parse import urlsplit
 
 LOOPBACK = frozenset({"localhost", "127.0.0.1", "::1"})
-ANY_ADDRESS = frozenset({"0.0.0.0", "::", ""})
 MAX_BODY = 64 * 1024  # bytes
 TOKEN_ENV = "DVS_TOKEN"
 CHANGES = frozenset({"POST", "PUT", "DELETE", "PATCH"})
@@ -55,9 +54,8 @@ class Policy:
 
     @classmethod
     def for_bind(cls, host: str, token: str | None = None) -> Policy:
-        """Loopback names plus the bind address (unless it is the any-address 0.0.0.0 / ::)."""
-        name = host.strip("[]").lower()
-        return cls(LOOPBACK | ({name} - ANY_ADDRESS), token or None)
+        """Loopback names plus the bind address (a browser may be pointed at it, even at 0.0.0.0)."""
+        return cls(LOOPBACK | {host.strip("[]").lower()}, token or None)
 
     def refuse(
         self, path: str, headers: Mapping[str, str], *, token: bool, origin: bool

@@ -56,34 +56,28 @@ def test_a_command_that_times_out_is_dropped_not_applied_later(engine):
 
 
 def test_a_flood_of_updates_does_not_starve_the_loop(engine):
+    """Flat out (rate 0) a step is always due: steps and command groups must alternate."""
     engine.call("start")
     engine.wait(lambda s: s.k >= 3, timeout=60)
-
-    def steps_per_s(seconds: float) -> float:
-        k0, t0 = engine.snapshot.k, time.perf_counter()
-        time.sleep(seconds)
-        return (engine.snapshot.k - k0) / (time.perf_counter() - t0)
-
-    quiet = steps_per_s(2.0)
     stop = threading.Event()
+    versions: set[int] = set()  # one per update group the engine ran (merged requests share it)
 
     def flood(lam: float) -> None:
         while not stop.is_set():
-            engine.call("update", {"control.lam": lam})
+            versions.add(engine.call("update", {"control.lam": lam}).version)
 
     threads = [threading.Thread(target=flood, args=(lam,)) for lam in (9.0, 11.0)]
+    k0 = engine.snapshot.k
     for t in threads:
         t.start()
-    try:
-        flooded = steps_per_s(2.0)
-    finally:
-        stop.set()
-        for t in threads:
-            t.join()
-    snap = engine.snapshot
-    print(f"\nloop: {quiet:.1f} steps/s quiet, {flooded:.1f} under a flood of updates from 2 threads")
-    assert flooded > 0.3 * quiet > 0  # the bug was ~1 %: queued commands ran before any due step
-    # hz is measured from the time since the last step: a stalled loop reads as slow at once
-    assert snap.rate(snap.stepped_at + 10.0) == pytest.approx(0.1)
+    time.sleep(3.0)
+    stop.set()
+    for t in threads:
+        t.join()
+    steps = engine.snapshot.k - k0
+    print(f"\nflood: {len(versions)} update groups and {steps} steps in 3 s")
+    assert len(versions) > 10 and steps >= len(versions) - 2  # the bug: ~0 steps among the commands
+    snap = engine.snapshot  # hz is measured from the time since the last step: a stall reads as slow
+    assert snap.rate(snap.stepped_at + 10.0) == pytest.approx(0.1) and snap.rate() > 0
     engine.call("pause")
     assert engine.snapshot.rate() == 0.0

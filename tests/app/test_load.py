@@ -10,7 +10,8 @@ Goals (issue 12): zero 5xx, /state p99 < 50 ms, the loop's rate under load withi
 without.  Zero 5xx is asserted as is; the timing goals are printed against the measured figures
 (p50/p95/p99 per endpoint, rates) and asserted with a margin for a shared 2-core machine, where the
 load generator itself takes a core: /state p99 < P99_BOUND_MS and the rate ≥ RATE_BOUND of the
-rate without load.  Run it alone with `make fuzz`.
+rate without load — judged only when the machine runs the unloaded loop at ≥ 80 % of its set rate
+(else the timing part is skipped, saying so).  Run it alone with `make fuzz`.
 """
 
 from __future__ import annotations
@@ -131,6 +132,8 @@ def test_state_stays_fast_and_the_loop_keeps_its_rate_under_load(spawn):
     )
     assert not any(code >= 500 for code in codes) and all(c in (200, 429) for c in res["resets"])
     assert res["resets"].count(200) >= 1 and res["after"]["step"] == 0  # the reset was applied
+    assert "Traceback" not in log, log[-4000:]
+    if res["idle"] < 0.8 * RATE_HZ:
+        pytest.skip(f"timing not judged: without load the loop ran {res['idle']:.1f} of its {RATE_HZ} Hz")
     assert p99 < P99_BOUND_MS and ratio >= RATE_BOUND and res["idle"] > 0
     assert res["hz"] > RATE_BOUND * res["idle"]  # /state's hz tells the rate the loop has now
-    assert "Traceback" not in log, log[-4000:]
