@@ -150,8 +150,11 @@ def guarded_websockets(policy: Policy) -> Iterator[None]:
     import websockets.asyncio.server as wss
 
     real = wss.serve
+    wrapped: list[bool] = []
 
     def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        wrapped.append(True)
+
         def check(connection: Any, request: Any) -> Any:
             headers = {k.lower(): v for k, v in request.headers.raw_items()}
             websocket = headers.get("upgrade", "").lower() == "websocket"
@@ -167,3 +170,5 @@ def guarded_websockets(policy: Policy) -> Iterator[None]:
         yield
     finally:
         wss.serve = real
+    if not wrapped:  # a viser that starts its server another way: refuse to run unguarded
+        raise RuntimeError("the viewer's websocket server did not start through the Origin/Host guard")

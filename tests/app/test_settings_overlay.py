@@ -54,6 +54,27 @@ def test_bad_values_name_the_field():
     assert describe(ValueError("plain")) == "plain"
 
 
+@pytest.mark.parametrize(
+    ("section", "field", "key", "edge", "over"),
+    [
+        (CALIBRATION, "u0", "assumed.u0", 4096.0, 4096.5),
+        (LIGHTING, "color_gain", "world.lighting.color_gain", [5, 5, 5], [5, 5, 5.01]),
+        (LIGHTING, "spot_position", "world.lighting.spot.position", [100, 0, 0], [100.5, 0, 0]),
+        (GAINS, "lam", "control.lam", 100.0, 100.5),
+    ],
+)
+def test_each_section_accepts_exactly_what_the_scenario_accepts(plane, section, field, key, edge, over):
+    """A value the scenario takes reads back through the section (no 500 on GET), and one it refuses
+    the section refuses too (the same ranges); NaN and ±inf are refused by both."""
+    assert section.read(plane.with_overrides({key: edge}))  # (a spot key places a default spot)
+    for bad in (over, float("nan"), float("inf")):
+        value = [bad, 0, 0] if isinstance(edge, list) and not isinstance(bad, list) else bad
+        with pytest.raises(ValidationError):
+            section.model(**{field: value})
+        with pytest.raises(ValueError):
+            plane.with_overrides({key: value})
+
+
 def test_error_image_is_mid_grey_at_zero_and_black_outside():
     e = np.array([[0.0, 10.0], [-10.0, np.nan]], dtype=np.float32)
     g = error_rgb(e)[:, :, 0]
