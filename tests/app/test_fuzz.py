@@ -32,10 +32,10 @@ def test_schemathesis_finds_no_failure(spawn, tmp_path):
     out = fuzz(server.api, tmp_path / "fuzz.json")
     log = server.stop()
     report = json.loads((tmp_path / "fuzz.json").read_text())
-    cases, ops = report["test_cases"], report["operations"]
+    cases, ops, took = report["test_cases"], report["operations"], report["running_time"]
     print(
         f"\nfuzz: {ops['tested']}/{ops['total']} operations, {cases['generated']} examples, "
-        f"{cases['unique_failures']} failures, {len(report['errors'])} errors in {report['running_time']:.0f} s"
+        f"{cases['unique_failures']} failures, {len(report['errors'])} errors in {took:.0f} s"
     )
     assert out.returncode == 0, out.stdout[-4000:]
     assert cases["unique_failures"] == 0 and report["errors"] == [] and cases["generated"] > 200
