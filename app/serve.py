@@ -70,6 +70,7 @@ class Demo:
             log_level="warning",
             lifespan="off",
             limit_concurrency=256,  # beyond: 503 at once
+            timeout_keep_alive=30,  # polling clients keep their connection (no close-vs-reuse race)
             timeout_graceful_shutdown=1,  # then open connections are closed
         )
         self.http = uvicorn.Server(config)
