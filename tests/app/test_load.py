@@ -1,10 +1,13 @@
 """Load test of a real `dvs serve` on loopback (issue 12 item 3): the loop and /state stay fast under a crowd.
 
-1. no load: the loop's rate over NOLOAD_S, one client polling /state;
+1. no load: the loop's rate over NOLOAD_S;
 2. LOAD_S of CLIENTS concurrent clients, each sending a request every THINK_S on the mix
    /state 60 %, /telemetry (incremental, since its last `next`) 20 %, /images/current.png 10 %,
    PUT /gains 10 %; the loop's rate meanwhile;
-3. a burst of BURST concurrent POST /run/reset while clients poll /state.
+3. a burst of BURST concurrent POST /run/reset.
+
+All along, a probe in its own process asks for /state every 50 ms: its latencies are the server's,
+free of the load generator's own queueing (the crowd's latencies, which include it, are printed too).
 
 Goals (issue 12): zero 5xx, /state p99 < 50 ms, the loop's rate under load within 20 % of its rate
 without.  Zero 5xx is asserted as is; the timing goals are printed against the measured figures
@@ -18,6 +21,8 @@ from __future__ import annotations
 
 import asyncio
 import random
+import subprocess
+import sys
 import time
 from collections import defaultdict
 
@@ -30,6 +35,15 @@ RATE_HZ = 20  # the served loop's rate (--rate); the load must not slow it
 P99_GOAL_MS, RATE_GOAL = 50.0, 0.8
 P99_BOUND_MS, RATE_BOUND = 250.0, 0.5
 MIX = (("state", 0.6), ("telemetry", 0.2), ("image", 0.1), ("gains", 0.1))
+PROBE = """
+import httpx, sys, time
+with httpx.Client(base_url=sys.argv[1], timeout=30) as c:
+    while True:
+        t = time.time()
+        code = c.get("/state").status_code
+        print(t, time.time() - t, code, flush=True)
+        time.sleep(0.05)
+"""
 
 
 async def _steps_per_s(c: httpx.AsyncClient, seconds: float) -> float:
@@ -61,25 +75,11 @@ async def _client(c: httpx.AsyncClient, until: float, lat: dict, codes: dict, se
         await asyncio.sleep(rng.expovariate(1.0 / THINK_S))
 
 
-async def _burst(c: httpx.AsyncClient, lat: dict, codes: dict) -> list[int]:
-    stop = time.perf_counter() + 30.0
-    pollers = [asyncio.create_task(_poll_state(c, stop, lat, codes)) for _ in range(5)]
-    await asyncio.sleep(0.5)
+async def _burst(c: httpx.AsyncClient, lat: dict) -> list[int]:
     t = time.perf_counter()
     answers = await asyncio.gather(*(c.post("/run/reset") for _ in range(BURST)))
     lat["reset (burst)"].append(time.perf_counter() - t)
-    for p in pollers:
-        p.cancel()
     return [r.status_code for r in answers]
-
-
-async def _poll_state(c: httpx.AsyncClient, until: float, lat: dict, codes: dict) -> None:
-    while time.perf_counter() < until:
-        t = time.perf_counter()
-        r = await c.get("/state")
-        lat["state (burst)"].append(time.perf_counter() - t)
-        codes[r.status_code] += 1
-        await asyncio.sleep(0.05)
 
 
 async def _scenario(api: str) -> dict:
@@ -87,25 +87,36 @@ async def _scenario(api: str) -> dict:
     async with httpx.AsyncClient(base_url=api, timeout=60.0, limits=limits) as c:
         assert (await c.post("/run/start")).status_code == 200
         await asyncio.sleep(2.0)  # past the first steps (initialisation, JIT)
+        phases = {"no load": time.time()}
         idle = await _steps_per_s(c, NOLOAD_S)
         lat: dict = defaultdict(list)
         codes: dict = defaultdict(int)
+        phases["load"] = time.time()
         until = time.perf_counter() + LOAD_S
         rate = asyncio.create_task(_steps_per_s(c, LOAD_S - 1.0))
         await asyncio.gather(*(_client(c, until, lat, codes, seed) for seed in range(CLIENTS)))
         loaded = await rate
         hz = (await c.get("/state")).json()["hz"]
-        resets = await _burst(c, lat, codes)
+        phases["burst"] = time.time()
+        resets = await _burst(c, lat)
+        await asyncio.sleep(1.0)
+        phases["end"] = time.time()
         after = (await c.get("/state")).json()
-    return {
-        "idle": idle,
-        "loaded": loaded,
-        "hz": hz,
-        "lat": lat,
-        "codes": codes,
-        "resets": resets,
-        "after": after,
-    }
+    return dict(
+        idle=idle, loaded=loaded, hz=hz, lat=lat, codes=codes, resets=resets, after=after, phases=phases
+    )
+
+
+def _probed(lines: list[str], phases: dict) -> tuple[dict, list[int]]:
+    """The probe's /state latencies per phase, and its status codes."""
+    samples = [(float(t), float(dt), int(code)) for t, dt, code in (ln.split() for ln in lines if ln.strip())]
+    names, starts = list(phases), list(phases.values())
+    out: dict = defaultdict(list)
+    for t, dt, _ in samples:
+        for name, t0, t1 in zip(names[:-1], starts[:-1], starts[1:], strict=True):
+            if t0 <= t < t1:
+                out[f"state probe ({name})"].append(dt)
+    return out, [code for *_, code in samples]
 
 
 @pytest.mark.slow
@@ -113,24 +124,30 @@ def test_state_stays_fast_and_the_loop_keeps_its_rate_under_load(spawn):
     server = spawn(
         "--paused", "--rate", str(RATE_HZ), "--set", "stop.max_steps=13000", "--set", "stop.tol_v=1e-9"
     )
-    res = asyncio.run(_scenario(server.api))
+    probe = subprocess.Popen([sys.executable, "-c", PROBE, server.api], stdout=subprocess.PIPE, text=True)
+    try:
+        res = asyncio.run(_scenario(server.api))
+    finally:
+        probe.terminate()
+    probed, probe_codes = _probed(probe.communicate(timeout=30)[0].splitlines(), res["phases"])
     log = server.stop()
-    lat, codes = res["lat"], res["codes"]
+    lat, codes = {**res["lat"], **probed}, res["codes"]
     print(f"\nload: {CLIENTS} clients × {LOAD_S:g} s, a request every ~{THINK_S:g} s each; {BURST} resets")
-    print(f"{'endpoint':<16}{'n':>7}{'p50 ms':>9}{'p95 ms':>9}{'p99 ms':>9}")
+    print(f"{'endpoint':<24}{'n':>7}{'p50 ms':>9}{'p95 ms':>9}{'p99 ms':>9}")
     for kind, xs in sorted(lat.items()):
         p50, p95, p99 = 1e3 * np.percentile(xs, [50, 95, 99])
-        print(f"{kind:<16}{len(xs):>7}{p50:>9.1f}{p95:>9.1f}{p99:>9.1f}")
+        print(f"{kind:<24}{len(xs):>7}{p50:>9.1f}{p95:>9.1f}{p99:>9.1f}")
     print(f"loop: {res['idle']:.1f} steps/s without load, {res['loaded']:.1f} under load (--rate {RATE_HZ})")
     print(f"status codes: {dict(codes)}; burst of resets: {sorted(set(res['resets']))}")
-    p99 = max(1e3 * np.percentile(lat[k], 99) for k in ("state", "state (burst)"))
+    p99 = max(1e3 * np.percentile(lat[f"state probe ({k})"], 99) for k in ("load", "burst"))
     ratio = res["loaded"] / res["idle"]
     met = {True: "met", False: "NOT met"}
     print(
         f"goals: /state p99 {p99:.1f} ms < {P99_GOAL_MS:g} ms {met[p99 < P99_GOAL_MS]}; "
         f"rate under load {ratio:.0%} of the rate without ≥ {RATE_GOAL:.0%} {met[ratio >= RATE_GOAL]}"
     )
-    assert not any(code >= 500 for code in codes) and all(c in (200, 429) for c in res["resets"])
+    assert not any(code >= 500 for code in [*codes, *probe_codes])
+    assert all(c in (200, 429) for c in res["resets"])
     assert res["resets"].count(200) >= 1 and res["after"]["step"] == 0  # the reset was applied
     assert "Traceback" not in log, log[-4000:]
     if res["idle"] < 0.8 * RATE_HZ:
