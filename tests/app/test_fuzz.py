@@ -23,7 +23,8 @@ def fuzz(api: str, report: Path, seconds: int = FUZZ_SECONDS, seed: int = 1) -> 
     cmd = [str(st), "run", f"{api}/openapi.json", "--checks", CHECKS, "--mode", "all"]
     cmd += ["--max-time", str(seconds), "--seed", str(seed), "--workers", "1"]
     cmd += ["--report", "json", "--report-json-path", str(report)]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 120)
+    # run in the report's folder: schemathesis keeps a .schemathesis/ cache in its working directory
+    return subprocess.run(cmd, cwd=report.parent, capture_output=True, text=True, timeout=seconds + 120)
 
 
 @pytest.mark.slow
