@@ -1,0 +1,59 @@
+"""The lessons over REST: ``GET /lessons`` (the list) and ``GET /lessons/{name}`` (one, with its steps).
+
+Lessons are validated data files (``assets/lessons/*.yaml``, :mod:`dvs_core.lessons`); a file that
+fails validation is listed with its error instead of breaking the list.
+"""
+
+# no `from __future__ import annotations`: FastAPI reads the response models' annotations
+
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, Field
+
+from dvs_core.lessons import Lesson, list_lessons, load_lesson
+
+TAG = "lessons"
+
+
+class LessonInfo(BaseModel):
+    name: str
+    title: str = ""
+    summary: str = ""
+    scenario: str = ""
+    steps: int = 0
+    comparisons: int = Field(0, description="steps that start a side-by-side comparison")
+    error: str = Field("", description="why the file failed validation (then it cannot be used)")
+
+
+def _info(name: str) -> LessonInfo:
+    try:
+        lesson = load_lesson(name)
+    except ValueError as exc:
+        return LessonInfo(name=name, error=str(exc))
+    compares = sum(1 for s in lesson.steps if s.action is not None and s.action.kind == "compare")
+    return LessonInfo(
+        name=name,
+        title=lesson.title,
+        summary=lesson.summary,
+        scenario=lesson.scenario,
+        steps=len(lesson.steps),
+        comparisons=compares,
+    )
+
+
+def lessons_router() -> APIRouter:
+    router = APIRouter(prefix="/lessons", tags=[TAG])
+
+    @router.get("", summary="the guided experiments (title, scenario, number of steps)")
+    def all_lessons() -> list[LessonInfo]:
+        return [_info(name) for name in list_lessons()]
+
+    @router.get("/{name}", summary="one lesson: its scenario, overrides and steps (text and action)")
+    def one_lesson(name: str) -> Lesson:
+        if name not in list_lessons():
+            raise HTTPException(404, detail=f"no lesson {name!r}; choose from {', '.join(list_lessons())}")
+        try:
+            return load_lesson(name)
+        except ValueError as exc:
+            raise HTTPException(500, detail=f"lesson {name!r} is invalid: {exc}") from exc
+
+    return router

@@ -1,0 +1,32 @@
+title: "The paper's Fig. 2: servoing on an unknown saddle"
+summary: >
+  The camera starts 66 cm / 34° from the reference pose, with K̂ 80 % / 60 % off, and returns to it
+  using only images: the control error (12) is built from the estimated G, e and ρ* of (29).
+scenario: paper-fig2-saddle
+steps:
+  - text: |
+      **The set-up.** The reference image I\* (left panel, with the template box) was taken at the goal
+      pose c\* (green frustum). The current camera c (blue frustum) starts 66 cm and 34° away.
+
+      The method is given only the images, the template and the *assumed* intrinsics K̂
+      (αu = 900, αv = 800 px; the true focal length is 500 px). Nothing tells it the saddle's shape or
+      distance: it estimates the projective parameters G, e and the parallax ρ\* of the warp (29) by
+      ESM, and from them the control error ε (12). Look at the initial current image: the object is
+      off-centre, rotated and far smaller than in I\*.
+    action: {kind: reset}
+  - text: |
+      **Run it.** Watch the control point p\* (red cross in I\*). Its *planned* path (green) is the
+      straight image line of the path planning (24)/(26); the *actual* path (blue) follows it — this
+      is Fig. 2(b). The variable gain λ(‖ε‖) of (28) keeps the velocities (v, ω charts) smooth at the
+      start, when the error is large.
+    action: {kind: start}
+  - text: |
+      **The end.** The run stops when ‖ε_v‖ and ‖ε_ω‖ fall below the tolerances (status line). Read
+      the final pose error: a fraction of a millimetre, as in the paper. That chart is ground truth,
+      which the method never sees: ε (12) vanishes only at the reference pose (Theorem 3.1), so
+      driving the image error to zero brings the camera home.
+  - text: |
+      **Try it yourself.** In *Settings*, change λ and γ of (28) while the run plays (they are live),
+      or turn *Path planning* off (a reset) and press Start: the control point no longer follows a
+      straight line. Lesson 4 compares both side by side.
+    action: {kind: pause}

@@ -1,0 +1,138 @@
+"""Lessons: validated data files beside the scenarios, listed over REST, and their point measured."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from dvs_core.lessons import LESSON_DIR, list_lessons, load_lesson
+from dvs_core.sim.compare import run_comparison
+
+EQUATION = re.compile(r"\((4|9|12|16|20|24|26|27|28|29|30)\)")
+
+
+def test_shipped_lessons_are_valid_and_cite_the_paper():
+    names = list_lessons()
+    assert len(names) >= 6
+    kinds = set()
+    for name in names:
+        lesson = load_lesson(name)
+        assert lesson.name == name and lesson.title and lesson.steps
+        assert EQUATION.search(" ".join(s.text for s in lesson.steps)), f"{name} cites no equation"
+        kinds |= {s.action.kind for s in lesson.steps if s.action}
+    assert {"set", "start", "compare"} <= kinds
+
+
+def _write(tmp_path, data: dict):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data, allow_unicode=True))
+    return path
+
+
+GOOD = {"title": "t", "summary": "s", "scenario": "plane", "steps": [{"text": "look at (12)"}]}
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"scenario": "atlantis"}, "unknown scenario 'atlantis'"),
+        ({"typo": 1}, "typo"),  # extra="forbid"
+        ({"steps": []}, "at least 1"),
+        ({"steps": [{"text": "x", "action": {"kind": "set", "overrides": {"control.lam": -1}}}]}, "step 1"),
+        ({"steps": [{"text": "x", "action": {"kind": "set", "overrides": {"no.key": 1}}}]}, "no.key"),
+        ({"steps": [{"text": "x", "action": {"kind": "set"}}]}, "needs overrides"),
+        ({"steps": [{"text": "x", "action": {"kind": "jump"}}]}, "kind"),
+        (
+            {"steps": [{"text": "x", "action": {"kind": "compare", "variants": [{"name": "a"}]}}]},
+            "at least 2",
+        ),
+        (
+            {
+                "steps": [
+                    {"text": "x", "action": {"kind": "start", "variants": [{"name": "a"}, {"name": "b"}]}}
+                ]
+            },
+            "variants belong",
+        ),
+        (
+            {
+                "steps": [
+                    {"text": "x", "action": {"kind": "set", "overrides": {"control.law": "proportional"}}},
+                    {
+                        "text": "y",
+                        "action": {
+                            "kind": "compare",
+                            "variants": [{"name": "a"}, {"name": "b", "overrides": {"control.gamma": 5000}}],
+                        },
+                    },
+                ]
+            },
+            r"(?s)step 2: variant 'b'.*control.gamma",
+        ),
+    ],
+)
+def test_a_bad_lesson_file_is_rejected_with_a_clear_message(tmp_path, change, message):
+    assert load_lesson(_write(tmp_path, GOOD)).steps[0].text == "look at (12)"
+    with pytest.raises(ValueError, match=message):
+        load_lesson(_write(tmp_path, {**GOOD, **change}))
+
+
+def test_unknown_lesson_names_the_choices():
+    with pytest.raises(ValueError, match="01-fig2"):
+        load_lesson("nope")
+    assert (LESSON_DIR / "01-fig2.yaml").exists()
+
+
+def test_settings_at_a_step_restore_when_going_back():
+    lesson = load_lesson("02-calibration")
+    base = lesson.base()
+    assert (base.assumed.au, base.assumed.av) == (900.0, 800.0)  # the paper's K̂
+    assert lesson.settings_at(0, base) == {"assumed.au": 500.0, "assumed.av": 500.0}  # K̂ = K
+    assert lesson.settings_at(len(lesson.steps) - 1, base) == {"assumed.au": 900.0, "assumed.av": 800.0}
+    plan = load_lesson("04-path-planning")
+    assert plan.settings_at(0, plan.base()) == {"control.law": "planned"}  # before the step that sets it
+    assert plan.settings_at(2, plan.base()) == {"control.law": "proportional"}
+
+
+def test_lessons_over_rest(api):
+    listed = api.get("/lessons").json()
+    assert [x["name"] for x in listed] == list_lessons()
+    for x in listed:
+        assert x["error"] == "" and x["steps"] >= 2 and x["title"]
+    cal = next(x for x in listed if x["name"] == "02-calibration")
+    assert cal["scenario"] == "paper-fig2-saddle" and cal["comparisons"] == 1
+    one = api.get("/lessons/02-calibration").json()
+    compare = next(s["action"] for s in one["steps"] if s["action"] and s["action"]["kind"] == "compare")
+    assert [v["name"] for v in compare["variants"]] == ["K̂ = K", "K̂ +80 %"]
+    r = api.get("/lessons/nope")
+    assert r.status_code == 404 and "01-fig2" in r.json()["detail"]
+    assert "lessons" in api.get("/openapi.json").json()["paths"]["/lessons"]["get"]["tags"]
+
+
+def _straightness_px(cp: np.ndarray, goal: np.ndarray) -> float:
+    """Mean distance (px) of a control-point path from the straight image line start → p*."""
+    cp = cp[np.all(np.isfinite(cp), axis=1)]
+    d = (goal - cp[0]) / np.linalg.norm(goal - cp[0])
+    rel = cp - cp[0]
+    return float(np.mean(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])))
+
+
+@pytest.mark.slow
+def test_the_path_planning_lesson_shows_its_point(small):
+    """Lesson 04's comparison, at 320×240 for 150 steps: the planned control point goes straight
+    (Fig. 2(b)) closer than the proportional one, and the planned run gets home faster."""
+    lesson = load_lesson("04-path-planning")
+    spec = next(s.action.comparison for s in lesson.steps if s.action and s.action.kind == "compare")
+    cmp = run_comparison(lesson.base({**small, "stop.max_steps": 150}), spec)
+    planned, proportional = cmp.results
+    goal = np.asarray(planned.control_point)
+    bend = [_straightness_px(r.arrays["cp_actual"], goal) for r in cmp.results]
+    print(
+        f"mean distance from the straight line: planned {bend[0]:.2f} px, proportional {bend[1]:.2f} px; "
+        f"|t| {planned.final_translation_mm:.2f} vs {proportional.final_translation_mm:.2f} mm"
+    )
+    assert bend[0] < 0.7 * bend[1]  # measured 2.8 vs 5.0 px
+    assert planned.final_translation_mm < 0.5 * proportional.final_translation_mm
