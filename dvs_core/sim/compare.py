@@ -39,6 +39,14 @@ VARIANT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")  # one per varian
 FIXED_PREFIXES = ("initial.",)  # the start pose T_c*c is common to all variants
 
 
+class VariantError(ValueError):
+    """A variant's overrides do not make a valid scenario (``cause`` is the validation error)."""
+
+    def __init__(self, variant: str, cause: ValueError) -> None:
+        super().__init__(f"variant {variant!r}: {cause}")
+        self.variant, self.cause = variant, cause
+
+
 class Variant(BaseModel):
     """One variant: a name for the legend and the overrides that make it differ from the base."""
 
@@ -83,13 +91,13 @@ class ComparisonSpec(BaseModel):
         return list(dict.fromkeys(k for v in self.variants for k in v.overrides))
 
     def scenarios(self, base: Scenario) -> list[Scenario]:
-        """The validated scenario of each variant; a bad override raises ValueError naming the variant."""
+        """The validated scenario of each variant; a bad override raises :class:`VariantError`."""
         out = []
         for v in self.variants:
             try:
                 sc = base.with_overrides(v.overrides)
             except ValueError as exc:
-                raise ValueError(f"variant {v.name!r}: {exc}") from exc
+                raise VariantError(v.name, exc) from exc
             out.append(sc.model_copy(update={"name": base.name}))
         return out
 
