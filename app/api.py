@@ -25,7 +25,10 @@ from pydantic import BaseModel, Field, field_validator
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario
 from dvs_core.sim.telemetry import columns
 
+from .compare import comparisons_router, manager_for
+from .docs_offline import serve_docs_offline
 from .engine import Engine, Snapshot
+from .lessons_api import lessons_router
 from .overlay import annotate, png
 from .runs import FIGURES, Busy, Full, NotReady, RunManager
 from .settings import SECTIONS, Section, allowed_ranges, describe
@@ -279,4 +282,7 @@ def create_app(engine: Engine, runs: RunManager, *, viewer_url: str = "") -> Fas
         runs.delete(run_id)
         return Response(status_code=204)
 
+    serve_docs_offline(app)
+    app.include_router(lessons_router())
+    app.include_router(comparisons_router(manager_for(engine)))
     return app

@@ -24,6 +24,7 @@ from PIL import Image
 
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
+from .lessons_gui import LessonsTab
 from .overlay import annotate, shrink
 
 PANEL_WIDTH = 320  # display width of the panel images, px
@@ -84,6 +85,8 @@ class Viewer:
             self._build_panels(engine.snapshot)
         with tabs.add_tab("Settings"):
             self.controls.add_settings()
+        with tabs.add_tab("Lessons"):
+            self.lessons = LessonsTab(self.server, engine)
         self._drawn_run = -1
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._drawn_version = -1
