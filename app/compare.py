@@ -27,7 +27,14 @@ from fastapi import APIRouter, HTTPException, Response
 from pydantic import BaseModel, Field, field_validator
 
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario
-from dvs_core.sim.compare import MAX_VARIANTS, Comparison, ComparisonSpec, Variant, VariantError
+from dvs_core.sim.compare import (
+    MAX_VARIANTS,
+    Comparison,
+    ComparisonSpec,
+    Variant,
+    VariantError,
+    distinct_names,
+)
 
 from .runs import _PLOT_LOCK, Busy, Full, NotReady, RunManager, RunRecord
 from .settings import describe
@@ -51,6 +58,8 @@ class ComparisonRequest(BaseModel):
     scenario: str = Field("paper-fig2-saddle", description="a scenario of GET /scenario's list")
     overrides: dict[str, Any] = Field({}, description="dotted scenario keys common to all variants")
     variants: list[Variant] = Field(min_length=2, max_length=MAX_VARIANTS)
+
+    _distinct = field_validator("variants")(lambda variants: distinct_names(variants))
 
     @field_validator("scenario")
     @classmethod

@@ -66,6 +66,14 @@ class Variant(BaseModel):
         return overrides
 
 
+def distinct_names(variants: list[Variant]) -> list[Variant]:
+    """The variants, if their names differ (ValueError otherwise)."""
+    names = [v.name for v in variants]
+    if len(set(names)) != len(names):
+        raise ValueError(f"variant names must differ, got {names}")
+    return variants
+
+
 class ComparisonSpec(BaseModel):
     """Two to four variants with distinct names."""
 
@@ -73,13 +81,7 @@ class ComparisonSpec(BaseModel):
 
     variants: list[Variant] = Field(min_length=2, max_length=MAX_VARIANTS)
 
-    @field_validator("variants")
-    @classmethod
-    def _distinct(cls, variants: list[Variant]) -> list[Variant]:
-        names = [v.name for v in variants]
-        if len(set(names)) != len(names):
-            raise ValueError(f"variant names must differ, got {names}")
-        return variants
+    _distinct = field_validator("variants")(lambda variants: distinct_names(variants))
 
     @property
     def names(self) -> list[str]:

@@ -1,0 +1,260 @@
+"""The "Lessons" tab: a lesson chooser, the step's text, Back / Next, and a comparison view.
+
+Reaching a step applies it through the engine's command queue (never touching the Simulation): the
+settings the lesson's 'set' steps have made by then (:meth:`dvs_core.lessons.Lesson.settings_at`,
+so going back restores them), then the step's action — start, pause, reset, or a side-by-side
+comparison of the current task.  A comparison runs as scripted runs (:mod:`app.compare`); when it is
+done the 3-D view shows each variant's camera trajectory in its own colour, and the tab shows the
+control-point paths on the initial image and the pose-error curves with a legend naming the
+variants.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import threading
+import time
+from typing import Any
+
+import cv2
+import numpy as np
+import viser
+
+from dvs_core.lessons import Lesson, list_lessons, load_lesson
+from dvs_core.sim.compare import VARIANT_COLOURS, Comparison, ComparisonSpec
+from dvs_core.world.scene import reference_pose
+
+from .compare import ComparisonRecord, manager_for
+from .engine import Engine
+from .overlay import shrink
+from .runs import Busy
+
+PANEL_WIDTH = 320
+SQUARES = ("🟦", "🟥", "🟩", "🟪")  # the colours of VARIANT_COLOURS, for markdown
+POLL_S = 0.25
+BUSY_WAIT_S = 30.0
+
+
+def _rgb(hex_colour: str) -> tuple[int, int, int]:
+    h = hex_colour.lstrip("#")
+    return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
+
+
+def _segments(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    if len(p) < 2:
+        p = np.vstack([p, p])
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+def paths_image(cmp: Comparison) -> np.ndarray:
+    """The initial image (RGB, ≤ PANEL_WIDTH wide) with each variant's actual control-point path."""
+    img = cmp.results[0].initial
+    rgb = np.repeat(img[..., None], 3, axis=2) if img.ndim == 2 else img
+    small, s = shrink(np.clip(rgb, 0, 255).astype(np.uint8), PANEL_WIDTH)
+    out = np.ascontiguousarray(small)
+    for i, r in enumerate(cmp.results):
+        p = r.arrays["cp_actual"]
+        p = p[np.all(np.isfinite(p), axis=1)] * s
+        if len(p) >= 2:
+            pts = [np.round(p).astype(np.int32)]
+            cv2.polylines(out, pts, False, _rgb(VARIANT_COLOURS[i]), 2, cv2.LINE_AA)
+    return out
+
+
+def aligned_curves(cmp: Comparison, key: str, scale: float = 1.0) -> tuple[np.ndarray, ...]:
+    """(t, y_1, …, y_n) on the longest run's time axis; a finished run holds its final value (the
+    robot has stopped)."""
+    n = max(r.steps for r in cmp.results)
+    longest = max(cmp.results, key=lambda r: r.steps)
+    ys = []
+    for r in cmp.results:
+        y = np.asarray(r.arrays[key], dtype=float) * scale
+        ys.append(np.concatenate([y, np.full(n - len(y), y[-1] if len(y) else np.nan)]))
+    return (np.asarray(longest.arrays["t"], dtype=float), *ys)
+
+
+class LessonsTab:
+    """Builds the tab on ``server.gui`` (call inside ``tabs.add_tab("Lessons")``)."""
+
+    def __init__(self, server: viser.ViserServer, engine: Engine) -> None:
+        self.server, self.engine = server, engine
+        self.manager = manager_for(engine)
+        self.lessons: dict[str, Lesson] = {n: load_lesson(n) for n in list_lessons()}
+        self.lesson: Lesson | None = None
+        self.index = 0
+        self.comparison: ComparisonRecord | None = None
+        self.message = ""
+        self._base = engine.snapshot.scenario
+        self._jobs: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._drawn: list[Any] = []  # the comparison's scene nodes and charts
+        gui = server.gui
+        self._by_title = {lesson.title: name for name, lesson in self.lessons.items()}
+        self.choice = gui.add_dropdown("Lesson", ("—", *self._by_title), initial_value="—")
+        self.text = gui.add_markdown("Choose a lesson: each is a scenario and a few steps to try.")
+        self.nav = gui.add_button_group("Step", ("Back", "Next"))
+        self.status = gui.add_markdown("")
+        self.folder = gui.add_folder("Comparison")
+        with self.folder:
+            self.cmp_text = gui.add_markdown("_no comparison yet_")
+        self.choice.on_update(lambda _: self._chosen())
+        self.nav.on_click(lambda ev: self.move(1 if ev.target.value == "Next" else -1))
+        threading.Thread(target=self._work, name="dvs-lessons", daemon=True).start()
+
+    # ------------------------------------------------------------------ lesson navigation
+    def _chosen(self) -> None:
+        name = self._by_title.get(self.choice.value)
+        if name is not None:
+            self.open(name)
+
+    def open(self, name: str) -> None:
+        """Select the lesson's scenario (a new run) and reach its first step."""
+        self._jobs.put(("open", self.lessons[name]))
+
+    def move(self, delta: int) -> None:
+        """Go ``delta`` steps forward (Next: +1) or back (Back: −1), clamped to the lesson."""
+        self._jobs.put(("move", delta))
+
+    def wait(self, timeout: float = 60.0) -> None:
+        """Block until every queued navigation has been applied (for tests and scripts)."""
+        deadline = time.monotonic() + timeout
+        while self._jobs.unfinished_tasks:
+            if time.monotonic() > deadline:
+                raise TimeoutError("the lesson's steps were not applied in time")
+            time.sleep(0.05)
+
+    def _work(self) -> None:
+        """The tab's one worker: applies navigations in click order (engine commands block)."""
+        while True:
+            kind, arg = self._jobs.get()
+            try:
+                if kind == "open":
+                    self.lesson = arg
+                    self._base = self.engine.call("select", (arg.scenario, arg.overrides)).scenario
+                    self._reach(0)
+                elif self.lesson is not None:
+                    self._reach(min(max(self.index + arg, 0), len(self.lesson.steps) - 1))
+            except Exception as exc:  # a rejected command: say why, keep the tab usable
+                self._fail(exc)
+            finally:
+                self._jobs.task_done()
+
+    def _reach(self, index: int) -> None:
+        lesson = self.lesson
+        assert lesson is not None
+        self.index = index
+        step = lesson.steps[index]
+        self.text.content = f"**{lesson.title}** · step {index + 1} of {len(lesson.steps)}\n\n{step.text}"
+        self.message = ""
+        current = self.engine.snapshot.scenario
+        want = lesson.settings_at(index, self._base)
+        diff = {k: v for k, v in want.items() if _value(current, k) != v}
+        if diff:
+            self.engine.call("update", diff)
+        action = step.action
+        if action is not None and action.kind in ("start", "pause", "reset"):
+            self.engine.call(action.kind)
+        elif action is not None and action.kind == "compare":
+            self._compare(action.comparison)
+        self._show_status()
+
+    def _fail(self, exc: BaseException) -> None:
+        self.message = f"{type(exc).__name__}: {exc}"
+        self._show_status()
+
+    def _show_status(self) -> None:
+        self.status.content = f"_{self.message}_" if self.message else ""
+
+    # ------------------------------------------------------------------ comparisons
+    def _compare(self, spec: ComparisonSpec) -> None:
+        """Run the variants of the live task (its current settings); the tab keeps one comparison."""
+        base = self.engine.snapshot.scenario
+        if self.comparison is not None:
+            with contextlib.suppress(KeyError):  # already deleted over REST
+                self.manager.delete(self.comparison.id)
+            self.comparison = None
+        deadline = time.monotonic() + BUSY_WAIT_S
+        while True:
+            try:
+                rec = self.manager.submit(base, spec)
+                break
+            except Busy:  # the previous comparison's workers are still stopping
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(POLL_S)
+        self.comparison = rec
+        threading.Thread(target=self._await, args=(rec,), daemon=True).start()
+
+    def _await(self, rec: ComparisonRecord) -> None:
+        while rec.status == "running":
+            if self.comparison is not rec:
+                return
+            self.cmp_text.content = "running … " + " · ".join(
+                f"{SQUARES[i]} {v.name}: step {r.step}"
+                for i, (v, r) in enumerate(zip(rec.spec.variants, rec.runs, strict=True))
+            )
+            time.sleep(POLL_S)
+        if self.comparison is rec:
+            if rec.status == "done":
+                self.show(rec.comparison())
+            else:
+                errors = "; ".join(r.error for r in rec.runs if r.error)
+                self.cmp_text.content = f"comparison {rec.status}: {errors}"
+
+    def show(self, cmp: Comparison) -> None:
+        """Draw a finished comparison: trajectories in the 3-D view, paths, curves with a legend."""
+        for handle in self._drawn:
+            handle.remove()
+        self._drawn = []
+        T = reference_pose(cmp.results[0].scenario["world"]["distance"])
+        gui, scene = self.server.gui, self.server.scene
+        rows = []
+        for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
+            centres = r.arrays["t_err"] @ T[:3, :3].T + T[:3, 3]  # T_wc* · t of each T_c*c
+            self._drawn.append(
+                scene.add_line_segments(
+                    f"/comparison/{i}", _segments(centres), _rgb(VARIANT_COLOURS[i]), thickness=0.006
+                )
+            )
+            rows.append(
+                f"| {SQUARES[i]} {name} | {r.status} | {r.steps} | "
+                f"{r.final_translation_mm:.2f} mm | {r.final_rotation_deg:.3f}° |"
+            )
+        table = "| variant | outcome | steps | final \\|t\\| | final \\|θu\\| |\n|---|---|---|---|---|\n"
+        self.cmp_text.content = (
+            f"Variants differ in `{', '.join(cmp.differs)}`; their camera trajectories are drawn in "
+            "the 3-D view in these colours.\n\n" + table + "\n".join(rows)
+        )
+        series = (
+            {"label": "t (s)"},
+            *({"label": n, "stroke": VARIANT_COLOURS[i], "width": 1.5} for i, n in enumerate(cmp.names)),
+        )
+        log = {"x": {"time": False}, "y": {"distr": 3}}
+        with self.folder:
+            self._drawn.append(gui.add_image(paths_image(cmp), label="control-point paths on I₀"))
+            self._drawn.append(
+                gui.add_uplot(
+                    aligned_curves(cmp, "t_err_norm", 1000.0),
+                    series,
+                    title="translation error |t| (mm, log)",
+                    scales=log,
+                    aspect=1.6,
+                )
+            )
+            self._drawn.append(
+                gui.add_uplot(
+                    aligned_curves(cmp, "r_err_deg"),
+                    series,
+                    title="rotation error |θu| (deg, log)",
+                    scales=log,
+                    aspect=1.6,
+                )
+            )
+
+
+def _value(sc, dotted: str) -> Any:
+    node: Any = sc.model_dump(mode="json")
+    for part in dotted.split("."):
+        node = node[part]
+    return node
