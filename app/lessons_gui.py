@@ -22,7 +22,7 @@ import numpy as np
 import viser
 
 from dvs_core.lessons import Lesson, list_lessons, load_lesson
-from dvs_core.sim.compare import VARIANT_COLOURS, Comparison, ComparisonSpec
+from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, ComparisonSpec
 from dvs_core.world.scene import reference_pose
 
 from .compare import ComparisonRecord, manager_for
@@ -31,7 +31,6 @@ from .overlay import shrink
 from .runs import Busy
 
 PANEL_WIDTH = 320
-SQUARES = ("🟦", "🟥", "🟩", "🟪")  # the colours of VARIANT_COLOURS, for markdown
 POLL_S = 0.25
 BUSY_WAIT_S = 30.0
 
@@ -191,7 +190,7 @@ class LessonsTab:
             if self.comparison is not rec:
                 return
             self.cmp_text.content = "running … " + " · ".join(
-                f"{SQUARES[i]} {v.name}: step {r.step}"
+                f"{v.name} ({COLOUR_NAMES[i]}): step {r.step}"
                 for i, (v, r) in enumerate(zip(rec.spec.variants, rec.runs, strict=True))
             )
             time.sleep(POLL_S)
@@ -218,7 +217,7 @@ class LessonsTab:
                 )
             )
             rows.append(
-                f"| {SQUARES[i]} {name} | {r.status} | {r.steps} | "
+                f"| {name} ({COLOUR_NAMES[i]}) | {r.status} | {r.steps} | "
                 f"{r.final_translation_mm:.2f} mm | {r.final_rotation_deg:.3f}° |"
             )
         table = "| variant | outcome | steps | final \\|t\\| | final \\|θu\\| |\n|---|---|---|---|---|\n"

@@ -18,8 +18,9 @@ steps:
   - text: |
       **Side by side.** The full model (30) against a global gain and bias only (S constant).
       The global model cannot explain the spot and the moving shading: the unexplained residual
-      biases the registration, so the camera stops several millimetres from the goal (compare the
-      final errors in the table and the RMS). The gain surface brings it within half a millimetre.
+      biases the registration, so both runs "converge" but the global one stops about a centimetre
+      from the goal with a residual RMS five times larger (measured at 640×480: 9.6 mm / 0.55°,
+      RMS 10 grey levels, against 0.44 mm / 0.03°, RMS 1.8 with the gain surface).
     action:
       kind: compare
       variants:

@@ -36,6 +36,7 @@ from .telemetry import RunResult, columns
 
 MAX_VARIANTS = 4
 VARIANT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")  # one per variant, GUI and figures
+COLOUR_NAMES = ("blue", "red", "green", "purple")
 FIXED_PREFIXES = ("initial.",)  # the start pose T_c*c is common to all variants
 
 
