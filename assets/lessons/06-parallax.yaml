@@ -14,9 +14,10 @@ steps:
   - text: |
       **Side by side.** Parallax on against off, same start. Look at the RMS grey-level error: the
       planar model cannot fit the saddle, so its registration residual stays about twice as high
-      (the surface's relief is left unexplained). Near the goal its ε (12) oscillates around 10⁻³
-      and never meets the stopping tolerance, while the parallax model converges; both bring the
-      camera within a millimetre or so, the planar one only by chance of the saddle's symmetry.
+      (the surface's relief is left unexplained). Near the goal its ε oscillates around 10⁻³ and
+      never meets the stopping tolerance: the run ends on the step budget, while the parallax model
+      converges. Measured at 320×240: parallax 323 steps, 0.21 mm, RMS 0.8; planar 600 steps
+      (budget), 0.23 mm / 0.055°, RMS 1.6 grey levels.
     action:
       kind: compare
       variants:

@@ -3,7 +3,6 @@ summary: >
   The same servoing task with the direct method (all the template's pixels, ESM on (29)–(30)) and with
   a feature-based estimator (SIFT matches associated with the matching likelihood of Blanco et al.).
 scenario: paper-fig2-saddle
-overrides: {stop.max_steps: 400}
 steps:
   - text: |
       **Two ways to estimate G, e and ρ\*.** The direct method registers every pixel of the template
@@ -17,8 +16,9 @@ steps:
       **Side by side.** Look at the error curves near the goal: the direct estimate uses thousands of
       pixels and settles; the feature-based one is limited by the keypoints' localisation noise, so
       its ε (12) stays noisier and the run may end on the step budget a few tenths of a millimetre
-      away. The feature-based run is also several times slower per step (keypoint detection and
-      association).
+      away. The feature-based run is also slower per step (keypoint detection and association).
+      Measured at 320×240 (600-step budget): direct converged in 323 steps at 0.21 mm; features
+      0.40 mm / 0.05° after 600 steps, RMS 1.4 against 0.8 grey levels.
     action:
       kind: compare
       variants:
