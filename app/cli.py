@@ -10,6 +10,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.serve", "start the demonstrator: engine thread + viser view + REST API"),
     "run": ("dvs_core.sim.cli", "run a scenario headless and write telemetry and figures"),
+    "compare": ("dvs_core.sim.lesson_cli", "run a lesson's side-by-side comparison headless: figure + CSV"),
     "sweep": ("dvs_core.sim.sweep", "Monte-Carlo sweep of initial poses and calibration errors"),
     "snapshot": ("dvs_core.world.snapshot", "render a reference and a displaced image to PNG"),
     "bench": ("dvs_core.bench", "benchmarks: render, registration, loop, association, features, all"),

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import viser
 
-from dvs_core.lessons import Lesson, list_lessons, load_lesson
+from dvs_core.lessons import Lesson, list_lessons, load_lesson, scenario_value
 from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, ComparisonSpec
 from dvs_core.world.scene import reference_pose
 
@@ -148,7 +148,7 @@ class LessonsTab:
         self.message = ""
         current = self.engine.snapshot.scenario
         want = lesson.settings_at(index, self._base)
-        diff = {k: v for k, v in want.items() if _value(current, k) != v}
+        diff = {k: v for k, v in want.items() if scenario_value(current, k) != v}
         if diff:
             self.engine.call("update", diff)
         action = step.action
@@ -250,10 +250,3 @@ class LessonsTab:
                     aspect=1.6,
                 )
             )
-
-
-def _value(sc, dotted: str) -> Any:
-    node: Any = sc.model_dump(mode="json")
-    for part in dotted.split("."):
-        node = node[part]
-    return node

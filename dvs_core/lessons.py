@@ -78,7 +78,7 @@ class Lesson(_Model):
         """Every key some 'set' step of the lesson changes, with its value once step ``index`` is
         reached (the base scenario's value before the step that sets it): going back restores."""
         keys = {
-            k: _get(base, k)
+            k: scenario_value(base, k)
             for s in self.steps
             if s.action and s.action.kind == "set"
             for k in s.action.overrides
@@ -105,7 +105,8 @@ class Lesson(_Model):
         return self
 
 
-def _get(sc: Scenario, dotted: str) -> Any:
+def scenario_value(sc: Scenario, dotted: str) -> Any:
+    """The JSON value of a dotted scenario key, e.g. ``scenario_value(sc, "control.law")``."""
     node: Any = sc.model_dump(mode="json")
     for part in dotted.split("."):
         node = node[part]

@@ -53,7 +53,10 @@ def short_runs(demo):
     """Short live and comparison runs for this test; the plane scenario is restored afterwards."""
     demo.engine.defaults["stop.max_steps"] = 10
     yield
-    demo.viewer.lessons.wait(120)
+    tab = demo.viewer.lessons
+    tab.wait(120)
+    if tab.comparison is not None:
+        tab.manager.delete(tab.comparison.id)
     del demo.engine.defaults["stop.max_steps"]
     demo.engine.call("select", ("plane", None))
 

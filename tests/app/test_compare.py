@@ -76,6 +76,7 @@ def test_running_comparison_has_no_figure_and_can_be_cancelled(api, small):
 
 
 def test_invalid_comparisons_are_422_naming_the_field(api):
+    before = api.get("/comparisons").json()
     two = [{"name": "a"}, {"name": "b"}]
     r = api.post("/comparisons", json={"variants": [{"name": "a"}]})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "variants"]
@@ -97,4 +98,4 @@ def test_invalid_comparisons_are_422_naming_the_field(api):
     r = api.post("/comparisons", json={"overrides": {"no.such": 1}, "variants": two})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "overrides"]
     assert api.get("/comparisons/nope").status_code == 404
-    assert api.get("/comparisons").json() == []
+    assert api.get("/comparisons").json() == before  # nothing was started
