@@ -72,3 +72,18 @@ def test_a_bad_override_names_its_variant():
         spec(("a", {}), ("b", {"control.lam": -1})).scenarios(base)
     with pytest.raises(ValueError, match=r"(?s)variant 'a'.*no.such"):
         spec(("a", {"no.such": 1}), ("b", {})).scenarios(base)
+
+
+@pytest.mark.slow
+def test_dvs_compare_runs_a_lessons_comparison(tmp_path, capsys):
+    from dvs_core.sim.lesson_cli import main
+
+    assert main(["nope"]) == 2 and "unknown lesson" in capsys.readouterr().err
+    assert main(["01-fig2"]) == 2 and "no comparison step" in capsys.readouterr().err
+    sets = [a for k, v in {**SMALL, "stop.max_steps": 4}.items() for a in ("--set", f"{k}={v}")]
+    assert main(["04-path-planning", *sets, "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("planned (24)/(26)") and lines[1].startswith("proportional (20)")
+    assert all(" 4 steps" in line for line in lines[:2])
+    rows = (tmp_path / "comparison.csv").read_text().splitlines()
+    assert len(rows) == 1 + 8 and (tmp_path / "comparison.png").stat().st_size > 20_000
