@@ -87,6 +87,7 @@ class LessonsTab:
         self.message = ""
         self._base = engine.snapshot.scenario
         self._jobs: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._echo: str | None = None  # a chooser value set by open(), whose callback is ignored
         self._drawn: list[Any] = []  # the comparison's scene nodes and charts
         gui = server.gui
         self._by_title = {lesson.title: name for name, lesson in self.lessons.items()}
@@ -103,13 +104,20 @@ class LessonsTab:
 
     # ------------------------------------------------------------------ lesson navigation
     def _chosen(self) -> None:
+        if self.choice.value == self._echo:  # our own assignment in open(), not a user's choice
+            self._echo = None
+            return
         name = self._by_title.get(self.choice.value)
         if name is not None:
-            self.open(name)
+            self._jobs.put(("open", self.lessons[name]))
 
     def open(self, name: str) -> None:
-        """Select the lesson's scenario (a new run) and reach its first step."""
-        self._jobs.put(("open", self.lessons[name]))
+        """Select the lesson's scenario (a new run) and reach its first step; the chooser shows it."""
+        lesson = self.lessons[name]
+        if self.choice.value != lesson.title:
+            self._echo = lesson.title
+            self.choice.value = lesson.title
+        self._jobs.put(("open", lesson))
 
     def move(self, delta: int) -> None:
         """Go ``delta`` steps forward (Next: +1) or back (Back: −1), clamped to the lesson."""
