@@ -6,7 +6,8 @@ so going back restores them), then the step's action — start, pause, reset, or
 comparison of the current task.  A comparison runs as scripted runs (:mod:`app.compare`); when it is
 done the 3-D view shows each variant's camera trajectory in its own colour, and the tab shows the
 control-point paths on the initial image and the pose-error curves with a legend naming the
-variants.
+variants.  Besides a lesson's own comparison steps, "Compare with the live settings" runs the live
+task against the same task with one setting changed (:data:`PRESETS`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 import viser
 
 from dvs_core.lessons import Lesson, list_lessons, load_lesson, scenario_value
-from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, ComparisonSpec
+from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, ComparisonSpec, Variant
 from dvs_core.world.scene import reference_pose
 
 from .compare import ComparisonRecord, manager_for
@@ -32,6 +33,15 @@ from .runs import Busy
 
 PANEL_WIDTH = 320
 POLL_S = 0.25
+PRESETS: dict[str, dict[str, Any]] = {  # "compare the live task against …": one setting different
+    "path planning off (20)": {"control.law": "proportional"},
+    "plane-based error (9)": {"control.error": "plane"},
+    "modified error (16)": {"control.error": "modified"},
+    "pose oracle (4)": {"control.error": "pose"},
+    "planar model (ρ* = 0)": {"estimator.parallax": "off"},
+    "no photometric model (30)": {"estimator.photometric": "none"},
+    "feature-based estimation": {"estimator.kind": "features"},
+}
 BUSY_WAIT_S = 30.0
 
 
@@ -97,7 +107,10 @@ class LessonsTab:
         self.status = gui.add_markdown("")
         self.folder = gui.add_folder("Comparison")
         with self.folder:
+            self.against = gui.add_dropdown("Against", tuple(PRESETS), initial_value=next(iter(PRESETS)))
+            self.compare_button = gui.add_button("Compare with the live settings")
             self.cmp_text = gui.add_markdown("_no comparison yet_")
+        self.compare_button.on_click(lambda _: self.compare_live(self.against.value))
         self.choice.on_update(lambda _: self._chosen())
         self.nav.on_click(lambda ev: self.move(1 if ev.target.value == "Next" else -1))
         threading.Thread(target=self._work, name="dvs-lessons", daemon=True).start()
@@ -123,6 +136,11 @@ class LessonsTab:
         """Go ``delta`` steps forward (Next: +1) or back (Back: −1), clamped to the lesson."""
         self._jobs.put(("move", delta))
 
+    def compare_live(self, preset: str) -> None:
+        """Compare the live task (its current settings) with the same task changed by ``preset``."""
+        variants = [Variant(name="live settings"), Variant(name=preset, overrides=PRESETS[preset])]
+        self._jobs.put(("compare", ComparisonSpec(variants=variants)))
+
     def wait(self, timeout: float = 60.0) -> None:
         """Block until every queued navigation has been applied (for tests and scripts)."""
         deadline = time.monotonic() + timeout
@@ -136,7 +154,11 @@ class LessonsTab:
         while True:
             kind, arg = self._jobs.get()
             try:
-                if kind == "open":
+                if kind == "compare":
+                    self.message = ""
+                    self._compare(arg)
+                    self._show_status()
+                elif kind == "open":
                     self.lesson = arg
                     self._base = self.engine.call("select", (arg.scenario, arg.overrides)).scenario
                     self._reach(0)

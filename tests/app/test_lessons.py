@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import time
 
 import numpy as np
 import pytest
@@ -136,3 +137,34 @@ def test_the_path_planning_lesson_shows_its_point(small):
     )
     assert bend[0] < 0.7 * bend[1]  # measured 2.8 vs 5.0 px
     assert planned.final_translation_mm < 0.5 * proportional.final_translation_mm
+
+
+def test_compare_the_live_settings_from_the_tab(api, demo):
+    """The tab's "Compare with the live settings": the live task against one preset change."""
+    tab = demo.viewer.lessons
+    demo.engine.call("update", {"stop.max_steps": 6})  # a live key: short variants
+    try:
+        tab.compare_live("path planning off (20)")
+        tab.wait(60)
+        rec = tab.comparison
+        deadline = time.monotonic() + 120
+        while rec.status == "running":
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        live, changed = rec.comparison().results
+        assert (live.scenario["control"]["law"], changed.scenario["control"]["law"]) == (
+            "planned",
+            "proportional",
+        )
+        assert live.steps == changed.steps == 6
+        np.testing.assert_allclose(live.arrays["t_err"][0], changed.arrays["t_err"][0], atol=1e-12)
+        deadline = time.monotonic() + 30
+        while "Variants differ" not in tab.cmp_text.content:  # the table, drawn by the watcher thread
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        assert "live settings (blue)" in tab.cmp_text.content and "off (20) (red)" in tab.cmp_text.content
+        nodes = demo.viewer.server.scene._handle_from_node_name
+        assert "/comparison/0" in nodes and "/comparison/1" in nodes
+        tab.manager.delete(rec.id)
+    finally:
+        demo.engine.call("select", ("plane", None))
