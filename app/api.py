@@ -32,7 +32,10 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim.telemetry import columns
 
+from .compare import comparisons_router, manager_for
+from .docs_offline import serve_docs_offline
 from .engine import CommandKind, CommandTimeout, Engine, EngineStopped, QueueFull, Snapshot
+from .lessons_api import lessons_router
 from .overlay import annotate, png
 from .runs import FIGURES, Busy, Full, NotReady, RunManager
 from .security import MAX_BODY, Guard, Policy
@@ -414,4 +417,7 @@ def create_app(
         runs.delete(run_id)
         return Response(status_code=204)
 
+    serve_docs_offline(app)
+    app.include_router(lessons_router())
+    app.include_router(comparisons_router(manager_for(engine)))
     return app

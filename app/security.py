@@ -31,7 +31,9 @@ LOOPBACK = frozenset({"localhost", "127.0.0.1", "::1"})
 MAX_BODY = 64 * 1024  # bytes
 TOKEN_ENV = "DVS_TOKEN"
 CHANGES = frozenset({"POST", "PUT", "DELETE", "PATCH"})
-PUBLIC = frozenset({"/docs", "/docs/oauth2-redirect", "/openapi.json"})  # readable without the token
+# readable without the token
+PUBLIC = frozenset({"/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"})
+PUBLIC_PREFIX = "/docs-static/"  # the docs' own assets (app/docs_offline.py)
 
 
 def _hostname(netloc: str) -> str | None:
@@ -65,7 +67,7 @@ class Policy:
         host = headers.get("host", "")
         if _hostname(host) not in self.hosts:
             return 403, f"Host {host[:100]!r} is not this server (allowed: {', '.join(sorted(self.hosts))})"
-        if token and self.token and path not in PUBLIC:
+        if token and self.token and path not in PUBLIC and not path.startswith(PUBLIC_PREFIX):
             given = headers.get("authorization", "")
             if not hmac.compare_digest(given.encode(), f"Bearer {self.token}".encode()):
                 return 401, "this server needs 'Authorization: Bearer <token>'"
