@@ -27,7 +27,7 @@ from fastapi import FastAPI, HTTPException, Path, Query, Request, Response
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import BaseModel, Field
 
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim.telemetry import columns
@@ -38,7 +38,19 @@ from .engine import CommandKind, CommandTimeout, Engine, EngineStopped, QueueFul
 from .lessons_api import lessons_router
 from .overlay import annotate, png
 from .runs import FIGURES, Busy, Full, NotReady, RunManager
-from .security import MAX_BODY, Guard, Policy
+from .schemas import (
+    CHANGE,
+    CSV,
+    MAX_MESSAGE,
+    MAX_PROBLEMS,
+    PNG,
+    READ,
+    STRICT,
+    Overrides,
+    ScenarioName,
+    documented,
+)
+from .security import Guard, Policy
 from .settings import SECTIONS, Section, allowed_ranges, describe
 
 RANGES = allowed_ranges()
@@ -86,15 +98,6 @@ def state_of(s: Snapshot) -> State:
     )
 
 
-ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
-OverrideKey = Annotated[str, StringConstraints(max_length=100)]
-Overrides = Annotated[
-    dict[OverrideKey, Any],
-    Field(max_length=64, description='dotted-key overrides, e.g. {"stop.max_steps": 30}'),
-]
-STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-
 class ScenarioChoice(BaseModel):
     """Select a shipped scenario (a reset), with optional dotted-key overrides."""
 
@@ -135,42 +138,6 @@ class TelemetryTable(BaseModel):
     next: int
     k: list[int]
     data: dict[str, list[Any]]
-
-
-class Problem(BaseModel):
-    """An error: a reason, or a list of problems each naming its field (``loc``)."""
-
-    detail: str | list[dict[str, Any]]
-
-
-MAX_PROBLEMS, MAX_MESSAGE = 20, 500  # a 422 body stays small whatever the request
-
-
-def _responses(*codes: int, png: bool = False) -> dict[int | str, dict[str, Any]]:
-    """Documented errors (with 401 and 403, which any request can meet).  ``png``: for a route whose
-    own media type is PNG, under which FastAPI would file the error model."""
-    why = {
-        400: "the body is not parseable JSON (e.g. nested too deep)",
-        401: "the server runs with a token and the request has none (or a wrong one)",
-        403: "Host or Origin is not this server's",
-        404: "no such resource",
-        409: "not possible in the current state",
-        413: f"request body over {MAX_BODY} bytes",
-        415: "request body is not JSON",
-        422: "invalid input: each problem names its field",
-        429: "too many commands or runs pending; retry later",
-        503: "the engine did not take the command in time (dropped), or is stopped",
-    }
-    if png:
-        problem = {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
-        return {c: {"description": why[c], "content": problem} for c in (401, 403, *codes)}
-    return {c: {"model": Problem, "description": why[c]} for c in (401, 403, *codes)}
-
-
-READ = _responses(422)
-CHANGE = _responses(400, 413, 415, 422, 429, 503)
-PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
-CSV = {200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON or CSV"}}
 
 
 class PNGResponse(Response):
@@ -291,7 +258,7 @@ def create_app(
         return scenario_info(snap.scenario)
 
     @app.post(
-        "/run/{action}", summary="start, pause, single-step or reset the live run", responses=_responses(
+        "/run/{action}", summary="start, pause, single-step or reset the live run", responses=documented(
             400, 409, 413, 415, 422, 429, 503
         )
     )
@@ -321,7 +288,7 @@ def create_app(
         "/images/{which}.png",
         summary="reference, current or photometric error image",
         response_class=PNGResponse,
-        responses={**_responses(404, 422, png=True), **PNG},
+        responses={**documented(404, 422, png=True), **PNG},
     )
     def image(
         which: Literal["reference", "current", "error"],
@@ -349,7 +316,7 @@ def create_app(
     RunId = Annotated[str, Path(max_length=32)]
 
     @app.post(
-        "/runs", status_code=202, summary="start a headless scripted run", responses=_responses(
+        "/runs", status_code=202, summary="start a headless scripted run", responses=documented(
             400, 409, 413, 415, 422, 429
         )
     )
@@ -370,14 +337,14 @@ def create_app(
     def list_runs() -> list[RunInfo]:
         return [r.describe() for r in runs.records()]
 
-    @app.get("/runs/{run_id}", summary="status and summary of a scripted run", responses=_responses(404, 422))
+    @app.get("/runs/{run_id}", summary="status and summary of a scripted run", responses=documented(404, 422))
     def get_run(run_id: RunId) -> RunInfo:
         return record(run_id).describe()
 
     @app.get(
         "/runs/{run_id}/telemetry",
         summary="telemetry of a finished scripted run",
-        responses={**_responses(404, 409, 422), **CSV},
+        responses={**documented(404, 409, 422), **CSV},
     )
     def run_telemetry(
         run_id: RunId,
@@ -395,7 +362,7 @@ def create_app(
         "/runs/{run_id}/figures/{name}.png",
         summary=f"figure of a finished run: {', '.join(FIGURES)}",
         response_class=PNGResponse,
-        responses={**_responses(404, 409, 422, png=True), **PNG},
+        responses={**documented(404, 409, 422, png=True), **PNG},
     )
     def run_figure(run_id: RunId, name: Literal[FIGURES]) -> PNGResponse:
         record(run_id)
@@ -410,7 +377,7 @@ def create_app(
         "/runs/{run_id}",
         status_code=204,
         summary="cancel (if running) and delete a scripted run",
-        responses=_responses(404, 422),
+        responses=documented(404, 422),
     )
     def delete_run(run_id: RunId) -> Response:
         record(run_id)

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Response
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from dvs_core.scenarios import Scenario, list_scenarios, load_scenario
+from dvs_core.scenarios import Scenario, load_scenario, served
 from dvs_core.sim.compare import (
     MAX_VARIANTS,
     Comparison,
@@ -37,6 +37,7 @@ from dvs_core.sim.compare import (
 )
 
 from .runs import _PLOT_LOCK, Busy, Full, NotReady, RunManager, RunRecord
+from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented
 from .settings import describe
 
 TAG = "comparisons"
@@ -53,20 +54,13 @@ EXAMPLE = {
 class ComparisonRequest(BaseModel):
     """Variants of one scenario: common ``overrides`` for all, then each variant's own."""
 
-    model_config = {"json_schema_extra": {"examples": [EXAMPLE]}}
+    model_config = ConfigDict(**STRICT, json_schema_extra={"examples": [EXAMPLE]})
 
-    scenario: str = Field("paper-fig2-saddle", description="a scenario of GET /scenario's list")
-    overrides: dict[str, Any] = Field({}, description="dotted scenario keys common to all variants")
+    scenario: ScenarioName = Field("paper-fig2-saddle", description="a shipped scenario (GET /scenario)")
+    overrides: Overrides = Field({}, description="dotted scenario keys common to all variants")
     variants: list[Variant] = Field(min_length=2, max_length=MAX_VARIANTS)
 
     _distinct = field_validator("variants")(lambda variants: distinct_names(variants))
-
-    @field_validator("scenario")
-    @classmethod
-    def _known(cls, name: str) -> str:
-        if name not in list_scenarios():
-            raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(list_scenarios())}")
-        return name
 
 
 @dataclass
@@ -115,9 +109,12 @@ class ComparisonManager:
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
 
-    def submit(self, base: Scenario, spec: ComparisonSpec) -> ComparisonRecord:
-        """Start every variant (ValueError for a bad override; Busy / Full past the limits)."""
-        scenarios = spec.scenarios(base)
+    def submit(
+        self, base: Scenario, spec: ComparisonSpec, *, context: dict[str, Any] | None = None
+    ) -> ComparisonRecord:
+        """Start every variant (ValueError for a bad override; Busy / Full past the limits).
+        ``context``: validation context of the variants' overrides (``served()`` over REST)."""
+        scenarios = spec.scenarios(base, context=context)
         with self._lock:
             if len(self._items) >= self.max_stored:
                 raise Full(f"{len(self._items)} comparisons stored (limit {self.max_stored}); delete some")
@@ -199,15 +196,20 @@ def comparisons_router(manager: ComparisonManager) -> APIRouter:
         except NotReady as exc:
             raise HTTPException(409, detail=str(exc)) from exc
 
-    @router.post("", status_code=202, summary="start 2-4 variants of one task side by side")
+    @router.post(
+        "",
+        status_code=202,
+        summary="start 2-4 variants of one task side by side",
+        responses=documented(400, 409, 413, 415, 422, 429),
+    )
     def create(req: ComparisonRequest) -> dict[str, Any]:
         try:
-            base = load_scenario(req.scenario).with_overrides(req.overrides)
+            base = load_scenario(req.scenario).with_overrides(req.overrides, context=served())
         except ValueError as exc:
             raise HTTPException(422, detail=[_error(["body", "overrides"], describe(exc))]) from exc
         spec = ComparisonSpec(variants=req.variants)
         try:
-            return manager.submit(base, spec).describe()
+            return manager.submit(base, spec, context=served()).describe()
         except VariantError as exc:
             i = spec.names.index(exc.variant)
             msg = f"variant {exc.variant!r}: {describe(exc.cause)}"
@@ -217,24 +219,41 @@ def comparisons_router(manager: ComparisonManager) -> APIRouter:
         except Full as exc:
             raise HTTPException(409, detail=str(exc)) from exc
 
-    @router.get("", summary="all comparisons")
+    @router.get("", summary="all comparisons", responses=documented())
     def list_all() -> list[dict[str, Any]]:
         return [c.describe() for c in manager.records()]
 
-    @router.get("/{comparison_id}", summary="status and per-variant summaries of a comparison")
+    @router.get(
+        "/{comparison_id}",
+        summary="status and per-variant summaries of a comparison",
+        responses=documented(404, 422),
+    )
     def get(comparison_id: str) -> dict[str, Any]:
         return item(comparison_id).describe()
 
-    @router.get("/{comparison_id}/figure.png", summary="one figure with all variants (finished only)")
+    @router.get(
+        "/{comparison_id}/figure.png",
+        summary="one figure with all variants (finished only)",
+        responses={**documented(404, 409, 422, png=True), **PNG},
+    )
     def figure(comparison_id: str) -> Response:
         ready(comparison_id)
         return Response(manager.figure(comparison_id), media_type="image/png")
 
-    @router.get("/{comparison_id}/telemetry.csv", summary="one CSV: a row per variant and step")
+    @router.get(
+        "/{comparison_id}/telemetry.csv",
+        summary="one CSV: a row per variant and step",
+        responses={**documented(404, 409, 422), **CSV},
+    )
     def telemetry(comparison_id: str) -> Response:
         return Response(ready(comparison_id).csv_text(), media_type="text/csv")
 
-    @router.delete("/{comparison_id}", status_code=204, summary="cancel (if running) and delete")
+    @router.delete(
+        "/{comparison_id}",
+        status_code=204,
+        summary="cancel (if running) and delete",
+        responses=documented(404, 422),
+    )
     def delete(comparison_id: str) -> Response:
         item(comparison_id)
         manager.delete(comparison_id)

@@ -6,12 +6,17 @@ fails validation is listed with its error instead of breaking the list.
 
 # no `from __future__ import annotations`: FastAPI reads the response models' annotations
 
+from typing import Literal
+
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, Field
 
 from dvs_core.lessons import Lesson, list_lessons, load_lesson
 
+from .schemas import documented
+
 TAG = "lessons"
+LessonName = Literal[tuple(list_lessons())]  # the shipped set: a name, never a path
 
 
 class LessonInfo(BaseModel):
@@ -43,17 +48,19 @@ def _info(name: str) -> LessonInfo:
 def lessons_router() -> APIRouter:
     router = APIRouter(prefix="/lessons", tags=[TAG])
 
-    @router.get("", summary="the guided experiments (title, scenario, number of steps)")
+    @router.get("", summary="the guided experiments (title, scenario, steps)", responses=documented())
     def all_lessons() -> list[LessonInfo]:
         return [_info(name) for name in list_lessons()]
 
-    @router.get("/{name}", summary="one lesson: its scenario, overrides and steps (text and action)")
-    def one_lesson(name: str) -> Lesson:
-        if name not in list_lessons():
-            raise HTTPException(404, detail=f"no lesson {name!r}; choose from {', '.join(list_lessons())}")
+    @router.get(
+        "/{name}",
+        summary="one lesson: its scenario, overrides and steps (text and action)",
+        responses=documented(409, 422),
+    )
+    def one_lesson(name: LessonName) -> Lesson:
         try:
             return load_lesson(name)
-        except ValueError as exc:
-            raise HTTPException(500, detail=f"lesson {name!r} is invalid: {exc}") from exc
+        except ValueError as exc:  # a shipped file that fails validation (the tests keep them valid)
+            raise HTTPException(409, detail=f"lesson {name!r} is invalid: {exc}") from exc
 
     return router

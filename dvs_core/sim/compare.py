@@ -93,12 +93,15 @@ class ComparisonSpec(BaseModel):
         """The keys some variant overrides (what the comparison is about), in order of appearance."""
         return list(dict.fromkeys(k for v in self.variants for k in v.overrides))
 
-    def scenarios(self, base: Scenario) -> list[Scenario]:
-        """The validated scenario of each variant; a bad override raises :class:`VariantError`."""
+    def scenarios(self, base: Scenario, *, context: dict[str, Any] | None = None) -> list[Scenario]:
+        """The validated scenario of each variant; a bad override raises :class:`VariantError`.
+
+        ``context``: the validation context of :meth:`Scenario.with_overrides` (e.g. ``served()`` for
+        variants asked for over the network)."""
         out = []
         for v in self.variants:
             try:
-                sc = base.with_overrides(v.overrides)
+                sc = base.with_overrides(v.overrides, context=context)
             except ValueError as exc:
                 raise VariantError(v.name, exc) from exc
             out.append(sc.model_copy(update={"name": base.name}))

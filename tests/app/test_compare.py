@@ -65,7 +65,7 @@ def test_comparison_from_start_to_figure_and_csv(api, demo, small):
 def test_running_comparison_has_no_figure_and_can_be_cancelled(api, small):
     body = {
         "scenario": "plane",
-        "overrides": {**small, "stop.max_steps": 100000},
+        "overrides": {**small, "stop.max_steps": 10000},
         "variants": [{"name": "a"}, {"name": "b", "overrides": {"control.lam": 5.0}}],
     }
     c = api.post("/comparisons", json=body).json()

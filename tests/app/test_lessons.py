@@ -109,7 +109,7 @@ def test_lessons_over_rest(api):
     compare = next(s["action"] for s in one["steps"] if s["action"] and s["action"]["kind"] == "compare")
     assert [v["name"] for v in compare["variants"]] == ["K̂ = K", "K̂ +80 %"]
     r = api.get("/lessons/nope")
-    assert r.status_code == 404 and "01-fig2" in r.json()["detail"]
+    assert r.status_code == 422 and "01-fig2" in str(r.json()["detail"])  # names only, never a path
     assert "lessons" in api.get("/openapi.json").json()["paths"]["/lessons"]["get"]["tags"]
 
 

@@ -19,6 +19,7 @@ from websockets.exceptions import InvalidStatus
 from app.api import create_app
 from app.security import MAX_BODY, Policy
 from dvs_core.scenarios import load_scenario
+from dvs_core.world.textures import TEXTURES
 
 
 def problems(r: httpx.Response) -> list[dict]:
@@ -45,7 +46,8 @@ def test_texture_paths_are_refused_the_same_whatever_exists(api, demo, image_fil
             else:
                 r = api.post("/runs", json={"scenario": "plane", "overrides": overrides})
             (item,) = problems(r)
-            assert item["loc"] == ["body", "overrides"] and "choose from bark, granite" in item["msg"]
+            assert item["loc"] == ["body", "overrides"]
+            assert f"choose from {', '.join(sorted(TEXTURES))}" in item["msg"]
             shown = name if len(name) <= 64 else name[:61] + "..."
             answers.setdefault(json.dumps(overrides).replace(json.dumps(name)[1:-1], "NAME"), set()).add(
                 item["msg"].replace(shown, "NAME")

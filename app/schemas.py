@@ -1,0 +1,59 @@
+"""What the REST routers share: the request limits and the documented error responses.
+
+Every router (app.api, app.compare, app.lessons_api) declares its errors with :func:`documented`, so
+the OpenAPI lists each status code and content type the server can answer (the fuzz test checks it).
+"""
+
+# no `from __future__ import annotations`: FastAPI reads these annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+
+from dvs_core.scenarios import list_scenarios
+
+from .security import MAX_BODY
+
+ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
+OverrideKey = Annotated[str, StringConstraints(max_length=100)]
+Overrides = Annotated[
+    dict[OverrideKey, Any],
+    Field(max_length=64, description='dotted-key overrides, e.g. {"stop.max_steps": 30}'),
+]
+STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class Problem(BaseModel):
+    """An error: a reason, or a list of problems each naming its field (``loc``)."""
+
+    detail: str | list[dict[str, Any]]
+
+
+MAX_PROBLEMS, MAX_MESSAGE = 20, 500  # a 422 body stays small whatever the request
+
+
+def documented(*codes: int, png: bool = False) -> dict[int | str, dict[str, Any]]:
+    """Documented errors (with 401 and 403, which any request can meet).  ``png``: for a route whose
+    own media type is PNG, under which FastAPI would file the error model."""
+    why = {
+        400: "the body is not parseable JSON (e.g. nested too deep)",
+        401: "the server runs with a token and the request has none (or a wrong one)",
+        403: "Host or Origin is not this server's",
+        404: "no such resource",
+        409: "not possible in the current state",
+        413: f"request body over {MAX_BODY} bytes",
+        415: "request body is not JSON",
+        422: "invalid input: each problem names its field",
+        429: "too many commands or runs pending; retry later",
+        503: "the engine did not take the command in time (dropped), or is stopped",
+    }
+    if png:
+        problem = {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+        return {c: {"description": why[c], "content": problem} for c in (401, 403, *codes)}
+    return {c: {"model": Problem, "description": why[c]} for c in (401, 403, *codes)}
+
+
+READ = documented(422)
+CHANGE = documented(400, 413, 415, 422, 429, 503)
+PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
+CSV = {200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON or CSV"}}
