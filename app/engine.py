@@ -14,6 +14,7 @@ the REST API.
 
 from __future__ import annotations
 
+import copy
 import queue
 import sys
 import threading
@@ -21,7 +22,7 @@ import time
 import traceback
 from collections import deque
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -30,6 +31,7 @@ import trimesh
 from dvs_core.camera import Camera
 from dvs_core.scenarios import Scenario, load_scenario
 from dvs_core.sim import Simulation, Telemetry
+from dvs_core.sim.lighting import lighting_at
 from dvs_core.sim.loop import LIVE_PREFIXES
 
 from .overlay import error_rgb, to_rgb8
@@ -68,9 +70,12 @@ class SceneInfo:
 
 @dataclass(frozen=True)
 class Views:
-    """Display images, RGB uint8: reference, current and photometric error (None before step 0)."""
+    """Display images, RGB uint8: reference, current and photometric error (None before step 0),
+    and the run's initial image with its unregistered error I − I* (what step 0 will see)."""
 
     reference: np.ndarray
+    initial: np.ndarray
+    initial_error: np.ndarray
     current: np.ndarray | None = None
     error: np.ndarray | None = None
 
@@ -88,6 +93,8 @@ class Snapshot:
     playing: bool
     hz: float  # measured loop rate while playing (median of recent steps), 0 when paused
     eps: np.ndarray  # control error (12) of the last step (NaN before step 0)
+    rms: float  # RMS grey-level error of the last registration (32) (NaN before step 0)
+    t: float  # simulated time of the last step, s (NaN before step 0)
     twist: np.ndarray  # (v, ω) commanded at the last step
     t_err: np.ndarray  # ground truth T_c*c translation, m
     r_err: np.ndarray  # ground truth T_c*c θu, rad
@@ -114,6 +121,25 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 def _ro(a: Any) -> np.ndarray:
     """A read-only float copy."""
     return _frozen(np.array(a, dtype=float))
+
+
+def _initial_views(sim: Simulation, reference: np.ndarray) -> Views:
+    """Views of a new run: the image the camera sees at step 0 (rendered with a copy of the run's
+    noise generator, so it is that very image) and its error I − I* over the template, unregistered."""
+    w = sim.scenario.world
+    frame = sim.renderer.render(
+        sim.robot.T_wc,
+        lighting=lighting_at(w, sim.k),
+        color=w.color,
+        noise_sigma=w.noise_sigma,
+        rng=copy.deepcopy(sim.rng),
+    )
+    diff = np.asarray(frame.image, np.float32) - np.asarray(sim.reference_frame.image, np.float32)
+    inside = np.zeros(diff.shape[:2], dtype=bool)
+    x0, y0, bw, bh = sim.template_box
+    inside[y0 : y0 + bh, x0 : x0 + bw] = True
+    diff[~(inside & sim.estimator.template.mask)] = np.nan
+    return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(error_rgb(diff)))
 
 
 def _scene_info(sim: Simulation) -> SceneInfo:
@@ -211,8 +237,9 @@ class Engine:
         self._intervals.clear()
         self._log = TelemetryLog()
         self._scene = _scene_info(sim)
-        self._ref_view = _frozen(to_rgb8(sim.reference_frame.image))
-        self._views = Views(self._ref_view)
+        self._initial = _initial_views(sim, _frozen(to_rgb8(sim.reference_frame.image)))
+        self._initial_of = sim.scenario  # a live change before step 0 (lighting, noise) redoes it
+        self._views = self._initial
         self._publish(views=True)
 
     def _publish(self, *, views: bool = False) -> None:
@@ -236,6 +263,8 @@ class Engine:
             playing=self._playing,
             hz=1.0 / float(np.median(self._intervals)) if self._playing and self._intervals else 0.0,
             eps=_ro(last.eps if last else nan6),
+            rms=float(last.registration.rms) if last else np.nan,
+            t=(sim.k - 1) * sim.scenario.dt if last else np.nan,
             twist=_ro(last.twist if last else np.zeros(6)),
             t_err=_ro(t_err),
             r_err=_ro(r_err),
@@ -256,13 +285,16 @@ class Engine:
     def _make_views(self) -> Views:
         sim = self.sim
         if sim.current_frame is None or sim.last is None:
-            return Views(self._ref_view)
+            if sim.scenario is not self._initial_of:
+                self._initial = _initial_views(sim, self._initial.reference)
+                self._initial_of = sim.scenario
+            return self._initial
         img = sim.current_frame.image
         crop = sim.estimator.error_image(img, sim.last.registration)  # over the template's box
         full = np.full(img.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
         x0, y0 = sim.template_box[:2]
         full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
-        return Views(self._ref_view, _frozen(to_rgb8(img)), _frozen(error_rgb(full)))
+        return replace(self._initial, current=_frozen(to_rgb8(img)), error=_frozen(error_rgb(full)))
 
     def _apply(self, overrides: dict[str, Any]) -> None:
         """Live keys change the running loop; any other key defines a new run (reset)."""

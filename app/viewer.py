@@ -33,6 +33,7 @@ MAX_POINTS = 600  # plot samples per series (decimated beyond)
 PLOT_PERIOD_S = 0.5  # the plots are re-sent at most this often while the run is playing
 FRUSTUM_SCALE = 0.12
 XYZ = ("x", "y", "z")
+T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
 
 NODES = ("/world/axes", "/cameras/reference", "/cameras/current", "/trajectory", "/robot")
@@ -86,6 +87,7 @@ class Viewer:
             self.controls.add_settings()
         self._drawn_run = -1
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
+        self._meshes: list[viser.GlbHandle] = []  # the objects of that world
         self._drawn_version = -1
         self._plots_t = -np.inf
         self._refresh_lock = threading.Lock()
@@ -111,21 +113,21 @@ class Viewer:
         with gui.add_folder("Plots"):
             self.plot_v = gui.add_uplot(
                 (z, z, z, z),
-                self._series("t (s)", [f"v{a} m/s" for a in XYZ]),
+                self._series(T_LABEL, [f"v{a} m/s" for a in XYZ]),
                 title="v",
                 scales=x_axis,
                 aspect=2.0,
             )
             self.plot_w = gui.add_uplot(
                 (z, z, z, z),
-                self._series("t (s)", [f"ω{a} rad/s" for a in XYZ]),
+                self._series(T_LABEL, [f"ω{a} rad/s" for a in XYZ]),
                 title="ω",
                 scales=x_axis,
                 aspect=2.0,
             )
             self.plot_eps = gui.add_uplot(
                 (z,) * 7,
-                self._series("t (s)", [f"εv{a}" for a in XYZ] + [f"εω{a}" for a in XYZ]),
+                self._series(T_LABEL, [f"εv{a}" for a in XYZ] + [f"εω{a}" for a in XYZ]),
                 title="control error ε (12)",
                 scales=x_axis,
                 aspect=2.0,
@@ -133,7 +135,7 @@ class Viewer:
             self.plot_pose = gui.add_uplot(
                 (z, z, z),
                 (
-                    {"label": "t (s)"},
+                    {"label": T_LABEL},
                     {"label": "|t| mm", "stroke": COLOURS[0], "scale": "mm"},
                     {"label": "|θu| deg", "stroke": COLOURS[2], "scale": "deg"},
                 ),
@@ -144,7 +146,7 @@ class Viewer:
             )
             self.plot_rms = gui.add_uplot(
                 (z, z),
-                self._series("t (s)", ["RMS grey"]),
+                self._series(T_LABEL, ["RMS grey"]),
                 title="RMS grey-level error",
                 scales=x_axis,
                 aspect=2.0,
@@ -165,16 +167,21 @@ class Viewer:
         scene = self.server.scene
         world = snap.scenario.world.model_dump_json(exclude={"lighting", "lighting_changes", "noise_sigma"})
         if world != self._drawn_world:
-            for name, mesh, texture, T_wo in info.objects:
+            for handle in self._meshes:  # another object: the old one must not stay in the scene
+                handle.remove()
+            self._meshes = [
                 scene.add_mesh_trimesh(
                     f"/world/{name}", textured(mesh, texture), wxyz=_wxyz(T_wo), position=T_wo[:3, 3]
                 )
+                for name, mesh, texture, T_wo in info.objects
+            ]
             self._drawn_world = world
         scene.add_frame("/world/axes", axes_length=0.15, axes_radius=0.004)
         self._frame_view(info, snap)
         cam = info.camera
         fov, aspect = 2.0 * np.arctan2(cam.height / 2.0, cam.av), cam.width / cam.height
         ref, _ = shrink(snap.views.reference, FRUSTUM_WIDTH)
+        initial, _ = shrink(snap.views.initial, FRUSTUM_WIDTH)
         scene.add_camera_frustum(
             "/cameras/reference",
             fov,
@@ -186,7 +193,7 @@ class Viewer:
             position=info.T_wc_ref[:3, 3],
         )
         self.frustum = scene.add_camera_frustum(
-            "/cameras/current", fov, aspect, scale=FRUSTUM_SCALE, color=(40, 90, 255), image=ref
+            "/cameras/current", fov, aspect, scale=FRUSTUM_SCALE, color=(40, 90, 255), image=initial
         )
         self.trajectory = scene.add_line_segments(
             "/trajectory", _segments(snap.T_wc[None, :3, 3]), (40, 90, 255), thickness=0.004
@@ -235,7 +242,8 @@ class Viewer:
             self.controls.status.content = status
         if snap.version == self._drawn_version:
             return
-        if snap.run != self._drawn_run:
+        new_run = snap.run != self._drawn_run
+        if new_run:
             self._draw_scene(snap.scene, snap)
             self._drawn_run = snap.run
         self._drawn_version = snap.version
@@ -247,7 +255,7 @@ class Viewer:
             self.robot.points = _segments(snap.links)
             self._images(snap, tel)
             now = time.perf_counter()
-            if not snap.playing or now - self._plots_t >= PLOT_PERIOD_S:
+            if new_run or not snap.playing or now - self._plots_t >= PLOT_PERIOD_S:
                 self._plots(tel)
                 self._plots_t = now
 
@@ -262,18 +270,17 @@ class Viewer:
         paths = {"planned": tel["cp_planned"], "actual": tel["cp_actual"], "p_star": snap.p_star}
         ref, s = shrink(v.reference, PANEL_WIDTH)
         self.img_reference.image = annotate(ref, box=snap.template_box, scale=s, **paths)
-        if v.current is not None and v.error is not None:
-            cur, s = shrink(v.current, PANEL_WIDTH)
-            self.img_current.image = annotate(cur, scale=s, **paths)
-            self.frustum.image = shrink(v.current, FRUSTUM_WIDTH)[0]
-            err, s = shrink(v.error, PANEL_WIDTH)
-            self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
+        current = v.initial if v.current is None else v.current  # before step 0: what it will see
+        error = v.initial_error if v.error is None else v.error
+        cur, s = shrink(current, PANEL_WIDTH)
+        self.img_current.image = annotate(cur, scale=s, **paths)
+        self.frustum.image = shrink(current, FRUSTUM_WIDTH)[0]
+        err, s = shrink(error, PANEL_WIDTH)
+        self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
 
     def _plots(self, tel: dict[str, np.ndarray]) -> None:
-        n = len(tel["t"])
-        if n == 0:
-            return
-        d = _decimate(n)
+        """Every chart from the telemetry (empty, i.e. cleared, before the run's first step)."""
+        d = _decimate(len(tel["t"]))
         t = tel["t"][d]
         tw, eps = tel["twist"][d], tel["eps"][d]
         self.plot_v.data = (t, *tw[:, :3].T)
@@ -283,15 +290,24 @@ class Viewer:
         self.plot_rms.data = (t, tel["rms"][d])
 
 
+def _fmt(value: float, spec: str, unit: str = "") -> str:
+    """``value`` formatted (with its unit), or "—" when it is not known (NaN)."""
+    return f"{value:{spec}}{unit}" if np.isfinite(value) else "—"
+
+
 def status_line(snap: Snapshot, gui_error: str = "") -> str:
-    """Markdown: phase, step, loop rate, ‖ε_v‖/‖ε_ω‖ and the pose error (final errors when done)."""
+    """Markdown: phase, step, simulated time and the loop's real rate; what the method sees (‖ε_v‖,
+    ‖ε_ω‖ of the control error, the RMS grey-level error of the registration (32)); the ground-truth
+    pose error (final when done).  Unknown values (before step 0, a rate while paused) read "—"."""
     ev, ew = (float(np.linalg.norm(snap.eps[i : i + 3])) for i in (0, 3))
     t_mm, r_deg = 1000.0 * float(np.linalg.norm(snap.t_err)), float(np.degrees(np.linalg.norm(snap.r_err)))
-    done = snap.phase not in ("ready", "running")
+    final = "final " if snap.phase not in ("ready", "running") else ""
     head = f"**{snap.scenario.name}** · **{snap.phase}**{' (playing)' if snap.playing else ''}"
+    rate = _fmt(snap.hz if snap.hz > 0 else np.nan, ".1f", " steps/s")
     lines = [
-        f"{head} · step {snap.k} · {snap.hz:.1f} Hz",
-        f"{'final ' if done else ''}‖εv‖ {ev:.2e} · ‖εω‖ {ew:.2e} · error {t_mm:.2f} mm / {r_deg:.3f}°",
+        f"{head} · step {snap.k} · simulated t {_fmt(snap.t, '.2f', ' s')} · real rate {rate}",
+        f"{final}method: ‖εv‖ {_fmt(ev, '.2e')} · ‖εω‖ {_fmt(ew, '.2e')} · RMS {_fmt(snap.rms, '.2f')} grey",
+        f"{final}ground truth: pose error {t_mm:.2f} mm / {r_deg:.3f}°",
     ]
     lines += [f"_{m}_" for m in (snap.reason, snap.message, gui_error) if m]
     return "  \n".join(lines)

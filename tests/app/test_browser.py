@@ -7,6 +7,7 @@ has the expected nodes.  The screenshot is kept as artifacts/browser.png.
 
 from __future__ import annotations
 
+import json
 import time
 
 import cv2
@@ -59,3 +60,39 @@ def test_view_in_a_real_browser(api, demo, artifacts):
     for node in (*NODES, "/world/plane", "/world/background"):
         assert node in names, node
     assert len(demo.viewer.trajectory.points) >= 1  # one node, its points replaced in place
+
+
+SCENE_NODES = "JSON.stringify(Object.keys(window.__viserSceneTree.getState()))"  # viser's E2E shim
+CHART_LENGTHS = """JSON.stringify(Object.values(window.__viserTestpoints.uplots)
+  .map(u => u.chart.data[0].length))"""
+
+
+def _client_nodes(b: Browser) -> set[str]:
+    return set(json.loads(b.evaluate(SCENE_NODES) or "[]"))
+
+
+def test_switching_scenario_in_a_real_browser_replaces_the_object(api, demo):
+    """The page's own scene tree: after a switch the old object's node is gone, the new one is there,
+    the charts are empty and the status line names the new scenario with no "nan"."""
+    with Browser(timeout=60) as b:
+        b.open(demo.viewer_url)
+        b.wait_for("document.body.innerText.includes('plane ·')")
+        b.wait_for(f"{SCENE_NODES}.includes('/world/plane')")
+        for _ in range(3):
+            api.post("/run/step")
+        b.wait_for(f"{CHART_LENGTHS} === '[3,3,3,3,3]'")
+        try:
+            assert api.put("/scenario", json={"name": "paper-fig2-saddle"}).status_code == 200
+            b.wait_for(f"{SCENE_NODES}.includes('/world/saddle')")
+            b.wait_for("document.body.innerText.includes('paper-fig2-saddle ·')")
+            time.sleep(0.5)  # a stale node would arrive with the new one: give it time to show
+            nodes = _client_nodes(b)
+            assert "/world/plane" not in nodes, sorted(nodes)
+            assert {"/world/saddle", "/world/background", *NODES} <= nodes
+            assert b.evaluate(CHART_LENGTHS) == "[0,0,0,0,0]"
+            text = b.evaluate("document.body.innerText")
+            assert "nan" not in text.lower() and "‖εv‖ —" in text
+        finally:
+            api.put("/scenario", json={"name": "plane"})
+        b.wait_for(f"{SCENE_NODES}.includes('/world/plane')")
+        assert "/world/saddle" not in _client_nodes(b)
