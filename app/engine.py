@@ -3,7 +3,9 @@
 Everything else (viser callbacks, REST handlers) talks to it in two ways only:
 
 * it **reads** :class:`Snapshot` s — immutable records the engine publishes after every step and
-  every command (state, settings, telemetry prefix, display images at ≤ ``view_hz``);
+  every command (state, settings, telemetry prefix); a snapshot's display images are made by the
+  reader that asks for them (:attr:`Snapshot.views`, once per snapshot), never in the engine thread,
+  so the control loop does not pay for the display;
 * it **posts** commands (start, pause, step, reset, update, select) to a queue that the engine drains
   between steps; each command returns a Future that resolves to the snapshot after it was applied
   or raises the ValueError that rejected it (a rejected command changes nothing).
@@ -21,14 +23,17 @@ import threading
 import time
 import traceback
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
 import trimesh
 
 from dvs_core.camera import Camera
+from dvs_core.estimation import Registration
 from dvs_core.scenarios import Scenario, load_scenario
 from dvs_core.sim import Simulation, Telemetry
 from dvs_core.sim.lighting import lighting_at
@@ -81,6 +86,27 @@ class Views:
 
 
 @dataclass(frozen=True)
+class ViewSource:
+    """What one snapshot's display images are made from: the run's initial views, and after step 0
+    the current image (a copy) with its registration and the estimator's ``error_image`` (32)."""
+
+    initial: Views
+    box: tuple[int, int, int, int]
+    image: np.ndarray | None = None
+    registration: Registration | None = None
+    error_image: Callable[[np.ndarray, Registration], np.ndarray] | None = None
+
+    def views(self) -> Views:
+        if self.image is None or self.registration is None or self.error_image is None:
+            return self.initial
+        crop = self.error_image(self.image, self.registration)  # over the template's box
+        full = np.full(self.image.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
+        x0, y0 = self.box[:2]
+        full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
+        return replace(self.initial, current=_frozen(to_rgb8(self.image)), error=_frozen(error_rgb(full)))
+
+
+@dataclass(frozen=True)
 class Snapshot:
     """Everything readers may know about the live run at one instant (never mutated)."""
 
@@ -103,10 +129,15 @@ class Snapshot:
     template_box: tuple[int, int, int, int]
     p_star: tuple[float, float] | None
     scene: SceneInfo
-    views: Views
+    source: ViewSource = field(repr=False)
     log: TelemetryLog = field(repr=False)
     n: int = 0  # telemetry rows of this snapshot: log rows [0, n)
     message: str = ""  # the last engine fault, if any
+
+    @cached_property
+    def views(self) -> Views:
+        """The display images (made on first use by the reading thread, then kept)."""
+        return self.source.views()
 
     def telemetry(self, since: int = 0) -> dict[str, np.ndarray]:
         """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..n-1."""
@@ -167,23 +198,18 @@ class Engine:
         scenario: Scenario,
         *,
         rate: float | None = None,
-        view_hz: float = 10.0,
         defaults: dict[str, Any] | None = None,
     ) -> None:
         if rate is not None and not (np.isfinite(rate) and rate >= 0):
             raise ValueError(f"rate must be None or a finite number >= 0, got {rate!r}")
-        if not (np.isfinite(view_hz) and view_hz > 0):
-            raise ValueError(f"view_hz must be > 0, got {view_hz!r}")
         self.rate = rate
         self.defaults = dict(defaults or {})  # overrides applied to every scenario selected later
-        self.view_period = 1.0 / view_hz
         self._q: queue.Queue[_Command] = queue.Queue()
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._loop, name="dvs-engine", daemon=True)
         self._playing = False
         self._intervals: deque[float] = deque(maxlen=30)
         self._last_step_t = 0.0
-        self._views_t = -np.inf
         self._version = 0
         self._run = 0
         self._message = ""
@@ -239,16 +265,11 @@ class Engine:
         self._scene = _scene_info(sim)
         self._initial = _initial_views(sim, _frozen(to_rgb8(sim.reference_frame.image)))
         self._initial_of = sim.scenario  # a live change before step 0 (lighting, noise) redoes it
-        self._views = self._initial
-        self._publish(views=True)
+        self._publish()
 
-    def _publish(self, *, views: bool = False) -> None:
+    def _publish(self) -> None:
         sim = self.sim
         self._log.extend(sim.telemetry.rows[len(self._log) :])
-        now = time.perf_counter()
-        if views or now - self._views_t >= self.view_period:
-            self._views = self._make_views()
-            self._views_t = now
         last = sim.last
         nan6 = np.full(6, np.nan)
         t_err, r_err = sim.ground_truth_pose_error()  # ground truth T_c*c (display only)
@@ -273,7 +294,7 @@ class Engine:
             template_box=tuple(int(v) for v in sim.template_box),
             p_star=tuple(float(v) for v in sim.controller.p_star) if sim.controller else None,
             scene=self._scene,
-            views=self._views,
+            source=self._view_source(),
             log=self._log,
             n=len(self._log),
             message=self._message,
@@ -282,19 +303,20 @@ class Engine:
             self._snap = snap
             self._cond.notify_all()
 
-    def _make_views(self) -> Views:
+    def _view_source(self) -> ViewSource:
         sim = self.sim
         if sim.current_frame is None or sim.last is None:
             if sim.scenario is not self._initial_of:
                 self._initial = _initial_views(sim, self._initial.reference)
                 self._initial_of = sim.scenario
-            return self._initial
-        img = sim.current_frame.image
-        crop = sim.estimator.error_image(img, sim.last.registration)  # over the template's box
-        full = np.full(img.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
-        x0, y0 = sim.template_box[:2]
-        full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
-        return replace(self._initial, current=_frozen(to_rgb8(img)), error=_frozen(error_rgb(full)))
+            return ViewSource(self._initial, sim.template_box)
+        return ViewSource(
+            self._initial,
+            sim.template_box,
+            _frozen(np.array(sim.current_frame.image, dtype=np.float32)),
+            sim.last.registration,
+            sim.estimator.error_image,
+        )
 
     def _apply(self, overrides: dict[str, Any]) -> None:
         """Live keys change the running loop; any other key defines a new run (reset)."""
@@ -329,7 +351,7 @@ class Engine:
             self._build(load_scenario(name).with_overrides({**self.defaults, **(overrides or {})}))
         else:
             raise ValueError(f"unknown engine command {kind!r}")
-        self._publish(views=True)
+        self._publish()
 
     def _step(self) -> None:
         t = time.perf_counter()
@@ -344,7 +366,7 @@ class Engine:
             self._playing = False
         if not self.sim.active:
             self._playing = False
-        self._publish(views=not self._playing)
+        self._publish()
 
     def _period(self) -> float:
         rate = 1.0 / self.sim.scenario.dt if self.rate is None else self.rate

@@ -1,15 +1,20 @@
-"""Loop rate of the live demonstrator with no browser vs one browser connected, and the README screenshot.
+"""Loop rate: the headless Simulation against the live demonstrator with no client, a bare socket
+and one headless Chromium, side by side; and the README screenshot.
 
-    python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--set KEY=VALUE ...]
+    python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--view-hz 10] [--set K=V ...]
     python -m app.loop_rate --screenshot artifacts/screenshot.png --scenario paper-fig2-arm --steps 60
 
-The engine runs flat out (rate 0).  Rounds cycle through "none", "socket" (a bare websocket client in
-another process that only receives viser's messages: the server-side cost of a client) and "browser"
-(a headless Chromium on the viser page: adds its software-WebGL rendering on the same cores); each
-round resets the run, warms up for 2 s and counts steps for ``--seconds``.
-Reported per condition (medians over rounds): steps/s, the per-step compute time (telemetry loop_ms:
-render + registration + control), this process's CPU seconds per step (all its threads: engine, view
-refresh, servers) and the CPU load of the client's processes (cores busy), which share the machine.
+Every condition runs the same scenario flat out (the engine at rate 0).  Each round goes through
+"headless" (a bare :class:`~dvs_core.sim.Simulation` stepped in a loop in this process, the live
+engine paused: what a scripted run gets), "none" (the live engine, no client), "socket" (a bare
+websocket client in another process that only receives viser's messages: the server-side cost of a
+client) and "browser" (a headless Chromium on the viser page: adds its software-WebGL rendering on
+the same cores); each one resets the run, warms up for 2 s and counts steps for ``--seconds``.
+Reported per condition (medians over rounds): steps/s and its ratio to headless, the per-step compute
+time (telemetry loop_ms: render + registration + control), this process's CPU seconds per step (all
+its threads) and the CPU load of the client's processes (cores busy), which share the machine; for
+the browser, the page's frame rate (requestAnimationFrame callbacks per second: how smooth the page
+is) and the WebGL frames it drew per second (three.js renders only when the scene changed).
 """
 
 from __future__ import annotations
@@ -25,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dvs_core.scenarios import add_overrides_argument, parse_assignments
+from dvs_core.scenarios import Scenario, add_overrides_argument, parse_assignments
+from dvs_core.sim import Simulation
 
 from .browser import Browser
 from .serve import Demo
@@ -62,27 +68,65 @@ def _tree_cpu_s(root: int) -> float:
     return total
 
 
-def _round(demo: Demo, seconds: float, client_pid: int) -> dict[str, float]:
-    """One reset-and-run round: steps/s, median loop_ms, own CPU s per step, client cores busy."""
+PAGE_FRAMES = """(() => {
+  if (window.__dvsFrames === undefined) {
+    window.__dvsFrames = 0;
+    const tick = () => { window.__dvsFrames += 1; requestAnimationFrame(tick); };
+    requestAnimationFrame(tick);
+  }
+  const gl = (window.__viserTestpoints || {}).rendererInfo;
+  return [window.__dvsFrames, gl ? gl.render.frame : 0];
+})()"""
+
+
+def _headless(scenario: Scenario, seconds: float, client_pid: int) -> dict[str, float]:
+    """The bare Simulation stepped flat out in this thread: the rate a scripted run gets."""
+    sim = Simulation(scenario)
+    t_end = time.perf_counter() + WARMUP_S
+    while time.perf_counter() < t_end:
+        sim.step()
+    k0, t0, c0, b0 = sim.k, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
+    while time.perf_counter() < t0 + seconds and sim.active:
+        sim.step()
+    k1, t1, c1, b1 = sim.k, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
+    if not sim.active or k1 - k0 < 2:
+        raise RuntimeError(f"the run stopped during the round ({sim.phase}: {sim.reason})")
+    return {
+        "steps_per_s": (k1 - k0) / (t1 - t0),
+        "loop_ms": float(np.median(sim.telemetry.arrays(k0)["loop_ms"])),
+        "cpu_s_per_step": (c1 - c0) / (k1 - k0),
+        "client_cores": (b1 - b0) / (t1 - t0),
+    }
+
+
+def _round(demo: Demo, seconds: float, client_pid: int, page: Browser | None = None) -> dict[str, float]:
+    """One reset-and-run round: steps/s, median loop_ms, own CPU s per step, client cores busy (and
+    with ``page``, its frame rate and WebGL frames per second)."""
     eng = demo.engine
     eng.call("reset")
     eng.call("start")
     time.sleep(WARMUP_S)
+    f0 = page.evaluate(PAGE_FRAMES) if page else (0, 0)
     s0, t0, c0, b0 = eng.snapshot, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
     time.sleep(seconds)
     s1, t1, c1, b1 = eng.snapshot, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
+    f1 = page.evaluate(PAGE_FRAMES) if page else (0, 0)
     eng.call("pause")
     steps = s1.k - s0.k
     if not s1.playing or steps < 2:
         raise RuntimeError(
             f"the run stopped during the round ({s1.phase}: {s1.reason}); use a longer scenario"
         )
-    return {
+    out = {
         "steps_per_s": steps / (t1 - t0),
         "loop_ms": float(np.median(s1.telemetry(s0.k)["loop_ms"])),
         "cpu_s_per_step": (c1 - c0) / steps,
         "client_cores": (b1 - b0) / (t1 - t0),
     }
+    if page:
+        out["page_fps"] = (f1[0] - f0[0]) / (t1 - t0)
+        out["webgl_fps"] = (f1[1] - f0[1]) / (t1 - t0)
+    return out
 
 
 def drain(url: str) -> None:
@@ -100,11 +144,12 @@ def drain(url: str) -> None:
 
 
 def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, float]]:
-    rows: dict[str, list[dict[str, float]]] = {"none": [], "socket": [], "browser": []}
+    rows: dict[str, list[dict[str, float]]] = {"headless": [], "none": [], "socket": [], "browser": []}
     ws_url = demo.viewer_url.replace("http://", "ws://")
     with Browser(timeout=60) as b:
         for _ in range(rounds):
             b.open("about:blank")
+            rows["headless"].append(_headless(demo.engine.snapshot.scenario, seconds, b.pid))
             rows["none"].append(_round(demo, seconds, b.pid))
             cmd = [sys.executable, "-m", "app.loop_rate", "--drain", ws_url]
             client = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
@@ -118,11 +163,30 @@ def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, f
             rows["socket"][-1]["kbytes_per_s"] = received[-1] / 1e3 / (time.perf_counter() - t0)
             b.open(demo.viewer_url)
             b.wait_for("document.body.innerText.includes('Connected')")
-            rows["browser"].append(_round(demo, seconds, b.pid))
-    return {
+            rows["browser"].append(_round(demo, seconds, b.pid, page=b))
+    out = {
         cond: {key: round(float(np.median([r[key] for r in v])), 3) for key in v[0]} | {"rounds": len(v)}
         for cond, v in rows.items()
     }
+    base = out["headless"]["steps_per_s"]
+    for cond in out:
+        out[cond]["vs_headless"] = round(out[cond]["steps_per_s"] / base, 3)
+    return out
+
+
+def table(result: dict[str, dict[str, float]]) -> str:
+    """The conditions side by side (the JSON below it has every figure)."""
+    lines = [
+        f"{'condition':<10} {'steps/s':>8} {'× headless':>10} {'loop ms':>8} {'client cores':>12} "
+        f"{'page fps':>8} {'WebGL fps':>9}"
+    ]
+    for cond, r in result.items():
+        lines.append(
+            f"{cond:<10} {r['steps_per_s']:>8.2f} {r['vs_headless']:>10.2f} {r['loop_ms']:>8.1f} "
+            f"{r['client_cores']:>12.2f} {r.get('page_fps', float('nan')):>8.1f} "
+            f"{r.get('webgl_fps', float('nan')):>9.1f}"
+        )
+    return "\n".join(lines)
 
 
 def screenshot(demo: Demo, path: Path, steps: int) -> None:
@@ -144,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="plane")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--view-hz", type=float, default=10.0, help="display rate of the live view, Hz")
     add_overrides_argument(p)
     p.add_argument("--screenshot", type=Path, default=None, help="only take the README screenshot")
     p.add_argument("--steps", type=int, default=60, help="screenshot after this many steps")
@@ -153,14 +218,21 @@ def main(argv: list[str] | None = None) -> int:
         drain(args.drain)
         return 0
     overrides = {"stop.max_steps": 100000, **parse_assignments(args.overrides)}
-    demo = Demo(args.scenario, viser_port=_port(), api_port=_port(), rate=0, overrides=overrides)
+    demo = Demo(
+        args.scenario, viser_port=_port(), api_port=_port(), rate=0, overrides=overrides, view_hz=args.view_hz
+    )
     try:
         demo.start(play=False)
         if args.screenshot is not None:
             screenshot(demo, args.screenshot, args.steps)
             print(f"screenshot: {args.screenshot}")
         else:
-            print(json.dumps(measure(demo, seconds=args.seconds, rounds=args.rounds), indent=2))
+            result = measure(demo, seconds=args.seconds, rounds=args.rounds)
+            print(
+                f"{args.scenario}, engine flat out, view {args.view_hz:g} Hz, medians of {args.rounds} rounds"
+            )
+            print(table(result))
+            print(json.dumps(result, indent=2))
     finally:
         demo.close()
     return 0

@@ -1,7 +1,7 @@
 """``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
 
     dvs serve [--scenario plane] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
-              [--rate HZ] [--paused] [--set KEY=VALUE ...]
+              [--rate HZ] [--view-hz HZ] [--paused] [--set KEY=VALUE ...]
 
 Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs, then exits 0.
 """
@@ -43,11 +43,12 @@ class Demo:
         overrides: dict[str, Any] | None = None,
         max_runs: int = 2,
         max_stored: int = 20,
+        view_hz: float = 10.0,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         self.host = host
         self.engine = Engine(sc, rate=rate, defaults=overrides)
-        self.viewer = Viewer(self.engine, host=host, port=viser_port)
+        self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz)
         self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
         self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
         self.api_url = f"http://{host}:{api_port}"
@@ -90,6 +91,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument(
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )
+    p.add_argument(
+        "--view-hz", type=float, default=10.0, help="display rate of the browser view, Hz (default 10)"
+    )
     p.add_argument("--paused", action="store_true", help="do not start the run on launch")
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
@@ -108,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             api_port=args.api_port,
             rate=args.rate,
             overrides=overrides,
+            view_hz=args.view_hz,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)

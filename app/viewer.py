@@ -1,8 +1,14 @@
 """The browser view (viser): 3-D scene, image panels, live plots and the control panel.
 
-A refresh thread reads the engine's snapshots at ``fps`` (≤ 10 Hz by default) and updates every
-handle in place — one trajectory node whose points are replaced, one frustum per camera whose pose
-and image change — never a new node per step.  Nothing here touches the Simulation.
+A refresh thread reads the engine's snapshots at ``view_hz`` (10 Hz by default, ``dvs serve
+--view-hz``) and updates every handle in place — one trajectory node whose points are replaced, one
+frustum per camera whose pose and image change — never a new node per step.  The display rate is
+decoupled from the control rate: the status line follows every tick; the rest is sent only while a
+browser is connected, while playing the 3-D nodes at most at ``view_hz``, the image panels (the
+snapshot's views, made here at first use, not in the engine thread) at most at ``view_hz`` and at most
+MAX_DUTY of this thread's time, the charts at most every PLOT_PERIOD_S.  The textured objects are
+sent once per world, unlit and with the background cropped to what the cameras see, which a
+software-WebGL browser draws several times faster.  Nothing here touches the Simulation.
 
 Scene (world frame of dvs_core.world.scene, y down): the textured object and background, world axes,
 the reference camera c* (green frustum with I*) and the current camera c (blue frustum with I), the
@@ -13,6 +19,8 @@ current image and the photometric error, each with the control point's planned (
 
 from __future__ import annotations
 
+import json
+import struct
 import threading
 import time
 
@@ -31,7 +39,9 @@ FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
 JPEG_QUALITY = 75
 MAX_POINTS = 600  # plot samples per series (decimated beyond)
 PLOT_PERIOD_S = 0.5  # the plots are re-sent at most this often while the run is playing
+MAX_DUTY = 0.25  # the heavy views take at most this fraction of the refresh thread's time
 FRUSTUM_SCALE = 0.12
+BACKGROUND_HALF = 1.0  # the 3-D view draws the background's central 2 m square (the cameras see ≈ 1 m)
 XYZ = ("x", "y", "z")
 T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
@@ -53,6 +63,37 @@ def textured(mesh: trimesh.Trimesh, texture: np.ndarray) -> trimesh.Trimesh:
     return out
 
 
+def unlit_glb(mesh: trimesh.Trimesh) -> bytes:
+    """The binary glTF of a textured mesh with its materials marked KHR_materials_unlit: the client
+    shows the texture as it is (it already carries the renderer's shading) with a flat shader, which
+    a software-WebGL browser fills several times faster than the lit PBR one."""
+    glb = trimesh.exchange.gltf.export_glb(mesh)
+    (n_json,) = struct.unpack_from("<I", glb, 12)
+    doc = json.loads(glb[20 : 20 + n_json])
+    for material in doc.get("materials", []):
+        material.setdefault("extensions", {})["KHR_materials_unlit"] = {}
+    doc["extensionsUsed"] = sorted({*doc.get("extensionsUsed", []), "KHR_materials_unlit"})
+    body = json.dumps(doc, separators=(",", ":")).encode()
+    body += b" " * (-len(body) % 4)  # chunks are 4-byte aligned, JSON padded with spaces
+    rest = glb[20 + n_json :]  # the binary chunk, unchanged
+    return (
+        struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(body) + len(rest))
+        + struct.pack("<I4s", len(body), b"JSON")
+        + body
+        + rest
+    )
+
+
+def displayed(name: str, mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The part of an object the 3-D view draws: all of it, but only the central square of half-side
+    BACKGROUND_HALF of the background plane (6 m wide: its far parts only cost the client fill)."""
+    if name != "background":
+        return mesh
+    corners = mesh.vertices[mesh.faces][:, :, :2]
+    keep = np.nonzero((np.abs(corners) <= BACKGROUND_HALF + 1e-9).all(axis=(1, 2)))[0]
+    return mesh.submesh([keep], append=True) if len(keep) else mesh
+
+
 def _segments(points: np.ndarray) -> np.ndarray:
     """(N, 3) polyline → (max(N−1, 1), 2, 3) segments (a zero-length one for fewer than 2 points)."""
     p = np.asarray(points, dtype=np.float32).reshape(-1, 3)
@@ -69,15 +110,19 @@ class Viewer:
     """The viser server of the demonstrator; ``start()`` launches its refresh thread."""
 
     def __init__(
-        self, engine: Engine, *, host: str = "127.0.0.1", port: int = 8080, fps: float = 10.0
+        self, engine: Engine, *, host: str = "127.0.0.1", port: int = 8080, view_hz: float = 10.0
     ) -> None:
-        if not (np.isfinite(fps) and 0 < fps <= 60):
-            raise ValueError(f"fps must be in (0, 60], got {fps!r}")
+        if not (np.isfinite(view_hz) and 0 < view_hz <= 60):
+            raise ValueError(f"view_hz must be in (0, 60], got {view_hz!r}")
         self.engine = engine
-        self.period = 1.0 / fps
+        self.period = 1.0 / view_hz
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("-y")
         self.server.scene.add_light_ambient("/light", intensity=0.6)
+        # no shadow maps: the 6 m background filling the shadow pass cost a software-WebGL client
+        # ~0.6 s per frame (the textures carry the renderer's own shading anyway)
+        self.server.scene.configure_default_lights(cast_shadow=False)
+        self.server.scene.configure_environment_map(None)
         self.server.gui.configure_theme(control_width="large")
         self.controls = Controls(self.server, engine)
         tabs = self.server.gui.add_tab_group()
@@ -89,7 +134,7 @@ class Viewer:
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._meshes: list[viser.GlbHandle] = []  # the objects of that world
         self._drawn_version = -1
-        self._plots_t = -np.inf
+        self._due = {"scene": -np.inf, "images": -np.inf, "plots": -np.inf}  # next update while playing
         self._refresh_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
@@ -167,11 +212,18 @@ class Viewer:
         scene = self.server.scene
         world = snap.scenario.world.model_dump_json(exclude={"lighting", "lighting_changes", "noise_sigma"})
         if world != self._drawn_world:
+            names = {f"/world/{name}" for name, *_ in info.objects}
             for handle in self._meshes:  # another object: the old one must not stay in the scene
-                handle.remove()
+                if handle.name not in names:  # (a node of the same name is replaced by its add)
+                    handle.remove()
             self._meshes = [
-                scene.add_mesh_trimesh(
-                    f"/world/{name}", textured(mesh, texture), wxyz=_wxyz(T_wo), position=T_wo[:3, 3]
+                scene.add_glb(
+                    f"/world/{name}",
+                    unlit_glb(textured(displayed(name, mesh), texture)),
+                    wxyz=_wxyz(T_wo),
+                    position=T_wo[:3, 3],
+                    cast_shadow=False,
+                    receive_shadow=False,
                 )
                 for name, mesh, texture, T_wo in info.objects
             ]
@@ -226,15 +278,16 @@ class Viewer:
     def _loop(self) -> None:
         while not self._stop.is_set():
             t = time.perf_counter()
-            self.refresh()
+            with self._refresh_lock:
+                self._refresh(self.engine.snapshot, force=False)
             self._stop.wait(max(0.0, self.period - (time.perf_counter() - t)))
 
     def refresh(self) -> None:
-        """Bring every handle up to the latest snapshot (no-op if nothing changed)."""
+        """Bring every handle up to the latest snapshot now (no-op if nothing changed)."""
         with self._refresh_lock:  # the refresh thread, or a caller that wants it done now
-            self._refresh(self.engine.snapshot)
+            self._refresh(self.engine.snapshot, force=True)
 
-    def _refresh(self, snap: Snapshot) -> None:
+    def _refresh(self, snap: Snapshot, *, force: bool) -> None:
         # every tick: the settings (a rejected GUI edit is put back) and the status line
         self.controls.sync(snap)
         status = status_line(snap, self.controls.error)
@@ -242,22 +295,29 @@ class Viewer:
             self.controls.status.content = status
         if snap.version == self._drawn_version:
             return
+        if not force and not self.server.get_clients():
+            return  # nobody is looking: the views would cost the loop for nothing
         new_run = snap.run != self._drawn_run
         if new_run:
             self._draw_scene(snap.scene, snap)
             self._drawn_run = snap.run
+        every = force or new_run or not snap.playing  # else each part when it is due
+        t0 = time.perf_counter()
+        if not (every or t0 >= self._due["scene"]):
+            return
         self._drawn_version = snap.version
         tel = snap.telemetry()
-        positions = self._trajectory(snap, tel["t_err"])
         with self.server.atomic():
             self.frustum.wxyz, self.frustum.position = _wxyz(snap.T_wc), snap.T_wc[:3, 3]
-            self.trajectory.points = _segments(positions)
+            self.trajectory.points = _segments(self._trajectory(snap, tel["t_err"]))
             self.robot.points = _segments(snap.links)
-            self._images(snap, tel)
-            now = time.perf_counter()
-            if new_run or not snap.playing or now - self._plots_t >= PLOT_PERIOD_S:
+            self._due["scene"] = t0 + self.period
+            if every or t0 >= self._due["images"]:
+                self._images(snap, tel)  # makes the snapshot's views: the costly part
+                self._due["images"] = t0 + max(self.period, (time.perf_counter() - t0) / MAX_DUTY)
+            if every or t0 >= self._due["plots"]:
                 self._plots(tel)
-                self._plots_t = now
+                self._due["plots"] = t0 + PLOT_PERIOD_S
 
     @staticmethod
     def _trajectory(snap: Snapshot, t_err: np.ndarray) -> np.ndarray:
