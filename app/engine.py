@@ -88,7 +88,8 @@ class Views:
 @dataclass(frozen=True)
 class ViewSource:
     """What one snapshot's display images are made from: the run's initial views, and after step 0
-    the current image (a copy) with its registration and the estimator's ``error_image`` (32)."""
+    the current image (a copy) with its registration and the estimator's ``error_image`` (32), which
+    runs in the reader's thread and reads only the estimator's template and photometric model."""
 
     initial: Views
     box: tuple[int, int, int, int]

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import json
 import struct
+import sys
 import threading
 import time
+import traceback
 
 import numpy as np
 import trimesh
@@ -41,6 +43,7 @@ MAX_POINTS = 600  # plot samples per series (decimated beyond)
 PLOT_PERIOD_S = 0.5  # the plots are re-sent at most this often while the run is playing
 MAX_DUTY = 0.25  # the heavy views take at most this fraction of the refresh thread's time
 FRUSTUM_SCALE = 0.12
+FRUSTUM_LINE = 0.004  # frustum edges, m (viser's 0.02 made fat lines, most of a software frame's fill)
 BACKGROUND_HALF = 1.0  # the 3-D view draws the background's central 2 m square (the cameras see ≈ 1 m)
 XYZ = ("x", "y", "z")
 T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
@@ -239,13 +242,20 @@ class Viewer:
             fov,
             aspect,
             scale=FRUSTUM_SCALE,
+            thickness=FRUSTUM_LINE,
             color=(0, 170, 0),
             image=ref,
             wxyz=_wxyz(info.T_wc_ref),
             position=info.T_wc_ref[:3, 3],
         )
         self.frustum = scene.add_camera_frustum(
-            "/cameras/current", fov, aspect, scale=FRUSTUM_SCALE, color=(40, 90, 255), image=initial
+            "/cameras/current",
+            fov,
+            aspect,
+            scale=FRUSTUM_SCALE,
+            thickness=FRUSTUM_LINE,
+            color=(40, 90, 255),
+            image=initial,
         )
         self.trajectory = scene.add_line_segments(
             "/trajectory", _segments(snap.T_wc[None, :3, 3]), (40, 90, 255), thickness=0.004
@@ -278,8 +288,11 @@ class Viewer:
     def _loop(self) -> None:
         while not self._stop.is_set():
             t = time.perf_counter()
-            with self._refresh_lock:
-                self._refresh(self.engine.snapshot, force=False)
+            try:
+                with self._refresh_lock:
+                    self._refresh(self.engine.snapshot, force=False)
+            except Exception:  # a display fault must not end the view: report it, try again next tick
+                traceback.print_exc(file=sys.stderr)
             self._stop.wait(max(0.0, self.period - (time.perf_counter() - t)))
 
     def refresh(self) -> None:
