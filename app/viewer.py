@@ -301,6 +301,8 @@ class Viewer:
             self._refresh(self.engine.snapshot, force=True)
 
     def _refresh(self, snap: Snapshot, *, force: bool) -> None:
+        if not force and not self.server.get_clients():
+            return  # nobody is looking: even the status line would cost the loop for nothing
         # every tick: the settings (a rejected GUI edit is put back) and the status line
         self.controls.sync(snap)
         status = status_line(snap, self.controls.error)
@@ -308,8 +310,6 @@ class Viewer:
             self.controls.status.content = status
         if snap.version == self._drawn_version:
             return
-        if not force and not self.server.get_clients():
-            return  # nobody is looking: the views would cost the loop for nothing
         new_run = snap.run != self._drawn_run
         if new_run:
             self._draw_scene(snap.scene, snap)
