@@ -89,7 +89,7 @@ def test_switching_scenario_in_a_real_browser_replaces_the_object(api, demo):
             nodes = _client_nodes(b)
             assert "/world/plane" not in nodes, sorted(nodes)
             assert {"/world/saddle", "/world/background", *NODES} <= nodes
-            assert b.evaluate(CHART_LENGTHS) == "[0,0,0,0,0]"
+            b.wait_for(f"{CHART_LENGTHS} === '[0,0,0,0,0]'")  # sent after the new meshes
             text = b.evaluate("document.body.innerText")
             assert "nan" not in text.lower() and "‖εv‖ —" in text
         finally:
