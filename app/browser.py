@@ -1,6 +1,6 @@
 """A headless Chromium driven over the DevTools protocol: open the view, wait in real time, screenshot.
 
-Used by the browser test and by the loop-rate measurement (``python -m app.bench``).  The CLI's
+Used by the browser tests and by the loop-rate measurement (``python -m app.loop_rate``).  The CLI's
 ``--screenshot`` flag runs on virtual time, which races the websocket that fills viser's scene;
 DevTools lets the page load for real.
 """

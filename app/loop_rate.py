@@ -1,15 +1,15 @@
-"""Loop rate: the headless Simulation against the live demonstrator with no client, a bare socket
-and one headless Chromium, side by side; and the README screenshot.
+"""Loop rate: the headless Simulation against the live demonstrator with no client and with one
+headless Chromium, side by side; and the README screenshot.
 
     python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--view-hz 10] [--set K=V ...]
     python -m app.loop_rate --screenshot artifacts/screenshot.png --scenario paper-fig2-arm --steps 60
 
 Every condition runs the same scenario flat out (the engine at rate 0).  Each round goes through
 "headless" (a bare :class:`~dvs_core.sim.Simulation` stepped in a loop in this process, the live
-engine paused: what a scripted run gets), "none" (the live engine, no client), "socket" (a bare
-websocket client in another process that only receives viser's messages: the server-side cost of a
-client) and "browser" (a headless Chromium on the viser page: adds its software-WebGL rendering on
-the same cores); each one resets the run, warms up for 2 s and counts steps for ``--seconds``.
+engine paused: what a scripted run gets), "none" (the live engine, no client: the view sends
+nothing) and "browser" (a headless Chromium on the viser page: the view sends everything, and the
+page's software-WebGL rendering shares the cores); each one resets the run, warms up for 2 s and
+counts steps for ``--seconds``.
 Reported per condition (medians over rounds): steps/s and its ratio to headless, the per-step compute
 time (telemetry loop_ms: render + registration + control), this process's CPU seconds per step (all
 its threads) and the CPU load of the client's processes (cores busy), which share the machine; for
@@ -23,8 +23,6 @@ import argparse
 import json
 import os
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -129,38 +127,13 @@ def _round(demo: Demo, seconds: float, client_pid: int, page: Browser | None = N
     return out
 
 
-def drain(url: str) -> None:
-    """Receive viser's messages forever, printing the bytes received once a second."""
-    import viser
-    from websockets.sync.client import connect
-
-    with connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
-        total, t = 0, time.monotonic()
-        while True:
-            total += len(ws.recv())
-            if time.monotonic() - t >= 1.0:
-                print(total, flush=True)
-                t = time.monotonic()
-
-
 def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, float]]:
-    rows: dict[str, list[dict[str, float]]] = {"headless": [], "none": [], "socket": [], "browser": []}
-    ws_url = demo.viewer_url.replace("http://", "ws://")
+    rows: dict[str, list[dict[str, float]]] = {"headless": [], "none": [], "browser": []}
     with Browser(timeout=60) as b:
         for _ in range(rounds):
             b.open("about:blank")
             rows["headless"].append(_headless(demo.engine.snapshot.scenario, seconds, b.pid))
             rows["none"].append(_round(demo, seconds, b.pid))
-            cmd = [sys.executable, "-m", "app.loop_rate", "--drain", ws_url]
-            client = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-            t0 = time.perf_counter()
-            try:
-                rows["socket"].append(_round(demo, seconds, client.pid))
-            finally:
-                client.terminate()
-                out, _ = client.communicate(timeout=10)
-            received = [int(n) for n in out.split()]
-            rows["socket"][-1]["kbytes_per_s"] = received[-1] / 1e3 / (time.perf_counter() - t0)
             b.open(demo.viewer_url)
             b.wait_for("document.body.innerText.includes('Connected')")
             rows["browser"].append(_round(demo, seconds, b.pid, page=b))
@@ -212,12 +185,10 @@ def main(argv: list[str] | None = None) -> int:
     add_overrides_argument(p)
     p.add_argument("--screenshot", type=Path, default=None, help="only take the README screenshot")
     p.add_argument("--steps", type=int, default=60, help="screenshot after this many steps")
-    p.add_argument("--drain", metavar="WS_URL", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.drain:
-        drain(args.drain)
-        return 0
-    overrides = {"stop.max_steps": 100000, **parse_assignments(args.overrides)}
+    # the rate is measured on a run that goes on: no step budget, no convergence stop
+    overrides = {"stop.max_steps": 100000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
+    overrides |= parse_assignments(args.overrides)
     demo = Demo(
         args.scenario, viser_port=_port(), api_port=_port(), rate=0, overrides=overrides, view_hz=args.view_hz
     )
