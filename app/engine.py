@@ -3,7 +3,9 @@
 Everything else (viser callbacks, REST handlers) talks to it in two ways only:
 
 * it **reads** :class:`Snapshot` s — immutable records the engine publishes after every step and
-  every command (state, settings, telemetry prefix, display images at ≤ ``view_hz``);
+  every command (state, settings, telemetry prefix); a snapshot's display images are made by the
+  reader that asks for them (:attr:`Snapshot.views`, once per snapshot), never in the engine thread,
+  so the control loop does not pay for the display;
 * it **posts** commands (start, pause, step, reset, update, select) to a queue that the engine drains
   between steps; each command returns a Future that resolves to the snapshot after it was applied
   or raises the ValueError that rejected it (a rejected command changes nothing).
@@ -15,22 +17,27 @@ the REST API.
 from __future__ import annotations
 
 import asyncio
+import copy
 import sys
 import threading
 import time
 import traceback
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
 import trimesh
 
 from dvs_core.camera import Camera
+from dvs_core.estimation import Registration
 from dvs_core.scenarios import Scenario, load_scenario, served
 from dvs_core.sim import Simulation, Telemetry
+from dvs_core.sim.lighting import lighting_at
 from dvs_core.sim.loop import LIVE_PREFIXES
 
 from .overlay import error_rgb, to_rgb8
@@ -69,11 +76,36 @@ class SceneInfo:
 
 @dataclass(frozen=True)
 class Views:
-    """Display images, RGB uint8: reference, current and photometric error (None before step 0)."""
+    """Display images, RGB uint8: reference, current and photometric error (None before step 0),
+    and the run's initial image with its unregistered error I − I* (what step 0 will see)."""
 
     reference: np.ndarray
+    initial: np.ndarray
+    initial_error: np.ndarray
     current: np.ndarray | None = None
     error: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ViewSource:
+    """What one snapshot's display images are made from: the run's initial views, and after step 0
+    the current image (a copy) with its registration and the estimator's ``error_image`` (32), which
+    runs in the reader's thread and reads only the estimator's template and photometric model."""
+
+    initial: Views
+    box: tuple[int, int, int, int]
+    image: np.ndarray | None = None
+    registration: Registration | None = None
+    error_image: Callable[[np.ndarray, Registration], np.ndarray] | None = None
+
+    def views(self) -> Views:
+        if self.image is None or self.registration is None or self.error_image is None:
+            return self.initial
+        crop = self.error_image(self.image, self.registration)  # over the template's box
+        full = np.full(self.image.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
+        x0, y0 = self.box[:2]
+        full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
+        return replace(self.initial, current=_frozen(to_rgb8(self.image)), error=_frozen(error_rgb(full)))
 
 
 @dataclass(frozen=True)
@@ -89,6 +121,8 @@ class Snapshot:
     playing: bool
     hz: float  # measured loop rate while playing (median of recent steps), 0 when paused
     eps: np.ndarray  # control error (12) of the last step (NaN before step 0)
+    rms: float  # RMS grey-level error of the last registration (32) (NaN before step 0)
+    t: float  # simulated time of the last step, s (NaN before step 0)
     twist: np.ndarray  # (v, ω) commanded at the last step
     t_err: np.ndarray  # ground truth T_c*c translation, m
     r_err: np.ndarray  # ground truth T_c*c θu, rad
@@ -97,7 +131,7 @@ class Snapshot:
     template_box: tuple[int, int, int, int]
     p_star: tuple[float, float] | None
     scene: SceneInfo
-    views: Views
+    source: ViewSource = field(repr=False)
     log: TelemetryLog = field(repr=False)
     n: int = 0  # telemetry rows of this snapshot: log rows [0, n)
     message: str = ""  # the last engine fault, if any
@@ -110,6 +144,11 @@ class Snapshot:
             return 0.0
         since = (time.perf_counter() if now is None else now) - self.stepped_at
         return min(self.hz, 1.0 / since) if since > 0 else self.hz
+
+    @cached_property
+    def views(self) -> Views:
+        """The display images (made on first use by the reading thread, then kept)."""
+        return self.source.views()
 
     def telemetry(self, since: int = 0) -> dict[str, np.ndarray]:
         """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..n-1."""
@@ -124,6 +163,25 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 def _ro(a: Any) -> np.ndarray:
     """A read-only float copy."""
     return _frozen(np.array(a, dtype=float))
+
+
+def _initial_views(sim: Simulation, reference: np.ndarray) -> Views:
+    """Views of a new run: the image the camera sees at step 0 (rendered with a copy of the run's
+    noise generator, so it is that very image) and its error I − I* over the template, unregistered."""
+    w = sim.scenario.world
+    frame = sim.renderer.render(
+        sim.robot.T_wc,
+        lighting=lighting_at(w, sim.k),
+        color=w.color,
+        noise_sigma=w.noise_sigma,
+        rng=copy.deepcopy(sim.rng),
+    )
+    diff = np.asarray(frame.image, np.float32) - np.asarray(sim.reference_frame.image, np.float32)
+    inside = np.zeros(diff.shape[:2], dtype=bool)
+    x0, y0, bw, bh = sim.template_box
+    inside[y0 : y0 + bh, x0 : x0 + bw] = True
+    diff[~(inside & sim.estimator.template.mask)] = np.nan
+    return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(error_rgb(diff)))
 
 
 def _scene_info(sim: Simulation) -> SceneInfo:
@@ -172,7 +230,6 @@ class Engine:
         scenario: Scenario,
         *,
         rate: float | None = None,
-        view_hz: float = 10.0,
         defaults: dict[str, Any] | None = None,
         max_queue: int = 16,
         max_merged: int = 256,
@@ -180,13 +237,10 @@ class Engine:
     ) -> None:
         if rate is not None and not (np.isfinite(rate) and rate >= 0):
             raise ValueError(f"rate must be None or a finite number >= 0, got {rate!r}")
-        if not (np.isfinite(view_hz) and view_hz > 0):
-            raise ValueError(f"view_hz must be > 0, got {view_hz!r}")
         if max_queue < 1 or max_merged < 1 or not command_timeout > 0:
             raise ValueError("max_queue, max_merged and command_timeout must be positive")
         self.rate = rate
         self.defaults = dict(defaults or {})  # overrides applied to every scenario selected later
-        self.view_period = 1.0 / view_hz
         self.max_queue, self.max_merged, self.command_timeout = max_queue, max_merged, command_timeout
         self._pending: deque[_Command] = deque()
         self._qcond = threading.Condition()
@@ -196,7 +250,6 @@ class Engine:
         self._playing = False
         self._intervals: deque[float] = deque(maxlen=30)
         self._last_step_t = 0.0
-        self._views_t = -np.inf
         self._version = 0
         self._run = 0
         self._message = ""
@@ -291,17 +344,13 @@ class Engine:
         self._intervals.clear()
         self._log = TelemetryLog()
         self._scene = _scene_info(sim)
-        self._ref_view = _frozen(to_rgb8(sim.reference_frame.image))
-        self._views = Views(self._ref_view)
-        self._publish(views=True)
+        self._initial = _initial_views(sim, _frozen(to_rgb8(sim.reference_frame.image)))
+        self._initial_of = sim.scenario  # a live change before step 0 (lighting, noise) redoes it
+        self._publish()
 
-    def _publish(self, *, views: bool = False) -> None:
+    def _publish(self) -> None:
         sim = self.sim
         self._log.extend(sim.telemetry.rows[len(self._log) :])
-        now = time.perf_counter()
-        if views or now - self._views_t >= self.view_period:
-            self._views = self._make_views()
-            self._views_t = now
         last = sim.last
         nan6 = np.full(6, np.nan)
         t_err, r_err = sim.ground_truth_pose_error()  # ground truth T_c*c (display only)
@@ -316,6 +365,8 @@ class Engine:
             playing=self._playing,
             hz=1.0 / float(np.median(self._intervals)) if self._playing and self._intervals else 0.0,
             eps=_ro(last.eps if last else nan6),
+            rms=float(last.registration.rms) if last else np.nan,
+            t=(sim.k - 1) * sim.scenario.dt if last else np.nan,
             twist=_ro(last.twist if last else np.zeros(6)),
             t_err=_ro(t_err),
             r_err=_ro(r_err),
@@ -324,7 +375,7 @@ class Engine:
             template_box=tuple(int(v) for v in sim.template_box),
             p_star=tuple(float(v) for v in sim.controller.p_star) if sim.controller else None,
             scene=self._scene,
-            views=self._views,
+            source=self._view_source(),
             log=self._log,
             n=len(self._log),
             message=self._message,
@@ -334,16 +385,20 @@ class Engine:
             self._snap = snap
             self._cond.notify_all()
 
-    def _make_views(self) -> Views:
+    def _view_source(self) -> ViewSource:
         sim = self.sim
         if sim.current_frame is None or sim.last is None:
-            return Views(self._ref_view)
-        img = sim.current_frame.image
-        crop = sim.estimator.error_image(img, sim.last.registration)  # over the template's box
-        full = np.full(img.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
-        x0, y0 = sim.template_box[:2]
-        full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
-        return Views(self._ref_view, _frozen(to_rgb8(img)), _frozen(error_rgb(full)))
+            if sim.scenario is not self._initial_of:
+                self._initial = _initial_views(sim, self._initial.reference)
+                self._initial_of = sim.scenario
+            return ViewSource(self._initial, sim.template_box)
+        return ViewSource(
+            self._initial,
+            sim.template_box,
+            _frozen(np.array(sim.current_frame.image, dtype=np.float32)),
+            sim.last.registration,
+            sim.estimator.error_image,
+        )
 
     def _updated(self, current: Scenario, overrides: Any) -> Scenario:
         if not isinstance(overrides, dict) or not overrides:
@@ -421,7 +476,7 @@ class Engine:
             self._playing = False
         if not self.sim.active:
             self._playing = False
-        self._publish(views=not self._playing)
+        self._publish()
 
     def _period(self) -> float:
         rate = 1.0 / self.sim.scenario.dt if self.rate is None else self.rate

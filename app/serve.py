@@ -1,7 +1,7 @@
 """``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
 
     dvs serve [--scenario plane] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
-              [--rate HZ] [--paused] [--token TOKEN] [--set KEY=VALUE ...]
+              [--rate HZ] [--view-hz HZ] [--paused] [--token TOKEN] [--set KEY=VALUE ...]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
@@ -52,13 +52,14 @@ class Demo:
         max_runs: int = 2,
         max_stored: int = 20,
         token: str | None = None,
+        view_hz: float = 10.0,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         self.host = host
         self.policy = Policy.for_bind(host, token)
         self.engine = Engine(sc, rate=rate, defaults=overrides)
         with guarded_websockets(self.policy):
-            self.viewer = Viewer(self.engine, host=host, port=viser_port)
+            self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz)
         self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
         self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
         self.api_url = f"http://{host}:{api_port}"
@@ -110,6 +111,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument(
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )
+    p.add_argument(
+        "--view-hz", type=float, default=10.0, help="display rate of the browser view, Hz (default 10)"
+    )
     p.add_argument("--paused", action="store_true", help="do not start the run on launch")
     p.add_argument(
         "--token",
@@ -134,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             rate=args.rate,
             overrides=overrides,
             token=args.token,
+            view_hz=args.view_hz,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)
