@@ -57,6 +57,7 @@ def test_a_command_that_times_out_is_dropped_not_applied_later(engine):
 
 def test_a_flood_of_updates_does_not_starve_the_loop(engine):
     """Flat out (rate 0) a step is always due: steps and command groups must alternate."""
+    engine.call("update", {"stop.tol_v": 1e-12, "stop.tol_w": 1e-12})  # the run must not end meanwhile
     engine.call("start")
     engine.wait(lambda s: s.k >= 3, timeout=60)
     stop = threading.Event()
@@ -75,6 +76,7 @@ def test_a_flood_of_updates_does_not_starve_the_loop(engine):
     for t in threads:
         t.join()
     steps = engine.snapshot.k - k0
+    assert engine.snapshot.phase == "running", engine.snapshot.reason
     print(f"\nflood: {len(versions)} update groups and {steps} steps in 3 s")
     assert len(versions) > 10 and steps >= len(versions) - 2  # the bug: ~0 steps among the commands
     snap = engine.snapshot  # hz is measured from the time since the last step: a stall reads as slow
