@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -29,11 +30,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.estimation.blas import limit_blas_threads
-from dvs_core.estimation.features import ReferenceFeatures, parallax_seed
+from dvs_core.estimation.check import Check, self_check
+from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
+from dvs_core.estimation.selection import choose_parallax
 from dvs_core.estimation.solver import (
     _CONTROL,
     LevelResult,
@@ -44,7 +47,7 @@ from dvs_core.estimation.solver import (
     evaluate,
     solve_level,
 )
-from dvs_core.estimation.template import Template, as_channels, gradient_stack
+from dvs_core.estimation.template import Level, Template, as_channels, gradient_stack
 from dvs_core.estimation.warp import GeoState, project
 from dvs_core.geometry import sl3_normalise
 
@@ -55,6 +58,8 @@ __all__ = ["DirectEstimator"]
 
 _SINGLE_LEVEL_PX = 2.0
 """Correction (full-res px) of the last tracked frame below which tracking uses the finest level only."""
+_RETEST_FRAMES = 10
+"""Tracked planar frames between two tests of the parallax model (``parallax="auto"``)."""
 _COARSE_TOLERANCE = 0.05
 """Step (in its own pixels) that ends a coarse level: it only has to bring the estimate into the basin of
 the next level, several of its pixels wide; below ~0.05 px its steps follow the noise of the blurred
@@ -97,39 +102,53 @@ class DirectEstimator:
         self._prior: Prior | None = None
         self._correction = float("inf")
         self.planar: bool | None = None if o.parallax == "auto" else o.parallax == "off"
+        self._since_test = 0
 
     # ----------------------------------------------------------------------------------- public
     def initialise(self, image: ArrayLike) -> Registration:
-        """Global initialisation (features + RANSAC) followed by coarse-to-fine direct refinement."""
+        """Global initialisation: features + RANSAC seeds, each refined coarse to fine by (32), then the
+        model choice among the fits that pass the self-check (:mod:`dvs_core.estimation.check`).
+
+        Seeds: the planar model from the RANSAC homography H; the parallax model from the fundamental
+        matrix F (:func:`parallax_seed`) and from the planar fit (e = 0, ρ* along the first basis
+        function).  The parallax model is always fitted unless ``parallax="off"``; of its fits the one
+        of lowest cost is kept, and with ``"auto"`` it is compared with the planar fit by the penalised
+        cost of :mod:`dvs_core.estimation.selection`.
+        """
         t0 = time.perf_counter()
         t = self.template
-        img = as_channels(image, self.options.color, t.shape)
+        o = self.options
+        img = as_channels(image, o.color, t.shape)
         pyr = self._pyramid(img, len(t.levels))
         if self._features is None:
             self._features = ReferenceFeatures(t.image, t.mask)
         fm = self._features.match(img)
-        nb = t.rho_basis.size
-        c0 = np.eye(nb)[0]
+        all_levels = range(len(t.levels) - 1, -1, -1)
         G_h = sl3_normalise(t.N @ fm.H @ t.N_inv) if fm is not None and fm.H is not None else np.eye(3)
-        planar = GeoState(G_h, np.zeros(3), c0, e_free=False, c_free=False)
-        best = self._register(pyr, planar, None, range(len(t.levels) - 1, -1, -1), None)
-        best_planar = True
-        if self.options.parallax != "off":
-            seed = self._parallax_seed(fm, planar)
+        c0 = np.eye(t.rho_basis.size)[0]
+        planar = self._register(pyr, GeoState(G_h, np.zeros(3), c0, False, False), None, all_levels, None)
+        best = planar
+        if o.parallax != "off":
+            fits = []
+            seed = self._parallax_seed(fm)
             if seed is not None:
-                res = self._register(pyr, seed, None, range(len(t.levels) - 1, -1, -1), None)
-                if self.options.parallax == "on" or self._parallax_wins(res, best):
-                    best, best_planar = res, False
-        final = best[0]
-        if self.options.parallax == "on":
-            best_planar = False
-        self.planar = best_planar
+                fits.append(self._register(pyr, seed, None, all_levels, None))
+            if planar.res.failure is None:
+                from_plane = replace(planar.res.geo, e_free=True, c_free=True)
+                fits.append(self._register(pyr, from_plane, planar.res.theta, all_levels[-2:], None))
+            parallax = _best(fits) if fits else None
+            if o.parallax == "on" and parallax is not None:
+                best = parallax
+            elif parallax is not None:
+                best = self._choose(planar, parallax)
+        self.planar = bool(np.all(best.res.geo.e == 0))
         self._prior = None
         self._correction = float("inf")
-        if final.failure is None:
-            self._state = (replace(final.geo, e_free=not best_planar, c_free=False), final.theta)
-            if not best_planar:
-                self._prior = Prior(final.geo.c.copy(), best[2])
+        self._since_test = 0
+        if _failure(best) is None:
+            self._state = (replace(best.res.geo, e_free=not self.planar, c_free=False), best.res.theta)
+            if not self.planar:
+                self._prior = Prior(best.res.geo.c.copy(), best.info)
         return self._result(best, t0)
 
     def track(
@@ -157,22 +176,44 @@ class DirectEstimator:
         n_track = min(self.options.track_levels, len(self.template.levels))
         n = 1 if self._correction < _SINGLE_LEVEL_PX else n_track
         pyr = self._pyramid(img, n)
-        res = self._register(pyr, geo, theta, range(n - 1, -1, -1), prior)
-        if res[0].failure is not None and n < n_track:  # the prediction was worse than the last one
+        fit = self._register(pyr, geo, theta, range(n - 1, -1, -1), prior)
+        if _failure(fit) is not None and n < n_track:  # the prediction was worse than the last one
             pyr = self._pyramid(img, n_track)
             again = self._register(pyr, geo, theta, range(n_track - 1, -1, -1), prior)
-            res = (again[0], res[1] + again[1], again[2], res[3] + again[3])
-        final = res[0]
-        if final.failure is not None:
+            fit = again._replace(
+                iterations=fit.iterations + again.iterations, history=fit.history + again.history
+            )
+        if _failure(fit) is not None:
             return self.initialise(image)
+        final = fit.res
         before, after = (control_points(g, self._control_rho, self.template.scale) for g in (geo, final.geo))
         self._correction = float(np.abs(after - before).max())
+        if self.planar and self.options.parallax == "auto":
+            fit = self._retest_parallax(pyr, fit)
+        final = fit.res
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
-            self._prior = Prior(final.geo.c.copy(), self._prior.info + res[2])
+            self._prior = Prior(final.geo.c.copy(), self._prior.info + fit.info)
         if twist is not None and not self.planar:
             self.predictor.observe(self.template.N_inv @ final.geo.e)
-        return self._result(res, t0)
+        return self._result(fit, t0)
+
+    def _retest_parallax(self, pyr: list[F32], planar: _Fit) -> _Fit:
+        """Every :data:`_RETEST_FRAMES` planar frames, fit the parallax model from the planar estimate on the
+        finest level and switch to it when the penalised cost of :meth:`_choose` prefers it (parallax
+        becomes observable as the baseline grows)."""
+        self._since_test += 1
+        if self._since_test < _RETEST_FRAMES:
+            return planar
+        self._since_test = 0
+        c0 = np.eye(self.template.rho_basis.size)[0]
+        seed = replace(planar.res.geo, e=np.zeros(3), c=c0, e_free=True, c_free=True)
+        parallax = self._register(pyr, seed, planar.res.theta, range(0, -1, -1), None)
+        best = self._choose(planar, parallax)
+        if best is parallax:
+            self.planar = False
+            self._prior = Prior(parallax.res.geo.c.copy(), parallax.info)
+        return best
 
     def error_image(self, image: ArrayLike, r: Registration) -> F32:
         """Photometric error S•I(w(p*)) + β − I*(p*) over the template's bounding box (NaN outside)."""
@@ -219,8 +260,8 @@ class DirectEstimator:
 
     def _register(
         self, pyr: list[F32], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None
-    ) -> tuple[LevelResult, int, F64, list[float]]:
-        """Coarse-to-fine ESM; returns (finest result, total iterations, c-information, cost history)."""
+    ) -> _Fit:
+        """Coarse-to-fine ESM, then the self-check on the finest level."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
@@ -240,10 +281,24 @@ class DirectEstimator:
             geo, theta = res.geo, res.theta
             scale = self._scale(geo)
         assert res is not None
-        info = None
-        if res.failure is None and not np.all(res.geo.e == 0):
-            info = res.c_information if res.c_information is not None else self._information(pyr, res)
-        return res, total, info, history
+        info, check = None, None
+        if res.failure is None:
+            if not np.all(res.geo.e == 0):
+                info = res.c_information if res.c_information is not None else self._information(pyr, res)
+            assert res.residuals is not None
+            check = self_check(pb.level, res.geo, res.residuals, self.template.rho_basis, 2.0**pb.level.index)
+        return _Fit(res, total, info, history, pb.level, check)
+
+    def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
+        """``parallax="auto"``: the fit that passes the self-check; both do: the penalised cost decides."""
+        if _failure(parallax) is not None:
+            return planar
+        if _failure(planar) is not None:
+            return parallax
+        assert planar.res.residuals is not None and parallax.res.residuals is not None
+        extra = 3 + self.template.rho_basis.size - 1
+        choice = choose_parallax(parallax.level, planar.res.residuals, parallax.res.residuals, extra)
+        return parallax if choice.parallax else planar
 
     def _scale(self, geo: GeoState) -> float:
         """Linear magnification of the template in the current image (area ratio of a small triangle)."""
@@ -258,31 +313,21 @@ class DirectEstimator:
         geo = replace(res.geo, c_free=True)
         return c_information(evaluate(self._problem(pyr, 0, None), geo, res.theta), geo)
 
-    def _parallax_seed(self, fm: object, planar: GeoState) -> GeoState | None:
-        from dvs_core.estimation.features import FeatureMatch
-
+    def _parallax_seed(self, fm: FeatureMatch | None) -> GeoState | None:
+        """Parallax seed from F and its inliers (:func:`parallax_seed`), or None without F."""
         t = self.template
-        if not isinstance(fm, FeatureMatch) or fm.F is None or fm.F_inliers.sum() < 15:
+        if fm is None or fm.F is None or fm.F_inliers.sum() < 15:
             return None
         inl = fm.F_inliers
         F_n = t.N_inv.T @ fm.F @ t.N_inv
-        G, e, c, disp = parallax_seed(
-            F_n, t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl]), t.rho_basis
-        )
-        if self.options.parallax == "auto" and fm.prefers_plane and disp * t.scale < 0.5:
-            return None  # F-vs-H: the homography explains the matches and the parallax is sub-pixel
+        ref, cur = t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl])
+        G, e, c, _ = parallax_seed(F_n, ref, cur, t.rho_basis)
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(e))):
+            return None
         return GeoState(G, e, c, e_free=True, c_free=True)
 
-    def _parallax_wins(self, par: tuple[LevelResult, ...], pl: tuple[LevelResult, ...]) -> bool:
-        a, b = par[0], pl[0]
-        if a.failure is not None:
-            return False
-        if b.failure is not None:
-            return True
-        return a.rms**2 < (1.0 - self.options.parallax_gain) * b.rms**2
-
-    def _result(self, res: tuple[LevelResult, int, F64 | None, list[float]], t0: float) -> Registration:
-        final, total, _, history = res
+    def _result(self, fit: _Fit, t0: float) -> Registration:
+        final, total, history = fit.res, fit.iterations, fit.history
         t = self.template
         geo = final.geo
         G = t.N_inv @ geo.G @ t.N
@@ -307,9 +352,7 @@ class DirectEstimator:
             "surface": a.copy(),
             "theta": final.theta.copy(),
         }
-        failure = final.failure
-        if failure is None and final.median_abs > max(0.35 * float(np.std(t.levels[0].ref)), 4.0):
-            failure = f"diverged: median absolute error {final.median_abs:.1f} grey levels after registration"
+        failure = _failure(fit)
         return Registration(
             G=G,
             e=e,
@@ -326,4 +369,34 @@ class DirectEstimator:
             rho_map=rho_map,
             _basis=t.rho_basis,
             _N=t.N,
+            inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),
+            misregistration_px=fit.check.misregistration_px if fit.check else float("nan"),
         )
+
+
+class _Fit(NamedTuple):
+    """One registration: the finest level's result, the totals, the c-information, the self-check."""
+
+    res: LevelResult
+    iterations: int
+    info: F64 | None
+    history: list[float]
+    level: Level
+    check: Check | None
+
+
+def _failure(fit: _Fit) -> str | None:
+    """Why the fit is not usable (solver failure, divergence, self-check), or None."""
+    res = fit.res
+    if res.failure is not None:
+        return res.failure
+    contrast = float(np.std(fit.level.ref))
+    if res.median_abs > max(0.35 * contrast, 4.0):
+        return f"diverged: median absolute error {res.median_abs:.1f} grey levels after registration"
+    return fit.check.failure if fit.check is not None else None
+
+
+def _best(fits: list[_Fit]) -> _Fit:
+    """The usable fit of lowest RMS (the lowest RMS when none is usable)."""
+    usable = [f for f in fits if _failure(f) is None]
+    return min(usable or fits, key=lambda f: f.res.rms if np.isfinite(f.res.rms) else np.inf)

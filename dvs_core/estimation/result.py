@@ -22,8 +22,10 @@ class Registration:
     zero in planar mode).  ``photometric`` holds the gains S (``gain``: the global S_ij, (C, C)),
     biases β and the raw coefficients.  ``cost_history`` lists the cost (32) per template pixel after
     each accepted iteration, all levels coarse to fine; ``rms`` is the final RMS grey-level error.
-    ``ok`` is False with a ``failure`` reason when the registration diverged, produced NaNs, or too
-    little of the template was visible; the estimate is then not to be used.
+    ``ok`` is False with a ``failure`` reason when the registration diverged, produced NaNs, too
+    little of the template was visible, or the self-check without ground truth rejected it (a folded
+    warp, fewer than half of the pixels fitting, a local misregistration in the residuals: see
+    :mod:`dvs_core.estimation.check`); the estimate is then not to be used.
     """
 
     G: F64
@@ -41,6 +43,10 @@ class Registration:
     rho_map: NDArray[np.float32] = field(repr=False)
     _basis: PolyBasis = field(repr=False)
     _N: F64 = field(repr=False)
+    inlier_fraction: float = float("nan")
+    """Self-check: fraction of the visible template whose residual is within 4.685 σ."""
+    misregistration_px: float = float("nan")
+    """Self-check: RMS local shift left in the residuals (px), see :mod:`dvs_core.estimation.check`."""
 
     @property
     def ok(self) -> bool:

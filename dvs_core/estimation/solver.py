@@ -110,6 +110,10 @@ class LevelResult:
     rms: float
     median_abs: float = float("nan")
     c_information: F64 | None = None
+    residuals: F32 | None = None
+    """Residuals (C, N) of (32) at the returned estimate (NaN where not visible), for the self-check."""
+    sigma: float = 1.0
+    """Robust scale of the last IRLS pass (1 without robust weights)."""
 
 
 def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Evaluation:
@@ -216,7 +220,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             converged = _small(shift, last, pb.tol_px)
             last = shift
             if pb.robust and not converged:
-                sigma = _sigma(ev)  # IRLS: the next pass weighs with the scale of these residuals
+                sigma = min(sigma, _sigma(ev))  # IRLS: the next pass weighs with the scale of these residuals
             H, b = _system(pb, ev, geo)
         else:  # the step raises the cost: a small one means the noise floor of the minimum, else damp
             converged = shift < _FLOOR * pb.tol_px
@@ -229,8 +233,9 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     med = float(np.median(np.abs(rv[:, ::4]))) if vis.any() else float("nan")  # divergence test only
     info = c_information(ev, geo) if geo.c_free and failure is None else None
     return LevelResult(
-        geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med, info
-    )
+        geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med, info,
+        ev.r, sigma,
+    )  # fmt: skip
 
 
 def _small(shift: float, last: float, tol: float) -> bool:

@@ -1,0 +1,151 @@
+"""Self-check of a registration without ground truth: ``ok=True`` must mean the estimate is usable.
+
+The estimator sees only the images and its estimate, so the check uses the residuals of (32) at the
+estimate on the finest level and the warp (29) itself:
+
+1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
+   the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
+   :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
+   warp makes it vanish or change sign somewhere).
+2. **Inliers.**  The fraction of the visible pixels whose residual lies within Tukey's rejection point
+   4.685 σ (σ = 1.4826·MAD of the residuals) must reach :data:`_MIN_INLIERS`: below it the template is
+   mostly occluded, or the fit explains less than half of it.
+3. **Local consistency.**  The template is cut into :data:`_TILES` × :data:`_TILES` tiles.  In each, the
+   inlier residuals are regressed on the template gradient, r ≈ ∇I*ᵀδ (the first-order expansion of
+   (32) for a local shift δ of the warp): δ is the misregistration the warp leaves there.  At the
+   optimum the global parameters have removed every shift the model can represent, so δ measures
+   what it cannot (a wrong model, an occluder that pulled the fit).  The pixel-weighted RMS of δ over the
+   tiles with enough texture must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an
+   estimate may be off and still be used (the linearisation under-reads shifts of several pixels; those
+   leave residuals beyond the rejection point instead and fail test 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dvs_core.estimation.bases import PolyBasis
+from dvs_core.estimation.template import Level
+from dvs_core.estimation.warp import GeoState, project
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+__all__ = ["Check", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
+
+TUKEY = 4.685
+"""Tukey's biweight rejection point, in units of the robust scale σ."""
+_MIN_INLIERS = 0.5
+_TILES = 4
+_MAX_MISREGISTRATION_PX = 0.5
+_MIN_GRADIENT = 1.0
+"""Mean squared template gradient (grey²/px²) a tile needs in its weakest direction to be read: a 1 px
+shift then leaves a residual of at least 1 grey level RMS."""
+_MAX_AREA_SPREAD = 100.0
+_GRID = 9
+
+
+@dataclass(frozen=True)
+class Check:
+    """Verdict of :func:`self_check`: ``failure`` is None when the estimate is usable."""
+
+    failure: str | None
+    inlier_fraction: float
+    misregistration_px: float
+    """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
+
+
+def robust_scale(r: F32) -> float:
+    """σ = 1.4826·MAD of the finite residuals (at least 0.5 grey level, the quantisation floor)."""
+    v = r[np.isfinite(r)]
+    if v.size == 0:
+        return float("nan")
+    return max(1.4826 * float(np.median(np.abs(v - np.median(v)))), 0.5)
+
+
+def inlier_mask(r: F32, sigma: float) -> NDArray[np.bool_]:
+    """Pixels (N,) visible and within 4.685 σ in every channel."""
+    with np.errstate(invalid="ignore"):
+        return np.all(np.abs(r) <= TUKEY * sigma, axis=0)
+
+
+def warp_failure(geo: GeoState, pn: F64, basis: PolyBasis) -> str | None:
+    """Test 1: None if the warp is an orientation-preserving unfolded map over the points ``pn``."""
+    h = 1e-3
+    pts = np.concatenate([pn, pn + np.array([h, 0.0]), pn + np.array([0.0, h])])
+    rho = basis.values(pts) @ geo.c if np.any(geo.e != 0) else np.zeros(len(pts))
+    p, q3 = project(geo.G, geo.e, pts, rho)
+    n = len(pn)
+    centre_sign = np.sign(geo.G[2, 2] + (basis.values(np.zeros((1, 2))) @ geo.c)[0] * geo.e[2])
+    if not np.all(np.isfinite(p)) or not np.all(q3 * centre_sign > 0):
+        return "invalid warp: part of the template maps behind the camera (q3 changes sign)"
+    du, dv = (p[n : 2 * n] - p[:n]) / h, (p[2 * n :] - p[:n]) / h
+    det = du[:, 0] * dv[:, 1] - du[:, 1] * dv[:, 0]
+    if not np.all(det > 0):
+        return "invalid warp: the template is folded or mirrored (det ∂p/∂p* ≤ 0 somewhere)"
+    med = float(np.median(det))
+    if det.max() > _MAX_AREA_SPREAD * med or det.min() < med / _MAX_AREA_SPREAD:
+        spread = f"{_MAX_AREA_SPREAD:.0f}x"
+        return f"invalid warp: the local magnification varies by more than {spread} over the template"
+    return None
+
+
+def _grid_points(level: Level) -> F64:
+    """About _GRID² template pixels of a level spread over the template (for :func:`warp_failure`)."""
+    step = max(len(level.pn) // _GRID**2, 1)
+    return level.pn[::step]
+
+
+def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float) -> Check:
+    """Tests 1–3 of the module docstring on a level (``r`` its residuals (C, N) at ``geo``);
+    ``px_per_level_px`` converts the level's pixels to full-resolution ones (2^level)."""
+    failure = warp_failure(geo, _grid_points(level), basis)
+    visible = np.all(np.isfinite(r), axis=0)
+    n_vis = int(visible.sum())
+    if n_vis == 0:
+        return Check(failure or "no template pixel visible", 0.0, float("nan"))
+    sigma = robust_scale(r[:, visible])
+    inl = inlier_mask(r, sigma)
+    frac = float(inl.sum()) / n_vis
+    shift = _tile_misregistration(level, r, inl) * px_per_level_px
+    if failure is None and frac < _MIN_INLIERS:
+        failure = (
+            f"inconsistent: only {100 * frac:.0f} % of the visible template fits the estimate "
+            f"(residual within {TUKEY} sigma; < {100 * _MIN_INLIERS:.0f} %)"
+        )
+    if failure is None and shift > _MAX_MISREGISTRATION_PX:
+        failure = (
+            f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
+            f"template (> {_MAX_MISREGISTRATION_PX} px)"
+        )
+    return Check(failure, frac, shift)
+
+
+def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_]) -> float:
+    """Pixel-weighted RMS over the textured tiles of the shift δ solving Σ g gᵀ δ = Σ g r (level px)."""
+    k = _TILES
+    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
+    tile = (t[:, 1] * k + t[:, 0])[inl]
+    g = level.grad[:, inl, :] / np.float32(level.to_level)  # (C, n, 2): ∇I* in level pixels
+    rr = np.nan_to_num(r[:, inl])
+    m = k * k
+
+    def tsum(x: NDArray[np.floating]) -> F64:
+        return np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=m)
+
+    a, b, c = tsum(g[..., 0] ** 2), tsum(g[..., 0] * g[..., 1]), tsum(g[..., 1] ** 2)
+    bu, bv = tsum(g[..., 0] * rr), tsum(g[..., 1] * rr)
+    count = np.bincount(tile, minlength=m).astype(float) * r.shape[0]
+    tr, det = a + c, a * c - b * b
+    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
+    expected = len(level.pn) / m
+    use = (count >= 0.25 * expected * r.shape[0]) & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    if not use.any():
+        return 0.0
+    du = (c * bu - b * bv)[use] / det[use]
+    dv = (a * bv - b * bu)[use] / det[use]
+    w = count[use]
+    return float(np.sqrt(np.sum(w * (du**2 + dv**2)) / np.sum(w)))

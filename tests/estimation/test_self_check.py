@@ -1,0 +1,88 @@
+"""Issue 11: the model choice by the penalised direct cost, and ok=True only for usable estimates."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pairs import FIG2, K_HAT, REGION, displaced, pair
+
+from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core.estimation.check import self_check
+from dvs_core.estimation.solver import evaluate
+from dvs_core.estimation.warp import GeoState
+from dvs_core.world.groundtruth import true_correspondences
+from dvs_core.world.lighting import Lighting, Spot
+
+SMALL = ([3.0, -2.0, -3.0], [1.0, 2.0, 3.0])
+SPOT = Lighting(spot=Spot((0.05, -0.05, 0.0), 0.08, 0.8))
+
+
+@pytest.mark.parametrize("shape", ["saddle", "plane"])
+def test_auto_model_choice_with_a_local_light_spot(shape):
+    """The saddle with a light spot was registered planar (0.30 px where parallax gives 0.03 px)."""
+    pr = pair(shape, displaced(*SMALL), lighting=SPOT)
+    opts = EstimatorOptions(parallax="auto", photometric="surface")
+    r = DirectEstimator(pr.ref.image, REGION, K_HAT, options=opts).initialise(pr.cur.image)
+    err = pr.error(r)
+    print(f"{shape} with a spot: planar={r.planar}, error {err:.4f} px")
+    assert r.ok
+    assert r.planar == (shape == "plane")
+    assert err <= 0.06
+
+
+def _occluded_fig2(fraction: float = 0.25) -> tuple[object, np.ndarray, float]:
+    """The Fig. 2 start pair with a bright square over ``fraction`` of the template's current pixels."""
+    pr = pair("saddle", displaced(*FIG2))
+    pix, ok = true_correspondences(pr.ref, pr.cur.T_wc)
+    x0, y0, w, h = REGION
+    grid = np.zeros(pr.ref.image.shape[:2], dtype=bool)
+    grid[y0 : y0 + h, x0 : x0 + w] = True
+    q = pix[grid.ravel() & ok]
+    c = q.mean(axis=0)
+
+    def covered(side: float) -> tuple[float, np.ndarray, np.ndarray]:
+        a, b = (c - side / 2).astype(int), (c + side / 2).astype(int)
+        inside = (q[:, 0] >= a[0]) & (q[:, 0] < b[0]) & (q[:, 1] >= a[1]) & (q[:, 1] < b[1])
+        return float(inside.mean()), a, b
+
+    lo, hi = 1.0, 400.0
+    for _ in range(25):
+        lo, hi = ((lo + hi) / 2, hi) if covered((lo + hi) / 2)[0] < fraction else (lo, (lo + hi) / 2)
+    frac, a, b = covered(hi)
+    img = pr.cur.image.copy()
+    img[a[1] : b[1], a[0] : b[0]] = 200.0
+    return pr, img, frac
+
+
+def test_occluded_fig2_start_is_not_reported_ok_when_wrong():
+    """Robust weights off, the 25 % occluder returned ok=True with a 15 000 px error."""
+    pr, img, frac = _occluded_fig2()
+    r = DirectEstimator(pr.ref.image, REGION, K_HAT).initialise(img)
+    err = pr.error(r)
+    print(f"occluded {100 * frac:.0f} %: ok={r.ok} ({r.failure}), error {err:.2f} px")
+    assert frac >= 0.24
+    assert r.ok is False or err <= 1.0
+
+
+def test_self_check_reads_a_misregistration_from_the_residuals_alone():
+    """A correct estimate passes; the same estimate moved by 1.5 px is read as ≈ 1.5 px and rejected;
+    a mirrored warp is rejected as folded."""
+    pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
+    est = DirectEstimator(pr.ref.image, REGION, K_HAT, options=EstimatorOptions(parallax="off"))
+    r = est.initialise(pr.cur.image)
+    assert r.ok and pr.error(r) < 0.05 and r.misregistration_px < 0.1 and r.inlier_fraction > 0.9
+    t = est.template
+    lv = t.levels[0]
+    pyr = est._pyramid(np.asarray(pr.cur.image, np.float32), 1)
+    geo = GeoState(t.N @ r.G @ t.N_inv, np.zeros(3), np.eye(t.rho_basis.size)[0], False, False)
+    theta = np.asarray(r.photometric["theta"])
+    shift = np.array([[1.0, 0.0, 1.5 / t.scale], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    moved = replace(geo, G=shift @ geo.G)
+    ev = evaluate(est._problem(pyr, 0, None), moved, theta)
+    check = self_check(lv, moved, ev.r, t.rho_basis, 1.0)
+    print(f"1.5 px shift: read {check.misregistration_px:.2f} px, {check.failure}")
+    assert 1.0 < check.misregistration_px < 2.0 and check.failure is not None
+    mirror = replace(geo, G=np.diag([-1.0, 1.0, -1.0]) @ geo.G)
+    assert "folded" in (self_check(lv, mirror, ev.r, t.rho_basis, 1.0).failure or "")
