@@ -3,12 +3,14 @@
 Boundary: the estimator sees ONLY images, the template and the assumed intrinsics K̂ (used by the
 twist predictor).  Never depth, the true K or the true pose.
 
-``initialise`` registers a possibly far image: SIFT + RANSAC (H and F) seed both a planar and a
-parallax model, each refined coarse to fine; with ``parallax="auto"`` the parallax model is kept only if
-it lowers the direct cost (32) by the fraction ``parallax_gain`` (a planar object is detected this way
-and e is then held at 0).  ρ* belongs to the reference image: once estimated it is kept, and each
-``track`` call refines it recursively under a Gaussian prior that accumulates the information of the
-previous frames.  ``track`` starts from the last estimate moved by the twist predictor, on the finest
+``initialise`` registers a possibly far image: SIFT + RANSAC (H and F) seed a planar and a parallax
+model, and the planar fit seeds a second parallax fit; each is refined coarse to fine.  Every fit is
+self-checked without ground truth (:mod:`dvs_core.estimation.check`), and with ``parallax="auto"``
+the parallax model is kept when Schwarz's penalised cost prefers it
+(:mod:`dvs_core.estimation.selection`); a planar estimate has e held at 0, and tracking re-tests the
+parallax model every ``_RETEST_FRAMES`` frames.  ρ* belongs to the reference image: once estimated it
+is kept, and each ``track`` call refines it recursively under a Gaussian prior that accumulates the
+information of the previous frames.  ``track`` starts from the last estimate moved by the twist predictor, on the finest
 level alone when the previous frame's prediction was good (its correction below ``_SINGLE_LEVEL_PX``),
 else on ``track_levels`` levels coarse to fine.  Coarse levels stop at steps of ``_COARSE_TOLERANCE`` of
 their own pixels, the finest at ``tolerance``.

@@ -22,8 +22,9 @@ class EstimatorOptions:
 
     parallax
         ``"on"``: estimate the parallax field ρ* of the warp (29); ``"off"``: planar mode (ρ* ≡ 0,
-        e held at 0); ``"auto"``: decide at :meth:`initialise` (F-vs-H model selection on the features,
-        then keep ρ* only if it reduces the direct cost (32) by ``parallax_gain``).
+        e held at 0); ``"auto"``: fit both models by the direct cost (32) and choose by a penalised
+        cost (:mod:`dvs_core.estimation.selection`) at ``initialise``, and again every few tracked
+        frames while the estimate is planar (parallax becomes observable as the baseline grows).
     photometric
         Model (30): ``"none"`` (S = 1, β = 0), ``"gain_bias"`` (global gain and per-channel bias: with
         the 8 SL(3) parameters the paper's 10-parameter case) or ``"surface"`` (polynomial gain surface
@@ -52,7 +53,6 @@ class EstimatorOptions:
     surface_degree: int = 3
     max_pixels: int | None = None
     min_visible: float = 0.25
-    parallax_gain: float = 0.1
     track_levels: int = 2
     refine_parallax: bool = True
 
@@ -75,8 +75,6 @@ class EstimatorOptions:
             raise ValueError(f"tolerance must be a positive number of pixels, got {self.tolerance!r}")
         if not 0.0 < self.min_visible <= 1.0:
             raise ValueError(f"min_visible must be in (0, 1], got {self.min_visible!r}")
-        if not 0.0 <= self.parallax_gain < 1.0:
-            raise ValueError(f"parallax_gain must be in [0, 1), got {self.parallax_gain!r}")
         if self.max_pixels is not None and (isinstance(self.max_pixels, bool) or self.max_pixels < 100):
             raise ValueError(f"max_pixels must be None or at least 100, got {self.max_pixels!r}")
         for name in ("color", "robust", "refine_parallax"):
