@@ -12,7 +12,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("dvs_core.sim.cli", "run a scenario headless and write telemetry and figures"),
     "sweep": ("dvs_core.sim.sweep", "Monte-Carlo sweep of initial poses and calibration errors"),
     "snapshot": ("dvs_core.world.snapshot", "render a reference and a displaced image to PNG"),
-    "bench": ("dvs_core.bench", "benchmarks: render, registration, loop, association, features, all"),
+    "bench": (
+        "dvs_core.bench",
+        "benchmarks: render, registration, generalisation, loop, association, features, all",
+    ),
 }
 
 

@@ -9,7 +9,7 @@ import importlib
 import os
 import sys
 
-BENCHMARKS = ("render", "registration", "loop", "association", "features")
+BENCHMARKS = ("render", "registration", "generalisation", "loop", "association", "features")
 
 
 def machine_line() -> str:
