@@ -14,10 +14,12 @@ estimate on the finest level and the warp (29) itself:
    inlier residuals are regressed on the template gradient, r ≈ ∇I*ᵀδ (the first-order expansion of
    (32) for a local shift δ of the warp): δ is the misregistration the warp leaves there.  At the
    optimum the global parameters have removed every shift the model can represent, so δ measures
-   what it cannot (a wrong model, an occluder that pulled the fit).  The pixel-weighted RMS of δ over the
-   tiles with enough texture must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an
-   estimate may be off and still be used (the linearisation under-reads shifts of several pixels; those
-   leave residuals beyond the rejection point instead and fail test 2).
+   what it cannot (a wrong model, an occluder that pulled the fit).  The pixel-weighted RMS of δ over
+   the tiles with enough texture, less the part the noise alone gives, must stay below
+   :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off and still be used: the read
+   is a lower bound (a tile reads the mean of the error field over it: 0.6–0.9 of the true RMS error
+   on the saddle tracked planar), and shifts of several pixels leave residuals beyond the rejection
+   point instead, which test 2 counts.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ __all__ = ["Check", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
 TUKEY = 4.685
 """Tukey's biweight rejection point, in units of the robust scale σ."""
 _MIN_INLIERS = 0.5
-_TILES = 4
+_TILES = 8
 _MAX_MISREGISTRATION_PX = 0.5
 _MIN_GRADIENT = 1.0
 """Mean squared template gradient (grey²/px²) a tile needs in its weakest direction to be read: a 1 px
@@ -110,7 +112,7 @@ def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_lev
     sigma = robust_scale(r[:, visible])
     inl = inlier_mask(r, sigma)
     frac = float(inl.sum()) / n_vis
-    shift = _tile_misregistration(level, r, inl) * px_per_level_px
+    shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template fits the estimate "
@@ -124,8 +126,9 @@ def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_lev
     return Check(failure, frac, shift)
 
 
-def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_]) -> float:
-    """Pixel-weighted RMS over the textured tiles of the shift δ solving Σ g gᵀ δ = Σ g r (level px)."""
+def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
+    """Pixel-weighted RMS over the textured tiles of the shift δ solving Σ g gᵀ δ = Σ g r (level px),
+    less the part noise alone would give, E‖δ‖² = σ² tr (Σ g gᵀ)⁻¹ (white residuals of scale σ)."""
     k = _TILES
     t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
     tile = (t[:, 1] * k + t[:, 0])[inl]
@@ -147,5 +150,6 @@ def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_]) -> float
         return 0.0
     du = (c * bu - b * bv)[use] / det[use]
     dv = (a * bv - b * bu)[use] / det[use]
+    noise = sigma**2 * tr[use] / det[use]
     w = count[use]
-    return float(np.sqrt(np.sum(w * (du**2 + dv**2)) / np.sum(w)))
+    return float(np.sqrt(max(np.sum(w * (du**2 + dv**2 - noise)), 0.0) / np.sum(w)))

@@ -61,7 +61,10 @@ __all__ = ["DirectEstimator"]
 _SINGLE_LEVEL_PX = 2.0
 """Correction (full-res px) of the last tracked frame below which tracking uses the finest level only."""
 _RETEST_FRAMES = 10
-"""Tracked planar frames between two tests of the parallax model (``parallax="auto"``)."""
+"""Tracked planar frames between two tests of the parallax model (``parallax="auto"``)..."""
+_RETEST_MIN_FRAMES = 2
+"""... or fewer while the planar fit leaves a local misregistration above ``_RETEST_PX`` (px)."""
+_RETEST_PX = 0.1
 _COARSE_TOLERANCE = 0.05
 """Step (in its own pixels) that ends a coarse level: it only has to bring the estimate into the basin of
 the next level, several of its pixels wide; below ~0.05 px its steps follow the noise of the blurred
@@ -192,6 +195,8 @@ class DirectEstimator:
         self._correction = float(np.abs(after - before).max())
         if self.planar and self.options.parallax == "auto":
             fit = self._retest_parallax(pyr, fit)
+        elif refine:
+            fit = self._refit_parallax(pyr, fit)
         final = fit.res
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
@@ -200,17 +205,40 @@ class DirectEstimator:
             self.predictor.observe(self.template.N_inv @ final.geo.e)
         return self._result(fit, t0)
 
-    def _retest_parallax(self, pyr: list[F32], planar: _Fit) -> _Fit:
-        """Every :data:`_RETEST_FRAMES` planar frames, fit the parallax model from the planar estimate on the
-        finest level and switch to it when the penalised cost of :meth:`_choose` prefers it (parallax
-        becomes observable as the baseline grows)."""
+    def _refit_parallax(self, pyr: list[F32], fit: _Fit) -> _Fit:
+        """While the self-check reads a local misregistration above :data:`_RETEST_PX`, refit the parallax
+        model by :meth:`_parallax_from` (at most every :data:`_RETEST_MIN_FRAMES` frames) and keep the
+        refit when it lowers the cost: a prior accumulated while the parallax was barely observable (an
+        initialisation near the reference) would otherwise pin a wrong ρ* and e near the saddle at 0."""
         self._since_test += 1
-        if self._since_test < _RETEST_FRAMES:
+        misfit = fit.check is not None and fit.check.misregistration_px > _RETEST_PX
+        if not misfit or self._since_test < _RETEST_MIN_FRAMES:
+            return fit
+        self._since_test = 0
+        refit = self._parallax_from(pyr, fit)
+        if _failure(refit) is not None or not refit.res.rms < fit.res.rms:
+            return fit
+        self._prior = Prior(refit.res.geo.c.copy(), refit.info)
+        return refit._replace(info=np.zeros_like(refit.info))  # its information is in the new prior
+
+    def _parallax_from(self, pyr: list[F32], fit: _Fit) -> _Fit:
+        """The parallax model fitted on the finest level, without prior, from the homography of ``fit``
+        with e = 0 and ρ* along the first basis function (off the saddle of the bilinear term ρ*e)."""
+        c0 = np.eye(self.template.rho_basis.size)[0]
+        seed = replace(fit.res.geo, e=np.zeros(3), c=c0, e_free=True, c_free=True)
+        return self._register(pyr, seed, fit.res.theta, range(0, -1, -1), None)
+
+    def _retest_parallax(self, pyr: list[F32], planar: _Fit) -> _Fit:
+        """Every :data:`_RETEST_FRAMES` planar frames, or every :data:`_RETEST_MIN_FRAMES` while the
+        self-check reads a local misregistration above :data:`_RETEST_PX` in the planar fit, fit the
+        parallax model from the planar estimate on the finest level and switch to it when the penalised
+        cost of :meth:`_choose` prefers it (parallax becomes observable as the baseline grows)."""
+        self._since_test += 1
+        misfit = planar.check is not None and planar.check.misregistration_px > _RETEST_PX
+        if self._since_test < (_RETEST_MIN_FRAMES if misfit else _RETEST_FRAMES):
             return planar
         self._since_test = 0
-        c0 = np.eye(self.template.rho_basis.size)[0]
-        seed = replace(planar.res.geo, e=np.zeros(3), c=c0, e_free=True, c_free=True)
-        parallax = self._register(pyr, seed, planar.res.theta, range(0, -1, -1), None)
+        parallax = self._parallax_from(pyr, planar)
         best = self._choose(planar, parallax)
         if best is parallax:
             self.planar = False
