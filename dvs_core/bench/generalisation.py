@@ -63,7 +63,10 @@ def _renderer(kind: str, texture: str, shape_param: float, seed: int) -> Rendere
     kw: dict[str, float] = {}
     if kind == "terrain":
         kw["amplitude"] = shape_param
-    scene = make_scene(kind, size=0.5, curvature=shape_param, texture=texture, seed=seed, **kw)
+    background = "pebbles" if texture == "granite" else "granite"  # the object's texture would match there
+    scene = make_scene(
+        kind, size=0.5, curvature=shape_param, texture=texture, background_texture=background, seed=seed, **kw
+    )
     return Renderer(scene, CAMERA, supersample=2)
 
 

@@ -60,6 +60,10 @@ __all__ = ["DirectEstimator"]
 
 _SINGLE_LEVEL_PX = 2.0
 """Correction (full-res px) of the last tracked frame below which tracking uses the finest level only."""
+_PLANE_SEEDS = 3
+"""Parallax seeds from the planar fit (e = 0, ρ* along each of the first basis functions)."""
+_FINISH = 2
+"""Parallax seeds refined on the finest level after the coarse levels (lowest cost first)."""
 _RETEST_FRAMES = 10
 """Tracked planar frames between two tests of the parallax model (``parallax="auto"``)..."""
 _RETEST_MIN_FRAMES = 2
@@ -134,14 +138,15 @@ class DirectEstimator:
         planar = self._register(pyr, GeoState(G_h, np.zeros(3), c0, False, False), None, all_levels, None)
         best = planar
         if o.parallax != "off":
-            fits = []
+            seeds: list[tuple[GeoState, F64 | None]] = []
             seed = self._parallax_seed(fm)
             if seed is not None:
-                fits.append(self._register(pyr, seed, None, all_levels, None))
+                seeds.append((seed, None))
             if planar.res.failure is None:
-                from_plane = replace(planar.res.geo, e_free=True, c_free=True)
-                fits.append(self._register(pyr, from_plane, planar.res.theta, all_levels[-2:], None))
-            parallax = _best(fits) if fits else None
+                for k in range(min(_PLANE_SEEDS, t.rho_basis.size)):
+                    c = np.eye(t.rho_basis.size)[k]
+                    seeds.append((replace(planar.res.geo, c=c, e_free=True, c_free=True), planar.res.theta))
+            parallax = self._multistart(pyr, seeds) if seeds else None
             if o.parallax == "on" and parallax is not None:
                 best = parallax
             elif parallax is not None:
@@ -318,6 +323,27 @@ class DirectEstimator:
             assert res.residuals is not None
             check = self_check(pb.level, res.geo, res.residuals, self.template.rho_basis, 2.0**pb.level.index)
         return _Fit(res, total, info, history, pb.level, check)
+
+    def _multistart(self, pyr: list[F32], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
+        """The parallax model from several seeds, scored by the direct cost: each seed is refined on the
+        coarse levels, the :data:`_FINISH` of lowest cost on the finest, and the usable fit of lowest
+        cost is kept.  The bilinear term ρ*e has several minima (e and ρ* of another shape that fit
+        the template almost as well but split G wrongly): one seed alone lands in a wrong one on about
+        one Fig. 2-sized start in ten, and then the planar fit's seeds, ρ* along one basis function
+        each, usually find the right one."""
+        n = len(self.template.levels)
+        if n == 1:
+            return _best([self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds])
+        coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None) for g, th in seeds]
+        alive = sorted((f for f in coarse if f.res.failure is None), key=lambda f: f.res.rms)
+        if not alive:
+            return _best(coarse)
+        fine = []
+        for f in alive[:_FINISH]:
+            end = self._register(pyr, f.res.geo, f.res.theta, range(0, -1, -1), None)
+            total, history = f.iterations + end.iterations, f.history + end.history
+            fine.append(end._replace(iterations=total, history=history))
+        return _best(fine)
 
     def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
         """``parallax="auto"``: the fit that passes the self-check; both do: the penalised cost decides."""
