@@ -136,7 +136,11 @@ def _so3_left_jacobian(w: F64) -> F64:
     W = skew(w)
     if theta < 1e-6:
         return np.eye(3) + 0.5 * W + W @ W / 6.0
-    return np.eye(3) + (1.0 - np.cos(theta)) / theta**2 * W + (theta - np.sin(theta)) / theta**3 * (W @ W)
+    return (
+        np.eye(3)
+        + (1.0 - np.cos(theta)) / theta**2 * W
+        + (theta - np.sin(theta)) / theta**3 * (W @ W)
+    )
 
 
 def se3_exp(xi: ArrayLike) -> F64:

@@ -367,12 +367,7 @@ class FeatureEstimator:
         return vis, px[vis], 0.5 * (cov + cov.T)
 
     def associate(
-        self,
-        z: ArrayLike,
-        G: F64 | None = None,
-        e: F64 | None = None,
-        *,
-        method: Method | None = None,
+        self, z: ArrayLike, G: F64 | None = None, e: F64 | None = None, *, method: Method | None = None,
         limit: int | None = None,
     ) -> tuple[NDArray[np.intp], F64, Association]:
         """Pair detections z (N, 2, pixels) with the features predicted by (G, e) (pixels; default: last).

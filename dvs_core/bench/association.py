@@ -140,13 +140,8 @@ def plot(results: list[dict[str, dict[str, float]]], path: str) -> None:
     labels = [f"{m.upper()}-{x.upper()}" for m, x in COMBOS]
     for ax, field, title in zip(axes, ("fp", "fn"), ("false positives", "false negatives"), strict=True):
         stats = [mean_ci(np.array([r[f"{m}-{x}"][field] for r in results])) for m, x in COMBOS]
-        ax.bar(
-            labels,
-            [s[0] for s in stats],
-            yerr=[s[1] for s in stats],
-            capsize=4,
-            color=["#999", "#37c", "#777", "#15a"],
-        )
+        ax.bar(labels, [s[0] for s in stats], yerr=[s[1] for s in stats], capsize=4,
+               color=["#999", "#37c", "#777", "#15a"])
         ax.set_title(f"{title} per step (95 % CI, {len(results)} runs)")
         ax.set_ylabel("per step")
     fig.tight_layout()

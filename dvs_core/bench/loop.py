@@ -53,10 +53,8 @@ def main(argv: list[str]) -> int:
         print(f"| {name[:-3]} | {np.median(v):.2f} | {np.percentile(v, 90):.2f} |")
     other = loop - a["render_ms"][tracking] - a["reg_ms"][tracking]
     print(f"| control + robot + telemetry | {np.median(other):.2f} | {np.percentile(other, 90):.2f} |")
-    print(
-        f"| registration iterations | {np.median(a['reg_iterations'][tracking]):.0f} | "
-        f"{np.percentile(a['reg_iterations'][tracking], 90):.0f} |"
-    )
+    print(f"| registration iterations | {np.median(a['reg_iterations'][tracking]):.0f} | "
+          f"{np.percentile(a['reg_iterations'][tracking], 90):.0f} |")
     hz = 1000.0 / np.median(loop)
     print(f"loop rate: {hz:.1f} Hz (median)  target ≥ {TARGET_HZ:.0f} Hz  ratio {hz / TARGET_HZ:.2f}")
     print(f"final error: {res.final_translation_mm:.3f} mm, {res.final_rotation_deg:.4f}°")

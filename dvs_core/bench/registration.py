@@ -266,13 +266,7 @@ def _print(rows: dict[tuple[str, str], list[Row]]) -> None:
         "(30k selected for the 10-parameter row)"
     )
     cols = (
-        ("ms/it", 6),
-        ("cpu ms/it", 9),
-        ("iters", 6),
-        ("ms", 7),
-        ("cpu ms", 7),
-        ("err px", 8),
-        ("success", 8),
+        ("ms/it", 6), ("cpu ms/it", 9), ("iters", 6), ("ms", 7), ("cpu ms", 7), ("err px", 8), ("success", 8)
     )
     head = f"{'family':<13} {'method':<28} " + " ".join(f"{c:>{n}}" for c, n in cols)
     print(head)

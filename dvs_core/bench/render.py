@@ -73,13 +73,8 @@ def _remap_points(img: NDArray[np.float32], x: NDArray[np.float64], y: NDArray[n
     rows = -(-n // cols)
     maps = np.zeros((2, rows * cols), np.float32)
     maps[0, :n], maps[1, :n] = x, y
-    out = cv2.remap(
-        img,
-        maps[0].reshape(rows, cols),
-        maps[1].reshape(rows, cols),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_WRAP,
-    )
+    out = cv2.remap(img, maps[0].reshape(rows, cols), maps[1].reshape(rows, cols), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_WRAP)
     return out.reshape(rows * cols, 3)[:n]
 
 

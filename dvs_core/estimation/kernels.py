@@ -23,6 +23,7 @@ from dvs_core.geometry import SL3_GENERATORS
 __all__ = ["esm_pass"]
 
 
+
 def _generator_columns(u: float, v: float) -> np.ndarray:
     """[A_1 p*, …, A_8 p*] (3, 8) for p* = (u, v, 1), as written out in :func:`esm_pass`."""
     return np.array(
@@ -60,44 +61,15 @@ def _flush(JT, WJ, wr, n, H, b):  # type: ignore[no-untyped-def]  # pragma: no c
 def _bilinear(stack, iy, ix, k, w00, w01, w10, w11):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Bilinear sample of channel k of a (H, W, K) array in the cell with top-left (ix, iy)."""
     return (
-        w00 * stack[iy, ix, k]
-        + w01 * stack[iy, ix + 1, k]
-        + w10 * stack[iy + 1, ix, k]
-        + w11 * stack[iy + 1, ix + 1, k]
+        w00 * stack[iy, ix, k] + w01 * stack[iy, ix + 1, k]
+        + w10 * stack[iy + 1, ix, k] + w11 * stack[iy + 1, ix + 1, k]
     )
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    stack,
-    to_level,
-    ox,
-    oy,
-    G,
-    e,
-    c,
-    T,
-    parallax,
-    e_free,
-    c_free,
-    sign,
-    pn,
-    B,
-    Bu,
-    Bv,
-    ref,
-    gref,
-    phi,
-    mix,
-    a,
-    beta,
-    n_phot,
-    robust,
-    sigma,
-    n0,
-    n1,
-    r_out,
-    vis,
+    stack, to_level, ox, oy, G, e, c, T, parallax, e_free, c_free, sign,
+    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, n0, n1, r_out, vis,
 ):
     """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
 

@@ -216,19 +216,9 @@ class Renderer:
         rgb = color or mixed
         image = np.zeros((camera.height * camera.width, 3 if rgb else 1), np.float32)
         _texture(
-            tri,
-            bary,
-            zbuf,
-            self._faces,
-            self._uv,
-            self._fnorm @ R,
-            self._texdens,
-            self._face_obj,
-            camera.K_inv,
-            float(np.sqrt(camera.au * camera.av)),
-            self._tex if rgb else self._grey,
-            self._tex_meta,
-            image,
+            tri, bary, zbuf, self._faces, self._uv, self._fnorm @ R, self._texdens, self._face_obj,
+            camera.K_inv, float(np.sqrt(camera.au * camera.av)), self._tex if rgb else self._grey,
+            self._tex_meta, image,
         )
         nch = 3 if color else 1
         if lighting.is_uniform:
