@@ -212,17 +212,24 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--kind", action="append", choices=KINDS, help="shape (repeatable; default all)")
     ap.add_argument("--robust", action="store_true", help="robust (Tukey) weights in the estimator")
     ap.add_argument("--no-ecc", action="store_true", help="skip the ECC rows on planes")
+    ap.add_argument("--verbose", action="store_true", help="one line per pair as it is done")
     args = ap.parse_args(argv)
     if args.pairs < 1:
         ap.error("--pairs must be at least 1")
     print(machine_line())
     opts = EstimatorOptions(parallax="auto", photometric="surface", robust=args.robust, robust_kernel="tukey")
     rng = np.random.default_rng(args.seed)
-    out = [
-        run_pair(kind, rng, opts, ecc=kind == "plane" and not args.no_ecc)
-        for kind in (args.kind or KINDS)
-        for _ in range(args.pairs)
-    ]
+    out = []
+    for kind in args.kind or KINDS:
+        for _ in range(args.pairs):
+            out.append(run_pair(kind, rng, opts, ecc=kind == "plane" and not args.no_ecc))
+            if args.verbose:
+                o = out[-1]
+                print(
+                    f"{o.kind} / {o.condition} / {o.texture}: parallax {o.parallax_px:.1f} px, ok={o.ok}, "
+                    f"planar={o.planar}, error {o.error:.3f} px, {o.ms:.0f} ms, ECC {o.ecc_error:.3f} px",
+                    flush=True,
+                )
     report(out)
     return 0
 
