@@ -309,6 +309,8 @@ class DirectEstimator:
         for lv in levels:
             pb = self._problem(pyr, lv, prior, scale)
             res = solve_level(pb, geo, theta)
+            if pb.robust and res.failure is None:
+                res = self._repolish(pb, res)
             total += res.iterations
             history.extend(res.costs)
             if res.failure is not None:
@@ -324,18 +326,37 @@ class DirectEstimator:
             check = self_check(pb.level, res.geo, res.residuals, self.template.rho_basis, 2.0**pb.level.index)
         return _Fit(res, total, info, history, pb.level, check)
 
+    def _repolish(self, pb: Problem, res: LevelResult) -> LevelResult:
+        """Robust weights: restart h on the finest level from the least-trimmed-squares gain and bias at
+        the converged warp, and keep the result if it fits better (lower median absolute residual).
+
+        IRLS takes its scale from the residuals: started with large ones (a coarse estimate, an occluder
+        over a quarter of the template), the scale is large, the occluder keeps its weight and the gain
+        collapses towards a flat image that splits the difference (0.3–0.5 on the Fig. 2 start with a
+        25 % occluder); from the aligned warp the trimmed fit ignores the occluder."""
+        ev = evaluate(pb, res.geo, self.model.identity())
+        vis = ev.visible
+        warped = np.nan_to_num(ev.r + pb.level.ref)
+        theta = self.model.initial(warped[:, vis], pb.level.ref[:, vis], trimmed=True)
+        again = solve_level(pb, res.geo, theta)
+        if again.failure is None and again.median_abs < res.median_abs:
+            again.iterations += res.iterations
+            again.costs[:0] = res.costs
+            return again
+        return res
+
     def _multistart(self, pyr: list[F32], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
         """The parallax model from several seeds, scored by the direct cost: each seed is refined on the
-        coarse levels, the :data:`_FINISH` of lowest cost on the finest, and the usable fit of lowest
-        cost is kept.  The bilinear term ρ*e has several minima (e and ρ* of another shape that fit
-        the template almost as well but split G wrongly): one seed alone lands in a wrong one on about
-        one Fig. 2-sized start in ten, and then the planar fit's seeds, ρ* along one basis function
-        each, usually find the right one."""
+        coarse levels, the :data:`_FINISH` of lowest cost (:func:`_fit_cost`) on the finest, and the
+        usable fit of lowest cost is kept.  The bilinear term ρ*e has several minima (e and ρ* of
+        another shape that fit the template almost as well but split G wrongly): one seed alone lands
+        in a wrong one on about one Fig. 2-sized start in ten, and then the planar fit's seeds, ρ* along
+        one basis function each, usually find the right one."""
         n = len(self.template.levels)
         if n == 1:
             return _best([self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds])
         coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None) for g, th in seeds]
-        alive = sorted((f for f in coarse if f.res.failure is None), key=lambda f: f.res.rms)
+        alive = sorted((f for f in coarse if f.res.failure is None), key=_fit_cost)
         if not alive:
             return _best(coarse)
         fine = []
@@ -452,7 +473,13 @@ def _failure(fit: _Fit) -> str | None:
     return fit.check.failure if fit.check is not None else None
 
 
+def _fit_cost(fit: _Fit) -> float:
+    """The score of a fit among the seeds of one model: its median absolute residual, which an occluder
+    or a saturated patch does not dominate as it does the RMS."""
+    return fit.res.median_abs if np.isfinite(fit.res.median_abs) else float("inf")
+
+
 def _best(fits: list[_Fit]) -> _Fit:
-    """The usable fit of lowest RMS (the lowest RMS when none is usable)."""
+    """The usable fit of lowest :func:`_fit_cost` (the lowest when none is usable)."""
     usable = [f for f in fits if _failure(f) is None]
-    return min(usable or fits, key=lambda f: f.res.rms if np.isfinite(f.res.rms) else np.inf)
+    return min(usable or fits, key=_fit_cost)

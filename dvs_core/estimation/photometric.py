@@ -19,6 +19,9 @@ F32 = NDArray[np.float32]
 
 __all__ = ["PhotometricModel"]
 
+_TRIM_STEPS = 4
+"""Concentration steps of the least-trimmed-squares gain and bias (each can only lower the trimmed sum)."""
+
 
 @dataclass(frozen=True)
 class PhotometricModel:
@@ -54,17 +57,36 @@ class PhotometricModel:
             return np.zeros(0)
         return np.concatenate([np.eye(self.channels).ravel(), np.zeros(self.n_shape + self.channels)])
 
-    def initial(self, warped: F32, ref: F32) -> F64:
-        """Per-channel gain and bias matching the mean and spread of the warped current pixels."""
+    def initial(self, warped: F32, ref: F32, *, trimmed: bool = False) -> F64:
+        """Per-channel gain and bias matching the mean and spread of the warped current pixels to the
+        template's; with ``trimmed``, the line ref ≈ gain·warped + bias by least trimmed squares instead:
+        a few concentration steps from the median/MAD match, each refitting the line to the half of the
+        pixels it explains best (breakdown 50 %: an occluder over a quarter of the template cannot drag
+        it; meant for an estimate already aligned, as regression dilutes the gain of a misaligned one)."""
         theta = self.identity()
         if self.kind == "none":
             return theta
         C = self.channels
-        sw, sr = np.std(warped, axis=1), np.std(ref, axis=1)
+        w, r = warped.astype(np.float64), ref.astype(np.float64)
+        if trimmed:
+            mw, mr = np.median(w, axis=1), np.median(r, axis=1)
+            sw = np.median(np.abs(w - mw[:, None]), axis=1)
+            sr = np.median(np.abs(r - mr[:, None]), axis=1)
+        else:
+            mw, mr, sw, sr = w.mean(axis=1), r.mean(axis=1), w.std(axis=1), r.std(axis=1)
         gain = np.where(sw > 1e-3, sr / np.maximum(sw, 1e-3), 1.0)
-        M = np.diag(gain)
-        theta[: self.n_mix] = M.ravel()
-        theta[self.n_mix + self.n_shape :] = (ref - M @ warped).mean(axis=1)
+        bias = mr - gain * mw
+        for _ in range(_TRIM_STEPS if trimmed else 0):
+            keep = np.abs(gain[:, None] * w + bias[:, None] - r).sum(axis=0)
+            keep = keep <= np.median(keep)
+            for c in range(C):
+                x, y = w[c, keep], r[c, keep]
+                vx = float(np.var(x))
+                if vx > 1e-6:
+                    gain[c] = float(np.mean((x - x.mean()) * (y - y.mean()))) / vx
+                bias[c] = float(y.mean() - gain[c] * x.mean())
+        theta[: self.n_mix] = np.diag(gain).ravel()
+        theta[self.n_mix + self.n_shape :] = bias
         assert theta.shape == (self.n_mix + self.n_shape + C,)
         return theta
 

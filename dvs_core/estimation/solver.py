@@ -230,7 +230,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     vis = ev.visible
     rv = ev.r[:, vis]
     rms = float(np.sqrt(np.mean(rv.astype(np.float64) ** 2))) if vis.any() else float("nan")
-    med = float(np.median(np.abs(rv[:, ::4]))) if vis.any() else float("nan")  # divergence test only
+    med = float(np.median(np.abs(rv[:, ::4]))) if vis.any() else float("nan")  # divergence test, seed score
     info = c_information(ev, geo) if geo.c_free and failure is None else None
     return LevelResult(
         geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med, info,

@@ -68,6 +68,17 @@ def test_occluded_fig2_start_is_not_reported_ok_when_wrong():
     assert r.ok is False or err <= 1.0
 
 
+def test_occluded_fig2_start_registers_with_tukey_weights():
+    """With Tukey weights the 25 % occluder returned ok=False: the gain collapsed to 0.3–0.5."""
+    pr, img, _ = _occluded_fig2()
+    opts = EstimatorOptions(robust=True, robust_kernel="tukey")
+    r = DirectEstimator(pr.ref.image, REGION, K_HAT, options=opts).initialise(img)
+    err = pr.error(r)
+    print(f"occluded, Tukey: ok={r.ok} ({r.failure}), error {err:.3f} px, inliers {r.inlier_fraction:.2f}")
+    assert r.ok and not r.planar and err <= 0.2
+    assert 0.6 < r.inlier_fraction < 0.9  # the occluder's pixels are the outliers
+
+
 def test_self_check_reads_a_misregistration_from_the_residuals_alone():
     """A correct estimate passes; the same estimate moved by 1.5 px is read as ≈ 1.5 px and rejected;
     a mirrored warp is rejected as folded."""
