@@ -36,6 +36,7 @@ from dvs_core.estimation.check import Check, self_check
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
+from dvs_core.estimation.plane_motion import PlaneTranslation
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
 from dvs_core.estimation.selection import choose_parallax
@@ -105,6 +106,7 @@ class DirectEstimator:
         t = self.template
         self.model = PhotometricModel(o.photometric, t.channels, t.surface.size)
         self.predictor = TwistPredictor(K_hat)
+        self._plane = PlaneTranslation()
         self._control_rho = t.rho_basis.values(_CONTROL)
         self._features: ReferenceFeatures | None = None
         self._state: tuple[GeoState, F64] | None = None
@@ -173,13 +175,20 @@ class DirectEstimator:
         t0 = time.perf_counter()
         img = as_channels(image, self.options.color, self.template.shape)
         geo, theta = self._state
+        plane_step: tuple[F64, F64] | None = None
         if twist is not None:
             if dt is None:
                 raise ValueError("dt is required with a twist")
             t = self.template
             G_px, e_px = t.N_inv @ geo.G @ t.N, t.N_inv @ geo.e
             G_px, e_px = self.predictor.predict(G_px, e_px, np.asarray(twist, dtype=float), float(dt))
-            geo = replace(geo, G=sl3_normalise(t.N @ G_px @ t.N_inv), e=geo.e if self.planar else t.N @ e_px)
+            G_n, e_n = sl3_normalise(t.N @ G_px @ t.N_inv), t.N @ e_px
+            if self.planar:  # the translation moves G through the plane (e stays 0)
+                step = self.predictor._pending[1] if self.predictor._pending is not None else np.zeros(3)
+                plane_step = (G_n, t.N @ step)
+                unknown = self._plane.b is None and bool(np.any(step != 0))  # rotation alone: worse than none
+                G_n, e_n = geo.G if unknown else self._plane.predict(*plane_step), np.zeros(3)
+            geo = replace(geo, G=G_n, e=e_n)
         refine = self.options.refine_parallax and not self.planar
         geo = replace(geo, c_free=refine)
         prior = self._prior if refine else None
@@ -208,6 +217,8 @@ class DirectEstimator:
             self._prior = Prior(final.geo.c.copy(), self._prior.info + fit.info)
         if twist is not None and not self.planar:
             self.predictor.observe(self.template.N_inv @ final.geo.e)
+        elif plane_step is not None and self.planar:
+            self._plane.observe(final.geo.G, *plane_step)
         return self._result(fit, t0)
 
     def _refit_parallax(self, pyr: list[F32], fit: _Fit) -> _Fit:

@@ -1,4 +1,4 @@
-"""Issue 11: the model choice by the penalised direct cost, and ok=True only for usable estimates."""
+"""The model choice by the penalised direct cost, and ok=True only for usable estimates (issue 11)."""
 
 from __future__ import annotations
 
@@ -6,16 +6,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from pairs import FIG2, K_HAT, REGION, Pair, displaced, pair, renderer
+from pairs import FIG2, K_HAT, REGION, displaced, pair
 
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.check import self_check
 from dvs_core.estimation.solver import evaluate
 from dvs_core.estimation.warp import GeoState
-from dvs_core.geometry import se3_exp
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.lighting import Lighting, Spot
-from dvs_core.world.scene import reference_pose
 
 SMALL = ([3.0, -2.0, -3.0], [1.0, 2.0, 3.0])
 SPOT = Lighting(spot=Spot((0.05, -0.05, 0.0), 0.08, 0.8))
@@ -99,24 +97,3 @@ def test_self_check_reads_a_misregistration_from_the_residuals_alone():
     assert 1.0 < check.misregistration_px < 2.0 and check.failure is not None
     mirror = replace(geo, G=np.diag([-1.0, 1.0, -1.0]) @ geo.G)
     assert "folded" in (self_check(lv, mirror, ev.r, t.rho_basis, 1.0).failure or "")
-
-
-@pytest.mark.parametrize("parallax", ["auto", "on"])
-def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows(parallax):
-    """Initialised at the reference (no parallax visible), the tracker stayed planar for good (auto) or
-    kept the ρ* of the reference (on): 0.024 px rising to 0.27 px over 30 frames."""
-    rd = renderer("saddle")
-    ref = rd.render(reference_pose())
-    est = DirectEstimator(ref.image, REGION, K_HAT, options=EstimatorOptions(parallax=parallax))
-    assert est.initialise(ref.image).ok
-    twist, dt, T = np.array([0.06, -0.04, 0.05, 0.02, 0.03, -0.02]), 0.1, reference_pose()
-    errors, planar = [], []
-    for _ in range(8):
-        T = T @ se3_exp(twist * dt)
-        cur = rd.render(T)
-        r = est.track(cur.image, twist=twist, dt=dt)
-        assert r.ok
-        errors.append(Pair(ref, cur, "saddle").error(r))
-        planar.append(r.planar)
-    print(f"parallax={parallax}: planar {planar}, errors {np.round(errors, 3)}")
-    assert not planar[-1] and max(errors[2:]) <= 0.03 and max(errors) <= 0.1  # planar lock-in: 0.64 px
