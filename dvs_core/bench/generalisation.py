@@ -56,6 +56,8 @@ class Outcome:
     ms: float
     failure: str | None
     ecc_error: float = float("nan")
+    misregistration_px: float = float("nan")
+    inliers: float = float("nan")
 
 
 @lru_cache(maxsize=4)
@@ -227,7 +229,8 @@ def main(argv: list[str]) -> int:
                 o = out[-1]
                 print(
                     f"{o.kind} / {o.condition} / {o.texture}: parallax {o.parallax_px:.1f} px, ok={o.ok}, "
-                    f"planar={o.planar}, error {o.error:.3f} px, {o.ms:.0f} ms, ECC {o.ecc_error:.3f} px",
+                    f"planar={o.planar}, error {o.error:.3f} px (read {o.misregistration_px:.3f}, inliers "
+                    f"{o.inliers:.2f}), {o.ms:.0f} ms, ECC {o.ecc_error:.3f} px; {o.failure}",
                     flush=True,
                 )
     report(out)

@@ -7,9 +7,12 @@ estimate on the finest level and the warp (29) itself:
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
    warp makes it vanish or change sign somewhere).
-2. **Inliers.**  The fraction of the visible pixels whose residual lies within Tukey's rejection point
-   4.685 σ (σ = 1.4826·MAD of the residuals) must reach :data:`_MIN_INLIERS`: below it the template is
-   mostly occluded, or the fit explains less than half of it.
+2. **Inliers.**  The pixels whose residual lies within Tukey's rejection point 4.685 σ (σ = 1.4826·MAD
+   of the residuals) must hold :data:`_MIN_INLIERS` of the visible template's information, counted as
+   its gradient energy Σ|∇I*|² (the information of (32) about a shift): below it the template is
+   mostly occluded, or the fit explains less than half of it.  Counting pixels instead would let the
+   flat parts of a photograph (sky), which fit any warp, vouch for a registration their textured
+   parts reject.
 3. **Local consistency.**  The template is cut into :data:`_TILES` × :data:`_TILES` tiles.  In each, the
    inlier residuals are regressed on the template gradient, r ≈ ∇I*ᵀδ (the first-order expansion of
    (32) for a local shift δ of the warp): δ is the misregistration the warp leaves there.  At the
@@ -56,6 +59,7 @@ class Check:
 
     failure: str | None
     inlier_fraction: float
+    """Share of the visible template's gradient energy within the rejection point (test 2)."""
     misregistration_px: float
     """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
 
@@ -111,12 +115,13 @@ def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_lev
         return Check(failure or "no template pixel visible", 0.0, float("nan"))
     sigma = robust_scale(r[:, visible])
     inl = inlier_mask(r, sigma)
-    frac = float(inl.sum()) / n_vis
+    energy = np.sum(level.grad.astype(np.float64) ** 2, axis=(0, 2))  # |∇I*|² per pixel: its information
+    frac = float(energy[inl].sum() / max(energy[visible].sum(), 1e-12))
     shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
-            f"inconsistent: only {100 * frac:.0f} % of the visible template fits the estimate "
-            f"(residual within {TUKEY} sigma; < {100 * _MIN_INLIERS:.0f} %)"
+            f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
+            f"estimate (residual within {TUKEY} sigma; < {100 * _MIN_INLIERS:.0f} %)"
         )
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
         failure = (

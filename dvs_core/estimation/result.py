@@ -44,7 +44,7 @@ class Registration:
     _basis: PolyBasis = field(repr=False)
     _N: F64 = field(repr=False)
     inlier_fraction: float = float("nan")
-    """Self-check: fraction of the visible template whose residual is within 4.685 σ."""
+    """Self-check: share of the visible template's gradient energy whose residual is within 4.685 σ."""
     misregistration_px: float = float("nan")
     """Self-check: RMS local shift left in the residuals (px), see :mod:`dvs_core.estimation.check`."""
 
