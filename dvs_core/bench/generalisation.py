@@ -202,9 +202,11 @@ def run_pair(kind: str, rng: np.random.Generator, options: EstimatorOptions, ecc
         W0 = m.H if m is not None and m.H is not None else np.eye(3)
         W, _, _ = _ecc(ref, cur, W0, 4)
         ecc_err = _error(ref, T, rd, _homography(W)) if W is not None else float("inf")
+    parallax = _parallax(ref, T, rd)
     return Outcome(
-        kind, condition, texture, _parallax(ref, T, rd), r.ok, r.planar, err, ms, r.failure, ecc_err
-    )
+        kind, condition, texture, parallax, r.ok, r.planar, err, ms, r.failure, ecc_err,
+        r.misregistration_px, r.inlier_fraction,
+    )  # fmt: skip
 
 
 def main(argv: list[str]) -> int:
