@@ -20,9 +20,9 @@ estimate on the finest level and the warp (29) itself:
    what it cannot (a wrong model, an occluder that pulled the fit).  The pixel-weighted RMS of δ over
    the tiles with enough texture, less the part the noise alone gives, must stay below
    :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off and still be used: the read
-   is a lower bound (a tile reads the mean of the error field over it: 0.6–0.9 of the true RMS error
-   on the saddle tracked planar), and shifts of several pixels leave residuals beyond the rejection
-   point instead, which test 2 counts.
+   is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
+   read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
+   several pixels leave residuals beyond the rejection point instead, which test 2 counts.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ __all__ = ["Check", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
 TUKEY = 4.685
 """Tukey's biweight rejection point, in units of the robust scale σ."""
 _MIN_INLIERS = 0.5
-_TILES = 8
+_TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
 _MIN_GRADIENT = 1.0
 """Mean squared template gradient (grey²/px²) a tile needs in its weakest direction to be read: a 1 px
