@@ -113,7 +113,7 @@ def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_lev
     n_vis = int(visible.sum())
     if n_vis == 0:
         return Check(failure or "no template pixel visible", 0.0, float("nan"))
-    sigma = robust_scale(r[:, visible])
+    sigma = robust_scale(r[:, visible][:, ::4])  # every 4th pixel: the scale to 1 %, 4x cheaper
     inl = inlier_mask(r, sigma)
     energy = np.sum(level.grad.astype(np.float64) ** 2, axis=(0, 2))  # |∇I*|² per pixel: its information
     frac = float(energy[inl].sum() / max(energy[visible].sum(), 1e-12))
