@@ -13,7 +13,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("dvs_core.sim.lesson_cli", "run a lesson's side-by-side comparison headless: figure + CSV"),
     "sweep": ("dvs_core.sim.sweep", "Monte-Carlo sweep of initial poses and calibration errors"),
     "snapshot": ("dvs_core.world.snapshot", "render a reference and a displaced image to PNG"),
-    "bench": ("dvs_core.bench", "benchmarks: render, registration, loop, association, features, all"),
+    "bench": (
+        "dvs_core.bench",
+        "benchmarks: render, registration, generalisation, loop, association, features, all",
+    ),
 }
 
 
