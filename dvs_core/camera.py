@@ -1,5 +1,9 @@
 """Pinhole cameras: the TRUE camera that renders and the ASSUMED one (K̂) given to the controller.
 
+A run's K̂ has ONE owner, a :class:`SharedCamera`: the estimator's twist predictor and the controller
+hold that object and read K̂ from it at call time, so a live change of the calibration reaches all of
+them at once and no cached copy can go stale.
+
 Camera frame: x right, y down, z forward (OpenCV).  Pixel (u, v): the centre of the top-left pixel is
 (0, 0).  The estimator and the controller only ever receive an *assumed* camera; the true one stays
 inside the simulated world (renderer) and the ground-truth helpers.
@@ -14,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 F64 = NDArray[np.float64]
 
-__all__ = ["Camera"]
+__all__ = ["Camera", "SharedCamera"]
 
 
 @dataclass(frozen=True)
@@ -115,3 +119,51 @@ class Camera:
             & (p[:, 1] >= -0.5 + margin)
             & (p[:, 1] <= self.height - 0.5 - margin)
         )
+
+
+class SharedCamera:
+    """The one mutable owner of a run's assumed intrinsics K̂ (the paper's K̂ of (11)).
+
+    The twist predictor, the estimators and the controller of one run hold the same SharedCamera and
+    read ``K`` / ``K_inv`` when they use them.  Assigning ``camera`` is the live calibration change;
+    ``version`` counts the changes (assigning an equal camera is not a change), so a reader that
+    keeps statistics gathered under the old K̂ (the predictor's κ) knows when to restart them.
+    """
+
+    def __init__(self, camera: Camera) -> None:
+        self.version = 0
+        self._camera: Camera | None = None
+        self.camera = camera
+
+    @classmethod
+    def of(cls, K_hat: Camera | SharedCamera) -> SharedCamera:
+        """``K_hat`` itself if shared, else a new private owner of that Camera."""
+        return K_hat if isinstance(K_hat, SharedCamera) else cls(K_hat)
+
+    @property
+    def camera(self) -> Camera:
+        assert self._camera is not None
+        return self._camera
+
+    @camera.setter
+    def camera(self, camera: Camera) -> None:
+        if not isinstance(camera, Camera):
+            raise ValueError("K_hat must be a dvs_core.camera.Camera (the assumed intrinsics)")
+        if camera == self._camera:
+            return
+        self._camera = camera
+        self._K = camera.K
+        self._K_inv = camera.K_inv
+        self._K.flags.writeable = False
+        self._K_inv.flags.writeable = False
+        self.version += 1
+
+    @property
+    def K(self) -> F64:
+        """K̂ (3×3, read-only)."""
+        return self._K
+
+    @property
+    def K_inv(self) -> F64:
+        """K̂⁻¹ (3×3, read-only)."""
+        return self._K_inv

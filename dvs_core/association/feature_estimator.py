@@ -40,7 +40,7 @@ from dvs_core.association.api import Association, Method, associate
 from dvs_core.association.compatibility import Metric, chi2_threshold
 from dvs_core.association.feature_model import Fit, fit_pose, jacobians, refine_parallax, regauge
 from dvs_core.association.predictions import Predictions
-from dvs_core.camera import Camera
+from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.features import FeatureMatch, parallax_seed
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
@@ -71,7 +71,8 @@ class FeatureEstimator:
     Args:
         reference_image: I*, grey (H, W) or RGB (H, W, 3), values 0..255 (RGB is converted to grey).
         region: template rectangle (x0, y0, w, h) or a bool mask of the image size.
-        K_hat: the assumed intrinsics (used by the twist predictor only).
+        K_hat: the assumed intrinsics (used by the twist predictor only): a Camera, or the run's
+            :class:`~dvs_core.camera.SharedCamera` whose live changes the predictor then follows.
         method, metric, gate: passed to :func:`associate` ("jcbb"/"nn", "ml"/"smd", IC gate).
         n_features: keypoints kept in the reference template (the strongest).
         detector: "sift" (L2 descriptors) or "orb" (Hamming).
@@ -99,7 +100,7 @@ class FeatureEstimator:
         self,
         reference_image: ArrayLike,
         region: object,
-        K_hat: Camera,
+        K_hat: Camera | SharedCamera,
         *,
         method: Method = "jcbb",
         metric: Metric = "ml",
@@ -170,7 +171,7 @@ class FeatureEstimator:
         self._box_pixels = np.stack([gu.ravel(), gv.ravel()], axis=1)
         self._box_mask = t.mask[y0 : y0 + h, x0 : x0 + w]
         self._ref_box = t.image[y0 : y0 + h, x0 : x0 + w]
-        self.K_hat = K_hat
+        self.predictor = TwistPredictor(SharedCamera.of(K_hat))
         self.planar: bool | None = None
         self._state: _State | None = None
         self.last_association: Association | None = None  # the final pairing of the last track()
@@ -180,17 +181,13 @@ class FeatureEstimator:
     # ----------------------------------------------------------------------------------- public
     @property
     def K_hat(self) -> Camera:
-        return self._K_hat
+        """The assumed intrinsics, read from their (possibly shared) owner."""
+        return self.predictor.intrinsics.camera
 
     @K_hat.setter
     def K_hat(self, camera: Camera) -> None:
-        if not isinstance(camera, Camera):
-            raise ValueError("K_hat must be a dvs_core.camera.Camera (the assumed intrinsics)")
-        self._K_hat = camera
-        if not hasattr(self, "predictor"):
-            self.predictor = TwistPredictor(camera)
-        else:
-            self.predictor.K, self.predictor.K_inv = camera.K, camera.K_inv
+        """A live change of K̂: it sets the owner, so the predictor restarts as a fresh one for it."""
+        self.predictor.intrinsics.camera = camera
 
     def initialise(self, image: ArrayLike) -> Registration:
         """Global registration: descriptor matches + RANSAC (H and F) → G, e, ρ*_i, then Gauss–Newton."""

@@ -14,9 +14,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dvs_core.camera import Camera
+from dvs_core.camera import Camera, SharedCamera
 from dvs_core.control.control_point import dehomogenise
-from dvs_core.control.errors import CONTROL_ERRORS, normalise_validated_k, translational_error
+from dvs_core.control.errors import CONTROL_ERRORS, Normalised, normalise_validated_k, translational_error
 from dvs_core.control.inputs import as_intrinsics, as_pixel
 from dvs_core.control.laws import proportional, saturate, time_varying, variable_gain
 from dvs_core.control.planning import PlannedPath
@@ -122,36 +122,51 @@ class Controller:
 
     >>> ctl = Controller(K_hat, p_star, law="planned", lam=10.0, gamma=10.0, dt=1 / 30)
     >>> out = ctl.command(G, e, rho_p, k)          # k = 0, 1, 2, ... image index
-    The first call (k = 0) fixes ε*(0) = ε(0) for the planned path; ``reset()`` forgets it.
+    The first call (k = 0) keeps the estimate g0 = {G, e, ρ*(p*)} (and the oracle's pose) of image 0;
+    ``reset()`` forgets it.
+
+    K̂ is read at call time: a :class:`~dvs_core.camera.SharedCamera` (the run's one owner of K̂,
+    shared with the estimator's predictor) or a fixed Camera / 3×3 matrix.  The normalisation (11),
+    m*' = K̂⁻¹ p* included, is evaluated with the current K̂ at every call, and so is the start of the
+    planned path: ε*(0) = ε(g0; K̂) of (24), with its rotational part replanned by (26).  Hence, after
+    any change of K̂ (or of any setting, :meth:`reconfigure`), ``command(g, k)`` returns exactly the
+    twist of a fresh controller built with the new K̂ and settings, fed g0 at k = 0 and then g at k:
+    the law (27) tracks the path the new calibration plans from the same image 0.
     """
 
-    def __init__(self, K_hat: Camera | ArrayLike, p_star: ArrayLike, **config: object) -> None:
+    def __init__(self, K_hat: Camera | SharedCamera | ArrayLike, p_star: ArrayLike, **config: object) -> None:
         """``config``: the keyword-only fields of :class:`ControllerConfig` (validated there)."""
         self.config = ControllerConfig(**config)  # type: ignore[arg-type]
-        self.K_hat = as_intrinsics(K_hat)
-        self._K_inv = np.linalg.inv(self.K_hat)
+        self._K_source = _intrinsics_source(K_hat)
         self.p_star = as_pixel(p_star)[:2]
-        self.m_star_prime = self._K_inv @ as_pixel(p_star)
         self._spec = CONTROL_ERRORS[self.config.error]
-        self._path: PlannedPath | None = None
-        self._eps_v0 = np.zeros(3)
+        self.g0: tuple[F64, F64, float, tuple[F64, F64] | None] | None = None
 
-    def reconfigure(self, *, K_hat: Camera | ArrayLike | None = None, **config: object) -> None:
-        """Change K̂ and/or settings while running (validated first; a bad value changes nothing).
+    @property
+    def K_hat(self) -> F64:
+        """The assumed intrinsics K̂ (3×3) as they are now."""
+        src = self._K_source
+        return src.K if isinstance(src, SharedCamera) else src
 
-        The planned path keeps its start ε*(0); a new error type or law takes effect after reset().
+    def reconfigure(
+        self, *, K_hat: Camera | SharedCamera | ArrayLike | None = None, **config: object
+    ) -> None:
+        """Change K̂ and/or any setting while running (validated first; a bad value changes nothing).
+
+        The next ``command`` equals that of a fresh controller with the new values fed g0 at k = 0
+        (see the class docstring).
         """
         new = replace(self.config, **config)  # type: ignore[arg-type]
-        if K_hat is not None:
-            K = as_intrinsics(K_hat)
-            self.m_star_prime = np.linalg.solve(K, as_pixel(self.p_star))
-            self.K_hat = K
-        self.config = new
+        source = self._K_source if K_hat is None else _intrinsics_source(K_hat)
+        self.config, self._K_source = new, source
         self._spec = CONTROL_ERRORS[new.error]
 
     def reset(self) -> None:
-        """Forget the planned path; the next call must be k = 0."""
-        self._path = None
+        """Forget g0 (the planned path's start); the next call must be k = 0."""
+        self.g0 = None
+
+    def _normalised(self, K: F64, K_inv: F64, g: tuple[ArrayLike, ArrayLike, float]) -> Normalised:
+        return normalise_validated_k(K, K_inv, K_inv @ as_pixel(self.p_star), *g)
 
     def command(
         self,
@@ -168,15 +183,20 @@ class Controller:
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
             raise ValueError(f"k must be an integer >= 0, got {k!r}")
         cfg = self.config
-        n = normalise_validated_k(self.K_hat, self._K_inv, self.m_star_prime, G, e, rho_p)
+        K = self.K_hat
+        K_inv = np.linalg.inv(K)
+        n = self._normalised(K, K_inv, (G, e, rho_p))
         eps_v_nm = translational_error(n)
         eps = self._spec.evaluate(n, pose_rt)
         if k == 0:
-            self._path = PlannedPath(eps, cfg.duration, cfg.geodesic)
-            self._eps_v0 = eps_v_nm
-        path = self._path
-        if path is None:
+            pose0 = None if pose_rt is None else tuple(np.array(x, dtype=float) for x in pose_rt)
+            self.g0 = (np.array(G, dtype=float), np.array(e, dtype=float), n.rho, pose0)
+        if self.g0 is None:
             raise ValueError(f"command(k={k}) before command(k=0): the first call fixes ε*(0)")
+        G0, e0, rho0, pose0 = self.g0
+        n0 = self._normalised(K, K_inv, (G0, e0, rho0))
+        path = PlannedPath(self._spec.evaluate(n0, pose0), cfg.duration, cfg.geodesic)
+        m_star_prime = n.m_star_prime
         t = k * cfg.dt
         if cfg.law == "proportional":
             eps_star = np.zeros(6)
@@ -187,7 +207,7 @@ class Controller:
             eps_star, deps_star = path.desired(t, eps)
             lambda_v, lambda_w = variable_gain(eps[:3], cfg.lam, cfg.gamma)
             raw = time_varying(eps - eps_star, deps_star, lambda_v, lambda_w)
-            planned_v = self._eps_v0 * path.fraction_left(t)
+            planned_v = translational_error(n0) * path.fraction_left(t)
         twist, saturated = saturate(raw, cfg.max_linear, cfg.max_angular)
         return ControlOutput(
             twist=twist,
@@ -195,7 +215,12 @@ class Controller:
             eps_star=eps_star,
             eps_r=eps - eps_star,
             lambda_w=lambda_w,
-            planned_px=dehomogenise(self.K_hat @ (self.m_star_prime + planned_v)),
-            actual_px=dehomogenise(self.K_hat @ (self.m_star_prime + eps_v_nm)),
+            planned_px=dehomogenise(K @ (m_star_prime + planned_v)),
+            actual_px=dehomogenise(K @ (m_star_prime + eps_v_nm)),
             saturated=saturated,
         )
+
+
+def _intrinsics_source(K_hat: Camera | SharedCamera | ArrayLike) -> SharedCamera | F64:
+    """The shared owner itself, or the validated fixed K̂ matrix of a Camera / 3×3 array."""
+    return K_hat if isinstance(K_hat, SharedCamera) else as_intrinsics(K_hat)

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dvs_core.camera import Camera
+from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
 from dvs_core.estimation.features import ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
@@ -68,12 +68,11 @@ class DirectEstimator:
         self,
         reference_image: ArrayLike,
         region: object,
-        K_hat: Camera,
+        K_hat: Camera | SharedCamera,
         *,
         options: EstimatorOptions | None = None,
     ) -> None:
-        if not isinstance(K_hat, Camera):
-            raise ValueError("K_hat must be a dvs_core.camera.Camera (the assumed intrinsics)")
+        intrinsics = SharedCamera.of(K_hat)  # a run's shared K̂, read by the predictor at call time
         self.options = EstimatorOptions() if options is None else options
         if not isinstance(self.options, EstimatorOptions):
             raise ValueError("options must be an EstimatorOptions")
@@ -90,7 +89,7 @@ class DirectEstimator:
         )
         t = self.template
         self.model = PhotometricModel(o.photometric, t.channels, t.surface.size)
-        self.predictor = TwistPredictor(K_hat)
+        self.predictor = TwistPredictor(intrinsics)
         self._control_rho = t.rho_basis.values(_CONTROL)
         self._features: ReferenceFeatures | None = None
         self._state: tuple[GeoState, F64] | None = None

@@ -6,6 +6,11 @@ With the assumed K̂: G ← K̂ exp(−[ω dt]×) K̂⁻¹ G (the rotation part,
 e ∝ K̂ t ← K̂ exp(−[ω dt]×) K̂⁻¹ e − κ K̂ v dt, where κ (the unknown scale between metres and the gauge of
 e) is learnt online from the observed changes of e.  Without κ the translation only seeds the direction
 of e when e is still 0 (the saddle of the bilinear ρ* e term).
+
+K̂ is read at call time from the run's :class:`~dvs_core.camera.SharedCamera`.  κ is fitted in the
+pixel gauge of the K̂ it was observed under (its step is −K̂ v dt), so a change of K̂ restarts it: after a
+live calibration change the predictor is exactly a fresh one built with the new K̂ (it relearns κ from
+the next registration).
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.camera import Camera
+from dvs_core.camera import Camera, SharedCamera
 from dvs_core.geometry import sl3_normalise, so3_exp
 
 F64 = NDArray[np.float64]
@@ -24,21 +29,40 @@ __all__ = ["TwistPredictor"]
 class TwistPredictor:
     """Predict (G, e) in pixel coordinates from the twist; learn κ from the registrations."""
 
-    def __init__(self, K_hat: Camera) -> None:
-        self.K = K_hat.K
-        self.K_inv = K_hat.K_inv
+    def __init__(self, K_hat: Camera | SharedCamera) -> None:
+        self.intrinsics = SharedCamera.of(K_hat)
+        self._restart()
+
+    def _restart(self) -> None:
+        """Forget κ (and a pending prediction): a fresh predictor for the current K̂."""
+        self._version = self.intrinsics.version
         self._num = 0.0
         self._den = 0.0
         self._pending: tuple[F64, F64] | None = None
 
+    def _current(self) -> None:
+        if self._version != self.intrinsics.version:
+            self._restart()
+
+    @property
+    def K(self) -> F64:
+        """The assumed K̂, read from the shared owner."""
+        return self.intrinsics.K
+
+    @property
+    def K_inv(self) -> F64:
+        return self.intrinsics.K_inv
+
     @property
     def kappa(self) -> float | None:
+        self._current()
         return self._num / self._den if self._den > 1e-12 else None
 
     def predict(self, G: F64, e: F64, twist: F64, dt: float) -> tuple[F64, F64]:
         xi = np.asarray(twist, dtype=float).reshape(6)
         if not np.all(np.isfinite(xi)) or not (np.isfinite(dt) and dt > 0):
             raise ValueError("twist must be 6 finite numbers and dt a positive time step")
+        self._current()
         Hw = self.K @ so3_exp(-xi[3:] * dt) @ self.K_inv
         G_new = sl3_normalise(Hw @ G)
         e_rot = Hw @ e
@@ -51,6 +75,7 @@ class TwistPredictor:
 
     def observe(self, e_estimated: F64) -> None:
         """Accumulate κ from e_estimated − e_rotated ≈ κ · step (least squares over frames)."""
+        self._current()
         if self._pending is None:
             return
         e_rot, step = self._pending

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera import Camera, SharedCamera
 from ..control import Controller, converged
 from ..estimation import DirectEstimator, EstimatorOptions, Registration
 from ..geometry import inv_pose, relative_rt, so3_log
@@ -93,7 +93,8 @@ class Simulation:
             **self._robot_kwargs(),
         )
         # ---- what the method is given: images, the template and K̂ --------------------------------
-        self.assumed_camera: Camera = s.assumed.camera(s.camera)
+        # K̂ has one owner, shared by the estimator's predictor and the controller (read at call time)
+        self.intrinsics = SharedCamera(s.assumed.camera(s.camera))
         self._build_method()
         self.telemetry = Telemetry()
         self.k = 0
@@ -104,6 +105,11 @@ class Simulation:
         self.initial_image: np.ndarray | None = None
         self._twist = np.zeros(6)
         self._t0 = time.perf_counter()
+
+    @property
+    def assumed_camera(self) -> Camera:
+        """The assumed intrinsics K̂ as they are now (live changes included)."""
+        return self.intrinsics.camera
 
     # ------------------------------------------------------------------ construction helpers
     def _robot_kwargs(self) -> dict:
@@ -147,13 +153,13 @@ class Simulation:
             self.estimator = FeatureEstimator(
                 self.reference_frame.image,
                 self.template_box,
-                self.assumed_camera,
+                self.intrinsics,
                 method=e.association,
                 metric=e.association_metric,
             )
         else:
             self.estimator = DirectEstimator(
-                self.reference_frame.image, self.template_box, self.assumed_camera, options=opts
+                self.reference_frame.image, self.template_box, self.intrinsics, options=opts
             )
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
 
@@ -163,7 +169,7 @@ class Simulation:
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
         return Controller(
-            self.assumed_camera,
+            self.intrinsics,
             p_star,
             error=c.error,
             law=c.law,
@@ -206,16 +212,20 @@ class Simulation:
         (``world.lighting*``, ``world.noise_sigma``, ``world.lighting_changes``) and the stopping rules
         (``stop.*``).  Anything else defines a new run: raises ValueError naming the key (build a new
         Simulation).  Values are validated first; a bad value changes nothing.
+
+        Exactness: the renderer, the stopping rules and the controller's gains read the scenario at
+        each step; K̂ is set on its one owner (:class:`~dvs_core.camera.SharedCamera`), so the
+        predictor restarts as a fresh one for the new K̂ and the controller gives the twists of a fresh
+        controller built with it and fed the k = 0 estimate (see :class:`~dvs_core.control.Controller`).
         """
         new = self.scenario.with_overrides(overrides)
         for key in overrides:
             if not key.startswith(LIVE_PREFIXES):
                 raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
         self.scenario = new
-        self.assumed_camera = new.assumed.camera(new.camera)
-        self.estimator.K_hat = self.assumed_camera
+        self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(K_hat=self.assumed_camera, **_live_gains(new.control))
+            self.controller.reconfigure(**_live_gains(new.control))
         return new
 
     # ------------------------------------------------------------------ stepping
