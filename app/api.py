@@ -38,25 +38,40 @@ def _num(x: float) -> float | None:
 
 
 class State(BaseModel):
-    """The live run: phase, step, control error ε (12), commanded twist, ground-truth pose error."""
+    """The live run: phase, step, what the method sees (control error ε (12), registration RMS and its
+    start-of-run floor), the commanded twist and, marked as such, the GROUND-TRUTH pose error."""
 
     scenario: str
-    phase: Literal["ready", "running", "converged", "failed", "budget", "stopped"]
+    phase: Literal["ready", "running", "converged", "suspect", "failed", "budget", "stopped"] = Field(
+        description="'suspect': ε is below tolerance but the registration RMS is far above its "
+        "start-of-run floor (not a success); 'converged' is a success"
+    )
     playing: bool
     step: int
     hz: float = Field(description="measured loop rate while playing, Hz")
     eps: list[float | None] = Field(description="control error (ε_v, ε_ω) of the last step")
-    eps_v_norm: float | None
-    eps_w_norm: float | None
+    eps_v_norm: float | None = Field(description="‖ε_v‖ of the last step (seen by the method)")
+    eps_w_norm: float | None = Field(description="‖ε_ω‖ of the last step, rad (seen by the method)")
+    rms_grey: float | None = Field(
+        description="registration RMS of the last step, grey levels (seen by the method)"
+    )
+    rms_floor_grey: float | None = Field(
+        description="start-of-run photometric floor of that RMS (null while it is measured)"
+    )
     v: list[float] = Field(description="commanded translational velocity, camera frame, m/s")
     omega: list[float] = Field(description="commanded rotational velocity, camera frame, rad/s")
-    translation_error_mm: float
-    rotation_error_deg: float
+    translation_error_mm: float = Field(
+        description="GROUND TRUTH (simulation only, never seen by the method): camera to reference, mm"
+    )
+    rotation_error_deg: float = Field(
+        description="GROUND TRUTH (simulation only, never seen by the method): camera to reference, °"
+    )
     reason: str = Field(description="why the run ended (or failed)")
     message: str = Field(description="the last engine fault, if any")
 
 
 def state_of(s: Snapshot) -> State:
+    last = s.telemetry(s.n - 1) if s.n else {"rms": [np.nan], "rms_floor": [np.nan]}
     return State(
         scenario=s.scenario.name,
         phase=s.phase,
@@ -66,6 +81,8 @@ def state_of(s: Snapshot) -> State:
         eps=[_num(e) for e in s.eps],
         eps_v_norm=_num(np.linalg.norm(s.eps[:3])),
         eps_w_norm=_num(np.linalg.norm(s.eps[3:])),
+        rms_grey=_num(last["rms"][-1]),
+        rms_floor_grey=_num(last["rms_floor"][-1]),
         v=s.twist[:3].tolist(),
         omega=s.twist[3:].tolist(),
         translation_error_mm=1000.0 * float(np.linalg.norm(s.t_err)),

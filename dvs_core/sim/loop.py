@@ -26,6 +26,7 @@ from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
+from .watch import DIVERGE_STEPS, RmsWatch
 
 LIVE_PREFIXES = (
     "control.lambda_v",
@@ -38,6 +39,16 @@ LIVE_PREFIXES = (
     "world.lighting",
     "world.noise_sigma",
     "stop.",
+)
+
+
+_MAX_JUMP = 0.05
+"""Largest ‖Δε_v‖ or ‖Δε_ω‖ (rad) accepted in the step that widens the photometric model: one step moves
+ε by about ‖ξ‖ dt (≤ 0.01–0.02 with the default saturation); a larger jump is another ρ*/G split."""
+_REMEDY = (
+    "remedy: start the run with the surface model (estimator.photometric=surface, surface_degree=4: "
+    'PUT /method {"photometric": "surface"}), robust weights (estimator.robust=true) to discount the '
+    "pixels the model cannot explain, or a smaller lighting change"
 )
 
 
@@ -95,7 +106,12 @@ class Simulation:
         # ---- what the method is given: images, the template and K̂ --------------------------------
         # K̂ has one owner, shared by the estimator's predictor and the controller (read at call time)
         self.intrinsics = SharedCamera(s.assumed.camera(s.camera))
-        self._build_method()
+        self._build_estimator()
+        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
+        self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
+        self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
+        self._widened_from: str | None = None  # the gain/bias failure that made it widen
+        self._widened_at = -1  # ... and at which step
         self.telemetry = Telemetry()
         self.k = 0
         self.phase = "ready"
@@ -136,7 +152,7 @@ class Simulation:
         x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
         return x0, y0, int(round(w)), int(round(h))
 
-    def _build_method(self) -> None:
+    def _build_estimator(self) -> None:
         s = self.scenario
         e = s.estimator
         opts = EstimatorOptions(
@@ -161,7 +177,6 @@ class Simulation:
             self.estimator = DirectEstimator(
                 self.reference_frame.image, self.template_box, self.intrinsics, options=opts
             )
-        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
 
     def _make_controller(self, reg: Registration) -> Controller:
         from ..control import choose_control_point
@@ -226,7 +241,57 @@ class Simulation:
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
             self.controller.reconfigure(**_live_gains(new.control))
+        if any(key.startswith("world.") for key in overrides):
+            self.watch.rebase()  # new lighting or noise: a new photometric floor
         return new
+
+    # ------------------------------------------------------------------ recovery
+    def _can_widen(self) -> bool:
+        e = self.scenario.estimator
+        return e.kind == "direct" and e.photometric == "gain_bias"
+
+    def _widen_photometric(self, image: np.ndarray, failed: Registration) -> Registration:
+        """A registration failed under the global gain/bias model (a lighting change it cannot
+        absorb, e.g. a spot): widen it to the gain surface (30) of degree ≥ 4 and register the current
+        image again from the last tracked estimate (geometry, ρ* and its prior, the predictor's κ kept;
+        the photometric parameters restart from the image).  A global re-initialisation instead can
+        land on another ρ*/G split (ε_ω jumped by 0.25 rad on Fig. 2 with a spot of strength 1.5).
+        The controller keeps p* and its k = 0 estimate."""
+        old = self.estimator
+        e = self.scenario.estimator
+        self.scenario = self.scenario.with_overrides(
+            {"estimator.photometric": "surface", "estimator.surface_degree": max(e.surface_degree, 4)}
+        )
+        self._build_estimator()
+        new = self.estimator
+        # the tracking state of the failed estimator (same template, same gauge of G, e, ρ*)
+        new._state = (old._state[0], None) if old._state is not None else None
+        new._prior, new.planar, new.predictor = old._prior, old.planar, old.predictor
+        self.watch.rebase()
+        reg = new.track(image, twist=self._twist, dt=self.scenario.dt)
+        self._widened_from, self._widened_at = failed.failure, self.k
+        self.notes.append(
+            f"step {self.k}: registration failed under the gain/bias model ({failed.failure}); widened "
+            f"to the surface model (30), degree {self.scenario.estimator.surface_degree}, from the "
+            f"tracked estimate: {'ok' if reg.ok else reg.failure}"
+        )
+        return reg
+
+    def _jump_after_widening(self, eps: np.ndarray) -> float:
+        """max(‖Δε_v‖, ‖Δε_ω‖) from the last step, on the step the photometric model was widened."""
+        if self._widened_at != self.k or self.last is None or not np.all(np.isfinite(self.last.eps)):
+            return 0.0
+        d = eps - self.last.eps
+        return float(max(np.linalg.norm(d[:3]), np.linalg.norm(d[3:])))
+
+    def _failure_reason(self, reg: Registration) -> str:
+        first = self._widened_from
+        if first is None or self.scenario.estimator.robust:
+            return f"registration failed: {reg.failure}"
+        return (
+            f"registration failed: {first} under the gain/bias model, and {reg.failure} after widening "
+            f"to the surface model (30); {_REMEDY}"
+        )
 
     # ------------------------------------------------------------------ stepping
     @property
@@ -256,11 +321,21 @@ class Simulation:
             reg = self.estimator.initialise(frame.image)
         else:
             reg = self.estimator.track(frame.image, twist=self._twist, dt=s.dt)
+            if not reg.ok and self._can_widen():
+                reg = self._widen_photometric(frame.image, reg)
         twist = np.zeros(6)
         eps = np.full(6, np.nan)
         out = None
+        if reg.ok:
+            self.watch.observe(reg.rms)
         if not reg.ok:
-            self._finish("failed", f"registration failed: {reg.failure}")
+            self._finish("failed", self._failure_reason(reg))
+        elif self.watch.diverging:
+            self._finish(
+                "failed",
+                f"the registration is diverging: {self.watch.describe(reg.rms)} for {DIVERGE_STEPS} "
+                "steps; the estimate no longer explains the image, the robot is stopped",
+            )
         elif reg.visible_fraction < s.stop.min_visible:
             self._finish(
                 "failed",
@@ -275,10 +350,26 @@ class Simulation:
                 reg.G, reg.e, float(reg.rho_at(p_star[None])[0]), self.k, pose_rt=pose_rt
             )
             eps = out.eps
+            jump = self._jump_after_widening(eps)
             if not np.all(np.isfinite(out.twist)):
                 self._finish("failed", "the control law produced a non-finite twist")
+            elif jump > _MAX_JUMP:
+                self._finish(
+                    "failed",
+                    f"registration failed: {self._widened_from} under the gain/bias model; the estimate of "
+                    f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
+                    f"and is not trusted; {_REMEDY}",
+                )
             elif converged(eps, s.stop.tol_v, s.stop.tol_w):
-                self._finish("converged", f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}")
+                tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
+                if self.watch.suspect(reg.rms):
+                    self._finish(
+                        "suspect",
+                        f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
+                        "the image, the camera may not be at the goal",
+                    )
+                else:
+                    self._finish("converged", tol)
             else:
                 twist = out.twist
         t_err, r_err = self.ground_truth_pose_error()
@@ -307,6 +398,7 @@ class Simulation:
             cp_planned=out.planned_px if out is not None else np.full(2, np.nan),
             cp_true=cp_true,
             rms=reg.rms,
+            rms_floor=np.nan if self.watch.floor is None else self.watch.floor,
             reg_iterations=reg.iterations,
             reg_ms=reg.ms,
             render_ms=render_ms,
@@ -341,5 +433,9 @@ class Simulation:
             final=self.current_frame.image if self.current_frame is not None else ref,
             template_box=self.template_box,
             control_point=tuple(self.controller.p_star) if self.controller else (np.nan, np.nan),
-            meta={"estimator": self.scenario.estimator.kind, "robot": self.scenario.robot.kind},
+            meta={
+                "estimator": self.scenario.estimator.kind,
+                "robot": self.scenario.robot.kind,
+                "notes": list(self.notes),
+            },
         )

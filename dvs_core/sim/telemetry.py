@@ -28,6 +28,7 @@ FIELDS: dict[str, int] = {
     "cp_planned": 2,  # planned control point image position
     "cp_true": 2,  # ground truth projection of the control point's 3-D point
     "rms": 1,  # RMS grey-level error of the registration
+    "rms_floor": 1,  # start-of-run photometric floor of the RMS (sim/watch.py), NaN while measured
     "reg_iterations": 1,
     "reg_ms": 1,
     "render_ms": 1,
@@ -84,7 +85,7 @@ class RunResult:
 
     scenario: dict[str, Any]
     arrays: dict[str, np.ndarray]
-    status: str  # "converged" | "failed" | "budget" | "stopped"
+    status: str  # "converged" | "suspect" | "failed" | "budget" | "stopped" (only "converged" succeeds)
     reason: str
     steps: int
     wall_s: float
@@ -123,6 +124,7 @@ class RunResult:
             "final_eps_v": float(np.linalg.norm(a["eps"][-1, :3])) if self.steps else float("nan"),
             "final_eps_w": float(np.linalg.norm(a["eps"][-1, 3:])) if self.steps else float("nan"),
             "final_rms_grey": float(a["rms"][-1]) if self.steps else float("nan"),
+            "rms_floor_grey": float(a["rms_floor"][-1]) if self.steps else float("nan"),
             "median_loop_ms": float(np.median(a["loop_ms"])) if self.steps else float("nan"),
             **self.meta,
         }

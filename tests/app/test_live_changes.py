@@ -27,8 +27,15 @@ def test_fig2_with_calibration_changed_at_step_20_ends_at_the_reference(api):
     r = api.put("/scenario", json={"name": "paper-fig2-saddle", "overrides": FIG2_SMALL})
     assert r.status_code == 200, r.text
     try:
+        s = api.get("/state").json()
+        assert s["rms_grey"] is None and s["rms_floor_grey"] is None  # nothing seen yet
         for _ in range(20):
             assert api.post("/run/step").status_code == 200
+        s = api.get("/state").json()  # what the method sees: ‖ε‖, RMS and its start-of-run floor
+        assert s["eps_v_norm"] > 0.1 and 0 < s["rms_grey"] < 1.5 * s["rms_floor_grey"] + 1.0
+        doc = api.get("/openapi.json").json()["components"]["schemas"]["State"]["properties"]
+        assert "GROUND TRUTH" in doc["translation_error_mm"]["description"]
+        assert "suspect" in doc["phase"]["enum"]
         # focal ×0.6 and ×1.8 of the true 250 px (anisotropic), principal point 40 px off on each axis
         cal = api.put("/calibration", json={"au": 150.0, "av": 450.0, "u0": 199.5, "v0": 79.5})
         assert cal.status_code == 200 and cal.json()["au"] == 150.0

@@ -31,6 +31,10 @@ def test_plane_run_converges_to_sub_millimetre(plane_run):
     # the translation error decreases overall and the control point ends where it started in I*
     assert a["t_err_norm"][-1] < 0.01 * a["t_err_norm"][0]
     assert np.linalg.norm(a["cp_actual"][-1] - np.asarray(res.control_point)) < 0.05
+    # the photometric floor (sim/watch.py): measured on the first 5 frames, never exceeded by 10 %
+    floor = a["rms_floor"][-1]
+    assert np.all(np.isnan(a["rms_floor"][:4])) and floor > 0 and s["rms_floor_grey"] == floor
+    assert a["rms"].max() < 1.1 * floor
 
 
 def test_result_saves_telemetry_and_figures(plane_run, tmp_path):

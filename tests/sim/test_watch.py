@@ -1,0 +1,83 @@
+"""The photometric floor (sim/watch.py): suspect convergence, slow divergence, lighting recovery."""
+
+import numpy as np
+import pytest
+
+from dvs_core.scenarios import load_scenario
+from dvs_core.sim import Simulation
+from dvs_core.sim.watch import DIVERGE_STEPS, FLOOR_FRAMES, MARGIN, RATIO, RmsWatch
+
+SMALL = {
+    "camera.width": 320,
+    "camera.height": 240,
+    "camera.au": 250,
+    "camera.av": 250,
+    "assumed.au": 450,
+    "assumed.av": 400,
+}
+
+
+def test_floor_limit_and_divergence_count():
+    w = RmsWatch()
+    for r in (3.0, 2.0, 9.0, 2.5, 2.2):  # the median of the first FLOOR_FRAMES
+        assert w.floor is None and w.limit == np.inf and not w.suspect(100.0)
+        w.observe(r)
+    assert FLOOR_FRAMES == 5 and w.floor == 2.5 and w.limit == pytest.approx(RATIO * 2.5 + MARGIN)
+    assert not w.suspect(w.limit - 1e-9) and w.suspect(w.limit + 1e-9)
+    for _ in range(DIVERGE_STEPS - 1):
+        w.observe(10.0)
+    assert not w.diverging
+    w.observe(1.0)  # one good step resets the count: a single bad frame never stops a run
+    for _ in range(DIVERGE_STEPS):
+        w.observe(10.0)
+    assert w.diverging and "floor 2.50" in w.describe(10.0)
+    w.rebase()
+    assert w.floor is None and not w.diverging
+
+
+def _plane(**extra):
+    return Simulation(load_scenario("plane").with_overrides({**SMALL, **extra}))
+
+
+def test_rms_far_above_the_floor_is_a_slow_divergence_that_stops_the_robot():
+    sim = _plane(**{"stop.max_steps": 60})
+    for _ in range(FLOOR_FRAMES + 1):
+        sim.step()
+    sim.watch.floor = 0.3  # as if the run had started at the noise floor: today's RMS is far above it
+    while sim.active:
+        sim.step()
+    res = sim.result()
+    assert res.status == "failed" and "diverging" in res.reason and "floor 0.30" in res.reason, res.reason
+    assert res.steps == FLOOR_FRAMES + 1 + DIVERGE_STEPS
+    assert not np.any(res.arrays["twist"][-1])
+
+
+def test_convergence_far_above_the_floor_is_suspect_not_success():
+    sim = _plane(**{"stop.max_steps": 60})
+    for _ in range(FLOOR_FRAMES + 1):
+        sim.step()
+    sim.watch.floor = 0.3
+    sim.update({"stop.tol_v": 1.0, "stop.tol_w": 1.0})  # ε is already "small enough"
+    sim.step()
+    res = sim.result()
+    assert res.status == "suspect" and not res.converged, res.reason
+    assert "start-of-run floor 0.30" in res.reason and "may not be at the goal" in res.reason
+
+
+def test_a_strong_spot_under_gain_bias_widens_to_the_surface_model_and_goes_on():
+    sc = load_scenario("paper-fig2-saddle").with_overrides({**SMALL, "stop.max_steps": 20})
+    sim = Simulation(sc)
+    assert sim.scenario.estimator.photometric == "gain_bias"
+    for _ in range(6):
+        sim.step()
+    sim.update({"world.lighting.spot.strength": 1.5})  # the gain/bias model cannot absorb it
+    eps = [sim.last.eps]
+    while sim.active:
+        sim.step()
+        eps.append(sim.last.eps)
+    assert sim.phase == "budget", sim.reason  # not "registration diverged"
+    assert sim.scenario.estimator.photometric == "surface" and sim.scenario.estimator.surface_degree == 4
+    assert len(sim.notes) == 1 and "step 6" in sim.notes[0] and "widened" in sim.notes[0]
+    steps = np.abs(np.diff(np.array(eps), axis=0)).max()
+    assert steps < 0.03  # continued from the tracked estimate: no jump to another ρ*/G split
+    assert "widened" in sim.result().summary()["notes"][0]
