@@ -138,10 +138,18 @@ class EstimatorSpec(_Model):
 
 
 class ControlSpec(_Model):
+    """Control error, law and gains.  Each law works with its defaults: the planned law (27) with
+    λ = γ = 10 of (28), the proportional law (20) with λ_v = λ_ω = 10 (the same rate near the goal,
+    where (28) tends to λ I; with λ = 1 Fig. 2 was still 40–140 mm away after 600 steps)."""
+
     error: Literal["nonmetric", "modified", "plane", "pose"] = "nonmetric"
     law: Literal["proportional", "planned"] = "planned"
-    lambda_v: float = Field(1.0, gt=0.0, le=100.0)
-    lambda_w: float = Field(1.0, gt=0.0, le=100.0)
+    lambda_v: float = Field(
+        10.0, gt=0.0, le=100.0, description="λ_v of the proportional law (20)-(21); default = the λ of (28)"
+    )
+    lambda_w: float = Field(
+        10.0, gt=0.0, le=100.0, description="λ_ω of the proportional law (20)-(21); default = the λ of (28)"
+    )
     lam: float = Field(10.0, gt=0.0, le=100.0, description="λ of the variable gain (28)")
     gamma: float = Field(10.0, ge=0.0, le=1000.0, description="γ of the variable gain (28)")
     waypoints: int = Field(100, ge=1, le=100000, description="T of the planned path (24)/(26)")

@@ -42,6 +42,8 @@ LIVE_PREFIXES = (
 )
 
 
+_TREND_STEPS = 50
+"""Steps over which the budget's reason measures whether ‖ε_v‖ is still falling."""
 _MAX_JUMP = 0.05
 """Largest ‖Δε_v‖ or ‖Δε_ω‖ (rad) accepted in the step that widens the photometric model: one step moves
 ε by about ‖ξ‖ dt (≤ 0.01–0.02 with the default saturation); a larger jump is another ρ*/G split."""
@@ -245,6 +247,25 @@ class Simulation:
             self.watch.rebase()  # new lighting or noise: a new photometric floor
         return new
 
+    def _budget_reason(self, eps: np.ndarray) -> str:
+        """The budget's reason, saying whether ‖ε_v‖ was still falling (then more steps or gain help).
+
+        The gain is not scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which the
+        method does not know.  An assumed focal length well below the true one (×0.5) makes the
+        slowest mode slow and such runs end here still converging; the reason says so."""
+        reason = f"step budget of {self.scenario.stop.max_steps} steps reached"
+        n = _TREND_STEPS
+        past = self.telemetry.arrays()["eps"][-n:, :3] if len(self.telemetry) >= n else None
+        if past is None or not np.all(np.isfinite(eps)):
+            return reason
+        ratio = float(np.linalg.norm(eps[:3]) / max(np.linalg.norm(past[0]), 1e-300))
+        if ratio < 0.8:
+            return (
+                f"{reason} while still converging (‖ε_v‖ ×{ratio:.2f} over the last {n} steps): raise "
+                "stop.max_steps or the gain; a low assumed focal length (K̂) slows the loop"
+            )
+        return reason
+
     # ------------------------------------------------------------------ recovery
     def _can_widen(self) -> bool:
         e = self.scenario.estimator
@@ -379,7 +400,7 @@ class Simulation:
             else np.full(2, np.nan)
         )
         if self.active and self.k + 1 >= s.stop.max_steps:
-            self._finish("budget", f"step budget of {s.stop.max_steps} steps reached")
+            self._finish("budget", self._budget_reason(eps))
             twist = np.zeros(6)
         self._twist = twist
         if np.any(twist):

@@ -4,6 +4,12 @@ Each sample draws an initial displacement of the scenario's magnitude (same tran
 rotation angle, random directions) and random focal / principal-point errors of K̂, then runs every
 variant — control error (12) vs (9), path planning on/off — on it.  Runs go to a process pool, or to a
 Dask cluster with ``--dask ADDRESS``.  Reported: success rate and final-error percentiles per variant.
+
+``--random-starts``: Fig. 2-sized random starts instead — translation 0.3–0.7 m and rotation 15–40°
+in random directions (object in view), focal errors ×0.5–×1.8 on each axis, principal point ±40 px (of
+a 640-px-wide image, scaled to the run's width), texture and noise seed ``world.seed`` among
+``--seeds`` values; by default the scenario's own law only.  Also reported: the failure reasons and
+the worst cases with their starts.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -21,8 +28,8 @@ import numpy as np
 
 from ..scenarios import Scenario, add_overrides_argument, list_scenarios, load_scenario
 
-# Without planning the proportional law (20) runs with the same λ = 10 as the planned law (28).
-_PROPORTIONAL = {"control.law": "proportional", "control.lambda_v": 10.0, "control.lambda_w": 10.0}
+# Without planning the proportional law (20) runs with its default λ_v = λ_ω = 10, the λ of (28).
+_PROPORTIONAL = {"control.law": "proportional"}
 VARIANTS: dict[str, dict[str, Any]] = {
     "nonmetric+planning": {"control.error": "nonmetric", "control.law": "planned"},
     "nonmetric": {"control.error": "nonmetric", **_PROPORTIONAL},
@@ -41,6 +48,7 @@ class Outcome:
     steps: int
     translation_mm: float
     rotation_deg: float
+    start: dict[str, Any] | None = None  # the sample's overrides (initial pose, K̂, seed)
 
     @property
     def success(self) -> bool:
@@ -105,6 +113,37 @@ def sample_overrides(
     }
 
 
+RANDOM_TRANSLATION_M = (0.3, 0.7)
+RANDOM_ROTATION_DEG = (15.0, 40.0)
+RANDOM_FOCAL = (0.5, 1.8)
+RANDOM_PP_PX = 40.0  # of a 640-px-wide image
+
+
+def sample_random_start(
+    base: Scenario, rng: np.random.Generator, *, seeds: int, tries: int = 1000
+) -> dict[str, Any]:
+    """A Fig. 2-sized random start (module docstring), the object in view."""
+    for _ in range(tries):
+        t = 100.0 * rng.uniform(*RANDOM_TRANSLATION_M) * _random_unit(rng)
+        t[2] = -abs(t[2])  # start further from the object than the reference, as in the paper
+        r = rng.uniform(*RANDOM_ROTATION_DEG) * _random_unit(rng)
+        if object_in_view(base, t, r):
+            break
+    else:
+        raise ValueError(f"no random start keeps the object in view ({tries} draws)")
+    cam = base.camera
+    pp = RANDOM_PP_PX * cam.width / 640.0
+    return {
+        "initial.translation_cm": [float(x) for x in t],
+        "initial.rotation_deg": [float(x) for x in r],
+        "assumed.au": float(cam.au * rng.uniform(*RANDOM_FOCAL)),
+        "assumed.av": float(cam.av * rng.uniform(*RANDOM_FOCAL)),
+        "assumed.u0": float((cam.width - 1) / 2 + rng.uniform(-pp, pp)),
+        "assumed.v0": float((cam.height - 1) / 2 + rng.uniform(-pp, pp)),
+        "world.seed": int(rng.integers(seeds)),
+    }
+
+
 def run_one(scenario: dict, overrides: dict, sample: int, variant: str) -> Outcome:
     """One run (executed in a worker process)."""
     from .loop import Simulation
@@ -120,18 +159,64 @@ def run_one(scenario: dict, overrides: dict, sample: int, variant: str) -> Outco
             res.steps,
             res.final_translation_mm,
             res.final_rotation_deg,
+            overrides,
         )
     except Exception as exc:  # a crashed run is a failed run, with its reason
-        return Outcome(sample, variant, "failed", f"{type(exc).__name__}: {exc}", 0, np.nan, np.nan)
+        why = f"{type(exc).__name__}: {exc}"
+        return Outcome(sample, variant, "failed", why, 0, np.nan, np.nan, overrides)
 
 
-def jobs(base: Scenario, n: int, seed: int, focal_error: float, pp_error: float, variants: list[str]):
+def jobs(
+    base: Scenario,
+    n: int,
+    seed: int,
+    focal_error: float,
+    pp_error: float,
+    variants: list[str],
+    random_seeds: int | None = None,
+):
+    """(scenario, overrides, sample, variant) of every run; ``random_seeds``: random starts."""
     rng = np.random.default_rng(seed)
     data = base.model_dump(mode="json")
     for i in range(n):
-        ov = sample_overrides(base, rng, focal_error=focal_error, pp_error=pp_error)
+        if random_seeds is None:
+            ov = sample_overrides(base, rng, focal_error=focal_error, pp_error=pp_error)
+        else:
+            ov = sample_random_start(base, rng, seeds=random_seeds)
         for v in variants:
             yield data, ov, i, v
+
+
+def failure_reasons(outcomes: list[Outcome]) -> dict[str, int]:
+    """Counts of the reasons of the runs that did not succeed (numbers replaced by #)."""
+    counts: dict[str, int] = {}
+    for o in outcomes:
+        if o.success:
+            continue
+        why = o.reason if o.status != "converged" else "converged but not within 1 mm / 0.1°"
+        key = f"{o.status}: " + re.sub(r"\d+(\.\d+)?(e-?\d+)?", "#", why)[:110]
+        counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def worst_cases(outcomes: list[Outcome], n: int = 5) -> list[Outcome]:
+    """The n runs furthest from the goal (failed runs without a pose first)."""
+    return sorted(outcomes, key=lambda o: -np.nan_to_num(o.translation_mm, nan=np.inf))[:n]
+
+
+def format_worst(outcomes: list[Outcome]) -> str:
+    lines = ["| sample | status | steps | t (mm) | r (°) | start: t (cm), θu (°), K̂ (αu, αv, u0, v0), seed |"]
+    lines.append("|---|---|---|---|---|---|")
+    for o in outcomes:
+        st = o.start or {}
+        t = np.round(st.get("initial.translation_cm", [np.nan] * 3), 1).tolist()
+        r = np.round(st.get("initial.rotation_deg", [np.nan] * 3), 1).tolist()
+        k = [round(float(st.get(f"assumed.{x}", np.nan)), 1) for x in ("au", "av", "u0", "v0")]
+        lines.append(
+            f"| {o.sample} | {o.status} | {o.steps} | {o.translation_mm:.3f} | {o.rotation_deg:.4f} | "
+            f"{t}, {r}, {k}, {st.get('world.seed', '-')} |"
+        )
+    return "\n".join(lines)
 
 
 def report(outcomes: list[Outcome]) -> dict[str, dict[str, float]]:
@@ -176,9 +261,10 @@ def run_sweep(
     focal_error: float = 0.5,
     pp_error: float = 0.05,
     variants: list[str] | None = None,
+    random_seeds: int | None = None,
 ) -> list[Outcome]:
     variants = variants or list(VARIANTS)
-    todo = list(jobs(base, n, seed, focal_error, pp_error, variants))
+    todo = list(jobs(base, n, seed, focal_error, pp_error, variants, random_seeds))
     if dask_address:
         from distributed import Client
 
@@ -206,11 +292,20 @@ def main(argv: list[str]) -> int:
     )
     p.add_argument("--focal-error", type=float, default=0.5, help="K̂ focal error, ± fraction")
     p.add_argument("--pp-error", type=float, default=0.05, help="K̂ principal point error, ± image fraction")
-    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated subset of variants")
+    p.add_argument(
+        "--variants",
+        default=None,
+        help="comma-separated subset of variants (default: all; with --random-starts: nonmetric+planning)",
+    )
+    p.add_argument(
+        "--random-starts", action="store_true", help="Fig. 2-sized random starts (see above) instead"
+    )
+    p.add_argument("--seeds", type=int, default=5, help="--random-starts: number of world.seed values")
     add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="write outcomes.json and table.md here")
     args = p.parse_args(argv)
-    variants = args.variants.split(",")
+    default = "nonmetric+planning" if args.random_starts else ",".join(VARIANTS)
+    variants = (args.variants or default).split(",")
     bad = [v for v in variants if v not in VARIANTS]
     if bad or args.n < 1:
         print(f"dvs sweep: unknown variants {bad}" if bad else "dvs sweep: --n must be ≥ 1", file=sys.stderr)
@@ -229,14 +324,23 @@ def main(argv: list[str]) -> int:
         focal_error=args.focal_error,
         pp_error=args.pp_error,
         variants=variants,
+        random_seeds=args.seeds if args.random_starts else None,
     )
     table = report(outcomes)
     md = format_table(table)
+    kind = "random Fig. 2-sized starts" if args.random_starts else "samples"
     print(
-        f"{base.name}: {len(outcomes)} runs ({args.n} samples × {len(variants)} variants), success = "
-        f"converged with < {SUCCESS_MM} mm and < {SUCCESS_DEG}°"
+        f"{base.name}: {len(outcomes)} runs ({args.n} {kind} × {len(variants)} variants, budget "
+        f"{base.stop.max_steps} steps), success = converged with < {SUCCESS_MM} mm and < {SUCCESS_DEG}°"
     )
     print(md)
+    reasons = failure_reasons(outcomes)
+    if reasons:
+        md += "\n\nfailure reasons:\n" + "\n".join(f"- {n} × {why}" for why, n in reasons.items())
+        print("failure reasons:", *(f"  {n} × {why}" for why, n in reasons.items()), sep="\n")
+    worst = format_worst(worst_cases(outcomes))
+    md += "\n\nworst cases:\n" + worst
+    print("worst cases:", worst, sep="\n")
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "outcomes.json").write_text(

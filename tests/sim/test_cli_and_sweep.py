@@ -89,3 +89,41 @@ def test_sweep_samples_keep_the_object_in_view():
             33.7, abs=0.05
         )
         assert object_in_view(base, t, r) and 250 <= ov["assumed.au"] <= 750
+
+
+def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
+    from dvs_core.sim.sweep import (
+        Outcome,
+        failure_reasons,
+        format_worst,
+        object_in_view,
+        sample_random_start,
+        worst_cases,
+    )
+
+    base = load_scenario("paper-fig2-saddle").with_overrides(SMALL)
+    rng = np.random.default_rng(2)
+    starts = [sample_random_start(base, rng, seeds=4) for _ in range(40)]
+    t = np.array([np.linalg.norm(s["initial.translation_cm"]) for s in starts])
+    r = np.array([np.linalg.norm(s["initial.rotation_deg"]) for s in starts])
+    f = np.array([[s["assumed.au"], s["assumed.av"]] for s in starts]) / 250.0
+    pp = np.array([[s["assumed.u0"] - 159.5, s["assumed.v0"] - 119.5] for s in starts])
+    assert 30 <= t.min() and t.max() <= 70 and t.max() - t.min() > 20
+    assert 15 <= r.min() and r.max() <= 40 and r.max() - r.min() > 10
+    assert 0.5 <= f.min() and f.max() <= 1.8 and np.abs(pp).max() <= 20.0  # ±40 px of 640, at 320 px
+    assert {s["world.seed"] for s in starts} == {0, 1, 2, 3}
+    for s in starts:
+        t_cm, r_deg = np.array(s["initial.translation_cm"]), np.array(s["initial.rotation_deg"])
+        assert object_in_view(base, t_cm, r_deg)
+    outcomes = [
+        Outcome(0, "v", "converged", "ok", 300, 0.2, 0.01, starts[0]),
+        Outcome(1, "v", "failed", "registration failed: diverged: median 12.5 grey", 91, 350, 21, starts[1]),
+        Outcome(2, "v", "failed", "registration failed: diverged: median 8.1 grey", 60, 40, 3, starts[2]),
+        Outcome(3, "v", "budget", "step budget of 600 steps reached", 600, 1.1, 0.05, starts[3]),
+    ]
+    assert failure_reasons(outcomes) == {
+        "failed: registration failed: diverged: median # grey": 2,
+        "budget: step budget of # steps reached": 1,
+    }
+    worst = worst_cases(outcomes, 2)
+    assert [o.sample for o in worst] == [1, 2] and "| 1 | failed | 91 | 350.000 |" in format_worst(worst)
