@@ -48,9 +48,9 @@ _MAX_JUMP = 0.05
 """Largest ‖Δε_v‖ or ‖Δε_ω‖ (rad) accepted in the step that widens the photometric model: one step moves
 ε by about ‖ξ‖ dt (≤ 0.01–0.02 with the default saturation); a larger jump is another ρ*/G split."""
 _REMEDY = (
-    "remedy: start the run with the surface model (estimator.photometric=surface, surface_degree=4: "
-    'PUT /method {"photometric": "surface"}), robust weights (estimator.robust=true) to discount the '
-    "pixels the model cannot explain, or a smaller lighting change"
+    "if the lighting changed, remedy: start the run with the surface model (estimator.photometric="
+    'surface, surface_degree=4: PUT /method {"photometric": "surface"}), robust weights '
+    "(estimator.robust=true) to discount the pixels the model cannot explain, or a smaller change"
 )
 
 
@@ -307,7 +307,7 @@ class Simulation:
 
     def _failure_reason(self, reg: Registration) -> str:
         first = self._widened_from
-        if first is None or self.scenario.estimator.robust:
+        if first is None:
             return f"registration failed: {reg.failure}"
         return (
             f"registration failed: {first} under the gain/bias model, and {reg.failure} after widening "
