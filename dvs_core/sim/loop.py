@@ -26,7 +26,7 @@ from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
-from .watch import DIVERGE_STEPS, RmsWatch
+from .watch import DIVERGE_STEPS, ErrorTrend, RmsWatch
 
 LIVE_PREFIXES = (
     "control.lambda_v",
@@ -111,6 +111,7 @@ class Simulation:
         self._build_estimator()
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
         self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
+        self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
         self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
         self._widened_from: str | None = None  # the gain/bias failure that made it widen
         self._widened_at = -1  # ... and at which step
@@ -243,6 +244,7 @@ class Simulation:
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
             self.controller.reconfigure(**_live_gains(new.control))
+        self.trend.restart()  # K̂ and the gains move ε by themselves
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor
         return new
@@ -297,6 +299,16 @@ class Simulation:
             f"tracked estimate: {'ok' if reg.ok else reg.failure}"
         )
         return reg
+
+    def _error_growth(self, eps: np.ndarray) -> str | None:
+        """ErrorTrend's reason to stop, once the law is the regulation (20) (t ≥ T when planned), for
+        the robots that realise the commanded twist (the unicycle cannot: its ε may grow meanwhile)."""
+        c = self.scenario.control
+        if (c.law == "planned" and self.k < c.waypoints) or self.scenario.robot.kind == "unicycle":
+            return None
+        if self._widened_at == self.k:
+            self.trend.restart()  # the widened model's estimate moves ε by itself
+        return self.trend.observe(eps, self.scenario.stop.tol_v, self.scenario.stop.tol_w)
 
     def _jump_after_widening(self, eps: np.ndarray) -> float:
         """max(‖Δε_v‖, ‖Δε_ω‖) from the last step, on the step the photometric model was widened."""
@@ -372,6 +384,7 @@ class Simulation:
             )
             eps = out.eps
             jump = self._jump_after_widening(eps)
+            growing = self._error_growth(eps)
             if not np.all(np.isfinite(out.twist)):
                 self._finish("failed", "the control law produced a non-finite twist")
             elif jump > _MAX_JUMP:
@@ -381,6 +394,8 @@ class Simulation:
                     f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
                     f"and is not trusted; {_REMEDY}",
                 )
+            elif growing is not None:
+                self._finish("failed", growing)
             elif converged(eps, s.stop.tol_v, s.stop.tol_w):
                 tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
                 if self.watch.suspect(reg.rms):

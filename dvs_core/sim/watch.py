@@ -1,4 +1,4 @@
-"""The photometric floor of a run and the checks the loop makes against it (no ground truth).
+"""Checks the loop makes on itself without ground truth: the photometric floor and the error trend.
 
 With the current image I and the reference I* both noisy (σ) and a correct warp, the residual of
 (32) is r = n − n* + m, m the model and interpolation error, so RMS² ≈ 2σ² + ⟨m²⟩.  At the start of a
@@ -15,6 +15,13 @@ room for lighting changes the photometric model absorbs imperfectly, the margin 
   estimate no longer explains the image, so the camera may not be at the goal;
 * for :data:`DIVERGE_STEPS` consecutive steps the registration is diverging (a slow drift of the
   estimate, seen as a rising RMS) and the robot is stopped.
+
+``ErrorTrend``: once the law is the regulation (20) (t ≥ T for the planned law (27), at once for the
+proportional one), ε decays near a correct estimate.  If ‖ε_v‖ or ‖ε_ω‖ grows to :data:`GROWTH` times
+its minimum since then (and is still 10× above its tolerance, where noise no longer matters) while
+the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G split) and the
+robot is stopped.  Over the six shipped scenarios the largest such growth is 1.28 (ε_ω, Fig. 2); two
+runaways of a random-start sweep reached 5–12 within 120–250 steps while the RMS rose by 25 % only.
 """
 
 from __future__ import annotations
@@ -25,8 +32,9 @@ FLOOR_FRAMES = 5
 RATIO = 1.5
 MARGIN = 1.0
 DIVERGE_STEPS = 10
+GROWTH = 2.0
 
-__all__ = ["DIVERGE_STEPS", "FLOOR_FRAMES", "MARGIN", "RATIO", "RmsWatch"]
+__all__ = ["DIVERGE_STEPS", "FLOOR_FRAMES", "GROWTH", "MARGIN", "RATIO", "ErrorTrend", "RmsWatch"]
 
 
 class RmsWatch:
@@ -66,4 +74,32 @@ class RmsWatch:
         return (
             f"registration RMS {rms:.2f} grey levels > {self.limit:.2f} "
             f"({RATIO:g} × start-of-run floor {self.floor:.2f} + {MARGIN:g})"
+        )
+
+
+class ErrorTrend:
+    """Minimum of ‖ε_v‖ and ‖ε_ω‖ since the regulation began (or since the last live change)."""
+
+    def __init__(self) -> None:
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the minima (a live change of K̂ or the gains moves ε by itself)."""
+        self.minimum = np.array([np.inf, np.inf])
+
+    def observe(self, eps: np.ndarray, tol_v: float, tol_w: float) -> str | None:
+        """One step's ε under (20); returns the reason to stop if it grew (see the module docstring)."""
+        norms = np.array([np.linalg.norm(eps[:3]), np.linalg.norm(eps[3:])])
+        self.minimum = np.minimum(self.minimum, norms)
+        tol = np.array([tol_v, tol_w])
+        grown = (norms > GROWTH * self.minimum) & (norms > 10.0 * tol)
+        if not grown.any():
+            return None
+        i = int(np.argmax(grown))
+        name = ("‖ε_v‖", "‖ε_ω‖")[i]
+        return (
+            f"the control error grows under the law: {name} = {norms[i]:.4g}, "
+            f"{norms[i] / self.minimum[i]:.1f} × its minimum {self.minimum[i]:.4g} since the regulation "
+            "began (the law makes it decay near a correct estimate): the estimate is inconsistent with "
+            "the motion, the robot is stopped"
         )

@@ -40,6 +40,8 @@ def _fresh_twin(twin: Simulation, changed_scenario, g0) -> None:
     G0, e0, rho0, pose0 = g0
     fresh.command(G0, e0, rho0, 0, pose_rt=pose0)
     twin.controller = fresh
+    twin.watch.rebase()  # a new world (lighting, noise): its photometric floor is measured anew
+    twin.trend.restart()
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,7 @@ import pytest
 
 from dvs_core.scenarios import load_scenario
 from dvs_core.sim import Simulation
-from dvs_core.sim.watch import DIVERGE_STEPS, FLOOR_FRAMES, MARGIN, RATIO, RmsWatch
+from dvs_core.sim.watch import DIVERGE_STEPS, FLOOR_FRAMES, GROWTH, MARGIN, RATIO, ErrorTrend, RmsWatch
 
 SMALL = {
     "camera.width": 320,
@@ -33,6 +33,21 @@ def test_floor_limit_and_divergence_count():
     assert w.diverging and "floor 2.50" in w.describe(10.0)
     w.rebase()
     assert w.floor is None and not w.diverging
+
+
+def test_error_that_grows_under_the_law_is_a_reason_to_stop():
+    tr = ErrorTrend()
+    decay = [np.r_[0.1, 0, 0, 0, 0.05, 0] * 0.97**k for k in range(100)]
+    assert all(tr.observe(e, 1e-4, 1e-4) is None for e in decay)  # (20): ε decays
+    low = decay[-1]
+    assert tr.observe(low * (GROWTH - 0.01), 1e-4, 1e-4) is None
+    why = tr.observe(low * (GROWTH + 0.1), 1e-4, 1e-4)
+    assert why is not None and "‖ε_v‖" in why and "2.1 × its minimum" in why
+    tr.restart()  # a live change of K̂ or the gains moves ε by itself
+    assert tr.observe(low * 3, 1e-4, 1e-4) is None
+    tr = ErrorTrend()  # noise at the tolerance is not growth
+    assert tr.observe(np.full(6, 1e-6), 1e-4, 1e-4) is None
+    assert tr.observe(np.full(6, 5e-5), 1e-4, 1e-4) is None
 
 
 def _plane(**extra):
