@@ -17,11 +17,13 @@ room for lighting changes the photometric model absorbs imperfectly, the margin 
   estimate, seen as a rising RMS) and the robot is stopped.
 
 ``ErrorTrend``: once the law is the regulation (20) (t ≥ T for the planned law (27), at once for the
-proportional one), ε decays near a correct estimate.  If ‖ε_v‖ or ‖ε_ω‖ grows to :data:`GROWTH` times
-its minimum since then (and is still 10× above its tolerance, where noise no longer matters) while
-the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G split) and the
-robot is stopped.  Over the six shipped scenarios the largest such growth is 1.28 (ε_ω, Fig. 2); two
-runaways of a random-start sweep reached 5–12 within 120–250 steps while the RMS rose by 25 % only.
+proportional one), ε decays near a correct estimate.  If the median of ‖ε_v‖ or ‖ε_ω‖ over the last
+:data:`WINDOW` steps grows to :data:`GROWTH` times its minimum since then (and is 10× above its
+tolerance) while the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G
+split) and the robot is stopped.  The median ignores the step-to-step noise of ε_ω near the goal
+(±3·10⁻⁴ rad at 320×240).  Measured growth: 1.00 on paper-fig2-saddle, paper-fig2-arm,
+lighting-change, color and plane and on a random start that converged with a noisy ε_ω; 4.5–8.6 on
+the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ RATIO = 1.5
 MARGIN = 1.0
 DIVERGE_STEPS = 10
 GROWTH = 2.0
+WINDOW = 20
 
-__all__ = ["DIVERGE_STEPS", "FLOOR_FRAMES", "GROWTH", "MARGIN", "RATIO", "ErrorTrend", "RmsWatch"]
+__all__ = ["DIVERGE_STEPS", "FLOOR_FRAMES", "GROWTH", "MARGIN", "RATIO", "WINDOW", "ErrorTrend", "RmsWatch"]
 
 
 class RmsWatch:
@@ -78,28 +81,33 @@ class RmsWatch:
 
 
 class ErrorTrend:
-    """Minimum of ‖ε_v‖ and ‖ε_ω‖ since the regulation began (or since the last live change)."""
+    """Minimum of the windowed medians of ‖ε_v‖ and ‖ε_ω‖ since the regulation began (or the last
+    live change)."""
 
     def __init__(self) -> None:
         self.restart()
 
     def restart(self) -> None:
-        """Forget the minima (a live change of K̂ or the gains moves ε by itself)."""
+        """Forget the history (a live change of K̂ or the gains moves ε by itself)."""
+        self._recent: list[np.ndarray] = []
         self.minimum = np.array([np.inf, np.inf])
 
     def observe(self, eps: np.ndarray, tol_v: float, tol_w: float) -> str | None:
         """One step's ε under (20); returns the reason to stop if it grew (see the module docstring)."""
         norms = np.array([np.linalg.norm(eps[:3]), np.linalg.norm(eps[3:])])
-        self.minimum = np.minimum(self.minimum, norms)
-        tol = np.array([tol_v, tol_w])
-        grown = (norms > GROWTH * self.minimum) & (norms > 10.0 * tol)
+        self._recent = [*self._recent[-(WINDOW - 1) :], norms]
+        if len(self._recent) < WINDOW:
+            return None
+        med = np.median(np.array(self._recent), axis=0)
+        self.minimum = np.minimum(self.minimum, med)
+        grown = (med > GROWTH * self.minimum) & (med > 10.0 * np.array([tol_v, tol_w]))
         if not grown.any():
             return None
         i = int(np.argmax(grown))
         name = ("‖ε_v‖", "‖ε_ω‖")[i]
         return (
-            f"the control error grows under the law: {name} = {norms[i]:.4g}, "
-            f"{norms[i] / self.minimum[i]:.1f} × its minimum {self.minimum[i]:.4g} since the regulation "
-            "began (the law makes it decay near a correct estimate): the estimate is inconsistent with "
-            "the motion, the robot is stopped"
+            f"the control error grows under the law: the median {name} of the last {WINDOW} steps is "
+            f"{med[i]:.4g}, {med[i] / self.minimum[i]:.1f} × its minimum {self.minimum[i]:.4g} since the "
+            "regulation began (the law makes it decay near a correct estimate): the estimate is "
+            "inconsistent with the motion, the robot is stopped"
         )

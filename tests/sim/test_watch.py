@@ -5,7 +5,16 @@ import pytest
 
 from dvs_core.scenarios import load_scenario
 from dvs_core.sim import Simulation
-from dvs_core.sim.watch import DIVERGE_STEPS, FLOOR_FRAMES, GROWTH, MARGIN, RATIO, ErrorTrend, RmsWatch
+from dvs_core.sim.watch import (
+    DIVERGE_STEPS,
+    FLOOR_FRAMES,
+    GROWTH,
+    MARGIN,
+    RATIO,
+    WINDOW,
+    ErrorTrend,
+    RmsWatch,
+)
 
 SMALL = {
     "camera.width": 320,
@@ -36,18 +45,23 @@ def test_floor_limit_and_divergence_count():
 
 
 def test_error_that_grows_under_the_law_is_a_reason_to_stop():
+    rng = np.random.default_rng(0)
     tr = ErrorTrend()
     decay = [np.r_[0.1, 0, 0, 0, 0.05, 0] * 0.97**k for k in range(100)]
     assert all(tr.observe(e, 1e-4, 1e-4) is None for e in decay)  # (20): ε decays
-    low = decay[-1]
-    assert tr.observe(low * (GROWTH - 0.01), 1e-4, 1e-4) is None
-    why = tr.observe(low * (GROWTH + 0.1), 1e-4, 1e-4)
-    assert why is not None and "‖ε_v‖" in why and "2.1 × its minimum" in why
+    # noise of ε_ω near the goal (a factor 30 from step to step) is not growth: the median ignores it
+    noisy = [np.r_[0, 0, 0, 0, 3e-4 * rng.uniform(0.03, 1.0), 0] for _ in range(40)]
+    tr = ErrorTrend()
+    assert all(tr.observe(e, 5e-5, 1e-5) is None for e in decay[:60] + noisy)
+    tr = ErrorTrend()
+    grow = [np.r_[0.02, 0, 0, 0, 0.01, 0] * 1.02**k for k in range(60)]  # a steady runaway
+    reasons = [tr.observe(e, 1e-4, 1e-4) for e in grow]
+    first = next(k for k, r in enumerate(reasons) if r is not None)
+    assert WINDOW <= first < 60 and "its minimum" in reasons[first]
+    assert f"last {WINDOW} steps" in reasons[first]
+    assert GROWTH == 2.0
     tr.restart()  # a live change of K̂ or the gains moves ε by itself
-    assert tr.observe(low * 3, 1e-4, 1e-4) is None
-    tr = ErrorTrend()  # noise at the tolerance is not growth
-    assert tr.observe(np.full(6, 1e-6), 1e-4, 1e-4) is None
-    assert tr.observe(np.full(6, 5e-5), 1e-4, 1e-4) is None
+    assert tr.observe(grow[-1], 1e-4, 1e-4) is None
 
 
 def _plane(**extra):
