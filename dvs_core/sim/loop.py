@@ -264,7 +264,7 @@ class Simulation:
         if ratio < 0.8:
             return (
                 f"{reason} while still converging (‖ε_v‖ ×{ratio:.2f} over the last {n} steps): raise "
-                "stop.max_steps or the gain; a low assumed focal length (K̂) slows the loop"
+                "stop.max_steps or the gain (the loop is slow when K̂ under-estimates the focal length)"
             )
         return reason
 
