@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dvs_core.camera import Camera
+from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
 from dvs_core.estimation.check import Check, self_check
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
@@ -83,12 +83,11 @@ class DirectEstimator:
         self,
         reference_image: ArrayLike,
         region: object,
-        K_hat: Camera,
+        K_hat: Camera | SharedCamera,
         *,
         options: EstimatorOptions | None = None,
     ) -> None:
-        if not isinstance(K_hat, Camera):
-            raise ValueError("K_hat must be a dvs_core.camera.Camera (the assumed intrinsics)")
+        intrinsics = SharedCamera.of(K_hat)  # a run's shared K̂, read by the predictor at call time
         self.options = EstimatorOptions() if options is None else options
         if not isinstance(self.options, EstimatorOptions):
             raise ValueError("options must be an EstimatorOptions")
@@ -105,8 +104,9 @@ class DirectEstimator:
         )
         t = self.template
         self.model = PhotometricModel(o.photometric, t.channels, t.surface.size)
-        self.predictor = TwistPredictor(K_hat)
+        self.predictor = TwistPredictor(intrinsics)
         self._plane = PlaneTranslation()
+        self._plane_version = intrinsics.version  # b is learnt under one K̂: a change restarts it
         self._control_rho = t.rho_basis.values(_CONTROL)
         self._features: ReferenceFeatures | None = None
         self._state: tuple[GeoState, F64] | None = None
@@ -184,7 +184,10 @@ class DirectEstimator:
             G_px, e_px = self.predictor.predict(G_px, e_px, np.asarray(twist, dtype=float), float(dt))
             G_n, e_n = sl3_normalise(t.N @ G_px @ t.N_inv), t.N @ e_px
             if self.planar:  # the translation moves G through the plane (e stays 0)
-                step = self.predictor._pending[1] if self.predictor._pending is not None else np.zeros(3)
+                if self._plane_version != self.predictor.intrinsics.version:  # as a fresh estimator would
+                    self._plane, self._plane_version = PlaneTranslation(), self.predictor.intrinsics.version
+                pending = self.predictor.translation_step
+                step = np.zeros(3) if pending is None else pending
                 plane_step = (G_n, t.N @ step)
                 unknown = self._plane.b is None and bool(np.any(step != 0))  # rotation alone: worse than none
                 G_n, e_n = geo.G if unknown else self._plane.predict(*plane_step), np.zeros(3)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera import Camera, SharedCamera
 from ..control import Controller, converged
 from ..estimation import DirectEstimator, EstimatorOptions, Registration
 from ..geometry import inv_pose, relative_rt, so3_log
@@ -26,6 +26,7 @@ from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
+from .watch import DIVERGE_STEPS, ErrorTrend, RmsWatch
 
 LIVE_PREFIXES = (
     "control.lambda_v",
@@ -38,6 +39,18 @@ LIVE_PREFIXES = (
     "world.lighting",
     "world.noise_sigma",
     "stop.",
+)
+
+
+_TREND_STEPS = 50
+"""Steps over which the budget's reason measures whether ‖ε_v‖ is still falling."""
+_MAX_JUMP = 0.05
+"""Largest ‖Δε_v‖ or ‖Δε_ω‖ (rad) accepted in the step that widens the photometric model: one step moves
+ε by about ‖ξ‖ dt (≤ 0.01–0.02 with the default saturation); a larger jump is another ρ*/G split."""
+_REMEDY = (
+    "if the lighting changed, remedy: start the run with the surface model (estimator.photometric="
+    'surface, surface_degree=4: PUT /method {"photometric": "surface"}), robust weights '
+    "(estimator.robust=true) to discount the pixels the model cannot explain, or a smaller change"
 )
 
 
@@ -93,8 +106,15 @@ class Simulation:
             **self._robot_kwargs(),
         )
         # ---- what the method is given: images, the template and K̂ --------------------------------
-        self.assumed_camera: Camera = s.assumed.camera(s.camera)
-        self._build_method()
+        # K̂ has one owner, shared by the estimator's predictor and the controller (read at call time)
+        self.intrinsics = SharedCamera(s.assumed.camera(s.camera))
+        self._build_estimator()
+        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
+        self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
+        self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
+        self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
+        self._widened_from: str | None = None  # the gain/bias failure that made it widen
+        self._widened_at = -1  # ... and at which step
         self.telemetry = Telemetry()
         self.k = 0
         self.phase = "ready"
@@ -104,6 +124,11 @@ class Simulation:
         self.initial_image: np.ndarray | None = None
         self._twist = np.zeros(6)
         self._t0 = time.perf_counter()
+
+    @property
+    def assumed_camera(self) -> Camera:
+        """The assumed intrinsics K̂ as they are now (live changes included)."""
+        return self.intrinsics.camera
 
     # ------------------------------------------------------------------ construction helpers
     def _robot_kwargs(self) -> dict:
@@ -130,7 +155,7 @@ class Simulation:
         x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
         return x0, y0, int(round(w)), int(round(h))
 
-    def _build_method(self) -> None:
+    def _build_estimator(self) -> None:
         s = self.scenario
         e = s.estimator
         opts = EstimatorOptions(
@@ -147,15 +172,14 @@ class Simulation:
             self.estimator = FeatureEstimator(
                 self.reference_frame.image,
                 self.template_box,
-                self.assumed_camera,
+                self.intrinsics,
                 method=e.association,
                 metric=e.association_metric,
             )
         else:
             self.estimator = DirectEstimator(
-                self.reference_frame.image, self.template_box, self.assumed_camera, options=opts
+                self.reference_frame.image, self.template_box, self.intrinsics, options=opts
             )
-        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
 
     def _make_controller(self, reg: Registration) -> Controller:
         from ..control import choose_control_point
@@ -163,7 +187,7 @@ class Simulation:
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
         return Controller(
-            self.assumed_camera,
+            self.intrinsics,
             p_star,
             error=c.error,
             law=c.law,
@@ -206,17 +230,101 @@ class Simulation:
         (``world.lighting*``, ``world.noise_sigma``, ``world.lighting_changes``) and the stopping rules
         (``stop.*``).  Anything else defines a new run: raises ValueError naming the key (build a new
         Simulation).  Values are validated first; a bad value changes nothing.
+
+        Exactness: the renderer, the stopping rules and the controller's gains read the scenario at
+        each step; K̂ is set on its one owner (:class:`~dvs_core.camera.SharedCamera`), so the
+        predictor restarts as a fresh one for the new K̂ and the controller gives the twists of a fresh
+        controller built with it and fed the k = 0 estimate (see :class:`~dvs_core.control.Controller`).
         """
         new = self.scenario.with_overrides(overrides)
         for key in overrides:
             if not key.startswith(LIVE_PREFIXES):
                 raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
         self.scenario = new
-        self.assumed_camera = new.assumed.camera(new.camera)
-        self.estimator.K_hat = self.assumed_camera
+        self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(K_hat=self.assumed_camera, **_live_gains(new.control))
+            self.controller.reconfigure(**_live_gains(new.control))
+        self.trend.restart()  # K̂ and the gains move ε by themselves
+        if any(key.startswith("world.") for key in overrides):
+            self.watch.rebase()  # new lighting or noise: a new photometric floor
         return new
+
+    def _budget_reason(self, eps: np.ndarray) -> str:
+        """The budget's reason, saying whether ‖ε_v‖ was still falling (then more steps or gain help).
+
+        The gain is not scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which the
+        method does not know.  An assumed focal length well below the true one (×0.5) makes the
+        slowest mode slow and such runs end here still converging; the reason says so."""
+        reason = f"step budget of {self.scenario.stop.max_steps} steps reached"
+        n = _TREND_STEPS
+        past = self.telemetry.arrays()["eps"][-n:, :3] if len(self.telemetry) >= n else None
+        if past is None or not np.all(np.isfinite(eps)):
+            return reason
+        ratio = float(np.linalg.norm(eps[:3]) / max(np.linalg.norm(past[0]), 1e-300))
+        if ratio < 0.8:
+            return (
+                f"{reason} while still converging (‖ε_v‖ ×{ratio:.2f} over the last {n} steps): raise "
+                "stop.max_steps or the gain (the loop is slow when K̂ under-estimates the focal length)"
+            )
+        return reason
+
+    # ------------------------------------------------------------------ recovery
+    def _can_widen(self) -> bool:
+        e = self.scenario.estimator
+        return e.kind == "direct" and e.photometric == "gain_bias"
+
+    def _widen_photometric(self, image: np.ndarray, failed: Registration) -> Registration:
+        """A registration failed under the global gain/bias model (a lighting change it cannot
+        absorb, e.g. a spot): widen it to the gain surface (30) of degree ≥ 4 and register the current
+        image again from the last tracked estimate (geometry, ρ* and its prior, the predictor's κ kept;
+        the photometric parameters restart from the image).  A global re-initialisation instead can
+        land on another ρ*/G split (ε_ω jumped by 0.25 rad on Fig. 2 with a spot of strength 1.5).
+        The controller keeps p* and its k = 0 estimate."""
+        old = self.estimator
+        e = self.scenario.estimator
+        self.scenario = self.scenario.with_overrides(
+            {"estimator.photometric": "surface", "estimator.surface_degree": max(e.surface_degree, 4)}
+        )
+        self._build_estimator()
+        new = self.estimator
+        # the tracking state of the failed estimator (same template, same gauge of G, e, ρ*)
+        new._state = (old._state[0], None) if old._state is not None else None
+        new._prior, new.planar, new.predictor = old._prior, old.planar, old.predictor
+        self.watch.rebase()
+        reg = new.track(image, twist=self._twist, dt=self.scenario.dt)
+        self._widened_from, self._widened_at = failed.failure, self.k
+        self.notes.append(
+            f"step {self.k}: registration failed under the gain/bias model ({failed.failure}); widened "
+            f"to the surface model (30), degree {self.scenario.estimator.surface_degree}, from the "
+            f"tracked estimate: {'ok' if reg.ok else reg.failure}"
+        )
+        return reg
+
+    def _error_growth(self, eps: np.ndarray) -> str | None:
+        """ErrorTrend's reason to stop, once the law is the regulation (20) (t ≥ T when planned), for
+        the robots that realise the commanded twist (the unicycle cannot: its ε may grow meanwhile)."""
+        c = self.scenario.control
+        if (c.law == "planned" and self.k < c.waypoints) or self.scenario.robot.kind == "unicycle":
+            return None
+        if self._widened_at == self.k:
+            self.trend.restart()  # the widened model's estimate moves ε by itself
+        return self.trend.observe(eps, self.scenario.stop.tol_v, self.scenario.stop.tol_w)
+
+    def _jump_after_widening(self, eps: np.ndarray) -> float:
+        """max(‖Δε_v‖, ‖Δε_ω‖) from the last step, on the step the photometric model was widened."""
+        if self._widened_at != self.k or self.last is None or not np.all(np.isfinite(self.last.eps)):
+            return 0.0
+        d = eps - self.last.eps
+        return float(max(np.linalg.norm(d[:3]), np.linalg.norm(d[3:])))
+
+    def _failure_reason(self, reg: Registration) -> str:
+        first = self._widened_from
+        if first is None:
+            return f"registration failed: {reg.failure}"
+        return (
+            f"registration failed: {first} under the gain/bias model, and {reg.failure} after widening "
+            f"to the surface model (30); {_REMEDY}"
+        )
 
     # ------------------------------------------------------------------ stepping
     @property
@@ -246,11 +354,21 @@ class Simulation:
             reg = self.estimator.initialise(frame.image)
         else:
             reg = self.estimator.track(frame.image, twist=self._twist, dt=s.dt)
+            if not reg.ok and self._can_widen():
+                reg = self._widen_photometric(frame.image, reg)
         twist = np.zeros(6)
         eps = np.full(6, np.nan)
         out = None
+        if reg.ok:
+            self.watch.observe(reg.rms)
         if not reg.ok:
-            self._finish("failed", f"registration failed: {reg.failure}")
+            self._finish("failed", self._failure_reason(reg))
+        elif self.watch.diverging:
+            self._finish(
+                "failed",
+                f"the registration is diverging: {self.watch.describe(reg.rms)} for {DIVERGE_STEPS} "
+                "steps; the estimate no longer explains the image, the robot is stopped",
+            )
         elif reg.visible_fraction < s.stop.min_visible:
             self._finish(
                 "failed",
@@ -265,10 +383,29 @@ class Simulation:
                 reg.G, reg.e, float(reg.rho_at(p_star[None])[0]), self.k, pose_rt=pose_rt
             )
             eps = out.eps
+            jump = self._jump_after_widening(eps)
+            growing = self._error_growth(eps)
             if not np.all(np.isfinite(out.twist)):
                 self._finish("failed", "the control law produced a non-finite twist")
+            elif jump > _MAX_JUMP:
+                self._finish(
+                    "failed",
+                    f"registration failed: {self._widened_from} under the gain/bias model; the estimate of "
+                    f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
+                    f"and is not trusted; {_REMEDY}",
+                )
+            elif growing is not None:
+                self._finish("failed", growing)
             elif converged(eps, s.stop.tol_v, s.stop.tol_w):
-                self._finish("converged", f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}")
+                tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
+                if self.watch.suspect(reg.rms):
+                    self._finish(
+                        "suspect",
+                        f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
+                        "the image, the camera may not be at the goal",
+                    )
+                else:
+                    self._finish("converged", tol)
             else:
                 twist = out.twist
         t_err, r_err = self.ground_truth_pose_error()
@@ -278,7 +415,7 @@ class Simulation:
             else np.full(2, np.nan)
         )
         if self.active and self.k + 1 >= s.stop.max_steps:
-            self._finish("budget", f"step budget of {s.stop.max_steps} steps reached")
+            self._finish("budget", self._budget_reason(eps))
             twist = np.zeros(6)
         self._twist = twist
         if np.any(twist):
@@ -297,6 +434,7 @@ class Simulation:
             cp_planned=out.planned_px if out is not None else np.full(2, np.nan),
             cp_true=cp_true,
             rms=reg.rms,
+            rms_floor=np.nan if self.watch.floor is None else self.watch.floor,
             reg_iterations=reg.iterations,
             reg_ms=reg.ms,
             render_ms=render_ms,
@@ -331,5 +469,9 @@ class Simulation:
             final=self.current_frame.image if self.current_frame is not None else ref,
             template_box=self.template_box,
             control_point=tuple(self.controller.p_star) if self.controller else (np.nan, np.nan),
-            meta={"estimator": self.scenario.estimator.kind, "robot": self.scenario.robot.kind},
+            meta={
+                "estimator": self.scenario.estimator.kind,
+                "robot": self.scenario.robot.kind,
+                "notes": list(self.notes),
+            },
         )

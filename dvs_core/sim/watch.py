@@ -1,0 +1,113 @@
+"""Checks the loop makes on itself without ground truth: the photometric floor and the error trend.
+
+With the current image I and the reference I* both noisy (σ) and a correct warp, the residual of
+(32) is r = n − n* + m, m the model and interpolation error, so RMS² ≈ 2σ² + ⟨m²⟩.  At the start of a
+run the object is seen from far and resampled (⟨m²⟩ largest); at the goal the current view is the
+reference view and m → 0.  A correct estimate therefore never explains the image much worse than it
+did at the start: over the shipped scenarios the RMS stays ≤ 1.014 × its start-of-run value.
+
+The floor is the median RMS of the first :data:`FLOOR_FRAMES` registrations (re-measured after a live
+change of the world: lighting or noise).  The limit is ``RATIO · floor + MARGIN``: the ratio leaves
+room for lighting changes the photometric model absorbs imperfectly, the margin (grey levels) covers
+8-bit quantisation and very low floors.  Above the limit
+
+* at convergence (‖ε‖ below tolerance) the run is "suspect", not converged: ε ≈ 0 although the
+  estimate no longer explains the image, so the camera may not be at the goal;
+* for :data:`DIVERGE_STEPS` consecutive steps the registration is diverging (a slow drift of the
+  estimate, seen as a rising RMS) and the robot is stopped.
+
+``ErrorTrend``: once the law is the regulation (20) (t ≥ T for the planned law (27), at once for the
+proportional one), ε decays near a correct estimate.  If the median of ‖ε_v‖ or ‖ε_ω‖ over the last
+:data:`WINDOW` steps grows to :data:`GROWTH` times its minimum since then (and is 10× above its
+tolerance) while the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G
+split) and the robot is stopped.  The median ignores the step-to-step noise of ε_ω near the goal
+(±3·10⁻⁴ rad at 320×240).  Measured growth: 1.00 on paper-fig2-saddle, paper-fig2-arm,
+lighting-change, color and plane and on a random start that converged with a noisy ε_ω; 4.5–8.6 on
+the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+FLOOR_FRAMES = 5
+RATIO = 1.5
+MARGIN = 1.0
+DIVERGE_STEPS = 10
+GROWTH = 2.0
+WINDOW = 20
+
+__all__ = ["DIVERGE_STEPS", "FLOOR_FRAMES", "GROWTH", "MARGIN", "RATIO", "WINDOW", "ErrorTrend", "RmsWatch"]
+
+
+class RmsWatch:
+    """Start-of-run photometric floor, the limit above it and the count of steps over the limit."""
+
+    def __init__(self) -> None:
+        self.rebase()
+
+    def rebase(self) -> None:
+        """Measure the floor again from the next registrations (after a change of the world)."""
+        self._first: list[float] = []
+        self.floor: float | None = None
+        self.above = 0
+
+    @property
+    def limit(self) -> float:
+        """RATIO · floor + MARGIN (grey levels); infinite while the floor is being measured."""
+        return np.inf if self.floor is None else RATIO * self.floor + MARGIN
+
+    def observe(self, rms: float) -> None:
+        """One successful registration's RMS (grey levels)."""
+        if self.floor is None:
+            self._first.append(float(rms))
+            if len(self._first) == FLOOR_FRAMES:
+                self.floor = float(np.median(self._first))
+            return
+        self.above = self.above + 1 if rms > self.limit else 0
+
+    @property
+    def diverging(self) -> bool:
+        return self.above >= DIVERGE_STEPS
+
+    def suspect(self, rms: float) -> bool:
+        return rms > self.limit
+
+    def describe(self, rms: float) -> str:
+        return (
+            f"registration RMS {rms:.2f} grey levels > {self.limit:.2f} "
+            f"({RATIO:g} × start-of-run floor {self.floor:.2f} + {MARGIN:g})"
+        )
+
+
+class ErrorTrend:
+    """Minimum of the windowed medians of ‖ε_v‖ and ‖ε_ω‖ since the regulation began (or the last
+    live change)."""
+
+    def __init__(self) -> None:
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the history (a live change of K̂ or the gains moves ε by itself)."""
+        self._recent: list[np.ndarray] = []
+        self.minimum = np.array([np.inf, np.inf])
+
+    def observe(self, eps: np.ndarray, tol_v: float, tol_w: float) -> str | None:
+        """One step's ε under (20); returns the reason to stop if it grew (see the module docstring)."""
+        norms = np.array([np.linalg.norm(eps[:3]), np.linalg.norm(eps[3:])])
+        self._recent = [*self._recent[-(WINDOW - 1) :], norms]
+        if len(self._recent) < WINDOW:
+            return None
+        med = np.median(np.array(self._recent), axis=0)
+        self.minimum = np.minimum(self.minimum, med)
+        grown = (med > GROWTH * self.minimum) & (med > 10.0 * np.array([tol_v, tol_w]))
+        if not grown.any():
+            return None
+        i = int(np.argmax(grown))
+        name = ("‖ε_v‖", "‖ε_ω‖")[i]
+        return (
+            f"the control error grows under the law: the median {name} of the last {WINDOW} steps is "
+            f"{med[i]:.4g}, {med[i] / self.minimum[i]:.1f} × its minimum {self.minimum[i]:.4g} since the "
+            "regulation began (the law makes it decay near a correct estimate): the estimate is "
+            "inconsistent with the motion, the robot is stopped"
+        )
