@@ -164,8 +164,9 @@ class ComparisonManager:
                 item.png = buf.getvalue()
         return item.png
 
-    def close(self) -> None:
-        self.runs.close()
+    def close(self, timeout: float = 2.0) -> None:
+        """Cancel every variant still running and wait for its worker (at most ``timeout`` s)."""
+        self.runs.close(timeout=timeout)
 
 
 _MANAGERS: "weakref.WeakKeyDictionary[Any, ComparisonManager]" = weakref.WeakKeyDictionary()

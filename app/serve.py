@@ -27,6 +27,7 @@ import uvicorn
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, load_scenario, parse_assignments
 
 from .api import create_app
+from .compare import manager_for
 from .engine import Engine
 from .runs import RunManager
 from .security import LOOPBACK, TOKEN_ENV, Policy, guarded_websockets
@@ -91,9 +92,11 @@ class Demo:
             self.engine.call("start")
 
     def close(self) -> None:
-        """Stop accepting requests, cancel scripted runs, stop the loop and the view (≈ 5 s at most)."""
+        """Stop accepting requests, cancel scripted runs and comparisons, stop the loop and the view
+        (≈ 5 s at most)."""
         self.http.should_exit = True
         self.runs.close(timeout=2.0)
+        manager_for(self.engine).close(timeout=1.0)
         self.engine.close(timeout=2.0)
         if self._http_thread.is_alive():
             self._http_thread.join(2.0)

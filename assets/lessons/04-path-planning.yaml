@@ -14,9 +14,9 @@ steps:
   - text: |
       **Side by side.** Planned against proportional, from the same start. In the image panel the
       planned control point (blue) stays near the straight line, a little behind its plan; the
-      proportional one (red) bows away from it. The error charts
-      show the proportional run's exponential decay: with λ_v = λ_ω = 1 it has not converged in the
-      6 s budget, while the planned one arrives in about 3 s.
+      proportional one (red), with the same gain λ = 10, bows away from it. The error charts show
+      the proportional run's exponential decay, with its largest velocities at the start, against
+      the planned run's steady approach along its path of T steps.
     action:
       kind: compare
       variants:

@@ -124,7 +124,7 @@ def _straightness_px(cp: np.ndarray, goal: np.ndarray) -> float:
 @pytest.mark.slow
 def test_the_path_planning_lesson_shows_its_point(small):
     """Lesson 04's comparison, at 320×240 for 150 steps: the planned control point goes straight
-    (Fig. 2(b)) closer than the proportional one, and the planned run gets home faster."""
+    (Fig. 2(b)) closer than the proportional one (both at λ = 10)."""
     lesson = load_lesson("04-path-planning")
     spec = next(s.action.comparison for s in lesson.steps if s.action and s.action.kind == "compare")
     cmp = run_comparison(lesson.base({**small, "stop.max_steps": 150}), spec)
@@ -135,8 +135,7 @@ def test_the_path_planning_lesson_shows_its_point(small):
         f"mean distance from the straight line: planned {bend[0]:.2f} px, proportional {bend[1]:.2f} px; "
         f"|t| {planned.final_translation_mm:.2f} vs {proportional.final_translation_mm:.2f} mm"
     )
-    assert bend[0] < 0.7 * bend[1]  # measured 2.8 vs 5.0 px
-    assert planned.final_translation_mm < 0.5 * proportional.final_translation_mm
+    assert bend[0] < 0.7 * bend[1]  # measured 2.3 vs 4.2 px
 
 
 def test_compare_the_live_settings_from_the_tab(api, demo):
