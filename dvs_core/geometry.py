@@ -1,6 +1,6 @@
 """Lie-group geometry used throughout dvs: SO(3), SE(3) and SL(3).
 
-Conventions (DESIGN.md §2, pinned by tests/test_geometry.py):
+Conventions (docs/design.md §2, pinned by tests/test_geometry.py):
 
 * ``skew``/``vex`` are the operators of the paper's (1).
 * A pose is a 4×4 homogeneous matrix.  ``T_wc`` is the pose of camera c in the world w: it maps

@@ -5,7 +5,7 @@ the TRUE camera that renders and the ASSUMED one (K̂) given to the estimator an
 initial displacement, the robot, the estimator options, the control law and the stopping rules.
 
 The initial displacement is the pose of the initial camera in the reference camera frame, T_c*c,
-translation in cm and rotation vector θu in degrees (DESIGN.md §2).  Units at this edge are cm and
+translation in cm and rotation vector θu in degrees (docs/design.md §2).  Units at this edge are cm and
 degrees; everything inside is metres and radians.
 """
 

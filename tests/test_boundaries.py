@@ -1,4 +1,4 @@
-"""The data-flow boundary of DESIGN.md §1: the method never imports the world (ground truth)."""
+"""The data-flow boundary of docs/design.md §1: the method never imports the world (ground truth)."""
 
 import ast
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""``associate``: the public entry point of data association (Blanco et al. 2012; DESIGN.md §5)."""
+"""``associate``: the public entry point of data association (Blanco et al. 2012; docs/design.md §5)."""
 
 from __future__ import annotations
 

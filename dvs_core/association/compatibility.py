@@ -5,7 +5,7 @@ Metrics of a set of pairings with stacked innovation ν and covariance S:
 * squared Mahalanobis distance (SMD)  d² = νᵀ S⁻¹ ν;
 * matching likelihood (ML), the observation likelihood that follows the paper's (1):
   N(ν; 0, S) = exp(−d²/2) / sqrt(det(2π S)), kept in logs as
-  log ML = −½ (d² + n·k ln 2π + ln det S)  (DESIGN.md §5).
+  log ML = −½ (d² + n·k ln 2π + ln det S)  (docs/design.md §5).
 
 The SMD ignores the normalisation factor, hence favours predictions with a large covariance; the ML is
 the density of the observations given the association, the quantity the optimal association maximises

@@ -1,4 +1,4 @@
-"""2-D range-bearing EKF-SLAM simulator: the testbed of Blanco et al. 2012 (MRPT's bench, DESIGN.md §5).
+"""2-D range-bearing EKF-SLAM simulator: the testbed of Blanco et al. 2012 (MRPT's bench, docs/design.md §5).
 
 A robot drives one loop of a circle through a random map of point landmarks and observes
 (range, bearing) to those in its field of view; optional spurious readings are added.  The EKF
@@ -32,7 +32,7 @@ __all__ = ["EKFSlam", "RunCounts", "SlamConfig", "World", "make_world", "observe
 
 @dataclass(frozen=True)
 class SlamConfig:
-    """Bench parameters; lengths in metres, angles in degrees (DESIGN.md §2: degrees at the edges)."""
+    """Bench parameters; lengths in metres, angles in degrees (docs/design.md §2: degrees at the edges)."""
 
     n_landmarks: int = 70
     map_half_size: float = 8.0  # landmarks uniform in [−s, s]²

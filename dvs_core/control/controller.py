@@ -2,7 +2,7 @@
 
 ``Controller.command`` sees only the estimate g = {G, e, ρ*(p*)} and the assumed K̂ (plus the true
 pose for the ORACLE error "pose" alone).  The returned twist ξ = (v, ω) is in the current camera
-frame, to be integrated as T_wc ← T_wc · exp(ξ^ dt) (DESIGN.md §2); the gain sign is positive
+frame, to be integrated as T_wc ← T_wc · exp(ξ^ dt) (docs/design.md §2); the gain sign is positive
 (Remark 3.4).
 """
 

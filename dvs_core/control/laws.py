@@ -1,6 +1,6 @@
 """Control laws of Section III-B/C: proportional (20)–(21), time-varying (27) with the gain (28).
 
-Twist convention (DESIGN.md §2): ξ = (v, ω) in the current camera frame, integrated as
+Twist convention (docs/design.md §2): ξ = (v, ω) in the current camera frame, integrated as
 T_wc ← T_wc · exp(ξ^ dt).  Near the equilibrium the errors of this package then evolve as ε̇ ≈ −L ξ
 with L positive definite, which is why the gain has a POSITIVE sign (Remark 3.4).
 """

@@ -1,6 +1,6 @@
 """Predictor for tracking between frames (Section IV-C): the commanded camera twist moves the estimate.
 
-The twist ξ = (v, ω) is expressed in the current camera frame (DESIGN.md §2) and integrated as
+The twist ξ = (v, ω) is expressed in the current camera frame (docs/design.md §2) and integrated as
 T_wc ← T_wc·exp(ξ^ dt), so reference coordinates move as (R, t) ← (exp(−[ω dt]×) R, exp(−[ω dt]×) t − v dt).
 With the assumed K̂: G ← K̂ exp(−[ω dt]×) K̂⁻¹ G (the rotation part, exact for a pure rotation) and
 e ∝ K̂ t ← K̂ exp(−[ω dt]×) K̂⁻¹ e − κ K̂ v dt, where κ (the unknown scale between metres and the gauge of

@@ -1,6 +1,6 @@
 """The reference template T* ⊆ I* of (32) and its precomputed pyramid.
 
-Pixel coordinates (u, v) have the centre of the top-left pixel at (0, 0) (DESIGN.md §2).  Internally
+Pixel coordinates (u, v) have the centre of the top-left pixel at (0, 0) (docs/design.md §2).  Internally
 the estimator works in *normalised template coordinates* p_n = (p − c)/s (c the centre of the region's
 bounding box, s half its larger side), which keeps the SL(3), epipole and polynomial parameters well
 conditioned.  Level l of the pyramid is ``cv2.pyrDown`` applied l times: level pixel p_l ↔ p = 2^l p_l.

@@ -1,6 +1,6 @@
-"""Ground truth for tests and telemetry only — the estimator never sees any of this (DESIGN.md §1).
+"""Ground truth for tests and telemetry only — the estimator never sees any of this (docs/design.md §1).
 
-Relations of DESIGN.md §3 with the paper's (R, t) (m = R m* + t, [R|t] = T_cw · T_wc*, see
+Relations of docs/design.md §3 with the paper's (R, t) (m = R m* + t, [R|t] = T_cw · T_wc*, see
 :func:`dvs_core.geometry.relative_rt`): p ∝ K R K⁻¹ p* + K t / z* (2), and for a plane Φ: n*ᵀm* = d*
 in the reference frame, p ∝ G p* + ρ* e with G ∝ K (R + t n*ᵀ/d*) K⁻¹ (det G = 1), e = s K t with the
 same scale s and ρ*(p*) = (d* − n*ᵀm*)/(d* z*), the warp (29).
@@ -52,7 +52,7 @@ def true_correspondences(
 
 
 def true_projective(camera: Camera, R: ArrayLike, t: ArrayLike, n: ArrayLike, d: float) -> tuple[F64, F64]:
-    """(G, e): G = s K (R + t nᵀ/d) K⁻¹ with s such that det G = 1, and e = s K t (DESIGN.md §3)."""
+    """(G, e): G = s K (R + t nᵀ/d) K⁻¹ with s such that det G = 1, and e = s K t (docs/design.md §3)."""
     R = np.asarray(R, dtype=float).reshape(3, 3)
     t = np.asarray(t, dtype=float).reshape(3)
     n = np.asarray(n, dtype=float).reshape(3)

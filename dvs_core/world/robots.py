@@ -1,7 +1,7 @@
 """Simulated robots that carry the camera: a free flyer, a 6-DOF arm and a pan-tilt unicycle.
 
 Every robot takes the commanded camera twist ξ = (v, ω) expressed in the **current camera frame**
-(DESIGN.md §2; the output of the control laws (20)/(27)), saturates it, maps it through its own
+(docs/design.md §2; the output of the control laws (20)/(27)), saturates it, maps it through its own
 kinematics and returns the new camera pose ``T_wc`` (camera → world).  The robot sees only the
 commanded twist, never images or estimates.
 
@@ -111,7 +111,7 @@ def _speed_scale(speeds: ArrayLike, limits: ArrayLike) -> float:
 
 
 class FreeFlyer:
-    """A holonomic camera: exact SE(3) integration ``T_wc ← T_wc · exp(ξ^ dt)`` (DESIGN.md §2).
+    """A holonomic camera: exact SE(3) integration ``T_wc ← T_wc · exp(ξ^ dt)`` (docs/design.md §2).
 
     The twist is scaled by one factor so that ‖v‖ ≤ ``v_max`` (m/s) and ‖ω‖ ≤ ``w_max`` (rad/s).
     """

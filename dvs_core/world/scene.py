@@ -2,7 +2,7 @@
 
 World frame (fixed, others code against it): the object of interest is centred at the origin with
 its mean surface on z = 0, facing −z; the reference camera sits at (0, 0, −distance) looking along +z,
-x right, y down (OpenCV, DESIGN.md §2): ``T_wc_ref = make_pose(I, [0, 0, −distance])``.  A large
+x right, y down (OpenCV, docs/design.md §2): ``T_wc_ref = make_pose(I, [0, 0, −distance])``.  A large
 textured background plane lies behind the object at z = +background_distance so that an image is
 never empty around it.  Poses are 4×4 ``T_wc`` (camera → world).
 """

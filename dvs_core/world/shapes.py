@@ -2,7 +2,7 @@
 
 Object frame (fixed, others code against it): the object is centred at the origin, its mean surface
 is the plane z = 0 and its front faces −z, towards the reference camera at (0, 0, −distance) that
-looks along +z with x right and y down (DESIGN.md §2).  Each shape is a regular grid over
+looks along +z with x right and y down (docs/design.md §2).  Each shape is a regular grid over
 x, y ∈ [−size/2, size/2] with height z = f(x, y); texture coordinates are u = (x + size/2)/size and
 v = 1 − (y + size/2)/size (trimesh's convention: v points up the texture image, so texture row 0 lies
 at y = −size/2, the top of the reference image).  Triangles are wound so that face normals point −z.

@@ -2,7 +2,7 @@
 
 Defaults reproduce the paper's Fig. 2 set-up: a 640×480 camera with αu = αv = 500 px, the saddle at
 1 m, and the displaced camera at the initial pose T_c*c (translation [−20.95, 21.77, −58.94] cm,
-rotation vector θu = [12.00, −9.60, 30.00]°), i.e. T_wc = T_wc* · T_c*c (DESIGN.md §2).
+rotation vector θu = [12.00, −9.60, 30.00]°), i.e. T_wc = T_wc* · T_c*c (docs/design.md §2).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ BOX = (110, 70, 100, 100)  # x0, y0, w, h: inside the 0.5 m saddle seen from 1 m
 
 
 def _pose(t_m: list[float], theta_u_deg: list[float]) -> np.ndarray:
-    """T_wc of a camera displaced by T_c*c from the reference pose (DESIGN.md §2)."""
+    """T_wc of a camera displaced by T_c*c from the reference pose (docs/design.md §2)."""
     return reference_pose(1.0) @ make_pose(so3_exp(np.radians(theta_u_deg)), t_m)
 
 

@@ -1,4 +1,4 @@
-"""Ground truth for the control tests (never used by the library): DESIGN.md §3.
+"""Ground truth for the control tests (never used by the library): docs/design.md §3.
 
 G = s K (R + t n*ᵀ/d*) K⁻¹ with s = det(R + t n*ᵀ/d*)^(−1/3) (so det G = 1), e = s K t,
 ρ*(p*) = (d* − n*ᵀ m*)/(d* z*), the paper's (R, t) = relative_rt(T_wc, T_wc*): m = R m* + t.

@@ -1,4 +1,4 @@
-"""Control errors (12)–(15), (16)–(17), (9)–(10), (4) against ground truth (DESIGN.md §3)."""
+"""Control errors (12)–(15), (16)–(17), (9)–(10), (4) against ground truth (docs/design.md §3)."""
 
 import numpy as np
 import pytest

@@ -35,7 +35,7 @@ def renderer(shape: str) -> Renderer:
 
 
 def displaced(t_cm: list[float], theta_u_deg: list[float]) -> F64:
-    """T_wc = T_wc_ref · T_c*c for a displacement given in the reference camera frame (DESIGN.md §2)."""
+    """T_wc = T_wc_ref · T_c*c for a displacement given in the reference camera frame (docs/design.md §2)."""
     return reference_pose() @ make_pose(so3_exp(np.radians(theta_u_deg)), np.asarray(t_cm, float) / 100.0)
 
 

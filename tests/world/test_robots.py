@@ -20,7 +20,7 @@ from dvs_core.world.robots import (
 )
 
 T_REF = make_pose(t=[0.0, 0.0, -1.0])  # reference camera 1 m in front of the object, looking along +z
-# the paper's Fig. 2 initial pose, T_c*c (DESIGN.md §2)
+# the paper's Fig. 2 initial pose, T_c*c (docs/design.md §2)
 T_INIT = T_REF @ make_pose(so3_exp(np.radians([12.0, -9.6, 30.0])), [-0.2095, 0.2177, -0.5894])
 
 
