@@ -160,7 +160,7 @@ class DirectEstimator:
         if _failure(best) is None:
             self._state = (replace(best.res.geo, e_free=not self.planar, c_free=False), best.res.theta)
             if not self.planar:
-                self._prior = Prior(best.res.geo.c.copy(), best.info)
+                self._prior = _prior(best.res.geo.c, best.info)
         return self._result(best, t0)
 
     def track(
@@ -217,7 +217,7 @@ class DirectEstimator:
         final = fit.res
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
-            self._prior = Prior(final.geo.c.copy(), self._prior.info + fit.info)
+            self._prior = _prior(final.geo.c, self._prior.info + _info(fit))
         if twist is not None and not self.planar:
             self.predictor.observe(self.template.N_inv @ final.geo.e)
         elif plane_step is not None and self.planar:
@@ -237,8 +237,8 @@ class DirectEstimator:
         refit = self._parallax_from(pyr, fit)
         if _failure(refit) is not None or not refit.res.rms < fit.res.rms:
             return fit
-        self._prior = Prior(refit.res.geo.c.copy(), refit.info)
-        return refit._replace(info=np.zeros_like(refit.info))  # its information is in the new prior
+        self._prior = _prior(refit.res.geo.c, refit.info)
+        return refit._replace(info=np.zeros_like(self._prior.info))  # its information is in the new prior
 
     def _parallax_from(self, pyr: list[F32], fit: _Fit) -> _Fit:
         """The parallax model fitted on the finest level, without prior, from the homography of ``fit``
@@ -261,7 +261,7 @@ class DirectEstimator:
         best = self._choose(planar, parallax)
         if best is parallax:
             self.planar = False
-            self._prior = Prior(parallax.res.geo.c.copy(), parallax.info)
+            self._prior = _prior(parallax.res.geo.c, parallax.info)
         return best
 
     def error_image(self, image: ArrayLike, r: Registration) -> F32:
@@ -463,6 +463,17 @@ class DirectEstimator:
             inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),
             misregistration_px=fit.check.misregistration_px if fit.check else float("nan"),
         )
+
+
+def _info(fit: _Fit) -> F64:
+    """The c-information of a fit; zero when it carries none (a fit that ended with e = 0 exactly)."""
+    n = fit.res.geo.c.size
+    return np.zeros((n, n)) if fit.info is None else fit.info
+
+
+def _prior(c: F64, info: F64 | None) -> Prior:
+    """The Gaussian prior on ρ*'s coefficients at c with information ``info`` (none: zero)."""
+    return Prior(c.copy(), np.zeros((c.size, c.size)) if info is None else info)
 
 
 class _Fit(NamedTuple):
