@@ -18,10 +18,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .scenarios import Scenario, load_scenario
+from .scenarios import Scenario, load_named_yaml, load_scenario
 from .sim.compare import ComparisonSpec, Variant
 
 LESSON_DIR = Path(__file__).resolve().parent.parent / "assets" / "lessons"
@@ -120,14 +119,4 @@ def list_lessons() -> list[str]:
 
 def load_lesson(name_or_path: str | Path) -> Lesson:
     """Load and validate a lesson by name (assets/lessons/NAME.yaml) or by path."""
-    path = Path(name_or_path)
-    if not path.suffix:
-        path = LESSON_DIR / f"{name_or_path}.yaml"
-    if not path.exists():
-        raise ValueError(f"unknown lesson {name_or_path!r}; choose from {', '.join(list_lessons())}")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ValueError(f"lesson file {path} is not valid YAML: {exc}") from exc
-    data.setdefault("name", path.stem)
-    return Lesson.model_validate(data)
+    return load_named_yaml(Lesson, LESSON_DIR, name_or_path, "lesson")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, Literal, TypeVar, get_args
 
 import numpy as np
 import yaml
@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 from .camera import Camera
 from .geometry import make_pose, so3_exp
 
+M = TypeVar("M", bound=BaseModel)
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "assets" / "scenarios"
 
 Position = Annotated[float, Field(ge=-100.0, le=100.0, description="m")]
@@ -318,16 +319,23 @@ def list_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load and validate a scenario by name (assets/scenarios/NAME.yaml) or by path."""
+def load_named_yaml(model: type[M], directory: Path, name_or_path: str | Path, kind: str) -> M:
+    """A ``model`` validated from ``directory/NAME.yaml`` (a name: no suffix) or from a path; ``kind``
+    names it in the errors ("scenario", "lesson")."""
     path = Path(name_or_path)
     if not path.suffix:
-        path = SCENARIO_DIR / f"{name_or_path}.yaml"
+        path = directory / f"{name_or_path}.yaml"
     if not path.exists():
-        raise ValueError(f"unknown scenario {name_or_path!r}; choose from {', '.join(list_scenarios())}")
+        shipped = ", ".join(sorted(p.stem for p in directory.glob("*.yaml")))
+        raise ValueError(f"unknown {kind} {name_or_path!r}; choose from {shipped}")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
-        raise ValueError(f"scenario file {path} is not valid YAML: {exc}") from exc
+        raise ValueError(f"{kind} file {path} is not valid YAML: {exc}") from exc
     data.setdefault("name", path.stem)
-    return Scenario.model_validate(data)
+    return model.model_validate(data)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario by name (assets/scenarios/NAME.yaml) or by path."""
+    return load_named_yaml(Scenario, SCENARIO_DIR, name_or_path, "scenario")
