@@ -1,7 +1,7 @@
 """``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
 
-    dvs serve [--scenario plane] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
-              [--rate HZ] [--view-hz HZ] [--paused] [--token TOKEN] [--set KEY=VALUE ...]
+    dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
+              [--rate HZ] [--view-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
@@ -107,7 +107,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="dvs serve", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
-    p.add_argument("--scenario", default="plane", help=f"one of {', '.join(list_scenarios())} or a YAML path")
+    p.add_argument(
+        "--scenario", default="paper-fig2-saddle", help=f"one of {', '.join(list_scenarios())} or a YAML path"
+    )
     p.add_argument("--host", default="127.0.0.1", help="bind address of both servers (default 127.0.0.1)")
     p.add_argument("--viser-port", type=int, default=8080, help="browser view (default 8080)")
     p.add_argument("--api-port", type=int, default=8000, help="REST API, docs at /docs (default 8000)")
@@ -117,7 +119,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument(
         "--view-hz", type=float, default=10.0, help="display rate of the browser view, Hz (default 10)"
     )
-    p.add_argument("--paused", action="store_true", help="do not start the run on launch")
+    p.add_argument("--play", action="store_true", help="start the run on launch (default: paused at step 0)")
     p.add_argument(
         "--token",
         default=os.environ.get(TOKEN_ENV),
@@ -150,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        demo.start(play=not args.paused)
+        demo.start(play=args.play)
         print(f"dvs serve: view  {demo.viewer_url}", flush=True)
         print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
         if args.host.strip("[]") not in LOOPBACK and not args.token:

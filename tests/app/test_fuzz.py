@@ -29,7 +29,7 @@ def fuzz(api: str, report: Path, seconds: int = FUZZ_SECONDS, seed: int = 1) -> 
 
 @pytest.mark.slow
 def test_schemathesis_finds_no_failure(spawn, tmp_path):
-    server = spawn("--paused")
+    server = spawn()
     out = fuzz(server.api, tmp_path / "fuzz.json")
     log = server.stop()
     report = json.loads((tmp_path / "fuzz.json").read_text())

@@ -122,7 +122,7 @@ def _probed(lines: list[str], phases: dict) -> tuple[dict, list[int]]:
 @pytest.mark.slow
 def test_state_stays_fast_and_the_loop_keeps_its_rate_under_load(spawn):
     server = spawn(
-        "--paused", "--rate", str(RATE_HZ), "--set", "stop.max_steps=13000", "--set", "stop.tol_v=1e-9"
+        "--rate", str(RATE_HZ), "--set", "stop.max_steps=13000", "--set", "stop.tol_v=1e-9"
     )
     probe = subprocess.Popen([sys.executable, "-c", PROBE, server.api], stdout=subprocess.PIPE, text=True)
     try:

@@ -16,7 +16,7 @@ DVS = Path(sys.executable).with_name("dvs")
 def test_serve_prints_urls_and_stops_on_sigterm(small, port):
     api, view = port(), port()
     sets = [a for k, v in small.items() for a in ("--set", f"{k}={v}")]
-    cmd = [str(DVS), "serve", "--paused", "--api-port", str(api), "--viser-port", str(view), *sets]
+    cmd = [str(DVS), "serve", "--api-port", str(api), "--viser-port", str(view), *sets]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 60

@@ -15,7 +15,7 @@ import websockets.sync.client as wsc
 
 @pytest.mark.slow
 def test_sigterm_stops_everything_within_5_s_and_frees_the_ports(spawn, small):
-    server = spawn("--rate", "0")  # playing flat out
+    server = spawn("--play", "--rate", "0")  # playing flat out
     api_port, viser_port = server.ports
     with httpx.Client(base_url=server.api, timeout=30) as c:
         run = c.post("/runs", json={"overrides": {**small, "stop.max_steps": 10000}})
