@@ -41,17 +41,18 @@ from .runs import FIGURES, Busy, Full, NotReady, RunManager
 from .schemas import (
     CHANGE,
     CSV,
-    MAX_MESSAGE,
     MAX_PROBLEMS,
     PNG,
     READ,
     STRICT,
     Overrides,
     ScenarioName,
+    clip,
     documented,
+    unprocessable,
 )
 from .security import Guard, Policy
-from .settings import SECTIONS, Section, allowed_ranges, describe
+from .settings import SECTIONS, Section, allowed_ranges
 
 RANGES = allowed_ranges()
 
@@ -161,27 +162,19 @@ class PNGResponse(Response):
     media_type = "image/png"
 
 
-def _clip(text: str) -> str:
-    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 3] + "..."
-
-
 def _problems(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """At most MAX_PROBLEMS items of loc, msg, type and (for settings) the allowed range; never
     the input itself (it may be huge, or NaN, which JSON cannot carry)."""
     items = []
     for e in errors[:MAX_PROBLEMS]:
-        loc = [p if isinstance(p, int) else _clip(str(p)) for p in e.get("loc", ())]
-        item = {"loc": loc, "msg": _clip(str(e.get("msg", ""))), "type": str(e.get("type", ""))}
+        loc = [p if isinstance(p, int) else clip(str(p)) for p in e.get("loc", ())]
+        item = {"loc": loc, "msg": clip(str(e.get("msg", ""))), "type": str(e.get("type", ""))}
         names = [p for p in loc if isinstance(p, str) and p in RANGES]
         items.append({**item, "allowed": RANGES[names[0]]} if names else item)
     if len(errors) > MAX_PROBLEMS:
         more = len(errors) - MAX_PROBLEMS
         items.append({"loc": ["body"], "msg": f"and {more} more problems", "type": "too_many_errors"})
     return items
-
-
-def _unprocessable(loc: list[str], exc: BaseException) -> HTTPException:
-    return HTTPException(422, detail=[{"loc": loc, "msg": _clip(describe(exc)), "type": "value_error"}])
 
 
 def _table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, accept: str) -> Response:
@@ -222,14 +215,14 @@ def create_app(
             engine.check(kind, arg)  # a bad change is refused at once, before it queues
             return await engine.acall(kind, arg)
         except ValueError as exc:
-            raise _unprocessable(loc or ["body"], exc) from exc
+            raise unprocessable(loc or ["body"], exc) from exc
         except QueueFull as exc:
             raise HTTPException(429, detail=str(exc)) from exc
         except (CommandTimeout, EngineStopped) as exc:
             raise HTTPException(503, detail=str(exc)) from exc
         except Exception as exc:  # a scenario the library could not build: still the input's fault
             traceback.print_exc(file=sys.stderr)
-            raise _unprocessable(loc or ["body"], RuntimeError(f"cannot build it: {exc!r}")) from exc
+            raise unprocessable(loc or ["body"], RuntimeError(f"cannot build it: {exc!r}")) from exc
 
     @app.get("/", summary="links", responses=READ)
     async def index() -> dict[str, str]:
@@ -342,7 +335,7 @@ def create_app(
         try:
             sc = base.with_overrides(req.overrides, context=served(base))
         except ValueError as exc:
-            raise _unprocessable(["body", "overrides"], exc) from exc
+            raise unprocessable(["body", "overrides"], exc) from exc
         try:
             return runs.submit(sc).describe()
         except Busy as exc:

@@ -37,8 +37,7 @@ from dvs_core.sim.compare import (
 )
 
 from .runs import _PLOT_LOCK, Busy, Full, NotReady, RunManager, RunRecord
-from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented
-from .settings import describe
+from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented, unprocessable
 
 TAG = "comparisons"
 EXAMPLE = {
@@ -207,14 +206,14 @@ def comparisons_router(manager: ComparisonManager) -> APIRouter:
         try:
             base = load_scenario(req.scenario).with_overrides(req.overrides, context=served())
         except ValueError as exc:
-            raise HTTPException(422, detail=[_error(["body", "overrides"], describe(exc))]) from exc
+            raise unprocessable(["body", "overrides"], exc) from exc
         spec = ComparisonSpec(variants=req.variants)
         try:
             return manager.submit(base, spec, context=served()).describe()
         except VariantError as exc:
             i = spec.names.index(exc.variant)
-            msg = f"variant {exc.variant!r}: {describe(exc.cause)}"
-            raise HTTPException(422, detail=[_error(["body", "variants", i, "overrides"], msg)]) from exc
+            loc = ["body", "variants", i, "overrides"]
+            raise unprocessable(loc, exc.cause, prefix=f"variant {exc.variant!r}: ") from exc
         except Busy as exc:
             raise HTTPException(429, detail=str(exc)) from exc
         except Full as exc:
@@ -261,7 +260,3 @@ def comparisons_router(manager: ComparisonManager) -> APIRouter:
         return Response(status_code=204)
 
     return router
-
-
-def _error(loc: list[Any], msg: str) -> dict[str, Any]:
-    return {"loc": loc, "msg": msg, "type": "value_error"}

@@ -8,11 +8,13 @@ the OpenAPI lists each status code and content type the server can answer (the f
 
 from typing import Annotated, Any, Literal
 
+from fastapi import HTTPException
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 from dvs_core.scenarios import list_scenarios
 
 from .security import MAX_BODY
+from .settings import describe
 
 ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
 OverrideKey = Annotated[str, StringConstraints(max_length=100)]
@@ -30,6 +32,17 @@ class Problem(BaseModel):
 
 
 MAX_PROBLEMS, MAX_MESSAGE = 20, 500  # a 422 body stays small whatever the request
+
+
+def clip(text: str) -> str:
+    """``text`` cut to MAX_MESSAGE characters."""
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 3] + "..."
+
+
+def unprocessable(loc: list[Any], exc: BaseException, *, prefix: str = "") -> HTTPException:
+    """A 422 with one problem naming the field ``loc``: ``prefix`` + the reason of ``exc``."""
+    problem = {"loc": loc, "msg": clip(prefix + describe(exc)), "type": "value_error"}
+    return HTTPException(422, detail=[problem])
 
 
 def documented(*codes: int, png: bool = False) -> dict[int | str, dict[str, Any]]:
