@@ -163,6 +163,13 @@ class DirectEstimator:
                 self._prior = _prior(best.res.geo.c, best.info)
         return self._result(best, t0)
 
+    def continue_from(self, other: DirectEstimator) -> None:
+        """Take over the tracking state of ``other``, an estimator of the same template (its geometry
+        G, e, ρ* and ρ*'s prior, the model choice and the twist predictor; the photometric parameters
+        restart from the next image): used to change the photometric model (30) mid-run."""
+        self._state = (other._state[0], None) if other._state is not None else None
+        self._prior, self.planar, self.predictor = other._prior, other.planar, other.predictor
+
     def track(
         self, image: ArrayLike, twist: ArrayLike | None = None, dt: float | None = None
     ) -> Registration:

@@ -287,9 +287,7 @@ class Simulation:
         )
         self._build_estimator()
         new = self.estimator
-        # the tracking state of the failed estimator (same template, same gauge of G, e, ρ*)
-        new._state = (old._state[0], None) if old._state is not None else None
-        new._prior, new.planar, new.predictor = old._prior, old.planar, old.predictor
+        new.continue_from(old)  # same template, same gauge of G, e, ρ*
         self.watch.rebase()
         reg = new.track(image, twist=self._twist, dt=self.scenario.dt)
         self._widened_from, self._widened_at = failed.failure, self.k
