@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -115,8 +116,8 @@ def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_lev
         return Check(failure or "no template pixel visible", 0.0, float("nan"))
     sigma = robust_scale(r[:, visible][:, ::4])  # every 4th pixel: the scale to 1 %, 4x cheaper
     inl = inlier_mask(r, sigma)
-    energy = np.sum(level.grad.astype(np.float64) ** 2, axis=(0, 2))  # |∇I*|² per pixel: its information
-    frac = float(energy[inl].sum() / max(energy[visible].sum(), 1e-12))
+    e_inl, e_vis = _energies(level.grad, inl, visible)
+    frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
@@ -135,21 +136,10 @@ def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: f
     """Pixel-weighted RMS over the textured tiles of the shift δ solving Σ g gᵀ δ = Σ g r (level px),
     less the part noise alone would give, E‖δ‖² = σ² tr (Σ g gᵀ)⁻¹ (white residuals of scale σ)."""
     k = _TILES
-    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
-    tile = (t[:, 1] * k + t[:, 0])[inl]
-    g = level.grad[:, inl, :] / np.float32(level.to_level)  # (C, n, 2): ∇I* in level pixels
-    rr = np.nan_to_num(r[:, inl])
-    m = k * k
-
-    def tsum(x: NDArray[np.floating]) -> F64:
-        return np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=m)
-
-    a, b, c = tsum(g[..., 0] ** 2), tsum(g[..., 0] * g[..., 1]), tsum(g[..., 1] ** 2)
-    bu, bv = tsum(g[..., 0] * rr), tsum(g[..., 1] * rr)
-    count = np.bincount(tile, minlength=m).astype(float) * r.shape[0]
+    a, b, c, bu, bv, count = _tile_sums(level.pn, level.grad, r, inl, np.float32(level.to_level), k)
     tr, det = a + c, a * c - b * b
     lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
-    expected = len(level.pn) / m
+    expected = len(level.pn) / (k * k)
     use = (count >= 0.25 * expected * r.shape[0]) & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0))
     if not use.any():
         return 0.0
@@ -158,3 +148,52 @@ def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: f
     noise = sigma**2 * tr[use] / det[use]
     w = count[use]
     return float(np.sqrt(max(np.sum(w * (du**2 + dv**2 - noise)), 0.0) / np.sum(w)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _energies(grad, inl, visible):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """Σ|∇I*|² (the information of (32) about a shift) over the inlier and over the visible pixels."""
+    e_inl = e_vis = 0.0
+    for n in range(grad.shape[1]):
+        if not visible[n]:
+            continue
+        e = 0.0
+        for ch in range(grad.shape[0]):
+            e += float(grad[ch, n, 0]) ** 2 + float(grad[ch, n, 1]) ** 2
+        e_vis += e
+        if inl[n]:
+            e_inl += e
+    return e_inl, e_vis
+
+
+@numba.njit(cache=True, nogil=True)
+def _tile_sums(pn, grad, r, inl, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """Per tile of the k × k grid over the template, the sums over its inlier pixels and channels of
+    g_u², g_u g_v, g_v², g_u r, g_v r (g = ∇I* in level pixels) and the count of (pixel, channel)
+    terms: (6, k²).  One pass in pixel order, each pixel's channel sum in float32 as numpy would form it
+    (so the figures equal numpy's bincount of the same products)."""
+    C, N = r.shape
+    out = np.zeros((6, k * k))
+    for n in range(N):
+        if not inl[n]:
+            continue
+        tu = min(max(int((pn[n, 0] + 1.0) * 0.5 * k), 0), k - 1)
+        tv = min(max(int((pn[n, 1] + 1.0) * 0.5 * k), 0), k - 1)
+        t = tv * k + tu
+        s0 = s1 = s2 = s3 = s4 = np.float32(0.0)
+        for ch in range(C):
+            gu = grad[ch, n, 0] / to_level
+            gv = grad[ch, n, 1] / to_level
+            rr = r[ch, n]
+            s0 += gu * gu
+            s1 += gu * gv
+            s2 += gv * gv
+            s3 += gu * rr
+            s4 += gv * rr
+        out[0, t] += s0
+        out[1, t] += s1
+        out[2, t] += s2
+        out[3, t] += s3
+        out[4, t] += s4
+        out[5, t] += C
+    return out

@@ -97,3 +97,24 @@ def test_self_check_reads_a_misregistration_from_the_residuals_alone():
     assert 1.0 < check.misregistration_px < 2.0 and check.failure is not None
     mirror = replace(geo, G=np.diag([-1.0, 1.0, -1.0]) @ geo.G)
     assert "folded" in (self_check(lv, mirror, ev.r, t.rho_basis, 1.0).failure or "")
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_tile_sums_equal_the_bincount_of_the_products(channels):
+    """The one-pass tile sums of test 3 give numpy's per-tile bincounts of the same float32 products."""
+    from dvs_core.estimation.check import _tile_sums
+
+    rng = np.random.default_rng(3)
+    n, k = 5000, 16
+    pn = rng.uniform(-1.2, 1.2, (n, 2))  # some outside [-1, 1]: clipped to the border tiles
+    grad = rng.normal(0.0, 30.0, (channels, n, 2)).astype(np.float32)
+    r = rng.normal(0.0, 2.0, (channels, n)).astype(np.float32)
+    inl = rng.uniform(size=n) < 0.8
+    to_level = np.float32(37.5)
+    t = np.clip(((pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
+    tile = (t[:, 1] * k + t[:, 0])[inl]
+    g, rr = grad[:, inl, :] / to_level, r[:, inl]
+    products = (g[..., 0] ** 2, g[..., 0] * g[..., 1], g[..., 1] ** 2, g[..., 0] * rr, g[..., 1] * rr)
+    want = [np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=k * k) for x in products]
+    want.append(np.bincount(tile, minlength=k * k).astype(float) * channels)
+    np.testing.assert_array_equal(_tile_sums(pn, grad, r, inl, to_level, k), np.array(want))
