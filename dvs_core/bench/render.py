@@ -124,7 +124,7 @@ def _paired_ms(fns: list[Callable[[], object]], runs: int) -> tuple[list[float],
 def cpu_times(fn: Callable[[], T]) -> tuple[T, float, float]:
     """``fn()``, its process CPU ms (all threads) and an estimate of its wall ms on two idle cores (the
     machine is shared): the main thread's own CPU time with each two-part pass counted as its slower
-    part, and at least half the CPU time of all the process's threads (the noise thread's too)."""
+    part, and at least half the CPU time of all the process's threads."""
     with part_times() as parts:
         t0, c0 = time.thread_time(), time.process_time()
         out = fn()

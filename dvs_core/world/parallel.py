@@ -20,11 +20,8 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from typing import TypeVar
 
-__all__ = ["BAND", "beside", "part_times", "run_parts"]
-
-T = TypeVar("T")
+__all__ = ["BAND", "part_times", "run_parts"]
 
 BAND = 8
 """Rows per band; bands go to the parts in turn, so both parts get a share of every image region."""
@@ -36,12 +33,11 @@ def _new_pool(name: str) -> ThreadPoolExecutor | None:
 
 
 _POOL = _new_pool("render")
-_BESIDE = _new_pool("render-beside")
 
 
 def _reset_pool_in_child() -> None:
-    global _POOL, _BESIDE  # a forked child does not inherit the helper threads: give it its own
-    _POOL, _BESIDE = _new_pool("render"), _new_pool("render-beside")
+    global _POOL  # a forked child does not inherit the helper thread: give it its own
+    _POOL = _new_pool("render")
 
 
 os.register_at_fork(after_in_child=_reset_pool_in_child)
@@ -85,13 +81,3 @@ def part_times() -> Iterator[list[tuple[float, float]]]:
     finally:
         _TIMES = None
 
-
-def beside(fn: Callable[..., T], *args: object) -> Callable[[], T]:
-    """Start ``fn(*args)`` on a third thread, beside the two parts of the kernels; returns a function that
-    waits for its result.  For serial work that releases the GIL and that the kernels do not need until
-    they finish (the camera noise: numpy's generator fills its array without the GIL).  On one core it
-    runs at once."""
-    if _BESIDE is None:
-        value = fn(*args)
-        return lambda: value
-    return _BESIDE.submit(fn, *args).result

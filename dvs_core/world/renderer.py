@@ -23,7 +23,8 @@ from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
-from dvs_core.world.parallel import BAND, beside, run_parts
+from dvs_core.world.noise import finish
+from dvs_core.world.parallel import BAND, run_parts
 from dvs_core.world.raster import rasterise, warm_up
 from dvs_core.world.scene import Scene
 
@@ -313,19 +314,18 @@ class Renderer:
     ) -> Frame:
         """The image seen from ``T_wc`` (camera → world) with its depth and object mask.
 
-        grey = 0.299 R + 0.587 G + 0.114 B; then Gaussian noise of σ = ``noise_sigma`` grey levels,
-        clipping to [0, 255] and, when ``quantise``, rounding to integers (8-bit camera).
+        grey = 0.299 R + 0.587 G + 0.114 B; then Gaussian noise of σ = ``noise_sigma`` grey levels
+        (seeded by one draw from ``rng``, :mod:`dvs_core.world.noise`), clipping to [0, 255] and, when
+        ``quantise``, rounding to integers (8-bit camera), in one pass on both cores.
         """
         T_wc = _check_pose(T_wc)
         if not (np.isfinite(noise_sigma) and noise_sigma >= 0):
             raise ValueError(f"noise_sigma must be non-negative, got {noise_sigma}")
         lighting = Lighting.uniform() if lighting is None else lighting
-        noise = None
-        if noise_sigma > 0:  # drawn beside the kernels, in the same order from rng as one after them
+        seed = 0
+        if noise_sigma > 0:  # one draw from rng per frame: the seed of this frame's noise (noise.py)
             rng = np.random.default_rng() if rng is None else rng
-            h, w = self.camera.height, self.camera.width
-            shape = (h, w, 3) if color else (h, w)
-            noise = beside(rng.normal, 0.0, noise_sigma, shape)
+            seed = int(rng.integers(0, 2**63))
         if self.supersample == 1:
             image, depth, tri = self._shade(T_wc, self.camera, lighting, color)
             truth = partial(_with_object_index, depth, tri, self._face_obj)
@@ -333,13 +333,9 @@ class Renderer:
             big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting, color)
             image = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
             truth = partial(self.depth, T_wc)
-        image = image.reshape(self.camera.height, self.camera.width, -1)
+        image = np.ascontiguousarray(image.reshape(self.camera.height, self.camera.width, -1))
         image = image if color else image[..., 0]
-        if noise is not None:
-            image = image + noise().astype(np.float32)
-        np.clip(image, 0.0, 255.0, out=image)
-        if quantise:
-            np.rint(image, out=image)
+        finish(image, noise_sigma, seed, quantise)
         return Frame(image, T_wc, self.camera, truth)
 
 

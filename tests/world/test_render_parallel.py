@@ -39,17 +39,6 @@ def test_same_images_depth_and_mask_as_the_previous_renderer(saddle_renderer, pr
     assert 0 < new.mask.sum() < new.mask.size or pose == "grazing-near-plane"
 
 
-def test_noisy_images_draw_the_same_noise_from_the_generator(saddle_renderer, previous, T_moved):
-    """The noise is drawn on a third thread beside the kernels: same stream, same order, same image."""
-    for color in (False, True):
-        new_rng, old_rng = np.random.default_rng(4), np.random.default_rng(4)
-        for _ in range(3):
-            new = saddle_renderer.render(T_moved, color=color, noise_sigma=2.0, rng=new_rng).image
-            old = previous.render(T_moved, color=color, noise_sigma=2.0, rng=old_rng).image
-            assert np.array_equal(new, old)
-        assert np.array_equal(new_rng.normal(size=4), old_rng.normal(size=4))
-
-
 def test_supersampled_images_are_the_previous_ones(saddle_renderer, T_moved):
     new = Renderer(saddle_renderer.scene, saddle_renderer.camera, supersample=2)
     old = PreviousRenderer(saddle_renderer.scene, saddle_renderer.camera, supersample=2)
