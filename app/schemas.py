@@ -1,18 +1,28 @@
-"""What the REST routers share: the request limits and the documented error responses.
+"""What the REST routers share: the request limits, the documented error responses, an engine command
+as HTTP (:func:`engine_command`) and the telemetry table (:func:`telemetry_table`).
 
-Every router (app.api, app.compare, app.lessons_api) declares its errors with :func:`documented`, so
-the OpenAPI lists each status code and content type the server can answer (the fuzz test checks it).
+Every router (app.live_api, app.settings_api, app.runs_api, app.lessons_api, app.compare) declares its
+errors with :func:`documented`, so the OpenAPI lists each status code and content type the server can
+answer (the fuzz test checks it).
 """
 
 # no `from __future__ import annotations`: FastAPI reads these annotations
 
+import csv
+import io
+import sys
+import traceback
 from typing import Annotated, Any, Literal
 
-from fastapi import HTTPException
+import numpy as np
+from fastapi import HTTPException, Response
+from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 from dvs_core.scenarios import list_scenarios
+from dvs_core.sim.telemetry import columns
 
+from .engine import CommandKind, CommandTimeout, Engine, EngineStopped, QueueFull, Snapshot
 from .security import MAX_BODY
 from .settings import describe
 
@@ -70,3 +80,50 @@ READ = documented(422)
 CHANGE = documented(400, 413, 415, 422, 429, 503)
 PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
 CSV = {200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON or CSV"}}
+
+
+class PNGResponse(Response):
+    media_type = "image/png"
+
+
+class TelemetryTable(BaseModel):
+    """Per-step telemetry (JSON; NaN → null).  ``data``: field name → one value (or list) per step."""
+
+    since: int
+    next: int
+    k: list[int]
+    data: dict[str, list[Any]]
+
+
+def telemetry_table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, accept: str) -> Response:
+    """Telemetry from step ``since`` on, as JSON (NaN → null) or CSV (one row per step)."""
+    n = len(arrays["t"])
+    k = list(range(since, since + n))
+    if fmt == "csv" or (fmt is None and "text/csv" in accept):
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["k", *columns()])
+        if n:
+            M = np.column_stack([a.reshape(n, -1) for a in arrays.values()])
+            w.writerows([i, *row] for i, row in zip(k, M.tolist(), strict=True))
+        return Response(buf.getvalue(), media_type="text/csv; charset=utf-8")
+    data = {name: np.where(np.isfinite(a), a, None).tolist() for name, a in arrays.items()}
+    return JSONResponse({"since": since, "next": since + n, "k": k, "data": data})
+
+
+async def engine_command(
+    engine: Engine, kind: CommandKind, arg: Any = None, loc: list[str] | None = None
+) -> Snapshot:
+    """Run an engine command without holding a thread; its failures as 422 / 429 / 503."""
+    try:
+        engine.check(kind, arg)  # a bad change is refused at once, before it queues
+        return await engine.acall(kind, arg)
+    except ValueError as exc:
+        raise unprocessable(loc or ["body"], exc) from exc
+    except QueueFull as exc:
+        raise HTTPException(429, detail=str(exc)) from exc
+    except (CommandTimeout, EngineStopped) as exc:
+        raise HTTPException(503, detail=str(exc)) from exc
+    except Exception as exc:  # a scenario the library could not build: still the input's fault
+        traceback.print_exc(file=sys.stderr)
+        raise unprocessable(loc or ["body"], RuntimeError(f"cannot build it: {exc!r}")) from exc

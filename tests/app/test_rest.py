@@ -199,3 +199,13 @@ def test_openapi_documents_every_endpoint(api):
     ):
         assert p in paths, p
     assert api.get("/docs").status_code == 200
+
+
+def test_openapi_groups_every_endpoint_under_one_tag(api):
+    doc = api.get("/openapi.json").json()
+    groups = [t["name"] for t in doc["tags"]]
+    assert groups == ["live run", "settings", "scripted runs", "lessons", "comparisons"]
+    tags = {(path, verb): op.get("tags") for path, ops in doc["paths"].items() for verb, op in ops.items()}
+    assert all(t is not None and len(t) == 1 and t[0] in groups for t in tags.values()), tags
+    assert tags["/run/{action}", "post"] == ["live run"] and tags["/gains", "put"] == ["settings"]
+    assert tags["/runs/{run_id}", "delete"] == ["scripted runs"] and tags["/lessons", "get"] == ["lessons"]
