@@ -1,4 +1,5 @@
-"""The data-flow boundary of docs/design.md §1: the method never imports the world (ground truth)."""
+"""The data-flow boundary of docs/design.md §1: the method never imports the world (ground truth), and
+association/ stands alone."""
 
 import ast
 from pathlib import Path
@@ -32,6 +33,15 @@ def test_method_never_imports_the_world(package):
         assert not bad, f"{f.name} imports {bad}: the estimator/controller must see only images and K̂"
 
 
-def test_feature_estimator_never_imports_the_world():
-    mods = imported_modules(ROOT / "association" / "feature_estimator.py")
-    assert not {m for m in mods if m.startswith("dvs_core.world")}
+def test_association_is_the_library_of_the_second_paper_alone():
+    """association/ (Blanco et al.: gating, NN, JCBB, the SLAM benchmark) imports no other part of
+    dvs_core: the feature-based estimator that uses it lives in estimation/."""
+    files = sorted((ROOT / "association").glob("*.py"))
+    assert files
+    for f in files:
+        bad = {
+            m
+            for m in imported_modules(f)
+            if m.startswith("dvs_core") and not m.startswith("dvs_core.association")
+        }
+        assert not bad, f"{f.name} imports {bad}: association/ is the second paper's library alone"

@@ -15,10 +15,9 @@ import argparse
 import cv2
 import numpy as np
 
-from dvs_core.association.feature_estimator import FeatureEstimator
 from dvs_core.bench import machine_line
 from dvs_core.camera import Camera
-from dvs_core.estimation import DirectEstimator
+from dvs_core.estimation import DirectEstimator, FeatureEstimator, FeatureEstimatorOptions
 from dvs_core.geometry import make_pose, so3_exp
 from dvs_core.world import Renderer, make_scene, reference_pose
 from dvs_core.world.groundtruth import true_correspondences
@@ -74,7 +73,8 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
         out["direct init error px"].append(score.error(d, T1) if d.ok else np.nan)
         out["direct init ms"].append(d.ms)
         for method, metric in COMBOS:
-            est = FeatureEstimator(ref.image, box, K_hat, method=method, metric=metric, reinitialise=False)
+            opts = FeatureEstimatorOptions(method=method, metric=metric, reinitialise=False)
+            est = FeatureEstimator(ref.image, box, K_hat, options=opts)
             r = est.initialise(img1)
             if (method, metric) == ("jcbb", "ml"):
                 out["features init error px"].append(score.error(r, T1) if r.ok else np.nan)

@@ -34,11 +34,11 @@ from numpy.typing import NDArray
 
 from dvs_core.bench import machine_line, mustshow, startup
 from dvs_core.camera import Camera
-from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core.estimation import DirectEstimator, EstimatorOptions, Registration
 from dvs_core.estimation.features import ReferenceFeatures
 from dvs_core.estimation.solver import solve_level
 from dvs_core.estimation.warp import GeoState
-from dvs_core.geometry import make_pose, sl3_exp, sl3_normalise, so3_exp
+from dvs_core.geometry import make_pose, sl3_exp, so3_exp
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
@@ -143,12 +143,14 @@ def _ecc_row(ref: Frame, cur: F64, T: F64, W0: F64, levels: int, extra_ms: F64) 
     return per[0], per[1], iters, total[0] + extra_ms[0], total[1] + extra_ms[1], err
 
 
-def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64, n: int = 7) -> F64:
-    """Median (wall, CPU) ms of one ESM iteration on the finest level: 10 iterations from a 1-px offset."""
-    pyr = est._pyramid(np.asarray(cur, dtype=np.float32), len(est.template.levels))
-    pb = est._problem(pyr, 0, None)
-    pb = type(pb)(**{**pb.__dict__, "max_iterations": 10, "tol_px": 0.0})
-    start = replace(geo, G=geo.G @ sl3_exp(np.r_[1.0, -1.0, 0, 0, 0, 0, 0, 0] / est.template.scale))
+def _ms_per_iteration(est: DirectEstimator, cur: F64, r: Registration, n: int = 7) -> F64:
+    """Median (wall, CPU) ms of one ESM iteration on the finest level: 10 iterations from the warp of
+    ``r`` offset by 1 px."""
+    t = est.template
+    pb = replace(est.level_problem(cur, 0), max_iterations=10, tol_px=0.0)
+    G = t.N @ r.G @ t.N_inv @ sl3_exp(np.r_[1.0, -1.0, 0, 0, 0, 0, 0, 0] / t.scale)
+    start = GeoState(G, t.N @ r.e, r.coefficients, e_free=not r.planar, c_free=False)
+    theta = np.asarray(r.photometric["theta"])
     times = []
     for _ in range(n):
         t0 = _clock()
@@ -158,22 +160,16 @@ def _ms_per_iteration(est: DirectEstimator, cur: F64, geo: GeoState, theta: F64,
 
 
 def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra_ms: F64) -> Row:
-    """Coarse-to-fine ESM from ECC's starting homography W0 (ρ* free from the first basis function and
-    e = 0 when the options estimate parallax).  Returns (ms/iter, iterations, total ms, error px)."""
+    """Coarse-to-fine ESM from ECC's starting homography W0 (:meth:`DirectEstimator.refine`: ρ* free
+    from the first basis function and e = 0 when the options estimate parallax)."""
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
-    t = est.template
-    parallax = opts.parallax != "off"
-    c0 = np.eye(t.rho_basis.size)[0]
-    start = GeoState(sl3_normalise(t.N @ W0 @ t.N_inv), np.zeros(3), c0, e_free=parallax, c_free=parallax)
     _settle()
     t0 = _clock()
-    img = np.asarray(cur, dtype=np.float32)
-    res = est._register(est._pyramid(img, len(t.levels)), start, None, range(len(t.levels) - 1, -1, -1), None)
+    r = est.refine(cur, W0)
     ms = 1e3 * (_clock() - t0)
-    r = est._result(res, float(t0[0]))
-    per = _ms_per_iteration(est, cur, replace(res[0].geo, c_free=False), res[0].theta)
+    per = _ms_per_iteration(est, cur, r)
     err = _error(ref, T, r.warp) if r.ok else float("inf")
-    return per[0], per[1], res[1], ms[0] + extra_ms[0], ms[1] + extra_ms[1], err
+    return per[0], per[1], r.iterations, ms[0] + extra_ms[0], ms[1] + extra_ms[1], err
 
 
 def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
@@ -183,9 +179,7 @@ def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
     t0 = _clock()
     r = est.initialise(cur)
     ms = 1e3 * (_clock() - t0)
-    t = est.template
-    geo = GeoState(t.N @ r.G @ t.N_inv, t.N @ r.e, r.coefficients, e_free=not r.planar, c_free=False)
-    per = _ms_per_iteration(est, cur, geo, np.asarray(r.photometric["theta"]))
+    per = _ms_per_iteration(est, cur, r)
     err = _error(ref, T, r.warp) if r.ok else float("inf")
     return per[0], per[1], r.iterations, ms[0], ms[1], err
 

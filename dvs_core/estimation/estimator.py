@@ -116,6 +116,12 @@ class DirectEstimator:
         self._since_test = 0
 
     # ----------------------------------------------------------------------------------- public
+    @property
+    def intrinsics(self) -> SharedCamera:
+        """The owner of K̂ this estimator reads (a live change of K̂ is made on it: the predictor and the
+        planar tracker then restart as fresh ones for the new K̂)."""
+        return self.predictor.intrinsics
+
     def initialise(self, image: ArrayLike) -> Registration:
         """Global initialisation: features + RANSAC seeds, each refined coarse to fine by (32), then the
         model choice among the fits that pass the self-check (:mod:`dvs_core.estimation.check`).
@@ -162,6 +168,47 @@ class DirectEstimator:
             if not self.planar:
                 self._prior = _prior(best.res.geo.c, best.info)
         return self._result(best, t0)
+
+    def refine(
+        self,
+        image: ArrayLike,
+        G: ArrayLike,
+        e: ArrayLike | None = None,
+        coefficients: ArrayLike | None = None,
+    ) -> Registration:
+        """ESM on all levels coarse to fine from a given warp (29) — G and e in pixel coordinates as in
+        :class:`Registration`, ρ*'s coefficients c — without features, model choice or prior, then the
+        self-check; the estimator's tracking state is left unchanged.
+
+        With ``parallax="off"`` the planar model (e held at 0); otherwise e (default 0) and ρ* (default:
+        the first basis function, off the saddle of ρ*e at e = 0) are free.  The photometric parameters
+        start from the least-squares fit at the given warp.  For registrations from an outside seed
+        (``dvs bench registration`` starts it from the homography ECC starts from).
+        """
+        t0 = time.perf_counter()
+        t = self.template
+        img = as_channels(image, self.options.color, t.shape)
+        G = np.asarray(G, dtype=float)
+        e = np.zeros(3) if e is None else np.asarray(e, dtype=float)
+        c = np.eye(t.rho_basis.size)[0] if coefficients is None else np.asarray(coefficients, dtype=float)
+        if G.shape != (3, 3) or e.shape != (3,) or c.shape != (t.rho_basis.size,):
+            raise ValueError(f"G must be 3×3, e of 3 and coefficients of {t.rho_basis.size} values")
+        if not (np.all(np.isfinite(G)) and np.all(np.isfinite(e)) and np.all(np.isfinite(c))):
+            raise ValueError("G, e and coefficients must be finite")
+        free = self.options.parallax != "off"
+        geo = GeoState(sl3_normalise(t.N @ G @ t.N_inv), t.N @ e, c, e_free=free, c_free=free)
+        n = len(t.levels)
+        return self._result(self._register(self._pyramid(img, n), geo, None, range(n - 1, -1, -1), None), t0)
+
+    def level_problem(self, image: ArrayLike, level: int = 0) -> Problem:
+        """The problem (32) of pyramid level ``level`` (0 = finest) for ``image``, as ``track`` builds it
+        (no prior): for driving :func:`dvs_core.estimation.solver.solve_level` directly, e.g. to time
+        one ESM iteration (``dvs bench registration``)."""
+        n = len(self.template.levels)
+        if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level < n:
+            raise ValueError(f"level must be an integer in [0, {n - 1}], got {level!r}")
+        img = as_channels(image, self.options.color, self.template.shape)
+        return self._problem(self._pyramid(img, level + 1), level, None)
 
     def continue_from(self, other: DirectEstimator) -> None:
         """Take over the tracking state of ``other``, an estimator of the same template (its geometry

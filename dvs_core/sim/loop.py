@@ -18,7 +18,14 @@ import numpy as np
 
 from ..camera import Camera, SharedCamera
 from ..control import Controller, converged
-from ..estimation import DirectEstimator, EstimatorOptions, Registration
+from ..estimation import (
+    DirectEstimator,
+    Estimator,
+    EstimatorOptions,
+    FeatureEstimator,
+    FeatureEstimatorOptions,
+    Registration,
+)
 from ..geometry import inv_pose, relative_rt, so3_log
 from ..scenarios import ControlSpec, Scenario
 from ..world.renderer import Frame, Renderer
@@ -108,7 +115,7 @@ class Simulation:
         # ---- what the method is given: images, the template and K̂ --------------------------------
         # K̂ has one owner, shared by the estimator's predictor and the controller (read at call time)
         self.intrinsics = SharedCamera(s.assumed.camera(s.camera))
-        self._build_estimator()
+        self.estimator: Estimator = self._build_estimator()
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
         self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
         self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
@@ -155,7 +162,16 @@ class Simulation:
         x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
         return x0, y0, int(round(w)), int(round(h))
 
-    def _build_estimator(self) -> None:
+    def _build_estimator(self) -> Estimator:
+        """The scenario's estimator, given the reference image, the template box and K̂'s owner."""
+        e = self.scenario.estimator
+        if e.kind == "features":  # the feature-based baseline (Blanco et al. association)
+            opts = FeatureEstimatorOptions(method=e.association, metric=e.association_metric)
+            ref = self.reference_frame.image
+            return FeatureEstimator(ref, self.template_box, self.intrinsics, options=opts)
+        return self._direct_estimator()
+
+    def _direct_estimator(self) -> DirectEstimator:
         s = self.scenario
         e = s.estimator
         opts = EstimatorOptions(
@@ -166,20 +182,7 @@ class Simulation:
             robust=e.robust,
             pyramid_levels=e.pyramid_levels,
         )
-        if e.kind == "features":  # the feature-based baseline (Blanco et al. association)
-            from ..association.feature_estimator import FeatureEstimator
-
-            self.estimator = FeatureEstimator(
-                self.reference_frame.image,
-                self.template_box,
-                self.intrinsics,
-                method=e.association,
-                metric=e.association_metric,
-            )
-        else:
-            self.estimator = DirectEstimator(
-                self.reference_frame.image, self.template_box, self.intrinsics, options=opts
-            )
+        return DirectEstimator(self.reference_frame.image, self.template_box, self.intrinsics, options=opts)
 
     def _make_controller(self, reg: Registration) -> Controller:
         from ..control import choose_control_point
@@ -270,8 +273,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ recovery
     def _can_widen(self) -> bool:
-        e = self.scenario.estimator
-        return e.kind == "direct" and e.photometric == "gain_bias"
+        """The direct estimator under the gain/bias model (30) can widen to the gain surface."""
+        gain_bias = self.scenario.estimator.photometric == "gain_bias"
+        return isinstance(self.estimator, DirectEstimator) and gain_bias
 
     def _widen_photometric(self, image: np.ndarray, failed: Registration) -> Registration:
         """A registration failed under the global gain/bias model (a lighting change it cannot
@@ -281,13 +285,14 @@ class Simulation:
         land on another ρ*/G split (ε_ω jumped by 0.25 rad on Fig. 2 with a spot of strength 1.5).
         The controller keeps p* and its k = 0 estimate."""
         old = self.estimator
+        assert isinstance(old, DirectEstimator)  # _can_widen
         e = self.scenario.estimator
         self.scenario = self.scenario.with_overrides(
             {"estimator.photometric": "surface", "estimator.surface_degree": max(e.surface_degree, 4)}
         )
-        self._build_estimator()
-        new = self.estimator
+        new = self._direct_estimator()
         new.continue_from(old)  # same template, same gauge of G, e, ρ*
+        self.estimator = new
         self.watch.rebase()
         reg = new.track(image, twist=self._twist, dt=self.scenario.dt)
         self._widened_from, self._widened_at = failed.failure, self.k

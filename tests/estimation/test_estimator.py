@@ -116,3 +116,48 @@ def test_tracking_with_the_twist_predictor_keeps_rho_and_follows_the_motion(ref)
         assert err <= 0.1
         assert dc < 0.2  # ρ* is refined, not re-solved
     assert runs[True][0] < 0.8 * runs[False][0]  # the predicted start is closer
+
+
+def test_refine_registers_from_an_outside_seed_and_leaves_the_tracking_state(ref):
+    """``refine`` from the identity (a small motion) as ``dvs bench registration`` seeds it: accurate,
+    and the estimator then tracks as a twin that never refined."""
+    T_far, T_near = (
+        displaced([14.0, -10.0, -4.0], [2.0, 3.0, 4.0]),
+        displaced([1.0, -1.0, -1.0], [0.5, -0.5, 1.0]),
+    )
+    opts = EstimatorOptions(parallax="on", parallax_degree=4)
+    est, twin = (DirectEstimator(ref, REGION, K_HAT, options=opts) for _ in range(2))
+    far, near = render(SADDLE, T_far), render(SADDLE, T_near)
+    assert est.initialise(far).ok and twin.initialise(far).ok
+    r = est.refine(near, np.eye(3))
+    assert r.ok and not r.planar and r.iterations > 0
+    assert warp_error(r, SADDLE, T_near, REGION) < 0.05
+    a, b = est.track(far), twin.track(far)
+    np.testing.assert_array_equal(a.G, b.G)
+    np.testing.assert_array_equal(a.coefficients, b.coefficients)
+    planar = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off")).refine(
+        near, np.eye(3)
+    )
+    assert planar.planar and np.all(planar.e == 0)
+    with pytest.raises(ValueError, match="3×3"):
+        est.refine(near, np.eye(2))
+    with pytest.raises(ValueError, match="finite"):
+        est.refine(near, np.full((3, 3), np.nan))
+
+
+def test_level_problem_is_the_problem_track_solves(ref):
+    """Solving the finest level's problem from a converged registration stays at its minimum."""
+    from dvs_core.estimation.solver import solve_level
+    from dvs_core.estimation.warp import GeoState
+
+    T = displaced([1.0, -1.0, -1.0], [0.5, -0.5, 1.0])
+    est = DirectEstimator(ref, REGION, K_HAT, options=EstimatorOptions(parallax="off"))
+    img = render(SADDLE, T)
+    r = est.initialise(img)
+    t = est.template
+    geo = GeoState(t.N @ r.G @ t.N_inv, t.N @ r.e, r.coefficients, e_free=False, c_free=False)
+    res = solve_level(est.level_problem(img), geo, np.asarray(r.photometric["theta"]))
+    assert res.failure is None and res.rms == pytest.approx(r.rms, rel=0.02)
+    assert est.level_problem(img, 2).level.index == 2
+    with pytest.raises(ValueError, match="level"):
+        est.level_problem(img, len(t.levels))

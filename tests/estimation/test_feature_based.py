@@ -1,4 +1,4 @@
-"""The feature-based baseline (dvs_core.association.feature_estimator) on rendered saddle / plane images.
+"""The feature-based baseline (dvs_core.estimation.feature_based) on rendered saddle / plane images.
 
 Real renderer (dvs_core.world), 320×240, α = 250 px; the estimators get K̂ = (275, 260).  Ground truth
 (true correspondences) is used only to score: RMS over the template of |w(p*) − true p|.
@@ -10,9 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dvs_core.association.feature_estimator import FeatureEstimator
 from dvs_core.camera import Camera
-from dvs_core.estimation import DirectEstimator
+from dvs_core.estimation import DirectEstimator, FeatureEstimator, FeatureEstimatorOptions
 from dvs_core.geometry import make_pose, so3_exp
 from dvs_core.scenarios import load_scenario
 from dvs_core.sim.loop import Simulation
@@ -87,7 +86,7 @@ def test_saddle_pair_sub_pixel_and_compared_with_the_direct_estimator(world):
 
 def test_parallax_gauge_and_planar_detection(world):
     rd, ref = world
-    fe = FeatureEstimator(ref.image, BOX, K_HAT)
+    fe = FeatureEstimator(ref.image, BOX, K_HAT, options=FeatureEstimatorOptions(refine_parallax=True))
     r = fe.initialise(rd.render(_pose([0.05, -0.04, -0.08], [3.0, -2.0, 5.0])).image)
     assert not r.planar  # the saddle's parallax is detected: the smooth field beats the homography
     t = fe.template
@@ -97,8 +96,7 @@ def test_parallax_gauge_and_planar_detection(world):
     # plane gauge: ρ* ⟂ {1, u, v} over the template; scale gauge: unit RMS
     assert np.abs(basis.T @ rho / len(rho)).max() < 1e-6 * max(xs.max(), ys.max())
     assert np.sqrt(np.mean(rho**2)) == pytest.approx(1.0, rel=1e-6)
-    # recursive refinement of ρ*_i while tracking: more information, the same gauge
-    fe.refine_parallax = True
+    # recursive refinement of ρ*_i while tracking (refine_parallax): more information, the same gauge
     info0 = fe.rho_info.copy()
     T2 = _pose([0.055, -0.04, -0.08], [3.0, -2.0, 5.2])
     r2 = fe.track(rd.render(T2).image)
@@ -119,7 +117,8 @@ def test_tracking_pairs_detections_with_the_right_features(world, metric, budget
     T1 = _pose([0.05, -0.04, -0.08], [3.0, -2.0, 5.0])
     twist = np.array([0.2, 0.1, 0.3, 0.02, -0.03, 0.05])  # (v, ω) in the current frame, dt = 0.02 s
     T2 = T1 @ make_pose(so3_exp(twist[3:] * 0.02), twist[:3] * 0.02)
-    fe = FeatureEstimator(ref.image, BOX, K_HAT, method="jcbb", metric=metric, jcbb_nodes=budget)
+    opts = FeatureEstimatorOptions(method="jcbb", metric=metric, jcbb_nodes=budget)
+    fe = FeatureEstimator(ref.image, BOX, K_HAT, options=opts)
     assert fe.initialise(rd.render(T1).image).ok
     r = fe.track(rd.render(T2).image, twist=twist, dt=0.02)
     assert r.ok, r.failure
@@ -147,13 +146,14 @@ def test_ml_and_smd_disagree_on_a_constructed_ambiguous_detection(world):
     1/sqrt(det 2πS) factor, picks the other one when the SMDs are close.
     """
     rd, ref = world
-    fe = {m: FeatureEstimator(ref.image, BOX, K_HAT, method="nn", metric=m) for m in ("ml", "smd")}
+    opts = {m: FeatureEstimatorOptions(method="nn", metric=m) for m in ("ml", "smd")}
+    fe = {m: FeatureEstimator(ref.image, BOX, K_HAT, options=o) for m, o in opts.items()}
     img = rd.render(_pose([0.05, -0.04, -0.08], [3.0, -2.0, 5.0])).image
     for est in fe.values():
         assert est.initialise(img).ok
     vis, h, cov = fe["ml"].predictions()
     n = len(vis)
-    S = cov.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n)] + fe["ml"].sigma_px ** 2 * np.eye(2)
+    S = cov.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n)] + fe["ml"].options.sigma_px**2 * np.eye(2)
     Si, logdet = np.linalg.inv(S), np.log(np.linalg.det(S))
     found = None
     for a in range(n):  # the closest pairs of predictions whose covariances differ
@@ -177,24 +177,46 @@ def test_ml_and_smd_disagree_on_a_constructed_ambiguous_detection(world):
     assert picks["ml"].tolist() == [vis[a]]
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"method": "greedy"}, "method"),
+        ({"metric": "euclid"}, "metric"),
+        ({"detector": "surf"}, "detector"),
+        ({"n_features": 11}, "n_features"),
+        ({"n_features": True}, "n_features"),
+        ({"ratio": 0.0}, "ratio"),
+        ({"sigma_px": float("nan")}, "sigma_px"),
+        ({"huber_px": -1.0}, "huber_px"),
+        ({"motion_gain": -0.1}, "motion_gain"),
+        ({"min_separation_px": float("inf")}, "min_separation_px"),
+        ({"gate": 1.0}, "gate"),
+        ({"min_pairings": 5}, "min_pairings"),
+        ({"max_ambiguous": -1}, "max_ambiguous"),
+        ({"jcbb_nodes": 0}, "jcbb_nodes"),
+        ({"parallax_gain": 1.0}, "parallax_gain"),
+        ({"reinitialise": "yes"}, "reinitialise"),
+    ],
+)
+def test_options_are_validated_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        FeatureEstimatorOptions(**kwargs)
+
+
 def test_clear_failures_and_bad_input(world):
     rd, ref = world
-    fe = FeatureEstimator(ref.image, BOX, K_HAT, reinitialise=False)
+    fe = FeatureEstimator(ref.image, BOX, K_HAT, options=FeatureEstimatorOptions(reinitialise=False))
     assert fe.initialise(rd.render(_pose([0.05, -0.04, -0.08], [3.0, -2.0, 5.0])).image).ok
     blank = np.full(ref.image.shape, 128.0, dtype=np.float32)
     r = fe.track(blank, twist=np.zeros(6), dt=0.01)
     assert not r.ok and "too few pairings" in r.failure
     assert not fe.initialise(blank).ok and "too few descriptor matches" in fe.initialise(blank).failure
-    fe.K_hat = K_HAT.with_intrinsics(au=300.0)  # live change of K̂ reaches the twist predictor
+    fe.intrinsics.camera = K_HAT.with_intrinsics(au=300.0)  # live change of K̂ reaches the twist predictor
     assert fe.predictor.K[0, 0] == 300.0
     with pytest.raises(ValueError, match="K_hat"):
-        fe.K_hat = "K"
-    with pytest.raises(ValueError, match="method"):
-        FeatureEstimator(ref.image, BOX, K_HAT, method="greedy")
-    with pytest.raises(ValueError, match="metric"):
-        FeatureEstimator(ref.image, BOX, K_HAT, metric="euclid")
-    with pytest.raises(ValueError, match="jcbb_nodes"):
-        FeatureEstimator(ref.image, BOX, K_HAT, jcbb_nodes=0)
+        fe.intrinsics.camera = "K"
+    with pytest.raises(ValueError, match="FeatureEstimatorOptions"):
+        FeatureEstimator(ref.image, BOX, K_HAT, options={"method": "nn"})
     with pytest.raises(ValueError, match="K_hat"):
         FeatureEstimator(ref.image, BOX, K_HAT.K)
     with pytest.raises(ValueError, match="keypoints"):

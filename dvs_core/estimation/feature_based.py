@@ -2,8 +2,9 @@
 
 Same interface as :class:`dvs_core.estimation.DirectEstimator` and the same result type
 (:class:`dvs_core.estimation.Registration`): ``initialise(image)``, ``track(image, twist, dt)``,
-``error_image(image, reg)``, ``template.mask``, ``K_hat``.  The estimate is the warp (29)
-p ∝ G p* + ρ*(p*) e, but computed from sparse keypoints instead of all the template's pixels:
+``error_image(image, reg)``, ``template``, ``intrinsics`` (the :class:`dvs_core.estimation.Estimator`
+protocol).  The estimate is the warp (29) p ∝ G p* + ρ*(p*) e, but computed from sparse keypoints
+instead of all the template's pixels:
 
 * SIFT (or ORB) keypoints are detected ONCE in the reference template: positions p*_i, descriptors;
   each gets a parallax ρ*_i at initialisation.
@@ -29,19 +30,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Literal
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from dvs_core.association.api import Association, Method, associate
-from dvs_core.association.compatibility import Metric, chi2_threshold
-from dvs_core.association.feature_model import Fit, fit_pose, jacobians, refine_parallax, regauge
-from dvs_core.association.predictions import Predictions
+from dvs_core.association import Association, Method, Predictions, associate, chi2_threshold
 from dvs_core.camera import Camera, SharedCamera
+from dvs_core.estimation.feature_model import Fit, fit_pose, jacobians, refine_parallax, regauge
 from dvs_core.estimation.features import FeatureMatch, parallax_seed
+from dvs_core.estimation.options import FeatureEstimatorOptions
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
 from dvs_core.estimation.template import Template, as_channels
@@ -50,7 +49,6 @@ from dvs_core.geometry import sl3_normalise
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
-Detector = Literal["sift", "orb"]
 
 __all__ = ["FeatureEstimator"]
 
@@ -73,28 +71,7 @@ class FeatureEstimator:
         region: template rectangle (x0, y0, w, h) or a bool mask of the image size.
         K_hat: the assumed intrinsics (used by the twist predictor only): a Camera, or the run's
             :class:`~dvs_core.camera.SharedCamera` whose live changes the predictor then follows.
-        method, metric, gate: passed to :func:`associate` ("jcbb"/"nn", "ml"/"smd", IC gate).
-        n_features: keypoints kept in the reference template (the strongest).
-        detector: "sift" (L2 descriptors) or "orb" (Hamming).
-        ratio: Lowe ratio test of the descriptor matches.
-        sigma_px: keypoint localisation noise R = σ² I of the observations (pixels).
-        floor_px: independent prediction uncertainty per feature (model error, pixels).
-        motion_gain: the correlated motion uncertainty Q has an RMS image effect of
-            ``motion_gain`` × the larger of the predicted and the last observed image motion.
-        huber_px: Huber threshold of the robust Gauss–Newton (pixels).
-        min_pairings: fewer pairings (or matches at initialisation) is a failure.
-        min_parallax_px: the parallax model is used only when ρ* e moves the matches by this RMS.
-        min_separation_px: keypoints closer than this to a stronger one are dropped (SIFT twins).
-        parallax_gain: the parallax model must lower the homography's reprojection cost by this fraction.
-        max_ambiguous: most detections inside several gates handed to the association (see
-            :meth:`associate`); keeps JCBB's branch and bound tractable.
-        jcbb_nodes: JCBB's node budget per association.  When it is hit (``budget_hit`` of the
-            association), (G, e) are fitted to the best hypothesis found so far and the detections are
-            associated again with the refined, much tighter gates.
-        refine_parallax: refine the ρ*_i of paired features recursively while tracking; off by default
-            (held from initialisation): on paper-fig2-saddle the refinement + re-gauging drifts the final
-            error from ~0.1 cm to ~0.4 cm.
-        reinitialise: when tracking fails, try a global initialisation before reporting the failure.
+        options: :class:`~dvs_core.estimation.FeatureEstimatorOptions` (default: its defaults).
     """
 
     def __init__(
@@ -103,65 +80,21 @@ class FeatureEstimator:
         region: object,
         K_hat: Camera | SharedCamera,
         *,
-        method: Method = "jcbb",
-        metric: Metric = "ml",
-        n_features: int = 300,
-        detector: Detector = "sift",
-        ratio: float = 0.8,
-        sigma_px: float = 0.5,
-        floor_px: float = 1.0,
-        motion_gain: float = 0.5,
-        huber_px: float = 1.0,
-        gate: float = 0.99,
-        min_pairings: int = 12,
-        min_parallax_px: float = 0.5,
-        min_separation_px: float = 5.0,
-        parallax_gain: float = 0.2,
-        max_ambiguous: int = 8,
-        jcbb_nodes: int = 5_000,
-        refine_parallax: bool = False,
-        reinitialise: bool = True,
+        options: FeatureEstimatorOptions | None = None,
     ) -> None:
-        if method not in ("nn", "jcbb"):
-            raise ValueError(f"method must be 'nn' or 'jcbb', got {method!r}")
-        if metric not in ("smd", "ml"):
-            raise ValueError(f"metric must be 'smd' or 'ml', got {metric!r}")
-        if detector not in ("sift", "orb"):
-            raise ValueError(f"detector must be 'sift' or 'orb', got {detector!r}")
-        if isinstance(n_features, bool) or not isinstance(n_features, int) or n_features < 12:
-            raise ValueError(f"n_features must be an integer >= 12, got {n_features!r}")
-        if not 0.0 < ratio <= 1.0:
-            raise ValueError(f"ratio must be in (0, 1], got {ratio!r}")
-        for name, v in (("sigma_px", sigma_px), ("floor_px", floor_px), ("huber_px", huber_px)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number of pixels, got {v!r}")
-        if not (np.isfinite(motion_gain) and motion_gain >= 0):
-            raise ValueError(f"motion_gain must be >= 0, got {motion_gain!r}")
-        if not 0.0 < gate < 1.0:
-            raise ValueError(f"gate must be a probability in (0, 1), got {gate!r}")
-        for name, v, lo in (("max_ambiguous", max_ambiguous, 0), ("jcbb_nodes", jcbb_nodes, 1)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
-        if not 0.0 <= parallax_gain < 1.0:
-            raise ValueError(f"parallax_gain must be in [0, 1), got {parallax_gain!r}")
-        if isinstance(min_pairings, bool) or not isinstance(min_pairings, int) or min_pairings < 6:
-            raise ValueError(f"min_pairings must be an integer >= 6, got {min_pairings!r}")
-        self.method, self.metric, self.gate = method, metric, gate
-        self.detector, self.ratio = detector, ratio
-        self.sigma_px, self.floor_px, self.huber_px = sigma_px, floor_px, huber_px
-        self.motion_gain, self.min_pairings, self.reinitialise = motion_gain, min_pairings, reinitialise
-        self.min_parallax_px, self.min_separation_px = min_parallax_px, min_separation_px
-        self.parallax_gain, self.max_ambiguous, self.jcbb_nodes = parallax_gain, max_ambiguous, jcbb_nodes
-        self.refine_parallax = refine_parallax
+        self.options = FeatureEstimatorOptions() if options is None else options
+        if not isinstance(self.options, FeatureEstimatorOptions):
+            raise ValueError("options must be a FeatureEstimatorOptions")
+        o = self.options
         self.template = Template(
             reference_image, region, color=False, levels=1, parallax_degree=3, surface_degree=1,
             max_pixels=None,
         )  # fmt: skip
         t = self.template
-        self._norm = cv2.NORM_L2 if detector == "sift" else cv2.NORM_HAMMING
-        self.points, self.descriptors = self._detect(t.image, t.mask, n_features)
-        if len(self.points) < min_pairings:
-            raise ValueError(f"only {len(self.points)} keypoints in the template; {min_pairings} needed")
+        self._norm = cv2.NORM_L2 if o.detector == "sift" else cv2.NORM_HAMMING
+        self.points, self.descriptors = self._detect(t.image, t.mask, o.n_features)
+        if len(self.points) < o.min_pairings:
+            raise ValueError(f"only {len(self.points)} keypoints in the template; {o.min_pairings} needed")
         self._pn = t.to_normalised(self.points)
         self.rho = np.zeros(len(self.points))
         self.rho_info = np.zeros(len(self.points))
@@ -181,14 +114,10 @@ class FeatureEstimator:
 
     # ----------------------------------------------------------------------------------- public
     @property
-    def K_hat(self) -> Camera:
-        """The assumed intrinsics, read from their (possibly shared) owner."""
-        return self.predictor.intrinsics.camera
-
-    @K_hat.setter
-    def K_hat(self, camera: Camera) -> None:
-        """A live change of K̂: it sets the owner, so the predictor restarts as a fresh one for it."""
-        self.predictor.intrinsics.camera = camera
+    def intrinsics(self) -> SharedCamera:
+        """The owner of K̂ this estimator reads (a live change of K̂ is made on it: the predictor then
+        restarts as a fresh one for the new K̂)."""
+        return self.predictor.intrinsics
 
     def initialise(self, image: ArrayLike) -> Registration:
         """Global registration: descriptor matches + RANSAC (H and F) → G, e, ρ*_i, then Gauss–Newton."""
@@ -218,7 +147,7 @@ class FeatureEstimator:
         G, e = self._predict(twist, dt)
         fit, failure = self._track(img, G, e)
         if failure is not None:
-            if self.reinitialise:
+            if self.options.reinitialise:
                 return self.initialise(img)
             self._state = None
             return self._failed(failure, t0)
@@ -239,10 +168,10 @@ class FeatureEstimator:
         t = self.template
         kp_pts, des = self._detect(img, None, None)
         idx, cur = self._ratio_matches(self.descriptors, des, kp_pts)
-        if len(idx) < self.min_pairings:
-            return None, f"too few descriptor matches: {len(idx)} < {self.min_pairings}"
+        if len(idx) < self.options.min_pairings:
+            return None, f"too few descriptor matches: {len(idx)} < {self.options.min_pairings}"
         fm = _ransac(self.points[idx], cur)
-        if fm.H is None or fm.H_inliers.sum() < self.min_pairings:
+        if fm.H is None or fm.H_inliers.sum() < self.options.min_pairings:
             return None, "no homography explains the matches"
         z = t.to_normalised(cur)
         hin = fm.H_inliers
@@ -272,13 +201,13 @@ class FeatureEstimator:
         robust reprojection cost of the homography ``G_h`` by the fraction ``parallax_gain``.
         """
         t = self.template
-        if fm.F is None or fm.F_inliers.sum() < max(15, self.min_pairings):
+        if fm.F is None or fm.F_inliers.sum() < max(15, self.options.min_pairings):
             return None
         fin = fm.F_inliers
         F_n = t.N_inv.T @ fm.F @ t.N_inv
         sel, zs = idx[fin], z[fin]
         G, e, c, disp = parallax_seed(F_n, self._pn[sel], zs, t.rho_basis)
-        if disp * t.scale < self.min_parallax_px:
+        if disp * t.scale < self.options.min_parallax_px:
             return None
         rho = t.rho_basis.values(self._pn) @ c
         info = np.zeros(len(rho))
@@ -288,8 +217,8 @@ class FeatureEstimator:
                 return None
             G, e = fit.G, fit.e
             rho[sel], info[sel] = refine_parallax(
-                G, e, self._pn[sel], rho[sel], np.zeros(len(sel)), zs, scale=t.scale, sigma_px=self.sigma_px,
-                prior=rho[sel], prior_info=1.0,
+                G, e, self._pn[sel], rho[sel], np.zeros(len(sel)), zs, scale=t.scale,
+                sigma_px=self.options.sigma_px, prior=rho[sel], prior_info=1.0,
             )  # fmt: skip
         try:
             G, e, rho, self._coef = regauge(G, e, self._pn, rho, t.rho_basis, info > 0)
@@ -299,7 +228,7 @@ class FeatureEstimator:
         smooth = self._fit(G, e, sel, field, zs, e_free=True)
         plane = self._fit(G_h, np.zeros(3), sel, np.zeros(len(field)), zs, e_free=False)
         if smooth.failure is not None or (
-            plane.failure is None and smooth.costs[-1] > (1.0 - self.parallax_gain) * plane.costs[-1]
+            plane.failure is None and smooth.costs[-1] > (1.0 - self.options.parallax_gain) * plane.costs[-1]
         ):
             return None
         unseen = info == 0
@@ -350,11 +279,11 @@ class FeatureEstimator:
         Jf = J.reshape(-1, n_par)
         last = project(self._state.G, self._state.e, self._pn[vis], self.rho[vis])[0]
         moved = float(np.sqrt(np.mean(np.sum((p[vis] - last) ** 2, axis=1)))) * t.scale if len(vis) else 0.0
-        sigma_m = self.motion_gain * max(moved, self._state.motion_px)
+        sigma_m = self.options.motion_gain * max(moved, self._state.motion_px)
         mean_info = np.einsum("nik,nil->kl", J, J) / max(len(vis), 1)
         Q = sigma_m**2 * (2.0 / n_par) * np.linalg.pinv(mean_info)  # RMS image effect σ_m per axis
         cov = Jf @ (self._state.cov + Q) @ Jf.T
-        blocks = np.broadcast_to(self.floor_px**2 * np.eye(2), (len(vis), 2, 2)).copy()
+        blocks = np.broadcast_to(self.options.floor_px**2 * np.eye(2), (len(vis), 2, 2)).copy()
         if e_free:
             info = self.rho_info[vis]
             var_rho = np.where(info > 0, 1.0 / np.maximum(info, 1e-12), self._rho_spread)
@@ -378,13 +307,14 @@ class FeatureEstimator:
         beyond ``max_ambiguous`` of them, the predictions inside the most ambiguous gates are left out
         of this image's association (greedily, most ambiguous first).
         """
+        o = self.options
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         vis, h, cov = self.predictions(G, e)
-        R = self.sigma_px**2 * np.eye(2)
+        R = o.sigma_px**2 * np.eye(2)
         diag = np.arange(len(vis))
         lam = np.linalg.eigvalsh(cov.reshape(len(vis), 2, len(vis), 2)[diag, :, diag] + R)[:, 1]
-        near = np.sum((z[:, None, :] - h[None]) ** 2, axis=2) <= chi2_threshold(self.gate, 2) * lam[None, :]
-        while np.count_nonzero(near.sum(axis=1) > 1) > self.max_ambiguous:
+        near = np.sum((z[:, None, :] - h[None]) ** 2, axis=2) <= chi2_threshold(o.gate, 2) * lam[None, :]
+        while np.count_nonzero(near.sum(axis=1) > 1) > o.max_ambiguous:
             amb = near.sum(axis=1) > 1
             near[:, int(np.argmax(near[amb].sum(axis=0)))] = False
         keep_z = np.flatnonzero(near.any(axis=1))
@@ -392,8 +322,7 @@ class FeatureEstimator:
         rows = (2 * keep_p[:, None] + np.arange(2)).ravel()
         preds = Predictions(h[keep_p], cov[np.ix_(rows, rows)], R=R)
         assoc = associate(
-            z[keep_z], preds, method=method or self.method, metric=self.metric, gate=self.gate,
-            max_nodes=self.jcbb_nodes,
+            z[keep_z], preds, method=method or o.method, metric=o.metric, gate=o.gate, max_nodes=o.jcbb_nodes,
         )  # fmt: skip
         obs = np.flatnonzero(assoc.pairing >= 0)
         return vis[keep_p[assoc.pairing[obs]]], z[keep_z[obs]], assoc
@@ -402,8 +331,9 @@ class FeatureEstimator:
         t = self.template
         G_px, e_px = t.N_inv @ G @ t.N, t.N_inv @ e
         vis, h, cov = self.predictions(G_px, e_px)
-        if len(vis) < self.min_pairings:
-            return None, f"too few features predicted inside the image: {len(vis)} < {self.min_pairings}"
+        n_min = self.options.min_pairings
+        if len(vis) < n_min:
+            return None, f"too few features predicted inside the image: {len(vis)} < {n_min}"
         n = len(vis)
         blocks = cov.reshape(n, 2, n, 2)[np.arange(n), :, np.arange(n)]
         radius = 3.0 * float(np.sqrt(np.linalg.eigvalsh(blocks)[:, 1].max())) + 4.0
@@ -416,7 +346,7 @@ class FeatureEstimator:
         feat, z, assoc = self.associate(detections, G_px, e_px)
         self.core_association = assoc
         n_par = 8 if self.planar else 11
-        if len(feat) < max(self.min_pairings, n_par):
+        if len(feat) < max(n_min, n_par):
             self.last_association, self.last_pairs = assoc, (feat, z)
             return None, f"too few pairings: {len(feat)} of {len(vis)} predicted features"
         fit = self._fit(G, e, feat, self.rho, t.to_normalised(z), e_free=not self.planar)
@@ -432,10 +362,10 @@ class FeatureEstimator:
         self.last_association, self.last_pairs = assoc, (feat, z)
         zn = t.to_normalised(z)
         med = float(np.median(np.linalg.norm(fit.residuals, axis=1)))
-        if not np.isfinite(med) or med > 3.0 * self.huber_px:
+        if not np.isfinite(med) or med > 3.0 * self.options.huber_px:
             return None, f"diverged: median reprojection error {med:.2f} px over {len(feat)} pairings"
         G_new, e_new = fit.G, fit.e
-        if not self.planar and self.refine_parallax:
+        if not self.planar and self.options.refine_parallax:
             G_new, e_new = self._refine_parallax(G_new, e_new, feat, zn)
         old = project(self._state.G, self._state.e, self._pn[feat], self.rho[feat])[0]
         new = project(G_new, e_new, self._pn[feat], self.rho[feat])[0]
@@ -451,7 +381,7 @@ class FeatureEstimator:
         prior = t.rho_basis.values(self._pn[feat]) @ self._coef
         self.rho[feat], self.rho_info[feat] = refine_parallax(
             G, e, self._pn[feat], self.rho[feat], self.rho_info[feat], zn, scale=t.scale,
-            sigma_px=self.sigma_px, prior=prior, prior_info=1.0 / self._rho_spread,
+            sigma_px=self.options.sigma_px, prior=prior, prior_info=1.0 / self._rho_spread,
         )  # fmt: skip
         G, e, self.rho, self._coef = regauge(G, e, self._pn, self.rho, t.rho_basis, self.rho_info > 0)
         return G, e
@@ -460,23 +390,23 @@ class FeatureEstimator:
     def _fit(self, G: F64, e: F64, feat: NDArray[np.intp], rho: F64, zn: F64, *, e_free: bool) -> Fit:
         """Robust Gauss–Newton of (G[, e]) on features ``feat`` (``rho[feat]`` held) paired with ``zn``."""
         return fit_pose(G, e, self._pn[feat], rho[feat], zn, scale=self.template.scale, e_free=e_free,
-                        huber_px=self.huber_px)  # fmt: skip
+                        huber_px=self.options.huber_px)  # fmt: skip
 
     def _detect(self, img: F32, mask: NDArray[np.bool_] | None, n: int | None) -> tuple[F64, NDArray]:
         u8 = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        if self.detector == "sift":  # no nfeatures cap: OpenCV 5 then drops most keypoints
+        if self.options.detector == "sift":  # no nfeatures cap: OpenCV 5 then drops most keypoints
             det = cv2.SIFT_create(contrastThreshold=0.02)
         else:
             det = cv2.ORB_create(nfeatures=5000, edgeThreshold=15, patchSize=15, fastThreshold=10)
         kp, des = det.detectAndCompute(u8, None if mask is None else mask.astype(np.uint8))
-        keep = _separated(kp, self.min_separation_px)
+        keep = _separated(kp, self.options.min_separation_px)
         if n is not None and len(keep) > n:
             keep = sorted(sorted(keep, key=lambda i: -kp[i].response)[:n])
         kp = [kp[i] for i in keep]
         des = None if des is None else des[keep]
         pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
         if des is None:
-            sift = self.detector == "sift"
+            sift = self.options.detector == "sift"
             des = np.zeros((0, 128 if sift else 32), np.float32 if sift else np.uint8)
         return pts, des
 
@@ -485,7 +415,7 @@ class FeatureEstimator:
         if len(query) == 0 or len(train) < 2:
             return np.zeros(0, dtype=np.intp), np.zeros((0, 2))
         pairs = cv2.BFMatcher(self._norm).knnMatch(query, train, k=2)
-        good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
+        good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < self.options.ratio * m[1].distance]
         idx = np.array([m.queryIdx for m in good], dtype=np.intp)
         return idx, train_pts[[m.trainIdx for m in good]].reshape(-1, 2)
 
