@@ -1,9 +1,16 @@
-"""Paper-style figures of a run (the layout of Fig. 2 of Silveira & Malis 2012)."""
+"""Paper-style figures of a run (the layout of Fig. 2 of Silveira & Malis 2012).
+
+Units are the browser view's (app/viewer.py): translation errors in mm, rotations and θu in degrees,
+v in m/s and ω in deg/s.  The title names the run's scenario, the overrides of its shipped file
+(:func:`overrides_of`) and the control error with its equations; the layout is matplotlib's
+constrained one, so axis labels never overlap a neighbour's ticks.
+"""
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -12,12 +19,55 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Rectangle
 
+from ..control.errors import CONTROL_ERRORS
+from ..scenarios import list_scenarios, load_scenario
+
 if TYPE_CHECKING:
     from .telemetry import RunResult
 
 PLANNED = "#2ca02c"  # green: planned control-point path
 ACTUAL = "#1f77b4"  # blue: actual control-point path
 AXES = ("x", "y", "z")
+UNITS = {"t": "mm", "theta_u": "deg", "v": "m/s", "w": "deg/s"}  # the GUI's (app/viewer.py)
+TITLE_WIDTH = 150  # characters per title line
+UNNAMED = ("name", "description")  # scenario keys that are labels, not settings
+
+
+def _flat(node: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(node, dict):
+        return {prefix[:-1]: node}
+    return {k: v for key, sub in node.items() for k, v in _flat(sub, f"{prefix}{key}.").items()}
+
+
+def overrides_of(scenario: dict[str, Any]) -> dict[str, Any]:
+    """The dotted keys where a run's scenario (``RunResult.scenario``) differs from the shipped
+    scenario file of its name ({} for a scenario that is not shipped: there is nothing to differ from).
+    A sub-model present on one side only (e.g. a spot light) is one key."""
+    name = scenario.get("name")
+    if name not in list_scenarios():
+        return {}
+    shipped = _flat(load_scenario(name).model_dump(mode="json"))
+    ran = _flat(scenario)
+    keys = [k for k in dict.fromkeys([*ran, *shipped]) if k.split(".")[0] not in UNNAMED]
+    return {k: ran.get(k) for k in keys if ran.get(k) != shipped.get(k)}
+
+
+def error_label(scenario: dict[str, Any]) -> str:
+    """The control error of a scenario with its equations, e.g. 'nonmetric (12)-(15)'."""
+    key = scenario.get("control", {}).get("error", "nonmetric")
+    return f"{key} {CONTROL_ERRORS[key].equations}"
+
+
+def figure_title(result: RunResult) -> str:
+    """'<scenario>: <outcome> — final error …' then the control error and the overrides, wrapped."""
+    s = result.summary()
+    head = (
+        f"{s['scenario']}: {s['status']} after {s['steps']} steps — final error "
+        f"{s['final_translation_mm']:.3f} mm, {s['final_rotation_deg']:.4f}°"
+    )
+    sets = ", ".join(f"{k}={v}" for k, v in overrides_of(result.scenario).items()) or "none"
+    body = f"control error {error_label(result.scenario)} · overrides: {sets}"
+    return "\n".join([head, *textwrap.wrap(body, TITLE_WIDTH)])
 
 
 def _image(ax, img: np.ndarray, title: str) -> None:
@@ -36,9 +86,9 @@ def _paths(ax, result: RunResult) -> None:
 
 
 def draw_images(axes, result: RunResult) -> None:
-    """(a) reference with the template, (b) initial, (c) final, with the control-point paths."""
+    """(a) reference with the template and p*, (b) initial, (c) final, with the control-point paths."""
     x0, y0, w, h = result.template_box
-    _image(axes[0], result.reference, "(a) reference")
+    _image(axes[0], result.reference, "(a) reference I*, template, p*")
     axes[0].add_patch(Rectangle((x0, y0), w, h, fill=False, ec=ACTUAL, lw=1))
     axes[0].plot(*result.control_point, "+", color="red", ms=8)
     _image(axes[1], result.initial, "(b) initial")
@@ -51,59 +101,56 @@ def draw_images(axes, result: RunResult) -> None:
 def _curves(ax, t: np.ndarray, Y: np.ndarray, title: str, ylabel: str, labels=AXES) -> None:
     for i in range(Y.shape[1]):
         ax.plot(t, Y[:, i], lw=1.2, label=labels[i])
+    _style(ax, title, ylabel)
+    ax.legend(fontsize=7)
+
+
+def _style(ax, title: str, ylabel: str) -> None:
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("time (s)", fontsize=8)
     ax.set_ylabel(ylabel, fontsize=8)
-    ax.grid(alpha=0.3)
-    ax.tick_params(labelsize=7)
-    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which="both")
+    ax.tick_params(labelsize=7, which="both")
 
 
 def draw_curves(axes, result: RunResult) -> None:
     """(d) translation velocity, (e) rotation velocity, (f) translation error, (g) rotation error."""
     a = result.arrays
     t = a["t"]
-    _curves(axes[0], t, a["twist"][:, :3], "(d) translation velocity", "m/s")
-    _curves(axes[1], t, np.degrees(a["twist"][:, 3:]), "(e) rotation velocity", "deg/s")
-    _curves(axes[2], t, a["t_err"] * 100.0, "(f) translation error", "cm")
-    _curves(axes[3], t, np.degrees(a["r_err"]), "(g) rotation error (θu)", "deg")
+    _curves(axes[0], t, a["twist"][:, :3], "(d) translation velocity v", UNITS["v"])
+    _curves(axes[1], t, np.degrees(a["twist"][:, 3:]), "(e) rotation velocity ω", UNITS["w"])
+    _curves(axes[2], t, a["t_err"] * 1000.0, "(f) translation error t", UNITS["t"])
+    _curves(axes[3], t, np.degrees(a["r_err"]), "(g) rotation error θu", UNITS["theta_u"])
 
 
 def paper_figure(result: RunResult, path: str | Path | None = None):
     """Three images on top, four curves below; returns the Figure."""
-    fig = plt.figure(figsize=(12, 7.2), dpi=100)
-    gs = fig.add_gridspec(2, 12, height_ratios=[1.0, 0.9], hspace=0.35, wspace=1.2)
-    img_axes = [fig.add_subplot(gs[0, 4 * i : 4 * i + 4]) for i in range(3)]
-    curve_axes = [fig.add_subplot(gs[1, 3 * i : 3 * i + 3]) for i in range(4)]
-    draw_images(img_axes, result)
-    draw_curves(curve_axes, result)
-    s = result.summary()
-    fig.suptitle(
-        f"{s['scenario']}: {s['status']} after {s['steps']} steps — final error "
-        f"{s['final_translation_mm']:.3f} mm, {s['final_rotation_deg']:.4f}°",
-        fontsize=10,
-    )
+    fig = plt.figure(figsize=(12, 7.4), dpi=100, layout="constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=[1.0, 0.9])
+    draw_images(top.subplots(1, 3), result)
+    draw_curves(bottom.subplots(1, 4), result)
+    fig.suptitle(figure_title(result), fontsize=9)
     if path is not None:
         fig.savefig(path, bbox_inches="tight")
     return fig
 
 
 def error_figure(result: RunResult, path: str | Path | None = None):
-    """Control error ε, its norm (log scale) and the RMS grey-level error (Fig. 3 (f)–(g) style)."""
+    """The control error ε of the run's law ((12), (16), (9) or (4)), its norms (log scale) and the RMS
+    grey-level error of the registration (32) (Fig. 3 (f)–(g) style)."""
     a = result.arrays
     t = a["t"]
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2), dpi=100)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), dpi=100, layout="constrained")
     labels = ("εv_x", "εv_y", "εv_z", "εω_x", "εω_y", "εω_z")
-    _curves(axes[0], t, a["eps"], "control error ε (12)", "", labels=labels)
+    error = error_label(result.scenario)
+    _curves(axes[0], t, a["eps"], f"control error ε, {error}", "", labels=labels)
     axes[1].semilogy(t, np.linalg.norm(a["eps"][:, :3], axis=1), label="‖ε_v‖")
     axes[1].semilogy(t, np.linalg.norm(a["eps"][:, 3:], axis=1), label="‖ε_ω‖")
-    axes[1].set_title("norm of the control error", fontsize=9)
+    _style(axes[1], "norms of the control error (log)", "")
     axes[1].legend(fontsize=7)
-    axes[1].grid(alpha=0.3)
     axes[2].plot(t, a["rms"])
-    axes[2].set_title("RMS grey-level error", fontsize=9)
-    axes[2].grid(alpha=0.3)
-    fig.tight_layout()
+    _style(axes[2], "RMS grey-level error (32)", "grey levels")
+    fig.suptitle(figure_title(result), fontsize=9)
     if path is not None:
         fig.savefig(path, bbox_inches="tight")
     return fig

@@ -1,0 +1,74 @@
+"""The run figures a student reads: the title names the overrides and the control error, no axis
+label overlaps any tick label, the units are the browser view's (mm, deg, m/s, deg/s)."""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+from dvs_core.scenarios import load_scenario
+from dvs_core.sim import Simulation
+from dvs_core.sim.figures import error_figure, overrides_of, paper_figure
+
+SMALL = {"camera.width": 320, "camera.height": 240, "camera.au": 250.0, "camera.av": 250.0}
+SET = {**SMALL, "stop.max_steps": 12, "control.error": "plane", "control.lam": 5.0}
+
+
+@pytest.fixture(scope="module")
+def result():
+    return Simulation(load_scenario("plane").with_overrides(SET)).run()
+
+
+def test_overrides_are_the_keys_that_differ_from_the_shipped_file(result):
+    assert overrides_of(result.scenario) == SET
+    assert overrides_of(load_scenario("plane").model_dump(mode="json")) == {}
+    assert overrides_of({"name": "not-shipped", "control": {"lam": 1.0}}) == {}
+
+
+def _overlaps(fig) -> list[tuple[str, str]]:
+    """(label, what it covers): an axis label or title whose drawn box intersects a tick label or
+    another axes' plot area, over every pair of axes."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    labels, others = [], []
+    for i, ax in enumerate(fig.axes):
+        for lab in (ax.xaxis.label, ax.yaxis.label, ax.title):
+            if lab.get_text():
+                labels.append((i, lab.get_text(), lab.get_window_extent(r)))
+        for t in ax.get_xticklabels() + ax.get_yticklabels():
+            if t.get_text() and t.get_visible():
+                others.append((None, f"tick {t.get_text()}", t.get_window_extent(r)))
+        others.append((i, f"axes {ax.get_title()}", ax.get_window_extent(r)))
+    return [(a, b) for i, a, ba in labels for j, b, bb in others if j != i and ba.overlaps(bb)]
+
+
+def test_paper_figure_title_labels_and_units(result):
+    fig = paper_figure(result)
+    try:
+        title = fig._suptitle.get_text()
+        assert "plane (9)-(10)" in title
+        for key, value in SET.items():
+            assert f"{key}={value}" in title
+        assert _overlaps(fig) == []
+        units = {ax.get_title(): ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()}
+        assert units == {
+            "(d) translation velocity v": "m/s",
+            "(e) rotation velocity ω": "deg/s",
+            "(f) translation error t": "mm",
+            "(g) rotation error θu": "deg",
+        }
+        t_curve = next(ax for ax in fig.axes if ax.get_ylabel() == "mm").lines[0].get_ydata()
+        np.testing.assert_allclose(t_curve, 1000.0 * result.arrays["t_err"][:, 0])  # mm, not cm
+    finally:
+        plt.close(fig)
+
+
+def test_error_figure_names_the_error_and_does_not_overlap(result):
+    fig = error_figure(result)
+    try:
+        assert fig.axes[0].get_title() == "control error ε, plane (9)-(10)"
+        assert "control.lam=5.0" in fig._suptitle.get_text()
+        assert _overlaps(fig) == []
+    finally:
+        plt.close(fig)
