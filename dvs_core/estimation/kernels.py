@@ -10,7 +10,9 @@ The Jacobian never forms M = (∂p/∂p*)⁻¹ ∂p/∂x explicitly.  With A = J
 J' = [[1, 0, −u], [0, 1, −v]] and ∇I_w = ∇I(p) A/q₃ (chain rule), one has for every parameter x_k
     J_k = g·J' ∂q/∂x_k,  g = ½(∇I* A⁻¹ + S•∇I(p)/q₃),
 with ∂q/∂x_G = G A_k p* (A_k of :data:`~dvs_core.geometry.SL3_GENERATORS`, the columns A_k p* written
-out), ∂q/∂e = ρ* I and ∂q/∂c = e bᵀT (T the tangent basis of the unit sphere of c).
+out), ∂q/∂e = ρ* I and ∂q/∂c = e bᵀ, b the ρ* basis at p*: the pass accumulates the system in the
+basis coefficients c themselves (nb columns); the solver projects it on the tangent basis T of the unit
+sphere of c (∂q/∂c_T = e bᵀT), which saves the per-pixel product bᵀT (a quarter of the pass).
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ def _bilinear(stack, iy, ix, k, w00, w01, w10, w11):  # type: ignore[no-untyped-
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    stack, to_level, ox, oy, G, e, c, T, parallax, e_free, c_free, sign,
+    stack, to_level, ox, oy, G, e, c, parallax, e_free, c_free, sign,
     pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, n0, n1, r_out, vis,
 ):
     """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
@@ -80,14 +82,14 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     h is fixed ("none"), else its parameters are [vec mix, a, β].  robust: 0 least squares, 1 Huber,
     2 Tukey (scale sigma).  Pixels n0 ≤ n < n1 only: their residuals go to r_out (C, N) float32 (NaN
     when not visible) and their visibility to vis (N,) (so that disjoint ranges can run on two threads).
-    Returns (H, b, Σρ(r), visible count) of the range.
+    Returns (H, b, Σρ(r), visible count) of the range, with ``c_free`` over the parameters
+    [x_G (8), e (3 if ``e_free``), c (nb), h] (c in basis coefficients, see the module docstring).
     """
     Hh, Ww = stack.shape[0], stack.shape[1]
     C = ref.shape[0]
     nb = B.shape[1]
-    nt = T.shape[1]
     ns = a.shape[0]
-    Pg = 8 + (3 if e_free else 0) + (nt if c_free else 0)
+    Pg = 8 + (3 if e_free else 0) + (nb if c_free else 0)
     P = Pg + n_phot
     H = np.zeros((P, P))
     b = np.zeros(P)
@@ -95,7 +97,6 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     WJ = JT if robust == 0 else np.zeros((P, _BLOCK), np.float32)
     wr = np.empty(_BLOCK, np.float32)
     smp = np.empty(3 * C)
-    bt = np.empty(nt)
     cost = 0.0
     n_vis = 0
     fill = 0
@@ -148,12 +149,6 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
         a12 = G[0, 1] + rho_v * e[0] - u * qb2
         a22 = G[1, 1] + rho_v * e[1] - v * qb2
         idet = 1.0 / (a11 * a22 - a12 * a21)
-        if c_free:
-            for j in range(nt):
-                acc = 0.0
-                for m in range(nb):
-                    acc += B[n, m] * T[m, j]
-                bt[j] = acc
         s = 1.0
         for k in range(ns):
             s += a[k] * phi[n, 1 + k]
@@ -193,8 +188,8 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
                 k = 11
             if c_free:
                 he = h0 * e[0] + h1 * e[1] + h2 * e[2]
-                for j in range(nt):
-                    JT[k + j, fill] = he * bt[j]
+                for j in range(nb):
+                    JT[k + j, fill] = he * B[n, j]
             if n_phot > 0:
                 for j in range(C):
                     JT[Pg + ch * C + j, fill] = s * smp[j]

@@ -117,17 +117,17 @@ class LevelResult:
 
 
 def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Evaluation:
-    """Residual of (32) at (g, h) and its Gauss–Newton system (one fused pass)."""
+    """Residual of (32) at (g, h) and its Gauss–Newton system (one fused pass), the parallax
+    coefficients in the tangent coordinates of c (:func:`_to_tangent`)."""
     lv = pb.level
     parallax = geo.e_free or bool(np.any(geo.e != 0.0))
     sign = 1.0 if geo.G[2, 2] + float(pb.control_rho[4] @ geo.c) * geo.e[2] >= 0 else -1.0  # q₃ at the centre
-    T = tangent_basis(geo.c) if geo.c_free else np.zeros((len(geo.c), 1))
     mix, a, beta = pb.model.split(theta)
     N = len(lv.pn)
     r = np.empty((lv.ref.shape[0], N), np.float32)
     vis = np.empty(N, np.bool_)
     args = (
-        pb.stack, lv.to_level, lv.origin[0], lv.origin[1], geo.G, geo.e, geo.c, T, parallax,
+        pb.stack, lv.to_level, lv.origin[0], lv.origin[1], geo.G, geo.e, geo.c, parallax,
         geo.e_free, geo.c_free, sign, lv.pn, lv.rho, lv.rho_du, lv.rho_dv, lv.ref, lv.grad, lv.phi,
         np.ascontiguousarray(mix), np.ascontiguousarray(a), np.ascontiguousarray(beta),
         pb.model.n_params, _ROBUST[pb.robust], sigma,
@@ -139,11 +139,25 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         H, b, cost, n_vis = esm_pass(*args, 0, N // 2, r, vis)
         H2, b2, cost2, n2 = other.result()
         H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
+    if geo.c_free:
+        H, b = _to_tangent(H, b, tangent_basis(geo.c), 8 + (3 if geo.e_free else 0))
     cost = cost / n_vis if n_vis else float("inf")
     if pb.prior is not None and geo.c_free:
         d = geo.c - pb.prior.c0
         cost += 0.5 * float(d @ pb.prior.info @ d) / len(vis)
     return Evaluation(cost=cost, H=H, b=b, r=r, visible=vis, n_visible=int(n_vis))
+
+
+def _to_tangent(H: F64, b: F64, T: F64, k: int) -> tuple[F64, F64]:
+    """The system of the pass, whose rows k … k + nb − 1 are the basis coefficients c, in the tangent
+    coordinates δ of c = c + T δ instead: J_T = J_c T, so H → Pᵀ H P and b → Pᵀ b with P the identity
+    but for the block T (nb × nt)."""
+    nb, nt = T.shape
+    P = np.zeros((len(b), len(b) - nb + nt))
+    P[:k, :k] = np.eye(k)
+    P[k : k + nb, k : k + nt] = T
+    P[k + nb :, k + nt :] = np.eye(len(b) - k - nb)
+    return P.T @ H @ P, P.T @ b
 
 
 def _sigma(ev: Evaluation) -> float:
