@@ -63,16 +63,31 @@ class Camera:
 
     @property
     def K_inv(self) -> F64:
-        return np.linalg.inv(self.K)
+        return np.asarray(np.linalg.inv(self.K), dtype=np.float64)
 
     @property
     def size(self) -> tuple[int, int]:
         """(width, height)."""
         return self.width, self.height
 
-    def with_intrinsics(self, **changes: float) -> Camera:
-        """A copy with some intrinsics replaced, e.g. the assumed K̂ (au=900, av=800)."""
-        return replace(self, **changes)
+    def with_intrinsics(
+        self,
+        *,
+        au: float | None = None,
+        av: float | None = None,
+        u0: float | None = None,
+        v0: float | None = None,
+        skew: float | None = None,
+    ) -> Camera:
+        """A copy with some intrinsics replaced, e.g. the assumed K̂ (au=900, av=800); the size is kept."""
+        return replace(
+            self,
+            au=self.au if au is None else au,
+            av=self.av if av is None else av,
+            u0=self.u0 if u0 is None else u0,
+            v0=self.v0 if v0 is None else v0,
+            skew=self.skew if skew is None else skew,
+        )
 
     def scaled(self, factor: float) -> Camera:
         """The same camera for an image resized by ``factor`` (pixel-centre convention kept)."""

@@ -248,7 +248,8 @@ class Scenario(_Model):
         data = self.model_dump()
         items = parse_assignments(overrides) if isinstance(overrides, list) else overrides
         for key, value in items.items():
-            node, model = data, Scenario
+            node = data
+            model: type[BaseModel] | None = Scenario
             parts = key.split(".")
             for p in parts[:-1]:
                 if not isinstance(node, dict) or p not in node or model is None:

@@ -49,9 +49,9 @@ def run_parts(kernel: Callable[..., None], *args: object) -> None:
         kernel(*args, 0, 1)
         return
     if _TIMES is not None:
-        other = _POOL.submit(_thread_cpu, kernel, *args, 1, 2)
+        other_cpu = _POOL.submit(_thread_cpu, kernel, *args, 1, 2)
         mine = _thread_cpu(kernel, *args, 0, 2)
-        _TIMES.append((mine, other.result()))
+        _TIMES.append((mine, other_cpu.result()))
         return
     other = _POOL.submit(kernel, *args, 1, 2)
     kernel(*args, 0, 2)
@@ -75,7 +75,8 @@ def part_times() -> Iterator[list[tuple[float, float]]]:
     of a frame on two idle cores.  One recording at a time, from one thread.
     """
     global _TIMES
-    _TIMES = times = []
+    times: list[tuple[float, float]] = []
+    _TIMES = times
     try:
         yield times
     finally:

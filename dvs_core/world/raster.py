@@ -32,12 +32,12 @@ _SPAN_MIN = 6
 
 
 @numba.njit(cache=True, inline="always")
-def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+def _cross(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> tuple[float, float, float]:
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 @numba.njit(cache=True)
-def _affine(c0, c1, c2, kinv):  # type: ignore[no-untyped-def]
+def _affine(c0: float, c1: float, c2: float, kinv: NDArray[np.float64]) -> tuple[float, float, float]:
     """Coefficients (A, B, C) with cᵀ K⁻¹ [u, v, 1]ᵀ = A u + B v + C."""
     A = c0 * kinv[0, 0] + c1 * kinv[1, 0] + c2 * kinv[2, 0]
     B = c0 * kinv[0, 1] + c1 * kinv[1, 1] + c2 * kinv[2, 1]

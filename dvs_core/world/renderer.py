@@ -68,7 +68,7 @@ def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
     :func:`_texture` maps UV to level-k texels accordingly, else minified views shift by up to ½ pixel."""
     levels = [texture.astype(np.float32)]
     while min(levels[-1].shape[:2]) > 8:
-        levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
+        levels.append(np.asarray(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP), dtype=np.float32))
     return levels
 
 
@@ -210,7 +210,7 @@ class Renderer:
             R = o.T_wo[:3, :3]
             v = o.world_vertices()
             f = np.asarray(o.mesh.faces, dtype=np.int64)
-            t = np.asarray(o.mesh.visual.uv, dtype=float)
+            t = o.uv
             verts.append(v)
             faces.append(f + offset)
             uv.append(t)
@@ -331,7 +331,8 @@ class Renderer:
             truth = partial(_with_object_index, depth, tri, self._face_obj)
         else:
             big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting, color)
-            image = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            small = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            image = np.asarray(small, dtype=np.float32)
             truth = partial(self.depth, T_wc)
         image = np.ascontiguousarray(image.reshape(self.camera.height, self.camera.width, -1))
         image = image if color else image[..., 0]

@@ -100,10 +100,10 @@ def _check_positive(name: str, value: float) -> float:
 
 def _speed_scale(speeds: ArrayLike, limits: ArrayLike) -> float:
     """Largest s ≤ 1 with s·|speed_i| ≤ limit_i for all i (one factor keeps the direction)."""
-    speeds = np.abs(np.asarray(speeds, dtype=float))
-    limits = np.asarray(limits, dtype=float)
-    over = speeds > limits
-    return float(np.min(limits[over] / speeds[over])) if np.any(over) else 1.0
+    s = np.abs(np.asarray(speeds, dtype=float))
+    lim = np.asarray(limits, dtype=float)
+    over = s > lim
+    return float(np.min(lim[over] / s[over])) if np.any(over) else 1.0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 from numpy.typing import ArrayLike, NDArray
+from trimesh.visual import TextureVisuals
 
 from dvs_core.geometry import make_pose
 from dvs_core.world.shapes import SHAPES, make_plane
@@ -38,13 +39,19 @@ class SceneObject:
         tex = np.asarray(self.texture)
         if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8:
             raise ValueError(f"texture must be an (H, W, 3) uint8 RGB image, got {tex.dtype} {tex.shape}")
-        uv = getattr(self.mesh.visual, "uv", None)
+        uv = self.mesh.visual.uv if isinstance(self.mesh.visual, TextureVisuals) else None
         if uv is None or len(uv) != len(self.mesh.vertices):
             raise ValueError(f"mesh of {self.name!r} needs per-vertex UV coordinates (TextureVisuals)")
         T = np.asarray(self.T_wo, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ValueError("T_wo must be a finite 4×4 pose")
         self.T_wo = T
+
+    @property
+    def uv(self) -> F64:
+        """(V, 2) per-vertex texture coordinates (their presence is checked on construction)."""
+        assert isinstance(self.mesh.visual, TextureVisuals)
+        return np.asarray(self.mesh.visual.uv, dtype=float)
 
     def world_vertices(self) -> F64:
         """Mesh vertices in the world frame (V, 3)."""

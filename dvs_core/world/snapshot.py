@@ -39,9 +39,8 @@ def displaced_pose(
 
 def _write(path: Path, image: NDArray[np.float32]) -> None:
     img = np.clip(np.rint(image), 0, 255).astype(np.uint8)
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-    if not cv2.imwrite(str(path), img):
+    bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else img
+    if not cv2.imwrite(str(path), bgr):
         raise OSError(f"cannot write {path}")
 
 
