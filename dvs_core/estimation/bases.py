@@ -52,7 +52,7 @@ def _derivative(exps: NDArray[np.int_], axis: int) -> F64:
         if e[axis] > 0:
             lower = list(map(int, e))
             lower[axis] -= 1
-            D[index[tuple(lower)], m] = e[axis]
+            D[index[(lower[0], lower[1])], m] = e[axis]
     return D
 
 

@@ -29,6 +29,7 @@ Boundary as the direct estimator: images, the template and K̂ only (K̂ feeds t
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import cv2
@@ -248,7 +249,9 @@ class FeatureEstimator:
         if twist is None:
             return G, e
         xi = np.asarray(twist, dtype=float)
-        G_px, e_px = self.predictor.predict(t.N_inv @ G @ t.N, t.N_inv @ e, xi, float(dt))  # type: ignore[arg-type]
+        if dt is None:
+            raise ValueError("a twist needs its time step dt")
+        G_px, e_px = self.predictor.predict(t.N_inv @ G @ t.N, t.N_inv @ e, xi, float(dt))
         return sl3_normalise(t.N @ G_px @ t.N_inv), (e if self.planar else t.N @ e_px)
 
     def predictions(self, G: F64 | None = None, e: F64 | None = None) -> tuple[NDArray[np.intp], F64, F64]:
@@ -367,6 +370,7 @@ class FeatureEstimator:
         G_new, e_new = fit.G, fit.e
         if not self.planar and self.options.refine_parallax:
             G_new, e_new = self._refine_parallax(G_new, e_new, feat, zn)
+        assert self._state is not None  # tracking goes on from an initialised state
         old = project(self._state.G, self._state.e, self._pn[feat], self.rho[feat])[0]
         new = project(G_new, e_new, self._pn[feat], self.rho[feat])[0]
         motion = float(np.sqrt(np.mean(np.sum((new - old) ** 2, axis=1)))) * t.scale
@@ -395,9 +399,9 @@ class FeatureEstimator:
     def _detect(self, img: F32, mask: NDArray[np.bool_] | None, n: int | None) -> tuple[F64, NDArray]:
         u8 = np.clip(np.rint(img), 0, 255).astype(np.uint8)
         if self.options.detector == "sift":  # no nfeatures cap: OpenCV 5 then drops most keypoints
-            det = cv2.SIFT_create(contrastThreshold=0.02)
+            det: cv2.Feature2D = cv2.SIFT.create(contrastThreshold=0.02)
         else:
-            det = cv2.ORB_create(nfeatures=5000, edgeThreshold=15, patchSize=15, fastThreshold=10)
+            det = cv2.ORB.create(nfeatures=5000, edgeThreshold=15, patchSize=15, fastThreshold=10)
         kp, des = det.detectAndCompute(u8, None if mask is None else mask.astype(np.uint8))
         keep = _separated(kp, self.options.min_separation_px)
         if n is not None and len(keep) > n:
@@ -433,7 +437,8 @@ class FeatureEstimator:
         _, _, w, h = self.template.bbox
         p = np.where(np.isfinite(p), p, -1e4)
         mx, my = (p[:, k].astype(np.float32).reshape(h, w) for k in (0, 1))
-        return cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+        warped = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+        return np.asarray(warped, dtype=np.float32)
 
     def _result(self, img: F32, fit: Fit, t0: float) -> Registration:
         t = self.template
@@ -480,7 +485,7 @@ class FeatureEstimator:
         )  # fmt: skip
 
 
-def _separated(kp: list, radius: float) -> list[int]:
+def _separated(kp: Sequence[cv2.KeyPoint], radius: float) -> list[int]:
     """Indices of keypoints, strongest first, with no stronger keypoint within ``radius`` pixels.
 
     SIFT reports several orientations (and nearby scales) at one location; such twins would be
@@ -508,6 +513,8 @@ def _ransac(ref: F64, cur: F64) -> FeatureMatch:
         F = F[:3]
     none = np.zeros(len(ref), dtype=bool)
     return FeatureMatch(
-        ref=ref, cur=cur, H=H, H_inliers=none if hin is None else hin.ravel() > 0,
-        F=F, F_inliers=none if fin is None else fin.ravel() > 0,
+        ref=ref, cur=cur, H=None if H is None else np.asarray(H, dtype=np.float64),
+        H_inliers=none if hin is None else hin.ravel() > 0,
+        F=None if F is None else np.asarray(F, dtype=np.float64),
+        F_inliers=none if fin is None else fin.ravel() > 0,
     )  # fmt: skip

@@ -214,9 +214,10 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         it += 1
         A = H + lam * np.diag(np.maximum(np.diag(H), 1e-9)) if lam else H
         try:
-            dx = -np.linalg.solve(A, b)
+            step = np.linalg.solve(A, b)
         except np.linalg.LinAlgError:
-            dx = -np.linalg.lstsq(A, b, rcond=None)[0]
+            step = np.linalg.lstsq(A, b, rcond=None)[0]
+        dx = -np.asarray(step, dtype=np.float64)  # numpy's stubs type the solutions as any floating
         if not np.all(np.isfinite(dx)):
             failure = "non-finite step (singular system)"
             break

@@ -58,7 +58,7 @@ def _region_mask(region: object, shape: tuple[int, int]) -> NDArray[np.bool_]:
             raise ValueError(f"region mask shape {region.shape} differs from the image size {shape}")
         return region.copy()
     try:
-        x0, y0, w, h = (int(round(float(v))) for v in region)  # type: ignore[union-attr]
+        x0, y0, w, h = (int(round(float(v))) for v in np.asarray(region, dtype=float))
     except (TypeError, ValueError):
         raise ValueError(
             "region must be a rectangle (x0, y0, w, h) or a bool mask of the image size"
@@ -140,7 +140,7 @@ class Template:
         self.centre = (float(xs.mean()), float(ys.mean()))
         self.scale = 0.5 * float(max(x1 - x0, y1 - y0))
         self.N = normaliser(((x0 + x1) / 2.0, (y0 + y1) / 2.0), self.scale)
-        self.N_inv = np.linalg.inv(self.N)
+        self.N_inv = np.asarray(np.linalg.inv(self.N), dtype=np.float64)
         pn_full = self.to_normalised(np.stack([xs, ys], axis=1).astype(float))
         self.rho_basis: PolyBasis = parallax_basis(pn_full, parallax_degree)
         self.surface: PolyBasis = surface_basis(pn_full, surface_degree)
@@ -158,7 +158,7 @@ class Template:
         cover = self.mask.astype(np.float32)
         for lv in range(n_levels):
             if lv > 0:
-                cover = cv2.pyrDown(cover)
+                cover = np.asarray(cv2.pyrDown(cover), dtype=np.float32)
             mask = cover > 0.999
             H, W = mask.shape
             ys, xs = np.nonzero(mask)
@@ -193,7 +193,7 @@ class Template:
         img = image
         for lv, fp in enumerate(self._footprints):
             if lv > 0:
-                img = cv2.pyrDown(img)
+                img = np.asarray(cv2.pyrDown(img), dtype=np.float32)
             out.append(self._level(lv, img, fp))
         return out
 
@@ -225,7 +225,8 @@ class Template:
         patch = np.ascontiguousarray(img[by0 : by0 + bh, bx0 : bx0 + bw])
         to_level = self.scale / 2.0**lv
         gx, gy = sobel(patch)
-        keep = slice(None)  # all usable pixels: the footprint's arrays are shared, not copied
+        # all usable pixels: the footprint's arrays are shared, not copied
+        keep: slice | NDArray[np.intp] = slice(None)
         if self._max_pixels is not None and len(fp.usable) > self._max_pixels:
             mag = np.abs(gx) + np.abs(gy)
             if mag.ndim == 3:
@@ -255,13 +256,14 @@ def sobel(patch: F32) -> tuple[F32, F32]:
     """Image derivatives ∂I/∂u, ∂I/∂v per pixel (3×3 Sobel / 8), channels kept."""
     gx = cv2.Sobel(patch, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
     gy = cv2.Sobel(patch, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-    return gx, gy
+    return np.asarray(gx, dtype=np.float32), np.asarray(gy, dtype=np.float32)
 
 
 def gradient_stack(image: F32) -> F32:
     """[I_c, ∂I_c/∂u, ∂I_c/∂v] of a level (H, W[, C]) as one (H, W, 3C) float32 array to sample."""
     gx, gy = sobel(image)
-    return cv2.merge([image, gx, gy])  # interleaves the channels ~3x faster than np.stack
+    stack = cv2.merge([image, gx, gy])  # interleaves the channels ~3x faster than np.stack
+    return np.asarray(stack, dtype=np.float32)
 
 
 def _flat(img: F32, sel: NDArray[np.intp]) -> F32:
