@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..scenarios import add_overrides_argument, list_scenarios, load_scenario
-from .loop import Simulation
+from .loop import Simulation, StepInfo
 
 
 def main(argv: list[str]) -> int:
@@ -31,7 +31,7 @@ def main(argv: list[str]) -> int:
     out = args.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     bar = tqdm(total=sc.stop.max_steps, disable=args.quiet, unit="step", desc=sc.name)
 
-    def progress(k, info):
+    def progress(k: int, info: StepInfo) -> None:
         eps = info.eps
         bar.update(1)
         bar.set_postfix_str(f"|ev|={float((eps[:3] ** 2).sum() ** 0.5):.2e} {info.phase}")

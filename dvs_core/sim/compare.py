@@ -27,6 +27,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d import Axes3D
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ..scenarios import Scenario
@@ -136,7 +139,7 @@ class Comparison:
         path.write_text(self.csv_text())
         return path
 
-    def figure(self, path: str | Path | None = None):
+    def figure(self, path: str | Path | None = None) -> Figure:
         """All variants in one figure; returns the matplotlib Figure (saved to ``path`` if given)."""
         return comparison_figure(self, path)
 
@@ -165,7 +168,7 @@ def _positive(y: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(y) & (y > 0), y, np.nan)
 
 
-def _trajectories(ax, cmp: Comparison) -> None:
+def _trajectories(ax: Axes3D, cmp: Comparison) -> None:
     """Camera centres in the reference camera frame c* (cm): the translation of T_c*c per step."""
     for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
         t = r.arrays["t_err"] * 100.0
@@ -183,7 +186,7 @@ def _trajectories(ax, cmp: Comparison) -> None:
     ax.legend(fontsize=7, loc="upper left")
 
 
-def _image_paths(ax, cmp: Comparison) -> None:
+def _image_paths(ax: Axes, cmp: Comparison) -> None:
     """Actual (solid) and planned (dotted) control-point paths of every variant on the initial image."""
     _image(ax, cmp.results[0].initial, "(b) control-point paths: solid actual, dotted planned; + p*")
     for i, r in enumerate(cmp.results):
@@ -194,7 +197,13 @@ def _image_paths(ax, cmp: Comparison) -> None:
 
 
 def _curve(
-    ax, cmp: Comparison, values: Callable[[RunResult], np.ndarray], title: str, ylabel: str, *, log=True
+    ax: Axes,
+    cmp: Comparison,
+    values: Callable[[RunResult], np.ndarray],
+    title: str,
+    ylabel: str,
+    *,
+    log: bool = True,
 ) -> None:
     for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
         y = _positive(values(r)) if log else values(r)
@@ -209,12 +218,14 @@ def _curve(
     ax.legend(fontsize=7)
 
 
-def comparison_figure(cmp: Comparison, path: str | Path | None = None):
+def comparison_figure(cmp: Comparison, path: str | Path | None = None) -> Figure:
     """(a) trajectories, (b) control-point paths; (c) |t| mm, (d) |θu| deg, (e) ‖ε‖ of the chosen
     error, (f) RMS grey-level error — every panel with all variants, each in its own colour."""
     fig = plt.figure(figsize=(12, 7.6), dpi=100)
     gs = fig.add_gridspec(2, 4, height_ratios=[1.15, 0.85], hspace=0.38, wspace=0.42)
-    _trajectories(fig.add_subplot(gs[0, 0:2], projection="3d"), cmp)
+    ax3d = fig.add_subplot(gs[0, 0:2], projection="3d")
+    assert isinstance(ax3d, Axes3D)
+    _trajectories(ax3d, cmp)
     _image_paths(fig.add_subplot(gs[0, 2:4]), cmp)
     curves = [fig.add_subplot(gs[1, i]) for i in range(4)]
     _curve(curves[0], cmp, lambda r: r.arrays["t_err_norm"] * 1000.0, "(c) translation error", "mm")

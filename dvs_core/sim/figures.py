@@ -9,6 +9,7 @@ constrained one, so axis labels never overlap a neighbour's ticks.
 from __future__ import annotations
 
 import textwrap
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,6 +18,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from ..control.errors import CONTROL_ERRORS
@@ -70,7 +73,7 @@ def figure_title(result: RunResult) -> str:
     return "\n".join([head, *textwrap.wrap(body, TITLE_WIDTH)])
 
 
-def _image(ax, img: np.ndarray, title: str) -> None:
+def _image(ax: Axes, img: np.ndarray, title: str) -> None:
     if img.ndim == 2:
         ax.imshow(img, cmap="gray", vmin=0, vmax=255)
     else:
@@ -79,13 +82,13 @@ def _image(ax, img: np.ndarray, title: str) -> None:
     ax.set_axis_off()
 
 
-def _paths(ax, result: RunResult) -> None:
+def _paths(ax: Axes, result: RunResult) -> None:
     a = result.arrays
     ax.plot(a["cp_planned"][:, 0], a["cp_planned"][:, 1], ".", color=PLANNED, ms=2, label="planned")
     ax.plot(a["cp_actual"][:, 0], a["cp_actual"][:, 1], ".", color=ACTUAL, ms=2, label="actual")
 
 
-def draw_images(axes, result: RunResult) -> None:
+def draw_images(axes: Sequence[Axes] | np.ndarray, result: RunResult) -> None:
     """(a) reference with the template and p*, (b) initial, (c) final, with the control-point paths."""
     x0, y0, w, h = result.template_box
     _image(axes[0], result.reference, "(a) reference I*, template, p*")
@@ -98,14 +101,16 @@ def draw_images(axes, result: RunResult) -> None:
     axes[1].legend(loc="lower right", fontsize=7, markerscale=4)
 
 
-def _curves(ax, t: np.ndarray, Y: np.ndarray, title: str, ylabel: str, labels=AXES) -> None:
+def _curves(
+    ax: Axes, t: np.ndarray, Y: np.ndarray, title: str, ylabel: str, labels: Sequence[str] = AXES
+) -> None:
     for i in range(Y.shape[1]):
         ax.plot(t, Y[:, i], lw=1.2, label=labels[i])
     _style(ax, title, ylabel)
     ax.legend(fontsize=7)
 
 
-def _style(ax, title: str, ylabel: str) -> None:
+def _style(ax: Axes, title: str, ylabel: str) -> None:
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("time (s)", fontsize=8)
     ax.set_ylabel(ylabel, fontsize=8)
@@ -113,7 +118,7 @@ def _style(ax, title: str, ylabel: str) -> None:
     ax.tick_params(labelsize=7, which="both")
 
 
-def draw_curves(axes, result: RunResult) -> None:
+def draw_curves(axes: Sequence[Axes] | np.ndarray, result: RunResult) -> None:
     """(d) translation velocity, (e) rotation velocity, (f) translation error, (g) rotation error."""
     a = result.arrays
     t = a["t"]
@@ -123,10 +128,10 @@ def draw_curves(axes, result: RunResult) -> None:
     _curves(axes[3], t, np.degrees(a["r_err"]), "(g) rotation error θu", UNITS["theta_u"])
 
 
-def paper_figure(result: RunResult, path: str | Path | None = None):
+def paper_figure(result: RunResult, path: str | Path | None = None) -> Figure:
     """Three images on top, four curves below; returns the Figure."""
     fig = plt.figure(figsize=(12, 7.4), dpi=100, layout="constrained")
-    top, bottom = fig.subfigures(2, 1, height_ratios=[1.0, 0.9])
+    top, bottom = fig.subfigures(2, 1, squeeze=False, height_ratios=[1.0, 0.9])[:, 0]
     draw_images(top.subplots(1, 3), result)
     draw_curves(bottom.subplots(1, 4), result)
     fig.suptitle(figure_title(result), fontsize=9)
@@ -135,7 +140,7 @@ def paper_figure(result: RunResult, path: str | Path | None = None):
     return fig
 
 
-def error_figure(result: RunResult, path: str | Path | None = None):
+def error_figure(result: RunResult, path: str | Path | None = None) -> Figure:
     """The control error ε of the run's law ((12), (16), (9) or (4)), its norms (log scale) and the RMS
     grey-level error of the registration (32) (Fig. 3 (f)–(g) style)."""
     a = result.arrays

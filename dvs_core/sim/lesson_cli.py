@@ -33,7 +33,9 @@ def main(argv: list[str]) -> int:
             raise ValueError(f"lesson {lesson.name!r} has no comparison step")
         base = lesson.base()
         base = base.with_overrides(lesson.settings_at(steps[0], base)).with_overrides(args.overrides)
-        spec = lesson.steps[steps[0]].action.comparison
+        action = lesson.steps[steps[0]].action
+        assert action is not None  # ``steps`` are those with a 'compare' action
+        spec = action.comparison
         spec.scenarios(base)  # validate before running anything
     except ValueError as exc:
         print(f"dvs compare: {exc}", file=sys.stderr)

@@ -45,17 +45,17 @@ def to_lighting(spec: LightingSpec) -> Lighting:
     spot = None
     if spec.spot is not None and spec.spot.strength > 0:
         spot = Spot(
-            position=np.asarray(spec.spot.position), radius=spec.spot.radius, strength=spec.spot.strength
+            position=spec.spot.position, radius=spec.spot.radius, strength=spec.spot.strength
         )
     return Lighting(
         ambient=spec.ambient,
         diffuse=spec.diffuse,
         kind=spec.kind,
-        position=np.asarray(spec.position, dtype=float),
+        position=spec.position,
         gain=spec.gain,
         bias=spec.bias,
         spot=spot,
-        color_gain=np.asarray(spec.color_gain, dtype=float),
+        color_gain=spec.color_gain,
         specular=spec.specular,
     )
 

@@ -10,9 +10,12 @@ import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 # name -> width of each per-step field
 FIELDS: dict[str, int] = {
@@ -129,7 +132,7 @@ class RunResult:
             **self.meta,
         }
 
-    def plot(self, path: str | Path | None = None):
+    def plot(self, path: str | Path | None = None) -> Figure:
         """The paper's Fig. 2 layout; returns the matplotlib Figure (saved to ``path`` if given)."""
         from .figures import paper_figure
 
@@ -139,12 +142,13 @@ class RunResult:
         """Write telemetry.csv, telemetry.npz, summary.json, scenario.json and PNG figures."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(out / "telemetry.npz", **self.arrays)
+        np.savez_compressed(out / "telemetry.npz", allow_pickle=True, **self.arrays)  # numpy's default
         with open(out / "telemetry.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(columns())
-            M = np.column_stack([v.reshape(len(v), -1) for v in self.arrays.values()]) if self.steps else []
-            w.writerows(np.round(M, 9).tolist() if self.steps else [])
+            if self.steps:
+                M = np.column_stack([v.reshape(len(v), -1) for v in self.arrays.values()])
+                w.writerows(np.round(M, 9).tolist())
         (out / "summary.json").write_text(
             json.dumps(self.summary(), indent=2, default=float, ensure_ascii=False)
         )
