@@ -15,23 +15,26 @@ import argparse
 import cv2
 import numpy as np
 
+from dvs_core.association import Method, Metric
 from dvs_core.bench import machine_line
 from dvs_core.camera import Camera
 from dvs_core.estimation import DirectEstimator, FeatureEstimator, FeatureEstimatorOptions
+from dvs_core.estimation.result import Registration
 from dvs_core.geometry import make_pose, so3_exp
 from dvs_core.world import Renderer, make_scene, reference_pose
 from dvs_core.world.groundtruth import true_correspondences
+from dvs_core.world.renderer import Frame
 
-COMBOS = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
+COMBOS: tuple[tuple[Method, Metric], ...] = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
 
 
 class Scorer:
     """True correspondences of a reference frame (ground truth for scoring only)."""
 
-    def __init__(self, ref, box: tuple[int, int, int, int]) -> None:
+    def __init__(self, ref: Frame, box: tuple[int, int, int, int]) -> None:
         self.ref, self.box = ref, box
 
-    def error(self, reg, T_wc: np.ndarray) -> float:
+    def error(self, reg: Registration, T_wc: np.ndarray) -> float:
         pix, ok = true_correspondences(self.ref, T_wc)
         x0, y0, w, h = self.box
         grid = np.zeros(self.ref.image.shape[:2], dtype=bool)

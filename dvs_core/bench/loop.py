@@ -22,6 +22,7 @@ import os
 import time
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -96,9 +97,11 @@ class _CpuTimed:
     """A renderer whose ``render`` calls record their process CPU ms and two-idle-cores estimate."""
 
     def __init__(self, renderer: Renderer) -> None:
-        self.renderer, self.cpu_ms, self.two_core_ms = renderer, [], []
+        self.renderer = renderer
+        self.cpu_ms: list[float] = []
+        self.two_core_ms: list[float] = []
 
-    def render(self, *args: object, **kwargs: object) -> Frame:
+    def render(self, *args: Any, **kwargs: Any) -> Frame:  # Renderer.render's
         frame, cpu, two_core = cpu_times(partial(self.renderer.render, *args, **kwargs))
         self.cpu_ms.append(cpu)
         self.two_core_ms.append(two_core)

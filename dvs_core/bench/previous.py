@@ -183,7 +183,8 @@ class PreviousRenderer(Renderer):
             depth, obj = _with_object_index(depth, tri, self._face_obj)
         else:
             big, _, _ = self._shade(T_wc, self.camera.scaled(self.supersample), lighting, color)
-            image = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            small = cv2.resize(big, self.camera.size, interpolation=cv2.INTER_AREA)
+            image = np.asarray(small, dtype=np.float32)
             depth, obj = self.depth(T_wc)
         image = image.reshape(self.camera.height, self.camera.width, -1)
         image = image if color else image[..., 0]

@@ -44,6 +44,7 @@ from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
 from dvs_core.world.textures import PHOTOS, TEXTURES
 
+F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 Row = tuple[float, float, float, float, float, float]
 """(wall ms/iter, CPU ms/iter, iterations, wall ms, CPU ms, error px)."""
@@ -97,7 +98,7 @@ def _homography_warp(W: F64) -> Callable[[F64], F64]:
     return f
 
 
-def _ecc(ref: Frame, cur: F64, W0: F64, levels: int = 1) -> tuple[F64 | None, F64, F64]:
+def _ecc(ref: Frame, cur: F32, W0: F64, levels: int = 1) -> tuple[F64 | None, F64, F64]:
     """(W, total (wall, CPU) ms, (wall, CPU) ms per iteration) of cv2.findTransformECC on the template;
     with ``levels`` > 1 coarse to fine on cv2.pyrDown pyramids of the template and the image (level l
     pixel = 2^l pixels, so W_l = S W S⁻¹ with S = diag(2^-l, 2^-l, 1)).  Per iteration: 10 iterations
@@ -110,14 +111,16 @@ def _ecc(ref: Frame, cur: F64, W0: F64, levels: int = 1) -> tuple[F64 | None, F6
     t0 = _clock()
     imgs = [np.asarray(cur, dtype=np.float32)]
     for _ in range(1, levels):
-        tmpl.append(cv2.pyrDown(tmpl[-1]))
-        imgs.append(cv2.pyrDown(imgs[-1]))
+        tmpl.append(np.asarray(cv2.pyrDown(tmpl[-1]), dtype=np.float32))
+        imgs.append(np.asarray(cv2.pyrDown(imgs[-1]), dtype=np.float32))
     W: F64 | None = W0 @ shift
     for lv in range(levels - 1, -1, -1):
         S = np.diag([0.5**lv, 0.5**lv, 1.0])
         Wl = (S @ W @ np.linalg.inv(S)).astype(np.float32)
         try:
-            _, Wl = cv2.findTransformECC(tmpl[lv], imgs[lv], Wl, cv2.MOTION_HOMOGRAPHY, crit, None, 1)
+            _, Wl = cv2.findTransformECC(  # type: ignore[call-overload]  # OpenCV's stub: the mask may be None
+                tmpl[lv], imgs[lv], Wl, cv2.MOTION_HOMOGRAPHY, crit, None, 1
+            )
         except cv2.error:
             W = None
             break
@@ -128,14 +131,16 @@ def _ecc(ref: Frame, cur: F64, W0: F64, levels: int = 1) -> tuple[F64 | None, F6
     t0 = _clock()
     try:
         fixed = (cv2.TERM_CRITERIA_COUNT, 10, 0.0)
-        cv2.findTransformECC(tmpl[0], imgs[0], start, cv2.MOTION_HOMOGRAPHY, fixed, None, 1)
+        cv2.findTransformECC(  # type: ignore[call-overload]  # OpenCV's stub: the mask may be None
+            tmpl[0], imgs[0], start, cv2.MOTION_HOMOGRAPHY, fixed, None, 1
+        )
         per_it = 1e3 * (_clock() - t0) / 10
     except cv2.error:
         per_it = np.full(2, np.nan)
     return (None if W is None else W @ np.linalg.inv(shift)), total, per_it
 
 
-def _ecc_row(ref: Frame, cur: F64, T: F64, W0: F64, levels: int, extra_ms: F64) -> Row:
+def _ecc_row(ref: Frame, cur: F32, T: F64, W0: F64, levels: int, extra_ms: F64) -> Row:
     """ECC's row; its iterations are total CPU time / CPU time per iteration (one level only)."""
     W, total, per = _ecc(ref, cur, W0, levels)
     err = _error(ref, T, _homography_warp(W)) if W is not None else float("inf")
@@ -143,7 +148,7 @@ def _ecc_row(ref: Frame, cur: F64, T: F64, W0: F64, levels: int, extra_ms: F64) 
     return per[0], per[1], iters, total[0] + extra_ms[0], total[1] + extra_ms[1], err
 
 
-def _ms_per_iteration(est: DirectEstimator, cur: F64, r: Registration, n: int = 7) -> F64:
+def _ms_per_iteration(est: DirectEstimator, cur: F32, r: Registration, n: int = 7) -> F64:
     """Median (wall, CPU) ms of one ESM iteration on the finest level: 10 iterations from the warp of
     ``r`` offset by 1 px."""
     t = est.template
@@ -159,7 +164,7 @@ def _ms_per_iteration(est: DirectEstimator, cur: F64, r: Registration, n: int = 
     return np.median(np.array(times), axis=0)
 
 
-def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra_ms: F64) -> Row:
+def _refine(ref: Frame, cur: F32, T: F64, W0: F64, opts: EstimatorOptions, extra_ms: F64) -> Row:
     """Coarse-to-fine ESM from ECC's starting homography W0 (:meth:`DirectEstimator.refine`: ρ* free
     from the first basis function and e = 0 when the options estimate parallax)."""
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
@@ -172,7 +177,7 @@ def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra
     return per[0], per[1], r.iterations, ms[0] + extra_ms[0], ms[1] + extra_ms[1], err
 
 
-def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
+def _initialise(ref: Frame, cur: F32, T: F64, opts: EstimatorOptions) -> Row:
     """The estimator's own global initialisation (SIFT + RANSAC H/F seeds, model selection, ESM)."""
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
     _settle()

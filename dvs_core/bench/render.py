@@ -42,16 +42,18 @@ class RayCastPeer:
     """Ray-cast renderer of a scene with trimesh (embree when available): the benchmark's peer."""
 
     def __init__(self, scene: Scene, camera: Camera) -> None:
-        meshes, self._textures, self._tex_of_face = [], [], []
+        meshes, self._textures, tex_of_face = [], [], []
         for k, o in enumerate(scene.objects):
             m = o.mesh.copy()
             m.apply_transform(o.T_wo)
             meshes.append(m)
             self._textures.append(o.texture.astype(np.float32))
-            self._tex_of_face.append(np.full(len(m.faces), k))
-        self.mesh = trimesh.util.concatenate(meshes)
-        self._uv = np.concatenate([o.mesh.visual.uv for o in scene.objects])
-        self._tex_of_face = np.concatenate(self._tex_of_face)
+            tex_of_face.append(np.full(len(m.faces), k))
+        mesh = trimesh.util.concatenate(meshes)
+        assert isinstance(mesh, trimesh.Trimesh)  # triangle meshes concatenate to one
+        self.mesh = mesh
+        self._uv = np.concatenate([o.uv for o in scene.objects])
+        self._tex_of_face = np.concatenate(tex_of_face)
         self.camera = camera
         self.uses_embree = "embree" in type(self.mesh.ray).__module__
 
@@ -194,7 +196,7 @@ def main(argv: list[str]) -> int:
                 f"{cpu_before:.1f} / {cpu_ours:.1f} | {idle_before:.1f} / {idle_ours:.1f} | {diff:g} | "
                 f"{peer_ms} | {rays_ms} |"
             )
-    if args.peer_runs:
+    if peer is not None:
         print(f"peer: trimesh {trimesh.__version__} ray casting, embree: {peer.uses_embree}")
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     return 0
