@@ -70,7 +70,8 @@ def _problems(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return items
 
 
-async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+async def _invalid(_: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)  # registered for that class only
     return JSONResponse({"detail": _problems(jsonable_encoder(exc.errors()))}, status_code=422)
 
 

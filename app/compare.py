@@ -40,7 +40,7 @@ from .runs import _PLOT_LOCK, Busy, Full, NotReady, RunManager, RunRecord
 from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented, unprocessable
 
 TAG = "comparisons"
-EXAMPLE = {
+EXAMPLE: dict[str, Any] = {
     "scenario": "paper-fig2-saddle",
     "overrides": {"stop.max_steps": 400},
     "variants": [
@@ -95,7 +95,11 @@ class ComparisonRecord:
     def comparison(self) -> Comparison:
         if self.status != "done":
             raise NotReady(f"comparison {self.id} has no result yet (status {self.status})")
-        return Comparison(self.spec.names, [r.result for r in self.runs], self.spec.differs)
+        results = []
+        for r in self.runs:
+            assert r.result is not None  # a finished comparison has every variant's result
+            results.append(r.result)
+        return Comparison(self.spec.names, results, self.spec.differs)
 
 
 class ComparisonManager:

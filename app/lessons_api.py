@@ -6,7 +6,7 @@ fails validation is listed with its error instead of breaking the list.
 
 # no `from __future__ import annotations`: FastAPI reads the response models' annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, Field
@@ -16,7 +16,10 @@ from dvs_core.lessons import Lesson, list_lessons, load_lesson
 from .schemas import documented
 
 TAG = "lessons"
-LessonName = Literal[tuple(list_lessons())]  # the shipped set: a name, never a path
+if TYPE_CHECKING:  # the checker sees a name; pydantic and the OpenAPI see the shipped set
+    LessonName = str
+else:
+    LessonName = Literal[tuple(list_lessons())]  # the shipped set: a name, never a path
 
 
 class LessonInfo(BaseModel):

@@ -11,7 +11,7 @@ Handlers only read engine snapshots and post commands (app.engine).
 
 # no `from __future__ import annotations`: FastAPI reads the response models' annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -24,7 +24,7 @@ from .schemas import CSV, PNG, READ, PNGResponse, TelemetryTable, documented, en
 TAG = "live run"
 
 
-def _num(x: float) -> float | None:
+def _num(x: float | np.floating) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
@@ -105,7 +105,8 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
             return state_of(await engine_command(engine, action))
         except HTTPException as exc:
             if exc.status_code == 422:  # the action is valid; the run's state does not allow it
-                raise HTTPException(409, detail=exc.detail[0]["msg"]) from exc
+                problems: Any = exc.detail  # engine_command's list of problems
+                raise HTTPException(409, detail=problems[0]["msg"]) from exc
             raise
 
     @router.get(

@@ -13,13 +13,14 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from dvs_core.scenarios import Scenario
 from dvs_core.sim import RunResult, Simulation
 
 Status = Literal["running", "done", "failed", "cancelled"]
-FIGURES = ("figure", "errors")  # paper_figure (Fig. 2 layout), error_figure (Fig. 3 (f)-(g) style)
+FigureName = Literal["figure", "errors"]  # paper_figure (Fig. 2 layout), error_figure (Fig. 3 (f)-(g) style)
+FIGURES: tuple[FigureName, ...] = get_args(FigureName)
 _PLOT_LOCK = threading.Lock()  # matplotlib's pyplot state is not thread-safe
 
 

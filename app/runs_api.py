@@ -18,7 +18,7 @@ from pydantic import BaseModel
 
 from dvs_core.scenarios import load_scenario, served
 
-from .runs import FIGURES, Busy, Full, NotReady, RunManager, RunRecord
+from .runs import FIGURES, Busy, FigureName, Full, NotReady, RunManager, RunRecord
 from .schemas import (
     CSV,
     PNG,
@@ -56,6 +56,10 @@ class RunInfo(BaseModel):
     summary: dict[str, Any] | None
 
 
+def _info(rec: RunRecord) -> RunInfo:
+    return RunInfo.model_validate(rec.describe())
+
+
 def runs_router(runs: RunManager) -> APIRouter:
     """POST/GET/DELETE /runs... over ``runs``."""
     router = APIRouter(prefix="/runs", tags=[TAG])
@@ -79,7 +83,7 @@ def runs_router(runs: RunManager) -> APIRouter:
         except ValueError as exc:
             raise unprocessable(["body", "overrides"], exc) from exc
         try:
-            return runs.submit(sc).describe()
+            return _info(runs.submit(sc))
         except Busy as exc:
             raise HTTPException(429, detail=str(exc)) from exc
         except Full as exc:
@@ -87,11 +91,11 @@ def runs_router(runs: RunManager) -> APIRouter:
 
     @router.get("", summary="all scripted runs", responses=READ)
     def list_runs() -> list[RunInfo]:
-        return [r.describe() for r in runs.records()]
+        return [_info(r) for r in runs.records()]
 
     @router.get("/{run_id}", summary="status and summary of a scripted run", responses=documented(404, 422))
     def get_run(run_id: RunId) -> RunInfo:
-        return record(run_id).describe()
+        return _info(record(run_id))
 
     @router.get(
         "/{run_id}/telemetry",
@@ -116,7 +120,7 @@ def runs_router(runs: RunManager) -> APIRouter:
         response_class=PNGResponse,
         responses={**documented(404, 409, 422, png=True), **PNG},
     )
-    def run_figure(run_id: RunId, name: Literal[FIGURES]) -> PNGResponse:
+    def run_figure(run_id: RunId, name: FigureName) -> PNGResponse:
         record(run_id)
         try:
             return PNGResponse(runs.figure(run_id, name))

@@ -72,11 +72,11 @@ class Policy:
             if not hmac.compare_digest(given.encode(), f"Bearer {self.token}".encode()):
                 return 401, "this server needs 'Authorization: Bearer <token>'"
         if origin:
-            given = headers.get("origin")
-            if given is not None:
-                parts = urlsplit(given)
+            sent_origin = headers.get("origin")
+            if sent_origin is not None:
+                parts = urlsplit(sent_origin)
                 if parts.scheme not in ("http", "https") or parts.netloc.lower() != host.lower():
-                    return 403, f"Origin {given[:100]!r} is not this server's"
+                    return 403, f"Origin {sent_origin[:100]!r} is not this server's"
             if headers.get("sec-fetch-site", "same-origin") not in ("same-origin", "none"):
                 return 403, "cross-site requests are refused"
         return None
@@ -167,10 +167,11 @@ def guarded_websockets(policy: Policy) -> Iterator[None]:
 
         return real(*args, process_request=check, **kwargs)
 
-    wss.serve = serve
+    # A monkeypatch: websockets types ``serve`` as a class, and the wrapper is a function.
+    wss.serve = serve  # type: ignore[misc, assignment]
     try:
         yield
     finally:
-        wss.serve = real
+        wss.serve = real  # type: ignore[misc]
     if not wrapped:  # a viser that starts its server another way: refuse to run unguarded
         raise RuntimeError("the viewer's websocket server did not start through the Origin/Host guard")

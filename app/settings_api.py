@@ -47,10 +47,10 @@ def _add_section(router: APIRouter, engine: Engine, section: Section) -> None:
     model = section.model
     effect = "applied to the running loop" if section.live else "starts a new run (reset)"
 
-    async def get_section():
+    async def get_section() -> BaseModel:
         return section.read(engine.snapshot.scenario)
 
-    async def put_section(update):
+    async def put_section(update: BaseModel) -> BaseModel:
         ov = section.overrides(engine.snapshot.scenario, update)
         snap = await engine_command(engine, "update", ov, ["body"]) if ov else engine.snapshot
         return section.read(snap.scenario)
