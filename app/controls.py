@@ -5,6 +5,11 @@ A user's change posts an engine command; the engine's snapshot is the one source
 :meth:`Controls.sync` writes it back into the handles (so a REST change shows here too).  While
 ``sync`` assigns, the callbacks ignore the echo; a handle the user touched in the last
 ``HOLD_S`` seconds is left alone until the engine has had time to apply it.
+
+Every control carries a hint (viser's tooltip) naming its equation: a settings field's is its REST
+description (:data:`app.settings.DOCS`), so the page and /docs say the same.  Beside the chooser,
+the scenario's description; beside K̂, the true K that renders the images (ground truth, which the
+method never sees).
 """
 
 from __future__ import annotations
@@ -19,12 +24,17 @@ from typing import Any
 import numpy as np
 import viser
 
-from dvs_core.scenarios import list_scenarios
+from dvs_core.scenarios import Scenario, list_scenarios
 
 from .engine import Engine, Snapshot
-from .settings import SECTIONS, bounds, choices, describe
+from .settings import DOCS, ERROR_LABELS, SECTIONS, bounds, choices, describe
 
 HOLD_S = 0.5
+RUN_HINT = (
+    "Start plays the loop; Pause stops it; Step runs one control period: render I, register it "
+    "with I* by (32), build ε (12) and command the law (27) (or (20)); Reset goes back to step 0."
+)
+SCENARIO_HINT = "The task: object, cameras K and K̂, start pose T_c*c. Choosing one starts a new run."
 
 
 @dataclass(frozen=True)
@@ -59,11 +69,15 @@ class Controls:
         self.status = gui.add_markdown("starting …")
         names = list_scenarios()
         name = engine.snapshot.scenario.name
-        self.scenario = gui.add_dropdown("Scenario", names, initial_value=name if name in names else names[0])
-        self.run = gui.add_button_group("Run", ("Start", "Pause", "Step", "Reset"))
+        self.scenario = gui.add_dropdown(
+            "Scenario", names, initial_value=name if name in names else names[0], hint=SCENARIO_HINT
+        )
+        self.about = gui.add_markdown(about(engine.snapshot.scenario))
+        self.run = gui.add_button_group("Run", ("Start", "Pause", "Step", "Reset"), hint=RUN_HINT)
         self.run.on_click(lambda ev: self._post(ev.target.value.lower()))
         self.scenario.on_update(lambda _: self._echo_safe(self._select))
         self.bindings: list[Binding] = []
+        self.true_k: viser.GuiMarkdownHandle | None = None
 
     def add_settings(self) -> None:
         gui = self.gui
@@ -71,18 +85,26 @@ class Controls:
 
         def number(section: str, field: str, label: str, **kw: Any) -> None:
             lo, hi = bounds(section, field)
-            self._bind(
-                section, field, gui.add_number(label, getattr(g[section], field), min=lo, max=hi, **kw)
-            )
+            value = getattr(g[section], field)
+            self._bind(section, field, gui.add_number(label, value, min=lo, max=hi, hint=DOCS[field], **kw))
 
-        def dropdown(section: str, field: str, label: str) -> None:
-            opts = choices(section, field)
-            self._bind(
-                section, field, gui.add_dropdown(label, opts, initial_value=getattr(g[section], field))
+        def dropdown(section: str, field: str, label: str, names: dict[str, str] | None = None) -> None:
+            names = names or {v: v for v in choices(section, field)}  # value -> what the GUI shows
+            value = {shown: v for v, shown in names.items()}
+            handle = gui.add_dropdown(
+                label,
+                tuple(names.values()),
+                initial_value=names[getattr(g[section], field)],
+                hint=DOCS[field],
             )
+            self._bind(section, field, handle, to_gui=names.__getitem__, from_gui=value.__getitem__)
 
         def checkbox(section: str, field: str, label: str) -> None:
-            self._bind(section, field, gui.add_checkbox(label, getattr(g[section], field)))
+            self._bind(section, field, gui.add_checkbox(label, getattr(g[section], field), hint=DOCS[field]))
+
+        def slider(field: str, label: str, lo: float, hi: float, step: float) -> None:
+            value = getattr(g["lighting"], field)
+            self._bind("lighting", field, gui.add_slider(label, lo, hi, step, value, hint=DOCS[field]))
 
         with gui.add_folder("Gains (20), (28)"):
             for field, label in (("lambda_v", "λv"), ("lambda_w", "λω"), ("lam", "λ"), ("gamma", "γ")):
@@ -91,32 +113,32 @@ class Controls:
             self._bind(
                 "method",
                 "law",
-                gui.add_checkbox("Path planning (24)/(26)", g["method"].law == "planned"),
+                gui.add_checkbox("Path planning (24)/(26)", g["method"].law == "planned", hint=DOCS["law"]),
                 to_gui=lambda v: v == "planned",
                 from_gui=lambda on: "planned" if on else "proportional",
             )
             number("method", "waypoints", "T (steps)", step=1)
-            dropdown("method", "error", "Control error")
-            dropdown("method", "parallax", "Parallax ρ*")
+            dropdown("method", "error", "Control error", ERROR_LABELS)
+            dropdown("method", "parallax", "Parallax ρ* (29)")
             dropdown("method", "photometric", "Photometric (30)")
             checkbox("method", "robust", "Robust weights")
             number("method", "pyramid_levels", "Pyramid levels", step=1)
-        with gui.add_folder("Calibration K̂"):
+        with gui.add_folder("Calibration K̂ (11)"):
             for field, label in (("au", "αu"), ("av", "αv"), ("u0", "u0"), ("v0", "v0")):
                 number("calibration", field, label)
+            self.true_k = gui.add_markdown(true_k(self.engine.snapshot.scenario))
         li = g["lighting"]
-        with gui.add_folder("Lighting"):
-            self._bind("lighting", "gain", gui.add_slider("Gain", 0.0, 5.0, 0.01, li.gain))
-            self._bind("lighting", "bias", gui.add_slider("Bias", -255.0, 255.0, 1.0, li.bias))
-            colour = gui.add_vector3("Colour gain", li.color_gain, min=(0, 0, 0), max=(5, 5, 5), step=0.01)
+        with gui.add_folder("Lighting (30)"):
+            slider("gain", "Gain", 0.0, 5.0, 0.01)
+            slider("bias", "Bias", -255.0, 255.0, 1.0)
+            colour = gui.add_vector3(
+                "Colour gain", li.color_gain, min=(0, 0, 0), max=(5, 5, 5), step=0.01, hint=DOCS["color_gain"]
+            )
             self._bind("lighting", "color_gain", colour)
             checkbox("lighting", "spot", "Spot light")
-            self._bind(
-                "lighting", "spot_position", gui.add_vector3("Spot position", li.spot_position, step=0.01)
-            )
-            self._bind(
-                "lighting", "spot_strength", gui.add_slider("Strength", 0.0, 5.0, 0.01, li.spot_strength)
-            )
+            spot = gui.add_vector3("Spot position", li.spot_position, step=0.01, hint=DOCS["spot_position"])
+            self._bind("lighting", "spot_position", spot)
+            slider("spot_strength", "Strength", 0.0, 5.0, 0.01)
 
     # ------------------------------------------------------------------ GUI → engine
     def _bind(self, section: str, field: str, handle: Any, **conv: Callable[[Any], Any]) -> None:
@@ -157,6 +179,9 @@ class Controls:
         try:
             if sc.name in self.scenario.options and self.scenario.value != sc.name:
                 self.scenario.value = sc.name
+            for handle, text in ((self.about, about(sc)), (self.true_k, true_k(sc))):
+                if handle is not None and handle.content != text:
+                    handle.content = text
             for b in self.bindings:
                 want = b.to_gui(getattr(values[b.section], b.field))
                 if now - b.handle.update_timestamp < HOLD_S or _same(b.handle.value, want):
@@ -174,3 +199,21 @@ class Controls:
         """Assign a handle server-side as a user would (fires its callback)."""
         b = next(b for b in self.bindings if (b.section, b.field) == (section, field))
         b.handle.value = b.to_gui(value)
+
+
+def about(sc: Scenario) -> str:
+    """Markdown: the scenario's description (its file's ``description``)."""
+    return f"_{sc.description.strip()}_" if sc.description.strip() else ""
+
+
+def true_k(sc: Scenario) -> str:
+    """Markdown: the true K beside K̂, marked as ground truth, with K̂'s relative focal errors."""
+    K, K_hat = sc.camera.camera(), sc.assumed.camera(sc.camera)
+    err = " · ".join(
+        f"{n} {100.0 * (getattr(K_hat, a) / getattr(K, a) - 1.0):+.0f} %"
+        for n, a in (("αu", "au"), ("αv", "av"))
+    )
+    return (
+        f"**true K** (ground truth: renders the images; the method never sees it): αu {K.au:g} · "
+        f"αv {K.av:g} · u0 {K.u0:g} · v0 {K.v0:g} px  \nK̂ against K: {err}"
+    )

@@ -52,18 +52,23 @@ def annotate(
     image: U8,
     *,
     box: tuple[int, int, int, int] | None = None,
+    plan: np.ndarray | None = None,
     planned: np.ndarray | None = None,
     actual: np.ndarray | None = None,
     p_star: tuple[float, float] | None = None,
     scale: float = 1.0,
 ) -> U8:
-    """A copy of ``image`` with the template box (yellow), the planned (green) and actual (blue)
-    control-point paths, and the desired position p* (red cross).  Pixel inputs are full resolution;
-    ``scale`` maps them to ``image`` (e.g. 0.5 for a half-size display image)."""
+    """A copy of ``image`` with the template box (yellow), the whole planned path ``plan`` (thin
+    green), the planned control point so far (green) and the actual path (blue), and the desired
+    position p* (red cross).  Pixel inputs are full resolution; ``scale`` maps them to ``image``
+    (e.g. 0.5 for a half-size display image)."""
     out = np.ascontiguousarray(image.copy())
     if box is not None:
         x0, y0, w, h = (int(round(v * scale)) for v in box)
         cv2.rectangle(out, (x0, y0), (x0 + w, y0 + h), YELLOW, 2, cv2.LINE_AA)
+    if plan is not None and np.all(np.isfinite(plan)):
+        ipts = np.round(np.asarray(plan, dtype=float).reshape(-1, 2) * scale * 16).astype(np.int32)
+        cv2.polylines(out, [ipts.reshape(-1, 1, 2)], False, GREEN, 1, cv2.LINE_AA, shift=4)
     if planned is not None:
         _polyline(out, planned, GREEN, scale)
     if actual is not None:

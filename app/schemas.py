@@ -18,9 +18,19 @@ from .settings import describe
 
 ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
 OverrideKey = Annotated[str, StringConstraints(max_length=100)]
+OVERRIDES_DOC = (
+    "Dotted-key overrides of the scenario: each key is a path into the scenario (GET /scenario shows "
+    "the whole tree), each value replaces that field and is validated like the scenario file "
+    "(a bad key or value is a 422 naming it). Common keys: control.error (nonmetric (12), modified "
+    "(16), plane (9), pose (4)), control.law (planned (24)/(27) or proportional (20)), control.lam and "
+    "control.gamma (28), assumed.au / assumed.av (K̂ of (11), px), estimator.parallax (ρ* of (29)), "
+    "estimator.photometric (30), stop.max_steps, initial.translation_cm / initial.rotation_deg "
+    "(the start pose T_c*c)."
+)
+OVERRIDES_EXAMPLE = {"control.error": "plane", "assumed.au": 900.0, "stop.max_steps": 300}
 Overrides = Annotated[
     dict[OverrideKey, Any],
-    Field(max_length=64, description='dotted-key overrides, e.g. {"stop.max_steps": 30}'),
+    Field(max_length=64, description=OVERRIDES_DOC, examples=[OVERRIDES_EXAMPLE]),
 ]
 STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 

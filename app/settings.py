@@ -8,6 +8,10 @@ dotted-key overrides the engine applies.
 Live sections — the gains of (20)-(21) and (28), the assumed K̂, the lighting — change the running
 loop.  The method section (control error (12)/(16)/(9)/(4), planned path (24)/(26) on/off and its
 length T, estimator options) defines a new run: applying it resets.
+
+Every field's description names its equation (:data:`DOCS`): the REST docs show it and the browser
+view uses it as the control's hint.  Each field's example is the shipped default (Swagger UI would
+otherwise fill a request body with a bound, e.g. γ = 1000).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, WithJsonSchema, create_model
 from pydantic.fields import FieldInfo
 
+from dvs_core.control.errors import CONTROL_ERRORS
 from dvs_core.scenarios import (
     AssumedCamera,
     ChannelGain,
@@ -36,11 +41,59 @@ Overrides = dict[str, Any]
 STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)  # unknown fields and NaN/±inf are a 422
 
 
-def _optional(info: FieldInfo) -> tuple[Any, FieldInfo]:
-    """A scenario field's type and constraints, made optional (None = leave unchanged)."""
+ERROR_LABELS = {  # the control errors as the GUI and the docs name them: with their equations
+    key: f"{key} {spec.equations}" + (", oracle" if spec.oracle else "")
+    for key, spec in CONTROL_ERRORS.items()
+}
+_LIVE, _RESETS = "Live: the running loop changes at once.", "Changing it starts a new run (reset)."
+
+DOCS: dict[str, str] = {  # field -> description (REST docs, GUI hints), each naming its equation
+    "lambda_v": f"λ_v of the proportional law (20)-(21), v = λ_v ε_v (path planning off). {_LIVE}",
+    "lambda_w": f"λ_ω of the proportional law (20)-(21), ω = λ_ω ε_ω (path planning off). {_LIVE}",
+    "lam": f"λ of the variable gain (28) of the time-varying law (27) (path planning on). {_LIVE}",
+    "gamma": f"γ of the variable gain (28), λ_ω = λ exp(−γ‖ε_v‖): rotate less while far. {_LIVE}",
+    "error": "Control error: "
+    + "; ".join(ERROR_LABELS.values())
+    + ". nonmetric = the paper's ε (12); modified = ε' of Remark 3.2; plane = Benhimane & Malis's ε_Π; "
+    f"pose = ε̄ (4) from the TRUE pose, a ground-truth baseline. {_RESETS}",
+    "law": "planned: the time-varying law (27) tracks the path (24) of ε_v, ε_ω replanned by (26); "
+    f"proportional: the law (20)-(21). {_RESETS}",
+    "waypoints": f"T of the planned path (24)/(26), in control steps (the paper: 100). {_RESETS}",
+    "parallax": "The parallax ρ* of the warp (29): auto detects a planar object (ρ* ≡ 0), on estimates "
+    f"it, off forces the planar model (a homography). {_RESETS}",
+    "photometric": "The photometric model (30): none, gain_bias (one gain and one bias per channel) or "
+    f"surface (a smooth gain surface S). {_RESETS}",
+    "robust": f"Robust (Tukey) weights in the registration (32), against occlusions. {_RESETS}",
+    "pyramid_levels": f"Levels of the coarse-to-fine pyramid of the registration (32). {_RESETS}",
+    "au": "αu of the assumed K̂, px: it enters the normalisation (11) of the control error and the "
+    f"estimator. The true K renders the images (ground truth). {_LIVE}",
+    "av": f"αv of the assumed K̂, px (normalisation (11)). {_LIVE}",
+    "u0": f"Principal point u0 of the assumed K̂, px (normalisation (11)). {_LIVE}",
+    "v0": f"Principal point v0 of the assumed K̂, px (normalisation (11)). {_LIVE}",
+    "gain": "Global gain of the world's lighting: the images change, the photometric model (30) "
+    f"compensates. {_LIVE}",
+    "bias": f"Global bias of the world's lighting, grey levels: the β of (30) compensates. {_LIVE}",
+    "color_gain": f"(r, g, b) gains of the lighting: the per-channel S of (30) compensates. {_LIVE}",
+    "spot": f"A local spot light: a local change that only the gain surface S of (30) models. {_LIVE}",
+    "spot_position": f"Spot light position, world frame, m (on while spot is on). {_LIVE}",
+    "spot_radius": f"Spot light radius, m (on while spot is on). {_LIVE}",
+    "spot_strength": f"Spot light strength (on while spot is on). {_LIVE}",
+}
+
+
+def _optional(info: FieldInfo, name: str) -> tuple[Any, FieldInfo]:
+    """A scenario field's type and constraints, made optional (None = leave unchanged), described
+    by DOCS[name] with the field's shipped default as its example."""
     f = copy.copy(info)
-    f.default = None
+    f.default, f.description = None, DOCS[name]
+    if info.default is not None:
+        f.examples = [info.default]
     return info.annotation | None, f
+
+
+def _field(name: str, example: Any) -> Any:
+    """An optional field of ours (not a scenario field), described by DOCS[name]."""
+    return Field(None, description=DOCS[name], examples=[example])
 
 
 def _triple(item: Any) -> Any:
@@ -71,7 +124,7 @@ class Section:
 
 def _mapped(name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool) -> Section:
     """A section whose fields are scenario fields one-to-one; ``fields``: name -> (model, dotted key)."""
-    spec = {f: _optional(model.model_fields[key.rsplit(".", 1)[1]]) for f, (model, key) in fields.items()}
+    spec = {f: _optional(model.model_fields[key.rsplit(".", 1)[1]], f) for f, (model, key) in fields.items()}
     model = create_model(name, __doc__=doc, __config__=STRICT, **spec)
     keys = {f: key for f, (_, key) in fields.items()}
 
@@ -122,10 +175,10 @@ class Calibration(BaseModel):
     """
 
     model_config = STRICT
-    au: float | None = _optional(_K["au"])[1]
-    av: float | None = _optional(_K["av"])[1]
-    u0: Pixel | None = Field(None, description="principal point u0 of K̂, px")
-    v0: Pixel | None = Field(None, description="principal point v0 of K̂, px")
+    au: float | None = _optional(_K["au"], "au")[1]
+    av: float | None = _optional(_K["av"], "av")[1]
+    u0: Pixel | None = _field("u0", 319.5)
+    v0: Pixel | None = _field("v0", 239.5)
 
 
 def _read_calibration(sc: Scenario) -> Calibration:
@@ -153,13 +206,13 @@ class Lighting(BaseModel):
     scenario holds no spot, so they read back as the defaults)."""
 
     model_config = STRICT
-    gain: float | None = _optional(_LIGHT["gain"])[1]
-    bias: float | None = _optional(_LIGHT["bias"])[1]
-    color_gain: _triple(ChannelGain) | None = Field(None, description="(r, g, b)")
-    spot: bool | None = Field(None, description="spot light on/off")
-    spot_position: _triple(Position) | None = Field(None, description="world frame, m")
-    spot_radius: float | None = _optional(_SPOT["radius"])[1]
-    spot_strength: float | None = _optional(_SPOT["strength"])[1]
+    gain: float | None = _optional(_LIGHT["gain"], "gain")[1]
+    bias: float | None = _optional(_LIGHT["bias"], "bias")[1]
+    color_gain: _triple(ChannelGain) | None = _field("color_gain", [1.0, 1.0, 1.0])
+    spot: bool | None = _field("spot", False)
+    spot_position: _triple(Position) | None = _field("spot_position", list(SpotSpec().position))
+    spot_radius: float | None = _optional(_SPOT["radius"], "spot_radius")[1]
+    spot_strength: float | None = _optional(_SPOT["strength"], "spot_strength")[1]
 
 
 def _read_lighting(sc: Scenario) -> Lighting:

@@ -10,11 +10,15 @@ MAX_DUTY of this thread's time, the charts at most every PLOT_PERIOD_S.  The tex
 sent once per world, unlit and with the background cropped to what the cameras see, which a
 software-WebGL browser draws several times faster.  Nothing here touches the Simulation.
 
-Scene (world frame of dvs_core.world.scene, y down): the textured object and background, world axes,
-the reference camera c* (green frustum with I*) and the current camera c (blue frustum with I), the
-camera trajectory so far and the robot's links.  Panels: the reference image with the template, the
-current image and the photometric error, each with the control point's planned (green) and actual
-(blue) paths as in Fig. 2; uPlot charts of v, ω, ε (12), the pose error and the RMS grey-level error.
+Scene (world frame of dvs_core.world.scene, y down): the textured object and the background (its
+texture muted so that it does not dominate), world axes, the reference camera c* (green frustum with
+I*) and the current camera c (blue frustum with I), the camera trajectory so far, the robot's links
+and p* (the control point's surface point, red: ground truth, drawn from the true K and the mesh).
+A legend at the top of the View tab names each.  Panels: the reference image with the template, the
+current image and the photometric error, each with the control point's whole planned path (24)
+(thin green, drawn from step 0), the planned point so far (green) and the actual path (blue) as in
+Fig. 2; uPlot charts of v (m/s), ω (deg/s), ε of the chosen error, the pose error (mm and deg, log
+scale) and the RMS grey-level error (log scale) — the units of the figures (dvs_core.sim.figures).
 """
 
 from __future__ import annotations
@@ -35,7 +39,8 @@ from PIL import Image
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
 from .lessons_gui import LessonsTab
-from .overlay import annotate, shrink
+from .overlay import GREEN, annotate, shrink
+from .settings import ERROR_LABELS
 
 PANEL_WIDTH = 320  # display width of the panel images, px
 FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
@@ -49,8 +54,54 @@ BACKGROUND_HALF = 1.0  # the 3-D view draws the background's central 2 m square 
 XYZ = ("x", "y", "z")
 T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
+REFERENCE_RGB, CURRENT_RGB, ROBOT_RGB, P_STAR_RGB = (0, 170, 0), (40, 90, 255), (255, 140, 0), (230, 30, 30)
+MUTE = 0.3  # the background's texture keeps this much of its contrast, blended into MUTE_GREY
+MUTE_GREY = 225.0
+LOG_FLOOR = {"mm": 1e-3, "deg": 1e-4, "grey": 1e-2}  # log charts: smaller values are drawn at the floor
+LEGEND = (
+    (REFERENCE_RGB, "▭", "reference camera c* (frustum with I*): the goal"),
+    (CURRENT_RGB, "▭", "current camera c (frustum with the current I)"),
+    (CURRENT_RGB, "━", "camera trajectory so far (comparison runs: one colour per variant)"),
+    (P_STAR_RGB, "●", "p*: the control point of (11) on the object, seen from c* (red + in the images)"),
+    (ROBOT_RGB, "━", "robot links (arm)"),
+    (GREEN, "━", "images: planned path (24) of p*, whole (thin) and so far; blue: actual path"),
+)
 
-NODES = ("/world/axes", "/cameras/reference", "/cameras/current", "/trajectory", "/robot")
+NODES = ("/world/axes", "/cameras/reference", "/cameras/current", "/trajectory", "/robot", "/p_star")
+
+
+def legend_html() -> str:
+    """The 3-D view's legend (HTML: a coloured mark per item)."""
+    rows = "".join(
+        f'<div><span style="color:rgb{rgb};font-weight:bold">{mark}</span> {text}</div>'
+        for rgb, mark, text in LEGEND
+    )
+    return f'<div class="dvs-legend" style="font-size:0.8em;line-height:1.35">{rows}</div>'
+
+
+def muted(texture: np.ndarray) -> np.ndarray:
+    """A texture toned down for display: grey, MUTE of its contrast around the light MUTE_GREY."""
+    t = np.asarray(texture, dtype=np.float32)
+    grey = t.mean(axis=2, keepdims=True) if t.ndim == 3 else t
+    out = np.clip(MUTE_GREY + MUTE * (grey - grey.mean()), 0, 255).astype(np.uint8)
+    return np.repeat(out, 3, axis=2) if t.ndim == 3 else out
+
+
+def log_values(y: np.ndarray, unit: str) -> np.ndarray:
+    """Values for a log chart: NaN and values below LOG_FLOOR[unit] are drawn at the floor."""
+    return np.maximum(np.nan_to_num(np.asarray(y, dtype=float), nan=LOG_FLOOR[unit]), LOG_FLOOR[unit])
+
+
+def whole_planned_path(
+    tel: dict[str, np.ndarray], p_star: tuple[float, float] | None, law: str
+) -> np.ndarray | None:
+    """The whole planned path of p* (24) in pixels, known from step 0: the straight segment from the
+    control point's first image K̂(m*' + ε_v(0)) (= G₀p* + ρ*e₀, whatever K̂) to p* (the image of a
+    straight path of m*' + ε*_v(t) is a straight segment).  None without planning or before step 0."""
+    first = tel["cp_planned"][np.all(np.isfinite(tel["cp_planned"]), axis=1)][:1]
+    if law != "planned" or p_star is None or not len(first):
+        return None
+    return np.vstack([first, np.asarray(p_star, dtype=float)[None]])
 
 
 def _wxyz(T: np.ndarray) -> np.ndarray:
@@ -131,6 +182,8 @@ class Viewer:
         self.controls = Controls(self.server, engine)
         tabs = self.server.gui.add_tab_group()
         with tabs.add_tab("View"):
+            with self.server.gui.add_folder("3-D view legend"):
+                self.legend = self.server.gui.add_html(legend_html())
             self._build_panels(engine.snapshot)
         with tabs.add_tab("Settings"):
             self.controls.add_settings()
@@ -139,6 +192,7 @@ class Viewer:
         self._drawn_run = -1
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._meshes: list[viser.GlbHandle] = []  # the objects of that world
+        self._p_star_run = -1  # the run whose p* is placed in the 3-D view
         self._drawn_version = -1
         self._due = {"scene": -np.inf, "images": -np.inf, "plots": -np.inf}  # next update while playing
         self._refresh_lock = threading.Lock()
@@ -149,7 +203,7 @@ class Viewer:
     def _build_panels(self, snap: Snapshot) -> None:
         gui = self.server.gui
         blank, _ = shrink(snap.views.reference, PANEL_WIDTH)
-        with gui.add_folder("Images (Fig. 2: planned path green, actual blue)"):
+        with gui.add_folder("Images (Fig. 2: planned path green, actual blue, p* red)"):
             self.img_reference = gui.add_image(
                 blank, label="reference I* + template", format="jpeg", jpeg_quality=JPEG_QUALITY
             )
@@ -171,7 +225,7 @@ class Viewer:
             )
             self.plot_w = gui.add_uplot(
                 (z, z, z, z),
-                self._series(T_LABEL, [f"ω{a} rad/s" for a in XYZ]),
+                self._series(T_LABEL, [f"ω{a} deg/s" for a in XYZ]),
                 title="ω",
                 scales=x_axis,
                 aspect=2.0,
@@ -179,29 +233,35 @@ class Viewer:
             self.plot_eps = gui.add_uplot(
                 (z,) * 7,
                 self._series(T_LABEL, [f"εv{a}" for a in XYZ] + [f"εω{a}" for a in XYZ]),
-                title="control error ε (12)",
+                title=self._eps_title(snap),
                 scales=x_axis,
                 aspect=2.0,
             )
+            one = np.ones(1)
+            log = {"distr": 3, "log": 10}
             self.plot_pose = gui.add_uplot(
-                (z, z, z),
+                (z, one, one),
                 (
                     {"label": T_LABEL},
                     {"label": "|t| mm", "stroke": COLOURS[0], "scale": "mm"},
                     {"label": "|θu| deg", "stroke": COLOURS[2], "scale": "deg"},
                 ),
-                title="pose error (ground truth)",
+                title="pose error (ground truth), log scale: |t| mm left, |θu| deg right",
                 aspect=2.0,
-                scales={**x_axis, "mm": {"auto": True}, "deg": {"auto": True}},
+                scales={**x_axis, "mm": log, "deg": log},
                 axes=({}, {"scale": "mm", "side": 3}, {"scale": "deg", "side": 1, "grid": {"show": False}}),
             )
             self.plot_rms = gui.add_uplot(
-                (z, z),
-                self._series(T_LABEL, ["RMS grey"]),
-                title="RMS grey-level error",
-                scales=x_axis,
+                (z, one),
+                self._series(T_LABEL, ["RMS grey levels"]),
+                title="RMS grey-level error of (32), log scale",
+                scales={**x_axis, "y": log},
                 aspect=2.0,
             )
+
+    @staticmethod
+    def _eps_title(snap: Snapshot) -> str:
+        return f"control error ε: {ERROR_LABELS[snap.scenario.control.error]}"
 
     @staticmethod
     def _series(x: str, labels: list[str]) -> tuple[dict, ...]:
@@ -225,7 +285,9 @@ class Viewer:
             self._meshes = [
                 scene.add_glb(
                     f"/world/{name}",
-                    unlit_glb(textured(displayed(name, mesh), texture)),
+                    unlit_glb(
+                        textured(displayed(name, mesh), muted(texture) if name == "background" else texture)
+                    ),
                     wxyz=_wxyz(T_wo),
                     position=T_wo[:3, 3],
                     cast_shadow=False,
@@ -246,7 +308,7 @@ class Viewer:
             aspect,
             scale=FRUSTUM_SCALE,
             thickness=FRUSTUM_LINE,
-            color=(0, 170, 0),
+            color=REFERENCE_RGB,
             image=ref,
             wxyz=_wxyz(info.T_wc_ref),
             position=info.T_wc_ref[:3, 3],
@@ -257,13 +319,25 @@ class Viewer:
             aspect,
             scale=FRUSTUM_SCALE,
             thickness=FRUSTUM_LINE,
-            color=(40, 90, 255),
+            color=CURRENT_RGB,
             image=initial,
         )
+        scene.add_label("/cameras/reference/label", "c*", anchor="bottom-center")
+        scene.add_label("/cameras/current/label", "c", anchor="bottom-center")
         self.trajectory = scene.add_line_segments(
-            "/trajectory", _segments(snap.T_wc[None, :3, 3]), (40, 90, 255), thickness=0.004
+            "/trajectory", _segments(snap.T_wc[None, :3, 3]), CURRENT_RGB, thickness=0.004
         )
-        self.robot = scene.add_line_segments("/robot", _segments(snap.links), (255, 140, 0), thickness=0.012)
+        self.robot = scene.add_line_segments("/robot", _segments(snap.links), ROBOT_RGB, thickness=0.012)
+        # p*: placed once chosen at step 0 (_place_p_star); its ray runs from c* to it
+        self.p_star = scene.add_icosphere(
+            "/p_star", radius=0.012, color=P_STAR_RGB, cast_shadow=False, receive_shadow=False, visible=False
+        )
+        self.p_star_ray = scene.add_line_segments(
+            "/p_star/ray", _segments(np.zeros((1, 3))), P_STAR_RGB, thickness=0.002
+        )
+        scene.add_label("/p_star/label", "p*", anchor="bottom-left")
+        self._p_star_run = -1
+        self.plot_eps.title = self._eps_title(snap)
 
     def _frame_view(self, info: SceneInfo, snap: Snapshot) -> None:
         """Point the initial viewpoint of new clients at the object, both cameras and the robot."""
@@ -341,9 +415,26 @@ class Viewer:
         T = snap.scene.T_wc_ref
         return np.vstack([t_err @ T[:3, :3].T + T[:3, 3], snap.T_wc[None, :3, 3]])
 
+    def _place_p_star(self, snap: Snapshot) -> None:
+        """Show p* in the 3-D view once it is chosen (step 0): where c*'s ray through it meets the
+        object (ground truth: the true K and the mesh; display only), with that ray from c*."""
+        self._p_star_run = snap.run
+        hit = surface_point(snap.scene, snap.p_star)
+        if hit is not None:
+            self.p_star.position = hit
+            self.p_star_ray.points = _segments(np.vstack([snap.scene.T_wc_ref[:3, 3], hit]) - hit)
+            self.p_star.visible = True
+
     def _images(self, snap: Snapshot, tel: dict[str, np.ndarray]) -> None:
         v = snap.views
-        paths = {"planned": tel["cp_planned"], "actual": tel["cp_actual"], "p_star": snap.p_star}
+        if snap.p_star is not None and self._p_star_run != snap.run:
+            self._place_p_star(snap)
+        paths = {
+            "plan": whole_planned_path(tel, snap.p_star, snap.scenario.control.law),
+            "planned": tel["cp_planned"],
+            "actual": tel["cp_actual"],
+            "p_star": snap.p_star,
+        }
         ref, s = shrink(v.reference, PANEL_WIDTH)
         self.img_reference.image = annotate(ref, box=snap.template_box, scale=s, **paths)
         current = v.initial if v.current is None else v.current  # before step 0: what it will see
@@ -360,10 +451,29 @@ class Viewer:
         t = tel["t"][d]
         tw, eps = tel["twist"][d], tel["eps"][d]
         self.plot_v.data = (t, *tw[:, :3].T)
-        self.plot_w.data = (t, *tw[:, 3:].T)
+        self.plot_w.data = (t, *np.degrees(tw[:, 3:]).T)
         self.plot_eps.data = (t, *eps.T)
-        self.plot_pose.data = (t, 1000.0 * tel["t_err_norm"][d], tel["r_err_deg"][d])
-        self.plot_rms.data = (t, tel["rms"][d])
+        mm, deg = log_values(1000.0 * tel["t_err_norm"][d], "mm"), log_values(tel["r_err_deg"][d], "deg")
+        self.plot_pose.data = (t, mm, deg)
+        self.plot_rms.data = (t, log_values(tel["rms"][d], "grey"))
+
+
+def surface_point(info: SceneInfo, p_star: tuple[float, float]) -> np.ndarray | None:
+    """The first object point on the reference camera's ray through pixel p* (world frame), or None.
+    Uses the TRUE camera and the meshes: for the display, never for the method."""
+    K = info.camera
+    d_c = np.array([(p_star[0] - K.u0) / K.au, (p_star[1] - K.v0) / K.av, 1.0])
+    origin, direction = info.T_wc_ref[:3, 3], info.T_wc_ref[:3, :3] @ d_c
+    best: tuple[float, np.ndarray] | None = None
+    for _, mesh, _, T_wo in info.objects:
+        R, t = T_wo[:3, :3], T_wo[:3, 3]
+        hits, _, _ = mesh.ray.intersects_location([R.T @ (origin - t)], [R.T @ direction])
+        for h in hits:
+            w = R @ h + t
+            dist = float(np.linalg.norm(w - origin))
+            if best is None or dist < best[0]:
+                best = (dist, w)
+    return None if best is None else best[1]
 
 
 def _fmt(value: float, spec: str, unit: str = "") -> str:
