@@ -34,7 +34,10 @@ RUN_HINT = (
     "Start plays the loop; Pause stops it; Step runs one control period: render I, register it "
     "with I* by (32), build ε (12) and command the law (27) (or (20)); Reset goes back to step 0."
 )
-SCENARIO_HINT = "The task: object, cameras K and K̂, start pose T_c*c. Choosing one starts a new run."
+SCENARIO_HINT = (
+    "The task: the object, the true K and the assumed K̂ of (11), the start pose (R, t) of (2). "
+    "Choosing one starts a new run."
+)
 
 
 @dataclass(frozen=True)

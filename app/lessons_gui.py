@@ -43,6 +43,16 @@ PRESETS: dict[str, dict[str, Any]] = {  # "compare the live task against …": o
     "feature-based estimation": {"estimator.kind": "features"},
 }
 BUSY_WAIT_S = 30.0
+HINTS = {
+    "lesson": "A guided experiment: a scenario and a few steps, each saying what to look at and why, "
+    "citing the paper's equations, e.g. the control error (12) or the planned path (24).",
+    "nav": "Next applies the next step (its settings, a start or a comparison); Back restores the "
+    "settings of the step before. The text cites the equations involved, e.g. (12), (24), (30).",
+    "against": "The one setting the comparison changes: path planning (24)/(26) off, the error (9), "
+    "(16) or the pose oracle (4), the planar model (29), no photometric model (30), features.",
+    "compare": "Runs the live task and its variant side by side from the same start pose (2), as "
+    "scripted runs; the trajectories, paths and the |t|, |θu| errors are drawn per variant.",
+}
 
 
 def _rgb(hex_colour: str) -> tuple[int, int, int]:
@@ -101,14 +111,18 @@ class LessonsTab:
         self._drawn: list[Any] = []  # the comparison's scene nodes and charts
         gui = server.gui
         self._by_title = {lesson.title: name for name, lesson in self.lessons.items()}
-        self.choice = gui.add_dropdown("Lesson", ("—", *self._by_title), initial_value="—")
+        self.choice = gui.add_dropdown(
+            "Lesson", ("—", *self._by_title), initial_value="—", hint=HINTS["lesson"]
+        )
         self.text = gui.add_markdown("Choose a lesson: each is a scenario and a few steps to try.")
-        self.nav = gui.add_button_group("Step", ("Back", "Next"))
+        self.nav = gui.add_button_group("Step", ("Back", "Next"), hint=HINTS["nav"])
         self.status = gui.add_markdown("")
         self.folder = gui.add_folder("Comparison")
         with self.folder:
-            self.against = gui.add_dropdown("Against", tuple(PRESETS), initial_value=next(iter(PRESETS)))
-            self.compare_button = gui.add_button("Compare with the live settings")
+            self.against = gui.add_dropdown(
+                "Against", tuple(PRESETS), initial_value=next(iter(PRESETS)), hint=HINTS["against"]
+            )
+            self.compare_button = gui.add_button("Compare with the live settings", hint=HINTS["compare"])
             self.cmp_text = gui.add_markdown("_no comparison yet_")
         self.compare_button.on_click(lambda _: self.compare_live(self.against.value))
         self.choice.on_update(lambda _: self._chosen())

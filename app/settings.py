@@ -75,9 +75,9 @@ DOCS: dict[str, str] = {  # field -> description (REST docs, GUI hints), each na
     "bias": f"Global bias of the world's lighting, grey levels: the β of (30) compensates. {_LIVE}",
     "color_gain": f"(r, g, b) gains of the lighting: the per-channel S of (30) compensates. {_LIVE}",
     "spot": f"A local spot light: a local change that only the gain surface S of (30) models. {_LIVE}",
-    "spot_position": f"Spot light position, world frame, m (on while spot is on). {_LIVE}",
-    "spot_radius": f"Spot light radius, m (on while spot is on). {_LIVE}",
-    "spot_strength": f"Spot light strength (on while spot is on). {_LIVE}",
+    "spot_position": f"Spot light position, world frame, m (while spot is on; the S of (30)). {_LIVE}",
+    "spot_radius": f"Spot light radius, m (while spot is on; the S of (30)). {_LIVE}",
+    "spot_strength": f"Spot light strength (while spot is on; the S of (30)). {_LIVE}",
 }
 
 
