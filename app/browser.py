@@ -122,6 +122,37 @@ class Browser:
             time.sleep(0.25)
         raise TimeoutError(f"page condition not met: {expression}")
 
+    def centre(self, element_js: str) -> tuple[float, float]:
+        """Wait for the element a JS expression names to be laid out; its centre in the viewport."""
+        return tuple(
+            self.wait_for(
+                f"(() => {{ const e = {element_js}; if (!e) return null; const r = e.getBoundingClientRect();"
+                " return r.width ? [r.x + r.width / 2, r.y + r.height / 2] : null; })()"
+            )
+        )
+
+    def click(self, element_js: str) -> None:
+        """A real mouse click (pressed + released) on the centre of the element ``element_js`` names."""
+        x, y = self.centre(element_js)
+        for kind in ("mousePressed", "mouseReleased"):
+            self.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
+
+    def hover(self, element_js: str) -> None:
+        """Move the mouse off the page's content, then onto the element (a fresh hover)."""
+        self.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)
+        x, y = self.centre(element_js)
+        self.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+
+    def select_tab(self, title: str, timeout: float = 30.0) -> None:
+        """Click a viser tab until it is selected (the panel may still be laying out)."""
+        tab = f"document.querySelector('[role=tab][title=\"{title}\"]')"
+        deadline = time.monotonic() + timeout
+        while not self.evaluate(f"{tab} !== null && {tab}.getAttribute('aria-selected') === 'true'"):
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the {title!r} tab could not be selected")
+            self.click(tab)
+            time.sleep(0.5)
+
     def screenshot(self) -> bytes:
         return base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
 

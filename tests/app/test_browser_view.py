@@ -5,7 +5,6 @@ are uPlot charts on a log scale."""
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
@@ -25,23 +24,9 @@ LOG_SCALES = """JSON.stringify(Object.values(window.__viserTestpoints.uplots).ma
   Object.entries(u.chart.scales).filter(([, s]) => s.distr === 3).map(([k]) => k).sort().join(',')]))"""
 
 
-def _centre(b: Browser, element_js: str) -> tuple[float, float]:
-    return b.wait_for(
-        f"(() => {{ const e = {element_js}; if (!e) return null; const r = e.getBoundingClientRect();"
-        " return r.width ? [r.x + r.width / 2, r.y + r.height / 2] : null; })()"
-    )
-
-
-def _click(b: Browser, xy: tuple[float, float]) -> None:
-    for kind in ("mousePressed", "mouseReleased"):
-        b.send("Input.dispatchMouseEvent", type=kind, x=xy[0], y=xy[1], button="left", clickCount=1)
-
-
 def _hover_hint(b: Browser, element_js: str) -> str:
-    """Move the mouse away, then onto the element; the hint's tooltip text (viser: 0.5 s delay)."""
-    b.send("Input.dispatchMouseEvent", type="mouseMoved", x=5, y=5)
-    x, y = _centre(b, element_js)
-    b.send("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
+    """The text of the hint's tooltip once the mouse is on the element (viser: 0.5 s delay)."""
+    b.hover(element_js)
     return b.wait_for(TOOLTIP, timeout=10)
 
 
@@ -73,20 +58,7 @@ def test_legend_description_true_k_hints_and_log_charts_in_the_page(api, demo):
         assert charts["t (s, simulated),RMS grey levels"] == "y"
         assert charts["t (s, simulated),ωx deg/s,ωy deg/s,ωz deg/s"] == ""  # linear
 
-        deadline = time.monotonic() + 30
-        selected = (
-            "document.querySelector('[role=tab][title=Settings]').getAttribute('aria-selected') === 'true'"
-        )
-        while not b.evaluate(selected):  # the panel may still be laying out: click until selected
-            assert time.monotonic() < deadline, "the Settings tab could not be selected"
-            _click(
-                b,
-                _centre(
-                    b,
-                    "[...document.querySelectorAll('[role=tab]')].find(e => e.title === 'Settings')",
-                ),
-            )
-            time.sleep(0.5)
+        b.select_tab("Settings")
         text = b.wait_for("document.body.innerText.includes('true K') && document.body.innerText")
         assert "true K (ground truth" in text and "αu 250 · αv 250" in text
         hint = _hover_hint(b, _input_of("γ"))

@@ -1,0 +1,121 @@
+"""The README's two screenshots: a lesson and a side-by-side comparison, JPEG, each under 200 kB.
+
+    python -m app.screenshots [--out docs/img] [--lesson 04-path-planning] [--steps 120] [--set K=V ...]
+
+One real demonstrator (the engine flat out, the viser view, the REST API on free loopback ports)
+and one headless Chromium.  The lesson is opened in the Lessons tab and the live run played for
+``--steps`` steps at its first step: ``lesson.jpg`` (the lesson's text, the 3-D view with its
+legend-coloured cameras, trajectory and p*).  Then Next until the lesson's first comparison step;
+once the comparison is done: ``comparison.jpg`` (each variant's trajectory in its colour, the
+control-point paths and the error curves with a legend naming the variants).  By default the
+images are 320×240 with the focal lengths halved (the paper's task at half size, so the comparison
+takes minutes, not tens of minutes, on two cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import socket
+import time
+from pathlib import Path
+
+from PIL import Image
+
+from dvs_core.scenarios import add_overrides_argument, parse_assignments
+
+from .browser import Browser
+from .loop_rate import HIDE_NOTICE
+from .serve import Demo
+
+HALF = {  # the paper's Fig. 2 task at half size: K 250 px, K̂ 450 / 400 px (the paper's 900 / 800)
+    "camera.width": 320,
+    "camera.height": 240,
+    "camera.au": 250.0,
+    "camera.av": 250.0,
+    "assumed.au": 450.0,
+    "assumed.av": 400.0,
+}
+MAX_BYTES = 200_000
+WIDTH, HEIGHT = 1400, 860
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def jpeg(png: bytes, max_bytes: int = MAX_BYTES) -> bytes:
+    """The screenshot as a JPEG under ``max_bytes`` (the best quality that fits)."""
+    img = Image.open(io.BytesIO(png)).convert("RGB")
+    for quality in range(90, 30, -5):
+        buf = io.BytesIO()
+        img.save(buf, format="JPEG", quality=quality, optimize=True)
+        if buf.tell() < max_bytes:
+            return buf.getvalue()
+    raise ValueError(f"the screenshot does not fit in {max_bytes} bytes even at JPEG quality 35")
+
+
+def _save(b: Browser, path: Path) -> None:
+    b.evaluate(HIDE_NOTICE)
+    time.sleep(1.0)
+    path.write_bytes(jpeg(b.screenshot()))
+    print(f"{path}: {path.stat().st_size / 1000:.0f} kB")
+
+
+def take(demo: Demo, out: Path, lesson: str, steps: int) -> list[Path]:
+    tab, eng = demo.viewer.lessons, demo.engine
+    compare_at = next(
+        i for i, s in enumerate(tab.lessons[lesson].steps) if s.action and s.action.kind == "compare"
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "lesson.jpg", out / "comparison.jpg"]
+    with Browser(width=WIDTH, height=HEIGHT, timeout=120) as b:
+        b.open(demo.viewer_url)
+        b.wait_for("document.body.innerText.includes('Connected')")
+        b.select_tab("Lessons")
+        tab.open(lesson)
+        tab.wait(120)
+        b.wait_for(f"document.body.innerText.includes('step 1 of {len(tab.lesson.steps)}')", timeout=60)
+        eng.call("start")
+        eng.wait(lambda s: s.k >= steps or not s.playing, timeout=900)
+        eng.call("pause")
+        time.sleep(4.0)  # the last images, the charts and the scene
+        _save(b, paths[0])
+        for _ in range(compare_at):
+            tab.move(1)
+        tab.wait(120)
+        deadline = time.monotonic() + 1800
+        while tab.comparison is None or tab.comparison.status == "running":
+            if time.monotonic() > deadline:
+                raise TimeoutError("the comparison did not finish")
+            time.sleep(1.0)
+        if tab.comparison.status != "done":
+            raise RuntimeError(f"the comparison {tab.comparison.status}")
+        b.wait_for("document.querySelectorAll('.u-legend').length > 5", timeout=60)
+        b.evaluate("[...document.querySelectorAll('img')].at(-1).scrollIntoView({block: 'center'}); true")
+        time.sleep(4.0)
+        _save(b, paths[1])
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m app.screenshots", description=__doc__)
+    p.add_argument("--out", type=Path, default=Path("docs/img"))
+    p.add_argument("--lesson", default="04-path-planning")
+    p.add_argument("--steps", type=int, default=120, help="live steps played before the lesson shot")
+    add_overrides_argument(p, help="override a scenario field (after the half-size defaults)")
+    args = p.parse_args(argv)
+    overrides = HALF | parse_assignments(args.overrides)
+    demo = Demo("paper-fig2-saddle", viser_port=_port(), api_port=_port(), rate=0, overrides=overrides)
+    try:
+        demo.start(play=False)
+        take(demo, args.out, args.lesson, args.steps)
+    finally:
+        demo.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
