@@ -94,7 +94,8 @@ def take(demo: Demo, out: Path, lesson: str, steps: int) -> list[Path]:
         if tab.comparison.status != "done":
             raise RuntimeError(f"the comparison {tab.comparison.status}")
         b.wait_for("document.querySelectorAll('.u-legend').length > 5", timeout=60)
-        b.evaluate("[...document.querySelectorAll('img')].at(-1).scrollIntoView({block: 'center'}); true")
+        # the panel scrolled to the |t| chart's legend: the paths image and the table above it
+        b.evaluate("[...document.querySelectorAll('.u-legend')].at(-2).scrollIntoView({block: 'end'}); true")
         time.sleep(4.0)
         _save(b, paths[1])
     return paths
