@@ -25,6 +25,7 @@ import numpy as np
 import viser
 
 from dvs_core.scenarios import Scenario, list_scenarios
+from dvs_core.sim.overrides import overrides_of
 
 from .engine import Engine, Snapshot
 from .settings import DOCS, ERROR_LABELS, SECTIONS, bounds, choices, describe
@@ -81,6 +82,7 @@ class Controls:
         self.scenario.on_update(lambda _: self._echo_safe(self._select))
         self.bindings: list[Binding] = []
         self.true_k: viser.GuiMarkdownHandle | None = None
+        self._described: Scenario | None = None  # the scenario the description and true K are of
 
     def add_settings(self) -> None:
         gui = self.gui
@@ -182,9 +184,11 @@ class Controls:
         try:
             if sc.name in self.scenario.options and self.scenario.value != sc.name:
                 self.scenario.value = sc.name
-            for handle, text in ((self.about, about(sc)), (self.true_k, true_k(sc))):
-                if handle is not None and handle.content != text:
-                    handle.content = text
+            if sc != self._described:  # (the texts are remade only when the scenario changed)
+                self._described = sc
+                for handle, text in ((self.about, about(sc)), (self.true_k, true_k(sc))):
+                    if handle is not None and handle.content != text:
+                        handle.content = text
             for b in self.bindings:
                 want = b.to_gui(getattr(values[b.section], b.field))
                 if now - b.handle.update_timestamp < HOLD_S or _same(b.handle.value, want):
@@ -205,8 +209,12 @@ class Controls:
 
 
 def about(sc: Scenario) -> str:
-    """Markdown: the scenario's description (its file's ``description``)."""
-    return f"_{sc.description.strip()}_" if sc.description.strip() else ""
+    """Markdown: the scenario's description (its file's ``description``), then what this run changed
+    from that file (session defaults, a lesson's or the user's settings), so the text is never
+    taken for the run's own figures."""
+    changed = ", ".join(f"{k} = {v}" for k, v in overrides_of(sc.model_dump(mode="json")).items())
+    text = f"_{sc.description.strip()}_" if sc.description.strip() else ""
+    return text + (f"  \n**Changed from the scenario file:** {changed}" if changed else "")
 
 
 def true_k(sc: Scenario) -> str:

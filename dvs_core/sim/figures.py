@@ -2,8 +2,8 @@
 
 Units are the browser view's (app/viewer.py): translation errors in mm, rotations and θu in degrees,
 v in m/s and ω in deg/s.  The title names the run's scenario, the overrides of its shipped file
-(:func:`overrides_of`) and the control error with its equations; the layout is matplotlib's
-constrained one, so axis labels never overlap a neighbour's ticks.
+(:func:`dvs_core.sim.overrides.overrides_of`) and the control error with its equations; the layout
+is matplotlib's constrained one, so axis labels never overlap a neighbour's ticks.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 from matplotlib.patches import Rectangle
 
 from ..control.errors import CONTROL_ERRORS
-from ..scenarios import list_scenarios, load_scenario
+from .overrides import overrides_of
 
 if TYPE_CHECKING:
     from .telemetry import RunResult
@@ -30,26 +30,6 @@ ACTUAL = "#1f77b4"  # blue: actual control-point path
 AXES = ("x", "y", "z")
 UNITS = {"t": "mm", "theta_u": "deg", "v": "m/s", "w": "deg/s"}  # the GUI's (app/viewer.py)
 TITLE_WIDTH = 150  # characters per title line
-UNNAMED = ("name", "description")  # scenario keys that are labels, not settings
-
-
-def _flat(node: Any, prefix: str = "") -> dict[str, Any]:
-    if not isinstance(node, dict):
-        return {prefix[:-1]: node}
-    return {k: v for key, sub in node.items() for k, v in _flat(sub, f"{prefix}{key}.").items()}
-
-
-def overrides_of(scenario: dict[str, Any]) -> dict[str, Any]:
-    """The dotted keys where a run's scenario (``RunResult.scenario``) differs from the shipped
-    scenario file of its name ({} for a scenario that is not shipped: there is nothing to differ from).
-    A sub-model present on one side only (e.g. a spot light) is one key."""
-    name = scenario.get("name")
-    if name not in list_scenarios():
-        return {}
-    shipped = _flat(load_scenario(name).model_dump(mode="json"))
-    ran = _flat(scenario)
-    keys = [k for k in dict.fromkeys([*ran, *shipped]) if k.split(".")[0] not in UNNAMED]
-    return {k: ran.get(k) for k in keys if ran.get(k) != shipped.get(k)}
 
 
 def error_label(scenario: dict[str, Any]) -> str:

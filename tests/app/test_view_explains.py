@@ -60,7 +60,10 @@ def test_legend_description_and_true_k(api, demo):
     for item in ("reference camera c*", "current camera c", "camera trajectory", "p*"):
         assert item in viewer.legend.content
     sc = demo.engine.snapshot.scenario
-    assert sc.description and sc.description.strip() in viewer.controls.about.content
+    about = viewer.controls.about.content
+    assert sc.description and sc.description.strip() in about
+    # the description is the file's: what this session changed from it is said beside it
+    assert "Changed from the scenario file:" in about and "camera.width = 320" in about
     true_k = viewer.controls.true_k.content
     K = sc.camera.camera()  # the test camera: true 250 px, assumed 275 / 260 px (conftest.SMALL)
     assert "ground truth" in true_k and f"αu {K.au:g}" in true_k and f"v0 {K.v0:g}" in true_k

@@ -9,7 +9,8 @@ import pytest
 
 from dvs_core.scenarios import load_scenario
 from dvs_core.sim import Simulation
-from dvs_core.sim.figures import error_figure, overrides_of, paper_figure
+from dvs_core.sim.figures import error_figure, paper_figure
+from dvs_core.sim.overrides import overrides_of
 
 SMALL = {"camera.width": 320, "camera.height": 240, "camera.au": 250.0, "camera.av": 250.0}
 SET = {**SMALL, "stop.max_steps": 12, "control.error": "plane", "control.lam": 5.0}
