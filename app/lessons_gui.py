@@ -122,7 +122,10 @@ class LessonsTab:
             self.against = gui.add_dropdown(
                 "Against", tuple(PRESETS), initial_value=next(iter(PRESETS)), hint=HINTS["against"]
             )
-            self.compare_button = gui.add_button("Compare with the live settings", hint=HINTS["compare"])
+            # a one-button group: viser 1.1 shows the hint of a button group, not of a lone button
+            self.compare_button = gui.add_button_group(
+                "Compare", ("with the live settings",), hint=HINTS["compare"]
+            )
             self.cmp_text = gui.add_markdown("_no comparison yet_")
         self.compare_button.on_click(lambda _: self.compare_live(self.against.value))
         self.choice.on_update(lambda _: self._chosen())

@@ -10,6 +10,7 @@ import pytest
 
 from app.browser import Browser, available
 from app.controls import SCENARIO_HINT
+from app.lessons_gui import HINTS
 from app.settings import DOCS
 
 if available() is None:
@@ -26,6 +27,8 @@ LOG_SCALES = """JSON.stringify(Object.values(window.__viserTestpoints.uplots).ma
 
 def _hover_hint(b: Browser, element_js: str) -> str:
     """The text of the hint's tooltip once the mouse is on the element (viser: 0.5 s delay)."""
+    b.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)
+    b.wait_for(f"({TOOLTIP}) === ''", timeout=10)  # the last tooltip has closed
     b.hover(element_js)
     return b.wait_for(TOOLTIP, timeout=10)
 
@@ -63,3 +66,7 @@ def test_legend_description_true_k_hints_and_log_charts_in_the_page(api, demo):
         assert "true K (ground truth" in text and "αu 250 · αv 250" in text
         hint = _hover_hint(b, _input_of("γ"))
         assert hint == DOCS["gamma"] and "(28)" in hint
+
+        b.select_tab("Lessons")  # a button's hint too (the comparison's)
+        button = "[...document.querySelectorAll('button')].find(e => e.innerText.includes('with the live'))"
+        assert _hover_hint(b, button) == HINTS["compare"]

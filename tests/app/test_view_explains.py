@@ -6,9 +6,11 @@ path drawn from step 0."""
 from __future__ import annotations
 
 import re
+import time
 
 import numpy as np
 
+from app.controls import HOLD_S
 from app.settings import DOCS, ERROR_LABELS
 from app.viewer import LEGEND, LOG_FLOOR, log_values, whole_planned_path
 
@@ -48,8 +50,9 @@ def test_the_error_dropdown_names_the_equations_and_sets_the_error(api, demo):
         assert demo.viewer.plot_eps.title == "control error ε: plane (9)-(10)"
     finally:
         demo.engine.call("update", {"control.error": "nonmetric"})
+    time.sleep(HOLD_S + 0.1)  # the GUI leaves a handle the user just touched alone for HOLD_S
     demo.viewer.refresh()
-    assert handle.value == "nonmetric (12)-(15)"
+    assert handle.value == "nonmetric (12)-(15)"  # a change from elsewhere shows under its label
 
 
 def test_legend_description_and_true_k(api, demo):
