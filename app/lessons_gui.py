@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 import viser
+from viser import uplot
 
 from dvs_core.lessons import Lesson, list_lessons, load_lesson, scenario_value
 from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, ComparisonSpec, Variant
@@ -146,7 +147,7 @@ class LessonsTab:
         lesson = self.lessons[name]
         if self.choice.value != lesson.title:
             self._echo = lesson.title
-            self.choice.value = lesson.title
+            self.choice.value = lesson.title  # type: ignore[misc]  # viser's setter, which mypy misses
         self._jobs.put(("open", lesson))
 
     def move(self, delta: int) -> None:
@@ -272,11 +273,11 @@ class LessonsTab:
             f"Variants differ in `{', '.join(cmp.differs)}`; their camera trajectories are drawn in "
             "the 3-D view in these colours.\n\n" + table + "\n".join(rows)
         )
-        series = (
-            {"label": "t (s)"},
-            *({"label": n, "stroke": VARIANT_COLOURS[i], "width": 1.5} for i, n in enumerate(cmp.names)),
-        )
-        log = {"x": {"time": False}, "y": {"distr": 3}}
+        variants: list[uplot.Series] = [
+            {"label": n, "stroke": VARIANT_COLOURS[i], "width": 1.5} for i, n in enumerate(cmp.names)
+        ]
+        series: tuple[uplot.Series, ...] = ({"label": "t (s)"}, *variants)
+        log: dict[str, uplot.Scale] = {"x": {"time": False}, "y": {"distr": 3}}
         with self.folder:
             self._drawn.append(gui.add_image(paths_image(cmp), label="control-point paths on I₀"))
             self._drawn.append(

@@ -14,7 +14,7 @@ Handlers only read engine snapshots and post commands (app.engine).
 from typing import Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi import APIRouter, HTTPException, Query, Request, Response
 from pydantic import BaseModel, Field
 
 from .engine import Engine, Snapshot
@@ -112,6 +112,7 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
     @router.get(
         "/telemetry",
         summary="per-step telemetry of the live run (JSON, or CSV)",
+        response_model=TelemetryTable,  # the JSON form; telemetry_table answers JSON or CSV
         responses={**READ, **CSV},
     )
     def telemetry(
@@ -120,7 +121,7 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
         format: Literal["json", "csv"] | None = Query(
             None, description="default: JSON unless Accept: text/csv"
         ),
-    ) -> TelemetryTable:
+    ) -> Response:
         accept = request.headers.get("accept", "")
         return telemetry_table(engine.snapshot.telemetry(since), since, format, accept)
 

@@ -100,6 +100,7 @@ def runs_router(runs: RunManager) -> APIRouter:
     @router.get(
         "/{run_id}/telemetry",
         summary="telemetry of a finished scripted run",
+        response_model=TelemetryTable,  # the JSON form; telemetry_table answers JSON or CSV
         responses={**documented(404, 409, 422), **CSV},
     )
     def run_telemetry(
@@ -107,7 +108,7 @@ def runs_router(runs: RunManager) -> APIRouter:
         request: Request,
         since: int = Query(0, ge=0, le=10**9),
         format: Literal["json", "csv"] | None = Query(None),
-    ) -> TelemetryTable:
+    ) -> Response:
         rec = record(run_id)
         if rec.result is None:
             raise HTTPException(409, detail=f"run {run_id} has no result yet (status {rec.status})")

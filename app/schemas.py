@@ -12,7 +12,7 @@ import csv
 import io
 import sys
 import traceback
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from fastapi import HTTPException, Response
@@ -26,7 +26,10 @@ from .engine import CommandKind, CommandTimeout, Engine, EngineStopped, QueueFul
 from .security import MAX_BODY
 from .settings import describe
 
-ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
+if TYPE_CHECKING:  # the checker sees a name; pydantic and the OpenAPI see the shipped set
+    ScenarioName = str
+else:
+    ScenarioName = Literal[tuple(list_scenarios())]  # the shipped set: a name, never a path
 OverrideKey = Annotated[str, StringConstraints(max_length=100)]
 OVERRIDES_DOC = (
     "Dotted-key overrides of the scenario: each key is a path into the scenario (GET /scenario shows "
@@ -65,7 +68,10 @@ def unprocessable(loc: list[Any], exc: BaseException, *, prefix: str = "") -> HT
     return HTTPException(422, detail=[problem])
 
 
-def documented(*codes: int, png: bool = False) -> dict[int | str, dict[str, Any]]:
+Responses = dict[int | str, dict[str, Any]]  # FastAPI's ``responses``
+
+
+def documented(*codes: int, png: bool = False) -> Responses:
     """Documented errors (with 401 and 403, which any request can meet).  ``png``: for a route whose
     own media type is PNG, under which FastAPI would file the error model."""
     why = {
@@ -88,8 +94,10 @@ def documented(*codes: int, png: bool = False) -> dict[int | str, dict[str, Any]
 
 READ = documented(422)
 CHANGE = documented(400, 413, 415, 422, 429, 503)
-PNG = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
-CSV = {200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON or CSV"}}
+PNG: Responses = {200: {"content": {"image/png": {}}, "description": "PNG image"}}
+CSV: Responses = {
+    200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "JSON or CSV"}
+}
 
 
 class PNGResponse(Response):
@@ -117,7 +125,8 @@ def telemetry_table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, 
             M = np.column_stack([a.reshape(n, -1) for a in arrays.values()])
             w.writerows([i, *row] for i, row in zip(k, M.tolist(), strict=True))
         return Response(buf.getvalue(), media_type="text/csv; charset=utf-8")
-    data = {name: np.where(np.isfinite(a), a, None).tolist() for name, a in arrays.items()}
+    null = np.array(None, dtype=object)  # what np.where makes of None: JSON null where not finite
+    data = {name: np.where(np.isfinite(a), a, null).tolist() for name, a in arrays.items()}
     return JSONResponse({"since": since, "next": since + n, "k": k, "data": data})
 
 

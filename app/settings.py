@@ -19,7 +19,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, Literal, get_args, get_origin
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, WithJsonSchema, create_model
 from pydantic.fields import FieldInfo
@@ -81,13 +81,15 @@ DOCS: dict[str, str] = {  # field -> description (REST docs, GUI hints), each na
 }
 
 
-def _optional(info: FieldInfo, name: str) -> tuple[Any, FieldInfo]:
+def _optional(info: FieldInfo, name: str) -> tuple[Any, Any]:
     """A scenario field's type and constraints, made optional (None = leave unchanged), described
-    by DOCS[name] with the field's shipped default as its example."""
+    by DOCS[name] with the field's shipped default as its example: (annotation, FieldInfo), the
+    FieldInfo typed Any as pydantic's ``Field()`` is, to stand as a field's default."""
     f = copy.copy(info)
     f.default, f.description = None, DOCS[name]
     if info.default is not None:
         f.examples = [info.default]
+    assert info.annotation is not None  # every scenario field is annotated
     return info.annotation | None, f
 
 
@@ -102,6 +104,14 @@ def _triple(item: Any) -> Any:
     one = TypeAdapter(item).json_schema()
     schema = {"type": "array", "items": one, "minItems": 3, "maxItems": 3}
     return Annotated[tuple[item, item, item], WithJsonSchema(schema)]
+
+
+if TYPE_CHECKING:  # what the checker sees of the documented triples below
+    Gains3 = tuple[float, float, float]
+    Position3 = tuple[float, float, float]
+else:
+    Gains3 = _triple(ChannelGain)
+    Position3 = _triple(Position)
 
 
 def _get(sc: Scenario, dotted: str) -> Any:
@@ -124,7 +134,9 @@ class Section:
 
 def _mapped(name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool) -> Section:
     """A section whose fields are scenario fields one-to-one; ``fields``: name -> (model, dotted key)."""
-    spec = {f: _optional(model.model_fields[key.rsplit(".", 1)[1]], f) for f, (model, key) in fields.items()}
+    spec: dict[str, Any] = {
+        f: _optional(model.model_fields[key.rsplit(".", 1)[1]], f) for f, (model, key) in fields.items()
+    }
     model = create_model(name, __doc__=doc, __config__=STRICT, **spec)
     keys = {f: key for f, (_, key) in fields.items()}
 
@@ -208,9 +220,9 @@ class Lighting(BaseModel):
     model_config = STRICT
     gain: float | None = _optional(_LIGHT["gain"], "gain")[1]
     bias: float | None = _optional(_LIGHT["bias"], "bias")[1]
-    color_gain: _triple(ChannelGain) | None = _field("color_gain", [1.0, 1.0, 1.0])
+    color_gain: Gains3 | None = _field("color_gain", [1.0, 1.0, 1.0])
     spot: bool | None = _field("spot", False)
-    spot_position: _triple(Position) | None = _field("spot_position", list(SpotSpec().position))
+    spot_position: Position3 | None = _field("spot_position", list(SpotSpec().position))
     spot_radius: float | None = _optional(_SPOT["radius"], "spot_radius")[1]
     spot_strength: float | None = _optional(_SPOT["strength"], "spot_strength")[1]
 

@@ -20,6 +20,7 @@ import sys
 import tarfile
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,7 +63,7 @@ def _export(rev: str, into: Path) -> str:
     return commit
 
 
-def _worker(tree: Path, data: Path, cache: Path, out: Path) -> dict[str, object]:
+def _worker(tree: Path, data: Path, cache: Path, out: Path) -> dict[str, Any]:
     env = {**os.environ, "PYTHONPATH": str(tree), "NUMBA_CACHE_DIR": str(cache)}
     source = Path(startup_worker.__file__).read_text()
     subprocess.run([sys.executable, "-c", source, str(data), str(out)], cwd=tree, env=env, check=True)
@@ -85,13 +86,13 @@ def _row(tree: Path, tmp: Path, inputs: dict[str, NDArray], repeats: int) -> dic
     and the pixels warped by the first ``initialise``."""
     cache = Path(tempfile.mkdtemp(dir=tmp, prefix="numba-"))
     data = tmp / "data.npz"
-    np.savez(data, repeats=np.array(0), **inputs)
+    np.savez(data, repeats=np.array(0), allow_pickle=True, **inputs)  # numpy's default
     compiling = _worker(tree, data, cache, tmp / "out.json")
-    np.savez(data, repeats=np.array(repeats), **inputs)
+    np.savez(data, repeats=np.array(repeats), allow_pickle=True, **inputs)
     cached = _worker(tree, data, cache, tmp / "out.json")
-    times = {phase: 1e3 * np.array(v) for phase, v in cached["times"].items()}  # type: ignore[attr-defined]
+    times = {phase: 1e3 * np.array(v) for phase, v in cached["times"].items()}
     out = {phase: np.median(v[1:], axis=0) for phase, v in times.items()}
-    out["first compiling"] = 1e3 * np.array(compiling["times"]["initialise"][0])  # type: ignore[index]
+    out["first compiling"] = 1e3 * np.array(compiling["times"]["initialise"][0])
     out["first cached"] = times["initialise"][0]
     out["warped"] = np.array(cached["warped"])
     return out

@@ -32,7 +32,7 @@ def _template_pixels(mask_or_region: ArrayLike | tuple[int, int, int, int]) -> F
         u0, v0, u1, v1 = (int(x) for x in mask_or_region)
         if u1 < u0 or v1 < v0 or min(u0, v0) < 0:
             raise ValueError(f"region needs 0 <= u_min <= u_max, 0 <= v_min <= v_max, got {mask_or_region}")
-        u, v = np.meshgrid(np.arange(u0, u1 + 1), np.arange(v0, v1 + 1))
+        u, v = (g.ravel() for g in np.meshgrid(np.arange(u0, u1 + 1), np.arange(v0, v1 + 1)))
     else:
         mask = np.asarray(mask_or_region)
         if mask.ndim != 2 or mask.dtype != bool:

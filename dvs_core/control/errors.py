@@ -62,7 +62,7 @@ def normalise(
 ) -> Normalised:
     """Normalisation (11): H = K̂⁻¹ G K̂, e' = K̂⁻¹ e, m*' = K̂⁻¹ p* (m*' has third coordinate 1)."""
     K = as_intrinsics(K_hat)
-    K_inv = np.linalg.inv(K)
+    K_inv = np.asarray(np.linalg.inv(K), dtype=np.float64)
     return normalise_validated_k(K, K_inv, K_inv @ as_pixel(p_star), G, e, rho_p)
 
 

@@ -46,5 +46,5 @@ def saturate(twist: ArrayLike, max_linear: float | None, max_angular: float | No
     factor = 1.0
     for limit, norm in ((max_linear, np.linalg.norm(twist[:3])), (max_angular, np.linalg.norm(twist[3:]))):
         if limit is not None and norm > limit:
-            factor = min(factor, limit / norm)
+            factor = min(factor, float(limit / norm))
     return twist * factor, factor < 1.0
