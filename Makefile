@@ -19,6 +19,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 # The REST fuzz run and the load test alone, with their figures (both are also part of `make test`).
@@ -27,9 +28,10 @@ fuzz: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/dvs bench all
 
 clean:
-	rm -rf $(VENV) runs artifacts .pytest_cache .ruff_cache
+	rm -rf $(VENV) runs artifacts .pytest_cache .ruff_cache .mypy_cache
