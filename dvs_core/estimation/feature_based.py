@@ -250,7 +250,7 @@ class FeatureEstimator:
             return G, e
         xi = np.asarray(twist, dtype=float)
         if dt is None:
-            raise ValueError("a twist needs its time step dt")
+            raise ValueError("dt is required with a twist")
         G_px, e_px = self.predictor.predict(t.N_inv @ G @ t.N, t.N_inv @ e, xi, float(dt))
         return sl3_normalise(t.N @ G_px @ t.N_inv), (e if self.planar else t.N @ e_px)
 
