@@ -143,8 +143,6 @@ class FeatureEstimator:
             return self.initialise(image)
         t0 = time.perf_counter()
         img = as_channels(image, False, self.template.shape)
-        if twist is not None and dt is None:
-            raise ValueError("dt is required with a twist")
         G, e = self._predict(twist, dt)
         fit, failure = self._track(img, G, e)
         if failure is not None:
