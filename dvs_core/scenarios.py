@@ -19,7 +19,10 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+from .association import Method, Metric
 from .camera import Camera
+from .control.options import ErrorName, LawName
+from .estimation.options import INT_BOUNDS, EstimatorOptions, FeatureEstimatorOptions, Parallax, Photometric
 from .geometry import make_pose, so3_exp
 
 M = TypeVar("M", bound=BaseModel)
@@ -149,18 +152,30 @@ class InitialPose(_Model):
         return make_pose(so3_exp(np.radians(self.rotation_deg)), np.asarray(self.translation_cm) / 100.0)
 
 
+def _options_int(name: str, description: str = "") -> Any:
+    """An integer field of :class:`EstimatorOptions` with its default and its one range (INT_BOUNDS)."""
+    lo, hi = INT_BOUNDS[name]
+    return Field(getattr(_ESTIMATOR_DEFAULTS, name), ge=lo, le=hi, description=description or None)
+
+
+_ESTIMATOR_DEFAULTS, _FEATURE_DEFAULTS = EstimatorOptions(), FeatureEstimatorOptions()
+
+
 class EstimatorSpec(_Model):
+    """The estimator of the run; choices, defaults and ranges are those of the estimators' options
+    (:mod:`dvs_core.estimation.options`)."""
+
     kind: Literal["direct", "features"] = "direct"
-    parallax: Literal["auto", "on", "off"] = "auto"
-    photometric: Literal["none", "gain_bias", "surface"] = "gain_bias"
-    surface_degree: int = Field(3, ge=1, le=4, description="degree of the gain surface S of (30)")
-    robust: bool = False
-    pyramid_levels: int = Field(3, ge=1, le=6)
+    parallax: Parallax = _ESTIMATOR_DEFAULTS.parallax
+    photometric: Photometric = _ESTIMATOR_DEFAULTS.photometric
+    surface_degree: int = _options_int("surface_degree", "degree of the gain surface S of (30)")
+    robust: bool = _ESTIMATOR_DEFAULTS.robust
+    pyramid_levels: int = _options_int("pyramid_levels")
     template_fraction: float = Field(
         0.8, gt=0.05, le=1.0, description="template = this fraction of the object's bounding box"
     )
-    association: Literal["nn", "jcbb"] = "jcbb"
-    association_metric: Literal["smd", "ml"] = "ml"
+    association: Method = _FEATURE_DEFAULTS.method
+    association_metric: Metric = _FEATURE_DEFAULTS.metric
 
 
 class ControlSpec(_Model):
@@ -168,8 +183,8 @@ class ControlSpec(_Model):
     λ = γ = 10 of (28), the proportional law (20) with λ_v = λ_ω = 10 (the same rate near the goal,
     where (28) tends to λ I; with λ = 1 Fig. 2 was still 40–140 mm away after 600 steps)."""
 
-    error: Literal["nonmetric", "modified", "plane", "pose"] = "nonmetric"
-    law: Literal["proportional", "planned"] = "planned"
+    error: ErrorName = "nonmetric"
+    law: LawName = "planned"
     lambda_v: float = Field(
         10.0, gt=0.0, le=100.0, description="λ_v of the proportional law (20)-(21); default = the λ of (28)"
     )

@@ -1,11 +1,12 @@
 """Section III of Silveira & Malis (2012): nonmetric control errors, laws, path planning.
 
-Public surface: ``Controller`` (what the closed loop calls), the error registry ``CONTROL_ERRORS``
+Public surface: ``Controller(K_hat, p_star, options=ControllerOptions(...))`` (what the closed loop
+calls), the error registry ``CONTROL_ERRORS``
 and the individual pieces for tests and teaching.
 """
 
 from dvs_core.control.control_point import choose_control_point, image_position
-from dvs_core.control.controller import Controller, ControllerConfig, ControlOutput, converged
+from dvs_core.control.controller import Controller, ControlOutput, converged
 from dvs_core.control.errors import (
     CONTROL_ERRORS,
     ControlErrorSpec,
@@ -20,6 +21,7 @@ from dvs_core.control.errors import (
     pose_error,
 )
 from dvs_core.control.laws import proportional, saturate, time_varying, variable_gain
+from dvs_core.control.options import ControllerOptions, ErrorName, LawName
 from dvs_core.control.planning import PlannedPath
 
 __all__ = [
@@ -27,7 +29,9 @@ __all__ = [
     "ControlErrorSpec",
     "ControlOutput",
     "Controller",
-    "ControllerConfig",
+    "ControllerOptions",
+    "ErrorName",
+    "LawName",
     "Normalised",
     "PlannedPath",
     "choose_control_point",

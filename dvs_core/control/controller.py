@@ -8,8 +8,7 @@ frame, to be integrated as T_wc ← T_wc · exp(ξ^ dt) (docs/design.md §2); th
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,72 +18,12 @@ from dvs_core.control.control_point import dehomogenise
 from dvs_core.control.errors import CONTROL_ERRORS, Normalised, normalise_validated_k, translational_error
 from dvs_core.control.inputs import as_intrinsics, as_pixel
 from dvs_core.control.laws import proportional, saturate, time_varying, variable_gain
+from dvs_core.control.options import ControllerOptions
 from dvs_core.control.planning import PlannedPath
 
 F64 = NDArray[np.float64]
 
-__all__ = ["ControlOutput", "Controller", "ControllerConfig", "converged"]
-
-LawName = Literal["proportional", "planned"]
-ErrorName = Literal["nonmetric", "modified", "plane", "pose"]
-
-
-def _positive(name: str, value: float) -> float:
-    v = float(value)
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return v
-
-
-@dataclass(frozen=True, kw_only=True)
-class ControllerConfig:
-    """Validated controller settings (each bad field raises a ValueError naming it).
-
-    error:        name in CONTROL_ERRORS ("pose" is the oracle baseline reading the true pose).
-    law:          "proportional" (20)–(21) with lambda_v, lambda_w; or "planned", the time-varying
-                  law (27) with the variable gain (28) (lam, gamma) along the path (24)/(26);
-                  for t ≥ T, ε* = 0 and it is (20) with Λ(t) of (28) still evaluated at the
-                  current ‖ε_v‖ (equal to Λ(T) at t = T, and → λ I as ε_v → 0).
-    waypoints:    T as a number of samples; T = waypoints · dt seconds.
-    dt:           sampling period T_s [s] (one command per image).
-    geodesic:     replan the rotational part by (26) (else the linear path (24) for all six).
-    max_linear, max_angular: saturation of ‖v‖ [m/s] and ‖ω‖ [rad/s]; None = no limit.
-    """
-
-    error: ErrorName = "nonmetric"
-    law: LawName = "proportional"
-    lambda_v: float = 1.0
-    lambda_w: float = 1.0
-    lam: float = 10.0
-    gamma: float = 10.0
-    waypoints: int = 100
-    dt: float = 1.0 / 30.0
-    geodesic: bool = True
-    max_linear: float | None = None
-    max_angular: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.error not in CONTROL_ERRORS:
-            raise ValueError(f"error must be one of {sorted(CONTROL_ERRORS)}, got {self.error!r}")
-        if self.law not in ("proportional", "planned"):
-            raise ValueError(f"law must be 'proportional' or 'planned', got {self.law!r}")
-        for name in ("lambda_v", "lambda_w", "lam", "dt"):
-            _positive(name, getattr(self, name))
-        if not (np.isfinite(self.gamma) and self.gamma >= 0):
-            raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma!r}")
-        if isinstance(self.waypoints, bool) or not isinstance(self.waypoints, int) or self.waypoints < 1:
-            raise ValueError(f"waypoints must be an integer >= 1, got {self.waypoints!r}")
-        if not isinstance(self.geodesic, bool):
-            raise ValueError(f"geodesic must be a bool, got {self.geodesic!r}")
-        for name in ("max_linear", "max_angular"):
-            if getattr(self, name) is not None:
-                _positive(name, getattr(self, name))
-
-    @property
-    def duration(self) -> float:
-        """T = waypoints · T_s [s]."""
-        return self.waypoints * self.dt
-
+__all__ = ["ControlOutput", "Controller", "converged"]
 
 @dataclass(frozen=True)
 class ControlOutput:
@@ -120,7 +59,7 @@ def converged(eps: ArrayLike, tol_v: float, tol_w: float) -> bool:
 class Controller:
     """Direct visual servoing controller (Section III) for a fixed control point p* and K̂.
 
-    >>> ctl = Controller(K_hat, p_star, law="planned", lam=10.0, gamma=10.0, dt=1 / 30)
+    >>> ctl = Controller(K_hat, p_star, options=ControllerOptions(law="planned", lam=10.0, dt=1 / 30))
     >>> out = ctl.command(G, e, rho_p, k)          # k = 0, 1, 2, ... image index
     The first call (k = 0) keeps the estimate g0 = {G, e, ρ*(p*)} (and the oracle's pose) of image 0;
     ``reset()`` forgets it.
@@ -134,12 +73,18 @@ class Controller:
     the law (27) tracks the path the new calibration plans from the same image 0.
     """
 
-    def __init__(self, K_hat: Camera | SharedCamera | ArrayLike, p_star: ArrayLike, **config: object) -> None:
-        """``config``: the keyword-only fields of :class:`ControllerConfig` (validated there)."""
-        self.config = ControllerConfig(**config)  # type: ignore[arg-type]
+    def __init__(
+        self,
+        K_hat: Camera | SharedCamera | ArrayLike,
+        p_star: ArrayLike,
+        *,
+        options: ControllerOptions | None = None,
+    ) -> None:
+        """``options``: :class:`~dvs_core.control.ControllerOptions` (default: its defaults)."""
+        self.options = _options(ControllerOptions() if options is None else options)
         self._K_source = _intrinsics_source(K_hat)
         self.p_star = as_pixel(p_star)[:2]
-        self._spec = CONTROL_ERRORS[self.config.error]
+        self._spec = CONTROL_ERRORS[self.options.error]
         self.g0: tuple[F64, F64, float, tuple[F64, F64] | None] | None = None
 
     @property
@@ -149,16 +94,20 @@ class Controller:
         return src.K if isinstance(src, SharedCamera) else src
 
     def reconfigure(
-        self, *, K_hat: Camera | SharedCamera | ArrayLike | None = None, **config: object
+        self,
+        *,
+        K_hat: Camera | SharedCamera | ArrayLike | None = None,
+        options: ControllerOptions | None = None,
     ) -> None:
-        """Change K̂ and/or any setting while running (validated first; a bad value changes nothing).
+        """Change K̂ and/or the options while running (validated first; a bad value changes nothing),
+        e.g. ``reconfigure(options=dataclasses.replace(ctl.options, lam=5.0))``.
 
         The next ``command`` equals that of a fresh controller with the new values fed g0 at k = 0
         (see the class docstring).
         """
-        new = replace(self.config, **config)  # type: ignore[arg-type]
+        new = self.options if options is None else _options(options)
         source = self._K_source if K_hat is None else _intrinsics_source(K_hat)
-        self.config, self._K_source = new, source
+        self.options, self._K_source = new, source
         self._spec = CONTROL_ERRORS[new.error]
 
     def reset(self) -> None:
@@ -182,7 +131,7 @@ class Controller:
         """
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 0:
             raise ValueError(f"k must be an integer >= 0, got {k!r}")
-        cfg = self.config
+        cfg = self.options
         K = self.K_hat
         K_inv = np.linalg.inv(K)
         n = self._normalised(K, K_inv, (G, e, rho_p))
@@ -219,6 +168,12 @@ class Controller:
             actual_px=dehomogenise(K @ (m_star_prime + eps_v_nm)),
             saturated=saturated,
         )
+
+
+def _options(options: object) -> ControllerOptions:
+    if not isinstance(options, ControllerOptions):
+        raise ValueError(f"options must be a ControllerOptions, got {type(options).__name__}")
+    return options
 
 
 def _intrinsics_source(K_hat: Camera | SharedCamera | ArrayLike) -> SharedCamera | F64:

@@ -12,12 +12,12 @@ the estimate.  The true camera, depth and poses are used by the renderer and by 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, converged
+from ..control import Controller, ControllerOptions, converged
 from ..estimation import (
     DirectEstimator,
     Estimator,
@@ -189,9 +189,7 @@ class Simulation:
 
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
-        return Controller(
-            self.intrinsics,
-            p_star,
+        options = ControllerOptions(
             error=c.error,
             law=c.law,
             waypoints=c.waypoints,
@@ -199,6 +197,7 @@ class Simulation:
             geodesic=c.geodesic,
             **_live_gains(c),
         )
+        return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
     def _render(self, T_wc: np.ndarray, k: int) -> Frame:
@@ -246,7 +245,7 @@ class Simulation:
         self.scenario = new
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(**_live_gains(new.control))
+            self.controller.reconfigure(options=replace(self.controller.options, **_live_gains(new.control)))
         self.trend.restart()  # K̂ and the gains move ε by themselves
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor

@@ -86,6 +86,6 @@ def closed_loop(ctl: Controller, T_wc0: F64, m_star: F64, steps: int, sign: floa
             break
         out = ctl.command(g.G, g.e, g.rho, k, pose_rt=(g.R, g.t))
         outputs.append(out)
-        T = T @ se3_exp(sign * out.twist * ctl.config.dt)
+        T = T @ se3_exp(sign * out.twist * ctl.options.dt)
         poses.append(T.copy())
     return Run(outputs, poses)

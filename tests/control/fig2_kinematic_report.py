@@ -7,7 +7,7 @@ import numpy as np
 from control_truth import CAMERA, K_HAT, closed_loop, fig2_initial_pose, pixel_of
 from test_control_loop import DT, LAWS, POINTS, straight_line_deviation
 
-from dvs_core.control import Controller, converged
+from dvs_core.control import Controller, ControllerOptions, converged
 
 
 def main() -> None:
@@ -15,7 +15,7 @@ def main() -> None:
         goal = pixel_of(m_star)
         for law, cfg in LAWS.items():
             for sign in (1.0, -1.0):
-                ctl = Controller(K_HAT, goal, dt=DT, **cfg)
+                ctl = Controller(K_HAT, goal, options=ControllerOptions(dt=DT, **cfg))
                 run = closed_loop(ctl, fig2_initial_pose(), m_star, 400, sign)
                 trans, angle = run.pose_error(-1)
                 k_conv = next((k for k, o in enumerate(run.outputs) if converged(o.eps, 0.01, 0.01)), None)

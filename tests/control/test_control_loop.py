@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from control_truth import CAMERA, K_HAT, Run, closed_loop, fig2_initial_pose, pixel_of, projective_truth
 
-from dvs_core.control import Controller, PlannedPath
+from dvs_core.control import Controller, ControllerOptions, PlannedPath
 from dvs_core.geometry import se3_exp
 
 POINTS = {
@@ -35,7 +35,7 @@ def straight_line_deviation(run: Run, goal: np.ndarray) -> float:
 def test_positive_sign_converges_from_fig2(law, point):
     m_star = POINTS[point]
     assert abs(projective_truth(np.eye(4), m_star).rho) > 0.05 or point == "plane"
-    ctl = Controller(K_HAT, pixel_of(m_star), dt=DT, **LAWS[law])
+    ctl = Controller(K_HAT, pixel_of(m_star), options=ControllerOptions(dt=DT, **LAWS[law]))
     run = closed_loop(ctl, fig2_initial_pose(), m_star, 400)
     assert len(run.outputs) == 400
     assert run.pose_error(0) == pytest.approx((0.662, np.radians(33.7)), abs=2e-3)
@@ -47,7 +47,7 @@ def test_positive_sign_converges_from_fig2(law, point):
 @pytest.mark.parametrize("law", LAWS)
 def test_negated_sign_diverges(law):
     m_star = POINTS["nonplanar"]
-    ctl = Controller(K_HAT, pixel_of(m_star), dt=DT, **LAWS[law])
+    ctl = Controller(K_HAT, pixel_of(m_star), options=ControllerOptions(dt=DT, **LAWS[law]))
     run = closed_loop(ctl, fig2_initial_pose(), m_star, 120, sign=-1.0)
     trans0, angle0 = run.pose_error(0)
     trans, angle = run.pose_error(-1)
@@ -60,7 +60,7 @@ def test_planned_law_follows_the_straight_image_line(point):
     """Tracking error and line deviation in pixels, against a ~130 px displacement of p* in the image."""
     m_star = POINTS[point]
     goal = pixel_of(m_star)
-    ctl = Controller(K_HAT, goal, dt=DT, **LAWS["planned"])
+    ctl = Controller(K_HAT, goal, options=ControllerOptions(dt=DT, **LAWS["planned"]))
     run = closed_loop(ctl, fig2_initial_pose(), m_star, 300)
     travel = np.linalg.norm(run.outputs[0].actual_px - goal)
     tracking = max(np.linalg.norm(o.actual_px - o.planned_px) for o in run.outputs)
@@ -70,7 +70,10 @@ def test_planned_law_follows_the_straight_image_line(point):
     assert np.linalg.norm(run.eps[-1]) < 1e-4
     assert np.linalg.norm(run.outputs[100].eps) < 0.05  # near the goal at t = T
     proportional = closed_loop(
-        Controller(K_HAT, goal, dt=DT, **LAWS["proportional"]), fig2_initial_pose(), m_star, 150
+        Controller(K_HAT, goal, options=ControllerOptions(dt=DT, **LAWS["proportional"])),
+        fig2_initial_pose(),
+        m_star,
+        150,
     )
     assert straight_line_deviation(proportional, goal) > 3 * straight_line_deviation(run, goal)  # 25–27 px
 
@@ -79,7 +82,7 @@ def test_feed_forward_sign_printed_in_27_tracks_worse():
     """v = Λ ε^r − ∂ε*/∂t (ours) versus the printed v = Λ ε^r + ∂ε*/∂t: the latter lags the plan."""
     m_star = POINTS["nonplanar"]
     goal = pixel_of(m_star)
-    ctl = Controller(K_HAT, goal, dt=DT, **LAWS["planned"])
+    ctl = Controller(K_HAT, goal, options=ControllerOptions(dt=DT, **LAWS["planned"]))
     ours = closed_loop(ctl, fig2_initial_pose(), m_star, 300)
     ctl.reset()
     T, outputs = fig2_initial_pose(), []
@@ -87,7 +90,7 @@ def test_feed_forward_sign_printed_in_27_tracks_worse():
         g = projective_truth(T, m_star)
         out = ctl.command(g.G, g.e, g.rho, k)
         if k == 0:
-            path = PlannedPath(out.eps, ctl.config.duration, ctl.config.geodesic)
+            path = PlannedPath(out.eps, ctl.options.duration, ctl.options.geodesic)
         deps = path.desired(k * DT, out.eps)[1]
         outputs.append(out)
         T = T @ se3_exp((out.twist + 2.0 * deps) * DT)  # flips the feed-forward sign
@@ -99,7 +102,9 @@ def test_feed_forward_sign_printed_in_27_tracks_worse():
 @pytest.mark.parametrize("error", ["modified", "plane", "pose"])
 def test_comparison_errors_also_converge(error):
     m_star = POINTS["nonplanar"]
-    ctl = Controller(K_HAT, pixel_of(m_star), error=error, dt=DT, **LAWS["planned"])
+    ctl = Controller(
+        K_HAT, pixel_of(m_star), options=ControllerOptions(error=error, dt=DT, **LAWS["planned"])
+    )
     run = closed_loop(ctl, fig2_initial_pose(), m_star, 300)
     trans, angle = run.pose_error(-1)
     assert trans < 1e-4 and angle < 1e-4
@@ -107,7 +112,11 @@ def test_comparison_errors_also_converge(error):
 
 def test_saturated_loop_respects_limits_and_converges():
     m_star = POINTS["nonplanar"]
-    ctl = Controller(K_HAT, pixel_of(m_star), dt=DT, max_linear=0.1, max_angular=0.2, **LAWS["planned"])
+    ctl = Controller(
+        K_HAT,
+        pixel_of(m_star),
+        options=ControllerOptions(dt=DT, max_linear=0.1, max_angular=0.2, **LAWS["planned"]),
+    )
     run = closed_loop(ctl, fig2_initial_pose(), m_star, 600)
     twists = np.array([o.twist for o in run.outputs])
     assert np.linalg.norm(twists[:, :3], axis=1).max() <= 0.1 + 1e-12

@@ -1,10 +1,10 @@
-"""Controller: config validation, call protocol, outputs (ControlOutput fields)."""
+"""Controller: options validation, call protocol, outputs (ControlOutput fields)."""
 
 import numpy as np
 import pytest
 from control_truth import K_HAT, fig2_initial_pose, pixel_of, projective_truth
 
-from dvs_core.control import Controller, converged, nonmetric_error
+from dvs_core.control import Controller, ControllerOptions, converged, nonmetric_error
 
 M_STAR = np.array([0.05, -0.02, 0.9])
 P_STAR = pixel_of(M_STAR)
@@ -27,21 +27,25 @@ P_STAR = pixel_of(M_STAR)
         ("max_angular", -2.0),
     ],
 )
-def test_bad_config_names_the_field(field, value):
+def test_bad_options_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
-        Controller(K_HAT, P_STAR, **{field: value})
+        ControllerOptions(**{field: value})
 
 
 def test_keyword_only_and_bad_point():
     with pytest.raises(TypeError):
-        Controller(K_HAT, P_STAR, "nonmetric")
+        Controller(K_HAT, P_STAR, ControllerOptions())
+    with pytest.raises(TypeError):
+        ControllerOptions("nonmetric")
+    with pytest.raises(ValueError, match="ControllerOptions"):
+        Controller(K_HAT, P_STAR, options={"law": "planned"})
     with pytest.raises(ValueError, match="p_star"):
         Controller(K_HAT, [np.nan, 1.0])
 
 
 def test_first_call_must_be_k0_and_reset():
     g = projective_truth(fig2_initial_pose(), M_STAR)
-    ctl = Controller(K_HAT, P_STAR, law="planned")
+    ctl = Controller(K_HAT, P_STAR, options=ControllerOptions(law="planned"))
     with pytest.raises(ValueError, match="k=0"):
         ctl.command(g.G, g.e, g.rho, 3)
     ctl.command(g.G, g.e, g.rho, 0)
@@ -55,7 +59,7 @@ def test_first_call_must_be_k0_and_reset():
 
 def test_proportional_output():
     g = projective_truth(fig2_initial_pose(), M_STAR)
-    ctl = Controller(K_HAT, P_STAR, lambda_v=2.0, lambda_w=0.5)
+    ctl = Controller(K_HAT, P_STAR, options=ControllerOptions(lambda_v=2.0, lambda_w=0.5))
     out = ctl.command(g.G, g.e, g.rho, 0)
     eps = nonmetric_error(g.G, g.e, g.rho, P_STAR, K_HAT)
     assert np.allclose(out.eps, eps) and np.allclose(out.eps_r, eps) and np.allclose(out.eps_star, 0.0)
@@ -66,7 +70,9 @@ def test_proportional_output():
 
 def test_planned_output_over_time():
     g = projective_truth(fig2_initial_pose(), M_STAR)
-    ctl = Controller(K_HAT, P_STAR, law="planned", lam=10.0, gamma=10.0, waypoints=10, dt=0.1)
+    ctl = Controller(
+        K_HAT, P_STAR, options=ControllerOptions(law="planned", lam=10.0, gamma=10.0, waypoints=10, dt=0.1)
+    )
     out0 = ctl.command(g.G, g.e, g.rho, 0)
     assert np.allclose(out0.eps_star, out0.eps) and np.allclose(out0.eps_r, 0.0)
     assert np.allclose(out0.planned_px, out0.actual_px)
@@ -86,7 +92,7 @@ def test_planned_output_over_time():
 
 def test_oracle_needs_pose_and_uses_it():
     g = projective_truth(fig2_initial_pose(), M_STAR)
-    ctl = Controller(K_HAT, P_STAR, error="pose")
+    ctl = Controller(K_HAT, P_STAR, options=ControllerOptions(error="pose"))
     with pytest.raises(ValueError, match="oracle"):
         ctl.command(g.G, g.e, g.rho, 0)
     out = ctl.command(g.G, g.e, g.rho, 0, pose_rt=(g.R, g.t))
@@ -95,7 +101,9 @@ def test_oracle_needs_pose_and_uses_it():
 
 def test_saturation_flag_and_limits():
     g = projective_truth(fig2_initial_pose(), M_STAR)
-    ctl = Controller(K_HAT, P_STAR, lambda_v=5.0, lambda_w=5.0, max_linear=0.1, max_angular=0.2)
+    ctl = Controller(
+        K_HAT, P_STAR, options=ControllerOptions(lambda_v=5.0, lambda_w=5.0, max_linear=0.1, max_angular=0.2)
+    )
     out = ctl.command(g.G, g.e, g.rho, 0)
     assert out.saturated
     assert np.linalg.norm(out.twist[:3]) <= 0.1 + 1e-12 and np.linalg.norm(out.twist[3:]) <= 0.2 + 1e-12

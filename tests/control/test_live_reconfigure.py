@@ -1,11 +1,13 @@
 """Live changes are exact: a reconfigured controller / predictor equals a fresh one (to 1e-12)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from control_truth import CAMERA, K_HAT, fig2_initial_pose, pixel_of, projective_truth
 
 from dvs_core.camera import SharedCamera
-from dvs_core.control import Controller
+from dvs_core.control import Controller, ControllerOptions
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.geometry import make_pose, se3_exp, so3_exp
 
@@ -39,14 +41,20 @@ def _close(a, b) -> None:
 def test_live_controller_equals_fresh_one_fed_g0(law, error, shared):
     gs = _estimates(12)
     owner = SharedCamera(K_HAT)
-    live = Controller(owner if shared else K_HAT, P_STAR, law=law, error=error, waypoints=20, dt=0.01)
+    live = Controller(
+        owner if shared else K_HAT,
+        P_STAR,
+        options=ControllerOptions(law=law, error=error, waypoints=20, dt=0.01),
+    )
     before = [live.command(G, e, rho, k, pose_rt=rt) for k, (G, e, rho, rt) in enumerate(gs[:8])]
     if shared:  # the run's owner of K̂ changes: the controller reads it at the next call
         owner.camera = NEW_K
-        live.reconfigure(**GAINS)
+        live.reconfigure(options=replace(live.options, **GAINS))
     else:
-        live.reconfigure(K_hat=NEW_K, **GAINS)
-    fresh = Controller(NEW_K, P_STAR, law=law, error=error, waypoints=20, dt=0.01, **GAINS)
+        live.reconfigure(K_hat=NEW_K, options=replace(live.options, **GAINS))
+    fresh = Controller(
+        NEW_K, P_STAR, options=ControllerOptions(law=law, error=error, waypoints=20, dt=0.01, **GAINS)
+    )
     G0, e0, rho0, rt0 = gs[0]
     fresh.command(G0, e0, rho0, 0, pose_rt=rt0)
     for k in range(8, 12):
@@ -55,7 +63,7 @@ def test_live_controller_equals_fresh_one_fed_g0(law, error, shared):
         _close(a, b)
     assert np.allclose(live.K_hat, NEW_K.K, rtol=0, atol=0)
     # the change is not a no-op: the old K̂ and gains give another twist for the same estimate
-    old = Controller(K_HAT, P_STAR, law=law, error=error, waypoints=20, dt=0.01)
+    old = Controller(K_HAT, P_STAR, options=ControllerOptions(law=law, error=error, waypoints=20, dt=0.01))
     old.command(G0, e0, rho0, 0, pose_rt=rt0)
     G, e, rho, rt = gs[11]
     assert np.abs(old.command(G, e, rho, 11, pose_rt=rt).twist - b.twist).max() > 1e-3
@@ -63,12 +71,14 @@ def test_live_controller_equals_fresh_one_fed_g0(law, error, shared):
 
 
 def test_bad_reconfigure_changes_nothing():
-    ctl = Controller(K_HAT, P_STAR, law="planned")
+    ctl = Controller(K_HAT, P_STAR, options=ControllerOptions(law="planned"))
     with pytest.raises(ValueError, match="lam"):
-        ctl.reconfigure(K_hat=NEW_K, lam=-1.0)
+        ctl.reconfigure(K_hat=NEW_K, options=replace(ctl.options, lam=-1.0))
     with pytest.raises(ValueError, match="K_hat"):
-        ctl.reconfigure(K_hat=np.full((3, 3), np.nan))
-    assert ctl.config.lam == 10.0 and np.array_equal(ctl.K_hat, K_HAT.K)
+        ctl.reconfigure(K_hat=np.full((3, 3), np.nan), options=replace(ctl.options, lam=5.0))
+    with pytest.raises(ValueError, match="ControllerOptions"):
+        ctl.reconfigure(K_hat=NEW_K, options={"lam": 5.0})
+    assert ctl.options.lam == 10.0 and np.array_equal(ctl.K_hat, K_HAT.K)
     owner = SharedCamera(K_HAT)
     with pytest.raises(ValueError, match="K_hat"):
         owner.camera = K_HAT.K  # a Camera is required

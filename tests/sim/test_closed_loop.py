@@ -56,13 +56,13 @@ def test_live_gain_change_and_non_live_key_refused():
     sim = Simulation(sc)
     sim.step()
     sim.update({"control.lam": 3.0, "assumed.au": 300.0})
-    assert sim.controller.config.lam == 3.0
+    assert sim.controller.options.lam == 3.0
     assert sim.assumed_camera.au == 300.0
     with pytest.raises(ValueError, match=r"world\.shape"):
         sim.update({"world.shape": "saddle"})
     with pytest.raises(ValueError, match="lam"):
         sim.update({"control.lam": -2})
-    assert sim.controller.config.lam == 3.0  # a bad value changed nothing
+    assert sim.controller.options.lam == 3.0  # a bad value changed nothing
     while sim.active:
         sim.step()
     assert sim.phase == "budget" and "budget" in sim.reason

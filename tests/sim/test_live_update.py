@@ -8,7 +8,7 @@ controller built with the new K̂ and gains, fed the k = 0 estimate (Controller'
 import numpy as np
 import pytest
 
-from dvs_core.control import Controller
+from dvs_core.control import Controller, ControllerOptions
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.scenarios import load_scenario
 from dvs_core.sim import Simulation
@@ -32,11 +32,12 @@ def _fresh_twin(twin: Simulation, changed_scenario, g0) -> None:
     cam = changed_scenario.assumed.camera(changed_scenario.camera)
     twin.estimator.predictor = TwistPredictor(cam)  # a private, fresh predictor with the new K̂
     c = changed_scenario.control
-    fresh = Controller(
-        cam, twin.controller.p_star, error=c.error, law=c.law, waypoints=c.waypoints, dt=changed_scenario.dt,
-        geodesic=c.geodesic, lambda_v=c.lambda_v, lambda_w=c.lambda_w, lam=c.lam, gamma=c.gamma,
-        max_linear=c.max_linear, max_angular=c.max_angular,
+    options = ControllerOptions(
+        error=c.error, law=c.law, waypoints=c.waypoints, dt=changed_scenario.dt, geodesic=c.geodesic,
+        lambda_v=c.lambda_v, lambda_w=c.lambda_w, lam=c.lam, gamma=c.gamma, max_linear=c.max_linear,
+        max_angular=c.max_angular,
     )  # fmt: skip
+    fresh = Controller(cam, twin.controller.p_star, options=options)
     G0, e0, rho0, pose0 = g0
     fresh.command(G0, e0, rho0, 0, pose_rt=pose0)
     twin.controller = fresh

@@ -60,3 +60,25 @@ def test_lighting_schedule_blends_linearly():
     assert spec_at(sc.world, 15).gain == pytest.approx(0.75)
     assert spec_at(sc.world, 15).bias == pytest.approx(10.0)
     assert spec_at(sc.world, 25).gain == 0.5
+
+
+@pytest.mark.parametrize("field", ["pyramid_levels", "surface_degree"])
+def test_estimator_bounds_are_the_options_own(field):
+    """One range per estimator option: the scenario (and the REST/GUI settings derived from it) accept
+    exactly what EstimatorOptions accepts."""
+    from app.settings import bounds
+    from dvs_core.estimation import EstimatorOptions
+    from dvs_core.estimation.options import INT_BOUNDS
+
+    lo, hi = INT_BOUNDS[field]
+    sc = load_scenario("plane")
+    for v in (lo, hi):
+        assert getattr(sc.with_overrides({f"estimator.{field}": v}).estimator, field) == v
+        assert getattr(EstimatorOptions(**{field: v}), field) == v
+    for v in (lo - 1, hi + 1):
+        with pytest.raises(ValidationError, match=field):
+            sc.with_overrides({f"estimator.{field}": v})
+        with pytest.raises(ValueError, match=field):
+            EstimatorOptions(**{field: v})
+    if field == "pyramid_levels":  # the method settings of the REST API and the GUI
+        assert bounds("method", field) == (lo, hi)
