@@ -15,6 +15,7 @@ import argparse
 import cv2
 import numpy as np
 
+from dvs_core.association import Method, Metric
 from dvs_core.bench import machine_line
 from dvs_core.camera import Camera
 from dvs_core.estimation import DirectEstimator, FeatureEstimator, FeatureEstimatorOptions
@@ -22,7 +23,7 @@ from dvs_core.geometry import make_pose, so3_exp
 from dvs_core.world import Renderer, make_scene, reference_pose
 from dvs_core.world.groundtruth import true_correspondences
 
-COMBOS = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
+COMBOS: tuple[tuple[Method, Metric], ...] = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
 
 
 class Scorer:

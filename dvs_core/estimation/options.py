@@ -68,8 +68,9 @@ def _check_bools(options: object, *names: str) -> None:
 
 def _is_number(value: object) -> bool:
     """A finite real number (not a bool)."""
-    real = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
-    return real and bool(np.isfinite(value))
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        return False
+    return bool(np.isfinite(value))
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ the estimate.  The true camera, depth and poses are used by the renderer and by 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -61,10 +61,21 @@ _REMEDY = (
 )
 
 
-def _live_gains(c: ControlSpec) -> dict[str, float]:
-    """The controller settings that may change during a run."""
-    names = [key.split(".", 1)[1] for key in LIVE_PREFIXES if key.startswith("control.")]
-    return {name: getattr(c, name) for name in names}
+def _controller_options(c: ControlSpec, dt: float) -> ControllerOptions:
+    """The controller's options from the scenario's control section and period."""
+    return ControllerOptions(
+        error=c.error,
+        law=c.law,
+        waypoints=c.waypoints,
+        dt=dt,
+        geodesic=c.geodesic,
+        lambda_v=c.lambda_v,
+        lambda_w=c.lambda_w,
+        lam=c.lam,
+        gamma=c.gamma,
+        max_linear=c.max_linear,
+        max_angular=c.max_angular,
+    )
 
 
 @dataclass
@@ -189,14 +200,7 @@ class Simulation:
 
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
-        options = ControllerOptions(
-            error=c.error,
-            law=c.law,
-            waypoints=c.waypoints,
-            dt=self.scenario.dt,
-            geodesic=c.geodesic,
-            **_live_gains(c),
-        )
+        options = _controller_options(c, self.scenario.dt)
         return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
@@ -245,7 +249,8 @@ class Simulation:
         self.scenario = new
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(options=replace(self.controller.options, **_live_gains(new.control)))
+            # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
+            self.controller.reconfigure(options=_controller_options(new.control, new.dt))
         self.trend.restart()  # K̂ and the gains move ε by themselves
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor
