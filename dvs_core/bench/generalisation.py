@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from dvs_core.bench import machine_line
 from dvs_core.bench.registration import CAMERA, K_HAT, REGION, _ecc
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core.estimation.features import ReferenceFeatures
 from dvs_core.geometry import inv_pose, make_pose, rotation_angle_deg, so3_exp
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.lighting import Lighting, Spot
@@ -198,7 +199,8 @@ def run_pair(kind: str, rng: np.random.Generator, options: EstimatorOptions, ecc
     err = _error(ref, T, rd, r.warp)
     ecc_err = float("nan")
     if ecc:
-        m = est._features.match(np.asarray(cur, np.float32)) if est._features is not None else None
+        t = est.template  # ECC starts from the homography of the same SIFT matches as initialise
+        m = ReferenceFeatures(t.image, t.mask).match(np.asarray(cur, np.float32))
         W0 = m.H if m is not None and m.H is not None else np.eye(3)
         W, _, _ = _ecc(ref, cur, W0, 4)
         ecc_err = _error(ref, T, rd, _homography(W)) if W is not None else float("inf")
