@@ -77,7 +77,10 @@ cost (on the plane pair the coarsest level spent 12 of its 20 iterations there).
 
 
 class DirectEstimator:
-    """Estimate g = {G, e, ρ*} and h = {S, β} minimising (32) between I* (template T*) and I."""
+    """Estimate g = {G, e, ρ*} and h = {S, β} minimising (32) between I* (template T*) and I.
+
+    An :class:`~dvs_core.estimation.Estimator`; ``refine`` and ``level_problem`` are the entry points
+    of registrations from an outside seed and of timings (``dvs bench registration``)."""
 
     def __init__(
         self,

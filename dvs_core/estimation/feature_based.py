@@ -64,7 +64,8 @@ class _State:
 
 
 class FeatureEstimator:
-    """Feature-based estimate of the warp (29) with data association by :func:`associate`.
+    """Feature-based estimate of the warp (29) with data association by :func:`associate`; an
+    :class:`~dvs_core.estimation.Estimator`.
 
     Args:
         reference_image: I*, grey (H, W) or RGB (H, W, 3), values 0..255 (RGB is converted to grey).
