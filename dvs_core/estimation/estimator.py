@@ -315,9 +315,11 @@ class DirectEstimator:
         )
 
     def _register(
-        self, pyr: list[F32], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None
+        self, pyr: list[F32], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None,
+        *, check: bool = True,
     ) -> _Fit:
-        """Coarse-to-fine ESM, then the self-check on the finest level."""
+        """Coarse-to-fine ESM, then the self-check on the last level (skipped with ``check`` False: the
+        coarse passes of :meth:`_multistart` are ranked by their cost alone)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
@@ -339,13 +341,15 @@ class DirectEstimator:
             geo, theta = res.geo, res.theta
             scale = self._scale(geo)
         assert res is not None
-        info, check = None, None
+        info, verdict = None, None
         if res.failure is None:
             if not np.all(res.geo.e == 0):
                 info = res.c_information if res.c_information is not None else self._information(pyr, res)
             assert res.residuals is not None
-            check = self_check(pb.level, res.geo, res.residuals, self.template.rho_basis, 2.0**pb.level.index)
-        return _Fit(res, total, info, history, pb.level, check)
+            if check:
+                scale_px = 2.0**pb.level.index
+                verdict = self_check(pb.level, res.geo, res.residuals, self.template.rho_basis, scale_px)
+        return _Fit(res, total, info, history, pb.level, verdict)
 
     def _repolish(self, pb: Problem, res: LevelResult) -> LevelResult:
         """Robust weights: restart h on the finest level from the least-trimmed-squares gain and bias at
@@ -376,7 +380,7 @@ class DirectEstimator:
         n = len(self.template.levels)
         if n == 1:
             return _best([self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds])
-        coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None) for g, th in seeds]
+        coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None, check=False) for g, th in seeds]
         alive = sorted((f for f in coarse if f.res.failure is None), key=_fit_cost)
         if not alive:
             return _best(coarse)

@@ -48,41 +48,102 @@ class FeatureMatch:
         return bool(self.H_inliers.sum() >= 0.9 * self.F_inliers.sum())
 
 
+@dataclass(frozen=True)
+class _Keypoints:
+    """One detector's template keypoints (pixels of the reference image) and their descriptors."""
+
+    detector: cv2.Feature2D
+    norm: int
+    points: F64
+    descriptors: NDArray | None
+
+
 class ReferenceFeatures:
-    """SIFT keypoints of the template, computed once from the reference image."""
+    """Keypoints of the template, computed once per detector from the reference image, and their
+    matches in a current image: ORB first, SIFT when ORB's homography is weakly supported.
+
+    ORB (oriented FAST + rotated BRIEF, Hamming matching) costs about a tenth of SIFT at 640×480 and
+    its seed is within the direct refinement's basin on most pairs (0.7 px against SIFT's 0.5 px median
+    homography error on the generalisation pairs); where it is not (blur, low-contrast or saturated
+    textures, large scale changes) its RANSAC homography has few inliers, and SIFT, detected only
+    then, takes over (:data:`MIN_INLIERS`).  The template's keypoints are detected in the region's box
+    with a margin (:data:`MARGIN`), not over the whole reference image.
+    """
+
+    MIN_INLIERS = 40
+    """ORB's homography needs this many RANSAC inliers to be used without SIFT: matches of random
+    descriptors hardly ever agree with one homography to 2 px in such numbers, while the seeds ORB
+    gets wrong on the generalisation pairs have 0–25 inliers (right ones, tens to hundreds)."""
+    MARGIN = 40
+    """Pixels around the region's box kept for detection: ORB ignores a 31-pixel border, and SIFT's
+    descriptors read a neighbourhood of a few keypoint scales."""
 
     def __init__(self, image: F32, mask: NDArray[np.bool_]) -> None:
-        self.sift = cv2.SIFT_create(nfeatures=3000)
-        kp, des = self.sift.detectAndCompute(_u8(image), mask.astype(np.uint8))
-        self.points = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
-        self.descriptors = des
+        ys, xs = np.nonzero(mask)
+        H, W = mask.shape
+        x0, y0 = max(int(xs.min()) - self.MARGIN, 0), max(int(ys.min()) - self.MARGIN, 0)
+        x1, y1 = min(int(xs.max()) + 1 + self.MARGIN, W), min(int(ys.max()) + 1 + self.MARGIN, H)
+        self._crop = np.ascontiguousarray(_u8(image)[y0:y1, x0:x1])
+        self._crop_mask = np.ascontiguousarray(mask[y0:y1, x0:x1]).astype(np.uint8)
+        self._offset = np.array([x0, y0], dtype=float)
+        self._detectors = {
+            "orb": (lambda: cv2.ORB_create(nfeatures=2000), cv2.NORM_HAMMING),
+            "sift": (lambda: cv2.SIFT_create(nfeatures=3000), cv2.NORM_L2),
+        }
+        self._keypoints: dict[str, _Keypoints] = {}
+
+    def keypoints(self, name: str) -> _Keypoints:
+        """The template's keypoints of detector ``name`` ("orb" or "sift"), detected on first use."""
+        if name not in self._keypoints:
+            make, norm = self._detectors[name]
+            det = make()
+            kp, des = det.detectAndCompute(self._crop, self._crop_mask)
+            pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2) + self._offset
+            self._keypoints[name] = _Keypoints(det, norm, pts, des)
+        return self._keypoints[name]
 
     def match(self, image: F32, ratio: float = 0.75) -> FeatureMatch | None:
-        """Ratio-test matches and RANSAC H / F; None if fewer than 12 matches."""
-        if self.descriptors is None or len(self.points) < 12:
-            return None
-        kp, des = self.sift.detectAndCompute(_u8(image), None)
-        if des is None or len(kp) < 12:
-            return None
-        pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(self.descriptors, des, k=2)
-        good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-        if len(good) < 12:
-            return None
-        ref = self.points[[m.queryIdx for m in good]]
-        cur = np.array([kp[m.trainIdx].pt for m in good], dtype=float)
-        H, hin = cv2.findHomography(ref, cur, cv2.RANSAC, 2.0, maxIters=4000, confidence=0.999)
-        F, fin = cv2.findFundamentalMat(ref, cur, cv2.FM_RANSAC, 0.7, 0.999, 4000)
-        if F is not None and F.shape != (3, 3):
-            F = F[:3]
-        ok = np.zeros(len(ref), dtype=bool)
-        return FeatureMatch(
-            ref=ref,
-            cur=cur,
-            H=H,
-            H_inliers=ok if hin is None else hin.ravel() > 0,
-            F=F,
-            F_inliers=ok if fin is None else fin.ravel() > 0,
-        )
+        """Ratio-test matches and RANSAC H / F, from ORB or, when ORB's homography has fewer than
+        :data:`MIN_INLIERS` inliers, from whichever of ORB and SIFT has more; None if both have fewer
+        than 12 matches."""
+        img = _u8(image)
+        fm = _match(self.keypoints("orb"), img, ratio)
+        if _support(fm) >= self.MIN_INLIERS:
+            return fm
+        slow = _match(self.keypoints("sift"), img, ratio)
+        return slow if _support(slow) >= _support(fm) and slow is not None else fm
+
+
+def _support(fm: FeatureMatch | None) -> int:
+    return 0 if fm is None or fm.H is None else int(fm.H_inliers.sum())
+
+
+def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatch | None:
+    """Ratio-test matches of ``ref`` in ``img`` and RANSAC H / F; None if fewer than 12 matches."""
+    if ref.descriptors is None or len(ref.points) < 12:
+        return None
+    kp, des = ref.detector.detectAndCompute(img, None)
+    if des is None or len(kp) < 12:
+        return None
+    pairs = cv2.BFMatcher(ref.norm).knnMatch(ref.descriptors, des, k=2)
+    good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    if len(good) < 12:
+        return None
+    pts = ref.points[[m.queryIdx for m in good]]
+    cur = np.array([kp[m.trainIdx].pt for m in good], dtype=float)
+    H, hin = cv2.findHomography(pts, cur, cv2.RANSAC, 2.0, maxIters=4000, confidence=0.999)
+    F, fin = cv2.findFundamentalMat(pts, cur, cv2.USAC_DEFAULT, 0.7, 0.999, 4000)
+    if F is not None and F.shape != (3, 3):
+        F = F[:3]
+    ok = np.zeros(len(pts), dtype=bool)
+    return FeatureMatch(
+        ref=pts,
+        cur=cur,
+        H=H,
+        H_inliers=ok if hin is None else hin.ravel() > 0,
+        F=F,
+        F_inliers=ok if fin is None else fin.ravel() > 0,
+    )
 
 
 def parallax_seed(
