@@ -1,10 +1,11 @@
-"""Global initialisation for large displacements (Section IV-C): SIFT + RANSAC.
+"""Global initialisation for large displacements (Section IV-C): ORB or SIFT + RANSAC.
 
-Matches (ratio test) give a homography H and a fundamental matrix F.  From F: the epipole e (Fᵀe = 0)
-and a compatible homography H₀ = [e]×F, hence the parallaxes ρ_i of the matches; a smooth field
-ρ*(p*) = a₀ + a₁u + a₂v + Σ c_k b_k is fitted to them, the plane part absorbed into G = H₀ + e aᵀ
-(plane gauge), and ‖c‖ = 1 (scale gauge).  This breaks the saddle of the bilinear term ρ* e at
-(G, e, ρ*) = (I, 0, 0).  All in normalised template coordinates.
+Matches (ratio test) give a homography H (RANSAC) and a fundamental matrix F (USAC: RANSAC with
+local optimisation; on the Fig. 2 start pair a fifth of plain RANSAC's time, with more inliers).
+From F: the epipole e (Fᵀe = 0) and a compatible homography H₀ = [e]×F, hence the parallaxes ρ_i of
+the matches; a smooth field ρ*(p*) = a₀ + a₁u + a₂v + Σ c_k b_k is fitted to them, the plane part
+absorbed into G = H₀ + e aᵀ (plane gauge), and ‖c‖ = 1 (scale gauge).  This breaks the saddle of the
+bilinear term ρ* e at (G, e, ρ*) = (I, 0, 0).  All in normalised template coordinates.
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ class FeatureMatch:
     H_inliers: NDArray[np.bool_]
     F: F64 | None
     F_inliers: NDArray[np.bool_]
+    detector: str | None = None
+    """The detector of :class:`ReferenceFeatures` that matched the points ("orb" or "sift")."""
 
     @property
     def prefers_plane(self) -> bool:
@@ -52,6 +55,7 @@ class FeatureMatch:
 class _Keypoints:
     """One detector's template keypoints (pixels of the reference image) and their descriptors."""
 
+    name: str
     detector: cv2.Feature2D
     norm: int
     points: F64
@@ -99,7 +103,7 @@ class ReferenceFeatures:
             det = make()
             kp, des = det.detectAndCompute(self._crop, self._crop_mask)
             pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2) + self._offset
-            self._keypoints[name] = _Keypoints(det, norm, pts, des)
+            self._keypoints[name] = _Keypoints(name, det, norm, pts, des)
         return self._keypoints[name]
 
     def match(self, image: F32, ratio: float = 0.75) -> FeatureMatch | None:
@@ -132,7 +136,7 @@ def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatc
     pts = ref.points[[m.queryIdx for m in good]]
     cur = np.array([kp[m.trainIdx].pt for m in good], dtype=float)
     H, hin = cv2.findHomography(pts, cur, cv2.RANSAC, 2.0, maxIters=4000, confidence=0.999)
-    F, fin = cv2.findFundamentalMat(pts, cur, cv2.USAC_DEFAULT, 0.7, 0.999, 4000)
+    F, fin = _fundamental(pts, cur)
     if F is not None and F.shape != (3, 3):
         F = F[:3]
     ok = np.zeros(len(pts), dtype=bool)
@@ -143,7 +147,17 @@ def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatc
         H_inliers=ok if hin is None else hin.ravel() > 0,
         F=F,
         F_inliers=ok if fin is None else fin.ravel() > 0,
+        detector=ref.name,
     )
+
+
+def _fundamental(ref: F64, cur: F64) -> tuple[F64 | None, NDArray | None]:
+    """F and its inlier mask by USAC (0.7 px); by plain RANSAC where OpenCV's USAC fails an internal
+    assertion (it does on some degenerate match sets instead of returning no model)."""
+    try:
+        return cv2.findFundamentalMat(ref, cur, cv2.USAC_DEFAULT, 0.7, 0.999, 4000)
+    except cv2.error:
+        return cv2.findFundamentalMat(ref, cur, cv2.FM_RANSAC, 0.7, 0.999, 4000)
 
 
 def parallax_seed(
