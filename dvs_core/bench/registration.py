@@ -10,11 +10,11 @@ homography, 4 levels" runs it coarse to fine on cv2.pyrDown levels, as many as t
 from the same homography (:data:`LEVELS`).
 Both ECC rows and the rows "ESM 10 par (30k px)" (8 SL(3) + gain + bias on 30 000 selected pixels)
 and "ESM full (parallax+surface)" (ρ* of degree 5 + e, cubic gain surface, all 46 656 pixels) start
-from the SAME homography: the identity for the small-motion pairs, the SIFT + RANSAC homography for
-the Fig. 2 family (its time is added to every row).  ECC's iteration count is total time / time per
-iteration (measured with a fixed count); ESM's ms/iter is the median time of one iteration on the
-finest level.  "ESM full, own initialise" is the estimator's ``initialise`` (SIFT, H and F seeds, F-vs-H
-model selection).
+from the SAME homography: the identity for the small-motion pairs, the features' RANSAC homography
+(:mod:`dvs_core.estimation.features`: ORB, SIFT as fallback) for the Fig. 2 family (its time is added
+to every row).  ECC's iteration count is total time / time per iteration (measured with a fixed
+count); ESM's ms/iter is the median time of one iteration on the finest level.  "ESM full, own
+initialise" is the estimator's ``initialise`` (features, H and F seeds, model selection).
 
 ``--startup`` times the estimator's constructor, ``initialise`` and ``track`` instead, for this tree and
 with ``--before REV`` an older revision (:mod:`dvs_core.bench.startup`); ``--must-show`` runs the
@@ -173,7 +173,7 @@ def _refine(ref: Frame, cur: F64, T: F64, W0: F64, opts: EstimatorOptions, extra
 
 
 def _initialise(ref: Frame, cur: F64, T: F64, opts: EstimatorOptions) -> Row:
-    """The estimator's own global initialisation (SIFT + RANSAC H/F seeds, model selection, ESM)."""
+    """The estimator's own global initialisation (features + RANSAC H/F seeds, model selection, ESM)."""
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
     _settle()
     t0 = _clock()

@@ -3,10 +3,10 @@
 Boundary: the estimator sees ONLY images, the template and the assumed intrinsics K̂ (used by the
 twist predictor).  Never depth, the true K or the true pose.
 
-``initialise`` registers a possibly far image: SIFT + RANSAC (H and F) seed a planar and a parallax
-model, and the planar fit seeds a second parallax fit; each is refined coarse to fine.  Every fit is
-self-checked without ground truth (:mod:`dvs_core.estimation.check`), and with ``parallax="auto"``
-the parallax model is kept when Schwarz's penalised cost prefers it
+``initialise`` registers a possibly far image: features (ORB, SIFT as fallback) + RANSAC (H and F)
+seed a planar and a parallax model, and the planar fit seeds a second parallax fit; each is refined
+coarse to fine.  Every fit is self-checked without ground truth (:mod:`dvs_core.estimation.check`),
+and with ``parallax="auto"`` the parallax model is kept when Schwarz's penalised cost prefers it
 (:mod:`dvs_core.estimation.selection`); a planar estimate has e held at 0, and tracking re-tests the
 parallax model every ``_RETEST_FRAMES`` frames.  ρ* belongs to the reference image: once estimated it
 is kept, and each ``track`` call refines it recursively under a Gaussian prior that accumulates the
