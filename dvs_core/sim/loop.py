@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, converged
+from ..control import Controller, ControllerOptions, converged
 from ..estimation import (
     DirectEstimator,
     Estimator,
@@ -61,10 +61,21 @@ _REMEDY = (
 )
 
 
-def _live_gains(c: ControlSpec) -> dict[str, float]:
-    """The controller settings that may change during a run."""
-    names = [key.split(".", 1)[1] for key in LIVE_PREFIXES if key.startswith("control.")]
-    return {name: getattr(c, name) for name in names}
+def _controller_options(c: ControlSpec, dt: float) -> ControllerOptions:
+    """The controller's options from the scenario's control section and period."""
+    return ControllerOptions(
+        error=c.error,
+        law=c.law,
+        waypoints=c.waypoints,
+        dt=dt,
+        geodesic=c.geodesic,
+        lambda_v=c.lambda_v,
+        lambda_w=c.lambda_w,
+        lam=c.lam,
+        gamma=c.gamma,
+        max_linear=c.max_linear,
+        max_angular=c.max_angular,
+    )
 
 
 @dataclass
@@ -189,16 +200,8 @@ class Simulation:
 
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
-        return Controller(
-            self.intrinsics,
-            p_star,
-            error=c.error,
-            law=c.law,
-            waypoints=c.waypoints,
-            dt=self.scenario.dt,
-            geodesic=c.geodesic,
-            **_live_gains(c),
-        )
+        options = _controller_options(c, self.scenario.dt)
+        return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
     def _render(self, T_wc: np.ndarray, k: int) -> Frame:
@@ -246,7 +249,8 @@ class Simulation:
         self.scenario = new
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(**_live_gains(new.control))
+            # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
+            self.controller.reconfigure(options=_controller_options(new.control, new.dt))
         self.trend.restart()  # K̂ and the gains move ε by themselves
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor
