@@ -133,12 +133,14 @@ class Controller:
             raise ValueError(f"k must be an integer >= 0, got {k!r}")
         cfg = self.options
         K = self.K_hat
-        K_inv = np.linalg.inv(K)
+        K_inv = np.asarray(np.linalg.inv(K), dtype=np.float64)
         n = self._normalised(K, K_inv, (G, e, rho_p))
         eps_v_nm = translational_error(n)
         eps = self._spec.evaluate(n, pose_rt)
         if k == 0:
-            pose0 = None if pose_rt is None else tuple(np.array(x, dtype=float) for x in pose_rt)
+            pose0 = None
+            if pose_rt is not None:
+                pose0 = (np.array(pose_rt[0], dtype=float), np.array(pose_rt[1], dtype=float))
             self.g0 = (np.array(G, dtype=float), np.array(e, dtype=float), n.rho, pose0)
         if self.g0 is None:
             raise ValueError(f"command(k={k}) before command(k=0): the first call fixes ε*(0)")

@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 from dvs_core.association import Association, Method, Predictions, associate, chi2_threshold
 from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.feature_model import Fit, fit_pose, jacobians, refine_parallax, regauge
-from dvs_core.estimation.features import FeatureMatch, parallax_seed
+from dvs_core.estimation.features import FeatureMatch, model_matrix, parallax_seed
 from dvs_core.estimation.options import FeatureEstimatorOptions
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
@@ -512,8 +512,6 @@ def _ransac(ref: F64, cur: F64) -> FeatureMatch:
         F = F[:3]
     none = np.zeros(len(ref), dtype=bool)
     return FeatureMatch(
-        ref=ref, cur=cur, H=None if H is None else np.asarray(H, dtype=np.float64),
-        H_inliers=none if hin is None else hin.ravel() > 0,
-        F=None if F is None else np.asarray(F, dtype=np.float64),
-        F_inliers=none if fin is None else fin.ravel() > 0,
+        ref=ref, cur=cur, H=model_matrix(H), H_inliers=none if hin is None else hin.ravel() > 0,
+        F=model_matrix(F), F_inliers=none if fin is None else fin.ravel() > 0,
     )  # fmt: skip

@@ -22,7 +22,7 @@ from dvs_core.geometry import skew
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-__all__ = ["FeatureMatch", "ReferenceFeatures", "parallax_seed"]
+__all__ = ["FeatureMatch", "ReferenceFeatures", "model_matrix", "parallax_seed"]
 
 
 def _u8(img: F32) -> NDArray[np.uint8]:
@@ -91,8 +91,8 @@ class ReferenceFeatures:
         self._crop_mask = np.ascontiguousarray(mask[y0:y1, x0:x1]).astype(np.uint8)
         self._offset = np.array([x0, y0], dtype=float)
         self._detectors = {
-            "orb": (lambda: cv2.ORB_create(nfeatures=2000), cv2.NORM_HAMMING),
-            "sift": (lambda: cv2.SIFT_create(nfeatures=3000), cv2.NORM_L2),
+            "orb": (lambda: cv2.ORB.create(nfeatures=2000), cv2.NORM_HAMMING),
+            "sift": (lambda: cv2.SIFT.create(nfeatures=3000), cv2.NORM_L2),
         }
         self._keypoints: dict[str, _Keypoints] = {}
 
@@ -143,7 +143,7 @@ def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatc
     return FeatureMatch(
         ref=pts,
         cur=cur,
-        H=H,
+        H=model_matrix(H),
         H_inliers=ok if hin is None else hin.ravel() > 0,
         F=F,
         F_inliers=ok if fin is None else fin.ravel() > 0,
@@ -155,9 +155,15 @@ def _fundamental(ref: F64, cur: F64) -> tuple[F64 | None, NDArray | None]:
     """F and its inlier mask by USAC (0.7 px); by plain RANSAC where OpenCV's USAC fails an internal
     assertion (it does on some degenerate match sets instead of returning no model)."""
     try:
-        return cv2.findFundamentalMat(ref, cur, cv2.USAC_DEFAULT, 0.7, 0.999, 4000)
+        F, inliers = cv2.findFundamentalMat(ref, cur, cv2.USAC_DEFAULT, 0.7, 0.999, 4000)
     except cv2.error:
-        return cv2.findFundamentalMat(ref, cur, cv2.FM_RANSAC, 0.7, 0.999, 4000)
+        F, inliers = cv2.findFundamentalMat(ref, cur, cv2.FM_RANSAC, 0.7, 0.999, 4000)
+    return model_matrix(F), inliers
+
+
+def model_matrix(m: cv2.typing.MatLike | None) -> F64 | None:
+    """A model OpenCV estimated (H, F: float64 already) as a float64 array; None when it found none."""
+    return None if m is None else np.asarray(m, dtype=np.float64)
 
 
 def parallax_seed(
