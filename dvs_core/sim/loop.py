@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, converged
+from ..control import Controller, ControlOutput, converged
 from ..estimation import DirectEstimator, EstimatorOptions, Registration
 from ..geometry import inv_pose, relative_rt, so3_log
 from ..scenarios import ControlSpec, Scenario
@@ -338,112 +338,163 @@ class Simulation:
         self._twist = np.zeros(6)  # the robot is stopped
 
     def step(self) -> StepInfo:
-        """Advance the loop by one control period (no-op once finished)."""
+        """Advance the loop by one control period (no-op once finished): see (render, register),
+        decide (the checks, the control error (12) and the law (20)/(27)), act, record."""
         if not self.active:
             raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
-        s = self.scenario
         t_loop = time.perf_counter()
         self.phase = "running"
         frame = self._render(self.robot.T_wc, self.k)
         render_ms = (time.perf_counter() - t_loop) * 1e3
+        reg = self._register(frame)
+        out = self._decide(reg)
+        eps = out.eps if out is not None else np.full(6, np.nan)
+        truth = self._ground_truth_now()  # where the camera was when it took the frame
+        twist = self._act(out, eps)
+        loop_ms = (time.perf_counter() - t_loop) * 1e3
+        self._record(reg, out, twist, truth, render_ms=render_ms, loop_ms=loop_ms)
+        info = StepInfo(self.k, self.phase, self.reason, reg, twist, eps)
+        self.last = info
+        self.k += 1
+        return info
+
+    # ---- deciding
+    def _register(self, frame: Frame) -> Registration:
+        """Initialise on image 0, track afterwards (widening the photometric model on a failure it
+        may explain); an accepted RMS feeds the photometric watch."""
         self.current_frame = frame
         if self.k == 0:
             self.initial_image = frame.image
             reg = self.estimator.initialise(frame.image)
         else:
-            reg = self.estimator.track(frame.image, twist=self._twist, dt=s.dt)
+            reg = self.estimator.track(frame.image, twist=self._twist, dt=self.scenario.dt)
             if not reg.ok and self._can_widen():
                 reg = self._widen_photometric(frame.image, reg)
-        twist = np.zeros(6)
-        eps = np.full(6, np.nan)
-        out = None
         if reg.ok:
             self.watch.observe(reg.rms)
+        return reg
+
+    def _decide(self, reg: Registration) -> ControlOutput | None:
+        """The controller's output for this registration (None if the registration cannot be used);
+        the run is finished here when a check says so (failed, suspect or converged)."""
+        rejected = self._registration_rejected(reg)
+        if rejected is not None:
+            self._finish("failed", rejected)
+            return None
+        if self.controller is None:
+            self.controller = self._make_controller(reg)
+        rho_p = float(reg.rho_at(self.controller.p_star[None])[0])
+        oracle = self.scenario.control.error == "pose"  # the pose error (4) reads the TRUE pose
+        pose_rt = relative_rt(self.robot.T_wc, self.T_wc_ref) if oracle else None
+        out = self.controller.command(reg.G, reg.e, rho_p, self.k, pose_rt=pose_rt)
+        ending = self._control_ending(out, reg)
+        if ending is not None:
+            self._finish(*ending)
+        return out
+
+    def _registration_rejected(self, reg: Registration) -> str | None:
+        """Why the registration cannot drive the robot: it failed, it diverges from its photometric
+        floor, or too little of the template is visible; None if it can."""
         if not reg.ok:
-            self._finish("failed", self._failure_reason(reg))
-        elif self.watch.diverging:
-            self._finish(
-                "failed",
+            return self._failure_reason(reg)
+        if self.watch.diverging:
+            return (
                 f"the registration is diverging: {self.watch.describe(reg.rms)} for {DIVERGE_STEPS} "
-                "steps; the estimate no longer explains the image, the robot is stopped",
+                "steps; the estimate no longer explains the image, the robot is stopped"
             )
-        elif reg.visible_fraction < s.stop.min_visible:
-            self._finish(
-                "failed",
-                f"the object left the view: {reg.visible_fraction:.0%} of the template visible",
+        if reg.visible_fraction < self.scenario.stop.min_visible:
+            return f"the object left the view: {reg.visible_fraction:.0%} of the template visible"
+        return None
+
+    def _control_ending(self, out: ControlOutput, reg: Registration) -> tuple[str, str] | None:
+        """(phase, reason) if the run ends on this command: a non-finite twist, a jump of ε when the
+        photometric model was widened, a growing ε, or convergence (suspect if the RMS disagrees)."""
+        s = self.scenario
+        eps = out.eps
+        jump = self._jump_after_widening(eps)
+        growing = self._error_growth(eps)  # observed on every command: the trend needs each step
+        if not np.all(np.isfinite(out.twist)):
+            return "failed", "the control law produced a non-finite twist"
+        if jump > _MAX_JUMP:
+            return "failed", (
+                f"registration failed: {self._widened_from} under the gain/bias model; the estimate of "
+                f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
+                f"and is not trusted; {_REMEDY}"
             )
-        else:
-            if self.controller is None:
-                self.controller = self._make_controller(reg)
-            p_star = self.controller.p_star
-            pose_rt = relative_rt(self.robot.T_wc, self.T_wc_ref) if s.control.error == "pose" else None
-            out = self.controller.command(
-                reg.G, reg.e, float(reg.rho_at(p_star[None])[0]), self.k, pose_rt=pose_rt
+        if growing is not None:
+            return "failed", growing
+        if not converged(eps, s.stop.tol_v, s.stop.tol_w):
+            return None
+        tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
+        if self.watch.suspect(reg.rms):
+            return "suspect", (
+                f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
+                "the image, the camera may not be at the goal"
             )
-            eps = out.eps
-            jump = self._jump_after_widening(eps)
-            growing = self._error_growth(eps)
-            if not np.all(np.isfinite(out.twist)):
-                self._finish("failed", "the control law produced a non-finite twist")
-            elif jump > _MAX_JUMP:
-                self._finish(
-                    "failed",
-                    f"registration failed: {self._widened_from} under the gain/bias model; the estimate of "
-                    f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
-                    f"and is not trusted; {_REMEDY}",
-                )
-            elif growing is not None:
-                self._finish("failed", growing)
-            elif converged(eps, s.stop.tol_v, s.stop.tol_w):
-                tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
-                if self.watch.suspect(reg.rms):
-                    self._finish(
-                        "suspect",
-                        f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
-                        "the image, the camera may not be at the goal",
-                    )
-                else:
-                    self._finish("converged", tol)
-            else:
-                twist = out.twist
-        t_err, r_err = self.ground_truth_pose_error()
-        cp_true = (
-            self._ground_truth_control_point(self.controller.p_star)
-            if self.controller
-            else np.full(2, np.nan)
-        )
-        if self.active and self.k + 1 >= s.stop.max_steps:
+        return "converged", tol
+
+    def _act(self, out: ControlOutput | None, eps: np.ndarray) -> np.ndarray:
+        """The twist sent to the robot: the law's while the run goes on, zero once it has ended or
+        when this step spends the budget (then its reason is given)."""
+        twist = out.twist if out is not None and self.active else np.zeros(6)
+        if self.active and self.k + 1 >= self.scenario.stop.max_steps:
             self._finish("budget", self._budget_reason(eps))
             twist = np.zeros(6)
         self._twist = twist
         if np.any(twist):
-            self.robot.step(twist, s.dt)
-        loop_ms = (time.perf_counter() - t_loop) * 1e3
+            self.robot.step(twist, self.scenario.dt)
+        return twist
+
+    # ---- recording
+    def _ground_truth_now(self) -> dict[str, np.ndarray]:
+        """GROUND TRUTH for the telemetry: the pose error T_c*c and where p*'s 3-D point projects."""
+        t_err, r_err = self.ground_truth_pose_error()
+        c = self.controller
+        cp_true = self._ground_truth_control_point(c.p_star) if c is not None else np.full(2, np.nan)
+        return {
+            "t_err": t_err,
+            "r_err": r_err,
+            "t_err_norm": np.linalg.norm(t_err),
+            "r_err_deg": np.degrees(np.linalg.norm(r_err)),
+            "cp_true": cp_true,
+        }
+
+    def _record(
+        self,
+        reg: Registration,
+        out: ControlOutput | None,
+        twist: np.ndarray,
+        truth: dict[str, np.ndarray],
+        *,
+        render_ms: float,
+        loop_ms: float,
+    ) -> None:
+        """One telemetry row: what the method saw and commanded, the ground truth, the timings (the
+        control fields are NaN when no command was computed)."""
+        control = (
+            {}
+            if out is None
+            else {
+                "eps": out.eps,
+                "eps_star": out.eps_star,
+                "cp_actual": out.actual_px,
+                "cp_planned": out.planned_px,
+                "lambda_w": out.lambda_w,
+            }
+        )
         self.telemetry.append(
-            t=self.k * s.dt,
-            eps=eps,
-            eps_star=out.eps_star if out is not None else np.full(6, np.nan),
+            t=self.k * self.scenario.dt,
             twist=twist,
-            t_err=t_err,
-            r_err=r_err,
-            t_err_norm=np.linalg.norm(t_err),
-            r_err_deg=np.degrees(np.linalg.norm(r_err)),
-            cp_actual=out.actual_px if out is not None else np.full(2, np.nan),
-            cp_planned=out.planned_px if out is not None else np.full(2, np.nan),
-            cp_true=cp_true,
             rms=reg.rms,
             rms_floor=np.nan if self.watch.floor is None else self.watch.floor,
             reg_iterations=reg.iterations,
             reg_ms=reg.ms,
             render_ms=render_ms,
             loop_ms=loop_ms,
-            lambda_w=out.lambda_w if out is not None else np.nan,
             visible=reg.visible_fraction,
+            **control,
+            **truth,
         )
-        info = StepInfo(self.k, self.phase, self.reason, reg, twist, eps)
-        self.last = info
-        self.k += 1
-        return info
 
     def run(self, *, progress=None) -> RunResult:
         """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""

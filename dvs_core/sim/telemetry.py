@@ -53,6 +53,13 @@ class Telemetry:
     rows: list[np.ndarray] = field(default_factory=list)
 
     def append(self, **values: Any) -> None:
+        """One step's row: each named field with its width of values; a field not given is NaN (not
+        measured at that step).  A name that is not a field raises ValueError (a mistyped key would
+        otherwise leave its field NaN without a word)."""
+        unknown = sorted(set(values) - FIELDS.keys())
+        if unknown:
+            names = ", ".join(map(repr, unknown))
+            raise ValueError(f"unknown telemetry field(s) {names}; the fields are {', '.join(FIELDS)}")
         row = []
         for name, width in FIELDS.items():
             v = np.asarray(values.get(name, np.full(width, np.nan)), dtype=float).reshape(-1)
