@@ -149,6 +149,11 @@ class InitialPose(_Model):
         return make_pose(so3_exp(np.radians(self.rotation_deg)), np.asarray(self.translation_cm) / 100.0)
 
 
+FIG2_INITIAL = InitialPose(translation_cm=(-20.95, 21.77, -58.94), rotation_deg=(12.00, -9.60, 30.00))
+"""The paper's Fig. 2 initial pose T_c*c (66.2 cm, 33.7°; docs/design.md §2), the one copy in code: the
+scenarios paper-fig2-*.yaml hold the same numbers (tests/sim/test_scenarios.py checks it)."""
+
+
 class EstimatorSpec(_Model):
     kind: Literal["direct", "features"] = "direct"
     parallax: Literal["auto", "on", "off"] = "auto"
@@ -334,6 +339,14 @@ def load_named_yaml(model: type[M], directory: Path, name_or_path: str | Path, k
         raise ValueError(f"{kind} file {path} is not valid YAML: {exc}") from exc
     data.setdefault("name", path.stem)
     return model.model_validate(data)
+
+
+def small_images(assumed_au: float, assumed_av: float) -> dict[str, float]:
+    """Overrides for quick runs (the tests, ``--quick`` examples): 320×240 images with the true focal
+    lengths halved, the view of the 640×480 scenarios at a quarter of the pixels, and the assumed K̂
+    (α̂u, α̂v) — e.g. a scenario's own halved: plane 275/260, Fig. 2 450/400."""
+    camera = {"camera.width": 320, "camera.height": 240, "camera.au": 250.0, "camera.av": 250.0}
+    return {**camera, "assumed.au": float(assumed_au), "assumed.av": float(assumed_av)}
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -5,12 +5,10 @@
 
 import sys
 
-from _small import QUICK
-
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 
-overrides = QUICK if "--quick" in sys.argv else {}
+overrides = small_images(450.0, 400.0) if "--quick" in sys.argv else {}  # 320×240, K̂ 900/800 halved
 sim = Simulation(load_scenario("paper-fig2-saddle").with_overrides(overrides))
 result = sim.run()  # or: while sim.active: sim.step()
 print(result.summary())

@@ -8,9 +8,8 @@ import tempfile
 from pathlib import Path
 
 import yaml
-from _small import QUICK
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 
 base = load_scenario("plane").model_dump(mode="json")
@@ -23,6 +22,6 @@ with tempfile.TemporaryDirectory() as tmp:
     path.write_text(yaml.safe_dump(base, sort_keys=False))
     scenario = load_scenario(path)  # validated: a bad field raises a ValueError naming it
 if "--quick" in sys.argv:
-    scenario = scenario.with_overrides({**QUICK, "assumed.au": 325.0, "assumed.av": 270.0})
+    scenario = scenario.with_overrides(small_images(325.0, 270.0))
 result = Simulation(scenario).run()
 print(result.summary())

@@ -11,7 +11,8 @@ import sys
 import time
 
 import httpx
-from _small import QUICK
+
+from dvs_core.scenarios import small_images
 
 VARIANTS = {"K̂ = K (+10 %)": {}, "K̂ focal +80 %": {"assumed.au": 900.0, "assumed.av": 900.0}}
 
@@ -39,7 +40,7 @@ def compare(url: str, base: dict) -> None:
 
 
 if __name__ == "__main__":
-    base = {**QUICK, "assumed.au": 275.0, "assumed.av": 275.0} if "--quick" in sys.argv else {}
+    base = small_images(275.0, 275.0) if "--quick" in sys.argv else {}
     if "--url" in sys.argv:
         compare(sys.argv[sys.argv.index("--url") + 1], base)
     else:

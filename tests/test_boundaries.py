@@ -35,3 +35,12 @@ def test_method_never_imports_the_world(package):
 def test_feature_estimator_never_imports_the_world():
     mods = imported_modules(ROOT / "association" / "feature_estimator.py")
     assert not {m for m in mods if m.startswith("dvs_core.world")}
+
+
+def test_the_library_never_imports_the_demonstrator():
+    """dvs_core (its command line included) stands alone; app/ builds on it, never the reverse."""
+    files = sorted(ROOT.rglob("*.py"))
+    assert ROOT / "cli" / "__init__.py" in files
+    for f in files:
+        bad = {m for m in imported_modules(f) if m == "app" or m.startswith("app.")}
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"

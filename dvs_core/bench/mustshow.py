@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from dvs_core.camera import Camera
 from dvs_core.estimation import DirectEstimator, EstimatorOptions, Registration
 from dvs_core.geometry import make_pose, so3_exp
+from dvs_core.scenarios import FIG2_INITIAL
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.lighting import Lighting, Spot
 from dvs_core.world.renderer import Frame, Renderer
@@ -31,7 +32,7 @@ F64 = NDArray[np.float64]
 SMALL = ([1.5, -1.0, -2.0], [1.0, -1.5, 2.0])
 MEDIUM = ([14.0, -10.0, -4.0], [2.0, 3.0, 4.0])
 NEAR = ([3.0, -2.0, -3.0], [1.0, 2.0, 3.0])
-FIG2 = ([-20.95, 21.77, -58.94], [12.0, -9.6, 30.0])
+FIG2 = (FIG2_INITIAL.translation_cm, FIG2_INITIAL.rotation_deg)
 PAR4 = {"parallax": "on", "parallax_degree": 4}
 LIGHT = Lighting(gain=0.6, bias=25.0, spot=Spot(position=(0.05, -0.05, 0.0), radius=0.12, strength=0.4))
 

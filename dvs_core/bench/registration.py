@@ -39,6 +39,7 @@ from dvs_core.estimation.features import ReferenceFeatures
 from dvs_core.estimation.solver import solve_level
 from dvs_core.estimation.warp import GeoState
 from dvs_core.geometry import make_pose, sl3_exp, sl3_normalise, so3_exp
+from dvs_core.scenarios import FIG2_INITIAL
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import make_scene, reference_pose
@@ -69,7 +70,7 @@ FAMILIES: dict[str, tuple[str, list[float], list[float], float]] = {
     # name: (shape, t cm, θu deg, random spread)
     "plane-small": ("plane", [1.5, -1.0, -2.0], [1.0, -1.5, 2.0], 0.5),
     "saddle-small": ("saddle", [14.0, -10.0, -4.0], [2.0, 3.0, 4.0], 0.3),
-    "saddle-fig2": ("saddle", [-20.95, 21.77, -58.94], [12.0, -9.6, 30.0], 0.1),
+    "saddle-fig2": ("saddle", list(FIG2_INITIAL.translation_cm), list(FIG2_INITIAL.rotation_deg), 0.1),
 }
 
 

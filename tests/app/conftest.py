@@ -17,15 +17,9 @@ import httpx
 import pytest
 
 from app.serve import Demo
+from dvs_core.scenarios import small_images
 
-SMALL = {
-    "camera.width": 320,
-    "camera.height": 240,
-    "camera.au": 250.0,
-    "camera.av": 250.0,
-    "assumed.au": 275.0,
-    "assumed.av": 260.0,
-}
+SMALL = small_images(275.0, 260.0)  # the plane's K̂ (550/520) halved
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "artifacts"
 

@@ -13,7 +13,8 @@ from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.control import Controller, ControlOutput
-from dvs_core.geometry import make_pose, relative_rt, se3_exp, so3_exp, so3_log
+from dvs_core.geometry import relative_rt, se3_exp, so3_log
+from dvs_core.scenarios import FIG2_INITIAL
 
 F64 = NDArray[np.float64]
 
@@ -28,8 +29,7 @@ PLANE_D = 1.0
 
 def fig2_initial_pose() -> F64:
     """T_wc(0) = T_c*c of the paper's Fig. 2 (world = reference camera frame)."""
-    w = np.radians([12.00, -9.60, 30.00])
-    return make_pose(so3_exp(w), [-0.2095, 0.2177, -0.5894])
+    return FIG2_INITIAL.pose()
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.geometry import make_pose, so3_exp
+from dvs_core.scenarios import FIG2_INITIAL
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.lighting import Lighting
 from dvs_core.world.renderer import Frame, Renderer
@@ -25,7 +26,7 @@ F64 = NDArray[np.float64]
 TRUE_CAMERA = Camera.centred(640, 480, 500.0)
 K_HAT = TRUE_CAMERA.with_intrinsics(au=900.0, av=800.0)
 REGION = (212, 132, 216, 216)  # x0, y0, w, h: inside the 0.5 m object seen from 1 m
-FIG2 = ([-20.95, 21.77, -58.94], [12.0, -9.6, 30.0])  # T_c*c: cm, θu degrees
+FIG2 = (FIG2_INITIAL.translation_cm, FIG2_INITIAL.rotation_deg)  # T_c*c: cm, θu degrees
 
 
 @cache

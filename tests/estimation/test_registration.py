@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scenes import (
     K_HAT,
+    T_WC_REF,
     Lighting,
     Scene,
     displaced,
@@ -17,6 +18,7 @@ from scenes import (
 )
 
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core.scenarios import FIG2_INITIAL
 
 REGION = (200, 120, 240, 240)
 PLANE = Scene(k=0.0, size=0.5)
@@ -86,7 +88,7 @@ def test_lighting_gain_bias_and_spot(color):
 
 
 def test_paper_fig2_initial_pair_converges():
-    T = displaced([-20.95, 21.77, -58.94], [12.0, -9.6, 30.0])
+    T = T_WC_REF @ FIG2_INITIAL.pose()
     r, err = _register(SADDLE, T, parallax="auto", parallax_degree=4)
     print(f"Fig. 2 pair: error {err:.4f} px, {r.iterations} iterations, {r.ms:.0f} ms")
     assert r.ok and r.converged and not r.planar

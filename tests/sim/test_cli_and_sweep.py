@@ -7,17 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim.sweep import VARIANTS, format_table, report, run_sweep
 
-SMALL = [
-    "camera.width=320",
-    "camera.height=240",
-    "camera.au=250",
-    "camera.av=250",
-    "assumed.au=275",
-    "assumed.av=260",
-]
+SMALL = [f"{k}={v}" for k, v in small_images(275.0, 260.0).items()]  # the plane's K̂ (550/520) halved
 
 
 def test_dvs_run_writes_a_run_folder(tmp_path):

@@ -6,13 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 
-SMALL = {  # 320×240 keeps these runs short; K̂ is still wrong by 10 % / 4 %
-    "camera.width": 320, "camera.height": 240, "camera.au": 250, "camera.av": 250,
-    "assumed.au": 275, "assumed.av": 260,
-}
+SMALL = small_images(275.0, 260.0)  # 320×240 keeps these runs short; K̂ is still wrong by 10 % / 4 %
 
 
 @pytest.fixture(scope="module")

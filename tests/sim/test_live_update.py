@@ -10,14 +10,11 @@ import pytest
 
 from dvs_core.control import Controller
 from dvs_core.estimation.predictor import TwistPredictor
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 from dvs_core.sim.telemetry import FIELDS
 
-SMALL = {  # 320×240, focal lengths halved: the Fig. 2 view at a quarter of the pixels
-    "camera.width": 320, "camera.height": 240, "camera.au": 250, "camera.av": 250,
-    "assumed.au": 450, "assumed.av": 400,
-}
+SMALL = small_images(450.0, 400.0)  # the Fig. 2 view at a quarter of the pixels, its K̂ halved
 NUMERIC = [n for n in FIELDS if n not in ("reg_ms", "render_ms", "loop_ms")]  # not the timings
 
 

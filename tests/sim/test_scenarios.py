@@ -3,7 +3,7 @@ import pytest
 from pydantic import ValidationError
 
 from dvs_core.geometry import rotation_angle_deg
-from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, parse_assignments
+from dvs_core.scenarios import FIG2_INITIAL, Scenario, list_scenarios, load_scenario, parse_assignments
 from dvs_core.sim.lighting import spec_at
 
 
@@ -22,6 +22,10 @@ def test_fig2_initial_displacement_matches_the_paper():
     assert rotation_angle_deg(T[:3, :3]) == pytest.approx(33.7, abs=0.05)
     assert (sc.camera.au, sc.assumed.au, sc.assumed.av) == (500, 900, 800)
     assert (sc.control.waypoints, sc.control.lam, sc.control.gamma) == (100, 10, 10)
+    for name in ("paper-fig2-saddle", "paper-fig2-arm"):  # the scenario files hold the one Fig. 2 pose
+        assert load_scenario(name).initial == FIG2_INITIAL, name
+    assert FIG2_INITIAL.translation_cm == (-20.95, 21.77, -58.94)  # the paper's numbers, once
+    assert FIG2_INITIAL.rotation_deg == (12.0, -9.6, 30.0)
 
 
 def test_overrides_are_validated_and_name_the_field():

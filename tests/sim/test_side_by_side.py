@@ -8,18 +8,10 @@ import io
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim.compare import ComparisonSpec, Variant, run_comparison
 
-SMALL = {
-    "camera.width": 320,
-    "camera.height": 240,
-    "camera.au": 250.0,
-    "camera.av": 250.0,
-    "assumed.au": 275.0,
-    "assumed.av": 260.0,
-    "stop.max_steps": 12,
-}
+SMALL = {**small_images(275.0, 260.0), "stop.max_steps": 12}  # the plane's K̂ (550/520) halved
 
 
 def spec(*variants: tuple[str, dict]) -> ComparisonSpec:
@@ -76,7 +68,7 @@ def test_a_bad_override_names_its_variant():
 
 @pytest.mark.slow
 def test_dvs_compare_runs_a_lessons_comparison(tmp_path, capsys):
-    from dvs_core.sim.lesson_cli import main
+    from dvs_core.cli.compare import main
 
     assert main(["nope"]) == 2 and "unknown lesson" in capsys.readouterr().err
     assert main(["01-fig2"]) == 2 and "no comparison step" in capsys.readouterr().err

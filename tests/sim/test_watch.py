@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 from dvs_core.sim.watch import (
     DIVERGE_STEPS,
@@ -16,14 +16,7 @@ from dvs_core.sim.watch import (
     RmsWatch,
 )
 
-SMALL = {
-    "camera.width": 320,
-    "camera.height": 240,
-    "camera.au": 250,
-    "camera.av": 250,
-    "assumed.au": 450,
-    "assumed.av": 400,
-}
+SMALL = small_images(450.0, 400.0)  # Fig. 2's K̂ (900/800) halved
 
 
 def test_floor_limit_and_divergence_count():

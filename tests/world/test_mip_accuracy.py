@@ -15,13 +15,14 @@ import pytest
 from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
-from dvs_core.geometry import make_pose, so3_exp
+from dvs_core.geometry import make_pose
+from dvs_core.scenarios import FIG2_INITIAL
 from dvs_core.world import Renderer, make_scene, reference_pose
 from dvs_core.world.groundtruth import true_correspondences
 
 CAMERA = Camera.centred(640, 480, 500.0)  # the Fig. 2 set-up: 0.5 m object at 1 m, α = 500 px
 REGION = (212, 132, 216, 216)  # x0, y0, w, h: inside the object in the reference image
-FIG2 = make_pose(so3_exp(np.radians([12.0, -9.6, 30.0])), np.array([-20.95, 21.77, -58.94]) / 100.0)
+FIG2 = FIG2_INITIAL.pose()  # T_c*c
 
 
 def _translation_fit(a: NDArray[np.float32], b: NDArray[np.float32], sel: NDArray[np.bool_]) -> NDArray:

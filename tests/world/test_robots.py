@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dvs_core.geometry import inv_pose, make_pose, se3_exp, se3_log, so3_exp
+from dvs_core.scenarios import FIG2_INITIAL
 from dvs_core.world.robots import (
     ROBOTS,
     UR5_DH,
@@ -21,7 +22,7 @@ from dvs_core.world.robots import (
 
 T_REF = make_pose(t=[0.0, 0.0, -1.0])  # reference camera 1 m in front of the object, looking along +z
 # the paper's Fig. 2 initial pose, T_c*c (docs/design.md §2)
-T_INIT = T_REF @ make_pose(so3_exp(np.radians([12.0, -9.6, 30.0])), [-0.2095, 0.2177, -0.5894])
+T_INIT = T_REF @ FIG2_INITIAL.pose()
 
 
 def _rng() -> np.random.Generator:

@@ -3,15 +3,16 @@ import numpy as np
 import pytest
 
 from dvs_core.bench import render as render_bench
+from dvs_core.cli import snapshot
 from dvs_core.geometry import relative_rt, so3_log
-from dvs_core.world import snapshot
+from dvs_core.scenarios import FIG2_INITIAL
 
 
 def test_fig2_displaced_pose_is_the_papers_initial_pose():
     T = snapshot.displaced_pose()
     T_rel = np.linalg.inv(snapshot.reference_pose(1.0)) @ T  # T_c*c
-    assert np.allclose(T_rel[:3, 3] * 100, [-20.95, 21.77, -58.94])
-    assert np.allclose(np.degrees(so3_log(T_rel[:3, :3])), [12.0, -9.6, 30.0])
+    assert np.allclose(T_rel[:3, 3] * 100, FIG2_INITIAL.translation_cm)
+    assert np.allclose(np.degrees(so3_log(T_rel[:3, :3])), FIG2_INITIAL.rotation_deg)
     assert np.isclose(np.linalg.norm(T_rel[:3, 3]) * 100, 66.2, atol=0.05)
     R, t = relative_rt(T, snapshot.reference_pose(1.0))  # the paper's (R, t) is the inverse of T_c*c
     assert np.allclose(R, T_rel[:3, :3].T) and np.allclose(t, -T_rel[:3, :3].T @ T_rel[:3, 3])

@@ -1,8 +1,8 @@
 """``dvs snapshot --out DIR``: render the reference and the displaced image of a scene to PNG.
 
 Defaults reproduce the paper's Fig. 2 set-up: a 640×480 camera with αu = αv = 500 px, the saddle at
-1 m, and the displaced camera at the initial pose T_c*c (translation [−20.95, 21.77, −58.94] cm,
-rotation vector θu = [12.00, −9.60, 30.00]°), i.e. T_wc = T_wc* · T_c*c (docs/design.md §2).
+1 m, and the displaced camera at the paper's initial pose T_c*c (66.2 cm, 33.7°,
+:data:`dvs_core.scenarios.FIG2_INITIAL`), i.e. T_wc = T_wc* · T_c*c (docs/design.md §2).
 """
 
 from __future__ import annotations
@@ -15,26 +15,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
-from dvs_core.geometry import make_pose, so3_exp
+from dvs_core.scenarios import FIG2_INITIAL, InitialPose
 from dvs_core.world.renderer import Renderer
 from dvs_core.world.scene import make_scene, reference_pose
 from dvs_core.world.shapes import SHAPES
 from dvs_core.world.textures import TEXTURES
 
-FIG2_TRANSLATION_CM = (-20.95, 21.77, -58.94)
-FIG2_ROTATION_DEG = (12.00, -9.60, 30.00)
 
-__all__ = ["FIG2_ROTATION_DEG", "FIG2_TRANSLATION_CM", "displaced_pose", "main"]
-
-
-def displaced_pose(
-    translation_cm: tuple[float, float, float] = FIG2_TRANSLATION_CM,
-    rotation_deg: tuple[float, float, float] = FIG2_ROTATION_DEG,
-    distance: float = 1.0,
-) -> NDArray[np.float64]:
+def displaced_pose(initial: InitialPose = FIG2_INITIAL, distance: float = 1.0) -> NDArray[np.float64]:
     """T_wc = T_wc* · T_c*c for a displacement given in the reference camera frame (cm, θu in °)."""
-    T_rel = make_pose(so3_exp(np.radians(rotation_deg)), np.asarray(translation_cm, dtype=float) / 100.0)
-    return reference_pose(distance) @ T_rel
+    return reference_pose(distance) @ initial.pose()
 
 
 def _write(path: Path, image: NDArray[np.float32]) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..scenarios import add_overrides_argument, list_scenarios, load_scenario
-from .loop import Simulation
+from ..sim import Simulation
 
 
 def main(argv: list[str]) -> int:

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt
 
 from ..lessons import list_lessons, load_lesson
 from ..scenarios import add_overrides_argument
-from .compare import run_comparison
+from ..sim.compare import run_comparison
 
 
 def main(argv: list[str]) -> int:

@@ -1,0 +1,21 @@
+"""The ``dvs`` command line: the library's commands (:mod:`dvs_core.cli`) and ``dvs serve`` (app.cli.serve).
+
+    dvs serve | run | compare | sweep | snapshot | bench  [ARGS...]      (also: python -m app.cli ...)
+"""
+
+from __future__ import annotations
+
+import sys
+
+from dvs_core.cli import COMMANDS as LIBRARY_COMMANDS
+from dvs_core.cli import dispatch
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "serve": ("app.cli.serve", "start the demonstrator: engine thread + viser view + REST API"),
+    **LIBRARY_COMMANDS,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    description = "Direct visual servoing: library, headless runs, benchmarks and the web demonstrator."
+    return dispatch(list(sys.argv[1:] if argv is None else argv), COMMANDS, description=description)

@@ -1,0 +1,91 @@
+"""``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
+
+    dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
+              [--rate HZ] [--view-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
+
+Both servers bind --host (loopback by default) and answer only requests that name this server in
+Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
+loopback, --token (or the DVS_TOKEN environment variable) makes every REST request carry
+``Authorization: Bearer TOKEN``.
+
+Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs within a few seconds (the ports
+are free again), then exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+
+from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
+
+from ..security import LOOPBACK, TOKEN_ENV
+from ..serve import Demo
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="dvs serve", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    p.add_argument(
+        "--scenario", default="paper-fig2-saddle", help=f"one of {', '.join(list_scenarios())} or a YAML path"
+    )
+    p.add_argument("--host", default="127.0.0.1", help="bind address of both servers (default 127.0.0.1)")
+    p.add_argument("--viser-port", type=int, default=8080, help="browser view (default 8080)")
+    p.add_argument("--api-port", type=int, default=8000, help="REST API, docs at /docs (default 8000)")
+    p.add_argument(
+        "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
+    )
+    p.add_argument(
+        "--view-hz", type=float, default=10.0, help="display rate of the browser view, Hz (default 10)"
+    )
+    p.add_argument("--play", action="store_true", help="start the run on launch (default: paused at step 0)")
+    p.add_argument(
+        "--token",
+        default=os.environ.get(TOKEN_ENV),
+        help=f"REST requests must carry 'Authorization: Bearer TOKEN' (default: ${TOKEN_ENV}, if set)",
+    )
+    add_overrides_argument(
+        p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
+    )
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        overrides = parse_assignments(args.overrides)
+        demo = Demo(
+            args.scenario,
+            host=args.host,
+            viser_port=args.viser_port,
+            api_port=args.api_port,
+            rate=args.rate,
+            overrides=overrides,
+            token=args.token,
+            view_hz=args.view_hz,
+        )
+    except (ValueError, OSError) as exc:
+        print(f"dvs serve: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        demo.start(play=args.play)
+        print(f"dvs serve: view  {demo.viewer_url}", flush=True)
+        print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
+        if args.host.strip("[]") not in LOOPBACK and not args.token:
+            print(f"dvs serve: bound beyond loopback without a token (--token or ${TOKEN_ENV})", flush=True)
+        print("dvs serve: Ctrl-C to stop", flush=True)
+        stop.wait()
+    except RuntimeError as exc:
+        print(f"dvs serve: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        demo.close()
+    print("dvs serve: stopped", flush=True)
+    return 0

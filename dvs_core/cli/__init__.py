@@ -1,0 +1,40 @@
+"""The command line of the library: ``dvs run | compare | sweep | snapshot | bench`` (docs/design.md §8).
+
+One module per command, each exposing ``main(argv) -> int``; :func:`dispatch` imports it only when
+its command is called, so ``dvs --help`` is instant.  The demonstrator adds ``dvs serve`` on top
+(``app.cli``, the ``dvs`` console script); this package never imports ``app``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("dvs_core.cli.run", "run a scenario headless and write telemetry and figures"),
+    "compare": ("dvs_core.cli.compare", "run a lesson's side-by-side comparison headless: figure + CSV"),
+    "sweep": ("dvs_core.cli.sweep", "Monte-Carlo sweep of initial poses and calibration errors"),
+    "snapshot": ("dvs_core.cli.snapshot", "render a reference and a displaced image to PNG"),
+    "bench": (
+        "dvs_core.cli.bench",
+        "benchmarks: render, registration, generalisation, loop, association, features, all",
+    ),
+}
+"""command → (module with ``main(argv) -> int``, one line of help)."""
+
+
+def dispatch(argv: list[str], commands: dict[str, tuple[str, str]], *, description: str) -> int:
+    """``dvs COMMAND [ARGS...]``: the module of COMMAND in ``commands`` runs ARGS; its exit code."""
+    parser = argparse.ArgumentParser(
+        prog="dvs",
+        description=description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(f"  {name:<9} {doc}" for name, (_, doc) in commands.items()),
+    )
+    parser.add_argument("command", choices=sorted(commands), metavar="COMMAND", help="see below")
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.print_help()
+        return 0
+    args, rest = parser.parse_known_args(argv[:1])
+    module = importlib.import_module(commands[args.command][0])
+    return int(module.main([*rest, *argv[1:]]) or 0)
