@@ -86,7 +86,7 @@ def create_app(
         openapi_tags=[{"name": n, "description": d} for n, d in GROUPS.items()],
     )
     app.add_middleware(Guard, policy=policy or Policy())
-    app.add_exception_handler(RequestValidationError, _invalid)
+    app.exception_handler(RequestValidationError)(_invalid)
     app.include_router(live_router(engine, viewer_url=viewer_url))
     app.include_router(settings_router(engine))
     app.include_router(runs_router(runs))
