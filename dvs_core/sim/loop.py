@@ -451,7 +451,7 @@ class Simulation:
         return twist
 
     # ---- recording
-    def _ground_truth_now(self) -> dict[str, np.ndarray]:
+    def _ground_truth_now(self) -> dict[str, np.ndarray | float]:
         """GROUND TRUTH for the telemetry: the pose error T_c*c and where p*'s 3-D point projects."""
         t_err, r_err = self.ground_truth_pose_error()
         c = self.controller
@@ -459,8 +459,8 @@ class Simulation:
         return {
             "t_err": t_err,
             "r_err": r_err,
-            "t_err_norm": np.linalg.norm(t_err),
-            "r_err_deg": np.degrees(np.linalg.norm(r_err)),
+            "t_err_norm": float(np.linalg.norm(t_err)),
+            "r_err_deg": float(np.degrees(np.linalg.norm(r_err))),
             "cp_true": cp_true,
         }
 
@@ -469,7 +469,7 @@ class Simulation:
         reg: Registration,
         out: ControlOutput | None,
         twist: np.ndarray,
-        truth: dict[str, np.ndarray],
+        truth: dict[str, np.ndarray | float],
         *,
         render_ms: float,
         loop_ms: float,
