@@ -22,20 +22,13 @@ from pathlib import Path
 
 from PIL import Image
 
-from dvs_core.scenarios import add_overrides_argument, parse_assignments
+from dvs_core.scenarios import add_overrides_argument, parse_assignments, small_images
 
 from .browser import Browser
 from .loop_rate import HIDE_NOTICE
 from .serve import Demo
 
-HALF = {  # the paper's Fig. 2 task at half size: K 250 px, K̂ 450 / 400 px (the paper's 900 / 800)
-    "camera.width": 320,
-    "camera.height": 240,
-    "camera.au": 250.0,
-    "camera.av": 250.0,
-    "assumed.au": 450.0,
-    "assumed.av": 400.0,
-}
+HALF = small_images(450.0, 400.0)  # the paper's Fig. 2 task at half size: K̂ 450 / 400 px (its 900 / 800)
 MAX_BYTES = 200_000
 WIDTH, HEIGHT = 1400, 860
 
