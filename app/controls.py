@@ -56,7 +56,7 @@ class Controls:
         self.error = ""  # the last rejected GUI change, shown in the status line
         self._local = threading.local()
         self.gui = gui = server.gui
-        self.status = gui.add_markdown("starting …")
+        self.status = gui.add_html("starting …")  # viewer.status_line
         names = list_scenarios()
         name = engine.snapshot.scenario.name
         self.scenario = gui.add_dropdown("Scenario", names, initial_value=name if name in names else names[0])

@@ -1,20 +1,22 @@
 """Loop rate: the headless Simulation against the live demonstrator with no client and with one
 headless Chromium, side by side; and the README screenshot.
 
-    python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--view-hz 10] [--set K=V ...]
+    python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--view-hz 10] [--scene-hz 2]
+                            [--set K=V ...]
     python -m app.loop_rate --screenshot artifacts/screenshot.png --scenario paper-fig2-arm --steps 60
 
 Every condition runs the same scenario flat out (the engine at rate 0).  Each round goes through
 "headless" (a bare :class:`~dvs_core.sim.Simulation` stepped in a loop in this process, the live
 engine paused: what a scripted run gets), "none" (the live engine, no client: the view sends
-nothing) and "browser" (a headless Chromium on the viser page: the view sends everything, and the
-page's software-WebGL rendering shares the cores); each one resets the run, warms up for 2 s and
-counts steps for ``--seconds``.
+nothing) and "browser" (a headless Chromium on the viser page, a 1280×800 window at device pixel
+ratio 1: the view sends everything, and the page's software-WebGL rendering shares the cores); each
+one resets the run, warms up for 2 s and counts steps for ``--seconds``.
 Reported per condition (medians over rounds): steps/s and its ratio to headless, the per-step compute
-time (telemetry loop_ms: render + registration + control), this process's CPU seconds per step (all
-its threads) and the CPU load of the client's processes (cores busy), which share the machine; for
-the browser, the page's frame rate (requestAnimationFrame callbacks per second: how smooth the page
-is) and the WebGL frames it drew per second (three.js renders only when the scene changed).
+time (telemetry loop_ms: render + registration + control), the budget of the cores — this process's
+(all its threads: the loop, the view, the servers) and the client's processes' — and, for the
+browser, the updates the view sent per second (3-D scene, image panels), the page's frame rate
+(requestAnimationFrame callbacks per second: how smooth the page is) and the WebGL frames it drew
+per second (viser's client draws the 3-D scene only for a moment after it changed).
 """
 
 from __future__ import annotations
@@ -33,8 +35,10 @@ from dvs_core.sim import Simulation
 
 from .browser import Browser
 from .serve import Demo
+from .viewer import SCENE_HZ
 
 WARMUP_S = 2.0
+WINDOW = (1280, 800)  # the browser's viewport, CSS px at device pixel ratio 1 (a laptop's window)
 HIDE_NOTICE = """[...document.querySelectorAll('div')]
   .filter(d => d.innerText && d.innerText.startsWith('Software WebGL') && d.offsetHeight < 200)
   .forEach(d => d.style.display = 'none'); true"""
@@ -93,6 +97,7 @@ def _headless(scenario: Scenario, seconds: float, client_pid: int) -> dict[str, 
         "steps_per_s": (k1 - k0) / (t1 - t0),
         "loop_ms": float(np.median(sim.telemetry.arrays(k0)["loop_ms"])),
         "cpu_s_per_step": (c1 - c0) / (k1 - k0),
+        "own_cores": (c1 - c0) / (t1 - t0),
         "client_cores": (b1 - b0) / (t1 - t0),
     }
 
@@ -100,14 +105,16 @@ def _headless(scenario: Scenario, seconds: float, client_pid: int) -> dict[str, 
 def _round(demo: Demo, seconds: float, client_pid: int, page: Browser | None = None) -> dict[str, float]:
     """One reset-and-run round: steps/s, median loop_ms, own CPU s per step, client cores busy (and
     with ``page``, its frame rate and WebGL frames per second)."""
-    eng = demo.engine
+    eng, sent = demo.engine, demo.viewer.sent
     eng.call("reset")
     eng.call("start")
     time.sleep(WARMUP_S)
     f0 = page.evaluate(PAGE_FRAMES) if page else (0, 0)
     s0, t0, c0, b0 = eng.snapshot, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
+    n0 = dict(sent)
     time.sleep(seconds)
     s1, t1, c1, b1 = eng.snapshot, time.perf_counter(), time.process_time(), _tree_cpu_s(client_pid)
+    n1 = dict(sent)
     f1 = page.evaluate(PAGE_FRAMES) if page else (0, 0)
     eng.call("pause")
     steps = s1.k - s0.k
@@ -119,9 +126,12 @@ def _round(demo: Demo, seconds: float, client_pid: int, page: Browser | None = N
         "steps_per_s": steps / (t1 - t0),
         "loop_ms": float(np.median(s1.telemetry(s0.k)["loop_ms"])),
         "cpu_s_per_step": (c1 - c0) / steps,
+        "own_cores": (c1 - c0) / (t1 - t0),
         "client_cores": (b1 - b0) / (t1 - t0),
     }
     if page:
+        out["scene_hz"] = (n1["scene"] - n0["scene"]) / (t1 - t0)
+        out["panels_hz"] = (n1["images"] - n0["images"]) / (t1 - t0)
         out["page_fps"] = (f1[0] - f0[0]) / (t1 - t0)
         out["webgl_fps"] = (f1[1] - f0[1]) / (t1 - t0)
     return out
@@ -129,7 +139,7 @@ def _round(demo: Demo, seconds: float, client_pid: int, page: Browser | None = N
 
 def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, float]]:
     rows: dict[str, list[dict[str, float]]] = {"headless": [], "none": [], "browser": []}
-    with Browser(timeout=60) as b:
+    with Browser(width=WINDOW[0], height=WINDOW[1], timeout=60) as b:
         for _ in range(rounds):
             b.open("about:blank")
             rows["headless"].append(_headless(demo.engine.snapshot.scenario, seconds, b.pid))
@@ -149,15 +159,16 @@ def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, f
 
 def table(result: dict[str, dict[str, float]]) -> str:
     """The conditions side by side (the JSON below it has every figure)."""
+    nan = float("nan")
     lines = [
-        f"{'condition':<10} {'steps/s':>8} {'× headless':>10} {'loop ms':>8} {'client cores':>12} "
-        f"{'page fps':>8} {'WebGL fps':>9}"
+        f"{'condition':<10} {'steps/s':>8} {'× headless':>10} {'loop ms':>8} {'own cores':>9} "
+        f"{'client cores':>12} {'3-D Hz':>6} {'panels Hz':>9} {'page fps':>8} {'WebGL fps':>9}"
     ]
     for cond, r in result.items():
         lines.append(
             f"{cond:<10} {r['steps_per_s']:>8.2f} {r['vs_headless']:>10.2f} {r['loop_ms']:>8.1f} "
-            f"{r['client_cores']:>12.2f} {r.get('page_fps', float('nan')):>8.1f} "
-            f"{r.get('webgl_fps', float('nan')):>9.1f}"
+            f"{r['own_cores']:>9.2f} {r['client_cores']:>12.2f} {r.get('scene_hz', nan):>6.1f} "
+            f"{r.get('panels_hz', nan):>9.1f} {r.get('page_fps', nan):>8.1f} {r.get('webgl_fps', nan):>9.1f}"
         )
     return "\n".join(lines)
 
@@ -181,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="plane")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--rounds", type=int, default=2)
-    p.add_argument("--view-hz", type=float, default=10.0, help="display rate of the live view, Hz")
+    p.add_argument("--view-hz", type=float, default=10.0, help="rate of the status and image panels, Hz")
+    p.add_argument("--scene-hz", type=float, default=SCENE_HZ, help="rate of the 3-D scene while playing, Hz")
     add_overrides_argument(p)
     p.add_argument("--screenshot", type=Path, default=None, help="only take the README screenshot")
     p.add_argument("--steps", type=int, default=60, help="screenshot after this many steps")
@@ -190,7 +202,13 @@ def main(argv: list[str] | None = None) -> int:
     overrides = {"stop.max_steps": 100000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
     overrides |= parse_assignments(args.overrides)
     demo = Demo(
-        args.scenario, viser_port=_port(), api_port=_port(), rate=0, overrides=overrides, view_hz=args.view_hz
+        args.scenario,
+        viser_port=_port(),
+        api_port=_port(),
+        rate=0,
+        overrides=overrides,
+        view_hz=args.view_hz,
+        scene_hz=args.scene_hz,
     )
     try:
         demo.start(play=False)
@@ -200,7 +218,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             result = measure(demo, seconds=args.seconds, rounds=args.rounds)
             print(
-                f"{args.scenario}, engine flat out, view {args.view_hz:g} Hz, medians of {args.rounds} rounds"
+                f"{args.scenario}, engine flat out, panels {args.view_hz:g} Hz, "
+                f"3-D scene {args.scene_hz:g} Hz, browser window {WINDOW[0]}×{WINDOW[1]}, "
+                f"medians of {args.rounds} rounds, "
+                f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
             )
             print(table(result))
             print(json.dumps(result, indent=2))

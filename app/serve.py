@@ -1,7 +1,7 @@
 """``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
 
     dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
-              [--rate HZ] [--view-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
+              [--rate HZ] [--view-hz HZ] [--scene-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
@@ -31,7 +31,7 @@ from .compare import manager_for
 from .engine import Engine
 from .runs import RunManager
 from .security import LOOPBACK, TOKEN_ENV, Policy, guarded_websockets
-from .viewer import Viewer
+from .viewer import SCENE_HZ, Viewer
 
 
 class Demo:
@@ -54,13 +54,14 @@ class Demo:
         max_stored: int = 20,
         token: str | None = None,
         view_hz: float = 10.0,
+        scene_hz: float = SCENE_HZ,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         self.host = host
         self.policy = Policy.for_bind(host, token)
         self.engine = Engine(sc, rate=rate, defaults=overrides)
         with guarded_websockets(self.policy):
-            self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz)
+            self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz, scene_hz=scene_hz)
         self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
         self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
         self.api_url = f"http://{host}:{api_port}"
@@ -117,7 +118,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )
     p.add_argument(
-        "--view-hz", type=float, default=10.0, help="display rate of the browser view, Hz (default 10)"
+        "--view-hz",
+        type=float,
+        default=10.0,
+        help="display rate of the status and the image panels, Hz (default 10)",
+    )
+    p.add_argument(
+        "--scene-hz",
+        type=float,
+        default=SCENE_HZ,
+        help=f"update rate of the 3-D scene while playing, Hz (default {SCENE_HZ:g})",
     )
     p.add_argument("--play", action="store_true", help="start the run on launch (default: paused at step 0)")
     p.add_argument(
@@ -144,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             overrides=overrides,
             token=args.token,
             view_hz=args.view_hz,
+            scene_hz=args.scene_hz,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)

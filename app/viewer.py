@@ -3,12 +3,16 @@
 A refresh thread reads the engine's snapshots at ``view_hz`` (10 Hz by default, ``dvs serve
 --view-hz``) and updates every handle in place — one trajectory node whose points are replaced, one
 frustum per camera whose pose and image change — never a new node per step.  The display rate is
-decoupled from the control rate: the status line follows every tick; the rest is sent only while a
-browser is connected, while playing the 3-D nodes at most at ``view_hz``, the image panels (the
-snapshot's views, made here at first use, not in the engine thread) at most at ``view_hz`` and at most
-MAX_DUTY of this thread's time, the charts at most every PLOT_PERIOD_S.  The textured objects are
-sent once per world, unlit and with the background cropped to what the cameras see, which a
-software-WebGL browser draws several times faster.  Nothing here touches the Simulation.
+decoupled from the control rate, and nothing is sent while no browser is connected.  While playing,
+the status line and the image panels (the snapshot's views, made here at first use, not in the
+engine thread; at most MAX_DUTY of this thread's time) follow at most at ``view_hz``, the charts at
+most every PLOT_PERIOD_S, and the 3-D scene at most at ``scene_hz`` (2 Hz by default, ``dvs serve
+--scene-hz``), in one message window with that tick's panels.  The split is what a software-WebGL
+browser can afford: a window with any 3-D change makes viser's client redraw the scene continuously
+for a quarter of a second (a frame of this scene takes tens of ms on SwiftShader), a window of
+GUI-only changes (status, panels, charts) redraws no 3-D frame.  The textured objects are sent once
+per world, unlit and with the background cropped to what the cameras see, which a software-WebGL
+browser draws several times faster.  Nothing here touches the Simulation.
 
 Scene (world frame of dvs_core.world.scene, y down): the textured object and background, world axes,
 the reference camera c* (green frustum with I*) and the current camera c (blue frustum with I), the
@@ -19,6 +23,7 @@ current image and the photometric error, each with the control point's planned (
 
 from __future__ import annotations
 
+import html
 import json
 import struct
 import sys
@@ -42,12 +47,14 @@ FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
 JPEG_QUALITY = 75
 MAX_POINTS = 600  # plot samples per series (decimated beyond)
 PLOT_PERIOD_S = 0.5  # the plots are re-sent at most this often while the run is playing
+SCENE_HZ = 2.0  # default rate of the 3-D scene's updates while playing (each costs the client ~0.25 s)
 MAX_DUTY = 0.25  # the heavy views take at most this fraction of the refresh thread's time
 FRUSTUM_SCALE = 0.12
 FRUSTUM_LINE = 0.004  # frustum edges, m (viser's 0.02 made fat lines, most of a software frame's fill)
 BACKGROUND_HALF = 1.0  # the 3-D view draws the background's central 2 m square (the cameras see ≈ 1 m)
 XYZ = ("x", "y", "z")
 T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
+STATUS_HTML = '<div style="font-size:0.875rem;line-height:1.55;padding:0 0.75rem 0.5rem">{}</div>'
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
 
 NODES = ("/world/axes", "/cameras/reference", "/cameras/current", "/trajectory", "/robot")
@@ -114,12 +121,20 @@ class Viewer:
     """The viser server of the demonstrator; ``start()`` launches its refresh thread."""
 
     def __init__(
-        self, engine: Engine, *, host: str = "127.0.0.1", port: int = 8080, view_hz: float = 10.0
+        self,
+        engine: Engine,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        view_hz: float = 10.0,
+        scene_hz: float = SCENE_HZ,
     ) -> None:
-        if not (np.isfinite(view_hz) and 0 < view_hz <= 60):
-            raise ValueError(f"view_hz must be in (0, 60], got {view_hz!r}")
+        for name, hz in (("view_hz", view_hz), ("scene_hz", scene_hz)):
+            if not (np.isfinite(hz) and 0 < hz <= 60):
+                raise ValueError(f"{name} must be in (0, 60], got {hz!r}")
         self.engine = engine
         self.period = 1.0 / view_hz
+        self.scene_period = 1.0 / scene_hz
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("-y")
         self.server.scene.add_light_ambient("/light", intensity=0.6)
@@ -141,6 +156,7 @@ class Viewer:
         self._meshes: list[viser.GlbHandle] = []  # the objects of that world
         self._drawn_version = -1
         self._due = {"scene": -np.inf, "images": -np.inf, "plots": -np.inf}  # next update while playing
+        self.sent = {"scene": 0, "images": 0, "plots": 0}  # updates sent so far, per part
         self._refresh_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
@@ -306,6 +322,10 @@ class Viewer:
     def _refresh(self, snap: Snapshot, *, force: bool) -> None:
         if not force and not self.server.get_clients():
             return  # nobody is looking: even the status line would cost the loop for nothing
+        with self.server.atomic():  # one message window per tick: the client applies it at once
+            self._update(snap, force=force)
+
+    def _update(self, snap: Snapshot, *, force: bool) -> None:
         # every tick: the settings (a rejected GUI edit is put back) and the status line
         self.controls.sync(snap)
         status = status_line(snap, self.controls.error)
@@ -319,21 +339,32 @@ class Viewer:
             self._drawn_run = snap.run
         every = force or new_run or not snap.playing  # else each part when it is due
         t0 = time.perf_counter()
-        if not (every or t0 >= self._due["scene"]):
+        due = {part: every or t0 >= when for part, when in self._due.items()}
+        due["images"] |= due["scene"]  # the current frustum shows the current panel's image
+        if not (due["images"] or due["plots"]):
             return
         self._drawn_version = snap.version
         tel = snap.telemetry()
-        with self.server.atomic():
-            self.frustum.wxyz, self.frustum.position = _wxyz(snap.T_wc), snap.T_wc[:3, 3]
-            self.trajectory.points = _segments(self._trajectory(snap, tel["t_err"]))
-            self.robot.points = _segments(snap.links)
-            self._due["scene"] = t0 + self.period
-            if every or t0 >= self._due["images"]:
-                self._images(snap, tel)  # makes the snapshot's views: the costly part
-                self._due["images"] = t0 + max(self.period, (time.perf_counter() - t0) / MAX_DUTY)
-            if every or t0 >= self._due["plots"]:
-                self._plots(tel)
-                self._due["plots"] = t0 + PLOT_PERIOD_S
+        if due["scene"]:
+            self._scene(snap, tel)
+            self._due["scene"] = t0 + self.scene_period
+        if due["images"]:
+            self._images(snap, tel)  # makes the snapshot's views: the costly part
+            self._due["images"] = t0 + max(self.period, (time.perf_counter() - t0) / MAX_DUTY)
+        if due["plots"]:
+            self._plots(tel)
+            self._due["plots"] = t0 + PLOT_PERIOD_S
+        for part, sent in due.items():
+            self.sent[part] += sent
+
+    def _scene(self, snap: Snapshot, tel: dict[str, np.ndarray]) -> None:
+        """The 3-D nodes that follow the run: the current camera (pose and image), its trajectory
+        and the robot's links."""
+        self.frustum.wxyz, self.frustum.position = _wxyz(snap.T_wc), snap.T_wc[:3, 3]
+        v = snap.views
+        self.frustum.image = shrink(v.initial if v.current is None else v.current, FRUSTUM_WIDTH)[0]
+        self.trajectory.points = _segments(self._trajectory(snap, tel["t_err"]))
+        self.robot.points = _segments(snap.links)
 
     @staticmethod
     def _trajectory(snap: Snapshot, t_err: np.ndarray) -> np.ndarray:
@@ -350,7 +381,6 @@ class Viewer:
         error = v.initial_error if v.error is None else v.error
         cur, s = shrink(current, PANEL_WIDTH)
         self.img_current.image = annotate(cur, scale=s, **paths)
-        self.frustum.image = shrink(current, FRUSTUM_WIDTH)[0]
         err, s = shrink(error, PANEL_WIDTH)
         self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
 
@@ -372,18 +402,21 @@ def _fmt(value: float, spec: str, unit: str = "") -> str:
 
 
 def status_line(snap: Snapshot, gui_error: str = "") -> str:
-    """Markdown: phase, step, simulated time and the loop's real rate; what the method sees (‖ε_v‖,
-    ‖ε_ω‖ of the control error, the RMS grey-level error of the registration (32)); the ground-truth
-    pose error (final when done).  Unknown values (before step 0, a rate while paused) read "—"."""
+    """HTML (viser's HTML widget: a tenth of a markdown one's cost to the page at every tick): phase,
+    step, simulated time and the loop's real rate, in steps/s and as simulated seconds per real
+    second; what the method sees (‖ε_v‖, ‖ε_ω‖ of the control error, the RMS grey-level error of the
+    registration (32)); the ground-truth pose error (final when done).  Unknown values (before step 0,
+    a rate while paused) read "—"."""
     ev, ew = (float(np.linalg.norm(snap.eps[i : i + 3])) for i in (0, 3))
     t_mm, r_deg = 1000.0 * float(np.linalg.norm(snap.t_err)), float(np.degrees(np.linalg.norm(snap.r_err)))
     final = "final " if snap.phase not in ("ready", "running") else ""
-    head = f"**{snap.scenario.name}** · **{snap.phase}**{' (playing)' if snap.playing else ''}"
-    rate = _fmt(snap.hz if snap.hz > 0 else np.nan, ".1f", " steps/s")
+    name, phase = html.escape(snap.scenario.name), html.escape(snap.phase)
+    head = f"<b>{name}</b> · <b>{phase}</b>{' (playing)' if snap.playing else ''}"
+    rate = f"{snap.hz:.1f} steps/s ({snap.hz * snap.scenario.dt:.2f}× real time)" if snap.hz > 0 else "—"
     lines = [
         f"{head} · step {snap.k} · simulated t {_fmt(snap.t, '.2f', ' s')} · real rate {rate}",
         f"{final}method: ‖εv‖ {_fmt(ev, '.2e')} · ‖εω‖ {_fmt(ew, '.2e')} · RMS {_fmt(snap.rms, '.2f')} grey",
         f"{final}ground truth: pose error {t_mm:.2f} mm / {r_deg:.3f}°",
     ]
-    lines += [f"_{m}_" for m in (snap.reason, snap.message, gui_error) if m]
-    return "  \n".join(lines)
+    lines += [f"<i>{html.escape(m)}</i>" for m in (snap.reason, snap.message, gui_error) if m]
+    return STATUS_HTML.format("<br>".join(lines))

@@ -53,7 +53,7 @@ def test_switching_scenario_replaces_the_object_node(api, demo):
         viewer.refresh()
         assert "/world/plane" not in nodes and "/world/saddle" in nodes
         assert np.array_equal(viewer.img_current.image, demo.engine.snapshot.views.initial)
-        assert "**paper-fig2-saddle** · **ready** · step 0" in viewer.controls.status.content
+        assert "<b>paper-fig2-saddle</b> · <b>ready</b> · step 0" in viewer.controls.status.content
     finally:
         assert api.put("/scenario", json={"name": "plane"}).status_code == 200
     viewer.refresh()
