@@ -101,11 +101,11 @@ class ViewSource:
     def views(self) -> Views:
         if self.image is None or self.registration is None or self.error_image is None:
             return self.initial
-        crop = self.error_image(self.image, self.registration)  # over the template's box
-        full = np.full(self.image.shape[:2] + crop.shape[2:], np.nan, dtype=np.float32)
+        crop = error_rgb(self.error_image(self.image, self.registration))  # over the template's box
+        full = np.zeros((*self.image.shape[:2], 3), dtype=np.uint8)  # black outside it
         x0, y0 = self.box[:2]
         full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
-        return replace(self.initial, current=_frozen(to_rgb8(self.image)), error=_frozen(error_rgb(full)))
+        return replace(self.initial, current=_frozen(to_rgb8(self.image)), error=_frozen(full))
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,8 @@ def to_rgb8(image: np.ndarray) -> U8:
     a = np.asarray(image, dtype=np.float32)
     if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
         raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {a.shape}")
-    a = np.clip(np.nan_to_num(a, nan=0.0), 0, 255).astype(np.uint8)
-    return np.repeat(a[:, :, None], 3, axis=2) if a.ndim == 2 else a
+    a = np.clip(np.nan_to_num(a, nan=0.0), 0, 255, out=np.empty_like(a)).astype(np.uint8)
+    return cv2.cvtColor(a, cv2.COLOR_GRAY2RGB) if a.ndim == 2 else a
 
 
 def error_rgb(error: np.ndarray) -> U8:

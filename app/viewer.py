@@ -4,15 +4,15 @@ A refresh thread reads the engine's snapshots at ``view_hz`` (10 Hz by default, 
 --view-hz``) and updates every handle in place — one trajectory node whose points are replaced, one
 frustum per camera whose pose and image change — never a new node per step.  The display rate is
 decoupled from the control rate, and nothing is sent while no browser is connected.  While playing,
-the status line and the image panels (the snapshot's views, made here at first use, not in the
-engine thread; at most MAX_DUTY of this thread's time) follow at most at ``view_hz``, the charts at
-most every PLOT_PERIOD_S, and the 3-D scene at most at ``scene_hz`` (2 Hz by default, ``dvs serve
---scene-hz``), in one message window with that tick's panels.  The split is what a software-WebGL
-browser can afford: a window with any 3-D change makes viser's client redraw the scene continuously
-for a quarter of a second (a frame of this scene takes tens of ms on SwiftShader), a window of
-GUI-only changes (status, panels, charts) redraws no 3-D frame.  The textured objects are sent once
-per world, unlit and with the background cropped to what the cameras see, which a software-WebGL
-browser draws several times faster.  Nothing here touches the Simulation.
+the status line and the panels of I and of the photometric error (the snapshot's views, made here at
+first use, not in the engine thread; at most MAX_DUTY of this thread's time) follow at most at
+``view_hz``; the charts and the I* panel (whose paths alone change) at most every PLOT_PERIOD_S; the
+3-D scene at most at ``scene_hz`` (1 Hz by default, ``dvs serve --scene-hz``).  Each tick is one
+message window.  The split is what a software-WebGL browser can afford: viser's client redraws the
+3-D scene continuously for 0.25 s after any window with a 3-D change (≈ 0.25 s of a core here, a
+frame taking 50–90 ms on SwiftShader), and not at all for a window of GUI-only changes.  The
+textured objects are sent once per world, unlit and with the background cropped to what the cameras
+see, which a software-WebGL browser draws several times faster.  Nothing here touches the Simulation.
 
 Scene (world frame of dvs_core.world.scene, y down): the textured object and background, world axes,
 the reference camera c* (green frustum with I*) and the current camera c (blue frustum with I), the
@@ -46,8 +46,8 @@ PANEL_WIDTH = 320  # display width of the panel images, px
 FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
 JPEG_QUALITY = 75
 MAX_POINTS = 600  # plot samples per series (decimated beyond)
-PLOT_PERIOD_S = 0.5  # the plots are re-sent at most this often while the run is playing
-SCENE_HZ = 2.0  # default rate of the 3-D scene's updates while playing (each costs the client ~0.25 s)
+PLOT_PERIOD_S = 0.5  # the plots and the I* panel are re-sent at most this often while playing
+SCENE_HZ = 1.0  # default rate of the 3-D scene's updates while playing (each costs the client ~0.25 s)
 MAX_DUTY = 0.25  # the heavy views take at most this fraction of the refresh thread's time
 FRUSTUM_SCALE = 0.12
 FRUSTUM_LINE = 0.004  # frustum edges, m (viser's 0.02 made fat lines, most of a software frame's fill)
@@ -57,6 +57,7 @@ T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
 STATUS_HTML = '<div style="font-size:0.875rem;line-height:1.55;padding:0 0.75rem 0.5rem">{}</div>'
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
 
+PARTS = ("scene", "images", "reference", "plots")  # what the refresh sends, each at its own rate
 NODES = ("/world/axes", "/cameras/reference", "/cameras/current", "/trajectory", "/robot")
 
 
@@ -155,8 +156,8 @@ class Viewer:
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._meshes: list[viser.GlbHandle] = []  # the objects of that world
         self._drawn_version = -1
-        self._due = {"scene": -np.inf, "images": -np.inf, "plots": -np.inf}  # next update while playing
-        self.sent = {"scene": 0, "images": 0, "plots": 0}  # updates sent so far, per part
+        self._due = dict.fromkeys(PARTS, -np.inf)  # next update of each part while playing
+        self.sent = dict.fromkeys(PARTS, 0)  # updates sent so far, per part
         self._refresh_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="dvs-viewer", daemon=True)
@@ -348,9 +349,11 @@ class Viewer:
         if due["scene"]:
             self._scene(snap, tel)
             self._due["scene"] = t0 + self.scene_period
+        due["reference"] &= due["images"]
         if due["images"]:
-            self._images(snap, tel)  # makes the snapshot's views: the costly part
+            self._images(snap, tel, reference=due["reference"])  # makes the snapshot's views: costly
             self._due["images"] = t0 + max(self.period, (time.perf_counter() - t0) / MAX_DUTY)
+            self._due["reference"] = t0 + PLOT_PERIOD_S if due["reference"] else self._due["reference"]
         if due["plots"]:
             self._plots(tel)
             self._due["plots"] = t0 + PLOT_PERIOD_S
@@ -372,11 +375,13 @@ class Viewer:
         T = snap.scene.T_wc_ref
         return np.vstack([t_err @ T[:3, :3].T + T[:3, 3], snap.T_wc[None, :3, 3]])
 
-    def _images(self, snap: Snapshot, tel: dict[str, np.ndarray]) -> None:
+    def _images(self, snap: Snapshot, tel: dict[str, np.ndarray], *, reference: bool = True) -> None:
+        """The image panels; I* (whose paths alone change) only with ``reference``."""
         v = snap.views
         paths = {"planned": tel["cp_planned"], "actual": tel["cp_actual"], "p_star": snap.p_star}
-        ref, s = shrink(v.reference, PANEL_WIDTH)
-        self.img_reference.image = annotate(ref, box=snap.template_box, scale=s, **paths)
+        if reference:
+            ref, s = shrink(v.reference, PANEL_WIDTH)
+            self.img_reference.image = annotate(ref, box=snap.template_box, scale=s, **paths)
         current = v.initial if v.current is None else v.current  # before step 0: what it will see
         error = v.initial_error if v.error is None else v.error
         cur, s = shrink(current, PANEL_WIDTH)

@@ -1,5 +1,6 @@
 """The display does not cost the control loop: the engine publishes without making images, nobody
-makes them while no browser is connected, and the 3-D scene is cheap for a software-WebGL client."""
+makes them while no browser is connected, the 3-D scene is cheap for a software-WebGL client, and
+while playing only the 3-D updates (at ``scene_hz``) make the page redraw its 3-D view."""
 
 from __future__ import annotations
 
@@ -9,9 +10,11 @@ import struct
 import time
 
 import numpy as np
+import pytest
 import trimesh
 
-from app.viewer import BACKGROUND_HALF, displayed, textured, unlit_glb
+from app.browser import Browser, available
+from app.viewer import BACKGROUND_HALF, SCENE_HZ, Viewer, displayed, textured, unlit_glb
 
 
 def test_the_engine_publishes_without_making_views_and_nobody_makes_them_without_a_client(api, demo):
@@ -55,3 +58,59 @@ def test_the_3d_objects_are_sent_unlit_with_the_background_cropped(demo):
     back = trimesh.load(io.BytesIO(glb), file_type="glb", force="mesh")  # still a valid GLB
     assert len(back.faces) == len(shown.faces)
     np.testing.assert_allclose(back.visual.uv, shown.visual.uv, atol=1e-6)
+
+
+COUNT_REDRAWS = """(() => {  // counts the page's redraw requests: viser's client asks for 0.25 s of 3-D
+  const m = window.__viserMutable;  // frames at every message window it cannot apply without one
+  if (!m.__dvsCounted) {
+    const request = m.requestRender;
+    m.requestRender = () => { window.__redraws += 1; request(); };
+    m.__dvsCounted = true;
+  }
+  window.__redraws = 0;
+  window.__panels = 0;  // and the image panels' new pictures (each update is a new blob URL)
+  new MutationObserver(ms => { window.__panels += ms.length; })
+    .observe(document.body, {subtree: true, attributes: true, attributeFilter: ['src']});
+  return true;
+})()"""
+
+
+def _watch(b: Browser, viewer: Viewer, seconds: float) -> tuple[int, int, dict[str, int], float]:
+    """3-D redraws the page asked for, panel pictures it received, the updates the view sent, and
+    the seconds that took (``seconds`` and the DevTools round trips)."""
+    b.evaluate(COUNT_REDRAWS)
+    n0, t0 = dict(viewer.sent), time.perf_counter()
+    time.sleep(seconds)
+    n1, t1 = dict(viewer.sent), time.perf_counter()
+    redraws, panels = b.evaluate("window.__redraws"), b.evaluate("window.__panels")
+    return redraws, panels, {k: n1[k] - n0[k] for k in n1}, t1 - t0
+
+
+@pytest.mark.skipif(available() is None, reason="chromium is not installed")
+def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redraw(api, demo):
+    """In a real Chromium: while the run plays, the status, the image panels and the charts (at
+    ``view_hz``) change on the page without a 3-D redraw; the 3-D updates (at ``scene_hz``) ask for
+    them."""
+    viewer = demo.viewer
+    with Browser(timeout=60) as b:
+        b.open(demo.viewer_url)
+        b.wait_for("document.body.innerText.includes('plane ·')")
+        try:
+            viewer.scene_period = 3600.0  # the new run's scene goes at once, then none while playing
+            api.post("/run/reset")
+            api.post("/run/start")
+            demo.engine.wait(lambda s: s.k >= 2, timeout=60)
+            time.sleep(0.5)
+            redraws, panels, sent, _ = _watch(b, viewer, 3.0)
+            assert sent["scene"] == 0 and sent["images"] >= 3 and sent["plots"] >= 3, sent
+            assert panels >= 3  # the I and error panels went on changing on the page …
+            assert redraws == 0  # … and no window of it asked the 3-D view to redraw
+            viewer.scene_period = 0.5  # from the next run on
+            api.post("/run/reset")
+            api.post("/run/start")
+            redraws, _, sent, seconds = _watch(b, viewer, 3.0)
+            assert 3 <= sent["scene"] <= seconds / 0.5 + 1, (sent, seconds)
+            assert redraws >= sent["scene"] - 1  # each 3-D update asks (its image, when decoded, too)
+        finally:
+            api.post("/run/pause")
+            viewer.scene_period = 1.0 / SCENE_HZ
