@@ -21,7 +21,7 @@ from .compare import manager_for
 from .engine import Engine
 from .runs import RunManager
 from .security import Policy, guarded_websockets
-from .viewer import Viewer
+from .viewer import SCENE_HZ, Viewer
 
 
 class Demo:
@@ -44,13 +44,14 @@ class Demo:
         max_stored: int = 20,
         token: str | None = None,
         view_hz: float = 10.0,
+        scene_hz: float = SCENE_HZ,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         self.host = host
         self.policy = Policy.for_bind(host, token)
         self.engine = Engine(sc, rate=rate, defaults=overrides)
         with guarded_websockets(self.policy):
-            self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz)
+            self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz, scene_hz=scene_hz)
         self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
         self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
         self.api_url = f"http://{host}:{api_port}"

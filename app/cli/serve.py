@@ -1,7 +1,7 @@
 """``dvs serve``: one process — the engine thread, the viser view and the REST API on uvicorn.
 
     dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
-              [--rate HZ] [--view-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
+              [--rate HZ] [--view-hz HZ] [--scene-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
@@ -24,6 +24,7 @@ from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_ass
 
 from ..security import LOOPBACK, TOKEN_ENV
 from ..serve import Demo
+from ..viewer import SCENE_HZ
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -40,7 +41,16 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )
     p.add_argument(
-        "--view-hz", type=float, default=10.0, help="display rate of the browser view, Hz (default 10)"
+        "--view-hz",
+        type=float,
+        default=10.0,
+        help="display rate of the status and the image panels, Hz (default 10)",
+    )
+    p.add_argument(
+        "--scene-hz",
+        type=float,
+        default=SCENE_HZ,
+        help=f"update rate of the 3-D scene while playing, Hz (default {SCENE_HZ:g})",
     )
     p.add_argument("--play", action="store_true", help="start the run on launch (default: paused at step 0)")
     p.add_argument(
@@ -67,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             overrides=overrides,
             token=args.token,
             view_hz=args.view_hz,
+            scene_hz=args.scene_hz,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)
