@@ -1,9 +1,8 @@
 """Loop rate: the headless Simulation against the live demonstrator with no client and with one
-headless Chromium, side by side; and the README screenshot.
+headless Chromium, side by side.
 
-    python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--view-hz 10] [--scene-hz 2]
+    python -m app.loop_rate [--scenario plane] [--seconds 10] [--rounds 2] [--view-hz 10] [--scene-hz 1]
                             [--set K=V ...]
-    python -m app.loop_rate --screenshot artifacts/screenshot.png --scenario paper-fig2-arm --steps 60
 
 Every condition runs the same scenario flat out (the engine at rate 0).  Each round goes through
 "headless" (a bare :class:`~dvs_core.sim.Simulation` stepped in a loop in this process, the live
@@ -173,20 +172,6 @@ def table(result: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def screenshot(demo: Demo, path: Path, steps: int) -> None:
-    eng = demo.engine
-    eng.call("start")
-    with Browser(width=1600, height=1400, timeout=120) as b:
-        b.open(demo.viewer_url)
-        b.wait_for("document.body.innerText.includes('Connected')")
-        eng.wait(lambda s: s.k >= steps or not s.playing, timeout=600)
-        time.sleep(4.0)  # the last images and the scene's fade-in (the loop keeps running)
-        b.evaluate(HIDE_NOTICE)
-        time.sleep(0.5)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(b.screenshot())
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.loop_rate", description=__doc__)
     p.add_argument("--scenario", default="plane")
@@ -195,8 +180,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--view-hz", type=float, default=10.0, help="rate of the status and image panels, Hz")
     p.add_argument("--scene-hz", type=float, default=SCENE_HZ, help="rate of the 3-D scene while playing, Hz")
     add_overrides_argument(p)
-    p.add_argument("--screenshot", type=Path, default=None, help="only take the README screenshot")
-    p.add_argument("--steps", type=int, default=60, help="screenshot after this many steps")
     args = p.parse_args(argv)
     # the rate is measured on a run that goes on: no step budget, no convergence stop
     overrides = {"stop.max_steps": 100000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
@@ -212,19 +195,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         demo.start(play=False)
-        if args.screenshot is not None:
-            screenshot(demo, args.screenshot, args.steps)
-            print(f"screenshot: {args.screenshot}")
-        else:
-            result = measure(demo, seconds=args.seconds, rounds=args.rounds)
-            print(
-                f"{args.scenario}, engine flat out, panels {args.view_hz:g} Hz, "
-                f"3-D scene {args.scene_hz:g} Hz, browser window {WINDOW[0]}×{WINDOW[1]}, "
-                f"medians of {args.rounds} rounds, "
-                f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
-            )
-            print(table(result))
-            print(json.dumps(result, indent=2))
+        result = measure(demo, seconds=args.seconds, rounds=args.rounds)
+        print(
+            f"{args.scenario}, engine flat out, panels {args.view_hz:g} Hz, "
+            f"3-D scene {args.scene_hz:g} Hz, browser window {WINDOW[0]}×{WINDOW[1]}, "
+            f"medians of {args.rounds} rounds, "
+            f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
+        )
+        print(table(result))
+        print(json.dumps(result, indent=2))
     finally:
         demo.close()
     return 0
