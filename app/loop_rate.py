@@ -38,9 +38,6 @@ from .viewer import SCENE_HZ
 
 WARMUP_S = 2.0
 WINDOW = (1280, 800)  # the browser's viewport, CSS px at device pixel ratio 1 (a laptop's window)
-HIDE_NOTICE = """[...document.querySelectorAll('div')]
-  .filter(d => d.innerText && d.innerText.startsWith('Software WebGL') && d.offsetHeight < 200)
-  .forEach(d => d.style.display = 'none'); true"""
 
 
 def _port() -> int:

@@ -25,8 +25,11 @@ from PIL import Image
 from dvs_core.scenarios import add_overrides_argument, parse_assignments, small_images
 
 from .browser import Browser
-from .loop_rate import HIDE_NOTICE
 from .serve import Demo
+
+HIDE_NOTICE = """[...document.querySelectorAll('div')]
+  .filter(d => d.innerText && d.innerText.startsWith('Software WebGL') && d.offsetHeight < 200)
+  .forEach(d => d.style.display = 'none'); true"""
 
 HALF = small_images(450.0, 400.0)  # the paper's Fig. 2 task at half size: K̂ 450 / 400 px (its 900 / 800)
 MAX_BYTES = 200_000
