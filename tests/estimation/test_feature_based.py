@@ -13,7 +13,7 @@ import pytest
 from dvs_core.camera import Camera
 from dvs_core.estimation import DirectEstimator, FeatureEstimator, FeatureEstimatorOptions
 from dvs_core.geometry import make_pose, so3_exp
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim.loop import Simulation
 from dvs_core.world import Renderer, make_scene, reference_pose
 from dvs_core.world.groundtruth import true_correspondences
@@ -231,10 +231,7 @@ def test_clear_failures_and_bad_input(world):
 
 
 def test_short_closed_loop_on_the_plane_converges_with_the_feature_estimator():
-    overrides = {
-        "estimator.kind": "features", "camera.width": 320, "camera.height": 240, "camera.au": 250,
-        "camera.av": 250, "assumed.au": 275, "assumed.av": 260, "stop.max_steps": 150,
-    }  # fmt: skip
+    overrides = {**small_images(275.0, 260.0), "estimator.kind": "features", "stop.max_steps": 150}
     sim = Simulation(load_scenario("plane").with_overrides(overrides))
     assert isinstance(sim.estimator, FeatureEstimator)
     res = sim.run()
