@@ -88,9 +88,13 @@ class Controls:
         gui = self.gui
         g = {s: SECTIONS[s].read(self.engine.snapshot.scenario) for s in SECTIONS}
 
+        def current(section: str, field: str) -> Any:
+            """The live value of a field (the sections' models are generated: fields read by name)."""
+            return getattr(g[section], field)
+
         def number(section: str, field: str, label: str, **kw: Any) -> None:
             lo, hi = bounds(section, field)
-            value = getattr(g[section], field)
+            value = current(section, field)
             self._bind(section, field, gui.add_number(label, value, min=lo, max=hi, hint=DOCS[field], **kw))
 
         def dropdown(section: str, field: str, label: str, names: dict[str, str] | None = None) -> None:
@@ -99,16 +103,16 @@ class Controls:
             handle = gui.add_dropdown(
                 label,
                 tuple(names.values()),
-                initial_value=names[getattr(g[section], field)],
+                initial_value=names[current(section, field)],
                 hint=DOCS[field],
             )
             self._bind(section, field, handle, to_gui=names.__getitem__, from_gui=value.__getitem__)
 
         def checkbox(section: str, field: str, label: str) -> None:
-            self._bind(section, field, gui.add_checkbox(label, getattr(g[section], field), hint=DOCS[field]))
+            self._bind(section, field, gui.add_checkbox(label, current(section, field), hint=DOCS[field]))
 
         def slider(field: str, label: str, lo: float, hi: float, step: float) -> None:
-            value = getattr(g["lighting"], field)
+            value = current("lighting", field)
             self._bind("lighting", field, gui.add_slider(label, lo, hi, step, value, hint=DOCS[field]))
 
         with gui.add_folder("Gains (20), (28)"):
@@ -118,7 +122,9 @@ class Controls:
             self._bind(
                 "method",
                 "law",
-                gui.add_checkbox("Path planning (24)/(26)", g["method"].law == "planned", hint=DOCS["law"]),
+                gui.add_checkbox(
+                    "Path planning (24)/(26)", current("method", "law") == "planned", hint=DOCS["law"]
+                ),
                 to_gui=lambda v: v == "planned",
                 from_gui=lambda on: "planned" if on else "proportional",
             )
@@ -132,16 +138,17 @@ class Controls:
             for field, label in (("au", "αu"), ("av", "αv"), ("u0", "u0"), ("v0", "v0")):
                 number("calibration", field, label)
             self.true_k = gui.add_markdown(true_k(self.engine.snapshot.scenario))
-        li = g["lighting"]
         with gui.add_folder("Lighting (30)"):
             slider("gain", "Gain", 0.0, 5.0, 0.01)
             slider("bias", "Bias", -255.0, 255.0, 1.0)
+            gains = current("lighting", "color_gain")
             colour = gui.add_vector3(
-                "Colour gain", li.color_gain, min=(0, 0, 0), max=(5, 5, 5), step=0.01, hint=DOCS["color_gain"]
+                "Colour gain", gains, min=(0, 0, 0), max=(5, 5, 5), step=0.01, hint=DOCS["color_gain"]
             )
             self._bind("lighting", "color_gain", colour)
             checkbox("lighting", "spot", "Spot light")
-            spot = gui.add_vector3("Spot position", li.spot_position, step=0.01, hint=DOCS["spot_position"])
+            position = current("lighting", "spot_position")
+            spot = gui.add_vector3("Spot position", position, step=0.01, hint=DOCS["spot_position"])
             self._bind("lighting", "spot_position", spot)
             slider("spot_strength", "Strength", 0.0, 5.0, 0.01)
 
@@ -183,7 +190,7 @@ class Controls:
         self._local.syncing = True
         try:
             if sc.name in self.scenario.options and self.scenario.value != sc.name:
-                self.scenario.value = sc.name
+                self.scenario.value = sc.name  # type: ignore[misc]  # viser's setter, which mypy misses
             if sc != self._described:  # (the texts are remade only when the scenario changed)
                 self._described = sc
                 for handle, text in ((self.about, about(sc)), (self.true_k, true_k(sc))):

@@ -160,6 +160,10 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _pixel(p: np.ndarray) -> tuple[float, float]:
+    return float(p[0]), float(p[1])
+
+
 def _ro(a: Any) -> np.ndarray:
     """A read-only float copy."""
     return _frozen(np.array(a, dtype=float))
@@ -314,7 +318,7 @@ class Engine:
     def _late(kind: str, timeout: float) -> str:
         return f"the engine did not take the {kind!r} command within {timeout:g} s; it was dropped"
 
-    def wait(self, predicate, *, timeout: float = 60.0) -> Snapshot:
+    def wait(self, predicate: Callable[[Snapshot], bool], *, timeout: float = 60.0) -> Snapshot:
         """Block until a published snapshot satisfies ``predicate`` (TimeoutError otherwise)."""
         deadline = time.monotonic() + timeout
         with self._cond:
@@ -372,8 +376,8 @@ class Engine:
             r_err=_ro(r_err),
             T_wc=_ro(sim.robot.T_wc),
             links=_ro(np.asarray(sim.robot.link_points(), dtype=float).reshape(-1, 3)),
-            template_box=tuple(int(v) for v in sim.template_box),
-            p_star=tuple(float(v) for v in sim.controller.p_star) if sim.controller else None,
+            template_box=sim.template_box,
+            p_star=_pixel(sim.controller.p_star) if sim.controller else None,
             scene=self._scene,
             source=self._view_source(),
             log=self._log,

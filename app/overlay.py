@@ -23,8 +23,8 @@ def to_rgb8(image: np.ndarray) -> U8:
     a = np.asarray(image, dtype=np.float32)
     if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
         raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {a.shape}")
-    a = np.clip(np.nan_to_num(a, nan=0.0), 0, 255, out=np.empty_like(a)).astype(np.uint8)
-    return cv2.cvtColor(a, cv2.COLOR_GRAY2RGB) if a.ndim == 2 else a
+    u8 = np.clip(np.nan_to_num(a, nan=0.0), 0, 255, out=np.empty_like(a)).astype(np.uint8)
+    return np.asarray(cv2.cvtColor(u8, cv2.COLOR_GRAY2RGB), dtype=np.uint8) if u8.ndim == 2 else u8
 
 
 def error_rgb(error: np.ndarray) -> U8:
@@ -85,7 +85,8 @@ def shrink(image: U8, max_width: int) -> tuple[U8, float]:
     if w <= max_width:
         return image, 1.0
     s = max_width / w
-    return cv2.resize(image, (max_width, max(1, round(h * s))), interpolation=cv2.INTER_AREA), s
+    small = cv2.resize(image, (max_width, max(1, round(h * s))), interpolation=cv2.INTER_AREA)
+    return np.asarray(small, dtype=np.uint8), s
 
 
 def png(image: U8) -> bytes:

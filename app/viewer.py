@@ -34,12 +34,14 @@ import sys
 import threading
 import time
 import traceback
+from typing import Any
 
 import numpy as np
 import trimesh
 import viser
 import viser.transforms as vtf
 from PIL import Image
+from viser import uplot
 
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
@@ -119,6 +121,7 @@ def _wxyz(T: np.ndarray) -> np.ndarray:
 def textured(mesh: trimesh.Trimesh, texture: np.ndarray) -> trimesh.Trimesh:
     """A copy of ``mesh`` whose UV visual carries ``texture`` (for the glTF export viser sends)."""
     out = mesh.copy()
+    assert isinstance(mesh.visual, trimesh.visual.TextureVisuals)  # scene objects are UV-mapped
     matte = trimesh.visual.material.PBRMaterial(
         baseColorTexture=Image.fromarray(texture), metallicFactor=0.0, roughnessFactor=1.0
     )
@@ -154,7 +157,11 @@ def displayed(name: str, mesh: trimesh.Trimesh) -> trimesh.Trimesh:
         return mesh
     corners = mesh.vertices[mesh.faces][:, :, :2]
     keep = np.nonzero((np.abs(corners) <= BACKGROUND_HALF + 1e-9).all(axis=(1, 2)))[0]
-    return mesh.submesh([keep], append=True) if len(keep) else mesh
+    if not len(keep):
+        return mesh
+    central = mesh.submesh([keep], append=True)
+    assert isinstance(central, trimesh.Trimesh)  # append=True: one mesh, not a list
+    return central
 
 
 def _segments(points: np.ndarray) -> np.ndarray:
@@ -231,7 +238,7 @@ class Viewer:
                 blank, label="photometric error", format="jpeg", jpeg_quality=JPEG_QUALITY
             )
         z = np.zeros(1)
-        x_axis = {"x": {"time": False}}
+        x_axis: dict[str, uplot.Scale] = {"x": {"time": False}}
         with gui.add_folder("Plots"):
             self.plot_v = gui.add_uplot(
                 (z, z, z, z),
@@ -255,7 +262,7 @@ class Viewer:
                 aspect=2.0,
             )
             one = np.ones(1)
-            log = {"distr": 3, "log": 10}
+            log: uplot.Scale = {"distr": 3, "log": 10}
             self.plot_pose = gui.add_uplot(
                 (z, one, one),
                 (
@@ -281,11 +288,11 @@ class Viewer:
         return f"control error ε: {ERROR_LABELS[snap.scenario.control.error]}"
 
     @staticmethod
-    def _series(x: str, labels: list[str]) -> tuple[dict, ...]:
-        return (
-            {"label": x},
-            *({"label": lab, "stroke": COLOURS[i], "width": 1.5} for i, lab in enumerate(labels)),
-        )
+    def _series(x: str, labels: list[str]) -> tuple[uplot.Series, ...]:
+        lines: list[uplot.Series] = [
+            {"label": lab, "stroke": COLOURS[i], "width": 1.5} for i, lab in enumerate(labels)
+        ]
+        return ({"label": x}, *lines)
 
     def _draw_scene(self, info: SceneInfo, snap: Snapshot) -> None:
         """(Re)create the static part of the scene for a new run; names are fixed, so nodes are replaced.
@@ -438,7 +445,7 @@ class Viewer:
         """The 3-D nodes that follow the run: the current camera (pose and image), its trajectory,
         the robot's links, and p* once it is chosen."""
         if snap.p_star is not None and self._p_star_run != snap.run:
-            self._place_p_star(snap)
+            self._place_p_star(snap, snap.p_star)
         self.frustum.wxyz, self.frustum.position = _wxyz(snap.T_wc), snap.T_wc[:3, 3]
         v = snap.views
         self.frustum.image = shrink(v.initial if v.current is None else v.current, FRUSTUM_WIDTH)[0]
@@ -451,11 +458,11 @@ class Viewer:
         T = snap.scene.T_wc_ref
         return np.vstack([t_err @ T[:3, :3].T + T[:3, 3], snap.T_wc[None, :3, 3]])
 
-    def _place_p_star(self, snap: Snapshot) -> None:
+    def _place_p_star(self, snap: Snapshot, p_star: tuple[float, float]) -> None:
         """Show p* in the 3-D view once it is chosen (step 0): where c*'s ray through it meets the
         object (ground truth: the true K and the mesh; display only), with that ray from c*."""
         self._p_star_run = snap.run
-        hit = surface_point(snap.scene, snap.p_star)
+        hit = surface_point(snap.scene, p_star)
         if hit is not None:
             self.p_star.position = hit
             self.p_star_ray.points = _segments(np.vstack([snap.scene.T_wc_ref[:3, 3], hit]) - hit)
@@ -464,7 +471,7 @@ class Viewer:
     def _images(self, snap: Snapshot, tel: dict[str, np.ndarray], *, reference: bool = True) -> None:
         """The image panels; I* (whose paths alone change) only with ``reference``."""
         v = snap.views
-        paths = {
+        paths: dict[str, Any] = {  # annotate's keyword arguments
             "plan": whole_planned_path(tel, snap.p_star, snap.scenario.control.law),
             "planned": tel["cp_planned"],
             "actual": tel["cp_actual"],

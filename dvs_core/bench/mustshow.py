@@ -12,7 +12,7 @@ under the table, with the number of textures that meet each.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,7 +42,7 @@ class Case:
     """One must-show registration: scene, displacement T_c*c (cm, θu deg), options, image changes."""
 
     shape: str
-    pose: tuple[list[float], list[float]]
+    pose: tuple[Sequence[float], Sequence[float]]
     options: dict[str, object]
     lighting: Lighting | None = None
     occlude: bool = False
