@@ -41,8 +41,10 @@ class ControllerConfig:
     """Validated controller settings (each bad field raises a ValueError naming it).
 
     error:        name in CONTROL_ERRORS ("pose" is the oracle baseline reading the true pose).
-    law:          "proportional" (20)–(21) with lambda_v, lambda_w; or "planned", the time-varying
-                  law (27) with the variable gain (28) (lam, gamma) along the path (24)/(26);
+    law:          "proportional" (20)–(21) with lambda_v, lambda_w (default 10 each, the λ of (28):
+                  each law works with its own defaults, as in the scenarios' ControlSpec); or
+                  "planned", the time-varying law (27) with the variable gain (28) (lam, gamma)
+                  along the path (24)/(26);
                   for t ≥ T, ε* = 0 and it is (20) with Λ(t) of (28) still evaluated at the
                   current ‖ε_v‖ (equal to Λ(T) at t = T, and → λ I as ε_v → 0).
     waypoints:    T as a number of samples; T = waypoints · dt seconds.
@@ -53,8 +55,8 @@ class ControllerConfig:
 
     error: ErrorName = "nonmetric"
     law: LawName = "proportional"
-    lambda_v: float = 1.0
-    lambda_w: float = 1.0
+    lambda_v: float = 10.0
+    lambda_w: float = 10.0
     lam: float = 10.0
     gamma: float = 10.0
     waypoints: int = 100

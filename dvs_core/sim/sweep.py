@@ -19,7 +19,8 @@ import json
 import os
 import re
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -262,7 +263,9 @@ def run_sweep(
     pp_error: float = 0.05,
     variants: list[str] | None = None,
     random_seeds: int | None = None,
+    progress: Callable[[Outcome], None] | None = None,
 ) -> list[Outcome]:
+    """Every run of :func:`jobs`, in sample order; ``progress(outcome)`` as each one finishes."""
     variants = variants or list(VARIANTS)
     todo = list(jobs(base, n, seed, focal_error, pp_error, variants, random_seeds))
     if dask_address:
@@ -272,7 +275,20 @@ def run_sweep(
             futures = [client.submit(run_one, *job, pure=False) for job in todo]
             return client.gather(futures)
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-        return list(pool.map(run_one, *zip(*todo, strict=True)))
+        futures = [pool.submit(run_one, *job) for job in todo]
+        if progress is not None:
+            for done in as_completed(futures):
+                progress(done.result())
+        return [f.result() for f in futures]
+
+
+def progress_line(o: Outcome) -> str:
+    """One finished run, as ``--progress`` prints it."""
+    mark = "ok  " if o.success else "FAIL"
+    return (
+        f"{mark} sample {o.sample} {o.variant}: {o.status} after {o.steps} steps, "
+        f"{o.translation_mm:.3f} mm, {o.rotation_deg:.4f}°" + ("" if o.success else f" ({o.reason[:160]})")
+    )
 
 
 def main(argv: list[str]) -> int:
@@ -303,6 +319,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seeds", type=int, default=5, help="--random-starts: number of world.seed values")
     add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="write outcomes.json and table.md here")
+    p.add_argument("--progress", action="store_true", help="print each run as it finishes (stderr)")
     args = p.parse_args(argv)
     default = "nonmetric+planning" if args.random_starts else ",".join(VARIANTS)
     variants = (args.variants or default).split(",")
@@ -325,6 +342,7 @@ def main(argv: list[str]) -> int:
         pp_error=args.pp_error,
         variants=variants,
         random_seeds=args.seeds if args.random_starts else None,
+        progress=(lambda o: print(progress_line(o), file=sys.stderr, flush=True)) if args.progress else None,
     )
     table = report(outcomes)
     md = format_table(table)

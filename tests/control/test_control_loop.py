@@ -114,3 +114,17 @@ def test_saturated_loop_respects_limits_and_converges():
     assert np.linalg.norm(twists[:, 3:], axis=1).max() <= 0.2 + 1e-12
     assert run.outputs[0].saturated and not run.outputs[-1].saturated
     assert np.linalg.norm(run.eps[-1]) < 1e-4
+
+
+def test_each_law_converges_with_its_default_gains():
+    """``law="proportional"`` alone (λ_v = λ_ω = 10, the λ of (28)) reaches the paper's accuracy from
+    the Fig. 2 start in the scenarios' 600 steps of 0.01 s, as the planned law does; λ = 1, the old
+    default, leaves the camera centimetres away."""
+    m_star = POINTS["nonplanar"]
+    for law in ("proportional", "planned"):
+        ctl = Controller(K_HAT, pixel_of(m_star), law=law, dt=0.01)
+        run = closed_loop(ctl, fig2_initial_pose(), m_star, 600)
+        trans, angle = run.pose_error(-1)
+        assert trans < 1e-3 and np.degrees(angle) < 0.1, (law, trans, angle)
+    slow = Controller(K_HAT, pixel_of(m_star), law="proportional", dt=0.01, lambda_v=1.0, lambda_w=1.0)
+    assert closed_loop(slow, fig2_initial_pose(), m_star, 600).pose_error(-1)[0] > 0.01
