@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, converged
+from ..control import Controller, ControlOutput, converged
+from ..control.rate import MU_REF, RateBoost
 from ..estimation import DirectEstimator, EstimatorOptions, Registration
 from ..geometry import inv_pose, relative_rt, so3_log
 from ..scenarios import ControlSpec, Scenario
@@ -112,6 +113,7 @@ class Simulation:
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
         self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
         self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
+        self.boost = RateBoost()  # the slowest mode, measured, and the gain it calls for (control/rate.py)
         self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
         self._widened_from: str | None = None  # the gain/bias failure that made it widen
         self._widened_at = -1  # ... and at which step
@@ -245,6 +247,7 @@ class Simulation:
         if self.controller is not None:
             self.controller.reconfigure(**_live_gains(new.control))
         self.trend.restart()  # K̂ and the gains move ε by themselves
+        self.boost.restart()  # ... and change the rate (the controller has the scenario's gains again)
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor
         return new
@@ -252,9 +255,10 @@ class Simulation:
     def _budget_reason(self, eps: np.ndarray) -> str:
         """The budget's reason, saying whether ‖ε_v‖ was still falling (then more steps or gain help).
 
-        The gain is not scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which the
-        method does not know.  An assumed focal length well below the true one (×0.5) makes the
-        slowest mode slow and such runs end here still converging; the reason says so."""
+        The gain cannot be scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which
+        the method does not know.  An assumed focal length well below the true one (×0.5) makes the
+        slowest mode slow (control/rate.py); the loop measures it and raises the gains once, by at most
+        ×2 (:meth:`_boost_gain`).  A run that still ends here converging says so."""
         reason = f"step budget of {self.scenario.stop.max_steps} steps reached"
         n = _TREND_STEPS
         past = self.telemetry.arrays()["eps"][-n:, :3] if len(self.telemetry) >= n else None
@@ -298,11 +302,34 @@ class Simulation:
         )
         return reg
 
-    def _error_growth(self, eps: np.ndarray) -> str | None:
-        """ErrorTrend's reason to stop, once the law is the regulation (20) (t ≥ T when planned), for
-        the robots that realise the commanded twist (the unicycle cannot: its ε may grow meanwhile)."""
+    def _regulating(self) -> bool:
+        """The law is the regulation (20) (t ≥ T when planned) and the robot realises the commanded
+        twist (the unicycle cannot: its ε may grow meanwhile)."""
         c = self.scenario.control
-        if (c.law == "planned" and self.k < c.waypoints) or self.scenario.robot.kind == "unicycle":
+        return not ((c.law == "planned" and self.k < c.waypoints) or self.scenario.robot.kind == "unicycle")
+
+    def _boost_gain(self, out: ControlOutput) -> None:
+        """Feed the unsaturated regulation steps to RateBoost; when it decides a factor above 1, scale
+        the controller's gains by it (once; a live change restores the scenario's gains)."""
+        if not self._regulating() or out.saturated:
+            return
+        s = self.scenario
+        c = s.control
+        gain = c.lam if c.law == "planned" else max(c.lambda_v, c.lambda_w)
+        b = self.boost.observe(out.eps, gain * s.dt, 10.0 * float(np.hypot(s.stop.tol_v, s.stop.tol_w)))
+        if b is None or b <= 1.0:
+            return
+        assert self.controller is not None
+        self.controller.reconfigure(lam=c.lam * b, lambda_v=c.lambda_v * b, lambda_w=c.lambda_w * b)
+        self.notes.append(
+            f"step {self.k}: the loop's slowest mode is slow (measured μ = {self.boost.mu:.3f} < "
+            f"{MU_REF:.3f}, the rate with K̂ = K: the assumed focal length is probably too short); gains "
+            f"×{b:.2f} (control/rate.py)"
+        )
+
+    def _error_growth(self, eps: np.ndarray) -> str | None:
+        """ErrorTrend's reason to stop while :meth:`_regulating`."""
+        if not self._regulating():
             return None
         if self._widened_at == self.k:
             self.trend.restart()  # the widened model's estimate moves ε by itself
@@ -383,6 +410,7 @@ class Simulation:
             eps = out.eps
             jump = self._jump_after_widening(eps)
             growing = self._error_growth(eps)
+            self._boost_gain(out)
             if not np.all(np.isfinite(out.twist)):
                 self._finish("failed", "the control law produced a non-finite twist")
             elif jump > _MAX_JUMP:
