@@ -341,9 +341,10 @@ class Simulation:
         return self.controller.command(reg.G, reg.e, rho_p, self.k, pose_rt=pose_rt)
 
     def _final_approach(self, reg: Registration, eps: np.ndarray) -> bool:
-        """A parallax estimate within :data:`_NEAR` × the tolerances of the goal (direct estimator)."""
+        """A parallax estimate (direct estimator) within :data:`_NEAR` × the tolerances of the goal, while
+        :meth:`_regulating`."""
         s = self.scenario
-        if reg.planar or s.estimator.kind != "direct" or not np.all(np.isfinite(eps)):
+        if reg.planar or s.estimator.kind != "direct" or not self._regulating():
             return False
         return converged(eps, _NEAR * s.stop.tol_v, _NEAR * s.stop.tol_w)
 
