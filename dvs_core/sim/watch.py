@@ -17,13 +17,17 @@ room for lighting changes the photometric model absorbs imperfectly, the margin 
   estimate, seen as a rising RMS) and the robot is stopped.
 
 ``ErrorTrend``: once the law is the regulation (20) (t ≥ T for the planned law (27), at once for the
-proportional one), ε decays near a correct estimate.  If the median of ‖ε_v‖ or ‖ε_ω‖ over the last
+proportional one), ε decays near a correct estimate.  If the median of ‖ε‖ over the last
 :data:`WINDOW` steps grows to :data:`GROWTH` times its minimum since then (and is 10× above its
 tolerance) while the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G
-split) and the robot is stopped.  The median ignores the step-to-step noise of ε_ω near the goal
-(±3·10⁻⁴ rad at 320×240).  Measured growth: 1.00 on paper-fig2-saddle, paper-fig2-arm,
-lighting-change, color and plane and on a random start that converged with a noisy ε_ω; 4.5–8.6 on
-the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
+split) and the robot is stopped.  The norm is that of the whole ε = (ε_v, ε_ω): in the linearised
+loop ε_{k+1} = (I − λT_s L) ε_k it never grows (the largest ‖(I − λT_s L)^k‖₂ is 0.94–0.99 for α̂
+from α/2 to 1.8 α, with the gain boost of control/rate.py), while one part alone can: from a state
+with ε_v = 0, ‖ε_v‖ rises to 0.9 ‖ε_ω‖ as the rotation is corrected (translation and rotation are
+coupled, control/rate.py), which stopped converging runs after the planar final approach moved ε.
+The median ignores the step-to-step noise of ε_ω near the goal (±3·10⁻⁴ rad at 320×240).  Measured
+growth of the parts: 1.00 on paper-fig2-saddle, paper-fig2-arm, lighting-change, color and plane; 4.5–8.6
+on the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
 """
 
 from __future__ import annotations
@@ -81,33 +85,28 @@ class RmsWatch:
 
 
 class ErrorTrend:
-    """Minimum of the windowed medians of ‖ε_v‖ and ‖ε_ω‖ since the regulation began (or the last
-    live change)."""
+    """Minimum of the windowed medians of ‖ε‖ since the regulation began (or the last live change)."""
 
     def __init__(self) -> None:
         self.restart()
 
     def restart(self) -> None:
-        """Forget the history (a live change of K̂ or the gains moves ε by itself)."""
-        self._recent: list[np.ndarray] = []
-        self.minimum = np.array([np.inf, np.inf])
+        """Forget the history (a live change of K̂ or the gains, or a change of model, moves ε by itself)."""
+        self._recent: list[float] = []
+        self.minimum = np.inf
 
     def observe(self, eps: np.ndarray, tol_v: float, tol_w: float) -> str | None:
         """One step's ε under (20); returns the reason to stop if it grew (see the module docstring)."""
-        norms = np.array([np.linalg.norm(eps[:3]), np.linalg.norm(eps[3:])])
-        self._recent = [*self._recent[-(WINDOW - 1) :], norms]
+        self._recent = [*self._recent[-(WINDOW - 1) :], float(np.linalg.norm(eps))]
         if len(self._recent) < WINDOW:
             return None
-        med = np.median(np.array(self._recent), axis=0)
-        self.minimum = np.minimum(self.minimum, med)
-        grown = (med > GROWTH * self.minimum) & (med > 10.0 * np.array([tol_v, tol_w]))
-        if not grown.any():
+        med = float(np.median(self._recent))
+        self.minimum = min(self.minimum, med)
+        if not (med > GROWTH * self.minimum and med > 10.0 * float(np.hypot(tol_v, tol_w))):
             return None
-        i = int(np.argmax(grown))
-        name = ("‖ε_v‖", "‖ε_ω‖")[i]
         return (
-            f"the control error grows under the law: the median {name} of the last {WINDOW} steps is "
-            f"{med[i]:.4g}, {med[i] / self.minimum[i]:.1f} × its minimum {self.minimum[i]:.4g} since the "
+            f"the control error grows under the law: the median ‖ε‖ of the last {WINDOW} steps is "
+            f"{med:.4g}, {med / self.minimum:.1f} × its minimum {self.minimum:.4g} since the "
             "regulation began (the law makes it decay near a correct estimate): the estimate is "
             "inconsistent with the motion, the robot is stopped"
         )

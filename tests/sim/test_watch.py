@@ -60,6 +60,13 @@ def test_error_that_grows_under_the_law_is_a_reason_to_stop():
     assert WINDOW <= first < 60 and "its minimum" in reasons[first]
     assert f"last {WINDOW} steps" in reasons[first]
     assert GROWTH == 2.0
+    # translation and rotation are coupled: correcting ε_ω raises ε_v for a while (×25 here), the
+    # whole ε decays — not a reason to stop (the parts alone stopped converging runs)
+    coupled = [np.r_[5e-4 * (1 - 0.95**k) + 2e-5, 0, 0, 0, 1e-3 * 0.95**k, 0] for k in range(80)]
+    tr = ErrorTrend()
+    assert all(tr.observe(e, 5e-5, 1e-4) is None for e in coupled)
+    tr = ErrorTrend()
+    reasons = [tr.observe(e, 1e-4, 1e-4) for e in grow]
     tr.restart()  # a live change of K̂ or the gains moves ε by itself
     assert tr.observe(grow[-1], 1e-4, 1e-4) is None
 
