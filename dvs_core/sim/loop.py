@@ -19,7 +19,14 @@ import numpy as np
 from ..camera import Camera, SharedCamera
 from ..control import Controller, ControlOutput, converged
 from ..control.rate import MU_REF, RateBoost
-from ..estimation import DirectEstimator, EstimatorOptions, Registration
+from ..estimation import (
+    DirectEstimator,
+    Estimator,
+    EstimatorOptions,
+    FeatureEstimator,
+    FeatureEstimatorOptions,
+    Registration,
+)
 from ..geometry import inv_pose, relative_rt, so3_log
 from ..scenarios import ControlSpec, Scenario
 from ..world.renderer import Frame, Renderer
@@ -113,7 +120,7 @@ class Simulation:
         # ---- what the method is given: images, the template and K̂ --------------------------------
         # K̂ has one owner, shared by the estimator's predictor and the controller (read at call time)
         self.intrinsics = SharedCamera(s.assumed.camera(s.camera))
-        self._build_estimator()
+        self.estimator: Estimator = self._build_estimator()
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
         self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
         self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
@@ -161,7 +168,16 @@ class Simulation:
         x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
         return x0, y0, int(round(w)), int(round(h))
 
-    def _build_estimator(self) -> None:
+    def _build_estimator(self) -> Estimator:
+        """The scenario's estimator, given the reference image, the template box and K̂'s owner."""
+        e = self.scenario.estimator
+        if e.kind == "features":  # the feature-based baseline (Blanco et al. association)
+            opts = FeatureEstimatorOptions(method=e.association, metric=e.association_metric)
+            ref = self.reference_frame.image
+            return FeatureEstimator(ref, self.template_box, self.intrinsics, options=opts)
+        return self._direct_estimator()
+
+    def _direct_estimator(self) -> DirectEstimator:
         s = self.scenario
         e = s.estimator
         opts = EstimatorOptions(
@@ -172,20 +188,7 @@ class Simulation:
             robust=e.robust,
             pyramid_levels=e.pyramid_levels,
         )
-        if e.kind == "features":  # the feature-based baseline (Blanco et al. association)
-            from ..association.feature_estimator import FeatureEstimator
-
-            self.estimator = FeatureEstimator(
-                self.reference_frame.image,
-                self.template_box,
-                self.intrinsics,
-                method=e.association,
-                metric=e.association_metric,
-            )
-        else:
-            self.estimator = DirectEstimator(
-                self.reference_frame.image, self.template_box, self.intrinsics, options=opts
-            )
+        return DirectEstimator(self.reference_frame.image, self.template_box, self.intrinsics, options=opts)
 
     def _make_controller(self, reg: Registration) -> Controller:
         from ..control import choose_control_point
@@ -278,8 +281,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ recovery
     def _can_widen(self) -> bool:
-        e = self.scenario.estimator
-        return e.kind == "direct" and e.photometric == "gain_bias"
+        """The direct estimator under the gain/bias model (30) can widen to the gain surface."""
+        gain_bias = self.scenario.estimator.photometric == "gain_bias"
+        return isinstance(self.estimator, DirectEstimator) and gain_bias
 
     def _widen_photometric(self, image: np.ndarray, failed: Registration) -> Registration:
         """A registration failed under the global gain/bias model (a lighting change it cannot
@@ -289,13 +293,14 @@ class Simulation:
         land on another ρ*/G split (ε_ω jumped by 0.25 rad on Fig. 2 with a spot of strength 1.5).
         The controller keeps p* and its k = 0 estimate."""
         old = self.estimator
+        assert isinstance(old, DirectEstimator)  # _can_widen
         e = self.scenario.estimator
         self.scenario = self.scenario.with_overrides(
             {"estimator.photometric": "surface", "estimator.surface_degree": max(e.surface_degree, 4)}
         )
-        self._build_estimator()
-        new = self.estimator
+        new = self._direct_estimator()
         new.continue_from(old)  # same template, same gauge of G, e, ρ*
+        self.estimator = new
         self.watch.rebase()
         reg = new.track(image, twist=self._twist, dt=self.scenario.dt)
         self._widened_from, self._widened_at = failed.failure, self.k
@@ -344,7 +349,7 @@ class Simulation:
         """A parallax estimate (direct estimator) within :data:`_NEAR` × the tolerances of the goal, while
         :meth:`_regulating`."""
         s = self.scenario
-        if reg.planar or s.estimator.kind != "direct" or not self._regulating():
+        if reg.planar or not isinstance(self.estimator, DirectEstimator) or not self._regulating():
             return False
         return converged(eps, _NEAR * s.stop.tol_v, _NEAR * s.stop.tol_w)
 
@@ -355,6 +360,7 @@ class Simulation:
         e·ρ* term can stand in for the perspective part of G: on random Fig. 2-sized starts its estimate
         rested at ε = 0 with the camera 2 mm and 0.12° away, where the planar one read ‖ε_ω‖ = 2·10⁻³).
         A failed planar registration keeps the parallax estimate."""
+        assert isinstance(self.estimator, DirectEstimator)
         self.estimator.hold_plane()
         reg = self.estimator.track(image)
         self.trend.restart()  # the model change moves ε by itself
