@@ -21,7 +21,7 @@ import re
 import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +50,7 @@ class Outcome:
     translation_mm: float
     rotation_deg: float
     start: dict[str, Any] | None = None  # the sample's overrides (initial pose, K̂, seed)
+    notes: list[str] = field(default_factory=list)  # what the loop did on its own (RunResult meta)
 
     @property
     def success(self) -> bool:
@@ -161,6 +162,7 @@ def run_one(scenario: dict, overrides: dict, sample: int, variant: str) -> Outco
             res.final_translation_mm,
             res.final_rotation_deg,
             overrides,
+            list(res.meta.get("notes", [])),
         )
     except Exception as exc:  # a crashed run is a failed run, with its reason
         why = f"{type(exc).__name__}: {exc}"
@@ -198,6 +200,13 @@ def failure_reasons(outcomes: list[Outcome]) -> dict[str, int]:
         key = f"{o.status}: " + re.sub(r"\d+(\.\d+)?(e-?\d+)?", "#", why)[:110]
         counts[key] = counts.get(key, 0) + 1
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def loop_actions(outcomes: list[Outcome]) -> dict[str, int]:
+    """How many runs the loop's own actions touched: the gain boost of a slow loop (control/rate.py),
+    the planar final approach, a widened photometric model (counted once per run)."""
+    kinds = {"gain boost": "gains ×", "planar final approach": "final approach", "widened (30)": "widened"}
+    return {k: sum(any(mark in n for n in o.notes) for o in outcomes) for k, mark in kinds.items()}
 
 
 def worst_cases(outcomes: list[Outcome], n: int = 5) -> list[Outcome]:
@@ -356,6 +365,9 @@ def main(argv: list[str]) -> int:
     if reasons:
         md += "\n\nfailure reasons:\n" + "\n".join(f"- {n} × {why}" for why, n in reasons.items())
         print("failure reasons:", *(f"  {n} × {why}" for why, n in reasons.items()), sep="\n")
+    actions = ", ".join(f"{k} in {n}" for k, n in loop_actions(outcomes).items())
+    md += f"\n\nthe loop's own actions (runs): {actions}"
+    print(f"the loop's own actions (runs): {actions}")
     worst = format_worst(worst_cases(outcomes))
     md += "\n\nworst cases:\n" + worst
     print("worst cases:", worst, sep="\n")
