@@ -114,7 +114,6 @@ class DirectEstimator:
         self._correction = float("inf")
         self.planar: bool | None = None if o.parallax == "auto" else o.parallax == "off"
         self._since_test = 0
-        self._held = False  # hold_plane: planar until the next initialise, no re-test of the parallax
 
     # ----------------------------------------------------------------------------------- public
     @property
@@ -161,7 +160,6 @@ class DirectEstimator:
             elif parallax is not None:
                 best = self._choose(planar, parallax)
         self.planar = bool(np.all(best.res.geo.e == 0))
-        self._held = False
         self._prior = None
         self._correction = float("inf")
         self._since_test = 0
@@ -218,20 +216,6 @@ class DirectEstimator:
         restart from the next image): used to change the photometric model (30) mid-run."""
         self._state = (other._state[0], None) if other._state is not None else None
         self._prior, self.planar, self.predictor = other._prior, other.planar, other.predictor
-        self._held = other._held
-
-    def hold_plane(self) -> None:
-        """Track on with the planar model from the current estimate (e := 0), without re-testing the
-        parallax model, until the next :meth:`initialise`.  Near the goal the translation, hence the
-        parallax, is below what the registration resolves, and the parallax model's e·ρ* term can stand
-        in for the perspective part of G that tells a rotation from a translation: its estimate can rest
-        at ε = 0 with the camera millimetres away.  The planar model has no such freedom and is exact at
-        the goal (G = I); the loop uses it for the final approach (sim/loop.py)."""
-        if self._state is not None:
-            geo, theta = self._state
-            self._state = (replace(geo, e=np.zeros(3), e_free=False), theta)
-        self.planar, self._held = True, True
-        self._correction = float("inf")
 
     def track(
         self, image: ArrayLike, twist: ArrayLike | None = None, dt: float | None = None
@@ -280,7 +264,7 @@ class DirectEstimator:
         final = fit.res
         before, after = (control_points(g, self._control_rho, self.template.scale) for g in (geo, final.geo))
         self._correction = float(np.abs(after - before).max())
-        if self.planar and self.options.parallax == "auto" and not self._held:
+        if self.planar and self.options.parallax == "auto":
             fit = self._retest_parallax(pyr, fit)
         elif refine:
             fit = self._refit_parallax(pyr, fit)

@@ -55,10 +55,6 @@ _TREND_STEPS = 50
 _MAX_JUMP = 0.05
 """Largest ‖Δε_v‖ or ‖Δε_ω‖ (rad) accepted in the step that widens the photometric model: one step moves
 ε by about ‖ξ‖ dt (≤ 0.01–0.02 with the default saturation); a larger jump is another ρ*/G split."""
-_NEAR = 10.0
-"""Multiple of the stopping tolerances within which the loop finishes on the planar model: ‖ε_v‖ <
-10 tol_v is a translation of about 10 tol_v z* (0.5 mm on Fig. 2), whose parallax α|ρ*|‖t‖/z* is a few
-hundredths of a pixel, the resolution of the registration (estimator.tolerance = 0.01 px)."""
 _REMEDY = (
     "if the lighting changed, remedy: start the run with the surface model (estimator.photometric="
     'surface, surface_degree=4: PUT /method {"photometric": "surface"}), robust weights '
@@ -345,32 +341,6 @@ class Simulation:
         rho_p = float(reg.rho_at(p_star[None])[0])
         return self.controller.command(reg.G, reg.e, rho_p, self.k, pose_rt=pose_rt)
 
-    def _final_approach(self, reg: Registration, eps: np.ndarray) -> bool:
-        """A parallax estimate (direct estimator) within :data:`_NEAR` × the tolerances of the goal, while
-        :meth:`_regulating`."""
-        s = self.scenario
-        if reg.planar or not isinstance(self.estimator, DirectEstimator) or not self._regulating():
-            return False
-        return converged(eps, _NEAR * s.stop.tol_v, _NEAR * s.stop.tol_w)
-
-    def _hold_plane(self, image: np.ndarray, parallax: Registration) -> Registration:
-        """The final approach on the planar model (DirectEstimator.hold_plane): register this image again
-        with e = 0 from the parallax estimate's G, and servo on that estimate.  Both models are exact at
-        the goal; near it only the planar one tells a rotation from a translation (the parallax model's
-        e·ρ* term can stand in for the perspective part of G: on random Fig. 2-sized starts its estimate
-        rested at ε = 0 with the camera 2 mm and 0.12° away, where the planar one read ‖ε_ω‖ = 2·10⁻³).
-        A failed planar registration keeps the parallax estimate."""
-        assert isinstance(self.estimator, DirectEstimator)
-        self.estimator.hold_plane()
-        reg = self.estimator.track(image)
-        self.trend.restart()  # the model change moves ε by itself
-        if not reg.ok:
-            return parallax
-        self.notes.append(
-            f"step {self.k}: final approach on the planar model (e = 0) within {_NEAR:g} × the tolerances"
-        )
-        return reg
-
     def _error_growth(self, eps: np.ndarray) -> str | None:
         """ErrorTrend's reason to stop while :meth:`_regulating`."""
         if not self._regulating():
@@ -447,9 +417,6 @@ class Simulation:
             if self.controller is None:
                 self.controller = self._make_controller(reg)
             out = self._command(reg)
-            if self._final_approach(reg, out.eps):
-                reg = self._hold_plane(frame.image, reg)
-                out = self._command(reg)
             eps = out.eps
             jump = self._jump_after_widening(eps)
             growing = self._error_growth(eps)

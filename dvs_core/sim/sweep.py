@@ -203,9 +203,9 @@ def failure_reasons(outcomes: list[Outcome]) -> dict[str, int]:
 
 
 def loop_actions(outcomes: list[Outcome]) -> dict[str, int]:
-    """How many runs the loop's own actions touched: the gain boost of a slow loop (control/rate.py),
-    the planar final approach, a widened photometric model (counted once per run)."""
-    kinds = {"gain boost": "gains ×", "planar final approach": "final approach", "widened (30)": "widened"}
+    """How many runs the loop's own actions touched: the gain boost of a slow loop (control/rate.py) and
+    the widened photometric model (counted once per run)."""
+    kinds = {"gain boost": "gains ×", "widened (30)": "widened"}
     return {k: sum(any(mark in n for n in o.notes) for o in outcomes) for k, mark in kinds.items()}
 
 

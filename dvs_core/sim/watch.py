@@ -24,7 +24,7 @@ split) and the robot is stopped.  The norm is that of the whole ε = (ε_v, ε_�
 loop ε_{k+1} = (I − λT_s L) ε_k it never grows (the largest ‖(I − λT_s L)^k‖₂ is 0.94–0.99 for α̂
 from α/2 to 1.8 α, with the gain boost of control/rate.py), while one part alone can: from a state
 with ε_v = 0, ‖ε_v‖ rises to 0.9 ‖ε_ω‖ as the rotation is corrected (translation and rotation are
-coupled, control/rate.py), which stopped converging runs after the planar final approach moved ε.
+coupled, control/rate.py), e.g. after a change of the estimate's model moved ε.
 The median ignores the step-to-step noise of ε_ω near the goal (±3·10⁻⁴ rad at 320×240).  Measured
 growth of the parts: 1.00 on paper-fig2-saddle, paper-fig2-arm, lighting-change, color and plane; 4.5–8.6
 on the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.

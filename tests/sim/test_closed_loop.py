@@ -81,10 +81,9 @@ def test_object_leaving_the_view_stops_the_robot_with_a_reason():
     assert not np.any(res.arrays["twist"][-1])
 
 
-def test_saddle_run_finishes_on_the_planar_model_and_boosts_a_slow_loop():
+def test_saddle_run_with_a_short_assumed_focal_length_boosts_its_gains():
     """A saddle start 5 cm / 3° away with α̂ = α/2 (the loop's slowest mode 0.16 instead of 0.29,
-    control/rate.py): the loop measures it and raises the gains once, then finishes on the planar
-    model within 10 × the tolerances (DirectEstimator.hold_plane) and reaches the paper's accuracy."""
+    control/rate.py): the loop measures it, raises the gains once and reaches the paper's accuracy."""
     sc = load_scenario("paper-fig2-saddle").with_overrides(
         {
             **SMALL,
@@ -103,6 +102,5 @@ def test_saddle_run_finishes_on_the_planar_model_and_boosts_a_slow_loop():
     assert res.status == "converged", s
     assert s["final_translation_mm"] < 1.0 and s["final_rotation_deg"] < 0.1, s
     notes = " | ".join(sim.notes)
-    assert "gains ×" in notes and "final approach on the planar model" in notes, notes
+    assert "gains ×" in notes, notes
     assert 1.5 < sim.boost.factor <= 2.0 and sim.boost.mu < 0.2, (sim.boost.factor, sim.boost.mu)
-    assert sim.estimator.planar and not np.any(sim.last.registration.e)
