@@ -12,12 +12,12 @@ the estimate.  The true camera, depth and poses are used by the renderer and by 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, ControlOutput, converged
+from ..control import Controller, ControllerOptions, ControlOutput, converged
 from ..control.rate import MU_REF, RateBoost
 from ..estimation import (
     DirectEstimator,
@@ -62,10 +62,21 @@ _REMEDY = (
 )
 
 
-def _live_gains(c: ControlSpec) -> dict[str, float]:
-    """The controller settings that may change during a run."""
-    names = [key.split(".", 1)[1] for key in LIVE_PREFIXES if key.startswith("control.")]
-    return {name: getattr(c, name) for name in names}
+def _controller_options(c: ControlSpec, dt: float) -> ControllerOptions:
+    """The controller's options from the scenario's control section and period."""
+    return ControllerOptions(
+        error=c.error,
+        law=c.law,
+        waypoints=c.waypoints,
+        dt=dt,
+        geodesic=c.geodesic,
+        lambda_v=c.lambda_v,
+        lambda_w=c.lambda_w,
+        lam=c.lam,
+        gamma=c.gamma,
+        max_linear=c.max_linear,
+        max_angular=c.max_angular,
+    )
 
 
 @dataclass
@@ -191,16 +202,8 @@ class Simulation:
 
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
-        return Controller(
-            self.intrinsics,
-            p_star,
-            error=c.error,
-            law=c.law,
-            waypoints=c.waypoints,
-            dt=self.scenario.dt,
-            geodesic=c.geodesic,
-            **_live_gains(c),
-        )
+        options = _controller_options(c, self.scenario.dt)
+        return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
     def _render(self, T_wc: np.ndarray, k: int) -> Frame:
@@ -248,7 +251,8 @@ class Simulation:
         self.scenario = new
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(**_live_gains(new.control))
+            # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
+            self.controller.reconfigure(options=_controller_options(new.control, new.dt))
         self.trend.restart()  # K̂ and the gains move ε by themselves
         self.boost.restart()  # ... and change the rate (the controller has the scenario's gains again)
         if any(key.startswith("world.") for key in overrides):
@@ -325,7 +329,10 @@ class Simulation:
         if b is None or b <= 1.0:
             return
         assert self.controller is not None
-        self.controller.reconfigure(lam=c.lam * b, lambda_v=c.lambda_v * b, lambda_w=c.lambda_w * b)
+        o = self.controller.options
+        self.controller.reconfigure(
+            options=replace(o, lam=c.lam * b, lambda_v=c.lambda_v * b, lambda_w=c.lambda_w * b)
+        )
         self.notes.append(
             f"step {self.k}: the loop's slowest mode is slow (measured μ = {self.boost.mu:.3f} < "
             f"{MU_REF:.3f}, the rate with K̂ = K: the assumed focal length is probably too short); gains "

@@ -1,11 +1,13 @@
 """The loop's slowest mode (control/rate.py): the analysis against the interaction measured by finite
 differences, and RateBoost on kinematic loops fed the true g."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from control_truth import CAMERA, fig2_initial_pose, pixel_of, projective_truth
 
-from dvs_core.control import Controller
+from dvs_core.control import Controller, ControllerOptions
 from dvs_core.control.errors import nonmetric_error
 from dvs_core.control.rate import AGREE, MAX_BOOST, MU_REF, WINDOW, RateBoost, slowest_mode
 from dvs_core.geometry import se3_exp
@@ -36,7 +38,8 @@ def test_slowest_mode_is_the_coupled_translation_rotation_block(a):
 
 def _run(a: float, boost: bool) -> tuple[int, RateBoost]:
     """Steps of the proportional law from the Fig. 2 start to ‖ε‖ < 1e-4, with or without RateBoost."""
-    ctl = Controller(CAMERA.with_intrinsics(au=500.0 / a, av=500.0 / a), pixel_of(M_STAR), dt=DT)
+    K_hat = CAMERA.with_intrinsics(au=500.0 / a, av=500.0 / a)
+    ctl = Controller(K_hat, pixel_of(M_STAR), options=ControllerOptions(dt=DT))
     rb = RateBoost()
     T = fig2_initial_pose()
     for k in range(2000):
@@ -47,7 +50,7 @@ def _run(a: float, boost: bool) -> tuple[int, RateBoost]:
         if boost and not out.saturated:
             b = rb.observe(out.eps, LAM * DT, 1e-3)
             if b is not None:
-                ctl.reconfigure(lambda_v=LAM * b, lambda_w=LAM * b)
+                ctl.reconfigure(options=replace(ctl.options, lambda_v=LAM * b, lambda_w=LAM * b))
         T = T @ se3_exp(out.twist * DT)
     raise AssertionError("no convergence in 2000 steps")
 
