@@ -45,3 +45,12 @@ def test_association_is_the_library_of_the_second_paper_alone():
             if m.startswith("dvs_core") and not m.startswith("dvs_core.association")
         }
         assert not bad, f"{f.name} imports {bad}: association/ is the second paper's library alone"
+
+
+def test_the_library_never_imports_the_demonstrator():
+    """dvs_core (its command line included) stands alone; app/ builds on it, never the reverse."""
+    files = sorted(ROOT.rglob("*.py"))
+    assert ROOT / "cli" / "__init__.py" in files
+    for f in files:
+        bad = {m for m in imported_modules(f) if m == "app" or m.startswith("app.")}
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
