@@ -18,6 +18,8 @@ from ..sim.sweep import (
     failure_reasons,
     format_table,
     format_worst,
+    loop_actions,
+    progress_line,
     report,
     run_sweep,
     worst_cases,
@@ -52,6 +54,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--seeds", type=int, default=5, help="--random-starts: number of world.seed values")
     add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="write outcomes.json and table.md here")
+    p.add_argument("--progress", action="store_true", help="print each run as it finishes (stderr)")
     args = p.parse_args(argv)
     default = "nonmetric+planning" if args.random_starts else ",".join(VARIANTS)
     variants = (args.variants or default).split(",")
@@ -74,6 +77,7 @@ def main(argv: list[str]) -> int:
         pp_error=args.pp_error,
         variants=variants,
         random_seeds=args.seeds if args.random_starts else None,
+        progress=(lambda o: print(progress_line(o), file=sys.stderr, flush=True)) if args.progress else None,
     )
     table = report(outcomes)
     md = format_table(table)
@@ -87,6 +91,9 @@ def main(argv: list[str]) -> int:
     if reasons:
         md += "\n\nfailure reasons:\n" + "\n".join(f"- {n} × {why}" for why, n in reasons.items())
         print("failure reasons:", *(f"  {n} × {why}" for why, n in reasons.items()), sep="\n")
+    actions = ", ".join(f"{k} in {n}" for k, n in loop_actions(outcomes).items())
+    md += f"\n\nthe loop's own actions (runs): {actions}"
+    print(f"the loop's own actions (runs): {actions}")
     worst = format_worst(worst_cases(outcomes))
     md += "\n\nworst cases:\n" + worst
     print("worst cases:", worst, sep="\n")

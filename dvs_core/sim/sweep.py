@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import os
 import re
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,7 @@ class Outcome:
     translation_mm: float
     rotation_deg: float
     start: dict[str, Any] | None = None  # the sample's overrides (initial pose, K̂, seed)
+    notes: list[str] = field(default_factory=list)  # what the loop did on its own (RunResult meta)
 
     @property
     def success(self) -> bool:
@@ -156,6 +158,7 @@ def run_one(scenario: dict, overrides: dict, sample: int, variant: str) -> Outco
             res.final_translation_mm,
             res.final_rotation_deg,
             overrides,
+            list(res.meta.get("notes", [])),
         )
     except Exception as exc:  # a crashed run is a failed run, with its reason
         why = f"{type(exc).__name__}: {exc}"
@@ -193,6 +196,13 @@ def failure_reasons(outcomes: list[Outcome]) -> dict[str, int]:
         key = f"{o.status}: " + re.sub(r"\d+(\.\d+)?(e-?\d+)?", "#", why)[:110]
         counts[key] = counts.get(key, 0) + 1
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def loop_actions(outcomes: list[Outcome]) -> dict[str, int]:
+    """How many runs the loop's own actions touched: the gain boost of a slow loop (control/rate.py) and
+    the widened photometric model (counted once per run)."""
+    kinds = {"gain boost": "gains ×", "widened (30)": "widened"}
+    return {k: sum(any(mark in n for n in o.notes) for o in outcomes) for k, mark in kinds.items()}
 
 
 def worst_cases(outcomes: list[Outcome], n: int = 5) -> list[Outcome]:
@@ -258,7 +268,9 @@ def run_sweep(
     pp_error: float = 0.05,
     variants: list[str] | None = None,
     random_seeds: int | None = None,
+    progress: Callable[[Outcome], None] | None = None,
 ) -> list[Outcome]:
+    """Every run of :func:`jobs`, in sample order; ``progress(outcome)`` as each one finishes."""
     variants = variants or list(VARIANTS)
     todo = list(jobs(base, n, seed, focal_error, pp_error, variants, random_seeds))
     if dask_address:
@@ -268,4 +280,17 @@ def run_sweep(
             futures = [client.submit(run_one, *job, pure=False) for job in todo]
             return client.gather(futures)
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-        return list(pool.map(run_one, *zip(*todo, strict=True)))
+        futures = [pool.submit(run_one, *job) for job in todo]
+        if progress is not None:
+            for done in as_completed(futures):
+                progress(done.result())
+        return [f.result() for f in futures]
+
+
+def progress_line(o: Outcome) -> str:
+    """One finished run, as ``--progress`` prints it."""
+    mark = "ok  " if o.success else "FAIL"
+    return (
+        f"{mark} sample {o.sample} {o.variant}: {o.status} after {o.steps} steps, "
+        f"{o.translation_mm:.3f} mm, {o.rotation_deg:.4f}°" + ("" if o.success else f" ({o.reason[:160]})")
+    )
