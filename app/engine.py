@@ -36,7 +36,7 @@ import trimesh
 from dvs_core.camera import Camera
 from dvs_core.estimation import Registration
 from dvs_core.scenarios import Scenario, load_scenario, served
-from dvs_core.sim import Simulation, Telemetry
+from dvs_core.sim import Phase, Simulation, Telemetry
 from dvs_core.sim.lighting import lighting_at
 from dvs_core.sim.loop import LIVE_PREFIXES
 
@@ -115,7 +115,7 @@ class Snapshot:
     version: int
     run: int  # increments on every new Simulation (reset / select / non-live change)
     scenario: Scenario
-    phase: str
+    phase: Phase
     reason: str
     k: int
     playing: bool

@@ -17,6 +17,8 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from pydantic import BaseModel, Field
 
+from dvs_core.sim import Phase
+
 from .engine import Engine, Snapshot
 from .overlay import annotate, png
 from .schemas import CSV, PNG, READ, PNGResponse, TelemetryTable, documented, engine_command, telemetry_table
@@ -33,7 +35,7 @@ class State(BaseModel):
     start-of-run floor), the commanded twist and, marked as such, the GROUND-TRUTH pose error."""
 
     scenario: str
-    phase: Literal["ready", "running", "converged", "suspect", "failed", "budget", "stopped"] = Field(
+    phase: Phase = Field(
         description="'suspect': ε is below tolerance but the registration RMS is far above its "
         "start-of-run floor (not a success); 'converged' is a success"
     )

@@ -6,10 +6,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .loop import Simulation, StepInfo
+from .loop import Phase, Simulation, StepInfo
 from .telemetry import RunResult, Telemetry
 
-__all__ = ["RunResult", "Simulation", "StepInfo", "Telemetry", "run_scenario"]
+__all__ = ["Phase", "RunResult", "Simulation", "StepInfo", "Telemetry", "run_scenario"]
 
 
 if TYPE_CHECKING:

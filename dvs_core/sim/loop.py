@@ -12,7 +12,9 @@ the estimate.  The true camera, depth and poses are used by the renderer and by 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Literal
 
 import numpy as np
 
@@ -79,12 +81,16 @@ def _controller_options(c: ControlSpec, dt: float) -> ControllerOptions:
     )
 
 
+Phase = Literal["ready", "running", "converged", "suspect", "failed", "budget", "stopped"]
+"""Where a run is: ready, running, or how it ended (only "converged" is a success)."""
+
+
 @dataclass
 class StepInfo:
     """What one step did (also kept in the telemetry)."""
 
     k: int
-    phase: str
+    phase: Phase
     reason: str
     registration: Registration
     twist: np.ndarray
@@ -137,7 +143,7 @@ class Simulation:
         self._widened_at = -1  # ... and at which step
         self.telemetry = Telemetry()
         self.k = 0
-        self.phase = "ready"
+        self.phase: Phase = "ready"
         self.reason = ""
         self.last: StepInfo | None = None
         self.current_frame: Frame | None = None
@@ -271,7 +277,7 @@ class Simulation:
         past = self.telemetry.arrays()["eps"][-n:, :3] if len(self.telemetry) >= n else None
         if past is None or not np.all(np.isfinite(eps)):
             return reason
-        ratio = float(np.linalg.norm(eps[:3]) / max(np.linalg.norm(past[0]), 1e-300))
+        ratio = float(np.linalg.norm(eps[:3]) / max(float(np.linalg.norm(past[0])), 1e-300))
         if ratio < 0.8:
             return (
                 f"{reason} while still converging (‖ε_v‖ ×{ratio:.2f} over the last {n} steps): raise "
@@ -372,7 +378,7 @@ class Simulation:
         if self.active:
             self._finish("stopped", reason)
 
-    def _finish(self, phase: str, reason: str) -> None:
+    def _finish(self, phase: Phase, reason: str) -> None:
         self.phase, self.reason = phase, reason
         self._twist = np.zeros(6)  # the robot is stopped
 
@@ -445,7 +451,7 @@ class Simulation:
             return f"the object left the view: {reg.visible_fraction:.0%} of the template visible"
         return None
 
-    def _control_ending(self, out: ControlOutput, reg: Registration) -> tuple[str, str] | None:
+    def _control_ending(self, out: ControlOutput, reg: Registration) -> tuple[Phase, str] | None:
         """(phase, reason) if the run ends on this command: a non-finite twist, a jump of ε when the
         photometric model was widened, a growing ε, or convergence (suspect if the RMS disagrees)."""
         s = self.scenario
@@ -536,7 +542,7 @@ class Simulation:
             **truth,
         )
 
-    def run(self, *, progress=None) -> RunResult:
+    def run(self, *, progress: Callable[[int, StepInfo], None] | None = None) -> RunResult:
         """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""
         while self.active:
             info = self.step()

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
@@ -173,7 +173,7 @@ def jobs(
     pp_error: float,
     variants: list[str],
     random_seeds: int | None = None,
-):
+) -> Iterator[tuple[dict[str, Any], dict[str, Any], int, str]]:
     """(scenario, overrides, sample, variant) of every run; ``random_seeds``: random starts."""
     rng = np.random.default_rng(seed)
     data = base.model_dump(mode="json")
