@@ -18,8 +18,9 @@ levels from the same SIFT homography) side by side.
 from __future__ import annotations
 
 import argparse
+import json
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import lru_cache
 
 import cv2
@@ -180,6 +181,11 @@ def _homography(W: F64):  # type: ignore[no-untyped-def]
     return f
 
 
+def pair_rng(seed: int, kind: str, index: int) -> np.random.Generator:
+    """The random stream of pair ``index`` of ``kind``: each pair is reproducible alone (``--pair``)."""
+    return np.random.default_rng([seed, KINDS.index(kind), index])
+
+
 def run_pair(kind: str, rng: np.random.Generator, options: EstimatorOptions, ecc: bool) -> Outcome:
     """One random pair of ``kind``: render, register with ``initialise``, score with the ground truth."""
     texture = str(rng.choice(list(TEXTURES)))
@@ -217,26 +223,42 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--robust", action="store_true", help="robust (Tukey) weights in the estimator")
     ap.add_argument("--no-ecc", action="store_true", help="skip the ECC rows on planes")
     ap.add_argument("--verbose", action="store_true", help="one line per pair as it is done")
+    ap.add_argument("--pair", action="append", metavar="KIND:I", help="only pair I of KIND (repeatable)")
+    ap.add_argument("--out", metavar="FILE", help="also write one JSON line per pair to FILE")
     args = ap.parse_args(argv)
     if args.pairs < 1:
         ap.error("--pairs must be at least 1")
+    try:
+        todo = [_parse_pair(p) for p in args.pair] if args.pair else None
+    except ValueError as exc:
+        ap.error(str(exc))
+    if todo is None:
+        todo = [(kind, i) for kind in args.kind or KINDS for i in range(args.pairs)]
     print(machine_line())
     opts = EstimatorOptions(parallax="auto", photometric="surface", robust=args.robust, robust_kernel="tukey")
-    rng = np.random.default_rng(args.seed)
     out = []
-    for kind in args.kind or KINDS:
-        for _ in range(args.pairs):
-            out.append(run_pair(kind, rng, opts, ecc=kind == "plane" and not args.no_ecc))
-            if args.verbose:
-                o = out[-1]
-                print(
-                    f"{o.kind} / {o.condition} / {o.texture}: parallax {o.parallax_px:.1f} px, ok={o.ok}, "
-                    f"planar={o.planar}, error {o.error:.3f} px (read {o.misregistration_px:.3f}, inliers "
-                    f"{o.inliers:.2f}), {o.ms:.0f} ms, ECC {o.ecc_error:.3f} px; {o.failure}",
-                    flush=True,
-                )
+    for kind, i in todo:
+        o = run_pair(kind, pair_rng(args.seed, kind, i), opts, ecc=kind == "plane" and not args.no_ecc)
+        out.append(o)
+        if args.out:
+            with open(args.out, "a") as f:
+                f.write(json.dumps({"seed": args.seed, "index": i, **asdict(o)}) + "\n")
+        if args.verbose or args.pair:
+            print(
+                f"{o.kind}:{i} / {o.condition} / {o.texture}: parallax {o.parallax_px:.1f} px, ok={o.ok}, "
+                f"planar={o.planar}, error {o.error:.3f} px (read {o.misregistration_px:.3f}, inliers "
+                f"{o.inliers:.2f}), {o.ms:.0f} ms, ECC {o.ecc_error:.3f} px; {o.failure}",
+                flush=True,
+            )
     report(out)
     return 0
+
+
+def _parse_pair(text: str) -> tuple[str, int]:
+    kind, _, index = text.partition(":")
+    if kind not in KINDS or not index.isdigit():
+        raise ValueError(f"--pair must be KIND:I with KIND one of {', '.join(KINDS)}, got {text!r}")
+    return kind, int(index)
 
 
 def _truth(o: Outcome) -> str:
@@ -266,17 +288,27 @@ def report(out: list[Outcome]) -> None:
         ok = pl + par
         share = f"{100 * right / ok:.0f} %" if ok and truth != "parallax < 1 px" else "-"
         print(f"{truth:<18} {pl:>7} {par:>9} {len(rows) - ok:>7} {share:>7}")
-    head = ("pairs", 5), ("ok", 4), ("median", 8), ("p90", 8), ("max", 8), ("ok>1px", 7), ("ms med", 7)
-    print(f"\n{'group':<22} " + " ".join(f"{c:>{n}}" for c, n in head))
+    head = [("pairs", 5), ("ok", 5), ("ok>1px", 7), ("rej<=1px", 9), ("median", 8), ("p90", 8), ("max", 8)]
+    head += [("planar", 7), ("parallax", 9), ("ms med", 7)]
+    print(f"\n{'group':<14} " + " ".join(f"{c:>{n}}" for c, n in head))
     groups = [(k, [o for o in out if o.kind == k]) for k in KINDS]
-    groups += [(c, [o for o in out if o.condition == c]) for c in CONDITIONS]
+    groups += [(c, [o for o in out if o.condition == c]) for c in CONDITIONS] + [("all", out)]
     for name, rows in groups:
         if not rows:
             continue
         err = np.array([o.error for o in rows if o.ok])
         wrong = int(np.sum(err > WRONG_PX))
+        rejected = sum(not o.ok and o.error <= WRONG_PX for o in rows)
+        planar = sum(o.ok and o.planar for o in rows)
         ms = np.median([o.ms for o in rows])
-        print(f"{name:<22} {len(rows):>5} {len(err):>4} {_dist(err)} {wrong:>7} {ms:7.0f}")
+        print(
+            f"{name:<14} {len(rows):>5} {len(err) / len(rows):5.0%} {wrong:>7} {rejected:>9} {_dist(err)} "
+            f"{planar:>7} {len(err) - planar:>9} {ms:7.0f}"
+        )
+    print(
+        f"(ok: share reported ok; ok>1px: ok with error > {WRONG_PX} px; rej<=1px: not ok although the "
+        "error is within it; errors over the pairs reported ok; planar / parallax: the model of those)"
+    )
     wrong = [o for o in out if o.ok and o.error > WRONG_PX]
     print(f"\nok but wrong (ok=True, error > {WRONG_PX} px): {len(wrong)} of {len(out)}")
     for o in sorted(wrong, key=lambda o: -o.error)[:5]:

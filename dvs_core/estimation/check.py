@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -39,11 +40,23 @@ from dvs_core.estimation.warp import GeoState, project
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-__all__ = ["Check", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
+__all__ = ["Check", "clipped_mask", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
 
 TUKEY = 4.685
 """Tukey's biweight rejection point, in units of the robust scale σ."""
 _MIN_INLIERS = 0.5
+_SLACK_PX = 0.5
+"""Misregistration (full-resolution px) a pixel's residual may show, on top of the noise, and still count
+as an inlier: resampling and blur leave residuals ∝ |∇I*| at a correct estimate (0.3–0.6 of the energy of
+the edges of a photograph beyond 4.685 σ)."""
+_MAX_MEDIAN, _MIN_MEDIAN = 0.35, 4.0
+"""Divergence: a median absolute residual above 0.35 × the template's contrast (std) and 4 grey levels."""
+_MIN_USABLE = 0.25
+"""Share of the template that must be visible and unclipped for the check to read it."""
+_CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
+_MAX_BEND_PX = 1.0
+"""Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
+extrapolation of the part they check: as far as an estimate may be off and still be used."""
 _TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
 _MIN_GRADIENT = 1.0
@@ -72,10 +85,11 @@ def robust_scale(r: F32) -> float:
     return max(1.4826 * float(np.median(np.abs(v - np.median(v)))), 0.5)
 
 
-def inlier_mask(r: F32, sigma: float) -> NDArray[np.bool_]:
-    """Pixels (N,) visible and within 4.685 σ in every channel."""
+def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bool_]:
+    """Pixels (N,) visible and within 4.685 σ + ``slack`` (per channel and pixel, or one number) in every
+    channel."""
     with np.errstate(invalid="ignore"):
-        return np.all(np.abs(r) <= TUKEY * sigma, axis=0)
+        return np.all(np.abs(r) <= TUKEY * sigma + slack, axis=0)
 
 
 def warp_failure(geo: GeoState, pn: F64, basis: PolyBasis) -> str | None:
@@ -105,56 +119,126 @@ def _grid_points(level: Level) -> F64:
     return level.pn[::step]
 
 
-def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float) -> Check:
-    """Tests 1–3 of the module docstring on a level (``r`` its residuals (C, N) at ``geo``);
-    ``px_per_level_px`` converts the level's pixels to full-resolution ones (2^level)."""
+def clipped_mask(warped: F32) -> NDArray[np.bool_]:
+    """Template pixels (N,) whose warped current intensity (C, N) is clipped in some channel (≤ 0.5 or
+    ≥ 254.5 grey levels): saturation flattens the image there, so its residual says nothing about the
+    warp (and (30) cannot follow it)."""
+    with np.errstate(invalid="ignore"):
+        return np.any((warped <= _CLIP_LOW) | (warped >= _CLIP_HIGH), axis=0)
+
+
+def self_check(
+    level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32 | None = None
+) -> Check:
+    """Tests 0–3 of the module docstring on a level (``r`` its residuals (C, N) at ``geo``; ``warped`` the
+    current image sampled at the warp, for the clipped pixels); ``px_per_level_px`` converts the level's
+    pixels to full-resolution ones (2^level)."""
     failure = warp_failure(geo, _grid_points(level), basis)
     visible = np.all(np.isfinite(r), axis=0)
+    if warped is not None:
+        visible &= ~clipped_mask(warped)
     n_vis = int(visible.sum())
-    if n_vis == 0:
-        return Check(failure or "no template pixel visible", 0.0, float("nan"))
-    sigma = robust_scale(r[:, visible][:, ::4])  # every 4th pixel: the scale to 1 %, 4x cheaper
-    inl = inlier_mask(r, sigma)
-    energy = np.sum(level.grad.astype(np.float64) ** 2, axis=(0, 2))  # |∇I*|² per pixel: its information
+    if n_vis < _MIN_USABLE * len(visible):
+        share = 100 * n_vis / max(len(visible), 1)
+        failure = failure or f"only {share:.0f} % of the template is visible and unclipped"
+        return Check(failure, 0.0, float("nan"))
+    rv = r[:, visible][:, ::4]  # every 4th pixel: the scale to 1 %, 4x cheaper
+    median = float(np.median(np.abs(rv)))
+    contrast = float(np.std(level.ref[:, visible]))
+    if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
+        failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
+    sigma = robust_scale(rv)
+    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
+    slack = _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
+    inl = inlier_mask(r, sigma, slack) & visible
+    energy = np.sum(g.astype(np.float64) ** 2, axis=(0, 2))  # |∇I*|² per pixel: its information
     frac = float(energy[inl].sum() / max(energy[visible].sum(), 1e-12))
-    shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
+    shift = _tile_misregistration(level, g, r, inl, sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
-            f"estimate (residual within {TUKEY} sigma; < {100 * _MIN_INLIERS:.0f} %)"
+            f"estimate (residual within {TUKEY} sigma + {_SLACK_PX} px of gradient; "
+            f"< {100 * _MIN_INLIERS:.0f} %)"
         )
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
         failure = (
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
+    bend = _unverified_bend(level, geo, basis, g, level.to_level * px_per_level_px)
+    if failure is None and bend > _MAX_BEND_PX:
+        failure = (
+            f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
+            f"away from the homography of the textured part (> {_MAX_BEND_PX} px)"
+        )
     return Check(failure, frac, shift)
 
 
-def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
-    """Pixel-weighted RMS over the textured tiles of the shift δ solving Σ g gᵀ δ = Σ g r (level px),
-    less the part noise alone would give, E‖δ‖² = σ² tr (Σ g gᵀ)⁻¹ (white residuals of scale σ)."""
+def _unverified_bend(level: Level, geo: GeoState, basis: PolyBasis, g: F32, px_per_unit: float) -> float:
+    """Test 4: largest distance (full-resolution px) at the centres of the untextured tiles between the
+    warp (29) and the homography that best fits it at the centres of the textured ones."""
+    if not np.any(geo.e != 0):
+        return 0.0  # a planar warp is a homography
     k = _TILES
-    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
-    tile = (t[:, 1] * k + t[:, 0])[inl]
-    g = level.grad[:, inl, :] / np.float32(level.to_level)  # (C, n, 2): ∇I* in level pixels
-    rr = np.nan_to_num(r[:, inl])
     m = k * k
+    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
+    tile = t[:, 1] * k + t[:, 0]
+    count = np.bincount(tile, minlength=m).astype(float)
+    centre = np.stack([np.bincount(tile, weights=level.pn[:, j], minlength=m) for j in (0, 1)], axis=1)
+    centre /= np.maximum(count, 1.0)[:, None]
 
     def tsum(x: NDArray[np.floating]) -> F64:
         return np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=m)
 
     a, b, c = tsum(g[..., 0] ** 2), tsum(g[..., 0] * g[..., 1]), tsum(g[..., 1] ** 2)
-    bu, bv = tsum(g[..., 0] * rr), tsum(g[..., 1] * rr)
-    count = np.bincount(tile, minlength=m).astype(float) * r.shape[0]
     tr, det = a + c, a * c - b * b
     lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
-    expected = len(level.pn) / m
-    use = (count >= 0.25 * expected * r.shape[0]) & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0))
-    if not use.any():
+    present = count >= 0.25 * len(level.pn) / m
+    textured = present & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0) * g.shape[0])
+    flat = present & ~textured
+    if not flat.any() or textured.sum() < 4:
         return 0.0
-    du = (c * bu - b * bv)[use] / det[use]
-    dv = (a * bv - b * bu)[use] / det[use]
-    noise = sigma**2 * tr[use] / det[use]
-    w = count[use]
-    return float(np.sqrt(max(np.sum(w * (du**2 + dv**2 - noise)), 0.0) / np.sum(w)))
+    p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
+    H, _ = cv2.findHomography(centre[textured], p[textured], 0)
+    if H is None:
+        return float("inf")
+    q = np.c_[centre[flat], np.ones(int(flat.sum()))] @ H.T
+    return float(np.max(np.linalg.norm(q[:, :2] / q[:, 2:] - p[flat], axis=1)) * px_per_unit)
+
+
+def _tile_misregistration(level: Level, g: F32, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
+    """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·(I* −
+    Ī*) (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the
+    clipping of a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ
+    (white residuals of scale σ, A the tile's normal matrix)."""
+    k = _TILES
+    m = k * k
+    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
+    tile = (t[:, 1] * k + t[:, 0])[inl]
+    count = np.bincount(tile, minlength=m).astype(float) * r.shape[0]
+
+    def tsum(x: NDArray[np.floating]) -> F64:
+        return np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=m)
+
+    ref = level.ref[:, inl].astype(np.float64)
+    n_tile = np.maximum(count / r.shape[0], 1.0)
+    mean = np.stack([np.bincount(tile, weights=c, minlength=m) for c in ref]) / n_tile
+    f = [g[:, inl, 0], g[:, inl, 1], np.ones_like(ref), ref - mean[:, tile]]  # the regressors (C, n) each
+    rr = np.nan_to_num(r[:, inl]).astype(np.float64)
+    A = np.stack([np.stack([tsum(a * b) for b in f], axis=-1) for a in f], axis=-2)  # (m, 4, 4)
+    b = np.stack([tsum(a * rr) for a in f], axis=-1)  # (m, 4)
+    expected = len(level.pn) / m
+    use = count >= 0.25 * expected * r.shape[0]
+    A_use = A[use] + np.eye(4) * 1e-9
+    inv = np.linalg.inv(A_use)
+    cov = inv[:, :2, :2]  # (A⁻¹)_δδ; its inverse is the information about δ with α, γ free
+    info = np.linalg.inv(cov)
+    tr, det = info[:, 0, 0] + info[:, 1, 1], info[:, 0, 0] * info[:, 1, 1] - info[:, 0, 1] ** 2
+    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
+    textured = lam_min >= _MIN_GRADIENT * count[use]
+    if not textured.any():
+        return 0.0
+    x = np.einsum("tij,tj->ti", inv, b[use])[textured]
+    noise = sigma**2 * (cov[textured, 0, 0] + cov[textured, 1, 1])
+    w = count[use][textured]
+    return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))

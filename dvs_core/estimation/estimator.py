@@ -344,7 +344,9 @@ class DirectEstimator:
             if not np.all(res.geo.e == 0):
                 info = res.c_information if res.c_information is not None else self._information(pyr, res)
             assert res.residuals is not None
-            check = self_check(pb.level, res.geo, res.residuals, self.template.rho_basis, 2.0**pb.level.index)
+            warped = evaluate(pb, res.geo, self.model.identity()).r + pb.level.ref  # I(w(p*)): the clipping
+            basis, px = self.template.rho_basis, 2.0**pb.level.index
+            check = self_check(pb.level, res.geo, res.residuals, basis, px, warped)
         return _Fit(res, total, info, history, pb.level, check)
 
     def _repolish(self, pb: Problem, res: LevelResult) -> LevelResult:
@@ -496,12 +498,8 @@ class _Fit(NamedTuple):
 
 def _failure(fit: _Fit) -> str | None:
     """Why the fit is not usable (solver failure, divergence, self-check), or None."""
-    res = fit.res
-    if res.failure is not None:
-        return res.failure
-    contrast = float(np.std(fit.level.ref))
-    if res.median_abs > max(0.35 * contrast, 4.0):
-        return f"diverged: median absolute error {res.median_abs:.1f} grey levels after registration"
+    if fit.res.failure is not None:
+        return fit.res.failure
     return fit.check.failure if fit.check is not None else None
 
 
