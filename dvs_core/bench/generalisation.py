@@ -225,9 +225,13 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--verbose", action="store_true", help="one line per pair as it is done")
     ap.add_argument("--pair", action="append", metavar="KIND:I", help="only pair I of KIND (repeatable)")
     ap.add_argument("--out", metavar="FILE", help="also write one JSON line per pair to FILE")
+    ap.add_argument("--report", nargs="+", metavar="FILE", help="only print the tables of --out files")
     args = ap.parse_args(argv)
     if args.pairs < 1:
         ap.error("--pairs must be at least 1")
+    if args.report:
+        report(load(args.report))
+        return 0
     try:
         todo = [_parse_pair(p) for p in args.pair] if args.pair else None
     except ValueError as exc:
@@ -252,6 +256,17 @@ def main(argv: list[str]) -> int:
             )
     report(out)
     return 0
+
+
+def load(paths: list[str]) -> list[Outcome]:
+    """The outcomes saved by ``--out`` (several runs, seeds or shapes may be combined)."""
+    out = []
+    for path in paths:
+        with open(path) as f:
+            for line in f:
+                row = json.loads(line)
+                out.append(Outcome(**{k: v for k, v in row.items() if k not in ("seed", "index")}))
+    return out
 
 
 def _parse_pair(text: str) -> tuple[str, int]:

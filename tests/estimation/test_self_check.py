@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pairs import FIG2, K_HAT, REGION, displaced, pair
 
+from dvs_core.bench import generalisation
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.check import self_check
 from dvs_core.estimation.solver import evaluate
@@ -97,3 +98,43 @@ def test_self_check_reads_a_misregistration_from_the_residuals_alone():
     assert 1.0 < check.misregistration_px < 2.0 and check.failure is not None
     mirror = replace(geo, G=np.diag([-1.0, 1.0, -1.0]) @ geo.G)
     assert "folded" in (self_check(lv, mirror, ev.r, t.rho_basis, 1.0).failure or "")
+
+
+_BENCH = EstimatorOptions(parallax="auto", photometric="surface")
+
+
+@pytest.mark.parametrize(
+    ("index", "what"),
+    [(1, "saturation on the rocket photograph: 38 % of the gradient energy beyond 4.685 sigma at 0.05 px"),
+     (3, "light spot on the rocket photograph: the parallax model, 2.9 px off, was reported ok")],
+)  # fmt: skip
+def test_self_check_on_generalisation_pairs_that_it_misjudged(index, what):
+    """Pairs of ``dvs bench generalisation --seed 1`` the previous check got wrong: now ok and right."""
+    o = generalisation.run_pair("plane", generalisation.pair_rng(1, "plane", index), _BENCH, ecc=False)
+    print(f"plane:{index} ({what}): ok={o.ok}, planar={o.planar}, error {o.error:.3f} px; {o.failure}")
+    assert o.ok and o.planar and o.error < 0.1
+
+
+def test_parallax_bent_where_the_template_has_no_texture_is_not_ok():
+    """The parallax model on the plane with a light spot bends the warp 4–8 px over the rocket photograph's
+    flat sky, where no residual can check it: test 4 rejects it (the planar fit is 0.05 px off)."""
+    o = generalisation.run_pair(
+        "plane", generalisation.pair_rng(1, "plane", 3), replace(_BENCH, parallax="on"), ecc=False
+    )
+    print(f"parallax on: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
+    assert o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
+
+
+def test_clipped_pixels_are_left_out_of_the_check():
+    """A current image clipped at 255 over part of the template: the clipped pixels leave residuals the
+    model (30) cannot explain; the check reads the rest, and reports too little unclipped template."""
+    pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
+    est = DirectEstimator(pr.ref.image, REGION, K_HAT, options=EstimatorOptions(parallax="off"))
+    img = np.minimum(pr.cur.image * 1.6 + 40.0, 255.0)
+    r = est.initialise(img)
+    clipped = float(np.mean(img[REGION[1] : REGION[1] + REGION[3], REGION[0] : REGION[0] + REGION[2]] >= 255))
+    err = pr.error(r)
+    print(f"{100 * clipped:.0f} % clipped: ok={r.ok}, error {err:.3f} px, read {r.misregistration_px:.2f}")
+    assert 0.1 < clipped < 0.7 and r.ok and err < 0.05
+    white = np.minimum(pr.cur.image * 4.0 + 100.0, 255.0)
+    assert "unclipped" in (est.initialise(white).failure or "")
