@@ -10,9 +10,12 @@ estimator gets K̂ = 900/800), estimator ``initialise`` with ``parallax="auto"``
 Ground truth scores only: error = RMS over the template of |warp(p*) − true p| (points hidden in the
 current view excluded); parallax = largest distance of the true correspondences to their best
 homography.  Printed: the model-choice confusion matrix (truth: plane, parallax ≥ 1 px, parallax
-< 1 px), error distributions (median / p90 / max) by shape and by condition over the pairs reported
-``ok``, the ok-but-wrong count (ok with error > 1 px), and on planes OpenCV's ECC (homography, 4
-levels from the same SIFT homography) side by side.
+< 1 px); by shape and by condition the ok rate, the ok-but-wrong count (ok with error > 1 px), the
+rejected-but-usable count (not ok, error ≤ 1 px), the error distribution (median / p90 / max) over the
+pairs reported ``ok`` and the model chosen; and on planes OpenCV's ECC (homography, 4 levels from the
+same SIFT homography) side by side.  Each pair has its own random stream (seed, shape, index), so
+``--pair KIND:I`` re-runs one pair of a run alone; ``--out`` saves one JSON line per pair and
+``--report`` prints the tables of saved runs together (several seeds or processes).
 """
 
 from __future__ import annotations

@@ -1,28 +1,47 @@
 """Self-check of a registration without ground truth: ``ok=True`` must mean the estimate is usable.
 
 The estimator sees only the images and its estimate, so the check uses the residuals of (32) at the
-estimate on the finest level and the warp (29) itself:
+estimate on the finest level, the current image sampled at the warp, the template and the warp (29)
+itself.  "Usable" means off by at most 1 px over the template (the bench's ok-but-wrong limit); the
+thresholds are fractions of it or statistics of the residuals, none fitted to a pair:
 
+0. **What can be read.**  Pixels where the warped current image is clipped (≤ 0.5 or ≥ 254.5) are left
+   out: saturation flattens the image, so their residual says nothing about the warp.  At least
+   :data:`_MIN_USABLE` of the template must remain.  The median absolute residual must stay below
+   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged.
 1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
    warp makes it vanish or change sign somewhere).
-2. **Inliers.**  The pixels whose residual lies within Tukey's rejection point 4.685 σ (σ = 1.4826·MAD
-   of the residuals) must hold :data:`_MIN_INLIERS` of the visible template's information, counted as
-   its gradient energy Σ|∇I*|² (the information of (32) about a shift): below it the template is
-   mostly occluded, or the fit explains less than half of it.  Counting pixels instead would let the
-   flat parts of a photograph (sky), which fit any warp, vouch for a registration their textured
-   parts reject.
+2. **Inliers.**  A pixel is an inlier when its residual is what the noise and a misregistration of
+   :data:`_SLACK_PX` (half the usable limit) can leave: |r| ≤ 4.685 σ + 0.5 px·|∇I*| (σ = 1.4826·MAD,
+   4.685 Tukey's rejection point).  Without the gradient term a correct registration of a photograph
+   fails: its flat parts set σ near the quantisation floor and resampling leaves residuals ∝ |∇I*| on
+   its edges (on the shipped photographs, registrations 0.002–0.05 px off had only 22–70 % of their
+   gradient energy within 4.685 σ).  The inliers must hold
+   :data:`_MIN_INLIERS` of the visible template's information, counted as its gradient energy Σ|∇I*|²
+   (the information of (32) about a shift): below it the template is mostly occluded, or the fit
+   explains less than half of it.  Counting pixels instead would let the flat parts of a photograph
+   (sky), which fit any warp, vouch for a registration their textured parts reject.
 3. **Local consistency.**  The template is cut into :data:`_TILES` × :data:`_TILES` tiles.  In each, the
-   inlier residuals are regressed on the template gradient, r ≈ ∇I*ᵀδ (the first-order expansion of
-   (32) for a local shift δ of the warp): δ is the misregistration the warp leaves there.  At the
-   optimum the global parameters have removed every shift the model can represent, so δ measures
-   what it cannot (a wrong model, an occluder that pulled the fit).  The pixel-weighted RMS of δ over
-   the tiles with enough texture, less the part the noise alone gives, must stay below
-   :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off and still be used: the read
+   inlier residuals are regressed on the template gradient, a local bias and a local gain,
+   r ≈ ∇I*ᵀδ + α + γ(I* − Ī*) (the first-order expansion of (32) for a local shift δ of the warp and a
+   local error of (30): a light the gain surface cannot follow, a nearly clipped patch, which
+   otherwise read as shifts of 0.5–2.4 px at registrations 0.04–0.12 px off): δ is the misregistration the
+   warp leaves there.  At the optimum the global parameters have removed every shift the model can
+   represent, so δ measures what it cannot (a wrong model, an occluder that pulled the fit).  The
+   pixel-weighted RMS of δ over the tiles with enough texture, less the part the noise alone gives,
+   must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off: the read
    is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
    read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
    several pixels leave residuals beyond the rejection point instead, which test 2 counts.
+4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read) no
+   residual checks the warp, and the parallax field ρ* e of (29) is free to bend it there (over a
+   photograph's flat sky, 4–8 px off while every textured tile read < 0.3 px).  At the centres of
+   those tiles the warp may depart from the homography that best fits it at the textured tiles'
+   centres by at most :data:`_MAX_BEND_PX`; a planar warp passes by construction.  The planar fit
+   then wins the model choice; a true parallax that large over a flat region is rejected too, since
+   nothing in the images confirms it.
 """
 
 from __future__ import annotations
@@ -47,8 +66,8 @@ TUKEY = 4.685
 _MIN_INLIERS = 0.5
 _SLACK_PX = 0.5
 """Misregistration (full-resolution px) a pixel's residual may show, on top of the noise, and still count
-as an inlier: resampling and blur leave residuals ∝ |∇I*| at a correct estimate (0.3–0.6 of the energy of
-the edges of a photograph beyond 4.685 σ)."""
+as an inlier (test 2): half the usable limit; resampling and blur leave residuals ∝ |∇I*| at a correct
+estimate."""
 _MAX_MEDIAN, _MIN_MEDIAN = 0.35, 4.0
 """Divergence: a median absolute residual above 0.35 × the template's contrast (std) and 4 grey levels."""
 _MIN_USABLE = 0.25
