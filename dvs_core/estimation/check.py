@@ -42,6 +42,10 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    centres by at most :data:`_MAX_BEND_PX`; a planar warp passes by construction.  The planar fit
    then wins the model choice; a true parallax that large over a flat region is rejected too, since
    nothing in the images confirms it.
+5. **Features** (``initialise`` only).  The SIFT matches consistent with the RANSAC homography or
+   fundamental matrix are evidence independent of the residuals: the warp must pass within
+   :data:`_MAX_FEATURE_PX` of them (median).  A registration locked onto the wrong part of a
+   low-texture image (an occluder over its texture, 111 px off) fits its residuals, not its matches.
 """
 
 from __future__ import annotations
@@ -59,7 +63,9 @@ from dvs_core.estimation.warp import GeoState, project
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-__all__ = ["Check", "clipped_mask", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
+__all__ = [
+    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "self_check", "warp_failure",
+]
 
 TUKEY = 4.685
 """Tukey's biweight rejection point, in units of the robust scale σ."""
@@ -74,6 +80,8 @@ _MIN_USABLE = 0.25
 """Share of the template that must be visible and unclipped for the check to read it."""
 _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
 _MAX_BEND_PX = 1.0
+_MAX_FEATURE_PX, _MIN_FEATURES = 2.0, 15
+"""Test 5: 1 px the estimate may be off plus 1 px for the localisation of SIFT keypoints."""
 """Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
 extrapolation of the part they check: as far as an estimate may be off and still be used."""
 _TILES = 16
@@ -184,20 +192,45 @@ def self_check(
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
-    bend = _unverified_bend(level, geo, basis, g, level.to_level * px_per_level_px)
-    if failure is None and bend > _MAX_BEND_PX:
+    bend, supported = _unverified_bend(level, geo, basis, g, level.to_level * px_per_level_px)
+    if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
             f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
-            f"away from the homography of the textured part (> {_MAX_BEND_PX} px)"
+            f"away from the homography of the textured part (> {_MAX_BEND_PX} + {supported:.1f} px, what "
+            "the textured part's own bend allows)"
         )
     return Check(failure, frac, shift)
 
 
-def _unverified_bend(level: Level, geo: GeoState, basis: PolyBasis, g: F32, px_per_unit: float) -> float:
-    """Test 4: largest distance (full-resolution px) at the centres of the untextured tiles between the
-    warp (29) and the homography that best fits it at the centres of the textured ones."""
+def feature_failure(
+    geo: GeoState, basis: PolyBasis, ref_n: F64, cur_n: F64, px_per_unit: float
+) -> str | None:
+    """Test 5 (``initialise``): the RANSAC-consistent SIFT matches (template points ``ref_n``, current
+    points ``cur_n``, normalised) are evidence the residuals do not give; the warp must pass within
+    :data:`_MAX_FEATURE_PX` of them (median over at least :data:`_MIN_FEATURES` matches)."""
+    if len(ref_n) < _MIN_FEATURES:
+        return None
+    rho = basis.values(ref_n) @ geo.c if np.any(geo.e != 0) else np.zeros(len(ref_n))
+    p, _ = project(geo.G, geo.e, ref_n, rho)
+    d = float(np.median(np.linalg.norm(p - cur_n, axis=1))) * px_per_unit
+    if np.isfinite(d) and d <= _MAX_FEATURE_PX:
+        return None
+    return (
+        f"inconsistent: the warp passes {d:.1f} px (median) from the {len(ref_n)} RANSAC-consistent feature "
+        f"matches (> {_MAX_FEATURE_PX} px)"
+    )
+
+
+def _unverified_bend(
+    level: Level, geo: GeoState, basis: PolyBasis, g: F32, px_per_unit: float
+) -> tuple[float, float]:
+    """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
+    untextured tiles between the warp (29) and the homography that best fits it at the centres of the
+    textured ones.  ``supported``: the largest distance at those, times the growth of a quadratic field
+    (a curved surface's departure from its homography) from the textured tiles' reach around their
+    centroid to the untextured ones', (reach_flat / reach_textured)² (at least 1)."""
     if not np.any(geo.e != 0):
-        return 0.0  # a planar warp is a homography
+        return 0.0, 0.0  # a planar warp is a homography
     k = _TILES
     m = k * k
     t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
@@ -216,13 +249,17 @@ def _unverified_bend(level: Level, geo: GeoState, basis: PolyBasis, g: F32, px_p
     textured = present & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0) * g.shape[0])
     flat = present & ~textured
     if not flat.any() or textured.sum() < 4:
-        return 0.0
+        return 0.0, 0.0
     p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
     H, _ = cv2.findHomography(centre[textured], p[textured], 0)
     if H is None:
-        return float("inf")
-    q = np.c_[centre[flat], np.ones(int(flat.sum()))] @ H.T
-    return float(np.max(np.linalg.norm(q[:, :2] / q[:, 2:] - p[flat], axis=1)) * px_per_unit)
+        return float("inf"), float("inf")
+    q = np.c_[centre, np.ones(len(centre))] @ H.T
+    d = np.linalg.norm(q[:, :2] / q[:, 2:] - p, axis=1) * px_per_unit
+    mid = centre[textured].mean(axis=0)
+    reach = np.linalg.norm(centre - mid, axis=1)
+    growth = max(float(np.max(reach[flat]) / max(np.max(reach[textured]), 1e-9)) ** 2, 1.0)
+    return float(np.max(d[flat])), growth * float(np.max(d[textured]))
 
 
 def _tile_misregistration(level: Level, g: F32, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:

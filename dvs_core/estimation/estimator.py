@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
-from dvs_core.estimation.check import Check, self_check
+from dvs_core.estimation.check import Check, feature_failure, self_check
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
@@ -157,11 +157,22 @@ class DirectEstimator:
         self._prior = None
         self._correction = float("inf")
         self._since_test = 0
-        if _failure(best) is None:
+        failure = _failure(best) or self._feature_failure(best, fm)
+        if failure is None:
             self._state = (replace(best.res.geo, e_free=not self.planar, c_free=False), best.res.theta)
             if not self.planar:
                 self._prior = _prior(best.res.geo.c, best.info)
-        return self._result(best, t0)
+        reg = self._result(best, t0)
+        return reg if reg.failure == failure else replace(reg, failure=failure)
+
+    def _feature_failure(self, fit: _Fit, fm: FeatureMatch | None) -> str | None:
+        """Test 5 of the self-check: the warp against the RANSAC-consistent matches (``feature_failure``)."""
+        if fm is None:
+            return None
+        t = self.template
+        inl = fm.H_inliers | fm.F_inliers
+        ref, cur = t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl])
+        return feature_failure(fit.res.geo, t.rho_basis, ref, cur, t.scale)
 
     def continue_from(self, other: DirectEstimator) -> None:
         """Take over the tracking state of ``other``, an estimator of the same template (its geometry
@@ -390,10 +401,13 @@ class DirectEstimator:
         return _best(fine)
 
     def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
-        """``parallax="auto"``: the fit that passes the self-check; both do: the penalised cost decides."""
-        if _failure(parallax) is not None:
+        """``parallax="auto"``: the penalised cost decides between the fits the solver finished, and the
+        self-check judges the one it chooses: falling back to the other model because the chosen one
+        fails the check would report as usable a planar fit of a scene whose parallax the data show
+        (off by 1.4–3 px where the check reads a lower bound)."""
+        if parallax.res.failure is not None:
             return planar
-        if _failure(planar) is not None:
+        if planar.res.failure is not None:
             return parallax
         assert planar.res.residuals is not None and parallax.res.residuals is not None
         extra = 3 + self.template.rho_basis.size - 1
