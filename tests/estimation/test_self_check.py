@@ -103,26 +103,34 @@ def test_self_check_reads_a_misregistration_from_the_residuals_alone():
 _BENCH = EstimatorOptions(parallax="auto", photometric="surface")
 
 
-@pytest.mark.parametrize(
-    ("index", "what"),
-    [(1, "saturation on the rocket photograph: 38 % of the gradient energy beyond 4.685 sigma at 0.05 px"),
-     (3, "light spot on the rocket photograph: the parallax model, 2.9 px off, was reported ok")],
-)  # fmt: skip
-def test_self_check_on_generalisation_pairs_that_it_misjudged(index, what):
-    """Pairs of ``dvs bench generalisation --seed 1`` the previous check got wrong: now ok and right."""
-    o = generalisation.run_pair("plane", generalisation.pair_rng(1, "plane", index), _BENCH, ecc=False)
-    print(f"plane:{index} ({what}): ok={o.ok}, planar={o.planar}, error {o.error:.3f} px; {o.failure}")
-    assert o.ok and o.planar and o.error < 0.1
+def _bench_pair(seed: int, kind: str, index: int) -> generalisation.Outcome:
+    """Pair ``kind:index`` of ``dvs bench generalisation --seed seed``, registered and scored."""
+    rng = generalisation.pair_rng(seed, kind, index)
+    return generalisation.run_pair(kind, rng, _BENCH, ecc=False)
+
+
+def test_saturated_photograph_registered_right_is_ok():
+    """Saturation on the rocket photograph, 0.05 px off: the previous check found 38 % of the gradient
+    energy beyond 4.685 sigma (the edges' resampling residuals) and rejected it."""
+    o = _bench_pair(1, "plane", 1)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, planar={o.planar}, error {o.error:.3f} px; {o.failure}")
+    assert o.condition == "saturation" and o.ok and o.planar and o.error < 0.1
 
 
 def test_parallax_bent_where_the_template_has_no_texture_is_not_ok():
-    """The parallax model on the plane with a light spot bends the warp 4–8 px over the rocket photograph's
-    flat sky, where no residual can check it: test 4 rejects it (the planar fit is 0.05 px off)."""
-    o = generalisation.run_pair(
-        "plane", generalisation.pair_rng(1, "plane", 3), replace(_BENCH, parallax="on"), ecc=False
-    )
-    print(f"parallax on: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
+    """A plane with a light spot: the parallax model (chosen by the penalised cost) bends the warp 4–8 px
+    over the rocket photograph's flat sky, where no residual can check it; it was reported ok."""
+    o = _bench_pair(1, "plane", 3)
+    print(f"ok={o.ok}, planar={o.planar}, error {o.error:.2f} px; {o.failure}")
     assert o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
+
+
+def test_registration_that_contradicts_its_feature_matches_is_not_ok():
+    """An occluder over the rocket photograph's texture: the warp, 111 px off, fits its residuals (read
+    0.5 px, 64 % inliers) and was reported ok; it passes 27 px from the RANSAC-consistent matches."""
+    o = _bench_pair(22, "cylinder", 7)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.1f} px; {o.failure}")
+    assert o.error > 10.0 and not o.ok and "feature matches" in (o.failure or "")
 
 
 def test_clipped_pixels_are_left_out_of_the_check():
