@@ -53,6 +53,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -178,9 +179,9 @@ def self_check(
     g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
     slack = _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
     inl = inlier_mask(r, sigma, slack) & visible
-    energy = np.sum(g.astype(np.float64) ** 2, axis=(0, 2))  # |∇I*|² per pixel: its information
-    frac = float(energy[inl].sum() / max(energy[visible].sum(), 1e-12))
-    shift = _tile_misregistration(level, g, r, inl, sigma) * px_per_level_px
+    e_inl, e_vis = _energies(level.grad, inl, visible)  # Σ|∇I*|²: the information about a shift
+    frac = e_inl / max(e_vis, 1e-12)
+    shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
@@ -192,7 +193,7 @@ def self_check(
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
-    bend, supported = _unverified_bend(level, geo, basis, g, level.to_level * px_per_level_px)
+    bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
             f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
@@ -222,7 +223,7 @@ def feature_failure(
 
 
 def _unverified_bend(
-    level: Level, geo: GeoState, basis: PolyBasis, g: F32, px_per_unit: float
+    level: Level, geo: GeoState, basis: PolyBasis, r: F32, px_per_unit: float
 ) -> tuple[float, float]:
     """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
     untextured tiles between the warp (29) and the homography that best fits it at the centres of the
@@ -231,25 +232,13 @@ def _unverified_bend(
     centroid to the untextured ones', (reach_flat / reach_textured)² (at least 1)."""
     if not np.any(geo.e != 0):
         return 0.0, 0.0  # a planar warp is a homography
-    k = _TILES
-    m = k * k
-    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
-    tile = t[:, 1] * k + t[:, 0]
-    count = np.bincount(tile, minlength=m).astype(float)
-    centre = np.stack([np.bincount(tile, weights=level.pn[:, j], minlength=m) for j in (0, 1)], axis=1)
-    centre /= np.maximum(count, 1.0)[:, None]
-
-    def tsum(x: NDArray[np.floating]) -> F64:
-        return np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=m)
-
-    a, b, c = tsum(g[..., 0] ** 2), tsum(g[..., 0] * g[..., 1]), tsum(g[..., 1] ** 2)
-    tr, det = a + c, a * c - b * b
-    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
-    present = count >= 0.25 * len(level.pn) / m
-    textured = present & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0) * g.shape[0])
+    A, _, count, centre = _moments(level, r, np.ones(len(level.pn), dtype=np.bool_))
+    present = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
+    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
     flat = present & ~textured
     if not flat.any() or textured.sum() < 4:
         return 0.0, 0.0
+    centre = centre / np.maximum(count / r.shape[0], 1.0)[:, None]
     p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
     H, _ = cv2.findHomography(centre[textured], p[textured], 0)
     if H is None:
@@ -262,39 +251,82 @@ def _unverified_bend(
     return float(np.max(d[flat])), growth * float(np.max(d[textured]))
 
 
-def _tile_misregistration(level: Level, g: F32, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
-    """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·(I* −
-    Ī*) (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the
-    clipping of a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ
-    (white residuals of scale σ, A the tile's normal matrix)."""
-    k = _TILES
-    m = k * k
-    t = np.clip(((level.pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
-    tile = (t[:, 1] * k + t[:, 0])[inl]
-    count = np.bincount(tile, minlength=m).astype(float) * r.shape[0]
+def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
+    """:func:`_tile_moments` of a level over the pixels ``sel``."""
+    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)  # type: ignore[no-any-return]
 
-    def tsum(x: NDArray[np.floating]) -> F64:
-        return np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=m)
 
-    ref = level.ref[:, inl].astype(np.float64)
-    n_tile = np.maximum(count / r.shape[0], 1.0)
-    mean = np.stack([np.bincount(tile, weights=c, minlength=m) for c in ref]) / n_tile
-    f = [g[:, inl, 0], g[:, inl, 1], np.ones_like(ref), ref - mean[:, tile]]  # the regressors (C, n) each
-    rr = np.nan_to_num(r[:, inl]).astype(np.float64)
-    A = np.stack([np.stack([tsum(a * b) for b in f], axis=-1) for a in f], axis=-2)  # (m, 4, 4)
-    b = np.stack([tsum(a * rr) for a in f], axis=-1)  # (m, 4)
-    expected = len(level.pn) / m
-    use = count >= 0.25 * expected * r.shape[0]
-    A_use = A[use] + np.eye(4) * 1e-9
-    inv = np.linalg.inv(A_use)
-    cov = inv[:, :2, :2]  # (A⁻¹)_δδ; its inverse is the information about δ with α, γ free
-    info = np.linalg.inv(cov)
-    tr, det = info[:, 0, 0] + info[:, 1, 1], info[:, 0, 0] * info[:, 1, 1] - info[:, 0, 1] ** 2
-    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
-    textured = lam_min >= _MIN_GRADIENT * count[use]
+def _weakest(S: F64) -> F64:
+    """Smaller eigenvalue of each symmetric 2 × 2 matrix of S (m, 2, 2)."""
+    tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
+    return 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
+
+
+def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
+    """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·I*
+    (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the clipping of
+    a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ (white
+    residuals of scale σ, A the tile's normal matrix)."""
+    A, b, count, _ = _moments(level, r, inl)
+    use = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
+    if not use.any():
+        return 0.0
+    inv = np.linalg.inv(A[use] + 1e-9 * np.eye(4))
+    cov = inv[:, :2, :2]  # (A⁻¹)_δδ: its inverse is the information about δ with α, γ free
+    textured = _weakest(np.linalg.inv(cov)) >= _MIN_GRADIENT * count[use]
     if not textured.any():
         return 0.0
     x = np.einsum("tij,tj->ti", inv, b[use])[textured]
     noise = sigma**2 * (cov[textured, 0, 0] + cov[textured, 1, 1])
     w = count[use][textured]
     return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _energies(grad, inl, visible):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """Σ|∇I*|² (the information of (32) about a shift) over the inlier and over the visible pixels."""
+    e_inl = e_vis = 0.0
+    for n in range(grad.shape[1]):
+        if not visible[n]:
+            continue
+        e = 0.0
+        for ch in range(grad.shape[0]):
+            e += float(grad[ch, n, 0]) ** 2 + float(grad[ch, n, 1]) ** 2
+        e_vis += e
+        if inl[n]:
+            e_inl += e
+    return e_inl, e_vis
+
+
+@numba.njit(cache=True, nogil=True)
+def _tile_moments(pn, grad, ref, r, sel, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Per tile of the k × k grid over the template, over its selected pixels and their channels, with
+    the regressors f = (g_u, g_v, 1, I*) (g = ∇I* in level pixels): A = Σ f fᵀ (k², 4, 4), b = Σ f r
+    (k², 4), the count of (pixel, channel) terms (k²) and Σ p_n over the pixels (k², 2)."""
+    C, N = r.shape
+    A = np.zeros((k * k, 4, 4))
+    b = np.zeros((k * k, 4))
+    count = np.zeros(k * k)
+    centre = np.zeros((k * k, 2))
+    f = np.empty(4)
+    for n in range(N):
+        if not sel[n]:
+            continue
+        tu = min(max(int((pn[n, 0] + 1.0) * 0.5 * k), 0), k - 1)
+        tv = min(max(int((pn[n, 1] + 1.0) * 0.5 * k), 0), k - 1)
+        t = tv * k + tu
+        centre[t, 0] += pn[n, 0]
+        centre[t, 1] += pn[n, 1]
+        for ch in range(C):
+            f[0] = grad[ch, n, 0] / to_level
+            f[1] = grad[ch, n, 1] / to_level
+            f[2] = 1.0
+            f[3] = ref[ch, n]
+            rr = r[ch, n]
+            rr = rr if np.isfinite(rr) else 0.0
+            for i in range(4):
+                b[t, i] += f[i] * rr
+                for j in range(4):
+                    A[t, i, j] += f[i] * f[j]
+            count[t] += 1.0
+    return A, b, count, centre

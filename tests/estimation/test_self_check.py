@@ -146,3 +146,35 @@ def test_clipped_pixels_are_left_out_of_the_check():
     assert 0.1 < clipped < 0.7 and r.ok and err < 0.05
     white = np.minimum(pr.cur.image * 4.0 + 100.0, 255.0)
     assert "unclipped" in (est.initialise(white).failure or "")
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_tile_moments_equal_the_bincount_of_the_products(channels):
+    """The one-pass tile moments of tests 3–4 give numpy's per-tile bincounts of the same products."""
+    from dvs_core.estimation.check import _tile_moments
+
+    rng = np.random.default_rng(3)
+    n, k = 5000, 16
+    pn = rng.uniform(-1.2, 1.2, (n, 2))  # some outside [-1, 1]: clipped to the border tiles
+    grad = rng.normal(0.0, 30.0, (channels, n, 2)).astype(np.float32)
+    ref = rng.uniform(0.0, 255.0, (channels, n)).astype(np.float32)
+    r = rng.normal(0.0, 2.0, (channels, n)).astype(np.float32)
+    r[0, :10] = np.nan  # not visible: no residual
+    inl = rng.uniform(size=n) < 0.8
+    to_level = np.float32(37.5)
+    A, b, count, centre = _tile_moments(pn, grad, ref, r, inl, to_level, k)
+    t = np.clip(((pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
+    tile = (t[:, 1] * k + t[:, 0])[inl]
+    g = grad[:, inl, :].astype(np.float64) / np.float64(to_level)
+    f = [g[..., 0], g[..., 1], np.ones_like(g[..., 0]), ref[:, inl].astype(np.float64)]
+    rr = np.nan_to_num(r[:, inl].astype(np.float64))
+
+    def tsum(x):
+        return np.bincount(tile, weights=x.sum(axis=0), minlength=k * k)
+
+    want_A = np.stack([np.stack([tsum(u * v) for v in f], -1) for u in f], -2)
+    np.testing.assert_allclose(A, want_A, rtol=1e-9)
+    np.testing.assert_allclose(b, np.stack([tsum(u * rr) for u in f], -1), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(count, np.bincount(tile, minlength=k * k) * channels)
+    want = np.stack([np.bincount(tile, weights=pn[inl, j], minlength=k * k) for j in (0, 1)], -1)
+    np.testing.assert_allclose(centre, want, rtol=1e-12, atol=1e-12)
