@@ -165,7 +165,7 @@ def test_tile_moments_equal_the_bincount_of_the_products(channels):
     A, b, count, centre = _tile_moments(pn, grad, ref, r, inl, to_level, k)
     t = np.clip(((pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
     tile = (t[:, 1] * k + t[:, 0])[inl]
-    g = grad[:, inl, :].astype(np.float64) / np.float64(to_level)
+    g = (grad[:, inl, :] / to_level).astype(np.float64)  # the kernel divides in float32
     f = [g[..., 0], g[..., 1], np.ones_like(g[..., 0]), ref[:, inl].astype(np.float64)]
     rr = np.nan_to_num(r[:, inl].astype(np.float64))
 
