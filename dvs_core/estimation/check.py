@@ -37,11 +37,14 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    several pixels leave residuals beyond the rejection point instead, which test 2 counts.
 4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read) no
    residual checks the warp, and the parallax field ρ* e of (29) is free to bend it there (over a
-   photograph's flat sky, 4–8 px off while every textured tile read < 0.3 px).  At the centres of
-   those tiles the warp may depart from the homography that best fits it at the textured tiles'
-   centres by at most :data:`_MAX_BEND_PX`; a planar warp passes by construction.  The planar fit
-   then wins the model choice; a true parallax that large over a flat region is rejected too, since
-   nothing in the images confirms it.
+   photograph's flat sky, 4–8 px off while every textured tile read < 0.3 px; 60–70 px off over a
+   sky whose textured strip was half occluded).  At the centres of those tiles the warp may depart
+   from the homography that best fits it at the textured tiles' centres by at most
+   :data:`_MAX_BEND_PX` more than it does at the textured tiles themselves (the bend the residuals
+   confirm); a planar warp passes by construction.  A true parallax that grows beyond that over a
+   flat region is rejected too (a curved surface seen at a large motion): nothing in the images
+   confirms it, and giving the extrapolation credit (a quadratic growth with the distance) let the
+   60–70 px cases through.
 5. **Features** (``initialise`` only).  The SIFT matches consistent with the RANSAC homography or
    fundamental matrix are evidence independent of the residuals: the warp must pass within
    :data:`_MAX_FEATURE_PX` of them (median).  A registration locked onto the wrong part of a
@@ -197,8 +200,8 @@ def self_check(
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
             f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
-            f"away from the homography of the textured part (> {_MAX_BEND_PX} + {supported:.1f} px, what "
-            "the textured part's own bend allows)"
+            f"away from the homography of the textured part (> {_MAX_BEND_PX} px more than the "
+            f"{supported:.1f} px it bends there)"
         )
     return Check(failure, frac, shift)
 
@@ -227,9 +230,7 @@ def _unverified_bend(
 ) -> tuple[float, float]:
     """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
     untextured tiles between the warp (29) and the homography that best fits it at the centres of the
-    textured ones.  ``supported``: the largest distance at those, times the growth of a quadratic field
-    (a curved surface's departure from its homography) from the textured tiles' reach around their
-    centroid to the untextured ones', (reach_flat / reach_textured)² (at least 1)."""
+    textured ones.  ``supported``: the largest distance at those (the bend the residuals confirm)."""
     if not np.any(geo.e != 0):
         return 0.0, 0.0  # a planar warp is a homography
     A, _, count, centre = _moments(level, r, np.ones(len(level.pn), dtype=np.bool_))
@@ -245,10 +246,7 @@ def _unverified_bend(
         return float("inf"), float("inf")
     q = np.c_[centre, np.ones(len(centre))] @ H.T
     d = np.linalg.norm(q[:, :2] / q[:, 2:] - p, axis=1) * px_per_unit
-    mid = centre[textured].mean(axis=0)
-    reach = np.linalg.norm(centre - mid, axis=1)
-    growth = max(float(np.max(reach[flat]) / max(np.max(reach[textured]), 1e-9)) ** 2, 1.0)
-    return float(np.max(d[flat])), growth * float(np.max(d[textured]))
+    return float(np.max(d[flat])), float(np.max(d[textured]))
 
 
 def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
