@@ -19,7 +19,10 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+from .association import Method, Metric
 from .camera import Camera
+from .control.options import ErrorName, LawName
+from .estimation.options import INT_BOUNDS, EstimatorOptions, FeatureEstimatorOptions, Parallax, Photometric
 from .geometry import make_pose, so3_exp
 
 M = TypeVar("M", bound=BaseModel)
@@ -149,18 +152,35 @@ class InitialPose(_Model):
         return make_pose(so3_exp(np.radians(self.rotation_deg)), np.asarray(self.translation_cm) / 100.0)
 
 
+FIG2_INITIAL = InitialPose(translation_cm=(-20.95, 21.77, -58.94), rotation_deg=(12.00, -9.60, 30.00))
+"""The paper's Fig. 2 initial pose T_c*c (66.2 cm, 33.7°; docs/design.md §2), the one copy in code: the
+scenarios paper-fig2-*.yaml hold the same numbers (tests/sim/test_scenarios.py checks it)."""
+
+
+def _options_int(name: str, description: str = "") -> Any:
+    """An integer field of :class:`EstimatorOptions` with its default and its one range (INT_BOUNDS)."""
+    lo, hi = INT_BOUNDS[name]
+    return Field(getattr(_ESTIMATOR_DEFAULTS, name), ge=lo, le=hi, description=description or None)
+
+
+_ESTIMATOR_DEFAULTS, _FEATURE_DEFAULTS = EstimatorOptions(), FeatureEstimatorOptions()
+
+
 class EstimatorSpec(_Model):
+    """The estimator of the run; choices, defaults and ranges are those of the estimators' options
+    (:mod:`dvs_core.estimation.options`)."""
+
     kind: Literal["direct", "features"] = "direct"
-    parallax: Literal["auto", "on", "off"] = "auto"
-    photometric: Literal["none", "gain_bias", "surface"] = "gain_bias"
-    surface_degree: int = Field(3, ge=1, le=4, description="degree of the gain surface S of (30)")
-    robust: bool = False
-    pyramid_levels: int = Field(3, ge=1, le=6)
+    parallax: Parallax = _ESTIMATOR_DEFAULTS.parallax
+    photometric: Photometric = _ESTIMATOR_DEFAULTS.photometric
+    surface_degree: int = _options_int("surface_degree", "degree of the gain surface S of (30)")
+    robust: bool = _ESTIMATOR_DEFAULTS.robust
+    pyramid_levels: int = _options_int("pyramid_levels")
     template_fraction: float = Field(
         0.8, gt=0.05, le=1.0, description="template = this fraction of the object's bounding box"
     )
-    association: Literal["nn", "jcbb"] = "jcbb"
-    association_metric: Literal["smd", "ml"] = "ml"
+    association: Method = _FEATURE_DEFAULTS.method
+    association_metric: Metric = _FEATURE_DEFAULTS.metric
 
 
 class ControlSpec(_Model):
@@ -168,8 +188,8 @@ class ControlSpec(_Model):
     λ = γ = 10 of (28), the proportional law (20) with λ_v = λ_ω = 10 (the same rate near the goal,
     where (28) tends to λ I; with λ = 1 Fig. 2 was still 40–140 mm away after 600 steps)."""
 
-    error: Literal["nonmetric", "modified", "plane", "pose"] = "nonmetric"
-    law: Literal["proportional", "planned"] = "planned"
+    error: ErrorName = "nonmetric"
+    law: LawName = "planned"
     lambda_v: float = Field(
         10.0, gt=0.0, le=100.0, description="λ_v of the proportional law (20)-(21); default = the λ of (28)"
     )
@@ -334,6 +354,14 @@ def load_named_yaml(model: type[M], directory: Path, name_or_path: str | Path, k
         raise ValueError(f"{kind} file {path} is not valid YAML: {exc}") from exc
     data.setdefault("name", path.stem)
     return model.model_validate(data)
+
+
+def small_images(assumed_au: float, assumed_av: float) -> dict[str, float]:
+    """Overrides for quick runs (the tests, ``--quick`` examples): 320×240 images with the true focal
+    lengths halved, the view of the 640×480 scenarios at a quarter of the pixels, and the assumed K̂
+    (α̂u, α̂v) — e.g. a scenario's own halved: plane 275/260, Fig. 2 450/400."""
+    camera = {"camera.width": 320, "camera.height": 240, "camera.au": 250.0, "camera.av": 250.0}
+    return {**camera, "assumed.au": float(assumed_au), "assumed.av": float(assumed_av)}
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

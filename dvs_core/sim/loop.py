@@ -12,12 +12,13 @@ the estimate.  The true camera, depth and poses are used by the renderer and by 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, converged
+from ..control import Controller, ControllerOptions, ControlOutput, converged
+from ..control.rate import MU_REF, RateBoost
 from ..estimation import (
     DirectEstimator,
     Estimator,
@@ -61,10 +62,21 @@ _REMEDY = (
 )
 
 
-def _live_gains(c: ControlSpec) -> dict[str, float]:
-    """The controller settings that may change during a run."""
-    names = [key.split(".", 1)[1] for key in LIVE_PREFIXES if key.startswith("control.")]
-    return {name: getattr(c, name) for name in names}
+def _controller_options(c: ControlSpec, dt: float) -> ControllerOptions:
+    """The controller's options from the scenario's control section and period."""
+    return ControllerOptions(
+        error=c.error,
+        law=c.law,
+        waypoints=c.waypoints,
+        dt=dt,
+        geodesic=c.geodesic,
+        lambda_v=c.lambda_v,
+        lambda_w=c.lambda_w,
+        lam=c.lam,
+        gamma=c.gamma,
+        max_linear=c.max_linear,
+        max_angular=c.max_angular,
+    )
 
 
 @dataclass
@@ -119,6 +131,7 @@ class Simulation:
         self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
         self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
         self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
+        self.boost = RateBoost()  # the slowest mode, measured, and the gain it calls for (control/rate.py)
         self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
         self._widened_from: str | None = None  # the gain/bias failure that made it widen
         self._widened_at = -1  # ... and at which step
@@ -189,16 +202,8 @@ class Simulation:
 
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
-        return Controller(
-            self.intrinsics,
-            p_star,
-            error=c.error,
-            law=c.law,
-            waypoints=c.waypoints,
-            dt=self.scenario.dt,
-            geodesic=c.geodesic,
-            **_live_gains(c),
-        )
+        options = _controller_options(c, self.scenario.dt)
+        return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
     def _render(self, T_wc: np.ndarray, k: int) -> Frame:
@@ -246,8 +251,10 @@ class Simulation:
         self.scenario = new
         self.intrinsics.camera = new.assumed.camera(new.camera)
         if self.controller is not None:
-            self.controller.reconfigure(**_live_gains(new.control))
+            # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
+            self.controller.reconfigure(options=_controller_options(new.control, new.dt))
         self.trend.restart()  # K̂ and the gains move ε by themselves
+        self.boost.restart()  # ... and change the rate (the controller has the scenario's gains again)
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor
         return new
@@ -255,9 +262,10 @@ class Simulation:
     def _budget_reason(self, eps: np.ndarray) -> str:
         """The budget's reason, saying whether ‖ε_v‖ was still falling (then more steps or gain help).
 
-        The gain is not scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which the
-        method does not know.  An assumed focal length well below the true one (×0.5) makes the
-        slowest mode slow and such runs end here still converging; the reason says so."""
+        The gain cannot be scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which
+        the method does not know.  An assumed focal length well below the true one (×0.5) makes the
+        slowest mode slow (control/rate.py); the loop measures it and raises the gains once, by at most
+        ×2 (:meth:`_boost_gain`).  A run that still ends here converging says so."""
         reason = f"step budget of {self.scenario.stop.max_steps} steps reached"
         n = _TREND_STEPS
         past = self.telemetry.arrays()["eps"][-n:, :3] if len(self.telemetry) >= n else None
@@ -303,11 +311,37 @@ class Simulation:
         )
         return reg
 
-    def _error_growth(self, eps: np.ndarray) -> str | None:
-        """ErrorTrend's reason to stop, once the law is the regulation (20) (t ≥ T when planned), for
-        the robots that realise the commanded twist (the unicycle cannot: its ε may grow meanwhile)."""
+    def _regulating(self) -> bool:
+        """The law is the regulation (20) (t ≥ T when planned) and the robot realises the commanded
+        twist (the unicycle cannot: its ε may grow meanwhile)."""
         c = self.scenario.control
-        if (c.law == "planned" and self.k < c.waypoints) or self.scenario.robot.kind == "unicycle":
+        return not ((c.law == "planned" and self.k < c.waypoints) or self.scenario.robot.kind == "unicycle")
+
+    def _boost_gain(self, out: ControlOutput) -> None:
+        """Feed the unsaturated regulation steps to RateBoost; when it decides a factor above 1, scale
+        the controller's gains by it (once; a live change restores the scenario's gains)."""
+        if not self._regulating() or out.saturated:
+            return
+        s = self.scenario
+        c = s.control
+        gain = c.lam if c.law == "planned" else max(c.lambda_v, c.lambda_w)
+        b = self.boost.observe(out.eps, gain * s.dt, 10.0 * float(np.hypot(s.stop.tol_v, s.stop.tol_w)))
+        if b is None or b <= 1.0:
+            return
+        assert self.controller is not None
+        o = self.controller.options
+        self.controller.reconfigure(
+            options=replace(o, lam=c.lam * b, lambda_v=c.lambda_v * b, lambda_w=c.lambda_w * b)
+        )
+        self.notes.append(
+            f"step {self.k}: the loop's slowest mode is slow (measured μ = {self.boost.mu:.3f} < "
+            f"{MU_REF:.3f}, the rate with K̂ = K: the assumed focal length is probably too short); gains "
+            f"×{b:.2f} (control/rate.py)"
+        )
+
+    def _error_growth(self, eps: np.ndarray) -> str | None:
+        """ErrorTrend's reason to stop while :meth:`_regulating`."""
+        if not self._regulating():
             return None
         if self._widened_at == self.k:
             self.trend.restart()  # the widened model's estimate moves ε by itself
@@ -343,112 +377,164 @@ class Simulation:
         self._twist = np.zeros(6)  # the robot is stopped
 
     def step(self) -> StepInfo:
-        """Advance the loop by one control period (no-op once finished)."""
+        """Advance the loop by one control period (no-op once finished): see (render, register),
+        decide (the checks, the control error (12) and the law (20)/(27)), act, record."""
         if not self.active:
             raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
-        s = self.scenario
         t_loop = time.perf_counter()
         self.phase = "running"
         frame = self._render(self.robot.T_wc, self.k)
         render_ms = (time.perf_counter() - t_loop) * 1e3
+        reg = self._register(frame)
+        out = self._decide(reg)
+        eps = out.eps if out is not None else np.full(6, np.nan)
+        truth = self._ground_truth_now()  # where the camera was when it took the frame
+        twist = self._act(out, eps)
+        loop_ms = (time.perf_counter() - t_loop) * 1e3
+        self._record(reg, out, twist, truth, render_ms=render_ms, loop_ms=loop_ms)
+        info = StepInfo(self.k, self.phase, self.reason, reg, twist, eps)
+        self.last = info
+        self.k += 1
+        return info
+
+    # ---- deciding
+    def _register(self, frame: Frame) -> Registration:
+        """Initialise on image 0, track afterwards (widening the photometric model on a failure it
+        may explain); an accepted RMS feeds the photometric watch."""
         self.current_frame = frame
         if self.k == 0:
             self.initial_image = frame.image
             reg = self.estimator.initialise(frame.image)
         else:
-            reg = self.estimator.track(frame.image, twist=self._twist, dt=s.dt)
+            reg = self.estimator.track(frame.image, twist=self._twist, dt=self.scenario.dt)
             if not reg.ok and self._can_widen():
                 reg = self._widen_photometric(frame.image, reg)
-        twist = np.zeros(6)
-        eps = np.full(6, np.nan)
-        out = None
         if reg.ok:
             self.watch.observe(reg.rms)
+        return reg
+
+    def _decide(self, reg: Registration) -> ControlOutput | None:
+        """The controller's output for this registration (None if the registration cannot be used);
+        the run is finished here when a check says so (failed, suspect or converged)."""
+        rejected = self._registration_rejected(reg)
+        if rejected is not None:
+            self._finish("failed", rejected)
+            return None
+        if self.controller is None:
+            self.controller = self._make_controller(reg)
+        rho_p = float(reg.rho_at(self.controller.p_star[None])[0])
+        oracle = self.scenario.control.error == "pose"  # the pose error (4) reads the TRUE pose
+        pose_rt = relative_rt(self.robot.T_wc, self.T_wc_ref) if oracle else None
+        out = self.controller.command(reg.G, reg.e, rho_p, self.k, pose_rt=pose_rt)
+        ending = self._control_ending(out, reg)
+        if ending is not None:
+            self._finish(*ending)
+        return out
+
+    def _registration_rejected(self, reg: Registration) -> str | None:
+        """Why the registration cannot drive the robot: it failed, it diverges from its photometric
+        floor, or too little of the template is visible; None if it can."""
         if not reg.ok:
-            self._finish("failed", self._failure_reason(reg))
-        elif self.watch.diverging:
-            self._finish(
-                "failed",
+            return self._failure_reason(reg)
+        if self.watch.diverging:
+            return (
                 f"the registration is diverging: {self.watch.describe(reg.rms)} for {DIVERGE_STEPS} "
-                "steps; the estimate no longer explains the image, the robot is stopped",
+                "steps; the estimate no longer explains the image, the robot is stopped"
             )
-        elif reg.visible_fraction < s.stop.min_visible:
-            self._finish(
-                "failed",
-                f"the object left the view: {reg.visible_fraction:.0%} of the template visible",
+        if reg.visible_fraction < self.scenario.stop.min_visible:
+            return f"the object left the view: {reg.visible_fraction:.0%} of the template visible"
+        return None
+
+    def _control_ending(self, out: ControlOutput, reg: Registration) -> tuple[str, str] | None:
+        """(phase, reason) if the run ends on this command: a non-finite twist, a jump of ε when the
+        photometric model was widened, a growing ε, or convergence (suspect if the RMS disagrees)."""
+        s = self.scenario
+        eps = out.eps
+        jump = self._jump_after_widening(eps)
+        growing = self._error_growth(eps)  # observed on every command: the trend needs each step
+        self._boost_gain(out)
+        if not np.all(np.isfinite(out.twist)):
+            return "failed", "the control law produced a non-finite twist"
+        if jump > _MAX_JUMP:
+            return "failed", (
+                f"registration failed: {self._widened_from} under the gain/bias model; the estimate of "
+                f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
+                f"and is not trusted; {_REMEDY}"
             )
-        else:
-            if self.controller is None:
-                self.controller = self._make_controller(reg)
-            p_star = self.controller.p_star
-            pose_rt = relative_rt(self.robot.T_wc, self.T_wc_ref) if s.control.error == "pose" else None
-            out = self.controller.command(
-                reg.G, reg.e, float(reg.rho_at(p_star[None])[0]), self.k, pose_rt=pose_rt
+        if growing is not None:
+            return "failed", growing
+        if not converged(eps, s.stop.tol_v, s.stop.tol_w):
+            return None
+        tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
+        if self.watch.suspect(reg.rms):
+            return "suspect", (
+                f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
+                "the image, the camera may not be at the goal"
             )
-            eps = out.eps
-            jump = self._jump_after_widening(eps)
-            growing = self._error_growth(eps)
-            if not np.all(np.isfinite(out.twist)):
-                self._finish("failed", "the control law produced a non-finite twist")
-            elif jump > _MAX_JUMP:
-                self._finish(
-                    "failed",
-                    f"registration failed: {self._widened_from} under the gain/bias model; the estimate of "
-                    f"the widened surface model (30) jumped by ‖Δε‖ = {jump:.3f} > {_MAX_JUMP:g} in one step "
-                    f"and is not trusted; {_REMEDY}",
-                )
-            elif growing is not None:
-                self._finish("failed", growing)
-            elif converged(eps, s.stop.tol_v, s.stop.tol_w):
-                tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
-                if self.watch.suspect(reg.rms):
-                    self._finish(
-                        "suspect",
-                        f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
-                        "the image, the camera may not be at the goal",
-                    )
-                else:
-                    self._finish("converged", tol)
-            else:
-                twist = out.twist
-        t_err, r_err = self.ground_truth_pose_error()
-        cp_true = (
-            self._ground_truth_control_point(self.controller.p_star)
-            if self.controller
-            else np.full(2, np.nan)
-        )
-        if self.active and self.k + 1 >= s.stop.max_steps:
+        return "converged", tol
+
+    def _act(self, out: ControlOutput | None, eps: np.ndarray) -> np.ndarray:
+        """The twist sent to the robot: the law's while the run goes on, zero once it has ended or
+        when this step spends the budget (then its reason is given)."""
+        twist = out.twist if out is not None and self.active else np.zeros(6)
+        if self.active and self.k + 1 >= self.scenario.stop.max_steps:
             self._finish("budget", self._budget_reason(eps))
             twist = np.zeros(6)
         self._twist = twist
         if np.any(twist):
-            self.robot.step(twist, s.dt)
-        loop_ms = (time.perf_counter() - t_loop) * 1e3
+            self.robot.step(twist, self.scenario.dt)
+        return twist
+
+    # ---- recording
+    def _ground_truth_now(self) -> dict[str, np.ndarray | float]:
+        """GROUND TRUTH for the telemetry: the pose error T_c*c and where p*'s 3-D point projects."""
+        t_err, r_err = self.ground_truth_pose_error()
+        c = self.controller
+        cp_true = self._ground_truth_control_point(c.p_star) if c is not None else np.full(2, np.nan)
+        return {
+            "t_err": t_err,
+            "r_err": r_err,
+            "t_err_norm": float(np.linalg.norm(t_err)),
+            "r_err_deg": float(np.degrees(np.linalg.norm(r_err))),
+            "cp_true": cp_true,
+        }
+
+    def _record(
+        self,
+        reg: Registration,
+        out: ControlOutput | None,
+        twist: np.ndarray,
+        truth: dict[str, np.ndarray | float],
+        *,
+        render_ms: float,
+        loop_ms: float,
+    ) -> None:
+        """One telemetry row: what the method saw and commanded, the ground truth, the timings (the
+        control fields are NaN when no command was computed)."""
+        control = (
+            {}
+            if out is None
+            else {
+                "eps": out.eps,
+                "eps_star": out.eps_star,
+                "cp_actual": out.actual_px,
+                "cp_planned": out.planned_px,
+                "lambda_w": out.lambda_w,
+            }
+        )
         self.telemetry.append(
-            t=self.k * s.dt,
-            eps=eps,
-            eps_star=out.eps_star if out is not None else np.full(6, np.nan),
+            t=self.k * self.scenario.dt,
             twist=twist,
-            t_err=t_err,
-            r_err=r_err,
-            t_err_norm=np.linalg.norm(t_err),
-            r_err_deg=np.degrees(np.linalg.norm(r_err)),
-            cp_actual=out.actual_px if out is not None else np.full(2, np.nan),
-            cp_planned=out.planned_px if out is not None else np.full(2, np.nan),
-            cp_true=cp_true,
             rms=reg.rms,
             rms_floor=np.nan if self.watch.floor is None else self.watch.floor,
             reg_iterations=reg.iterations,
             reg_ms=reg.ms,
             render_ms=render_ms,
             loop_ms=loop_ms,
-            lambda_w=out.lambda_w if out is not None else np.nan,
             visible=reg.visible_fraction,
+            **control,
+            **truth,
         )
-        info = StepInfo(self.k, self.phase, self.reason, reg, twist, eps)
-        self.last = info
-        self.k += 1
-        return info
 
     def run(self, *, progress=None) -> RunResult:
         """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""

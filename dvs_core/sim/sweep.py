@@ -14,19 +14,16 @@ the worst cases with their starts.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import re
-import sys
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..scenarios import Scenario, add_overrides_argument, list_scenarios, load_scenario
+from ..scenarios import Scenario
 
 # Without planning the proportional law (20) runs with its default λ_v = λ_ω = 10, the λ of (28).
 _PROPORTIONAL = {"control.law": "proportional"}
@@ -49,6 +46,7 @@ class Outcome:
     translation_mm: float
     rotation_deg: float
     start: dict[str, Any] | None = None  # the sample's overrides (initial pose, K̂, seed)
+    notes: list[str] = field(default_factory=list)  # what the loop did on its own (RunResult meta)
 
     @property
     def success(self) -> bool:
@@ -160,6 +158,7 @@ def run_one(scenario: dict, overrides: dict, sample: int, variant: str) -> Outco
             res.final_translation_mm,
             res.final_rotation_deg,
             overrides,
+            list(res.meta.get("notes", [])),
         )
     except Exception as exc:  # a crashed run is a failed run, with its reason
         why = f"{type(exc).__name__}: {exc}"
@@ -197,6 +196,13 @@ def failure_reasons(outcomes: list[Outcome]) -> dict[str, int]:
         key = f"{o.status}: " + re.sub(r"\d+(\.\d+)?(e-?\d+)?", "#", why)[:110]
         counts[key] = counts.get(key, 0) + 1
     return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def loop_actions(outcomes: list[Outcome]) -> dict[str, int]:
+    """How many runs the loop's own actions touched: the gain boost of a slow loop (control/rate.py) and
+    the widened photometric model (counted once per run)."""
+    kinds = {"gain boost": "gains ×", "widened (30)": "widened"}
+    return {k: sum(any(mark in n for n in o.notes) for o in outcomes) for k, mark in kinds.items()}
 
 
 def worst_cases(outcomes: list[Outcome], n: int = 5) -> list[Outcome]:
@@ -262,7 +268,9 @@ def run_sweep(
     pp_error: float = 0.05,
     variants: list[str] | None = None,
     random_seeds: int | None = None,
+    progress: Callable[[Outcome], None] | None = None,
 ) -> list[Outcome]:
+    """Every run of :func:`jobs`, in sample order; ``progress(outcome)`` as each one finishes."""
     variants = variants or list(VARIANTS)
     todo = list(jobs(base, n, seed, focal_error, pp_error, variants, random_seeds))
     if dask_address:
@@ -272,79 +280,17 @@ def run_sweep(
             futures = [client.submit(run_one, *job, pure=False) for job in todo]
             return client.gather(futures)
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-        return list(pool.map(run_one, *zip(*todo, strict=True)))
+        futures = [pool.submit(run_one, *job) for job in todo]
+        if progress is not None:
+            for done in as_completed(futures):
+                progress(done.result())
+        return [f.result() for f in futures]
 
 
-def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(
-        prog="dvs sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+def progress_line(o: Outcome) -> str:
+    """One finished run, as ``--progress`` prints it."""
+    mark = "ok  " if o.success else "FAIL"
+    return (
+        f"{mark} sample {o.sample} {o.variant}: {o.status} after {o.steps} steps, "
+        f"{o.translation_mm:.3f} mm, {o.rotation_deg:.4f}°" + ("" if o.success else f" ({o.reason[:160]})")
     )
-    p.add_argument("scenario", help=f"one of {', '.join(list_scenarios())} or a YAML path")
-    p.add_argument("--n", type=int, default=10, help="number of sampled initial conditions")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument(
-        "--dask",
-        dest="dask_address",
-        default=None,
-        metavar="ADDRESS",
-        help="run on a Dask cluster, e.g. tcp://127.0.0.1:8786",
-    )
-    p.add_argument("--focal-error", type=float, default=0.5, help="K̂ focal error, ± fraction")
-    p.add_argument("--pp-error", type=float, default=0.05, help="K̂ principal point error, ± image fraction")
-    p.add_argument(
-        "--variants",
-        default=None,
-        help="comma-separated subset of variants (default: all; with --random-starts: nonmetric+planning)",
-    )
-    p.add_argument(
-        "--random-starts", action="store_true", help="Fig. 2-sized random starts (see above) instead"
-    )
-    p.add_argument("--seeds", type=int, default=5, help="--random-starts: number of world.seed values")
-    add_overrides_argument(p)
-    p.add_argument("--out", type=Path, default=None, help="write outcomes.json and table.md here")
-    args = p.parse_args(argv)
-    default = "nonmetric+planning" if args.random_starts else ",".join(VARIANTS)
-    variants = (args.variants or default).split(",")
-    bad = [v for v in variants if v not in VARIANTS]
-    if bad or args.n < 1:
-        print(f"dvs sweep: unknown variants {bad}" if bad else "dvs sweep: --n must be ≥ 1", file=sys.stderr)
-        return 2
-    try:
-        base = load_scenario(args.scenario).with_overrides(args.overrides)
-    except ValueError as exc:
-        print(f"dvs sweep: {exc}", file=sys.stderr)
-        return 2
-    outcomes = run_sweep(
-        base,
-        args.n,
-        seed=args.seed,
-        workers=args.workers,
-        dask_address=args.dask_address,
-        focal_error=args.focal_error,
-        pp_error=args.pp_error,
-        variants=variants,
-        random_seeds=args.seeds if args.random_starts else None,
-    )
-    table = report(outcomes)
-    md = format_table(table)
-    kind = "random Fig. 2-sized starts" if args.random_starts else "samples"
-    print(
-        f"{base.name}: {len(outcomes)} runs ({args.n} {kind} × {len(variants)} variants, budget "
-        f"{base.stop.max_steps} steps), success = converged with < {SUCCESS_MM} mm and < {SUCCESS_DEG}°"
-    )
-    print(md)
-    reasons = failure_reasons(outcomes)
-    if reasons:
-        md += "\n\nfailure reasons:\n" + "\n".join(f"- {n} × {why}" for why, n in reasons.items())
-        print("failure reasons:", *(f"  {n} × {why}" for why, n in reasons.items()), sep="\n")
-    worst = format_worst(worst_cases(outcomes))
-    md += "\n\nworst cases:\n" + worst
-    print("worst cases:", worst, sep="\n")
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "outcomes.json").write_text(
-            json.dumps([asdict(o) for o in outcomes], indent=1, default=float, ensure_ascii=False)
-        )
-        (args.out / "table.md").write_text(md + "\n")
-    return 0

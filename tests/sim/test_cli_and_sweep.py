@@ -7,17 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim.sweep import VARIANTS, format_table, report, run_sweep
 
-SMALL = [
-    "camera.width=320",
-    "camera.height=240",
-    "camera.au=250",
-    "camera.av=250",
-    "assumed.au=275",
-    "assumed.av=260",
-]
+SMALL = [f"{k}={v}" for k, v in small_images(275.0, 260.0).items()]  # the plane's K̂ (550/520) halved
 
 
 def test_dvs_run_writes_a_run_folder(tmp_path):
@@ -96,6 +89,7 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
         Outcome,
         failure_reasons,
         format_worst,
+        loop_actions,
         object_in_view,
         sample_random_start,
         worst_cases,
@@ -121,6 +115,9 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
         Outcome(2, "v", "failed", "registration failed: diverged: median 8.1 grey", 60, 40, 3, starts[2]),
         Outcome(3, "v", "budget", "step budget of 600 steps reached", 600, 1.1, 0.05, starts[3]),
     ]
+    outcomes[0].notes[:] = ["step 180: ... gains ×1.62 (control/rate.py)", "step 290: ... widened to ..."]
+    outcomes[3].notes.append("step 200: ... gains ×1.10 (control/rate.py)")
+    assert loop_actions(outcomes) == {"gain boost": 2, "widened (30)": 1}
     assert failure_reasons(outcomes) == {
         "failed: registration failed: diverged: median # grey": 2,
         "budget: step budget of # steps reached": 1,

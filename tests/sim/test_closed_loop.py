@@ -6,13 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 
-SMALL = {  # 320×240 keeps these runs short; K̂ is still wrong by 10 % / 4 %
-    "camera.width": 320, "camera.height": 240, "camera.au": 250, "camera.av": 250,
-    "assumed.au": 275, "assumed.av": 260,
-}
+SMALL = small_images(275.0, 260.0)  # 320×240 keeps these runs short; K̂ is still wrong by 10 % / 4 %
 
 
 @pytest.fixture(scope="module")
@@ -56,13 +53,13 @@ def test_live_gain_change_and_non_live_key_refused():
     sim = Simulation(sc)
     sim.step()
     sim.update({"control.lam": 3.0, "assumed.au": 300.0})
-    assert sim.controller.config.lam == 3.0
+    assert sim.controller.options.lam == 3.0
     assert sim.assumed_camera.au == 300.0
     with pytest.raises(ValueError, match=r"world\.shape"):
         sim.update({"world.shape": "saddle"})
     with pytest.raises(ValueError, match="lam"):
         sim.update({"control.lam": -2})
-    assert sim.controller.config.lam == 3.0  # a bad value changed nothing
+    assert sim.controller.options.lam == 3.0  # a bad value changed nothing
     while sim.active:
         sim.step()
     assert sim.phase == "budget" and "budget" in sim.reason
@@ -79,3 +76,28 @@ def test_object_leaving_the_view_stops_the_robot_with_a_reason():
     assert res.status == "failed", res.summary()
     assert "view" in res.reason or "registration" in res.reason
     assert not np.any(res.arrays["twist"][-1])
+
+
+def test_saddle_run_with_a_short_assumed_focal_length_boosts_its_gains():
+    """A saddle start 5 cm / 3° away with α̂ = α/2 (the loop's slowest mode 0.16 instead of 0.29,
+    control/rate.py): the loop measures it, raises the gains once and reaches the paper's accuracy."""
+    sc = load_scenario("paper-fig2-saddle").with_overrides(
+        {
+            **SMALL,
+            "assumed.au": 125,
+            "assumed.av": 125,
+            "estimator.parallax": "on",
+            "control.law": "proportional",
+            "initial.translation_cm": [3.0, -3.0, -2.5],
+            "initial.rotation_deg": [-2.0, 2.0, 1.0],
+            "stop.max_steps": 400,
+        }
+    )
+    sim = Simulation(sc)
+    res = sim.run()
+    s = res.summary()
+    assert res.status == "converged", s
+    assert s["final_translation_mm"] < 1.0 and s["final_rotation_deg"] < 0.1, s
+    notes = " | ".join(sim.notes)
+    assert "gains ×" in notes, notes
+    assert 1.5 < sim.boost.factor <= 2.0 and sim.boost.mu < 0.2, (sim.boost.factor, sim.boost.mu)

@@ -3,7 +3,7 @@ import pytest
 from pydantic import ValidationError
 
 from dvs_core.geometry import rotation_angle_deg
-from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, parse_assignments
+from dvs_core.scenarios import FIG2_INITIAL, Scenario, list_scenarios, load_scenario, parse_assignments
 from dvs_core.sim.lighting import spec_at
 
 
@@ -22,6 +22,10 @@ def test_fig2_initial_displacement_matches_the_paper():
     assert rotation_angle_deg(T[:3, :3]) == pytest.approx(33.7, abs=0.05)
     assert (sc.camera.au, sc.assumed.au, sc.assumed.av) == (500, 900, 800)
     assert (sc.control.waypoints, sc.control.lam, sc.control.gamma) == (100, 10, 10)
+    for name in ("paper-fig2-saddle", "paper-fig2-arm"):  # the scenario files hold the one Fig. 2 pose
+        assert load_scenario(name).initial == FIG2_INITIAL, name
+    assert FIG2_INITIAL.translation_cm == (-20.95, 21.77, -58.94)  # the paper's numbers, once
+    assert FIG2_INITIAL.rotation_deg == (12.0, -9.6, 30.0)
 
 
 def test_overrides_are_validated_and_name_the_field():
@@ -60,3 +64,25 @@ def test_lighting_schedule_blends_linearly():
     assert spec_at(sc.world, 15).gain == pytest.approx(0.75)
     assert spec_at(sc.world, 15).bias == pytest.approx(10.0)
     assert spec_at(sc.world, 25).gain == 0.5
+
+
+@pytest.mark.parametrize("field", ["pyramid_levels", "surface_degree"])
+def test_estimator_bounds_are_the_options_own(field):
+    """One range per estimator option: the scenario (and the REST/GUI settings derived from it) accept
+    exactly what EstimatorOptions accepts."""
+    from app.settings import bounds
+    from dvs_core.estimation import EstimatorOptions
+    from dvs_core.estimation.options import INT_BOUNDS
+
+    lo, hi = INT_BOUNDS[field]
+    sc = load_scenario("plane")
+    for v in (lo, hi):
+        assert getattr(sc.with_overrides({f"estimator.{field}": v}).estimator, field) == v
+        assert getattr(EstimatorOptions(**{field: v}), field) == v
+    for v in (lo - 1, hi + 1):
+        with pytest.raises(ValidationError, match=field):
+            sc.with_overrides({f"estimator.{field}": v})
+        with pytest.raises(ValueError, match=field):
+            EstimatorOptions(**{field: v})
+    if field == "pyramid_levels":  # the method settings of the REST API and the GUI
+        assert bounds("method", field) == (lo, hi)

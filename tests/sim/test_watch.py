@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from dvs_core.scenarios import load_scenario
+from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 from dvs_core.sim.watch import (
     DIVERGE_STEPS,
@@ -16,14 +16,7 @@ from dvs_core.sim.watch import (
     RmsWatch,
 )
 
-SMALL = {
-    "camera.width": 320,
-    "camera.height": 240,
-    "camera.au": 250,
-    "camera.av": 250,
-    "assumed.au": 450,
-    "assumed.av": 400,
-}
+SMALL = small_images(450.0, 400.0)  # Fig. 2's K̂ (900/800) halved
 
 
 def test_floor_limit_and_divergence_count():
@@ -60,6 +53,13 @@ def test_error_that_grows_under_the_law_is_a_reason_to_stop():
     assert WINDOW <= first < 60 and "its minimum" in reasons[first]
     assert f"last {WINDOW} steps" in reasons[first]
     assert GROWTH == 2.0
+    # translation and rotation are coupled: correcting ε_ω raises ε_v for a while (×25 here), the
+    # whole ε decays — not a reason to stop (the parts alone stopped converging runs)
+    coupled = [np.r_[5e-4 * (1 - 0.95**k) + 2e-5, 0, 0, 0, 1e-3 * 0.95**k, 0] for k in range(80)]
+    tr = ErrorTrend()
+    assert all(tr.observe(e, 5e-5, 1e-4) is None for e in coupled)
+    tr = ErrorTrend()
+    reasons = [tr.observe(e, 1e-4, 1e-4) for e in grow]
     tr.restart()  # a live change of K̂ or the gains moves ε by itself
     assert tr.observe(grow[-1], 1e-4, 1e-4) is None
 
