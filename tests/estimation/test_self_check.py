@@ -103,10 +103,10 @@ def test_self_check_reads_a_misregistration_from_the_residuals_alone():
 _BENCH = EstimatorOptions(parallax="auto", photometric="surface")
 
 
-def _bench_pair(seed: int, kind: str, index: int) -> generalisation.Outcome:
+def _bench_pair(seed: int, kind: str, index: int, parallax: str = "auto") -> generalisation.Outcome:
     """Pair ``kind:index`` of ``dvs bench generalisation --seed seed``, registered and scored."""
     rng = generalisation.pair_rng(seed, kind, index)
-    return generalisation.run_pair(kind, rng, _BENCH, ecc=False)
+    return generalisation.run_pair(kind, rng, replace(_BENCH, parallax=parallax), ecc=False)
 
 
 def test_saturated_photograph_registered_right_is_ok():
@@ -118,19 +118,20 @@ def test_saturated_photograph_registered_right_is_ok():
 
 
 def test_parallax_bent_where_the_template_has_no_texture_is_not_ok():
-    """A plane with a light spot: the parallax model (chosen by the penalised cost) bends the warp 4–8 px
-    over the rocket photograph's flat sky, where no residual can check it; it was reported ok."""
-    o = _bench_pair(1, "plane", 3)
+    """A plane with a light spot: the parallax model bends the warp 4–8 px over the rocket photograph's
+    flat sky, where no residual can check it; chosen by the penalised cost, it was reported ok."""
+    o = _bench_pair(1, "plane", 3, parallax="on")
     print(f"ok={o.ok}, planar={o.planar}, error {o.error:.2f} px; {o.failure}")
     assert o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
 
 
-def test_registration_that_contradicts_its_feature_matches_is_not_ok():
-    """An occluder over the rocket photograph's texture: the warp, 111 px off, fits its residuals (read
-    0.5 px, 64 % inliers) and was reported ok; it passes 27 px from the RANSAC-consistent matches."""
+def test_registration_far_off_over_an_occluded_low_texture_photograph_is_not_ok():
+    """An occluder over the rocket photograph's texture: the warp, 111 px off, fitted its residuals (read
+    0.50 px, 64 % inliers) and was reported ok; it passes 27 px from the RANSAC-consistent matches
+    (test 5), and the tile read with a local bias and gain is 0.54 px (test 3)."""
     o = _bench_pair(22, "cylinder", 7)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.1f} px; {o.failure}")
-    assert o.error > 10.0 and not o.ok and "feature matches" in (o.failure or "")
+    assert o.error > 10.0 and not o.ok and "inconsistent" in (o.failure or "")
 
 
 def test_clipped_pixels_are_left_out_of_the_check():
