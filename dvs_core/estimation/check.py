@@ -1,34 +1,61 @@
 """Self-check of a registration without ground truth: ``ok=True`` must mean the estimate is usable.
 
 The estimator sees only the images and its estimate, so the check uses the residuals of (32) at the
-estimate on the finest level and the warp (29) itself:
+estimate on the finest level, the current image sampled at the warp, the template and the warp (29)
+itself.  "Usable" means off by at most 1 px over the template (the bench's ok-but-wrong limit); the
+thresholds are fractions of it or statistics of the residuals, none fitted to a pair:
 
+0. **What can be read.**  Pixels where the warped current image is clipped (≤ 0.5 or ≥ 254.5) are left
+   out: saturation flattens the image, so their residual says nothing about the warp.  At least
+   :data:`_MIN_USABLE` of the template must remain.  The median absolute residual must stay below
+   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged.
 1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
    warp makes it vanish or change sign somewhere).
-2. **Inliers.**  The pixels whose residual lies within Tukey's rejection point 4.685 σ (σ = 1.4826·MAD
-   of the residuals) must hold :data:`_MIN_INLIERS` of the visible template's information, counted as
-   its gradient energy Σ|∇I*|² (the information of (32) about a shift): below it the template is
-   mostly occluded, or the fit explains less than half of it.  Counting pixels instead would let the
-   flat parts of a photograph (sky), which fit any warp, vouch for a registration their textured
-   parts reject.
+2. **Inliers.**  A pixel is an inlier when its residual is what the noise and a misregistration of
+   :data:`_SLACK_PX` (half the usable limit) can leave: |r| ≤ 4.685 σ + 0.5 px·|∇I*| (σ = 1.4826·MAD,
+   4.685 Tukey's rejection point).  Without the gradient term a correct registration of a photograph
+   fails: its flat parts set σ near the quantisation floor and resampling leaves residuals ∝ |∇I*| on
+   its edges (on the shipped photographs, registrations 0.002–0.05 px off had only 22–70 % of their
+   gradient energy within 4.685 σ).  The inliers must hold
+   :data:`_MIN_INLIERS` of the visible template's information, counted as its gradient energy Σ|∇I*|²
+   (the information of (32) about a shift): below it the template is mostly occluded, or the fit
+   explains less than half of it.  Counting pixels instead would let the flat parts of a photograph
+   (sky), which fit any warp, vouch for a registration their textured parts reject.
 3. **Local consistency.**  The template is cut into :data:`_TILES` × :data:`_TILES` tiles.  In each, the
-   inlier residuals are regressed on the template gradient, r ≈ ∇I*ᵀδ (the first-order expansion of
-   (32) for a local shift δ of the warp): δ is the misregistration the warp leaves there.  At the
-   optimum the global parameters have removed every shift the model can represent, so δ measures
-   what it cannot (a wrong model, an occluder that pulled the fit).  The pixel-weighted RMS of δ over
-   the tiles with enough texture, less the part the noise alone gives, must stay below
-   :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off and still be used: the read
+   inlier residuals are regressed on the template gradient, a local bias and a local gain,
+   r ≈ ∇I*ᵀδ + α + γ(I* − Ī*) (the first-order expansion of (32) for a local shift δ of the warp and a
+   local error of (30): a light the gain surface cannot follow, a nearly clipped patch, which
+   otherwise read as shifts of 0.5–2.4 px at registrations 0.04–0.12 px off): δ is the misregistration the
+   warp leaves there.  At the optimum the global parameters have removed every shift the model can
+   represent, so δ measures what it cannot (a wrong model, an occluder that pulled the fit).  The
+   pixel-weighted RMS of δ over the tiles with enough texture, less the part the noise alone gives,
+   must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off: the read
    is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
    read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
    several pixels leave residuals beyond the rejection point instead, which test 2 counts.
+4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read) no
+   residual checks the warp, and the parallax field ρ* e of (29) is free to bend it there (over a
+   photograph's flat sky, 4–8 px off while every textured tile read < 0.3 px; 60–70 px off over a
+   sky whose textured strip was half occluded).  At the centres of those tiles the warp may depart
+   from the homography that best fits it at the textured tiles' centres by at most
+   :data:`_MAX_BEND_PX` more than it does at the textured tiles themselves (the bend the residuals
+   confirm); a planar warp passes by construction.  A true parallax that grows beyond that over a
+   flat region is rejected too (a curved surface seen at a large motion): nothing in the images
+   confirms it, and giving the extrapolation credit (a quadratic growth with the distance) let the
+   60–70 px cases through.
+5. **Features** (``initialise`` only).  The SIFT matches consistent with the RANSAC homography or
+   fundamental matrix are evidence independent of the residuals: the warp must pass within
+   :data:`_MAX_FEATURE_PX` of them (median).  A registration locked onto the wrong part of a
+   low-texture image (an occluder over its texture, 111 px off) fits its residuals, not its matches.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -40,11 +67,27 @@ from dvs_core.estimation.warp import GeoState, project
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-__all__ = ["Check", "inlier_mask", "robust_scale", "self_check", "warp_failure"]
+__all__ = [
+    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "self_check", "warp_failure",
+]
 
 TUKEY = 4.685
 """Tukey's biweight rejection point, in units of the robust scale σ."""
 _MIN_INLIERS = 0.5
+_SLACK_PX = 0.5
+"""Misregistration (full-resolution px) a pixel's residual may show, on top of the noise, and still count
+as an inlier (test 2): half the usable limit; resampling and blur leave residuals ∝ |∇I*| at a correct
+estimate."""
+_MAX_MEDIAN, _MIN_MEDIAN = 0.35, 4.0
+"""Divergence: a median absolute residual above 0.35 × the template's contrast (std) and 4 grey levels."""
+_MIN_USABLE = 0.25
+"""Share of the template that must be visible and unclipped for the check to read it."""
+_CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
+_MAX_BEND_PX = 1.0
+_MAX_FEATURE_PX, _MIN_FEATURES = 2.0, 15
+"""Test 5: 1 px the estimate may be off plus 1 px for the localisation of SIFT keypoints."""
+"""Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
+extrapolation of the part they check: as far as an estimate may be off and still be used."""
 _TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
 _MIN_GRADIENT = 1.0
@@ -73,10 +116,11 @@ def robust_scale(r: F32) -> float:
     return max(1.4826 * float(np.median(np.abs(v - np.median(v)))), 0.5)
 
 
-def inlier_mask(r: F32, sigma: float) -> NDArray[np.bool_]:
-    """Pixels (N,) visible and within 4.685 σ in every channel."""
+def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bool_]:
+    """Pixels (N,) visible and within 4.685 σ + ``slack`` (per channel and pixel, or one number) in every
+    channel."""
     with np.errstate(invalid="ignore"):
-        return np.all(np.abs(r) <= TUKEY * sigma, axis=0)
+        return np.all(np.abs(r) <= TUKEY * sigma + slack, axis=0)
 
 
 def warp_failure(geo: GeoState, pn: F64, basis: PolyBasis) -> str | None:
@@ -106,48 +150,134 @@ def _grid_points(level: Level) -> F64:
     return level.pn[::step]
 
 
-def self_check(level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float) -> Check:
-    """Tests 1–3 of the module docstring on a level (``r`` its residuals (C, N) at ``geo``);
-    ``px_per_level_px`` converts the level's pixels to full-resolution ones (2^level)."""
+def clipped_mask(warped: F32) -> NDArray[np.bool_]:
+    """Template pixels (N,) whose warped current intensity (C, N) is clipped in some channel (≤ 0.5 or
+    ≥ 254.5 grey levels): saturation flattens the image there, so its residual says nothing about the
+    warp (and (30) cannot follow it)."""
+    with np.errstate(invalid="ignore"):
+        return np.any((warped <= _CLIP_LOW) | (warped >= _CLIP_HIGH), axis=0)
+
+
+def self_check(
+    level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32 | None = None
+) -> Check:
+    """Tests 0–3 of the module docstring on a level (``r`` its residuals (C, N) at ``geo``; ``warped`` the
+    current image sampled at the warp, for the clipped pixels); ``px_per_level_px`` converts the level's
+    pixels to full-resolution ones (2^level)."""
     failure = warp_failure(geo, _grid_points(level), basis)
     visible = np.all(np.isfinite(r), axis=0)
+    if warped is not None:
+        visible &= ~clipped_mask(warped)
     n_vis = int(visible.sum())
-    if n_vis == 0:
-        return Check(failure or "no template pixel visible", 0.0, float("nan"))
-    sigma = robust_scale(r[:, visible][:, ::4])  # every 4th pixel: the scale to 1 %, 4x cheaper
-    inl = inlier_mask(r, sigma)
-    e_inl, e_vis = _energies(level.grad, inl, visible)
+    if n_vis < _MIN_USABLE * len(visible):
+        share = 100 * n_vis / max(len(visible), 1)
+        failure = failure or f"only {share:.0f} % of the template is visible and unclipped"
+        return Check(failure, 0.0, float("nan"))
+    rv = r[:, visible][:, ::4]  # every 4th pixel: the scale to 1 %, 4x cheaper
+    median = float(np.median(np.abs(rv)))
+    contrast = float(np.std(level.ref[:, visible]))
+    if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
+        failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
+    sigma = robust_scale(rv)
+    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
+    slack = _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
+    inl = inlier_mask(r, sigma, slack) & visible
+    e_inl, e_vis = _energies(level.grad, inl, visible)  # Σ|∇I*|²: the information about a shift
     frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
-            f"estimate (residual within {TUKEY} sigma; < {100 * _MIN_INLIERS:.0f} %)"
+            f"estimate (residual within {TUKEY} sigma + {_SLACK_PX} px of gradient; "
+            f"< {100 * _MIN_INLIERS:.0f} %)"
         )
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
         failure = (
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
+    bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
+    if failure is None and bend > _MAX_BEND_PX + supported:
+        failure = (
+            f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
+            f"away from the homography of the textured part (> {_MAX_BEND_PX} px more than the "
+            f"{supported:.1f} px it bends there)"
+        )
     return Check(failure, frac, shift)
 
 
+def feature_failure(
+    geo: GeoState, basis: PolyBasis, ref_n: F64, cur_n: F64, px_per_unit: float
+) -> str | None:
+    """Test 5 (``initialise``): the RANSAC-consistent SIFT matches (template points ``ref_n``, current
+    points ``cur_n``, normalised) are evidence the residuals do not give; the warp must pass within
+    :data:`_MAX_FEATURE_PX` of them (median over at least :data:`_MIN_FEATURES` matches)."""
+    if len(ref_n) < _MIN_FEATURES:
+        return None
+    rho = basis.values(ref_n) @ geo.c if np.any(geo.e != 0) else np.zeros(len(ref_n))
+    p, _ = project(geo.G, geo.e, ref_n, rho)
+    d = float(np.median(np.linalg.norm(p - cur_n, axis=1))) * px_per_unit
+    if np.isfinite(d) and d <= _MAX_FEATURE_PX:
+        return None
+    return (
+        f"inconsistent: the warp passes {d:.1f} px (median) from the {len(ref_n)} RANSAC-consistent feature "
+        f"matches (> {_MAX_FEATURE_PX} px)"
+    )
+
+
+def _unverified_bend(
+    level: Level, geo: GeoState, basis: PolyBasis, r: F32, px_per_unit: float
+) -> tuple[float, float]:
+    """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
+    untextured tiles between the warp (29) and the homography that best fits it at the centres of the
+    textured ones.  ``supported``: the largest distance at those (the bend the residuals confirm)."""
+    if not np.any(geo.e != 0):
+        return 0.0, 0.0  # a planar warp is a homography
+    A, _, count, centre = _moments(level, r, np.ones(len(level.pn), dtype=np.bool_))
+    present = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
+    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    flat = present & ~textured
+    if not flat.any() or textured.sum() < 4:
+        return 0.0, 0.0
+    centre = centre / np.maximum(count / r.shape[0], 1.0)[:, None]
+    p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
+    H, _ = cv2.findHomography(centre[textured], p[textured], 0)
+    if H is None:
+        return float("inf"), float("inf")
+    q = np.c_[centre, np.ones(len(centre))] @ H.T
+    d = np.linalg.norm(q[:, :2] / q[:, 2:] - p, axis=1) * px_per_unit
+    return float(np.max(d[flat])), float(np.max(d[textured]))
+
+
+def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
+    """:func:`_tile_moments` of a level over the pixels ``sel``."""
+    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)  # type: ignore[no-any-return]
+
+
+def _weakest(S: F64) -> F64:
+    """Smaller eigenvalue of each symmetric 2 × 2 matrix of S (m, 2, 2)."""
+    tr, det = S[:, 0, 0] + S[:, 1, 1], S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
+    return 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
+
+
 def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
-    """Pixel-weighted RMS over the textured tiles of the shift δ solving Σ g gᵀ δ = Σ g r (level px),
-    less the part noise alone would give, E‖δ‖² = σ² tr (Σ g gᵀ)⁻¹ (white residuals of scale σ)."""
-    k = _TILES
-    a, b, c, bu, bv, count = _tile_sums(level.pn, level.grad, r, inl, np.float32(level.to_level), k)
-    tr, det = a + c, a * c - b * b
-    lam_min = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
-    expected = len(level.pn) / (k * k)
-    use = (count >= 0.25 * expected * r.shape[0]) & (lam_min >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·I*
+    (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the clipping of
+    a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ (white
+    residuals of scale σ, A the tile's normal matrix)."""
+    A, b, count, _ = _moments(level, r, inl)
+    use = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
     if not use.any():
         return 0.0
-    du = (c * bu - b * bv)[use] / det[use]
-    dv = (a * bv - b * bu)[use] / det[use]
-    noise = sigma**2 * tr[use] / det[use]
-    w = count[use]
-    return float(np.sqrt(max(np.sum(w * (du**2 + dv**2 - noise)), 0.0) / np.sum(w)))
+    inv = np.linalg.inv(A[use] + 1e-9 * np.eye(4))
+    cov = inv[:, :2, :2]  # (A⁻¹)_δδ: its inverse is the information about δ with α, γ free
+    textured = _weakest(np.linalg.inv(cov)) >= _MIN_GRADIENT * count[use]
+    if not textured.any():
+        return 0.0
+    x = np.einsum("tij,tj->ti", inv, b[use])[textured]
+    noise = sigma**2 * (cov[textured, 0, 0] + cov[textured, 1, 1])
+    w = count[use][textured]
+    return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -167,33 +297,34 @@ def _energies(grad, inl, visible):  # type: ignore[no-untyped-def]  # pragma: no
 
 
 @numba.njit(cache=True, nogil=True)
-def _tile_sums(pn, grad, r, inl, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    """Per tile of the k × k grid over the template, the sums over its inlier pixels and channels of
-    g_u², g_u g_v, g_v², g_u r, g_v r (g = ∇I* in level pixels) and the count of (pixel, channel)
-    terms: (6, k²).  One pass in pixel order, each pixel's channel sum in float32 as numpy would form it
-    (so the figures equal numpy's bincount of the same products)."""
+def _tile_moments(pn, grad, ref, r, sel, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Per tile of the k × k grid over the template, over its selected pixels and their channels, with
+    the regressors f = (g_u, g_v, 1, I*) (g = ∇I* in level pixels): A = Σ f fᵀ (k², 4, 4), b = Σ f r
+    (k², 4), the count of (pixel, channel) terms (k²) and Σ p_n over the pixels (k², 2)."""
     C, N = r.shape
-    out = np.zeros((6, k * k))
+    A = np.zeros((k * k, 4, 4))
+    b = np.zeros((k * k, 4))
+    count = np.zeros(k * k)
+    centre = np.zeros((k * k, 2))
+    f = np.empty(4)
     for n in range(N):
-        if not inl[n]:
+        if not sel[n]:
             continue
         tu = min(max(int((pn[n, 0] + 1.0) * 0.5 * k), 0), k - 1)
         tv = min(max(int((pn[n, 1] + 1.0) * 0.5 * k), 0), k - 1)
         t = tv * k + tu
-        s0 = s1 = s2 = s3 = s4 = np.float32(0.0)
+        centre[t, 0] += pn[n, 0]
+        centre[t, 1] += pn[n, 1]
         for ch in range(C):
-            gu = grad[ch, n, 0] / to_level
-            gv = grad[ch, n, 1] / to_level
+            f[0] = grad[ch, n, 0] / to_level
+            f[1] = grad[ch, n, 1] / to_level
+            f[2] = 1.0
+            f[3] = ref[ch, n]
             rr = r[ch, n]
-            s0 += gu * gu
-            s1 += gu * gv
-            s2 += gv * gv
-            s3 += gu * rr
-            s4 += gv * rr
-        out[0, t] += s0
-        out[1, t] += s1
-        out[2, t] += s2
-        out[3, t] += s3
-        out[4, t] += s4
-        out[5, t] += C
-    return out
+            rr = rr if np.isfinite(rr) else 0.0
+            for i in range(4):
+                b[t, i] += f[i] * rr
+                for j in range(4):
+                    A[t, i, j] += f[i] * f[j]
+            count[t] += 1.0
+    return A, b, count, centre

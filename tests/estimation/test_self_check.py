@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from pairs import FIG2, K_HAT, REGION, displaced, pair
 
+from dvs_core.bench import generalisation
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.check import self_check
 from dvs_core.estimation.solver import evaluate
@@ -99,22 +100,82 @@ def test_self_check_reads_a_misregistration_from_the_residuals_alone():
     assert "folded" in (self_check(lv, mirror, ev.r, t.rho_basis, 1.0).failure or "")
 
 
+_BENCH = EstimatorOptions(parallax="auto", photometric="surface")
+
+
+def _bench_pair(seed: int, kind: str, index: int, parallax: str = "auto") -> generalisation.Outcome:
+    """Pair ``kind:index`` of ``dvs bench generalisation --seed seed``, registered and scored."""
+    rng = generalisation.pair_rng(seed, kind, index)
+    return generalisation.run_pair(kind, rng, replace(_BENCH, parallax=parallax), ecc=False)
+
+
+def test_saturated_photograph_registered_right_is_ok():
+    """Saturation on the rocket photograph, 0.05 px off: the previous check found 38 % of the gradient
+    energy beyond 4.685 sigma (the edges' resampling residuals) and rejected it."""
+    o = _bench_pair(1, "plane", 1)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, planar={o.planar}, error {o.error:.3f} px; {o.failure}")
+    assert o.condition == "saturation" and o.ok and o.planar and o.error < 0.1
+
+
+def test_parallax_bent_where_the_template_has_no_texture_is_not_ok():
+    """A plane with a light spot: the parallax model bends the warp 4–8 px over the rocket photograph's
+    flat sky, where no residual can check it; chosen by the penalised cost, it was reported ok."""
+    o = _bench_pair(1, "plane", 3, parallax="on")
+    print(f"ok={o.ok}, planar={o.planar}, error {o.error:.2f} px; {o.failure}")
+    assert o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
+
+
+def test_registration_far_off_over_an_occluded_low_texture_photograph_is_not_ok():
+    """An occluder over the rocket photograph's texture: the warp, 111 px off, fitted its residuals (read
+    0.50 px, 64 % inliers) and was reported ok; it passes 27 px from the RANSAC-consistent matches
+    (test 5), and the tile read with a local bias and gain is 0.54 px (test 3)."""
+    o = _bench_pair(22, "cylinder", 7)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.1f} px; {o.failure}")
+    assert o.error > 10.0 and not o.ok and "inconsistent" in (o.failure or "")
+
+
+def test_clipped_pixels_are_left_out_of_the_check():
+    """A current image clipped at 255 over part of the template: the clipped pixels leave residuals the
+    model (30) cannot explain; the check reads the rest, and reports too little unclipped template."""
+    pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
+    est = DirectEstimator(pr.ref.image, REGION, K_HAT, options=EstimatorOptions(parallax="off"))
+    img = np.minimum(pr.cur.image * 1.6 + 40.0, 255.0)
+    r = est.initialise(img)
+    clipped = float(np.mean(img[REGION[1] : REGION[1] + REGION[3], REGION[0] : REGION[0] + REGION[2]] >= 255))
+    err = pr.error(r)
+    print(f"{100 * clipped:.0f} % clipped: ok={r.ok}, error {err:.3f} px, read {r.misregistration_px:.2f}")
+    assert 0.1 < clipped < 0.7 and r.ok and err < 0.05
+    white = np.minimum(pr.cur.image * 4.0 + 100.0, 255.0)
+    assert "unclipped" in (est.initialise(white).failure or "")
+
+
 @pytest.mark.parametrize("channels", [1, 3])
-def test_tile_sums_equal_the_bincount_of_the_products(channels):
-    """The one-pass tile sums of test 3 give numpy's per-tile bincounts of the same float32 products."""
-    from dvs_core.estimation.check import _tile_sums
+def test_tile_moments_equal_the_bincount_of_the_products(channels):
+    """The one-pass tile moments of tests 3–4 give numpy's per-tile bincounts of the same products."""
+    from dvs_core.estimation.check import _tile_moments
 
     rng = np.random.default_rng(3)
     n, k = 5000, 16
     pn = rng.uniform(-1.2, 1.2, (n, 2))  # some outside [-1, 1]: clipped to the border tiles
     grad = rng.normal(0.0, 30.0, (channels, n, 2)).astype(np.float32)
+    ref = rng.uniform(0.0, 255.0, (channels, n)).astype(np.float32)
     r = rng.normal(0.0, 2.0, (channels, n)).astype(np.float32)
+    r[0, :10] = np.nan  # not visible: no residual
     inl = rng.uniform(size=n) < 0.8
     to_level = np.float32(37.5)
+    A, b, count, centre = _tile_moments(pn, grad, ref, r, inl, to_level, k)
     t = np.clip(((pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
     tile = (t[:, 1] * k + t[:, 0])[inl]
-    g, rr = grad[:, inl, :] / to_level, r[:, inl]
-    products = (g[..., 0] ** 2, g[..., 0] * g[..., 1], g[..., 1] ** 2, g[..., 0] * rr, g[..., 1] * rr)
-    want = [np.bincount(tile, weights=x.sum(axis=0).astype(np.float64), minlength=k * k) for x in products]
-    want.append(np.bincount(tile, minlength=k * k).astype(float) * channels)
-    np.testing.assert_array_equal(_tile_sums(pn, grad, r, inl, to_level, k), np.array(want))
+    g = (grad[:, inl, :] / to_level).astype(np.float64)  # the kernel divides in float32
+    f = [g[..., 0], g[..., 1], np.ones_like(g[..., 0]), ref[:, inl].astype(np.float64)]
+    rr = np.nan_to_num(r[:, inl].astype(np.float64))
+
+    def tsum(x):
+        return np.bincount(tile, weights=x.sum(axis=0), minlength=k * k)
+
+    want_A = np.stack([np.stack([tsum(u * v) for v in f], -1) for u in f], -2)
+    np.testing.assert_allclose(A, want_A, rtol=1e-9)
+    np.testing.assert_allclose(b, np.stack([tsum(u * rr) for u in f], -1), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(count, np.bincount(tile, minlength=k * k) * channels)
+    want = np.stack([np.bincount(tile, weights=pn[inl, j], minlength=k * k) for j in (0, 1)], -1)
+    np.testing.assert_allclose(centre, want, rtol=1e-12, atol=1e-12)
