@@ -25,6 +25,7 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from functools import lru_cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -41,6 +42,7 @@ from dvs_core.world.renderer import Frame, Renderer
 from dvs_core.world.scene import look_at, make_scene, reference_pose
 from dvs_core.world.textures import TEXTURES
 
+F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 
 KINDS = ("plane", "saddle", "sphere_cap", "cylinder", "terrain")
@@ -67,7 +69,7 @@ class Outcome:
 
 @lru_cache(maxsize=4)
 def _renderer(kind: str, texture: str, shape_param: float, seed: int) -> Renderer:
-    kw: dict[str, float] = {}
+    kw: dict[str, Any] = {}  # make_scene's shape keywords
     if kind == "terrain":
         kw["amplitude"] = shape_param
     background = "pebbles" if texture == "granite" else "granite"  # the object's texture would match there
@@ -141,7 +143,7 @@ def _lighting(condition: str, rng: np.random.Generator) -> Lighting | None:
     return None
 
 
-def _occlude(img: F64, ref: Frame, T_wc: F64, rng: np.random.Generator) -> F64:
+def _occlude(img: F32, ref: Frame, T_wc: F64, rng: np.random.Generator) -> F32:
     """A constant rectangle over a random 10–40 % of the template's current pixels."""
     pix, ok = true_correspondences(ref, T_wc)
     q = pix[_template_points(ref) & ok]
@@ -329,9 +331,9 @@ def report(out: list[Outcome]) -> None:
         f"(ok: share reported ok; ok>1px: ok with error > {WRONG_PX} px; rej<=1px: not ok although the "
         "error is within it; errors over the pairs reported ok; planar / parallax: the model of those)"
     )
-    wrong = [o for o in out if o.ok and o.error > WRONG_PX]
-    print(f"\nok but wrong (ok=True, error > {WRONG_PX} px): {len(wrong)} of {len(out)}")
-    for o in sorted(wrong, key=lambda o: -o.error)[:5]:
+    ok_but_wrong = [o for o in out if o.ok and o.error > WRONG_PX]
+    print(f"\nok but wrong (ok=True, error > {WRONG_PX} px): {len(ok_but_wrong)} of {len(out)}")
+    for o in sorted(ok_but_wrong, key=lambda o: -o.error)[:5]:
         print(f"  {o.kind} / {o.condition} / {o.texture}: {o.error:.2f} px, planar={o.planar}")
     reasons: dict[str, int] = {}
     for o in out:

@@ -251,7 +251,7 @@ def _unverified_bend(
 
 def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
     """:func:`_tile_moments` of a level over the pixels ``sel``."""
-    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)  # type: ignore[no-any-return]
+    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)
 
 
 def _weakest(S: F64) -> F64:

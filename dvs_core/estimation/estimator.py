@@ -112,7 +112,7 @@ class DirectEstimator:
         self._plane_version = intrinsics.version  # b is learnt under one K̂: a change restarts it
         self._control_rho = t.rho_basis.values(_CONTROL)
         self._features: ReferenceFeatures | None = None
-        self._state: tuple[GeoState, F64] | None = None
+        self._state: tuple[GeoState, F64 | None] | None = None  # (geometry, θ; None: θ restarts)
         self._prior: Prior | None = None
         self._correction = float("inf")
         self.planar: bool | None = None if o.parallax == "auto" else o.parallax == "off"
@@ -344,7 +344,7 @@ class DirectEstimator:
         p[bad] = -1e4
         mx, my = (p[:, k].astype(np.float32).reshape(h, w) for k in (0, 1))
         warped = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-        flat = warped.reshape(h * w, -1).T
+        flat = np.asarray(warped, dtype=np.float32).reshape(h * w, -1).T
         theta = np.asarray(r.photometric["theta"], dtype=float)
         pred = self.model.apply(theta, t.surface.values(t.to_normalised(pix)), flat)
         ref = t.image[y0 : y0 + h, x0 : x0 + w].reshape(h * w, -1).T
@@ -357,7 +357,7 @@ class DirectEstimator:
         """Gradient stacks (:func:`gradient_stack`) of the n finest levels of a validated current image."""
         pyr = [img]
         for _ in range(1, n):
-            pyr.append(cv2.pyrDown(pyr[-1]))
+            pyr.append(np.asarray(cv2.pyrDown(pyr[-1]), dtype=np.float32))
         return [gradient_stack(p) for p in pyr]
 
     def _problem(self, pyr: list[F32], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
