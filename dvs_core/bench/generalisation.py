@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from typing import Any
@@ -172,14 +173,14 @@ def _parallax(ref: Frame, T_wc: F64, renderer: Renderer) -> float:
     return float(np.max(np.linalg.norm(ph[:, :2] / ph[:, 2:] - q, axis=1)))
 
 
-def _error(ref: Frame, T_wc: F64, renderer: Renderer, warp: object) -> float:
+def _error(ref: Frame, T_wc: F64, renderer: Renderer, warp: Callable[[F64], F64]) -> float:
     pix, ok = true_correspondences(ref, T_wc, renderer=renderer)
     sel = _template_points(ref) & ok
-    d = warp(CAMERA.pixel_grid()[sel]) - pix[sel]  # type: ignore[operator]
+    d = warp(CAMERA.pixel_grid()[sel]) - pix[sel]
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
 
 
-def _homography(W: F64):  # type: ignore[no-untyped-def]
+def _homography(W: F64) -> Callable[[F64], F64]:
     def f(p: F64) -> F64:
         q = np.c_[p, np.ones(len(p))] @ W.T
         return q[:, :2] / q[:, 2:]

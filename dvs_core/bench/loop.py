@@ -115,7 +115,7 @@ def run(sc: Scenario, *, previous: bool = False) -> Stages:
 
     sim = Simulation(sc)  # construction compiles/warms the kernels
     timed = _CpuTimed(PreviousRenderer(sim.scene, sim.true_camera) if previous else sim.renderer)
-    sim.renderer = timed  # type: ignore[assignment]
+    sim.renderer = timed  # type: ignore[assignment]  # a stand-in: Renderer.render, timed
     step_cpu = []
     while sim.active:
         c0 = time.process_time()

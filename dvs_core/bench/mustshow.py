@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +44,7 @@ class Case:
 
     shape: str
     pose: tuple[Sequence[float], Sequence[float]]
-    options: dict[str, object]
+    options: dict[str, Any]  # EstimatorOptions' keywords
     lighting: Lighting | None = None
     occlude: bool = False
 
@@ -117,7 +118,7 @@ def run_texture(
         cur = renderers[case.shape].render(T, lighting=case.lighting).image
         if case.occlude:
             _occlude(cur, ref, T, region)
-        est = DirectEstimator(ref.image, region, k_hat, options=EstimatorOptions(**case.options))  # type: ignore[arg-type]
+        est = DirectEstimator(ref.image, region, k_hat, options=EstimatorOptions(**case.options))
         r = est.initialise(cur)
         out[name] = (_error(ref, T, r, region), r.planar)
     return out
