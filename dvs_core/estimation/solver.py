@@ -221,7 +221,13 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         if not np.all(np.isfinite(dx)):
             failure = "non-finite step (singular system)"
             break
-        geo_new, theta_new = geo.updated(dx[:ng]), theta + dx[ng:]
+        try:
+            geo_new, theta_new = geo.updated(dx[:ng]), theta + dx[ng:]
+        except ValueError:  # exp(Σx_k A_k) overflows: a step far too long, damped like a costlier one
+            lam = max(10.0 * lam, 1e-4)
+            if lam > 1e6:
+                break
+            continue
         cp_new = control_points(geo_new, pb.control_rho, pb.px_per_unit)
         shift = float(np.abs(cp_new - cp).max())
         ev_new = evaluate(pb, geo_new, theta_new, sigma)

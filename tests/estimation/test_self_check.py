@@ -134,6 +134,15 @@ def test_registration_far_off_over_an_occluded_low_texture_photograph_is_not_ok(
     assert o.error > 10.0 and not o.ok and "inconsistent" in (o.failure or "")
 
 
+def test_a_step_too_long_for_exp_is_damped_not_raised():
+    """A lit cylinder (granite): a coarse multistart pass proposed a step whose exp(Σx_k A_k) overflows;
+    the solver raised ValueError out of ``initialise``. It now damps that step like one that raises
+    the cost, and the pair registers."""
+    o = _bench_pair(52, "cylinder", 14)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.3f} px; {o.failure}")
+    assert o.ok and o.error < 0.1
+
+
 def test_clipped_pixels_are_left_out_of_the_check():
     """A current image clipped at 255 over part of the template: the clipped pixels leave residuals the
     model (30) cannot explain; the check reads the rest, and reports too little unclipped template."""
