@@ -20,7 +20,7 @@ from pydantic import BaseModel, Field
 from dvs_core.sim import Phase
 
 from .engine import Engine, Snapshot
-from .overlay import annotate, png
+from .overlay import annotate, png, whole_planned_path
 from .schemas import CSV, PNG, READ, PNGResponse, TelemetryTable, documented, engine_command, telemetry_table
 
 TAG = "live run"
@@ -144,8 +144,14 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
         if overlay:
             tel = snap.telemetry()
             box = snap.template_box if which != "current" else None
+            plan = whole_planned_path(tel, snap.p_star, snap.scenario.control.law)
             img = annotate(
-                img, box=box, planned=tel["cp_planned"], actual=tel["cp_actual"], p_star=snap.p_star
+                img,
+                box=box,
+                plan=plan,
+                planned=tel["cp_planned"],
+                actual=tel["cp_actual"],
+                p_star=snap.p_star,
             )
         return PNGResponse(png(img))
 

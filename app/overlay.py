@@ -95,3 +95,15 @@ def png(image: U8) -> bytes:
     if not ok:
         raise ValueError("PNG encoding failed")
     return buf.tobytes()
+
+
+def whole_planned_path(
+    tel: dict[str, np.ndarray], p_star: tuple[float, float] | None, law: str
+) -> np.ndarray | None:
+    """The whole planned path of p* (24) in pixels, known from step 0: the straight segment from the
+    control point's first image K̂(m*' + ε_v(0)) (= G₀p* + ρ*e₀, whatever K̂) to p* (the image of a
+    straight path of m*' + ε*_v(t) is a straight segment).  None without planning or before step 0."""
+    first = tel["cp_planned"][np.all(np.isfinite(tel["cp_planned"]), axis=1)][:1]
+    if law != "planned" or p_star is None or not len(first):
+        return None
+    return np.vstack([first, np.asarray(p_star, dtype=float)[None]])

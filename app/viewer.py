@@ -46,7 +46,7 @@ from viser import uplot
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
 from .lessons_gui import LessonsTab
-from .overlay import GREEN, annotate, shrink
+from .overlay import GREEN, annotate, shrink, whole_planned_path
 from .settings import ERROR_LABELS
 
 PANEL_WIDTH = 320  # display width of the panel images, px
@@ -100,18 +100,6 @@ def muted(texture: np.ndarray) -> np.ndarray:
 def log_values(y: np.ndarray, unit: str) -> np.ndarray:
     """Values for a log chart: NaN and values below LOG_FLOOR[unit] are drawn at the floor."""
     return np.maximum(np.nan_to_num(np.asarray(y, dtype=float), nan=LOG_FLOOR[unit]), LOG_FLOOR[unit])
-
-
-def whole_planned_path(
-    tel: dict[str, np.ndarray], p_star: tuple[float, float] | None, law: str
-) -> np.ndarray | None:
-    """The whole planned path of p* (24) in pixels, known from step 0: the straight segment from the
-    control point's first image K̂(m*' + ε_v(0)) (= G₀p* + ρ*e₀, whatever K̂) to p* (the image of a
-    straight path of m*' + ε*_v(t) is a straight segment).  None without planning or before step 0."""
-    first = tel["cp_planned"][np.all(np.isfinite(tel["cp_planned"]), axis=1)][:1]
-    if law != "planned" or p_star is None or not len(first):
-        return None
-    return np.vstack([first, np.asarray(p_star, dtype=float)[None]])
 
 
 def _wxyz(T: np.ndarray) -> np.ndarray:

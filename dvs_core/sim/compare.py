@@ -33,7 +33,7 @@ from mpl_toolkits.mplot3d import Axes3D
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ..scenarios import Scenario
-from .figures import _image
+from .figures import UNITS, _image
 from .loop import Simulation
 from .telemetry import RunResult, columns
 
@@ -169,17 +169,17 @@ def _positive(y: np.ndarray) -> np.ndarray:
 
 
 def _trajectories(ax: Axes3D, cmp: Comparison) -> None:
-    """Camera centres in the reference camera frame c* (cm): the translation of T_c*c per step."""
+    """Camera centres in the reference camera frame c* (mm, the GUI's unit): the translation of T_c*c."""
     for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
-        t = r.arrays["t_err"] * 100.0
+        t = r.arrays["t_err"] * 1000.0
         ax.plot(t[:, 0], t[:, 2], t[:, 1], color=VARIANT_COLOURS[i], lw=1.5, label=name)
         ax.scatter(*t[-1, [0, 2, 1]], color=VARIANT_COLOURS[i], s=12)
-    start = cmp.results[0].arrays["t_err"][0] * 100.0
+    start = cmp.results[0].arrays["t_err"][0] * 1000.0
     ax.scatter(*start[[0, 2, 1]], color="k", marker="o", s=20, label="start")
     ax.scatter(0, 0, 0, color="k", marker="*", s=60, label="reference c*")
-    ax.set_xlabel("x (cm)", fontsize=8)
-    ax.set_ylabel("z (cm)", fontsize=8)
-    ax.set_zlabel("y (cm)", fontsize=8)
+    ax.set_xlabel(f"x ({UNITS['t']})", fontsize=8)
+    ax.set_ylabel(f"z ({UNITS['t']})", fontsize=8)
+    ax.set_zlabel(f"y ({UNITS['t']})", fontsize=8)
     ax.invert_zaxis()  # y points down in camera frames
     ax.tick_params(labelsize=7)
     ax.set_title("(a) camera trajectories in c*", fontsize=9)

@@ -8,11 +8,13 @@ from __future__ import annotations
 import re
 import time
 
+import cv2
 import numpy as np
 
 from app.controls import HOLD_S
+from app.overlay import whole_planned_path
 from app.settings import DOCS, ERROR_LABELS
-from app.viewer import LEGEND, LOG_FLOOR, log_values, whole_planned_path
+from app.viewer import LEGEND, LOG_FLOOR, log_values
 
 EQUATION = re.compile(r"\(\d{1,2}\)")
 
@@ -119,3 +121,7 @@ def test_the_whole_planned_path_is_drawn_from_step_0(api, demo):
     patch = img[mid[1] - 1 : mid[1] + 2, mid[0] - 1 : mid[0] + 2].reshape(-1, 3)
     green = patch[:, 1] - np.maximum(patch[:, 0], patch[:, 2])
     assert green.max() > 60, patch  # a green line pixel there
+    # the REST image draws the same whole path (GET /images/current.png, the camera's 320 px)
+    rest = cv2.imdecode(np.frombuffer(api.get("/images/current.png").content, np.uint8), cv2.IMREAD_COLOR)
+    patch = rest[mid[1] - 1 : mid[1] + 2, mid[0] - 1 : mid[0] + 2].reshape(-1, 3).astype(int)  # BGR
+    assert (patch[:, 1] - np.maximum(patch[:, 0], patch[:, 2])).max() > 60, patch
