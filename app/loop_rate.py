@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import time
 from pathlib import Path
 
@@ -33,17 +32,11 @@ from dvs_core.scenarios import Scenario, add_overrides_argument, parse_assignmen
 from dvs_core.sim import Simulation
 
 from .browser import Browser
-from .serve import Demo
+from .serve import Demo, free_port
 from .viewer import SCENE_HZ
 
 WARMUP_S = 2.0
 WINDOW = (1280, 800)  # the browser's viewport, CSS px at device pixel ratio 1 (a laptop's window)
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _tree_cpu_s(root: int) -> float:
@@ -183,8 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     overrides |= parse_assignments(args.overrides)
     demo = Demo(
         args.scenario,
-        viser_port=_port(),
-        api_port=_port(),
+        viser_port=free_port(),
+        api_port=free_port(),
         rate=0,
         overrides=overrides,
         view_hz=args.view_hz,

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import socket
 import time
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from PIL import Image
 from dvs_core.scenarios import add_overrides_argument, parse_assignments, small_images
 
 from .browser import Browser
-from .serve import Demo
+from .serve import Demo, free_port
 
 HIDE_NOTICE = """[...document.querySelectorAll('div')]
   .filter(d => d.innerText && d.innerText.startsWith('Software WebGL') && d.offsetHeight < 200)
@@ -34,12 +33,6 @@ HIDE_NOTICE = """[...document.querySelectorAll('div')]
 HALF = small_images(450.0, 400.0)  # the paper's Fig. 2 task at half size: K̂ 450 / 400 px (its 900 / 800)
 MAX_BYTES = 200_000
 WIDTH, HEIGHT = 1400, 860
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def jpeg(png: bytes, max_bytes: int = MAX_BYTES) -> bytes:
@@ -106,7 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     add_overrides_argument(p, help="override a scenario field (after the half-size defaults)")
     args = p.parse_args(argv)
     overrides = HALF | parse_assignments(args.overrides)
-    demo = Demo("paper-fig2-saddle", viser_port=_port(), api_port=_port(), rate=0, overrides=overrides)
+    demo = Demo(
+        "paper-fig2-saddle", viser_port=free_port(), api_port=free_port(), rate=0, overrides=overrides
+    )
     try:
         demo.start(play=False)
         take(demo, args.out, args.lesson, args.steps)

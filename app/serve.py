@@ -8,6 +8,7 @@ servers and any scripted runs within a few seconds.
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from typing import Any
@@ -22,6 +23,13 @@ from .engine import Engine
 from .runs import RunManager
 from .security import Policy, guarded_websockets
 from .viewer import SCENE_HZ, Viewer
+
+
+def free_port() -> int:
+    """A loopback TCP port free now, for a :class:`Demo` started beside others (tests, benchmarks)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 class Demo:

@@ -6,7 +6,6 @@ By default it starts its own server on free loopback ports (the same one `dvs se
     python examples/04_rest_comparison.py [--quick] [--url URL]
 """
 
-import socket
 import sys
 import time
 
@@ -15,12 +14,6 @@ import httpx
 from dvs_core.scenarios import small_images
 
 VARIANTS = {"K̂ = K (+10 %)": {}, "K̂ focal +80 %": {"assumed.au": 900.0, "assumed.av": 900.0}}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def compare(url: str, base: dict) -> None:
@@ -44,7 +37,7 @@ if __name__ == "__main__":
     if "--url" in sys.argv:
         compare(sys.argv[sys.argv.index("--url") + 1], base)
     else:
-        from app.serve import Demo
+        from app.serve import Demo, free_port
 
         demo = Demo("plane", viser_port=free_port(), api_port=free_port())
         demo.start(play=False)

@@ -6,7 +6,6 @@ Small images (320×240, focal lengths halved so the view is the same) keep each 
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,18 +15,12 @@ from pathlib import Path
 import httpx
 import pytest
 
-from app.serve import Demo
+from app.serve import Demo, free_port
 from dvs_core.scenarios import small_images
 
 SMALL = small_images(275.0, 260.0)  # the plane's K̂ (550/520) halved
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "artifacts"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="session")
