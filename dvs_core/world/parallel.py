@@ -15,6 +15,7 @@ estimator splits its fused pass the same way, :mod:`dvs_core.estimation.solver`)
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from collections.abc import Callable, Iterator
@@ -43,33 +44,40 @@ def _reset_pool_in_child() -> None:
 os.register_at_fork(after_in_child=_reset_pool_in_child)
 
 
+PARTS = 8
+"""Parts per call.  The two threads take them in turn from one counter, so a thread that loses its core
+for a while (to a browser drawing the 3-D view, to another process) does fewer parts and the call does
+not wait on it: with one fixed half per thread it would."""
+
+
 def run_parts(kernel: Callable[..., None], *args: object) -> None:
-    """``kernel(*args, part, parts)`` for every part: two parts on two threads, or one on one core."""
+    """``kernel(*args, part, PARTS)`` for every part, on two threads sharing the parts (on one core: one
+    call with one part).  The parts write disjoint memory, so which thread runs which part does not
+    change the result."""
     if _POOL is None:
         kernel(*args, 0, 1)
         return
+    take = itertools.count()
+
+    def drain() -> float:
+        t0 = time.thread_time()
+        while (part := next(take)) < PARTS:  # next() on a count is atomic under the GIL
+            kernel(*args, part, PARTS)
+        return time.thread_time() - t0
+
+    other = _POOL.submit(drain)
+    mine = drain()
     if _TIMES is not None:
-        other_cpu = _POOL.submit(_thread_cpu, kernel, *args, 1, 2)
-        mine = _thread_cpu(kernel, *args, 0, 2)
-        _TIMES.append((mine, other_cpu.result()))
-        return
-    other = _POOL.submit(kernel, *args, 1, 2)
-    kernel(*args, 0, 2)
+        _TIMES.append((mine, other.result()))
     other.result()
 
 
 _TIMES: list[tuple[float, float]] | None = None
 
 
-def _thread_cpu(kernel: Callable[..., None], *args: object) -> float:
-    t0 = time.thread_time()
-    kernel(*args)
-    return time.thread_time() - t0
-
-
 @contextmanager
 def part_times() -> Iterator[list[tuple[float, float]]]:
-    """Record the thread CPU seconds (part 0, part 1) of every :func:`run_parts` call in the block.
+    """Record the thread CPU seconds (calling thread, helper thread) of every :func:`run_parts` call in the block.
 
     For benchmarks on a shared machine: with the main thread's own CPU time they give the critical path
     of a frame on two idle cores.  One recording at a time, from one thread.
