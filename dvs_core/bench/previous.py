@@ -203,6 +203,9 @@ class PreviousRenderer(Renderer):
         _rasterise(verts_cam, self._faces, K, np.linalg.inv(K), w, h, self.near, zbuf, tri, bary)
         return zbuf, tri, bary
 
+    def _barycentrics(self, tri: NDArray[np.int32], bary: NDArray[np.float64]) -> NDArray[np.float64]:
+        return bary  # that commit's rasteriser stored them per pixel
+
     def _sample(self, tri, bary, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
         _texture(
             tri, bary, zbuf, self._faces, self._uv, face_n, self._texdens, self._face_obj, camera.K_inv,

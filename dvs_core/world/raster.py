@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from dvs_core.world.parallel import BAND, run_parts
 
-__all__ = ["rasterise", "warm_up"]
+__all__ = ["barycentrics", "rasterise", "warm_up"]
 
 _SPAN_MIN = 6
 """Boxes at most this many columns wide are scanned whole (finding the span would cost more)."""
@@ -120,8 +120,8 @@ def _span(e, s, r, c0, c1):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, nogil=True)
-def _scan(coef, box, near, zbuf, tri, bary, part, parts):  # type: ignore[no-untyped-def]
-    """Z-buffer the faces in order over this part's rows (bands b ≡ part mod parts)."""
+def _scan(coef, box, near, zbuf, tri, part, parts):  # type: ignore[no-untyped-def]
+    """Z-buffer the faces in order over this part's rows (bands b ≡ part mod parts): depth and face."""
     height, width = zbuf.shape
     n_bands = (height + BAND - 1) // BAND
     for b in range(part, n_bands, parts):
@@ -155,9 +155,23 @@ def _scan(coef, box, near, zbuf, tri, bary, part, parts):  # type: ignore[no-unt
                         continue
                     zbuf[r, c] = z
                     tri[r, c] = f
-                    bary[r, c, 0] = n1 / den
-                    bary[r, c, 1] = n2 / den
             b += parts
+
+
+@numba.njit(cache=True, nogil=True)
+def _barycentrics(coef, tri, bary, part, parts):  # type: ignore[no-untyped-def]
+    """bary[r, c] = (b1, b2) = (n1, n2) / dᵀn of the pixel's face, with :func:`_scan`'s arithmetic."""
+    height, width = tri.shape
+    for b in range(part, (height + BAND - 1) // BAND, parts):
+        for r in range(b * BAND, min((b + 1) * BAND, height)):
+            for c in range(width):
+                f = tri[r, c]
+                if f < 0:
+                    continue
+                e = coef[f]
+                den = e[9] * c + e[10] * r + e[11]
+                bary[r, c, 0] = (e[3] * c + e[4] * r + e[5]) / den
+                bary[r, c, 1] = (e[6] * c + e[7] * r + e[8]) / den
 
 
 def rasterise(
@@ -168,11 +182,15 @@ def rasterise(
     height: int,
     near: float = 1e-3,
 ) -> tuple[NDArray[np.float64], NDArray[np.int32], NDArray[np.float64]]:
-    """Per pixel: depth z (np.inf where empty), nearest triangle index (−1) and barycentrics (b1, b2).
+    """Per pixel: depth z (np.inf where empty) and nearest triangle index (−1); per face: the
+    coefficients (F, 13) of the scan (edge functions n_0, n_1, n_2 and dᵀn as (A, B, C) in the pixel
+    coordinates, then v0ᵀn), from which the barycentrics b_i = n_i / dᵀn of any pixel follow
+    (:func:`barycentrics`; rows of faces that were culled are undefined).
 
     ``verts_cam`` are camera-frame vertices (V, 3); the hit point is b0 v0 + b1 v1 + b2 v2 with
     b0 = 1 − b1 − b2, and equals z · K⁻¹ [u, v, 1]ᵀ (ray casting through the pixel centre).
-    Barycentrics are left undefined where the triangle index is −1.
+    The barycentrics are not stored per pixel: the texture pass and :func:`barycentrics` recompute
+    them from the coefficients with the scan's arithmetic, so they are the same bits.
     """
     width, height = int(width), int(height)
     K = np.ascontiguousarray(K, dtype=np.float64)
@@ -185,14 +203,23 @@ def rasterise(
     )  # fmt: skip
     zbuf = np.empty((height, width))
     tri = np.empty((height, width), dtype=np.int32)
-    bary = np.empty((height, width, 2))
-    run_parts(_scan, coef, box, float(near), zbuf, tri, bary)
-    return zbuf, tri, bary
+    run_parts(_scan, coef, box, float(near), zbuf, tri)
+    return zbuf, tri, coef
+
+
+def barycentrics(coef: NDArray[np.float64], tri: NDArray[np.int32]) -> NDArray[np.float64]:
+    """(H, W, 2): the barycentrics (b1, b2) of each pixel's hit, from :func:`rasterise`'s face
+    coefficients and triangle indices, bit for bit those of the z-buffer's test (undefined where
+    ``tri`` is −1)."""
+    bary = np.empty((*tri.shape, 2))
+    run_parts(_barycentrics, coef, tri, bary)
+    return bary
 
 
 def warm_up() -> float:
     """Compile (or load from the numba cache) the rasteriser; returns the seconds it took."""
     t0 = time.perf_counter()
     verts = np.array([[-1.0, -1.0, 2.0], [1.0, -1.0, 2.0], [0.0, 1.0, 2.0]])
-    rasterise(verts, np.array([[0, 1, 2]], dtype=np.int32), np.diag([4.0, 4.0, 1.0]), 4, 4)
+    _, tri, coef = rasterise(verts, np.array([[0, 1, 2]], dtype=np.int32), np.diag([4.0, 4.0, 1.0]), 4, 4)
+    barycentrics(coef, tri)
     return time.perf_counter() - t0

@@ -25,7 +25,7 @@ from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
 from dvs_core.world.noise import finish
 from dvs_core.world.parallel import BAND, run_parts
-from dvs_core.world.raster import rasterise, warm_up
+from dvs_core.world.raster import barycentrics, rasterise, warm_up
 from dvs_core.world.scene import Scene
 
 F32 = NDArray[np.float32]
@@ -130,12 +130,14 @@ def _params(meta, table, k, lv):  # type: ignore[no-untyped-def]
 
 @numba.njit(cache=True, nogil=True)
 def _texture(  # type: ignore[no-untyped-def]
-    tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, table, out, part, parts
+    tri, coef, zbuf, face_uv, face_n, texdens, face_obj, kinv, focal, tex, meta, table, out, part, parts
 ):
     """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels), over the
     rows of ``part`` (bands b ≡ part mod parts, :mod:`dvs_core.world.parallel`).
 
-    UV is the barycentric blend of the vertex UVs (trimesh convention, v up).  The mip level is
+    UV is the barycentric blend of the vertex UVs (trimesh convention, v up), ``face_uv`` (F, 3, 2) the
+    UVs of each face's vertices; the barycentrics b_i = n_i / dᵀn come from the rasteriser's face
+    coefficients ``coef`` with its arithmetic (:func:`~dvs_core.world.raster.rasterise`).  The mip level is
     log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
     ray d and the face normal (the geometric mean of the footprint's two axes).  Level-0 texel centres
     are at UV (i + ½)/W; level-l texel i sits on level-0 texel 2^l·i (pyrDown, :func:`_mip_pyramid`),
@@ -154,11 +156,13 @@ def _texture(  # type: ignore[no-untyped-def]
                 f = tri[r, c]
                 if f < 0:
                     continue
-                b1, b2 = bary[r, c, 0], bary[r, c, 1]
+                e, t = coef[f], face_uv[f]
+                den = e[9] * c + e[10] * r + e[11]
+                b1 = (e[3] * c + e[4] * r + e[5]) / den
+                b2 = (e[6] * c + e[7] * r + e[8]) / den
                 b0 = 1.0 - b1 - b2
-                i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-                u = b0 * uv[i0, 0] + b1 * uv[i1, 0] + b2 * uv[i2, 0]
-                v = b0 * uv[i0, 1] + b1 * uv[i1, 1] + b2 * uv[i2, 1]
+                u = b0 * t[0, 0] + b1 * t[1, 0] + b2 * t[2, 0]
+                v = b0 * t[0, 1] + b1 * t[1, 1] + b2 * t[2, 1]
                 dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
                 dn2 = dx * dx + dy * dy + 1.0
                 dn = np.sqrt(dn2)
@@ -180,9 +184,9 @@ def _texture(  # type: ignore[no-untyped-def]
                 x, y = (u * W - 0.5) * s, ((1.0 - v) * H - 0.5) * s
                 c0, c1, c2 = _bilinear(tex, nch, first0, w0, h0, inv_w0, inv_h0, x, y)
                 if top > 0:
-                    t = lod - lv
+                    a = lod - lv
                     d0, d1, d2 = _bilinear(tex, nch, first1, w1, h1, inv_w1, inv_h1, 0.5 * x, 0.5 * y)
-                    c0, c1, c2 = c0 + t * (d0 - c0), c1 + t * (d1 - c1), c2 + t * (d2 - c2)
+                    c0, c1, c2 = c0 + a * (d0 - c0), c1 + a * (d1 - c1), c2 + a * (d2 - c2)
                 p = r * width + c
                 out[p, 0] = c0
                 if nch == 3:
@@ -225,6 +229,7 @@ class Renderer:
         self._verts = np.concatenate(verts)
         self._faces = np.concatenate(faces).astype(np.int32)
         self._uv = np.concatenate(uv)
+        self._face_uv = np.ascontiguousarray(self._uv[self._faces])  # (F, 3, 2)
         self._vnorm = np.concatenate(vnorm)
         self._fnorm = np.concatenate(fnorm)
         self._texdens = np.concatenate(dens)
@@ -245,10 +250,14 @@ class Renderer:
     def _rasterise(self, verts_cam: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
         return rasterise(verts_cam, self._faces, camera.K, camera.width, camera.height, self.near)
 
-    def _sample(self, tri, bary, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
+    def _barycentrics(self, tri: NDArray[np.int32], coef: F64) -> F64:
+        """(H, W, 2) barycentrics (b1, b2) of the pixels' hits, from the rasteriser's face coefficients."""
+        return barycentrics(coef, tri)
+
+    def _sample(self, tri, coef, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
         """Texture of every pixel's hit into ``image`` (H·W, channels) (:func:`_texture`)."""
         run_parts(
-            _texture, tri, bary, zbuf, self._faces, self._uv, face_n, self._texdens, self._face_obj,
+            _texture, tri, coef, zbuf, self._face_uv, face_n, self._texdens, self._face_obj,
             camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, self._tex_table, image,
         )  # fmt: skip
 
@@ -265,13 +274,13 @@ class Renderer:
         Without colour gains or mixing, grey images sample the grey mip pyramid (one channel instead of
         three), which equals the grey of the RGB image because shading and sampling are linear.
         """
-        zbuf, tri, bary = self._raster(T_wc, camera)
+        zbuf, tri, coef = self._raster(T_wc, camera)
         R = T_wc[:3, :3]
         M = lighting.channel_matrix()
         mixed = not np.array_equal(M, np.eye(3))
         rgb = color or mixed
         image = np.zeros((camera.height * camera.width, 3 if rgb else 1), np.float32)
-        self._sample(tri, bary, zbuf, self._fnorm @ R, camera, self._tex if rgb else self._grey, image)
+        self._sample(tri, coef, zbuf, self._fnorm @ R, camera, self._tex if rgb else self._grey, image)
         nch = 3 if color else 1
         if lighting.is_uniform:
             return image.reshape(camera.height, camera.width, nch), zbuf, tri
@@ -280,7 +289,7 @@ class Renderer:
         add = None
         if lighting.needs_geometry:
             faces_hit = self._faces[tri.ravel()[idx]]
-            b = bary.reshape(-1, 2)[idx]
+            b = self._barycentrics(tri, coef).reshape(-1, 2)[idx]
             normals = (
                 (1.0 - b[:, :1] - b[:, 1:]) * self._vnorm[faces_hit[:, 0]]
                 + b[:, :1] * self._vnorm[faces_hit[:, 1]]
