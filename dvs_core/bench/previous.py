@@ -163,6 +163,8 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
 class PreviousRenderer(Renderer):
     """:class:`Renderer` with the kernels and the per-frame steps of commit 4846aee."""
 
+    _PAD = False  # that commit's texture layout: levels packed without their wrap-around row and column
+
     def render(
         self,
         T_wc: NDArray[np.float64],

@@ -72,34 +72,49 @@ def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
     return levels
 
 
-def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
+def _pack(pyramids: list[list[F32]], pad: bool = True) -> tuple[F32, NDArray[np.int64]]:
     """All mip levels of all RGB textures in one flat float32 buffer, and the table
-    meta[object, level] = (first texel, width, height, number of levels)."""
+    meta[object, level] = (first texel, width, height, number of levels, 1 if both sides are powers of 2).
+
+    With ``pad`` a level of w × h texels is stored as (h + 1) × (w + 1): its first column repeated after
+    its last and its first row after its last, so that a bilinear lookup's right and lower neighbours
+    are always the next texel and the next row (:func:`_bilinear`, no wrap test)."""
     depth = max(len(p) for p in pyramids)
-    meta = np.zeros((len(pyramids), depth, 4), np.int64)
+    meta = np.zeros((len(pyramids), depth, 5), np.int64)
     chunks, offset = [], 0
     for k, pyramid in enumerate(pyramids):
         for level, img in enumerate(pyramid):
             h, w = img.shape[:2]
-            meta[k, level] = (offset, w, h, len(pyramid))
+            meta[k, level] = (offset, w, h, len(pyramid), (w & (w - 1)) == 0 and (h & (h - 1)) == 0)
+            if pad:
+                img = np.concatenate([img, img[:, :1]], axis=1)
+                img = np.concatenate([img, img[:1]], axis=0)
             chunks.append(img.ravel())
-            offset += h * w
+            offset += img.shape[0] * img.shape[1]
     return np.concatenate(chunks), meta
 
 
 @numba.njit(cache=True, inline="always")
-def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-untyped-def]
-    """Bilinear texel value at (x, y) (texel centres at integers), wrapping around; (c0, c1, c2)
-    with c1 = c2 = 0 for a one-channel texture.  The indices are unsigned: numba then skips its
-    negative-index test on every load."""
-    x -= np.floor(x * inv_w) * w
-    y -= np.floor(y * inv_h) * h
-    x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
-    fx, fy = x - x0, y - y0
-    x1 = x0 + 1 if x0 + 1 < w else 0
-    y1 = y0 + 1 if y0 + 1 < h else 0
-    a, b = np.uint64((first + y0 * w + x0) * nch), np.uint64((first + y0 * w + x1) * nch)
-    c, d = np.uint64((first + y1 * w + x0) * nch), np.uint64((first + y1 * w + x1) * nch)
+def _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, x, y):  # type: ignore[no-untyped-def]
+    """Bilinear texel value at (x, y) (texel centres at integers), wrapping around, of a level packed
+    with padding (:func:`_pack`); (c0, c1, c2) with c1 = c2 = 0 for a one-channel texture.
+
+    x mod w is x − ⌊x/w⌋ w; when w is a power of two, 1/w and that difference are exact, so the
+    integer part is ⌊x⌋ & (w − 1) and the fraction x − ⌊x⌋: the same bits with fewer operations.
+    The indices are unsigned: numba then skips its negative-index test on every load."""
+    if pow2:
+        xf, yf = np.floor(x), np.floor(y)
+        fx, fy = x - xf, y - yf
+        x0, y0 = int(xf) & (w - 1), int(yf) & (h - 1)
+    else:
+        x -= np.floor(x * inv_w) * w
+        y -= np.floor(y * inv_h) * h
+        x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
+        fx, fy = x - x0, y - y0
+    a = np.uint64((first + y0 * (w + 1) + x0) * nch)
+    b = a + np.uint64(nch)
+    c = a + np.uint64((w + 1) * nch)
+    d = c + np.uint64(nch)
     w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
     c0 = w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d]
     if nch == 1:
@@ -124,8 +139,8 @@ def _level_table(meta: NDArray[np.int64]) -> F64:
 
 @numba.njit(cache=True, inline="always")
 def _params(meta, table, k, lv):  # type: ignore[no-untyped-def]
-    """(first texel, w, h, 1/w, 1/h) of mip level ``lv`` of texture ``k``, for :func:`_bilinear`."""
-    return meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], table[k, lv, 0], table[k, lv, 1]
+    """(first texel, w, h, 1/w, 1/h, power of two) of level ``lv`` of texture ``k`` (:func:`_bilinear`)."""
+    return meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], table[k, lv, 0], table[k, lv, 1], meta[k, lv, 4]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -148,7 +163,7 @@ def _texture(  # type: ignore[no-untyped-def]
     nch = out.shape[1]
     k_now, lv_now, top = -1, -1, 0
     W = H = s = inv_w0 = inv_h0 = inv_w1 = inv_h1 = 0.0
-    first0 = w0 = h0 = first1 = w1 = h1 = 0
+    first0 = w0 = h0 = p0 = first1 = w1 = h1 = p1 = 0
     for band in range(part, (height + BAND - 1) // BAND, parts):
         for r in range(band * BAND, min((band + 1) * BAND, height)):
             dy = kinv[1, 1] * r + kinv[1, 2]
@@ -178,14 +193,14 @@ def _texture(  # type: ignore[no-untyped-def]
                 if k != k_now or lv != lv_now:
                     k_now, lv_now = k, lv
                     W, H, s = table[k, 0, 3], table[k, 0, 4], table[k, lv, 2]
-                    first0, w0, h0, inv_w0, inv_h0 = _params(meta, table, k, lv)
+                    first0, w0, h0, inv_w0, inv_h0, p0 = _params(meta, table, k, lv)
                     if top > 0:
-                        first1, w1, h1, inv_w1, inv_h1 = _params(meta, table, k, lv + 1)
+                        first1, w1, h1, inv_w1, inv_h1, p1 = _params(meta, table, k, lv + 1)
                 x, y = (u * W - 0.5) * s, ((1.0 - v) * H - 0.5) * s
-                c0, c1, c2 = _bilinear(tex, nch, first0, w0, h0, inv_w0, inv_h0, x, y)
+                c0, c1, c2 = _bilinear(tex, nch, first0, w0, h0, inv_w0, inv_h0, p0, x, y)
                 if top > 0:
                     a = lod - lv
-                    d0, d1, d2 = _bilinear(tex, nch, first1, w1, h1, inv_w1, inv_h1, 0.5 * x, 0.5 * y)
+                    d0, d1, d2 = _bilinear(tex, nch, first1, w1, h1, inv_w1, inv_h1, p1, 0.5 * x, 0.5 * y)
                     c0, c1, c2 = c0 + a * (d0 - c0), c1 + a * (d1 - c1), c2 + a * (d2 - c2)
                 p = r * width + c
                 out[p, 0] = c0
@@ -201,6 +216,9 @@ class Renderer:
     mask are always exact at the pixel centres.  ``compile_seconds`` is the JIT warm-up time (first
     run: compilation; later runs: numba's on-disk cache).
     """
+
+    _PAD = True
+    """Mip levels packed with their wrap-around row and column (:func:`_pack`)."""
 
     def __init__(self, scene: Scene, camera: Camera, *, supersample: int = 1, near: float = 1e-3) -> None:
         if int(supersample) != supersample or supersample < 1:
@@ -234,7 +252,7 @@ class Renderer:
         self._fnorm = np.concatenate(fnorm)
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
-        self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects])
+        self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects], self._PAD)
         self._tex_table = _level_table(self._tex_meta)
         self._grey = self._tex.reshape(-1, 3) @ GREY_WEIGHTS.astype(np.float32)  # same mip layout
         t0 = time.perf_counter()

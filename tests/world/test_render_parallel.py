@@ -10,7 +10,7 @@ import pytest
 
 from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.geometry import make_pose, so3_exp
-from dvs_core.world import Lighting, Renderer, Spot, parallel
+from dvs_core.world import Lighting, Renderer, Spot, make_scene, parallel
 
 POSES = {  # rotation vector (deg), translation (m) relative to the reference pose
     "reference": ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
@@ -37,6 +37,17 @@ def test_same_images_depth_and_mask_as_the_previous_renderer(saddle_renderer, pr
             assert np.array_equal(new.image, old.image), (pose, color, lighting)  # bit for bit
     assert np.array_equal(new.depth, old.depth) and np.array_equal(new.mask, old.mask)
     assert 0 < new.mask.sum() < new.mask.size or pose == "grazing-near-plane"
+
+
+def test_textures_of_any_size_give_the_previous_images(camera, T_moved):
+    """Photographs of 300 and 427 texels (no power of two) take the general wrap-around path."""
+    scene = make_scene("saddle", texture="chelsea", background_texture="rocket", background_tile=0.4)
+    new, old = Renderer(scene, camera), PreviousRenderer(scene, camera)
+    for color in (False, True):
+        a = new.render(T_moved, color=color, quantise=False)
+        b = old.render(T_moved, color=color, quantise=False)
+        assert np.array_equal(a.image, b.image), color
+    assert a.image.std() > 10  # a textured image, not a constant one
 
 
 def test_supersampled_images_are_the_previous_ones(saddle_renderer, T_moved):
