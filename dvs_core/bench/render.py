@@ -8,7 +8,9 @@ hit, bilinear texture lookup (cv2.remap, no mip-mapping) and grey conversion; "r
 casting alone.  Figures are medians over ``--runs`` frames of the Fig. 2 saddle scene seen from the
 reference pose; the targets are the issue's (640×480: 12 ms grey, 15 ms RGB on two cores).  "CPU" is
 the process CPU time per frame (all threads); "two idle cores" estimates the wall time on an unloaded
-machine from thread CPU times (:func:`two_core_ms`), for a machine shared with other work.
+machine from thread CPU times (:func:`two_core_ms`), for a machine shared with other work.  A second
+table gives the current renderer's CPU budget per kernel (:func:`kernel_budget`), with and without the
+camera noise of the Fig. 2 scenario (σ = 0.5).
 """
 
 from __future__ import annotations
@@ -131,8 +133,25 @@ def cpu_times(fn: Callable[[], T]) -> tuple[T, float, float]:
         t0, c0 = time.thread_time(), time.process_time()
         out = fn()
         main, total = time.thread_time() - t0, time.process_time() - c0
-    path = main - sum(a for a, _ in parts) + sum(max(a, b) for a, b in parts)
+    path = main - sum(a for _, a, _ in parts) + sum(max(a, b) for _, a, b in parts)
     return out, 1e3 * total, 1e3 * max(path, total / 2)
+
+
+def kernel_budget(fn: Callable[[], object], runs: int) -> dict[str, float]:
+    """Median CPU ms per frame of each two-part kernel (both parts) and of the rest of ``fn`` on the main
+    thread ("other": numpy, Python), over ``runs`` calls."""
+    fn()
+    rows = []
+    for _ in range(runs):
+        with part_times() as parts:
+            t0 = time.thread_time()
+            fn()
+            main = time.thread_time() - t0
+        row = {"other": main - sum(a for _, a, _ in parts)}
+        for name, a, b in parts:
+            row[name] = row.get(name, 0.0) + a + b
+        rows.append(row)
+    return {k: 1e3 * float(np.median([r.get(k, 0.0) for r in rows])) for k in rows[0]}
 
 
 def two_core_ms(fn: Callable[[], object], runs: int) -> float:
@@ -176,12 +195,17 @@ def main(argv: list[str]) -> int:
         "| two idle cores ms previous / dvs | same: max abs diff | peer ms | rays ms |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
+    budgets: list[tuple[str, dict[str, float]]] = []
     for w, h in sizes:
         cam = Camera.centred(w, h, 500.0 * w / 640)
         renderer, previous = Renderer(scene, cam), PreviousRenderer(scene, cam)
         peer = RayCastPeer(scene, cam) if args.peer_runs else None
         for color in (False, True):
             now, then = partial(renderer.render, T, color=color), partial(previous.render, T, color=color)
+            kind = "RGB" if color else "grey"
+            noisy = partial(renderer.render, T, color=color, noise_sigma=0.5, rng=np.random.default_rng(0))
+            budgets += [(f"{w}x{h} {kind}", kernel_budget(now, args.runs))]
+            budgets += [(f"{w}x{h} {kind} noisy", kernel_budget(noisy, args.runs))]
             (ours, before), (cpu_ours, cpu_before) = _paired_ms([now, then], args.runs)
             diff = np.abs(now().image - then().image).max()
             idle_ours, idle_before = two_core_ms(now, args.runs), two_core_ms(then, args.runs)
@@ -191,12 +215,19 @@ def main(argv: list[str]) -> int:
                 peer_ms = f"{_median_ms(partial(peer.render, T, color), args.peer_runs):.1f}"
                 rays_ms = f"{_median_ms(partial(peer.cast, T), args.peer_runs):.1f}"
             print(
-                f"| {w}x{h} {'RGB' if color else 'grey'} | {before:.2f} | {ours:.2f} | "
+                f"| {w}x{h} {kind} | {before:.2f} | {ours:.2f} | "
                 f"{before / ours:.2f}x | {'–' if target is None else f'{target:.0f}'} | "
                 f"{cpu_before:.1f} / {cpu_ours:.1f} | {idle_before:.1f} / {idle_ours:.1f} | {diff:g} | "
                 f"{peer_ms} | {rays_ms} |"
             )
     if peer is not None:
         print(f"peer: trimesh {trimesh.__version__} ray casting, embree: {peer.uses_embree}")
+    print("\ndvs per-kernel budget, CPU ms per frame (both threads; the 'noisy' rows add the camera noise):")
+    for i, (label, budget) in enumerate(budgets):
+        if i == 0:
+            print("| frame | " + " | ".join(k.lstrip("_") for k in budget) + " | total |")
+            print("|---|" + "---|" * (len(budget) + 1))
+        cells = " | ".join(f"{v:.2f}" for v in budget.values())
+        print(f"| {label} | {cells} | {sum(budget.values()):.2f} |")
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     return 0

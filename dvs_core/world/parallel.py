@@ -51,14 +51,14 @@ def run_parts(kernel: Callable[..., None], *args: object) -> None:
     if _TIMES is not None:
         other_cpu = _POOL.submit(_thread_cpu, kernel, *args, 1, 2)
         mine = _thread_cpu(kernel, *args, 0, 2)
-        _TIMES.append((mine, other_cpu.result()))
+        _TIMES.append((kernel.__name__, mine, other_cpu.result()))
         return
     other = _POOL.submit(kernel, *args, 1, 2)
     kernel(*args, 0, 2)
     other.result()
 
 
-_TIMES: list[tuple[float, float]] | None = None
+_TIMES: list[tuple[str, float, float]] | None = None
 
 
 def _thread_cpu(kernel: Callable[..., None], *args: object) -> float:
@@ -68,14 +68,15 @@ def _thread_cpu(kernel: Callable[..., None], *args: object) -> float:
 
 
 @contextmanager
-def part_times() -> Iterator[list[tuple[float, float]]]:
-    """Record the thread CPU seconds (part 0, part 1) of every :func:`run_parts` call in the block.
+def part_times() -> Iterator[list[tuple[str, float, float]]]:
+    """Record (kernel name, thread CPU seconds of part 0, of part 1) of every :func:`run_parts` call in
+    the block.
 
     For benchmarks on a shared machine: with the main thread's own CPU time they give the critical path
     of a frame on two idle cores.  One recording at a time, from one thread.
     """
     global _TIMES
-    times: list[tuple[float, float]] = []
+    times: list[tuple[str, float, float]] = []
     _TIMES = times
     try:
         yield times

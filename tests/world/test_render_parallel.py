@@ -4,6 +4,7 @@ in a forked child, and on one core."""
 import multiprocessing
 import threading
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 import pytest
@@ -98,3 +99,14 @@ def test_a_forked_child_renders_after_the_parent_did(saddle_renderer, T_moved):
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
         child = pool.submit(_render_in_child).result(timeout=120)
     assert np.array_equal(parent, child)
+
+
+def test_the_bench_budget_names_every_kernel_of_a_frame(saddle_renderer, T_moved):
+    """``dvs bench render``'s per-kernel table: the four two-part kernels of a noisy frame, in order."""
+    from dvs_core.bench.render import kernel_budget
+
+    noisy = partial(saddle_renderer.render, T_moved, noise_sigma=0.5, rng=np.random.default_rng(0))
+    budget = kernel_budget(noisy, 3)
+    assert list(budget) == ["other", "_setup", "_scan", "_texture", "_finish"]
+    assert all(v > 0 for v in budget.values())
+    assert budget["_texture"] > budget["_setup"]  # 77k pixels sampled vs 20k faces set up
