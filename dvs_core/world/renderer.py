@@ -1,7 +1,8 @@
 """Renderer: the images a real camera would see of a :class:`~dvs_core.world.scene.Scene`.
 
 Pipeline per frame: camera-frame vertices → numba z-buffer rasteriser (exact ray/triangle depth and
-perspective-correct barycentrics, :mod:`dvs_core.world.raster`) → UV → trilinear mip-mapped texture
+face per pixel, :mod:`dvs_core.world.raster`) → perspective-correct barycentrics from the face's
+coefficients → UV → trilinear mip-mapped texture
 sampling (level from the texel footprint of the pixel, so minified textures do not alias) →
 lighting (:mod:`dvs_core.world.lighting`) → optional k×k supersampling (area average) → grey
 conversion, Gaussian noise and 8-bit quantisation.  The scene is frozen when the renderer is built.
