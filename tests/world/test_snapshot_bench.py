@@ -39,13 +39,21 @@ def test_render_bench_prints_previous_and_new_side_by_side_with_identical_images
     assert render_bench.main(["--runs", "10", "--peer-runs", "1", "--size", "320x240"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("machine:")
-    rows = [line.strip("|").split("|") for line in out if line.startswith("| 320x240")]
+    split = next(i for i, line in enumerate(out) if "per-kernel budget" in line)
+    rows = [line.strip("|").split("|") for line in out[:split] if line.startswith("| 320x240")]
     assert [r[0].strip() for r in rows] == ["320x240 grey", "320x240 RGB"]
     for row in rows:
         previous, ours, speed_up = float(row[1]), float(row[2]), float(row[3].strip(" x"))
         assert previous > 0 and ours > 0 and np.isclose(speed_up, previous / ours, rtol=0.01)
         assert float(row[7]) == 0.0  # the same image, bit for bit
         assert float(row[8]) > 0  # the ray-casting peer ran
+    budget = [line.strip("|").split("|") for line in out[split:] if line.startswith("| ")]
+    assert [c.strip() for c in budget[0]] == ["frame", "other", "setup", "scan", "texture", "finish", "total"]
+    labels = [r[0].strip() for r in budget[1:]]
+    assert labels == ["320x240 grey", "320x240 grey noisy", "320x240 RGB", "320x240 RGB noisy"]
+    for row in budget[1:]:
+        cells = [float(c) for c in row[1:]]
+        assert min(cells) > 0 and np.isclose(sum(cells[:-1]), cells[-1], atol=0.02)
 
 
 def test_render_bench_rejects_a_bad_size():
