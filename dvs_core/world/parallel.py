@@ -68,22 +68,23 @@ def run_parts(kernel: Callable[..., None], *args: object) -> None:
     other = _POOL.submit(drain)
     mine = drain()
     if _TIMES is not None:
-        _TIMES.append((mine, other.result()))
+        _TIMES.append((kernel.__name__, mine, other.result()))
     other.result()
 
 
-_TIMES: list[tuple[float, float]] | None = None
+_TIMES: list[tuple[str, float, float]] | None = None
 
 
 @contextmanager
-def part_times() -> Iterator[list[tuple[float, float]]]:
-    """Record the thread CPU seconds (calling thread, helper thread) of every :func:`run_parts` call in the block.
+def part_times() -> Iterator[list[tuple[str, float, float]]]:
+    """Record (kernel name, thread CPU seconds of the calling thread, of the helper thread) of every
+    :func:`run_parts` call in the block.
 
     For benchmarks on a shared machine: with the main thread's own CPU time they give the critical path
     of a frame on two idle cores.  One recording at a time, from one thread.
     """
     global _TIMES
-    times: list[tuple[float, float]] = []
+    times: list[tuple[str, float, float]] = []
     _TIMES = times
     try:
         yield times
