@@ -53,6 +53,7 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -179,12 +180,12 @@ def self_check(
     if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
         failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
     sigma = robust_scale(rv)
-    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
-    slack = _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
-    inl = inlier_mask(r, sigma, slack) & visible
-    e_inl, e_vis = _energies(level.grad, inl, visible)  # Σ|∇I*|²: the information about a shift
+    e_inl, e_vis, A, b, count = _inlier_moments(
+        level.pn, level.grad, level.ref, r, visible, TUKEY * sigma, _SLACK_PX / px_per_level_px,
+        np.float32(level.to_level), _TILES,
+    )  # Σ|∇I*|² over the inliers and the visible pixels (the information about a shift); tile moments
     frac = e_inl / max(e_vis, 1e-12)
-    shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
+    shift = _tile_misregistration(A, b, count, _min_count(level), sigma) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
@@ -196,7 +197,7 @@ def self_check(
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
-    bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
+    bend, supported = _unverified_bend(level, geo, basis, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
             f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
@@ -226,20 +227,16 @@ def feature_failure(
 
 
 def _unverified_bend(
-    level: Level, geo: GeoState, basis: PolyBasis, r: F32, px_per_unit: float
+    level: Level, geo: GeoState, basis: PolyBasis, px_per_unit: float
 ) -> tuple[float, float]:
     """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
     untextured tiles between the warp (29) and the homography that best fits it at the centres of the
     textured ones.  ``supported``: the largest distance at those (the bend the residuals confirm)."""
     if not np.any(geo.e != 0):
         return 0.0, 0.0  # a planar warp is a homography
-    A, _, count, centre = _moments(level, r, np.ones(len(level.pn), dtype=np.bool_))
-    present = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
-    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
-    flat = present & ~textured
+    centre, textured, flat = _tile_grid(level)
     if not flat.any() or textured.sum() < 4:
         return 0.0, 0.0
-    centre = centre / np.maximum(count / r.shape[0], 1.0)[:, None]
     p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
     H, _ = cv2.findHomography(centre[textured], p[textured], 0)
     if H is None:
@@ -249,9 +246,32 @@ def _unverified_bend(
     return float(np.max(d[flat])), float(np.max(d[textured]))
 
 
-def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
-    """:func:`_tile_moments` of a level over the pixels ``sel``."""
-    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)
+_GRIDS: dict[int, tuple[weakref.ref[Level], tuple[F64, NDArray[np.bool_], NDArray[np.bool_]]]] = {}
+"""The tile grid of test 4 per level (:func:`_tile_grid`), keyed by ``id`` while the level lives."""
+
+
+def _min_count(level: Level) -> float:
+    """(pixel, channel) terms a tile needs to be read: a quarter of a full tile's share of the template."""
+    return 0.25 * level.ref.shape[0] * len(level.pn) / _TILES**2
+
+
+def _tile_grid(level: Level) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_]]:
+    """Test 4's tiles of a level, which depend on the template alone: their centres (mean p* of their
+    pixels), the textured ones (weakest eigenvalue of Σ∇I*∇I*ᵀ ≥ :data:`_MIN_GRADIENT` per term) and
+    the flat ones (present but not textured); computed once per level."""
+    hit = _GRIDS.get(id(level))
+    if hit is not None and hit[0]() is level:
+        return hit[1]
+    C, N = level.ref.shape
+    every, r0 = np.ones(N, dtype=np.bool_), np.zeros((C, N), np.float32)  # b, unused here, is 0
+    to_level = np.float32(level.to_level)
+    A, _, count, centre = _tile_moments(level.pn, level.grad, level.ref, r0, every, to_level, _TILES)
+    present = count >= _min_count(level)
+    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    grid = (centre / np.maximum(count / C, 1.0)[:, None], textured, present & ~textured)
+    key = id(level)
+    _GRIDS[key] = (weakref.ref(level, lambda _: _GRIDS.pop(key, None)), grid)
+    return grid
 
 
 def _weakest(S: F64) -> F64:
@@ -260,13 +280,13 @@ def _weakest(S: F64) -> F64:
     return 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
 
 
-def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: float) -> float:
+def _tile_misregistration(A: F64, b: F64, count: F64, min_count: float, sigma: float) -> float:
     """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·I*
     (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the clipping of
     a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ (white
-    residuals of scale σ, A the tile's normal matrix)."""
-    A, b, count, _ = _moments(level, r, inl)
-    use = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
+    residuals of scale σ, A the tile's normal matrix).  A, b, count: the inliers' tile moments
+    (:func:`_inlier_moments`); tiles of fewer than ``min_count`` terms are not read."""
+    use = count >= min_count
     if not use.any():
         return 0.0
     inv = np.linalg.inv(A[use] + 1e-9 * np.eye(4))
@@ -280,20 +300,61 @@ def _tile_misregistration(level: Level, r: F32, inl: NDArray[np.bool_], sigma: f
     return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _tile_of(pn, n, k):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """Index of the tile of the k × k grid over [-1, 1]² holding p_n (the border tiles hold the rest)."""
+    tu = min(max(int((pn[n, 0] + 1.0) * 0.5 * k), 0), k - 1)
+    tv = min(max(int((pn[n, 1] + 1.0) * 0.5 * k), 0), k - 1)
+    return tv * k + tu
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _accumulate(A, b, count, t, grad, ref, r, n, to_level, f):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Add pixel n's terms, one per channel, to tile t's moments: f = (g_u, g_v, 1, I*) (g = ∇I* in level
+    pixels), A += f fᵀ, b += f r (a non-finite residual counts as 0),
+    count += 1."""
+    for ch in range(r.shape[0]):
+        f[0] = grad[ch, n, 0] / to_level
+        f[1] = grad[ch, n, 1] / to_level
+        f[2] = 1.0
+        f[3] = ref[ch, n]
+        rr = r[ch, n]
+        rr = rr if np.isfinite(rr) else 0.0
+        for i in range(4):
+            b[t, i] += f[i] * rr
+            for j in range(4):
+                A[t, i, j] += f[i] * f[j]
+        count[t] += 1.0
+
+
+
 @numba.njit(cache=True, nogil=True)
-def _energies(grad, inl, visible):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    """Σ|∇I*|² (the information of (32) about a shift) over the inlier and over the visible pixels."""
+def _inlier_moments(pn, grad, ref, r, visible, tukey_sigma, slack_per_grad, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tests 2–3 in one pass over the visible pixels.  A pixel is an inlier when |r| ≤ 4.685 σ
+    (``tukey_sigma``) + ``slack_per_grad``·|∇I*| (∇I* in level pixels) in every channel.  Returns Σ|∇I*|²
+    (normalised units) over the inliers and over the visible pixels, and the inliers' tile moments of
+    :func:`_tile_moments` (A, b, count)."""
+    C, N = r.shape
+    A = np.zeros((k * k, 4, 4))
+    b = np.zeros((k * k, 4))
+    count = np.zeros(k * k)
+    f = np.empty(4)
     e_inl = e_vis = 0.0
-    for n in range(grad.shape[1]):
+    for n in range(N):
         if not visible[n]:
             continue
         e = 0.0
-        for ch in range(grad.shape[0]):
+        inlier = True
+        for ch in range(C):
             e += float(grad[ch, n, 0]) ** 2 + float(grad[ch, n, 1]) ** 2
+            gu = float(grad[ch, n, 0] / to_level)
+            gv = float(grad[ch, n, 1] / to_level)
+            inlier = inlier and abs(float(r[ch, n])) <= tukey_sigma + slack_per_grad * np.sqrt(gu**2 + gv**2)
         e_vis += e
-        if inl[n]:
+        if inlier:
             e_inl += e
-    return e_inl, e_vis
+            _accumulate(A, b, count, _tile_of(pn, n, k), grad, ref, r, n, to_level, f)
+    return e_inl, e_vis, A, b, count
 
 
 @numba.njit(cache=True, nogil=True)
@@ -301,7 +362,7 @@ def _tile_moments(pn, grad, ref, r, sel, to_level, k):  # type: ignore[no-untype
     """Per tile of the k × k grid over the template, over its selected pixels and their channels, with
     the regressors f = (g_u, g_v, 1, I*) (g = ∇I* in level pixels): A = Σ f fᵀ (k², 4, 4), b = Σ f r
     (k², 4), the count of (pixel, channel) terms (k²) and Σ p_n over the pixels (k², 2)."""
-    C, N = r.shape
+    N = r.shape[1]
     A = np.zeros((k * k, 4, 4))
     b = np.zeros((k * k, 4))
     count = np.zeros(k * k)
@@ -310,21 +371,8 @@ def _tile_moments(pn, grad, ref, r, sel, to_level, k):  # type: ignore[no-untype
     for n in range(N):
         if not sel[n]:
             continue
-        tu = min(max(int((pn[n, 0] + 1.0) * 0.5 * k), 0), k - 1)
-        tv = min(max(int((pn[n, 1] + 1.0) * 0.5 * k), 0), k - 1)
-        t = tv * k + tu
+        t = _tile_of(pn, n, k)
         centre[t, 0] += pn[n, 0]
         centre[t, 1] += pn[n, 1]
-        for ch in range(C):
-            f[0] = grad[ch, n, 0] / to_level
-            f[1] = grad[ch, n, 1] / to_level
-            f[2] = 1.0
-            f[3] = ref[ch, n]
-            rr = r[ch, n]
-            rr = rr if np.isfinite(rr) else 0.0
-            for i in range(4):
-                b[t, i] += f[i] * rr
-                for j in range(4):
-                    A[t, i, j] += f[i] * f[j]
-            count[t] += 1.0
+        _accumulate(A, b, count, t, grad, ref, r, n, to_level, f)
     return A, b, count, centre

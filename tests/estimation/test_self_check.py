@@ -188,3 +188,31 @@ def test_tile_moments_equal_the_bincount_of_the_products(channels):
     np.testing.assert_array_equal(count, np.bincount(tile, minlength=k * k) * channels)
     want = np.stack([np.bincount(tile, weights=pn[inl, j], minlength=k * k) for j in (0, 1)], -1)
     np.testing.assert_allclose(centre, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("channels", [1, 3])
+def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
+    """The one-pass inliers, gradient energies and tile moments of tests 2–3 give exactly what the
+    separate steps give: ``inlier_mask`` with the slack 0.5 px·|∇I*|, Σ|∇I*|², ``_tile_moments``."""
+    from dvs_core.estimation.check import TUKEY, _inlier_moments, _tile_moments, inlier_mask
+
+    rng = np.random.default_rng(5)
+    n, k, sigma, px = 6000, 16, 1.7, 2.0
+    pn = rng.uniform(-1.1, 1.1, (n, 2))
+    grad = rng.normal(0.0, 40.0, (channels, n, 2)).astype(np.float32)
+    ref = rng.uniform(0.0, 255.0, (channels, n)).astype(np.float32)
+    r = rng.standard_t(2.0, (channels, n)).astype(np.float32) * 3.0  # heavy tails: many outliers
+    r[:, :20] = np.nan
+    visible = np.all(np.isfinite(r), axis=0) & (rng.uniform(size=n) < 0.9)
+    to_level = np.float32(41.5)
+    e_inl, e_vis, A, b, count = _inlier_moments(
+        pn, grad, ref, r, visible, TUKEY * sigma, 0.5 / px, to_level, k
+    )
+    g = grad / to_level
+    inl = inlier_mask(r, sigma, 0.5 / px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))) & visible
+    assert 0.3 < inl.sum() / visible.sum() < 0.95
+    energy = np.sum(grad.astype(np.float64) ** 2, axis=(0, 2))
+    np.testing.assert_allclose([e_inl, e_vis], [energy[inl].sum(), energy[visible].sum()], rtol=1e-6)
+    want = _tile_moments(pn, grad, ref, r, inl, to_level, k)
+    for got, w in zip((A, b, count), want[:3], strict=True):
+        np.testing.assert_array_equal(got, w)
