@@ -385,8 +385,7 @@ class DirectEstimator:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
             vis = ev.visible if ev.visible.any() else np.ones_like(ev.visible)
-            warped = np.nan_to_num(ev.r + pb.level.ref)  # identity h: the residual is I(w(p*)) − I*(p*)
-            theta = self.model.initial(warped[:, vis], pb.level.ref[:, vis])
+            theta = self.model.initial(np.nan_to_num(ev.warped)[:, vis], pb.level.ref[:, vis])
         total, history = 0, []
         res: LevelResult | None = None
         scale = 1.0
@@ -406,11 +405,10 @@ class DirectEstimator:
         if res.failure is None:
             if not np.all(res.geo.e == 0):
                 info = res.c_information if res.c_information is not None else self._information(pyr, res)
-            assert res.residuals is not None
+            assert res.residuals is not None and res.warped is not None
             if check:
-                warped = evaluate(pb, res.geo, self.model.identity()).r + pb.level.ref  # I(w(p*)): clipping
                 basis, px = self.template.rho_basis, 2.0**pb.level.index
-                verdict = self_check(pb.level, res.geo, res.residuals, basis, px, warped)
+                verdict = self_check(pb.level, res.geo, res.residuals, basis, px, res.warped)
         return _Fit(res, total, info, history, pb.level, verdict)
 
     def _repolish(self, pb: Problem, res: LevelResult) -> LevelResult:
@@ -421,10 +419,9 @@ class DirectEstimator:
         over a quarter of the template), the scale is large, the occluder keeps its weight and the gain
         collapses towards a flat image that splits the difference (0.3–0.5 on the Fig. 2 start with a
         25 % occluder); from the aligned warp the trimmed fit ignores the occluder."""
-        ev = evaluate(pb, res.geo, self.model.identity())
-        vis = ev.visible
-        warped = np.nan_to_num(ev.r + pb.level.ref)
-        theta = self.model.initial(warped[:, vis], pb.level.ref[:, vis], trimmed=True)
+        assert res.warped is not None
+        vis = np.all(np.isfinite(res.warped), axis=0)
+        theta = self.model.initial(res.warped[:, vis], pb.level.ref[:, vis], trimmed=True)
         again = solve_level(pb, res.geo, theta)
         if again.failure is None and again.median_abs < res.median_abs:
             again.iterations += res.iterations

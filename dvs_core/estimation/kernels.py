@@ -71,7 +71,7 @@ def _bilinear(stack, iy, ix, k, w00, w01, w10, w11):  # type: ignore[no-untyped-
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     stack, to_level, ox, oy, G, e, c, parallax, e_free, c_free, sign,
-    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, n0, n1, r_out, vis,
+    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, n0, n1, r_out, w_out, vis,
 ):
     """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
 
@@ -80,8 +80,9 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     ref (C, N), gref (C, N, 2) float32: I* and ∇I* (normalised units); phi (N, ≥1+len(a)) surface basis.
     Photometric (30): pred_c = s(p*) Σ_j mix[c, j] I_j + β_c, s = 1 + Σ a_k φ_{k+1}; ``n_phot`` = 0 when
     h is fixed ("none"), else its parameters are [vec mix, a, β].  robust: 0 least squares, 1 Huber,
-    2 Tukey (scale sigma).  Pixels n0 ≤ n < n1 only: their residuals go to r_out (C, N) float32 (NaN
-    when not visible) and their visibility to vis (N,) (so that disjoint ranges can run on two threads).
+    2 Tukey (scale sigma).  Pixels n0 ≤ n < n1 only: their residuals go to r_out (C, N) float32, the
+    current image sampled at the warp, I(w(p*)) before (30), to w_out (C, N) float32 (both NaN when not
+    visible) and their visibility to vis (N,) (so that disjoint ranges can run on two threads).
     Returns (H, b, Σρ(r), visible count) of the range, with ``c_free`` over the parameters
     [x_G (8), e (3 if ``e_free``), c (nb), h] (c in basis coefficients, see the module docstring).
     """
@@ -122,6 +123,7 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
         if not (iq != 0.0 and x >= 1.0 and x <= Ww - 2.0 and y >= 1.0 and y <= Hh - 2.0):
             for ch in range(C):
                 r_out[ch, n] = np.nan
+                w_out[ch, n] = np.nan
             vis[n] = False
             continue
         vis[n] = True
@@ -163,6 +165,7 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
                 mgv += mix[ch, j] * smp[2 * C + j]
             r = s * mixed + beta[ch] - ref[ch, n]
             r_out[ch, n] = r
+            w_out[ch, n] = smp[ch]
             # ESM gradient (normalised units) g = ½(∇I* A⁻¹ + S•∇I(p)/q₃); h = gJ'; J_k = h·∂q/∂x_k
             gu0 = gref[ch, n, 0]
             gv0 = gref[ch, n, 1]

@@ -83,12 +83,16 @@ class Problem:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Cost (32) per template pixel (with the prior), the data system H, b (sums) and the residuals."""
+    """Cost (32) per template pixel (with the prior), the data system H, b (sums), the residuals and the
+    current image sampled at the warp."""
 
     cost: float
     H: F64
     b: F64
     r: F32
+    warped: F32
+    """I(w(p*)) (C, N), the current level at the warp (29) before the photometric model (30); NaN where
+    not visible."""
     visible: NDArray[np.bool_]
     n_visible: int
     """Count of True in ``visible`` (the kernel's own count)."""
@@ -112,6 +116,9 @@ class LevelResult:
     c_information: F64 | None = None
     residuals: F32 | None = None
     """Residuals (C, N) of (32) at the returned estimate (NaN where not visible), for the self-check."""
+    warped: F32 | None = None
+    """I(w(p*)) (C, N) at the returned estimate (:attr:`Evaluation.warped`): the self-check's clipped
+    pixels and the restart of h, without another pass."""
     sigma: float = 1.0
     """Robust scale of the last IRLS pass (1 without robust weights)."""
 
@@ -125,6 +132,7 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
     mix, a, beta = pb.model.split(theta)
     N = len(lv.pn)
     r = np.empty((lv.ref.shape[0], N), np.float32)
+    warped = np.empty_like(r)
     vis = np.empty(N, np.bool_)
     args = (
         pb.stack, lv.to_level, lv.origin[0], lv.origin[1], geo.G, geo.e, geo.c, parallax,
@@ -133,10 +141,10 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         pb.model.n_params, _ROBUST[pb.robust], sigma,
     )  # fmt: skip
     if _POOL is None or N < _SPLIT_MIN:
-        H, b, cost, n_vis = esm_pass(*args, 0, N, r, vis)
+        H, b, cost, n_vis = esm_pass(*args, 0, N, r, warped, vis)
     else:  # two disjoint pixel ranges on two threads (the kernel releases the GIL)
-        other = _POOL.submit(esm_pass, *args, N // 2, N, r, vis)
-        H, b, cost, n_vis = esm_pass(*args, 0, N // 2, r, vis)
+        other = _POOL.submit(esm_pass, *args, N // 2, N, r, warped, vis)
+        H, b, cost, n_vis = esm_pass(*args, 0, N // 2, r, warped, vis)
         H2, b2, cost2, n2 = other.result()
         H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
     if geo.c_free:
@@ -145,7 +153,7 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
     if pb.prior is not None and geo.c_free:
         d = geo.c - pb.prior.c0
         cost += 0.5 * float(d @ pb.prior.info @ d) / len(vis)
-    return Evaluation(cost=cost, H=H, b=b, r=r, visible=vis, n_visible=int(n_vis))
+    return Evaluation(cost=cost, H=H, b=b, r=r, warped=warped, visible=vis, n_visible=int(n_vis))
 
 
 def _to_tangent(H: F64, b: F64, T: F64, k: int) -> tuple[F64, F64]:
@@ -255,7 +263,7 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     info = c_information(ev, geo) if geo.c_free and failure is None else None
     return LevelResult(
         geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med, info,
-        ev.r, sigma,
+        ev.r, ev.warped, sigma,
     )  # fmt: skip
 
 
