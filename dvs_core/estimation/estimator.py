@@ -70,6 +70,11 @@ _RETEST_FRAMES = 10
 _RETEST_MIN_FRAMES = 2
 """... or fewer while the planar fit leaves a local misregistration above ``_RETEST_PX`` (px)."""
 _RETEST_PX = 0.1
+_REFIT_FRAMES = 10
+"""Tracked parallax frames between two refits of the parallax model while the self-check reads a local
+misregistration above ``_RETEST_PX``.  On paper-fig2-saddle (640×480) that reading stays at 0.10–0.25 px
+for most of the run: refitting every 2 frames spent 70 refits (a quarter of the run's ESM passes) for
+0.107 mm at step 307, every 10 frames 15 refits for 0.107 mm at step 309 (never: 0.127 mm)."""
 _COARSE_TOLERANCE = 0.05
 """Step (in its own pixels) that ends a coarse level: it only has to bring the estimate into the basin of
 the next level, several of its pixels wide; below ~0.05 px its steps follow the noise of the blurred
@@ -294,12 +299,12 @@ class DirectEstimator:
 
     def _refit_parallax(self, pyr: list[F32], fit: _Fit) -> _Fit:
         """While the self-check reads a local misregistration above :data:`_RETEST_PX`, refit the parallax
-        model by :meth:`_parallax_from` (at most every :data:`_RETEST_MIN_FRAMES` frames) and keep the
+        model by :meth:`_parallax_from` (at most every :data:`_REFIT_FRAMES` frames) and keep the
         refit when it lowers the cost: a prior accumulated while the parallax was barely observable (an
         initialisation near the reference) would otherwise pin a wrong ρ* and e near the saddle at 0."""
         self._since_test += 1
         misfit = fit.check is not None and fit.check.misregistration_px > _RETEST_PX
-        if not misfit or self._since_test < _RETEST_MIN_FRAMES:
+        if not misfit or self._since_test < _REFIT_FRAMES:
             return fit
         self._since_test = 0
         refit = self._parallax_from(pyr, fit)
