@@ -6,27 +6,9 @@ import numpy as np
 import pytest
 from pairs import K_HAT, REGION, TRUE_CAMERA, Pair, displaced, renderer
 
-from dvs_core.estimation import DirectEstimator, EstimatorOptions, Registration
+from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.geometry import se3_exp
 from dvs_core.world.scene import reference_pose
-
-
-def _track_saddle(
-    est: DirectEstimator, T: np.ndarray, twist: np.ndarray, dt: float, frames: int
-) -> tuple[list[Registration], list[float]]:
-    """Track ``frames`` frames of the saddle from pose T under a constant twist: the registrations (all
-    ok) and their errors against the true correspondences."""
-    rd = renderer("saddle")
-    ref = rd.render(reference_pose())
-    regs, errors = [], []
-    for _ in range(frames):
-        T = T @ se3_exp(twist * dt)
-        cur = rd.render(T)
-        r = est.track(cur.image, twist=twist, dt=dt)
-        assert r.ok
-        regs.append(r)
-        errors.append(Pair(ref, cur, "saddle").error(r))
-    return regs, errors
 
 
 @pytest.mark.parametrize("parallax", ["auto", "on"])
@@ -37,9 +19,15 @@ def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows
     ref = rd.render(reference_pose())
     est = DirectEstimator(ref.image, REGION, K_HAT, options=EstimatorOptions(parallax=parallax))
     assert est.initialise(ref.image).ok
-    twist, dt = np.array([0.06, -0.04, 0.05, 0.02, 0.03, -0.02]), 0.1
-    regs, errors = _track_saddle(est, reference_pose(), twist, dt, 8)
-    planar = [r.planar for r in regs]
+    twist, dt, T = np.array([0.06, -0.04, 0.05, 0.02, 0.03, -0.02]), 0.1, reference_pose()
+    errors, planar = [], []
+    for _ in range(8):
+        T = T @ se3_exp(twist * dt)
+        cur = rd.render(T)
+        r = est.track(cur.image, twist=twist, dt=dt)
+        assert r.ok
+        errors.append(Pair(ref, cur, "saddle").error(r))
+        planar.append(r.planar)
     print(f"parallax={parallax}: planar {planar}, errors {np.round(errors, 3)}")
     assert not planar[-1] and max(errors[2:]) <= 0.03 and max(errors) <= 0.1  # planar lock-in: 0.64 px
 
@@ -77,8 +65,14 @@ def test_tracking_carries_the_correction_of_the_twist_prediction_to_the_next_fra
     est = DirectEstimator(ref.image, REGION, K_HAT)
     assert est.initialise(rd.render(T).image).ok
     twist, dt = np.array([0.03, -0.02, 0.04, 0.02, 0.01, -0.02]), 0.05
-    regs, errors = _track_saddle(est, T, twist, dt, 6)
-    iterations = [r.iterations for r in regs]
+    iterations, errors = [], []
+    for _ in range(6):
+        T = T @ se3_exp(twist * dt)
+        cur = rd.render(T)
+        r = est.track(cur.image, twist=twist, dt=dt)
+        assert r.ok
+        iterations.append(r.iterations)
+        errors.append(Pair(ref, cur, "saddle").error(r))
     print(f"iterations {iterations}, errors {np.round(errors, 4)}")
     assert iterations[0] >= 3 and max(iterations[1:]) <= 2
     assert max(errors) <= 0.02
