@@ -23,7 +23,7 @@ spinning workers otherwise take the second core).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import NamedTuple
 
 import cv2
@@ -120,7 +120,6 @@ class DirectEstimator:
         self._state: tuple[GeoState, F64 | None] | None = None  # (geometry, θ; None: θ restarts)
         self._prior: Prior | None = None
         self._correction = float("inf")
-        self._lag: _Lag | None = None
         self.planar: bool | None = None if o.parallax == "auto" else o.parallax == "off"
         self._since_test = 0
 
@@ -171,7 +170,6 @@ class DirectEstimator:
         self.planar = bool(np.all(best.res.geo.e == 0))
         self._prior = None
         self._correction = float("inf")
-        self._lag = None
         self._since_test = 0
         failure = _failure(best) or self._feature_failure(best, fm)
         if failure is None:
@@ -251,7 +249,6 @@ class DirectEstimator:
         img = as_channels(image, self.options.color, self.template.shape)
         geo, theta = self._state
         plane_step: tuple[F64, F64] | None = None
-        predicted: GeoState | None = None
         if twist is not None:
             if dt is None:
                 raise ValueError("dt is required with a twist")
@@ -267,9 +264,7 @@ class DirectEstimator:
                 plane_step = (G_n, t.N @ step)
                 unknown = self._plane.b is None and bool(np.any(step != 0))  # rotation alone: worse than none
                 G_n, e_n = geo.G if unknown else self._plane.predict(*plane_step), np.zeros(3)
-            predicted = replace(geo, G=G_n, e=e_n)
-            lag = self._lag if self._lag is not None and self._lag.fits(self.intrinsics) else None
-            geo = predicted if lag is None else lag.apply(predicted)
+            geo = replace(geo, G=G_n, e=e_n)
         refine = self.options.refine_parallax and not self.planar
         geo = replace(geo, c_free=refine)
         prior = self._prior if refine else None
@@ -288,14 +283,10 @@ class DirectEstimator:
         final = fit.res
         before, after = (control_points(g, self._control_rho, self.template.scale) for g in (geo, final.geo))
         self._correction = float(np.abs(after - before).max())
-        tracked = fit
         if self.planar and self.options.parallax == "auto":
             fit = self._retest_parallax(pyr, fit)
         elif refine:
             fit = self._refit_parallax(pyr, fit)
-        self._lag = None
-        if predicted is not None and fit is tracked:  # not after a refit or a retest replaced the fit
-            self._lag = _Lag.between(predicted, fit.res.geo, self.intrinsics)
         final = fit.res
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
@@ -550,32 +541,6 @@ class DirectEstimator:
             inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),
             misregistration_px=fit.check.misregistration_px if fit.check else float("nan"),
         )
-
-
-@dataclass(frozen=True)
-class _Lag:
-    """What the registration of the last frame corrected in the twist prediction, G_fit·G_pred⁻¹ and
-    e_fit − e_pred (normalised coordinates), carried to the next prediction.  The predictor maps the
-    twist with the assumed K̂, whose error biases the prediction steadily: on paper-fig2-saddle at
-    640×480 the registration corrected it by 1.4–1.8 px a frame, by less than 0.03 px more or less from
-    one frame to the next; with the lag the first ESM step starts from that difference.  Learnt under
-    one K̂ (``version``) and dropped when the model or the parallax fit was replaced (a refit or a
-    retest: e and ρ* jump)."""
-
-    G: F64
-    e: F64
-    version: int
-
-    @staticmethod
-    def between(predicted: GeoState, fitted: GeoState, intrinsics: SharedCamera) -> _Lag:
-        lag_G = sl3_normalise(fitted.G @ np.linalg.inv(predicted.G))
-        return _Lag(lag_G, fitted.e - predicted.e, intrinsics.version)
-
-    def fits(self, intrinsics: SharedCamera) -> bool:
-        return self.version == intrinsics.version
-
-    def apply(self, predicted: GeoState) -> GeoState:
-        return replace(predicted, G=sl3_normalise(self.G @ predicted.G), e=predicted.e + self.e)
 
 
 def _info(fit: _Fit) -> F64:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pairs import K_HAT, REGION, TRUE_CAMERA, Pair, displaced, renderer
+from pairs import K_HAT, REGION, TRUE_CAMERA, Pair, renderer
 
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.geometry import se3_exp
@@ -54,25 +54,3 @@ def test_planar_tracking_predicts_the_translation_through_the_plane():
     print("starting costs with / without the twist:", np.round(starts[True], 1), np.round(starts[False], 1))
     assert max(starts[True][2:]) < np.median(starts[False][2:]) / 3
     assert starts[True][0] <= starts[False][0] * 1.01  # no translation prediction before b is learnt
-
-
-def test_tracking_carries_the_correction_of_the_twist_prediction_to_the_next_frame():
-    """K̂ = 900/800 for a 500 px camera biases the twist prediction steadily: each frame needed 5 ESM
-    iterations to correct the same error.  Carried to the next frame, the correction leaves 1–2."""
-    rd = renderer("saddle")
-    ref = rd.render(reference_pose())
-    T = displaced([4.0, -3.0, -5.0], [2.0, 1.5, 3.0])
-    est = DirectEstimator(ref.image, REGION, K_HAT)
-    assert est.initialise(rd.render(T).image).ok
-    twist, dt = np.array([0.03, -0.02, 0.04, 0.02, 0.01, -0.02]), 0.05
-    iterations, errors = [], []
-    for _ in range(6):
-        T = T @ se3_exp(twist * dt)
-        cur = rd.render(T)
-        r = est.track(cur.image, twist=twist, dt=dt)
-        assert r.ok
-        iterations.append(r.iterations)
-        errors.append(Pair(ref, cur, "saddle").error(r))
-    print(f"iterations {iterations}, errors {np.round(errors, 4)}")
-    assert iterations[0] >= 3 and max(iterations[1:]) <= 2
-    assert max(errors) <= 0.02
