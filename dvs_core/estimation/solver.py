@@ -12,8 +12,6 @@ on the parallax coefficients (recursive refinement of ρ*).
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
@@ -24,6 +22,7 @@ from dvs_core.estimation.kernels import esm_pass
 from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.template import Level
 from dvs_core.estimation.warp import GeoState, project, tangent_basis
+from dvs_core.parallel import share, two_cores
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -34,22 +33,10 @@ _CONTROL = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0
 _ROBUST = {None: 0, "huber": 1, "tukey": 2}
 
 
-def _new_pool() -> ThreadPoolExecutor | None:
-    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="esm") if (os.cpu_count() or 1) >= 2 else None
-
-
-_POOL = _new_pool()
-"""Second thread of the fused pass: on the 2-core machine 30k px take 0.78 ms on two threads vs 1.41 ms
-on one when the other core is idle, and about the same as one thread when it is busy."""
-
-
-def _reset_pool_in_child() -> None:
-    global _POOL  # a forked child does not inherit the worker thread: give it its own pool
-    _POOL = _new_pool()
-
-
-os.register_at_fork(after_in_child=_reset_pool_in_child)
 _SPLIT_MIN = 4000
+"""Pixels per part of the fused pass at least: smaller levels run in one call on the calling thread."""
+_PARTS = 4
+"""Parts of a larger level's pass, taken in turn by two threads (:func:`dvs_core.parallel.share`)."""
 _NOISE = 1e-5
 """Relative cost increase still accepted: the rounding noise of the float32 sums near the minimum."""
 _FLOOR = 5.0
@@ -140,13 +127,14 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         np.ascontiguousarray(mix), np.ascontiguousarray(a), np.ascontiguousarray(beta),
         pb.model.n_params, _ROBUST[pb.robust], sigma,
     )  # fmt: skip
-    if _POOL is None or N < _SPLIT_MIN:
+    parts = min(_PARTS, N // _SPLIT_MIN) if two_cores() else 1
+    if parts <= 1:
         H, b, cost, n_vis = esm_pass(*args, 0, N, r, warped, vis)
-    else:  # two disjoint pixel ranges on two threads (the kernel releases the GIL)
-        other = _POOL.submit(esm_pass, *args, N // 2, N, r, warped, vis)
-        H, b, cost, n_vis = esm_pass(*args, 0, N // 2, r, warped, vis)
-        H2, b2, cost2, n2 = other.result()
-        H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
+    else:  # disjoint pixel ranges on two threads (the kernel releases the GIL), summed in part order
+        sums = share(lambda k, n: esm_pass(*args, N * k // n, N * (k + 1) // n, r, warped, vis), parts)
+        H, b, cost, n_vis = sums[0]
+        for H2, b2, cost2, n2 in sums[1:]:
+            H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
     if geo.c_free:
         H, b = _to_tangent(H, b, tangent_basis(geo.c), 8 + (3 if geo.e_free else 0))
     cost = cost / n_vis if n_vis else float("inf")

@@ -1,75 +1,37 @@
-"""The renderer's two-core split: part 0 of a numba kernel on the calling thread, part 1 on one helper.
+"""The renderer's kernels on two cores (:func:`dvs_core.parallel.share`).
 
 Each kernel is compiled with ``nogil=True`` and takes ``(…, part, parts)``: it processes its share of
 faces, or of image rows in bands of :data:`BAND` rows (band b goes to part b mod parts), so the parts
-write disjoint memory and need no locks.
-
-Why not numba's ``parallel=True`` / ``prange`` (measured here with numba 0.68, no TBB installed): the
-default threading layer is GNU OpenMP, which aborts a process that forks after a parallel region
-("fork() called from a process already using GNU OpenMP") — ``dvs sweep`` forks its process pool; the
-workqueue layer aborts when two Python threads launch parallel kernels at once — the demonstrator renders
-in its engine thread and in its scripted-run threads.  The helper thread waits on its queue without
-spinning, so the ESM pass that follows the render in the closed loop gets both cores to itself (the
-estimator splits its fused pass the same way, :mod:`dvs_core.estimation.solver`): the two take turns.
+write disjoint memory, need no locks, and give the same image however they are split.
 """
 
 from __future__ import annotations
 
-import itertools
-import os
-import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 
-__all__ = ["BAND", "part_times", "run_parts"]
+from dvs_core.parallel import share, two_cores
+
+__all__ = ["BAND", "PARTS", "part_times", "run_parts"]
 
 BAND = 8
-"""Rows per band; bands go to the parts in turn, so both parts get a share of every image region."""
-
-
-def _new_pool(name: str) -> ThreadPoolExecutor | None:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    return ThreadPoolExecutor(max_workers=1, thread_name_prefix=name) if cores >= 2 else None
-
-
-_POOL = _new_pool("render")
-
-
-def _reset_pool_in_child() -> None:
-    global _POOL  # a forked child does not inherit the helper thread: give it its own
-    _POOL = _new_pool("render")
-
-
-os.register_at_fork(after_in_child=_reset_pool_in_child)
-
+"""Rows per band; bands go to the parts in turn, so every part gets a share of every image region."""
 
 PARTS = 8
-"""Parts per call.  The two threads take them in turn from one counter, so a thread that loses its core
-for a while (to a browser drawing the 3-D view, to another process) does fewer parts and the call does
-not wait on it: with one fixed half per thread it would."""
+"""Parts per kernel call, taken in turn by the two threads: enough that one thread losing its core for
+a while does not hold up the frame, few enough that a part's fixed cost (the scan visits every face's
+box) stays small."""
 
 
 def run_parts(kernel: Callable[..., None], *args: object) -> None:
-    """``kernel(*args, part, PARTS)`` for every part, on two threads sharing the parts (on one core: one
-    call with one part).  The parts write disjoint memory, so which thread runs which part does not
-    change the result."""
-    if _POOL is None:
+    """``kernel(*args, part, PARTS)`` for every part on two threads; ``kernel(*args, 0, 1)`` on one core."""
+    if not two_cores():
         kernel(*args, 0, 1)
         return
-    take = itertools.count()
-
-    def drain() -> float:
-        t0 = time.thread_time()
-        while (part := next(take)) < PARTS:  # next() on a count is atomic under the GIL
-            kernel(*args, part, PARTS)
-        return time.thread_time() - t0
-
-    other = _POOL.submit(drain)
-    mine = drain()
-    if _TIMES is not None:
-        _TIMES.append((kernel.__name__, mine, other.result()))
-    other.result()
+    cpu: list[tuple[float, float]] | None = [] if _TIMES is not None else None
+    share(lambda part, parts: kernel(*args, part, parts), PARTS, cpu)
+    if _TIMES is not None and cpu:
+        _TIMES.append((kernel.__name__, *cpu[0]))
 
 
 _TIMES: list[tuple[str, float, float]] | None = None
@@ -90,4 +52,3 @@ def part_times() -> Iterator[list[tuple[str, float, float]]]:
         yield times
     finally:
         _TIMES = None
-

@@ -4,7 +4,7 @@ the same however the image is split between the threads, added, clipped and roun
 import numpy as np
 from scipy import stats
 
-from dvs_core.world import parallel
+from dvs_core import parallel
 from dvs_core.world.noise import finish, standard_normal
 
 

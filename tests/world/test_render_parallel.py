@@ -9,9 +9,10 @@ from functools import partial
 import numpy as np
 import pytest
 
+from dvs_core import parallel
 from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.geometry import make_pose, so3_exp
-from dvs_core.world import Lighting, Renderer, Spot, make_scene, parallel
+from dvs_core.world import Lighting, Renderer, Spot, make_scene
 
 POSES = {  # rotation vector (deg), translation (m) relative to the reference pose
     "reference": ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
