@@ -36,7 +36,7 @@ from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
-from .watch import DIVERGE_STEPS, ErrorTrend, RmsWatch
+from .watch import DIVERGE_STEPS, SETTLE, ErrorTrend, RmsWatch, SettledError
 
 LIVE_PREFIXES = (
     "control.lambda_v",
@@ -138,6 +138,7 @@ class Simulation:
         self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
         self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
         self.boost = RateBoost()  # the slowest mode, measured, and the gain it calls for (control/rate.py)
+        self.settled = SettledError()  # the mean ε the convergence test reads (watch.py)
         self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
         self._widened_from: str | None = None  # the gain/bias failure that made it widen
         self._widened_at = -1  # ... and at which step
@@ -260,6 +261,7 @@ class Simulation:
             # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
             self.controller.reconfigure(options=_controller_options(new.control, new.dt))
         self.trend.restart()  # K̂ and the gains move ε by themselves
+        self.settled.restart()
         self.boost.restart()  # ... and change the rate (the controller has the scenario's gains again)
         if any(key.startswith("world.") for key in overrides):
             self.watch.rebase()  # new lighting or noise: a new photometric floor
@@ -308,6 +310,7 @@ class Simulation:
         new.continue_from(old)  # same template, same gauge of G, e, ρ*
         self.estimator = new
         self.watch.rebase()
+        self.settled.restart()  # the widened model's estimate moves ε by itself
         reg = new.track(image, twist=self._twist, dt=self.scenario.dt)
         self._widened_from, self._widened_at = failed.failure, self.k
         self.notes.append(
@@ -453,11 +456,13 @@ class Simulation:
 
     def _control_ending(self, out: ControlOutput, reg: Registration) -> tuple[Phase, str] | None:
         """(phase, reason) if the run ends on this command: a non-finite twist, a jump of ε when the
-        photometric model was widened, a growing ε, or convergence (suspect if the RMS disagrees)."""
+        photometric model was widened, a growing ε, or convergence of the mean ε of the last SETTLE
+        commands (watch.py; suspect if the RMS disagrees)."""
         s = self.scenario
         eps = out.eps
         jump = self._jump_after_widening(eps)
         growing = self._error_growth(eps)  # observed on every command: the trend needs each step
+        settled = self.settled.observe(eps)
         self._boost_gain(out)
         if not np.all(np.isfinite(out.twist)):
             return "failed", "the control law produced a non-finite twist"
@@ -469,9 +474,9 @@ class Simulation:
             )
         if growing is not None:
             return "failed", growing
-        if not converged(eps, s.stop.tol_v, s.stop.tol_w):
+        if not converged(settled, s.stop.tol_v, s.stop.tol_w):
             return None
-        tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
+        tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g} (mean ε of the last {SETTLE} steps)"
         if self.watch.suspect(reg.rms):
             return "suspect", (
                 f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "

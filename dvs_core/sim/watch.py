@@ -1,4 +1,5 @@
-"""Checks the loop makes on itself without ground truth: the photometric floor and the error trend.
+"""Checks the loop makes on itself without ground truth: the photometric floor, the error trend and
+the settled error the convergence test reads.
 
 With the current image I and the reference I* both noisy (σ) and a correct warp, the residual of
 (32) is r = n − n* + m, m the model and interpolation error, so RMS² ≈ 2σ² + ⟨m²⟩.  At the start of a
@@ -28,6 +29,24 @@ coupled, control/rate.py), e.g. after a change of the estimate's model moved ε.
 The median ignores the step-to-step noise of ε_ω near the goal (±3·10⁻⁴ rad at 320×240).  Measured
 growth of the parts: 1.00 on paper-fig2-saddle, paper-fig2-arm, lighting-change, color and plane; 4.5–8.6
 on the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
+
+Near the noise floor a doubling of the median is not evidence by itself: the minimum of many windowed
+medians is the luckiest window, and the median of a noise-dominated ‖ε‖ scales with the noise.  The rise
+must therefore also be significant against the noise of ‖ε‖ itself: med − min > :data:`SIGNIFICANCE` · σ,
+σ the robust step-to-step noise of the window, 1.4826 · MAD(Δ‖ε‖)/√2 (the first differences of a smooth
+decay are nearly equal and add nothing; those of white noise of σ have a spread of σ√2).  The median of a
+noise-dominated ‖ε‖ is about 2.6 σ of that noise, so a noise level that grows fails this test unless it
+grows a lot, while a runaway's median grows smoothly over a small σ.  Simulated (300 runs each: ε decaying
+3 %/step to a noise of 3·10⁻⁴ whose level then grows ×2 or ×3 over 200 steps, tolerances 5·10⁻⁵ / 10⁻⁴):
+alarms 46 and 215 of 300 without this test, 1 and 28 with it; runaways growing 2 %/step from 10⁻³ under
+the same noise are stopped at the same step (median 59–60 steps) with and without it.
+
+``SettledError``: the per-step noise of ε near the goal (±3·10⁻⁴ rad at 320×240) exceeds the stop
+tolerances of the Fig. 2 scenarios (10⁻⁴), so a single ε below them is a lucky sample as often as the
+goal: on a random start a run stopped as "converged" 1.01 mm away, where ‖ε_v‖ had hovered at 2–4·10⁻⁴
+and dipped to 4.6·10⁻⁵ for one step.  The convergence test (the tolerances of ``stop.*``) reads the mean
+of ε over the last :data:`SETTLE` commands: the noise shrinks by √SETTLE, and a decaying ε (≈ 3 %/step)
+costs about SETTLE/2 steps of lag.
 """
 
 from __future__ import annotations
@@ -40,8 +59,29 @@ MARGIN = 1.0
 DIVERGE_STEPS = 10
 GROWTH = 2.0
 WINDOW = 20
+SIGNIFICANCE = 3.0
+SETTLE = 10
 
-__all__ = ["DIVERGE_STEPS", "FLOOR_FRAMES", "GROWTH", "MARGIN", "RATIO", "WINDOW", "ErrorTrend", "RmsWatch"]
+__all__ = [
+    "DIVERGE_STEPS",
+    "FLOOR_FRAMES",
+    "GROWTH",
+    "MARGIN",
+    "RATIO",
+    "SETTLE",
+    "SIGNIFICANCE",
+    "WINDOW",
+    "ErrorTrend",
+    "RmsWatch",
+    "SettledError",
+    "step_noise",
+]
+
+
+def step_noise(values: list[float]) -> float:
+    """Robust σ of one value's noise from the first differences: 1.4826 · MAD(Δ) / √2."""
+    d = np.diff(np.asarray(values, dtype=float))
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
 class RmsWatch:
@@ -102,11 +142,31 @@ class ErrorTrend:
             return None
         med = float(np.median(self._recent))
         self.minimum = min(self.minimum, med)
-        if not (med > GROWTH * self.minimum and med > 10.0 * float(np.hypot(tol_v, tol_w))):
+        noise = step_noise(self._recent)
+        grown = med > GROWTH * self.minimum and med - self.minimum > SIGNIFICANCE * noise
+        if not (grown and med > 10.0 * float(np.hypot(tol_v, tol_w))):
             return None
         return (
             f"the control error grows under the law: the median ‖ε‖ of the last {WINDOW} steps is "
             f"{med:.4g}, {med / self.minimum:.1f} × its minimum {self.minimum:.4g} since the "
-            "regulation began (the law makes it decay near a correct estimate): the estimate is "
-            "inconsistent with the motion, the robot is stopped"
+            f"regulation began, {(med - self.minimum) / max(noise, 1e-300):.0f} × its step-to-step noise "
+            "(the law makes it decay near a correct estimate): the estimate is inconsistent with the "
+            "motion, the robot is stopped"
         )
+
+
+class SettledError:
+    """The mean of ε over the last :data:`SETTLE` commands, which the convergence test reads (module
+    docstring)."""
+
+    def __init__(self) -> None:
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the history (a live change of K̂ or of the photometric model moves ε by itself)."""
+        self._recent: list[np.ndarray] = []
+
+    def observe(self, eps: np.ndarray) -> np.ndarray:
+        """One command's ε; returns the mean of the last SETTLE (fewer at the start of a run)."""
+        self._recent = [*self._recent[-(SETTLE - 1) :], np.asarray(eps, dtype=float)]
+        return np.mean(self._recent, axis=0)
