@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from dvs_core.control import converged
 from dvs_core.scenarios import load_scenario, small_images
 from dvs_core.sim import Simulation
 from dvs_core.sim.watch import (
@@ -11,9 +12,13 @@ from dvs_core.sim.watch import (
     GROWTH,
     MARGIN,
     RATIO,
+    SETTLE,
+    SIGNIFICANCE,
     WINDOW,
     ErrorTrend,
     RmsWatch,
+    SettledError,
+    step_noise,
 )
 
 SMALL = small_images(450.0, 400.0)  # Fig. 2's K̂ (900/800) halved
@@ -62,6 +67,65 @@ def test_error_that_grows_under_the_law_is_a_reason_to_stop():
     reasons = [tr.observe(e, 1e-4, 1e-4) for e in grow]
     tr.restart()  # a live change of K̂ or the gains moves ε by itself
     assert tr.observe(grow[-1], 1e-4, 1e-4) is None
+
+
+def test_step_noise_reads_the_noise_of_a_value_and_not_its_trend():
+    rng = np.random.default_rng(1)
+    decay = list(0.1 * 0.97 ** np.arange(WINDOW))
+    assert step_noise(decay) < 0.01 * decay[-1]  # a smooth decay's differences are nearly equal
+    white = 1.0 + np.array([0.2, 0.05]) * rng.normal(size=(2000, 2))  # per column
+    assert step_noise(white) == pytest.approx([0.2, 0.05], rel=0.1)
+    assert step_noise(np.array(decay) + 1e-3 * rng.normal(size=WINDOW)) == pytest.approx(1e-3, rel=0.5)
+
+
+def _alarms(level: np.ndarray, runs: int, rng: np.random.Generator) -> int:
+    """Runs of pure noise of the given per-step level (6 components) that ErrorTrend stops."""
+    stopped = 0
+    for _ in range(runs):
+        tr = ErrorTrend()
+        stopped += any(tr.observe(rng.normal(0.0, s, 6), 5e-5, 1e-4) is not None for s in level)
+    return stopped
+
+
+def test_a_median_raised_by_a_louder_noise_is_not_a_runaway():
+    """ε at its noise floor whose noise level doubles: the median of ‖ε‖ doubles, above 10× the
+    tolerance (that rule stopped all such runs); the median vector ε̃ does not, and its rise is not
+    significant against the noise."""
+    level = np.r_[np.full(60, 4e-4), np.full(60, 8e-4)]
+    assert _alarms(level, 100, np.random.default_rng(3)) == 0
+    rng = np.random.default_rng(4)
+    old_level = [
+        float(np.median(np.linalg.norm(rng.normal(0, s, (WINDOW, 6)), axis=1))) for s in (4e-4, 8e-4)
+    ]
+    assert old_level[1] > 1.8 * old_level[0] and old_level[1] > 10 * np.hypot(
+        5e-5, 1e-4
+    )  # it follows the noise
+    # a smooth growth of the same size is a reason to stop
+    smooth = [np.r_[s * 1.6, 0, 0, 0, 0, 0] for s in np.r_[np.full(60, 4e-4), 4e-4 * 1.03 ** np.arange(60)]]
+    tr = ErrorTrend()
+    reasons = [tr.observe(e, 5e-5, 1e-4) for e in smooth]
+    assert SIGNIFICANCE == 3.0 and "standard error" in next(r for r in reasons if r)
+
+
+def test_convergence_reads_the_mean_error_not_one_lucky_sample():
+    """ε biased 10⁻⁴ away from 0 with a noise of 6·10⁻⁵ per component: single samples dip under
+    the tolerance 5·10⁻⁵ now and then, the mean of the last SETTLE never does; without the bias the
+    mean converges although most single samples are above the tolerance."""
+    rng = np.random.default_rng(0)
+    tol_v, tol_w = 5e-5, 1e-4
+    for bias, settles in ((1e-4, False), (0.0, True)):
+        noise = [np.r_[rng.normal(0, 6e-5, 3), rng.normal(0, 1e-5, 3)] for _ in range(400)]
+        eps = [np.r_[bias, 0, 0, 0, 0, 0] + n for n in noise]
+        st = SettledError()
+        means = [st.observe(e) for e in eps]
+        single = sum(converged(e, tol_v, tol_w) for e in eps[SETTLE:])
+        settled = sum(converged(m, tol_v, tol_w) for m in means[SETTLE:])
+        if settles:
+            assert single < 0.2 * len(eps) and settled > 0.8 * len(eps)
+        else:
+            assert single > 0 and settled == 0, (single, settled)
+    st.restart()
+    assert np.array_equal(st.observe(np.ones(6)), np.ones(6))  # a fresh history: the mean of one
 
 
 def _plane(**extra):
