@@ -16,12 +16,14 @@ from ..sim.sweep import (
     SUCCESS_MM,
     VARIANTS,
     failure_reasons,
+    format_by_start,
     format_table,
     format_worst,
     loop_actions,
     progress_line,
     report,
     run_sweep,
+    success_by_start,
     worst_cases,
 )
 
@@ -94,6 +96,10 @@ def main(argv: list[str]) -> int:
     actions = ", ".join(f"{k} in {n}" for k, n in loop_actions(outcomes).items())
     md += f"\n\nthe loop's own actions (runs): {actions}"
     print(f"the loop's own actions (runs): {actions}")
+    if args.random_starts:
+        by_start = format_by_start(success_by_start(outcomes, (base.camera.au, base.camera.av)))
+        md += "\n\nsuccess by start:\n" + by_start
+        print("success by start:", by_start, sep="\n")
     worst = format_worst(worst_cases(outcomes))
     md += "\n\nworst cases:\n" + worst
     print("worst cases:", worst, sep="\n")

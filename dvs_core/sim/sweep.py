@@ -19,6 +19,7 @@ import re
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -221,6 +222,49 @@ def format_worst(outcomes: list[Outcome]) -> str:
         lines.append(
             f"| {o.sample} | {o.status} | {o.steps} | {o.translation_mm:.3f} | {o.rotation_deg:.4f} | "
             f"{t}, {r}, {k}, {st.get('world.seed', '-')} |"
+        )
+    return "\n".join(lines)
+
+
+START_BINS: dict[str, tuple[float, ...]] = {
+    "focal α̂/α (axis furthest from ×1)": (0.8, 1.25),
+    "distance (m)": (0.45, 0.6),
+    "angle (°)": (23.0, 32.0),
+}
+"""Edges of the bins of :func:`success_by_start`, inside the ranges of :func:`sample_random_start`."""
+
+
+def _start_measures(start: dict[str, Any], true_focal: tuple[float, float]) -> dict[str, float]:
+    """A start's focal error (α̂/α of the axis whose log-ratio is largest), distance and angle."""
+    ratios = [start["assumed.au"] / true_focal[0], start["assumed.av"] / true_focal[1]]
+    keys = list(START_BINS)
+    return {
+        keys[0]: max(ratios, key=lambda x: abs(np.log(x))),
+        keys[1]: float(np.linalg.norm(start["initial.translation_cm"])) / 100.0,
+        keys[2]: float(np.linalg.norm(start["initial.rotation_deg"])),
+    }
+
+
+def success_by_start(
+    outcomes: list[Outcome], true_focal: tuple[float, float]
+) -> list[tuple[str, str, int, int]]:
+    """(measure, bin, runs, successes) of the runs with a start, binned by :data:`START_BINS`."""
+    rows = []
+    measured = [(o, _start_measures(o.start, true_focal)) for o in outcomes if o.start]
+    for key, edges in START_BINS.items():
+        labels = [f"< {edges[0]:g}", *(f"{a:g}–{b:g}" for a, b in pairwise(edges))]
+        labels.append(f"≥ {edges[-1]:g}")
+        for i, label in enumerate(labels):
+            inside = [o for o, m in measured if int(np.searchsorted(edges, m[key], side="right")) == i]
+            rows.append((key, label, len(inside), sum(o.success for o in inside)))
+    return rows
+
+
+def format_by_start(rows: list[tuple[str, str, int, int]]) -> str:
+    lines = ["| start | bin | runs | success |", "|---|---|---|---|"]
+    for key, label, n, ok in rows:
+        lines.append(
+            f"| {key} | {label} | {n} | {ok / n:.0%} ({ok}) |" if n else f"| {key} | {label} | 0 | - |"
         )
     return "\n".join(lines)
 

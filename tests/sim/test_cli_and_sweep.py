@@ -37,6 +37,22 @@ def test_dvs_run_rejects_a_bad_override():
     assert proc.returncode == 2 and "lam" in proc.stderr
 
 
+def test_dvs_sweep_random_starts_reports_success_by_start(tmp_path):
+    args = [sys.executable, "-m", "app.cli", "sweep", "paper-fig2-saddle", "--random-starts", "--n", "2"]
+    args += ["--workers", "1", "--seeds", "2", "--out", str(tmp_path)]
+    for s in [*SMALL, "stop.max_steps=3"]:
+        args += ["--set", s]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    table = (tmp_path / "table.md").read_text()
+    assert "success by start:" in table and "2 × budget: step budget of # steps reached" in table
+    # each measure's bins hold the two runs, none a success in 3 steps
+    for measure in ("focal", "distance", "angle"):
+        rows = [r.split("|") for r in table.splitlines() if r.startswith(f"| {measure}")]
+        assert len(rows) == 3 and sum(int(r[3]) for r in rows) == 2, table
+    assert "| 0% (0) |" in table and "100%" not in table
+
+
 @pytest.fixture(scope="module")
 def dask_cluster():
     distributed = pytest.importorskip("distributed")
@@ -86,12 +102,15 @@ def test_sweep_samples_keep_the_object_in_view():
 
 def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
     from dvs_core.sim.sweep import (
+        START_BINS,
         Outcome,
         failure_reasons,
+        format_by_start,
         format_worst,
         loop_actions,
         object_in_view,
         sample_random_start,
+        success_by_start,
         worst_cases,
     )
 
@@ -124,3 +143,18 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
     }
     worst = worst_cases(outcomes, 2)
     assert [o.sample for o in worst] == [1, 2] and "| 1 | failed | 91 | 350.000 |" in format_worst(worst)
+    rows = success_by_start(outcomes, (250.0, 250.0))
+    for key in START_BINS:  # every run in one bin of each measure, the one success counted once
+        assert (
+            sum(n for k, _, n, _ in rows if k == key) == 4
+            and sum(ok for k, _, _, ok in rows if k == key) == 1
+        )
+    lone = {**starts[0], "assumed.au": 0.6 * 250, "assumed.av": 1.1 * 250}  # the axis furthest from ×1
+    lone |= {"initial.translation_cm": [0.0, 0.0, -50.0], "initial.rotation_deg": [0.0, 35.0, 0.0]}
+    rows = success_by_start([Outcome(0, "v", "converged", "ok", 300, 0.2, 0.01, lone)], (250.0, 250.0))
+    assert [(k.split()[0], b) for k, b, n, _ in rows if n] == [
+        ("focal", "< 0.8"),
+        ("distance", "0.45–0.6"),
+        ("angle", "≥ 32"),
+    ]
+    assert "| 100% (1) |" in format_by_start(rows)
