@@ -78,3 +78,21 @@ class RateBoost:
         else:
             self.factor = float(np.clip(MU_REF / self.mu, 1.0, min(MAX_BOOST, 2.0 * self.mu / gain_dt)))
         return self.factor
+
+    def describe(self) -> str:
+        """What the measurement says about a run that ends slow (the step budget's reason)."""
+        if self.factor is None:
+            return "the loop's slowest mode was not measured (ε never decayed as one exponential)"
+        if self.factor > 1.0:
+            return (
+                f"the loop's slowest mode was slow (μ = {self.mu:.3f} < {MU_REF:.3f}: the assumed focal "
+                f"length is probably too short) and its gains are already ×{self.factor:.2f}"
+            )
+        if np.isfinite(self.mu) and self.mu >= MU_REF:
+            return (
+                f"the loop's slowest mode is not slow (μ = {self.mu:.3f} ≥ {MU_REF:.3f}): more gain would "
+                "not help, the estimated ε is what decays slowly"
+            )
+        if np.isfinite(self.mu):
+            return f"ε did not decay under the regulation (μ = {self.mu:.3f})"
+        return "ε reached the noise near its tolerance before a rate could be measured"

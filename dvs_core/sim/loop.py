@@ -268,7 +268,8 @@ class Simulation:
         return new
 
     def _budget_reason(self, eps: np.ndarray) -> str:
-        """The budget's reason, saying whether ‖ε_v‖ was still falling (then more steps or gain help).
+        """The budget's reason, saying whether ‖ε_v‖ was still falling (then more steps help) and what the
+        loop measured of its slowest mode (:meth:`RateBoost.describe`).
 
         The gain cannot be scaled from K̂: the loop's rate depends on K̂ relative to the TRUE K, which
         the method does not know.  An assumed focal length well below the true one (×0.5) makes the
@@ -281,11 +282,11 @@ class Simulation:
             return reason
         ratio = float(np.linalg.norm(eps[:3]) / max(float(np.linalg.norm(past[0])), 1e-300))
         if ratio < 0.8:
-            return (
+            reason = (
                 f"{reason} while still converging (‖ε_v‖ ×{ratio:.2f} over the last {n} steps): raise "
-                "stop.max_steps or the gain (the loop is slow when K̂ under-estimates the focal length)"
+                "stop.max_steps"
             )
-        return reason
+        return f"{reason}; {self.boost.describe()}"
 
     # ------------------------------------------------------------------ recovery
     def _can_widen(self) -> bool:

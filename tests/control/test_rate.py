@@ -59,12 +59,14 @@ def test_rate_boost_measures_the_slow_mode_and_speeds_up_a_short_assumed_focal_l
     slow, rb = _run(2.0, boost=True)
     assert rb.mu == pytest.approx(slowest_mode(2.0), rel=0.1)
     assert rb.factor == pytest.approx(MU_REF / rb.mu) and 1.5 < rb.factor <= MAX_BOOST
+    assert f"μ = {rb.mu:.3f} < 0.293" in rb.describe() and f"already ×{rb.factor:.2f}" in rb.describe()
     unboosted, _ = _run(2.0, boost=False)
     assert slow < 0.75 * unboosted, (slow, unboosted)
     # a right K̂ (or a long assumed focal length) is not slow: the gains are left alone
     for a in (1.0, 1 / 1.8):
         steps, rb = _run(a, boost=True)
         assert rb.factor == 1.0 and steps == _run(a, boost=False)[0]
+        assert "is not slow" in rb.describe() and "more gain would not help" in rb.describe()
 
 
 def test_rate_boost_decides_once_and_keeps_the_fastest_mode_within_one_per_step():
@@ -78,4 +80,6 @@ def test_rate_boost_decides_once_and_keeps_the_fastest_mode_within_one_per_step(
     assert out[k] == pytest.approx(2.0 * rb.mu / 0.15)  # b·λT_s·μ_f ≤ 1 with μ_f = 1/(2μ_s) ...
     assert out[k] < min(MAX_BOOST, MU_REF / rb.mu)  # ... binds before MU_REF / μ_s
     rb.restart()
+    assert "not measured" in rb.describe()
     assert rb.observe(np.r_[1e-5, 0, 0, 0, 0, 0], 0.1, 1e-4) == 1.0  # at the tolerance: left alone
+    assert "reached the noise" in rb.describe()
