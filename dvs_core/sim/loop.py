@@ -457,8 +457,8 @@ class Simulation:
 
     def _control_ending(self, out: ControlOutput, reg: Registration) -> tuple[Phase, str] | None:
         """(phase, reason) if the run ends on this command: a non-finite twist, a jump of ε when the
-        photometric model was widened, a growing ε, or convergence of the mean ε of the last SETTLE
-        commands (watch.py; suspect if the RMS disagrees)."""
+        photometric model was widened, a growing ε, or convergence of ε and of the mean ε of the last
+        SETTLE commands (watch.py; suspect if the RMS disagrees)."""
         s = self.scenario
         eps = out.eps
         jump = self._jump_after_widening(eps)
@@ -475,9 +475,12 @@ class Simulation:
             )
         if growing is not None:
             return "failed", growing
-        if not converged(settled, s.stop.tol_v, s.stop.tol_w):
+        if not (
+            converged(eps, s.stop.tol_v, s.stop.tol_w) and converged(settled, s.stop.tol_v, s.stop.tol_w)
+        ):
             return None
-        tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g} (mean ε of the last {SETTLE} steps)"
+        tol = f"‖ε_v‖ < {s.stop.tol_v:g} and ‖ε_ω‖ < {s.stop.tol_w:g}"
+        tol += f" (ε and the mean ε of the last {SETTLE} steps)"
         if self.watch.suspect(reg.rms):
             return "suspect", (
                 f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
