@@ -206,7 +206,10 @@ class ControlSpec(_Model):
 
 class StopSpec(_Model):
     tol_v: float = Field(
-        1e-4, gt=0.0, le=1.0, description="stop when ‖ε_v‖ < tol_v ... (ε: the mean of the last 10 steps)"
+        1e-4,
+        gt=0.0,
+        le=1.0,
+        description="stop when ‖ε_v‖ < tol_v ... (ε and the mean ε of the last 10 steps)",
     )
     tol_w: float = Field(1e-4, gt=0.0, le=1.0, description="... and ‖ε_ω‖ < tol_w")
     max_steps: int = Field(600, ge=1, le=100000)

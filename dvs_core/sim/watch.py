@@ -44,9 +44,12 @@ under 3·10⁻⁴ of noise are stopped after the same median number of steps (60
 ``SettledError``: the per-step noise of ε near the goal (±3·10⁻⁴ rad at 320×240) exceeds the stop
 tolerances of the Fig. 2 scenarios (10⁻⁴), so a single ε below them is a lucky sample as often as the
 goal: on a random start a run stopped as "converged" 1.01 mm away, where ‖ε_v‖ had hovered at 2–4·10⁻⁴
-and dipped to 4.6·10⁻⁵ for one step.  The convergence test (the tolerances of ``stop.*``) reads the mean
-of ε over the last :data:`SETTLE` commands: the noise shrinks by √SETTLE, and a decaying ε (≈ 3 %/step)
-costs about SETTLE/2 steps of lag.
+and dipped to 4.6·10⁻⁵ for one step.  The convergence test (the tolerances of ``stop.*``) asks that ε
+AND the mean of ε over the last :data:`SETTLE` commands be within them: the mean's noise is √SETTLE
+smaller, and a decaying ε (≈ 3 %/step) costs about SETTLE/2 steps of lag.  The mean alone is not
+enough: where the estimate is biased (ε ≈ 0 with the camera 1.6–2 mm away, a wrong ρ*/G split) its
+noise averages out and it declared such runs converged, which the single ε had not; with both, a run
+is declared converged only where the previous rule (ε alone) would have declared it too.
 """
 
 from __future__ import annotations
