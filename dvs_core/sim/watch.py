@@ -18,28 +18,31 @@ room for lighting changes the photometric model absorbs imperfectly, the margin 
   estimate, seen as a rising RMS) and the robot is stopped.
 
 ``ErrorTrend``: once the law is the regulation (20) (t ≥ T for the planned law (27), at once for the
-proportional one), ε decays near a correct estimate.  Its level over the last :data:`WINDOW` steps is
-the norm of their component-wise median ε̃ (robust to a single noisy step).  If ‖ε̃‖ grows to
-:data:`GROWTH` times its minimum since then, significantly (below), and is 10× above its tolerance
-while the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G split) and
-the robot is stopped.  The norm is that of the whole ε = (ε_v, ε_ω): in the linearised
+proportional one), ε decays near a correct estimate.  If the median of ‖ε‖ over the last
+:data:`WINDOW` steps grows to :data:`GROWTH` times its minimum since then (and is 10× above its
+tolerance) while the robot obeys the law, the estimate is inconsistent with the motion (a wrong ρ*/G
+split) and the robot is stopped.  The norm is that of the whole ε = (ε_v, ε_ω): in the linearised
 loop ε_{k+1} = (I − λT_s L) ε_k it never grows (the largest ‖(I − λT_s L)^k‖₂ is 0.94–0.99 for α̂
 from α/2 to 1.8 α, with the gain boost of control/rate.py), while one part alone can: from a state
 with ε_v = 0, ‖ε_v‖ rises to 0.9 ‖ε_ω‖ as the rotation is corrected (translation and rotation are
-coupled, control/rate.py), e.g. after a change of the estimate's model moved ε.  Measured growth of the
-parts: 1.00 on paper-fig2-saddle, paper-fig2-arm, lighting-change, color and plane; 4.5–8.6 on the two
-runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
+coupled, control/rate.py), e.g. after a change of the estimate's model moved ε.
+The median ignores the step-to-step noise of ε_ω near the goal (±3·10⁻⁴ rad at 320×240).  Measured
+growth of the parts: 1.00 on paper-fig2-saddle, paper-fig2-arm, lighting-change, color and plane; 4.5–8.6
+on the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
 
-Near the goal ε is dominated by its step-to-step noise (±3·10⁻⁴ rad of ε_ω at 320×240), and the median
-of ‖ε‖ (the earlier level) is then a measure of the noise, not of ε: a louder noise doubled it and
-stopped converged runs.  The median vector instead averages zero-mean noise out (its standard error per
-component is 1.2533 σ/√WINDOW) while a drift of the estimate adds up coherently; and the rise
-‖ε̃‖ − min must exceed :data:`SIGNIFICANCE` times the standard error of ‖ε̃‖, σ from the robust
-step-to-step noise of each component, 1.4826 · MAD(Δε)/√2 (the differences of a smooth decay are
-nearly equal and add nothing; those of white noise of σ spread by σ√2).  Simulated (100 runs: ε at
-a noise floor of 4·10⁻⁴ per component whose level doubles after 60 steps; tolerances 5·10⁻⁵ / 10⁻⁴):
-the median of ‖ε‖ stopped 100 of 100 runs, ‖ε̃‖ with the test none; runaways growing 2 %/step from 10⁻³
-under 3·10⁻⁴ of noise are stopped after the same median number of steps (60).
+Near the noise floor a doubling of the median is not evidence by itself: the minimum of many windowed
+medians is the luckiest window, and the median of a noise-dominated ‖ε‖ scales with the noise.  The rise
+must therefore also be significant against the noise of ‖ε‖ itself: med − min > :data:`SIGNIFICANCE` · σ,
+σ the robust step-to-step noise of the window, 1.4826 · MAD(Δ‖ε‖)/√2 (the first differences of a smooth
+decay are nearly equal and add nothing; those of white noise of σ have a spread of σ√2).  The median of a
+noise-dominated ‖ε‖ is about 2.6 σ of that noise, so a noise level that grows fails this test unless it
+grows a lot, while a runaway's median grows smoothly over a small σ.  Simulated (300 runs each: ε decaying
+3 %/step to a noise of 3·10⁻⁴ whose level then grows ×2 or ×3 over 200 steps, tolerances 5·10⁻⁵ / 10⁻⁴):
+alarms 46 and 215 of 300 without this test, 1 and 28 with it; runaways growing 2 %/step from 10⁻³ under
+the same noise are stopped at the same step (median 59–60 steps) with and without it.  The test only
+removes alarms of the rule without it.  (The norm of the component-wise median ε, which averages the
+noise out, was tried as the level instead: on 100 random starts it stopped two runs this rule let go on,
+one of them 33 mm away in a run that converges.)
 
 ``SettledError``: the per-step noise of ε near the goal (±3·10⁻⁴ rad at 320×240) exceeds the stop
 tolerances of the Fig. 2 scenarios (10⁻⁴), so a single ε below them is a lucky sample as often as the
@@ -81,11 +84,10 @@ __all__ = [
 ]
 
 
-def step_noise(values: np.ndarray) -> np.ndarray:
-    """Robust σ of the noise of each column of ``values`` (steps × components; or one series) from
-    the first differences: 1.4826 · MAD(Δ) / √2."""
-    d = np.diff(np.asarray(values, dtype=float), axis=0)
-    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+def step_noise(values: list[float]) -> float:
+    """Robust σ of one value's noise from the first differences: 1.4826 · MAD(Δ) / √2."""
+    d = np.diff(np.asarray(values, dtype=float))
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
 class RmsWatch:
@@ -129,35 +131,33 @@ class RmsWatch:
 
 
 class ErrorTrend:
-    """Minimum of the windowed level ‖ε̃‖ of ε since the regulation began (or the last live change)."""
+    """Minimum of the windowed medians of ‖ε‖ since the regulation began (or the last live change)."""
 
     def __init__(self) -> None:
         self.restart()
 
     def restart(self) -> None:
         """Forget the history (a live change of K̂ or the gains, or a change of model, moves ε by itself)."""
-        self._recent: list[np.ndarray] = []
+        self._recent: list[float] = []
         self.minimum = np.inf
 
     def observe(self, eps: np.ndarray, tol_v: float, tol_w: float) -> str | None:
         """One step's ε under (20); returns the reason to stop if it grew (see the module docstring)."""
-        self._recent = [*self._recent[-(WINDOW - 1) :], np.asarray(eps, dtype=float)]
+        self._recent = [*self._recent[-(WINDOW - 1) :], float(np.linalg.norm(eps))]
         if len(self._recent) < WINDOW:
             return None
-        window = np.array(self._recent)
-        level = float(np.linalg.norm(np.median(window, axis=0)))
-        self.minimum = min(self.minimum, level)
-        stderr = 1.2533 * float(np.linalg.norm(step_noise(window))) / np.sqrt(WINDOW)
-        rise = level - self.minimum
-        grown = level > GROWTH * self.minimum and rise > SIGNIFICANCE * stderr
-        if not (grown and level > 10.0 * float(np.hypot(tol_v, tol_w))):
+        med = float(np.median(self._recent))
+        self.minimum = min(self.minimum, med)
+        noise = step_noise(self._recent)
+        grown = med > GROWTH * self.minimum and med - self.minimum > SIGNIFICANCE * noise
+        if not (grown and med > 10.0 * float(np.hypot(tol_v, tol_w))):
             return None
         return (
-            f"the control error grows under the law: the norm of the median ε of the last {WINDOW} steps "
-            f"is {level:.4g}, {level / self.minimum:.1f} × its minimum {self.minimum:.4g} since the "
-            f"regulation began, {rise / max(stderr, 1e-300):.0f} × its standard error from the "
-            "step-to-step noise (the law makes it decay near a correct estimate): the estimate is "
-            "inconsistent with the motion, the robot is stopped"
+            f"the control error grows under the law: the median ‖ε‖ of the last {WINDOW} steps is "
+            f"{med:.4g}, {med / self.minimum:.1f} × its minimum {self.minimum:.4g} since the "
+            f"regulation began, {(med - self.minimum) / max(noise, 1e-300):.0f} × its step-to-step noise "
+            "(the law makes it decay near a correct estimate): the estimate is inconsistent with the "
+            "motion, the robot is stopped"
         )
 
 

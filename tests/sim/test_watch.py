@@ -73,38 +73,37 @@ def test_step_noise_reads_the_noise_of_a_value_and_not_its_trend():
     rng = np.random.default_rng(1)
     decay = list(0.1 * 0.97 ** np.arange(WINDOW))
     assert step_noise(decay) < 0.01 * decay[-1]  # a smooth decay's differences are nearly equal
-    white = 1.0 + np.array([0.2, 0.05]) * rng.normal(size=(2000, 2))  # per column
-    assert step_noise(white) == pytest.approx([0.2, 0.05], rel=0.1)
-    assert step_noise(np.array(decay) + 1e-3 * rng.normal(size=WINDOW)) == pytest.approx(1e-3, rel=0.5)
+    assert step_noise(list(1.0 + 0.2 * rng.normal(size=2000))) == pytest.approx(0.2, rel=0.1)
+    assert step_noise(list(np.array(decay) + 1e-3 * rng.normal(size=WINDOW))) == pytest.approx(1e-3, rel=0.5)
 
 
-def _alarms(level: np.ndarray, runs: int, rng: np.random.Generator) -> int:
-    """Runs of pure noise of the given per-step level (6 components) that ErrorTrend stops."""
+def _alarms(runs: int, rng: np.random.Generator) -> int:
+    """Runs ErrorTrend stops among ε decaying 3 %/step to a noise of 3·10⁻⁴ whose level then doubles."""
+    level = 3e-4 * np.exp(np.linspace(0.0, np.log(2.0), 400))
     stopped = 0
     for _ in range(runs):
         tr = ErrorTrend()
-        stopped += any(tr.observe(rng.normal(0.0, s, 6), 5e-5, 1e-4) is not None for s in level)
+        for k, s in enumerate(level):
+            e = np.r_[rng.normal(0, s / 3, 3), rng.normal(0, s, 3)] + (0.03 * 0.97**k if k < 200 else 0.0)
+            if tr.observe(e, 5e-5, 1e-4) is not None:
+                stopped += 1
+                break
     return stopped
 
 
-def test_a_median_raised_by_a_louder_noise_is_not_a_runaway():
-    """ε at its noise floor whose noise level doubles: the median of ‖ε‖ doubles, above 10× the
-    tolerance (that rule stopped all such runs); the median vector ε̃ does not, and its rise is not
-    significant against the noise."""
-    level = np.r_[np.full(60, 4e-4), np.full(60, 8e-4)]
-    assert _alarms(level, 100, np.random.default_rng(3)) == 0
-    rng = np.random.default_rng(4)
-    old_level = [
-        float(np.median(np.linalg.norm(rng.normal(0, s, (WINDOW, 6)), axis=1))) for s in (4e-4, 8e-4)
-    ]
-    assert old_level[1] > 1.8 * old_level[0] and old_level[1] > 10 * np.hypot(
-        5e-5, 1e-4
-    )  # it follows the noise
+def test_a_median_raised_by_a_louder_noise_is_not_a_runaway(monkeypatch):
+    """Near the goal a louder noise doubles the windowed median of ‖ε‖ above 10× the tolerance: the rule
+    without the significance test stopped such runs, the rise is not significant against the noise."""
+    with_test = _alarms(100, np.random.default_rng(3))
+    monkeypatch.setattr("dvs_core.sim.watch.SIGNIFICANCE", 0.0)
+    without = _alarms(100, np.random.default_rng(3))
+    assert with_test <= 2 and without >= 5, (with_test, without)
+    monkeypatch.undo()
     # a smooth growth of the same size is a reason to stop
     smooth = [np.r_[s * 1.6, 0, 0, 0, 0, 0] for s in np.r_[np.full(60, 4e-4), 4e-4 * 1.03 ** np.arange(60)]]
     tr = ErrorTrend()
     reasons = [tr.observe(e, 5e-5, 1e-4) for e in smooth]
-    assert SIGNIFICANCE == 3.0 and "standard error" in next(r for r in reasons if r)
+    assert SIGNIFICANCE == 3.0 and "step-to-step noise" in next(r for r in reasons if r)
 
 
 def test_convergence_reads_the_mean_error_not_one_lucky_sample():
