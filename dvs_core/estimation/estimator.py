@@ -70,6 +70,11 @@ _RETEST_FRAMES = 10
 _RETEST_MIN_FRAMES = 2
 """... or fewer while the planar fit leaves a local misregistration above ``_RETEST_PX`` (px)."""
 _RETEST_PX = 0.1
+_REFIT_FRAMES = 10
+"""Tracked parallax frames between two refits of the parallax model while the self-check reads a local
+misregistration above ``_RETEST_PX``.  On paper-fig2-saddle (640×480) that reading stays at 0.10–0.25 px
+for most of the run: refitting every 2 frames spent 70 refits (a quarter of the run's ESM passes) for
+0.107 mm at step 307, every 10 frames 15 refits for 0.107 mm at step 309 (never: 0.127 mm)."""
 _COARSE_TOLERANCE = 0.05
 """Step (in its own pixels) that ends a coarse level: it only has to bring the estimate into the basin of
 the next level, several of its pixels wide; below ~0.05 px its steps follow the noise of the blurred
@@ -294,12 +299,12 @@ class DirectEstimator:
 
     def _refit_parallax(self, pyr: list[F32], fit: _Fit) -> _Fit:
         """While the self-check reads a local misregistration above :data:`_RETEST_PX`, refit the parallax
-        model by :meth:`_parallax_from` (at most every :data:`_RETEST_MIN_FRAMES` frames) and keep the
+        model by :meth:`_parallax_from` (at most every :data:`_REFIT_FRAMES` frames) and keep the
         refit when it lowers the cost: a prior accumulated while the parallax was barely observable (an
         initialisation near the reference) would otherwise pin a wrong ρ* and e near the saddle at 0."""
         self._since_test += 1
         misfit = fit.check is not None and fit.check.misregistration_px > _RETEST_PX
-        if not misfit or self._since_test < _RETEST_MIN_FRAMES:
+        if not misfit or self._since_test < _REFIT_FRAMES:
             return fit
         self._since_test = 0
         refit = self._parallax_from(pyr, fit)
@@ -385,8 +390,7 @@ class DirectEstimator:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
             vis = ev.visible if ev.visible.any() else np.ones_like(ev.visible)
-            warped = np.nan_to_num(ev.r + pb.level.ref)  # identity h: the residual is I(w(p*)) − I*(p*)
-            theta = self.model.initial(warped[:, vis], pb.level.ref[:, vis])
+            theta = self.model.initial(np.nan_to_num(ev.warped)[:, vis], pb.level.ref[:, vis])
         total, history = 0, []
         res: LevelResult | None = None
         scale = 1.0
@@ -406,11 +410,10 @@ class DirectEstimator:
         if res.failure is None:
             if not np.all(res.geo.e == 0):
                 info = res.c_information if res.c_information is not None else self._information(pyr, res)
-            assert res.residuals is not None
+            assert res.residuals is not None and res.warped is not None
             if check:
-                warped = evaluate(pb, res.geo, self.model.identity()).r + pb.level.ref  # I(w(p*)): clipping
                 basis, px = self.template.rho_basis, 2.0**pb.level.index
-                verdict = self_check(pb.level, res.geo, res.residuals, basis, px, warped)
+                verdict = self_check(pb.level, res.geo, res.residuals, basis, px, res.warped)
         return _Fit(res, total, info, history, pb.level, verdict)
 
     def _repolish(self, pb: Problem, res: LevelResult) -> LevelResult:
@@ -421,10 +424,9 @@ class DirectEstimator:
         over a quarter of the template), the scale is large, the occluder keeps its weight and the gain
         collapses towards a flat image that splits the difference (0.3–0.5 on the Fig. 2 start with a
         25 % occluder); from the aligned warp the trimmed fit ignores the occluder."""
-        ev = evaluate(pb, res.geo, self.model.identity())
-        vis = ev.visible
-        warped = np.nan_to_num(ev.r + pb.level.ref)
-        theta = self.model.initial(warped[:, vis], pb.level.ref[:, vis], trimmed=True)
+        assert res.warped is not None
+        vis = np.all(np.isfinite(res.warped), axis=0)
+        theta = self.model.initial(res.warped[:, vis], pb.level.ref[:, vis], trimmed=True)
         again = solve_level(pb, res.geo, theta)
         if again.failure is None and again.median_abs < res.median_abs:
             again.iterations += res.iterations
