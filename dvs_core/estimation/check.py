@@ -62,13 +62,15 @@ from numpy.typing import NDArray
 
 from dvs_core.estimation.bases import PolyBasis
 from dvs_core.estimation.template import Level
+from dvs_core.estimation.tile_search import searched_misregistration
 from dvs_core.estimation.warp import GeoState, project
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 __all__ = [
-    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "self_check", "warp_failure",
+    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "search_failure",
+    "self_check", "shift_slack", "warp_failure",
 ]
 
 TUKEY = 4.685
@@ -84,12 +86,20 @@ _MIN_USABLE = 0.25
 """Share of the template that must be visible and unclipped for the check to read it."""
 _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
 _MAX_BEND_PX = 1.0
+_MIN_CONTRAST = 0.5
+"""Test 4: share κ = 1 + γ of the template's local contrast a tile of the current image must show at the
+warp (γ the local gain error of test 3) for its texture to check the warp: an occluder or a patch the
+warp misses shows none (κ ≈ 0: r ≈ α − I*), a light the gain surface cannot follow changes it by tens
+of %."""
 _MAX_FEATURE_PX, _MIN_FEATURES = 2.0, 15
 """Test 5: 1 px the estimate may be off plus 1 px for the localisation of SIFT keypoints."""
 """Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
 extrapolation of the part they check: as far as an estimate may be off and still be used."""
 _TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
+MAX_SEARCHED_PX = 1.0
+"""Test 6: the usable limit itself, on the RMS of the searched shifts (current-image pixels), which is
+not a lower bound; test 3 reading between 0.5 px and this defers to it."""
 _MIN_GRADIENT = 1.0
 """Mean squared template gradient (grey²/px²) a tile needs in its weakest direction to be read: a 1 px
 shift then leaves a residual of at least 1 grey level RMS."""
@@ -106,6 +116,8 @@ class Check:
     """Share of the visible template's gradient energy within the rejection point (test 2)."""
     misregistration_px: float
     """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
+    searched_px: float = float("nan")
+    """Test 6's RMS of the searched shifts (current-image pixels) when it was made."""
 
 
 def robust_scale(r: F32) -> float:
@@ -121,6 +133,13 @@ def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bo
     channel."""
     with np.errstate(invalid="ignore"):
         return np.all(np.abs(r) <= TUKEY * sigma + slack, axis=0)
+
+
+def shift_slack(level: Level, px_per_level_px: float) -> F64:
+    """The residual (C, N) a misregistration of :data:`_SLACK_PX` full-resolution pixels leaves on a level:
+    0.5 px·|∇I*| (resampling and blur leave residuals ∝ |∇I*| at a correct estimate)."""
+    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
+    return _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
 
 
 def warp_failure(geo: GeoState, pn: F64, basis: PolyBasis) -> str | None:
@@ -179,9 +198,7 @@ def self_check(
     if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
         failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
     sigma = robust_scale(rv)
-    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
-    slack = _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
-    inl = inlier_mask(r, sigma, slack) & visible
+    inl = inlier_mask(r, sigma, shift_slack(level, px_per_level_px)) & visible
     e_inl, e_vis = _energies(level.grad, inl, visible)  # Σ|∇I*|²: the information about a shift
     frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(level, r, inl, sigma) * px_per_level_px
@@ -191,11 +208,15 @@ def self_check(
             f"estimate (residual within {TUKEY} sigma + {_SLACK_PX} px of gradient; "
             f"< {100 * _MIN_INLIERS:.0f} %)"
         )
+    searched = float("nan")
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
-        failure = (
-            f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
-            f"template (> {_MAX_MISREGISTRATION_PX} px)"
-        )
+        if shift <= MAX_SEARCHED_PX and warped is not None:  # a lower bound within the limit: measure
+            failure, searched = _search(level, geo, basis, warped, visible, px_per_level_px)
+        else:
+            failure = (
+                f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
+                f"template (> {_MAX_MISREGISTRATION_PX} px)"
+            )
     bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
@@ -203,7 +224,42 @@ def self_check(
             f"away from the homography of the textured part (> {_MAX_BEND_PX} px more than the "
             f"{supported:.1f} px it bends there)"
         )
-    return Check(failure, frac, shift)
+    return Check(failure, frac, shift, searched)
+
+
+def search_failure(
+    level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
+) -> str | None:
+    """Test 6 (``initialise``): the tiles searched for their texture (:mod:`dvs_core.estimation.tile_search`)
+    must lie within :data:`MAX_SEARCHED_PX` RMS of the warp (``r`` the residuals, for the visible pixels;
+    ``warped`` the current image sampled at the warp)."""
+    visible = np.all(np.isfinite(r), axis=0) & ~clipped_mask(warped)
+    return _search(level, geo, basis, warped, visible, px_per_level_px)[0]
+
+
+def _search(
+    level: Level, geo: GeoState, basis: PolyBasis, warped: F32, visible: NDArray[np.bool_], px: float
+) -> tuple[str | None, float]:
+    """(failure, RMS) of test 6 over the tiles test 3 calls textured."""
+    A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
+    textured = _weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0)
+    seen = np.where(visible, warped, np.float32(np.nan))
+    d = searched_misregistration(level, seen, textured, _TILES, _magnification(geo, basis) * px)
+    if d <= MAX_SEARCHED_PX:
+        return None, d
+    return (
+        f"inconsistent: searched tile by tile, the template's texture lies {d:.2f} px RMS away from the "
+        f"warp (> {MAX_SEARCHED_PX} px)"
+    ), d
+
+
+def _magnification(geo: GeoState, basis: PolyBasis) -> float:
+    """Linear magnification of the warp (29) at the template's centre (current per template length)."""
+    h = 0.05
+    pts = np.array([[0.0, 0.0], [h, 0.0], [0.0, h]])
+    p, _ = project(geo.G, geo.e, pts, basis.values(pts) @ geo.c)
+    a, b = p[1] - p[0], p[2] - p[0]
+    return float(np.sqrt(abs(a[0] * b[1] - a[1] * b[0])) / h)
 
 
 def feature_failure(
@@ -233,9 +289,11 @@ def _unverified_bend(
     textured ones.  ``supported``: the largest distance at those (the bend the residuals confirm)."""
     if not np.any(geo.e != 0):
         return 0.0, 0.0  # a planar warp is a homography
-    A, _, count, centre = _moments(level, r, np.ones(len(level.pn), dtype=np.bool_))
+    A, b, count, centre = _moments(level, r, np.all(np.isfinite(r), axis=0))
     present = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
     textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    gain = 1.0 + np.linalg.solve(A + 1e-9 * np.eye(4), b[:, :, None])[:, 3, 0]  # κ = 1 + γ of test 3
+    textured &= gain >= _MIN_CONTRAST
     flat = present & ~textured
     if not flat.any() or textured.sum() < 4:
         return 0.0, 0.0

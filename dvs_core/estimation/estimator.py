@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
-from dvs_core.estimation.check import Check, feature_failure, self_check
+from dvs_core.estimation.check import Check, feature_failure, search_failure, self_check
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
@@ -158,6 +158,8 @@ class DirectEstimator:
                     c = np.eye(t.rho_basis.size)[k]
                     seeds.append((replace(planar.res.geo, c=c, e_free=True, c_free=True), planar.res.theta))
             parallax = self._multistart(pyr, seeds) if seeds else None
+            if parallax is not None and planar.res.failure is None and not parallax.res.rms <= planar.res.rms:
+                parallax = _best([parallax, self._parallax_from(pyr, planar)])  # it nests the planar fit
             if o.parallax == "on" and parallax is not None:
                 best = parallax
             elif parallax is not None:
@@ -166,7 +168,7 @@ class DirectEstimator:
         self._prior = None
         self._correction = float("inf")
         self._since_test = 0
-        failure = _failure(best) or self._feature_failure(best, fm)
+        failure = _failure(best) or self._feature_failure(best, fm) or self._search_failure(pyr, best)
         if failure is None:
             self._state = (replace(best.res.geo, e_free=not self.planar, c_free=False), best.res.theta)
             if not self.planar:
@@ -182,6 +184,15 @@ class DirectEstimator:
         inl = fm.H_inliers | fm.F_inliers
         ref, cur = t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl])
         return feature_failure(fit.res.geo, t.rho_basis, ref, cur, t.scale)
+
+    def _search_failure(self, pyr: list[F32], fit: _Fit) -> str | None:
+        """Test 6 of the self-check: the tiles searched for their texture around the warp."""
+        if fit.check is not None and np.isfinite(fit.check.searched_px):
+            return None  # test 3 deferred to it, and it passed
+        pb = self._problem(pyr, 0, None)
+        assert fit.res.residuals is not None
+        warped = evaluate(pb, fit.res.geo, self.model.identity()).r + pb.level.ref  # I(w(p*))
+        return search_failure(pb.level, fit.res.geo, fit.res.residuals, self.template.rho_basis, 1.0, warped)
 
     def refine(
         self,

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.estimation.check import inlier_mask, robust_scale
+from dvs_core.estimation.check import inlier_mask, robust_scale, shift_slack
 from dvs_core.estimation.template import Level
 
 F32 = NDArray[np.float32]
@@ -48,7 +48,8 @@ class ModelChoice:
 def choose_parallax(level: Level, r_planar: F32, r_parallax: F32, extra_params: int) -> ModelChoice:
     """Schwarz's test of the module docstring on the finest-level residuals (C, N) of both fits."""
     sigma = robust_scale(r_parallax)
-    both = inlier_mask(r_parallax, sigma) & inlier_mask(r_planar, sigma)
+    slack = shift_slack(level, 2.0**level.index)
+    both = inlier_mask(r_parallax, sigma, slack) & inlier_mask(r_planar, sigma, slack)
     n = int(both.sum()) * r_parallax.shape[0]
     if n < 10 * extra_params:
         return ModelChoice(False, float("nan"), float("nan"), float("nan"), float("nan"))

@@ -1,0 +1,153 @@
+"""Test 6 of the self-check (``initialise``): search each tile for where its texture really is.
+
+Test 3 of :mod:`dvs_core.estimation.check` reads a tile's misregistration δ from the first-order
+expansion of (32), r ≈ ∇I*ᵀδ + α + γ(I* − Ī*): a lower bound, and none beyond about a pixel, where the
+expansion no longer holds (on relief the polynomial ρ* cannot follow, a bump of the terrain seen at a
+large motion was 3–7 px off where test 3 read 0.43 px RMS over the template).  This test measures the
+shift instead of linearising: the current image sampled at the warp, I(w(p*)) on the finest level, is
+moved by every integer shift d of the window [−R, R]² (template pixels) and each tile of the test-3
+grid is compared with the template under its own gain and bias (the least-squares fit of I* on the
+shifted patch, as the local α, γ of test 3).  The shift of the tile is the minimum of the fit's mean
+squared residual, refined to subpixel by a parabola through its neighbours in each direction.
+
+A tile is read only when its texture is found (the best fit explains at least half of its variance,
+ρ² ≥ 1/2: an occluded or saturated tile matches nothing, and test 4 covers it) and when it is textured
+(test 3's criterion).  The RMS of the shifts over the read tiles, in current-image pixels (times the
+local magnification of the warp), must stay within the 1 px an estimate may be off: unlike test 3 this
+read is not a lower bound (a tile that sits 0.3 px off reads 0.3 px, not 0.3 × the share of its
+error the linearisation sees), so the limit is the usable one itself.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from dvs_core.estimation.template import Level
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+
+__all__ = ["searched_misregistration"]
+
+RADIUS = 4
+"""Search window [−R, R]² in finest-level template pixels: shifts beyond read R (the RMS is then
+already beyond the limit)."""
+MIN_MATCH = 0.8
+"""ρ² a tile's best fit must reach for the tile to be read: the template's texture found there (a tile
+the edge of an occluder crosses reaches 0.4–0.7 by moving the edge out of it)."""
+MIN_GAIN = 2.0
+"""A tile moves to its best shift only if that halves the mean squared residual at the warp: a tile off
+by d leaves |∇I*|²d² on top of the noise there, which the right shift removes; a shift that gains less
+is the noise of a weakly textured tile choosing among 81 shifts."""
+
+
+def searched_misregistration(
+    level: Level, warped: F32, textured: NDArray[np.bool_], tiles: int, magnification: float
+) -> float:
+    """RMS (count-weighted, in ``magnification`` units per template pixel) of the searched shifts of the
+    ``textured`` tiles of the ``tiles`` × ``tiles`` grid (module docstring); ``warped`` is I(w(p*))
+    (C, N) on the level's pixels, NaN where it says nothing (not visible, clipped)."""
+    _, _, bw, bh = level.box
+    C = warped.shape[0]
+    T = np.full((C, bh * bw), np.nan, np.float32)
+    B = np.full((C, bh * bw), np.nan, np.float32)
+    T[:, level.sel] = level.ref
+    B[:, level.sel] = warped
+    k = tiles
+    tu = np.clip(((level.pn[:, 0] + 1.0) * 0.5 * k).astype(np.int64), 0, k - 1)
+    tv = np.clip(((level.pn[:, 1] + 1.0) * 0.5 * k).astype(np.int64), 0, k - 1)
+    tile = np.full(bh * bw, -1, np.int64)
+    tile[level.sel] = tv * k + tu
+    mse, rho2, count = _shift_costs(
+        T.reshape(C, bh, bw), B.reshape(C, bh, bw), tile.reshape(bh, bw), k * k, RADIUS
+    )
+    side = 2 * RADIUS + 1
+    mse = mse.reshape(side, side, k * k)
+    best = np.argmin(np.where(np.isfinite(mse), mse, np.inf).reshape(side * side, -1), axis=0)
+    iy, ix = np.divmod(best, side)
+    t = np.arange(k * k)
+    found = rho2.reshape(side, side, k * k)[iy, ix, t] >= MIN_MATCH
+    read = textured & found & (count >= 0.25 * C * len(level.pn) / k**2)
+    if not read.any():
+        return 0.0
+    moved = mse[iy, ix, t] * MIN_GAIN <= mse[RADIUS, RADIUS]  # else the tile stays at the warp
+    iy, ix = np.where(moved, iy, RADIUS), np.where(moved, ix, RADIUS)
+    dx = (ix - RADIUS) + _vertex(mse, iy, ix, t, axis=1)
+    dy = (iy - RADIUS) + _vertex(mse, iy, ix, t, axis=0)
+    w = count[read]
+    d2 = (dx[read] ** 2 + dy[read] ** 2) * magnification**2
+    return float(np.sqrt(np.sum(w * d2) / np.sum(w)))
+
+
+def _vertex(mse: F64, iy: NDArray[np.int64], ix: NDArray[np.int64], t: NDArray[np.int64], axis: int) -> F64:
+    """Subpixel offset of the parabola through the minimum and its two neighbours along ``axis`` (0 at the
+    window's edge or where a neighbour is missing)."""
+    side = mse.shape[0]
+    i = iy if axis == 0 else ix
+    lo, hi = np.maximum(i - 1, 0), np.minimum(i + 1, side - 1)
+    m0 = mse[iy, ix, t]
+    m_lo = mse[lo, ix, t] if axis == 0 else mse[iy, lo, t]
+    m_hi = mse[hi, ix, t] if axis == 0 else mse[iy, hi, t]
+    curv = m_lo - 2.0 * m0 + m_hi
+    ok = (i > 0) & (i < side - 1) & np.isfinite(curv) & (curv > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        off = np.where(ok, 0.5 * (m_lo - m_hi) / np.where(ok, curv, 1.0), 0.0)
+    return np.clip(off, -0.5, 0.5)
+
+
+@numba.njit(cache=True, nogil=True)
+def _shift_costs(T, B, tile, n_tiles, R):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """For every shift d of [−R, R]² (row-major, dy outer) and tile: the mean squared residual of the
+    least-squares fit I*(p) ≈ a + g·B(p + d) per channel, summed over the channels, ρ² of that fit
+    (explained share of the template's variance), and the tile's count of (pixel, channel) terms at
+    d = 0."""
+    C, H, W = T.shape
+    side = 2 * R + 1
+    mse = np.full((side * side, n_tiles), np.inf)
+    rho2 = np.zeros((side * side, n_tiles))
+    count = np.zeros(n_tiles)
+    s = np.zeros((n_tiles, C, 6))  # n, Σt, Σb, Σtt, Σbb, Σtb
+    for dy in range(-R, R + 1):
+        for dx in range(-R, R + 1):
+            s[:] = 0.0
+            for y in range(max(0, -dy), min(H, H - dy)):
+                for x in range(max(0, -dx), min(W, W - dx)):
+                    tt = tile[y, x]
+                    if tt < 0:
+                        continue
+                    for ch in range(C):
+                        tv = T[ch, y, x]
+                        bv = B[ch, y + dy, x + dx]
+                        if not (np.isfinite(tv) and np.isfinite(bv)):
+                            continue
+                        s[tt, ch, 0] += 1.0
+                        s[tt, ch, 1] += tv
+                        s[tt, ch, 2] += bv
+                        s[tt, ch, 3] += tv * tv
+                        s[tt, ch, 4] += bv * bv
+                        s[tt, ch, 5] += tv * bv
+            j = (dy + R) * side + (dx + R)
+            for tt in range(n_tiles):
+                sse = 0.0
+                var = 0.0
+                n_all = 0.0
+                for ch in range(C):
+                    n = s[tt, ch, 0]
+                    if n < 8:
+                        continue
+                    stt = s[tt, ch, 3] - s[tt, ch, 1] ** 2 / n
+                    sbb = s[tt, ch, 4] - s[tt, ch, 2] ** 2 / n
+                    stb = s[tt, ch, 5] - s[tt, ch, 1] * s[tt, ch, 2] / n
+                    fit = stb * stb / sbb if sbb > 1e-9 else 0.0
+                    sse += (stt - fit) / n
+                    var += stt / n
+                    n_all += n
+                if n_all == 0:
+                    continue
+                mse[j, tt] = sse
+                rho2[j, tt] = 1.0 - sse / var if var > 1e-9 else 0.0
+                if dx == 0 and dy == 0:
+                    count[tt] = n_all
+    return mse, rho2, count
