@@ -34,13 +34,18 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off: the read
    is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
    read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
-   several pixels leave residuals beyond the rejection point instead, which test 2 counts.
-4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read) no
-   residual checks the warp, and the parallax field ρ* e of (29) is free to bend it there (over a
-   photograph's flat sky, 4–8 px off while every textured tile read < 0.3 px; 60–70 px off over a
-   sky whose textured strip was half occluded).  At the centres of those tiles the warp may depart
-   from the homography that best fits it at the textured tiles' centres by at most
-   :data:`_MAX_BEND_PX` more than it does at the textured tiles themselves (the bend the residuals
+   several pixels leave residuals beyond the rejection point instead, which test 2 counts.  A read
+   between that bound and the 1 px limit defers to test 6, which measures instead of bounding
+   (planar fits of the Fig. 2 saddle at random starts read 0.55–0.66 px here and were 0.49–0.60 px
+   off: usable).
+4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read), or the
+   current image shows less than :data:`_MIN_CONTRAST` of its contrast at the warp (an occluder: the
+   local gain of test 3 explains r ≈ α − I* as registered), no residual checks the warp, and the
+   parallax field ρ* e of (29) is free to bend it there (over a photograph's flat sky, 4–8 px off while
+   every textured tile read < 0.3 px; 60–70 px off over a sky whose textured strip was half occluded;
+   4–7 px under occluders over a saddle and a sphere cap).  At the centres of those tiles the warp may
+   depart from the homography that best fits it at the checked tiles' centres by at most
+   :data:`_MAX_BEND_PX` more than it does at the checked tiles themselves (the bend the residuals
    confirm); a planar warp passes by construction.  A true parallax that grows beyond that over a
    flat region is rejected too (a curved surface seen at a large motion): nothing in the images
    confirms it, and giving the extrapolation credit (a quadratic growth with the distance) let the
@@ -49,6 +54,11 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    fundamental matrix are evidence independent of the residuals: the warp must pass within
    :data:`_MAX_FEATURE_PX` of them (median).  A registration locked onto the wrong part of a
    low-texture image (an occluder over its texture, 111 px off) fits its residuals, not its matches.
+6. **Searched tiles** (``initialise``, and when test 3 defers to it).  Each textured tile is moved over
+   the integer shifts of [−4, 4]² px and compared with the template under its own gain and bias
+   (:mod:`dvs_core.estimation.tile_search`); the RMS of the shifts that fit it best, refined to
+   subpixel, must stay within :data:`MAX_SEARCHED_PX`, the usable limit (terrain bumps 3–7 px off at
+   a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error).
 """
 
 from __future__ import annotations
@@ -70,7 +80,7 @@ F32 = NDArray[np.float32]
 
 __all__ = [
     "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "search_failure",
-    "self_check", "shift_slack", "warp_failure",
+    "searched_px", "self_check", "shift_slack", "warp_failure",
 ]
 
 TUKEY = 4.685
@@ -211,7 +221,8 @@ def self_check(
     searched = float("nan")
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
         if shift <= MAX_SEARCHED_PX and warped is not None:  # a lower bound within the limit: measure
-            failure, searched = _search(level, geo, basis, warped, visible, px_per_level_px)
+            searched = searched_px(level, geo, r, basis, px_per_level_px, warped)
+            failure = _search_verdict(searched)
         else:
             failure = (
                 f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
@@ -230,27 +241,32 @@ def self_check(
 def search_failure(
     level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
 ) -> str | None:
-    """Test 6 (``initialise``): the tiles searched for their texture (:mod:`dvs_core.estimation.tile_search`)
-    must lie within :data:`MAX_SEARCHED_PX` RMS of the warp (``r`` the residuals, for the visible pixels;
-    ``warped`` the current image sampled at the warp)."""
+    """Test 6 (``initialise``): the tiles searched for their texture (:func:`searched_px`) must lie within
+    :data:`MAX_SEARCHED_PX` RMS of the warp."""
+    return _search_verdict(searched_px(level, geo, r, basis, px_per_level_px, warped))
+
+
+def searched_px(
+    level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
+) -> float:
+    """RMS (full-resolution px of the current image) of the shifts of test 6 over the tiles test 3 calls
+    textured (:mod:`dvs_core.estimation.tile_search`); ``r`` the residuals (C, N) at ``geo`` (for the
+    visible pixels), ``warped`` the current image sampled at the warp (for the clipped ones)."""
     visible = np.all(np.isfinite(r), axis=0) & ~clipped_mask(warped)
-    return _search(level, geo, basis, warped, visible, px_per_level_px)[0]
-
-
-def _search(
-    level: Level, geo: GeoState, basis: PolyBasis, warped: F32, visible: NDArray[np.bool_], px: float
-) -> tuple[str | None, float]:
-    """(failure, RMS) of test 6 over the tiles test 3 calls textured."""
     A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
     textured = _weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0)
     seen = np.where(visible, warped, np.float32(np.nan))
-    d = searched_misregistration(level, seen, textured, _TILES, _magnification(geo, basis) * px)
+    scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
+    return searched_misregistration(level, seen, textured, _TILES, scale)
+
+
+def _search_verdict(d: float) -> str | None:
     if d <= MAX_SEARCHED_PX:
-        return None, d
+        return None
     return (
         f"inconsistent: searched tile by tile, the template's texture lies {d:.2f} px RMS away from the "
         f"warp (> {MAX_SEARCHED_PX} px)"
-    ), d
+    )
 
 
 def _magnification(geo: GeoState, basis: PolyBasis) -> float:

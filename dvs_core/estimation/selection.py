@@ -1,7 +1,9 @@
 """Planar or parallax: the model choice of ``parallax="auto"`` by a penalised direct cost (BIC).
 
 Both models are fitted by the direct cost (32).  On the finest level, over the pixels that both fits see
-and both explain (residual within 4.685 σ under each, σ = 1.4826·MAD of the parallax fit's residuals),
+and both explain (residual within 4.685 σ + 0.5 px·|∇I*| under each, the self-check's inlier rule, σ =
+1.4826·MAD of the parallax fit's residuals: without the gradient term, on a photograph with flat parts σ
+sits near the quantisation floor and the textured pixels, where the parallax shows, drop out),
 RSS_pl and RSS_par are the sums of squared residuals.  For Gaussian residuals the log-likelihood ratio
 of the nested models is (n/2)·ln(RSS_pl / RSS_par), and Schwarz's criterion keeps the parallax model iff
 

@@ -1,4 +1,4 @@
-"""Test 6 of the self-check (``initialise``): search each tile for where its texture really is.
+"""Test 6 of the self-check: search each tile of the template for where its texture really is.
 
 Test 3 of :mod:`dvs_core.estimation.check` reads a tile's misregistration δ from the first-order
 expansion of (32), r ≈ ∇I*ᵀδ + α + γ(I* − Ī*): a lower bound, and none beyond about a pixel, where the
@@ -10,12 +10,12 @@ grid is compared with the template under its own gain and bias (the least-square
 shifted patch, as the local α, γ of test 3).  The shift of the tile is the minimum of the fit's mean
 squared residual, refined to subpixel by a parabola through its neighbours in each direction.
 
-A tile is read only when its texture is found (the best fit explains at least half of its variance,
-ρ² ≥ 1/2: an occluded or saturated tile matches nothing, and test 4 covers it) and when it is textured
-(test 3's criterion).  The RMS of the shifts over the read tiles, in current-image pixels (times the
-local magnification of the warp), must stay within the 1 px an estimate may be off: unlike test 3 this
-read is not a lower bound (a tile that sits 0.3 px off reads 0.3 px, not 0.3 × the share of its
-error the linearisation sees), so the limit is the usable one itself.
+A tile is read only when it is textured (test 3's criterion) and its texture is found: the best fit
+explains at least :data:`MIN_MATCH` of its variance (an occluded or saturated tile matches nothing;
+test 4 covers it).  It moves to its best shift only when that shift at least halves the residual at
+the warp (:data:`MIN_GAIN`).  :mod:`dvs_core.estimation.check` takes the RMS of the shifts over the
+read tiles, in current-image pixels (times the warp's magnification), against the usable limit
+itself: unlike test 3 the read is not a lower bound (a tile 0.7 px off reads 0.7 px).
 """
 
 from __future__ import annotations

@@ -188,3 +188,52 @@ def test_tile_moments_equal_the_bincount_of_the_products(channels):
     np.testing.assert_array_equal(count, np.bincount(tile, minlength=k * k) * channels)
     want = np.stack([np.bincount(tile, weights=pn[inl, j], minlength=k * k) for j in (0, 1)], -1)
     np.testing.assert_allclose(centre, want, rtol=1e-12, atol=1e-12)
+
+
+def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
+    """Test 6 on a real rendered pair: the correct planar estimate reads < 0.1 px; moved by 0.7 px it
+    reads 0.7 ± 0.15 px and passes, though test 3 reads it above its 0.5 px bound (test 3 defers to
+    the search there); moved by 3 px, beyond test 3's linear range, it reads 3 ± 0.4 px and fails."""
+    from dvs_core.estimation.check import search_failure, searched_px
+
+    pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
+    est = DirectEstimator(pr.ref.image, REGION, K_HAT, options=EstimatorOptions(parallax="off"))
+    r = est.initialise(pr.cur.image)
+    assert r.ok and pr.error(r) < 0.05
+    t = est.template
+    pb = est._problem(est._pyramid(np.asarray(pr.cur.image, np.float32), 1), 0, None)
+    geo = GeoState(t.N @ r.G @ t.N_inv, np.zeros(3), np.eye(t.rho_basis.size)[0], False, False)
+    theta = np.asarray(r.photometric["theta"])
+    reads = {}
+    for px in (0.0, 0.7, 3.0):
+        moved = replace(geo, G=np.array([[1.0, 0.0, 0.0], [0.0, 1.0, px / t.scale], [0.0, 0.0, 1.0]]) @ geo.G)
+        res = evaluate(pb, moved, theta).r
+        warped = evaluate(pb, moved, est.model.identity()).r + pb.level.ref
+        check = self_check(pb.level, moved, res, t.rho_basis, 1.0, warped)
+        failure = search_failure(pb.level, moved, res, t.rho_basis, 1.0, warped)
+        searched = searched_px(pb.level, moved, res, t.rho_basis, 1.0, warped)
+        reads[px] = (check.misregistration_px, searched, check.failure, failure)
+        print(
+            f"moved {px} px: test 3 reads {check.misregistration_px:.2f}, searched {searched:.2f}; {failure}"
+        )
+    assert reads[0.0][3] is None and reads[0.0][0] < 0.1
+    test3, searched, verdict, _ = reads[0.7]
+    assert test3 > 0.5 and abs(searched - 0.7) < 0.15 and verdict is None
+    assert abs(reads[3.0][1] - 3.0) < 0.4 and reads[3.0][3] is not None
+
+
+def test_terrain_bumps_off_by_pixels_are_not_ok():
+    """Terrain at a large motion (brick): the polynomial ρ* misses bumps 3–7 px off while test 3 read
+    0.43 px RMS; reported ok at 2.25 px. The searched tiles read 1.7 px."""
+    o = _bench_pair(52, "terrain", 1)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
+    assert o.error > 1.0 and not o.ok and "searched" in (o.failure or "")
+
+
+def test_parallax_bent_under_an_occluder_is_not_ok():
+    """A saddle (pebbles) with an occluder: the local gain of test 3 explains the occluded tiles
+    (r ≈ α − I*) as registered, and the parallax field bent the warp 4–6 px under the occluder; reported
+    ok at 1.08 px. Tiles without the template's contrast are now unverified (test 4)."""
+    o = _bench_pair(52, "saddle", 28)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
+    assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
