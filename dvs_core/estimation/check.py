@@ -8,7 +8,9 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
 0. **What can be read.**  Pixels where the warped current image is clipped (≤ 0.5 or ≥ 254.5) are left
    out: saturation flattens the image, so their residual says nothing about the warp.  At least
    :data:`_MIN_USABLE` of the template must remain.  The median absolute residual must stay below
-   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged.
+   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged, unless a bias and
+   gain of each tile bring it below (the gain surface of (30), pulled off by an occluder or clipped
+   pixels, misfits the whole template while the warp is right).
 1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
@@ -72,7 +74,7 @@ from numpy.typing import NDArray
 
 from dvs_core.estimation.bases import PolyBasis
 from dvs_core.estimation.template import Level
-from dvs_core.estimation.tile_search import searched_misregistration
+from dvs_core.estimation.tile_search import Search, searched_misregistration
 from dvs_core.estimation.warp import GeoState, project
 
 F64 = NDArray[np.float64]
@@ -80,7 +82,7 @@ F32 = NDArray[np.float32]
 
 __all__ = [
     "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "search_failure",
-    "searched_px", "self_check", "shift_slack", "warp_failure",
+    "search_tiles", "self_check", "shift_slack", "warp_failure",
 ]
 
 TUKEY = 4.685
@@ -145,6 +147,18 @@ def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bo
         return np.all(np.abs(r) <= TUKEY * sigma + slack, axis=0)
 
 
+def _locally_corrected(level: Level, r: F32, visible: NDArray[np.bool_]) -> F32:
+    """The visible residuals (C, n) less each tile's least-squares bias and gain error α + γ·I* (test 0:
+    an occluder or clipping pulls the gain surface of (30) off over the whole template, and the residual
+    then grows everywhere though the warp is right: 0.01–0.03 px off, median |r| 9–16 grey levels)."""
+    A, b, _, _ = _moments(level, r, visible)
+    ab = np.linalg.solve(A[:, 2:, 2:] + 1e-9 * np.eye(2), b[:, 2:, None])[:, :, 0]  # (k², 2): α, γ
+    k = _TILES
+    t = np.clip(((level.pn[visible] + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
+    tile = t[:, 1] * k + t[:, 0]
+    return r[:, visible] - ab[tile, 0] - ab[tile, 1] * level.ref[:, visible]
+
+
 def shift_slack(level: Level, px_per_level_px: float) -> F64:
     """The residual (C, N) a misregistration of :data:`_SLACK_PX` full-resolution pixels leaves on a level:
     0.5 px·|∇I*| (resampling and blur leave residuals ∝ |∇I*| at a correct estimate)."""
@@ -205,8 +219,15 @@ def self_check(
     rv = r[:, visible][:, ::4]  # every 4th pixel: the scale to 1 %, 4x cheaper
     median = float(np.median(np.abs(rv)))
     contrast = float(np.std(level.ref[:, visible]))
-    if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
-        failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
+    limit = max(_MAX_MEDIAN * contrast, _MIN_MEDIAN)
+    searched = float("nan")
+    if failure is None and median > limit:
+        local = float(np.median(np.abs(_locally_corrected(level, r, visible)[:, ::4])))
+        if local > limit or warped is None:
+            failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
+        else:  # the photometric model misfits, the warp may be right: measure it
+            s = search_tiles(level, geo, r, basis, px_per_level_px, warped)
+            searched, failure = s.rms_px, _search_verdict(s)
     sigma = robust_scale(rv)
     inl = inlier_mask(r, sigma, shift_slack(level, px_per_level_px)) & visible
     e_inl, e_vis = _energies(level.grad, inl, visible)  # Σ|∇I*|²: the information about a shift
@@ -218,11 +239,11 @@ def self_check(
             f"estimate (residual within {TUKEY} sigma + {_SLACK_PX} px of gradient; "
             f"< {100 * _MIN_INLIERS:.0f} %)"
         )
-    searched = float("nan")
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
         if shift <= MAX_SEARCHED_PX and warped is not None:  # a lower bound within the limit: measure
-            searched = searched_px(level, geo, r, basis, px_per_level_px, warped)
-            failure = _search_verdict(searched)
+            if np.isnan(searched):
+                s = search_tiles(level, geo, r, basis, px_per_level_px, warped)
+                searched, failure = s.rms_px, _search_verdict(s)
         else:
             failure = (
                 f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
@@ -241,32 +262,36 @@ def self_check(
 def search_failure(
     level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
 ) -> str | None:
-    """Test 6 (``initialise``): the tiles searched for their texture (:func:`searched_px`) must lie within
-    :data:`MAX_SEARCHED_PX` RMS of the warp."""
-    return _search_verdict(searched_px(level, geo, r, basis, px_per_level_px, warped))
+    """Test 6 (``initialise``) on the tiles searched for their texture (:func:`search_tiles`)."""
+    return _search_verdict(search_tiles(level, geo, r, basis, px_per_level_px, warped))
 
 
-def searched_px(
+def search_tiles(
     level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
-) -> float:
-    """RMS (full-resolution px of the current image) of the shifts of test 6 over the tiles test 3 calls
-    textured (:mod:`dvs_core.estimation.tile_search`); ``r`` the residuals (C, N) at ``geo`` (for the
+) -> Search:
+    """Test 6's measurement (:mod:`dvs_core.estimation.tile_search`), shifts in full-resolution px of the
+    current image over the tiles test 3 calls textured; ``r`` the residuals (C, N) at ``geo`` (for the
     visible pixels), ``warped`` the current image sampled at the warp (for the clipped ones)."""
     visible = np.all(np.isfinite(r), axis=0) & ~clipped_mask(warped)
     A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
     textured = _weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0)
     seen = np.where(visible, warped, np.float32(np.nan))
     scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
-    return searched_misregistration(level, seen, textured, _TILES, scale)
+    return searched_misregistration(level, seen, textured, A[:, 0, 0] + A[:, 1, 1], _TILES, scale)
 
 
-def _search_verdict(d: float) -> str | None:
-    if d <= MAX_SEARCHED_PX:
-        return None
-    return (
-        f"inconsistent: searched tile by tile, the template's texture lies {d:.2f} px RMS away from the "
-        f"warp (> {MAX_SEARCHED_PX} px)"
-    )
+def _search_verdict(s: Search) -> str | None:
+    if s.found < _MIN_INLIERS:
+        return (
+            f"inconsistent: the template's texture is found at the warp in only {100 * s.found:.0f} % of "
+            f"its gradient energy (< {100 * _MIN_INLIERS:.0f} %)"
+        )
+    if s.rms_px > MAX_SEARCHED_PX:
+        return (
+            f"inconsistent: searched tile by tile, the template's texture lies {s.rms_px:.2f} px RMS away "
+            f"from the warp (> {MAX_SEARCHED_PX} px)"
+        )
+    return None
 
 
 def _magnification(geo: GeoState, basis: PolyBasis) -> float:

@@ -20,6 +20,8 @@ itself: unlike test 3 the read is not a lower bound (a tile 0.7 px off reads 0.7
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -29,7 +31,7 @@ from dvs_core.estimation.template import Level
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 
-__all__ = ["searched_misregistration"]
+__all__ = ["Search", "searched_misregistration"]
 
 RADIUS = 4
 """Search window [−R, R]² in finest-level template pixels: shifts beyond read R (the RMS is then
@@ -43,12 +45,22 @@ by d leaves |∇I*|²d² on top of the noise there, which the right shift remove
 is the noise of a weakly textured tile choosing among 81 shifts."""
 
 
+class Search(NamedTuple):
+    """What test 6 measured."""
+
+    rms_px: float
+    """RMS of the searched shifts of the read tiles (``magnification`` units; 0 when none is read)."""
+    found: float
+    """Share of the template's gradient energy, over the tiles seen, in tiles whose texture is found."""
+
+
 def searched_misregistration(
-    level: Level, warped: F32, textured: NDArray[np.bool_], tiles: int, magnification: float
-) -> float:
-    """RMS (count-weighted, in ``magnification`` units per template pixel) of the searched shifts of the
-    ``textured`` tiles of the ``tiles`` × ``tiles`` grid (module docstring); ``warped`` is I(w(p*))
-    (C, N) on the level's pixels, NaN where it says nothing (not visible, clipped)."""
+    level: Level, warped: F32, textured: NDArray[np.bool_], energy: F64, tiles: int, magnification: float
+) -> Search:
+    """The searched shifts of the ``tiles`` × ``tiles`` grid (module docstring): their RMS over the
+    ``textured`` tiles whose texture is found (count-weighted, in ``magnification`` units per template
+    pixel), and the share of ``energy`` (per tile) in the tiles whose texture is found; ``warped`` is
+    I(w(p*)) (C, N) on the level's pixels, NaN where it says nothing (not visible, clipped)."""
     _, _, bw, bh = level.box
     C = warped.shape[0]
     T = np.full((C, bh * bw), np.nan, np.float32)
@@ -68,17 +80,19 @@ def searched_misregistration(
     best = np.argmin(np.where(np.isfinite(mse), mse, np.inf).reshape(side * side, -1), axis=0)
     iy, ix = np.divmod(best, side)
     t = np.arange(k * k)
-    found = rho2.reshape(side, side, k * k)[iy, ix, t] >= MIN_MATCH
-    read = textured & found & (count >= 0.25 * C * len(level.pn) / k**2)
+    seen = count >= 0.25 * C * len(level.pn) / k**2
+    found = seen & (rho2.reshape(side, side, k * k)[iy, ix, t] >= MIN_MATCH)
+    share = float(np.sum(energy[found]) / max(np.sum(energy[seen]), 1e-12))
+    read = textured & found
     if not read.any():
-        return 0.0
+        return Search(0.0, share)
     moved = mse[iy, ix, t] * MIN_GAIN <= mse[RADIUS, RADIUS]  # else the tile stays at the warp
     iy, ix = np.where(moved, iy, RADIUS), np.where(moved, ix, RADIUS)
     dx = (ix - RADIUS) + _vertex(mse, iy, ix, t, axis=1)
     dy = (iy - RADIUS) + _vertex(mse, iy, ix, t, axis=0)
     w = count[read]
     d2 = (dx[read] ** 2 + dy[read] ** 2) * magnification**2
-    return float(np.sqrt(np.sum(w * d2) / np.sum(w)))
+    return Search(float(np.sqrt(np.sum(w * d2) / np.sum(w))), share)
 
 
 def _vertex(mse: F64, iy: NDArray[np.int64], ix: NDArray[np.int64], t: NDArray[np.int64], axis: int) -> F64:

@@ -194,7 +194,7 @@ def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
     """Test 6 on a real rendered pair: the correct planar estimate reads < 0.1 px; moved by 0.7 px it
     reads 0.7 ± 0.15 px and passes, though test 3 reads it above its 0.5 px bound (test 3 defers to
     the search there); moved by 3 px, beyond test 3's linear range, it reads 3 ± 0.4 px and fails."""
-    from dvs_core.estimation.check import search_failure, searched_px
+    from dvs_core.estimation.check import search_failure, search_tiles
 
     pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
     est = DirectEstimator(pr.ref.image, REGION, K_HAT, options=EstimatorOptions(parallax="off"))
@@ -211,7 +211,7 @@ def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
         warped = evaluate(pb, moved, est.model.identity()).r + pb.level.ref
         check = self_check(pb.level, moved, res, t.rho_basis, 1.0, warped)
         failure = search_failure(pb.level, moved, res, t.rho_basis, 1.0, warped)
-        searched = searched_px(pb.level, moved, res, t.rho_basis, 1.0, warped)
+        searched = search_tiles(pb.level, moved, res, t.rho_basis, 1.0, warped).rms_px
         reads[px] = (check.misregistration_px, searched, check.failure, failure)
         print(
             f"moved {px} px: test 3 reads {check.misregistration_px:.2f}, searched {searched:.2f}; {failure}"
