@@ -104,9 +104,9 @@ def _vertex(mse: F64, iy: NDArray[np.int64], ix: NDArray[np.int64], t: NDArray[n
     m0 = mse[iy, ix, t]
     m_lo = mse[lo, ix, t] if axis == 0 else mse[iy, lo, t]
     m_hi = mse[hi, ix, t] if axis == 0 else mse[iy, hi, t]
-    curv = m_lo - 2.0 * m0 + m_hi
-    ok = (i > 0) & (i < side - 1) & np.isfinite(curv) & (curv > 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):  # a neighbour off the box: inf
+        curv = m_lo - 2.0 * m0 + m_hi
+        ok = (i > 0) & (i < side - 1) & np.isfinite(curv) & (curv > 0)
         off = np.where(ok, 0.5 * (m_lo - m_hi) / np.where(ok, curv, 1.0), 0.0)
     return np.clip(off, -0.5, 0.5)
 
