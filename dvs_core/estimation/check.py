@@ -60,7 +60,10 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    the integer shifts of [−4, 4]² px and compared with the template under its own gain and bias
    (:mod:`dvs_core.estimation.tile_search`); the RMS of the shifts that fit it best, refined to
    subpixel, must stay within :data:`MAX_SEARCHED_PX`, the usable limit (terrain bumps 3–7 px off at
-   a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error).
+   a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error); and the tiles whose
+   texture is found must hold :data:`_MIN_INLIERS` of the template's gradient energy, as in test 2 (over
+   a smooth marble texture, registrations 30–90 px off passed tests 0–5).  Test 0 defers to it too
+   when only the photometric model misfits.
 """
 
 from __future__ import annotations
@@ -252,8 +255,8 @@ def self_check(
     bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
-            f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
-            f"away from the homography of the textured part (> {_MAX_BEND_PX} px more than the "
+            f"unverified: where the template has no texture or is hidden the parallax field bends the warp "
+            f"{bend:.1f} px away from the homography of the checked part (> {_MAX_BEND_PX} px more than the "
             f"{supported:.1f} px it bends there)"
         )
     return Check(failure, frac, shift, searched)
@@ -326,8 +329,9 @@ def _unverified_bend(
     level: Level, geo: GeoState, basis: PolyBasis, r: F32, px_per_unit: float
 ) -> tuple[float, float]:
     """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
-    untextured tiles between the warp (29) and the homography that best fits it at the centres of the
-    textured ones.  ``supported``: the largest distance at those (the bend the residuals confirm)."""
+    unchecked tiles (untextured, or without the template's contrast at the warp) between the warp (29)
+    and the homography that best fits it at the centres of the checked ones.  ``supported``: the largest
+    distance at those (the bend the residuals confirm)."""
     if not np.any(geo.e != 0):
         return 0.0, 0.0  # a planar warp is a homography
     A, b, count, centre = _moments(level, r, np.all(np.isfinite(r), axis=0))
