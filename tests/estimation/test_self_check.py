@@ -237,3 +237,20 @@ def test_parallax_bent_under_an_occluder_is_not_ok():
     o = _bench_pair(52, "saddle", 28)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
     assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
+
+
+def test_an_occluder_pulling_the_gain_surface_is_not_divergence():
+    """A plane (grass) with an occluder, registered 0.01 px off: the occluder pulls the gain surface of
+    (30) and the median residual (13 grey levels) read as divergence. A bias and gain per tile explain
+    it, and test 6 finds the texture where the warp puts it."""
+    o = _bench_pair(53, "plane", 18)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.3f} px; {o.failure}")
+    assert o.condition == "occluder" and o.ok and o.error < 0.05
+
+
+def test_texture_not_found_at_the_warp_is_not_ok():
+    """A saturated cylinder over the smooth marble texture, registered 89 px off: no tile is textured
+    enough for tests 3 and 6 to read a shift; none finds its texture at the warp (test 6)."""
+    o = _bench_pair(51, "cylinder", 34)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.1f} px; {o.failure}")
+    assert o.error > 10.0 and not o.ok and "found at the warp" in (o.failure or "")
