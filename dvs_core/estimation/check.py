@@ -102,10 +102,11 @@ _MIN_USABLE = 0.25
 _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
 _MAX_BEND_PX = 1.0
 _MIN_CONTRAST = 0.5
-"""Test 4: share κ = 1 + γ of the template's local contrast a tile of the current image must show at the
-warp (γ the local gain error of test 3) for its texture to check the warp: an occluder or a patch the
-warp misses shows none (κ ≈ 0: r ≈ α − I*), a light the gain surface cannot follow changes it by tens
-of %."""
+"""Test 4: share κ of the template's local contrast a tile of the current image must show at the warp for
+its texture to check the warp, κ = 1 + γ (γ the local gain error of test 3) over its median over the
+textured tiles: an occluder or a patch the warp misses shows none (1 + γ ≈ 0: r ≈ α − I*), a light the
+gain surface cannot follow changes it by tens of %, and an occluder that pulls the gain of (30) to
+0.5 lowers every tile's 1 + γ alike."""
 _MAX_FEATURE_PX, _MIN_FEATURES = 2.0, 15
 """Test 5: 1 px the estimate may be off plus 1 px for the localisation of SIFT keypoints."""
 """Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
@@ -337,8 +338,9 @@ def _unverified_bend(
     A, b, count, centre = _moments(level, r, np.all(np.isfinite(r), axis=0))
     present = count >= 0.25 * r.shape[0] * len(level.pn) / _TILES**2
     textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
-    gain = 1.0 + np.linalg.solve(A + 1e-9 * np.eye(4), b[:, :, None])[:, 3, 0]  # κ = 1 + γ of test 3
-    textured &= gain >= _MIN_CONTRAST
+    gain = 1.0 + np.linalg.solve(A + 1e-9 * np.eye(4), b[:, :, None])[:, 3, 0]  # 1 + γ of test 3
+    if textured.any():  # κ: against the typical tile (an occluder pulls the global gain of (30) to 0.5)
+        textured &= gain >= _MIN_CONTRAST * float(np.median(gain[textured]))
     flat = present & ~textured
     if not flat.any() or textured.sum() < 4:
         return 0.0, 0.0

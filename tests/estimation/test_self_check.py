@@ -230,11 +230,13 @@ def test_terrain_bumps_off_by_pixels_are_not_ok():
     assert o.error > 1.0 and not o.ok and "searched" in (o.failure or "")
 
 
-def test_parallax_bent_under_an_occluder_is_not_ok():
-    """A saddle (pebbles) with an occluder: the local gain of test 3 explains the occluded tiles
-    (r ≈ α − I*) as registered, and the parallax field bent the warp 4–6 px under the occluder; reported
-    ok at 1.08 px. Tiles without the template's contrast are now unverified (test 4)."""
-    o = _bench_pair(52, "saddle", 28)
+@pytest.mark.parametrize(("seed", "index"), [(52, 28), (53, 0)])
+def test_parallax_bent_under_an_occluder_is_not_ok(seed, index):
+    """Saddles (pebbles, grass) with an occluder: the local gain of test 3 explains the occluded tiles
+    (r ≈ α − I*) as registered, and the parallax field bent the warp 4–7 px under the occluder; reported
+    ok at 1.08 and 1.09 px. Tiles without the template's contrast are now unverified (test 4), the
+    contrast read against the typical tile's (on grass the occluder pulled the global gain to 0.48)."""
+    o = _bench_pair(seed, "saddle", index)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
     assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
 
