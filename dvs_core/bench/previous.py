@@ -163,6 +163,8 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
 class PreviousRenderer(Renderer):
     """:class:`Renderer` with the kernels and the per-frame steps of commit 4846aee."""
 
+    _PAD = False  # that commit's texture layout: levels packed without their wrap-around row and column
+
     def render(
         self,
         T_wc: NDArray[np.float64],
@@ -202,6 +204,9 @@ class PreviousRenderer(Renderer):
         K = np.ascontiguousarray(camera.K, dtype=np.float64)
         _rasterise(verts_cam, self._faces, K, np.linalg.inv(K), w, h, self.near, zbuf, tri, bary)
         return zbuf, tri, bary
+
+    def _barycentrics(self, tri: NDArray[np.int32], bary: NDArray[np.float64]) -> NDArray[np.float64]:
+        return bary  # that commit's rasteriser stored them per pixel
 
     def _sample(self, tri, bary, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
         _texture(

@@ -1,7 +1,8 @@
 """Renderer: the images a real camera would see of a :class:`~dvs_core.world.scene.Scene`.
 
 Pipeline per frame: camera-frame vertices → numba z-buffer rasteriser (exact ray/triangle depth and
-perspective-correct barycentrics, :mod:`dvs_core.world.raster`) → UV → trilinear mip-mapped texture
+face per pixel, :mod:`dvs_core.world.raster`) → perspective-correct barycentrics from the face's
+coefficients → UV → trilinear mip-mapped texture
 sampling (level from the texel footprint of the pixel, so minified textures do not alias) →
 lighting (:mod:`dvs_core.world.lighting`) → optional k×k supersampling (area average) → grey
 conversion, Gaussian noise and 8-bit quantisation.  The scene is frozen when the renderer is built.
@@ -25,7 +26,7 @@ from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
 from dvs_core.world.noise import finish
 from dvs_core.world.parallel import BAND, run_parts
-from dvs_core.world.raster import rasterise, warm_up
+from dvs_core.world.raster import barycentrics, rasterise, warm_up
 from dvs_core.world.scene import Scene
 
 F32 = NDArray[np.float32]
@@ -72,34 +73,49 @@ def _mip_pyramid(texture: NDArray[np.uint8]) -> list[F32]:
     return levels
 
 
-def _pack(pyramids: list[list[F32]]) -> tuple[F32, NDArray[np.int64]]:
+def _pack(pyramids: list[list[F32]], pad: bool = True) -> tuple[F32, NDArray[np.int64]]:
     """All mip levels of all RGB textures in one flat float32 buffer, and the table
-    meta[object, level] = (first texel, width, height, number of levels)."""
+    meta[object, level] = (first texel, width, height, number of levels, 1 if both sides are powers of 2).
+
+    With ``pad`` a level of w × h texels is stored as (h + 1) × (w + 1): its first column repeated after
+    its last and its first row after its last, so that a bilinear lookup's right and lower neighbours
+    are always the next texel and the next row (:func:`_bilinear`, no wrap test)."""
     depth = max(len(p) for p in pyramids)
-    meta = np.zeros((len(pyramids), depth, 4), np.int64)
+    meta = np.zeros((len(pyramids), depth, 5), np.int64)
     chunks, offset = [], 0
     for k, pyramid in enumerate(pyramids):
         for level, img in enumerate(pyramid):
             h, w = img.shape[:2]
-            meta[k, level] = (offset, w, h, len(pyramid))
+            meta[k, level] = (offset, w, h, len(pyramid), (w & (w - 1)) == 0 and (h & (h - 1)) == 0)
+            if pad:
+                img = np.concatenate([img, img[:, :1]], axis=1)
+                img = np.concatenate([img, img[:1]], axis=0)
             chunks.append(img.ravel())
-            offset += h * w
+            offset += img.shape[0] * img.shape[1]
     return np.concatenate(chunks), meta
 
 
 @numba.njit(cache=True, inline="always")
-def _bilinear(tex, nch, first, w, h, inv_w, inv_h, x, y):  # type: ignore[no-untyped-def]
-    """Bilinear texel value at (x, y) (texel centres at integers), wrapping around; (c0, c1, c2)
-    with c1 = c2 = 0 for a one-channel texture.  The indices are unsigned: numba then skips its
-    negative-index test on every load."""
-    x -= np.floor(x * inv_w) * w
-    y -= np.floor(y * inv_h) * h
-    x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
-    fx, fy = x - x0, y - y0
-    x1 = x0 + 1 if x0 + 1 < w else 0
-    y1 = y0 + 1 if y0 + 1 < h else 0
-    a, b = np.uint64((first + y0 * w + x0) * nch), np.uint64((first + y0 * w + x1) * nch)
-    c, d = np.uint64((first + y1 * w + x0) * nch), np.uint64((first + y1 * w + x1) * nch)
+def _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, x, y):  # type: ignore[no-untyped-def]
+    """Bilinear texel value at (x, y) (texel centres at integers), wrapping around, of a level packed
+    with padding (:func:`_pack`); (c0, c1, c2) with c1 = c2 = 0 for a one-channel texture.
+
+    x mod w is x − ⌊x/w⌋ w; when w is a power of two, 1/w and that difference are exact, so the
+    integer part is ⌊x⌋ & (w − 1) and the fraction x − ⌊x⌋: the same bits with fewer operations.
+    The indices are unsigned: numba then skips its negative-index test on every load."""
+    if pow2:
+        xf, yf = np.floor(x), np.floor(y)
+        fx, fy = x - xf, y - yf
+        x0, y0 = int(xf) & (w - 1), int(yf) & (h - 1)
+    else:
+        x -= np.floor(x * inv_w) * w
+        y -= np.floor(y * inv_h) * h
+        x0, y0 = min(int(x), w - 1), min(int(y), h - 1)
+        fx, fy = x - x0, y - y0
+    a = np.uint64((first + y0 * (w + 1) + x0) * nch)
+    b = a + np.uint64(nch)
+    c = a + np.uint64((w + 1) * nch)
+    d = c + np.uint64(nch)
     w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
     c0 = w00 * tex[a] + w01 * tex[b] + w10 * tex[c] + w11 * tex[d]
     if nch == 1:
@@ -124,41 +140,47 @@ def _level_table(meta: NDArray[np.int64]) -> F64:
 
 @numba.njit(cache=True, inline="always")
 def _params(meta, table, k, lv):  # type: ignore[no-untyped-def]
-    """(first texel, w, h, 1/w, 1/h) of mip level ``lv`` of texture ``k``, for :func:`_bilinear`."""
-    return meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], table[k, lv, 0], table[k, lv, 1]
+    """(first texel, w, h, 1/w, 1/h, power of two) of level ``lv`` of texture ``k`` (:func:`_bilinear`)."""
+    return meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], table[k, lv, 0], table[k, lv, 1], meta[k, lv, 4]
 
 
 @numba.njit(cache=True, nogil=True)
 def _texture(  # type: ignore[no-untyped-def]
-    tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal, tex, meta, table, out, part, parts
+    tri, coef, zbuf, face_uv, face_n, texdens, face_obj, kinv, focal, tex, meta, table, out, part, parts
 ):
     """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels), over the
     rows of ``part`` (bands b ≡ part mod parts, :mod:`dvs_core.world.parallel`).
 
-    UV is the barycentric blend of the vertex UVs (trimesh convention, v up).  The mip level is
+    UV is the barycentric blend of the vertex UVs (trimesh convention, v up), ``face_uv`` (F, 3, 2) the
+    UVs of each face's vertices; the barycentrics b_i = n_i / dᵀn come from the rasteriser's face
+    coefficients ``coef`` with its arithmetic (:func:`~dvs_core.world.raster.rasterise`).  The mip level is
     log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
     ray d and the face normal (the geometric mean of the footprint's two axes).  Level-0 texel centres
     are at UV (i + ½)/W; level-l texel i sits on level-0 texel 2^l·i (pyrDown, :func:`_mip_pyramid`),
     so the level-l texel coordinate is (u·W − ½)/2^l, W the level-0 width, and half that on level l + 1.
-    The two levels' constants are looked up again only when the texture or the level changes.
+    Each row goes in two loops, where to sample (UV, level and blend weight of every pixel) then the
+    lookups: shorter independent iterations, which the core overlaps better than one long chain of
+    dependent divisions, log2 and loads per pixel (about 5 % less CPU time, the same bits).
     """
     height, width = tri.shape
     nch = out.shape[1]
-    k_now, lv_now, top = -1, -1, 0
-    W = H = s = inv_w0 = inv_h0 = inv_w1 = inv_h1 = 0.0
-    first0 = w0 = h0 = first1 = w1 = h1 = 0
+    xs, ys, blend = np.empty(width), np.empty(width), np.empty(width)
+    obj, lvl = np.empty(width, np.int64), np.empty(width, np.int64)
     for band in range(part, (height + BAND - 1) // BAND, parts):
         for r in range(band * BAND, min((band + 1) * BAND, height)):
             dy = kinv[1, 1] * r + kinv[1, 2]
             for c in range(width):
                 f = tri[r, c]
                 if f < 0:
+                    obj[c] = -1
                     continue
-                b1, b2 = bary[r, c, 0], bary[r, c, 1]
+                e, t = coef[f], face_uv[f]
+                den = e[9] * c + e[10] * r + e[11]
+                b1 = (e[3] * c + e[4] * r + e[5]) / den
+                b2 = (e[6] * c + e[7] * r + e[8]) / den
                 b0 = 1.0 - b1 - b2
-                i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-                u = b0 * uv[i0, 0] + b1 * uv[i1, 0] + b2 * uv[i2, 0]
-                v = b0 * uv[i0, 1] + b1 * uv[i1, 1] + b2 * uv[i2, 1]
+                u = b0 * t[0, 0] + b1 * t[1, 0] + b2 * t[2, 0]
+                v = b0 * t[0, 1] + b1 * t[1, 1] + b2 * t[2, 1]
                 dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
                 dn2 = dx * dx + dy * dy + 1.0
                 dn = np.sqrt(dn2)
@@ -167,22 +189,24 @@ def _texture(  # type: ignore[no-untyped-def]
                 # footprint² = scale² ‖d‖³/|nᵀd|
                 lod = 0.5 * np.log2(max(scale * scale * dn2 * dn / ndotd, 1.0))
                 k = face_obj[f]
-                if k != k_now:
-                    top = meta[k, 0, 3] - 1
+                top = meta[k, 0, 3] - 1
                 lod = min(lod, float(top))
                 lv = min(int(lod), max(top - 1, 0))
-                if k != k_now or lv != lv_now:
-                    k_now, lv_now = k, lv
-                    W, H, s = table[k, 0, 3], table[k, 0, 4], table[k, lv, 2]
-                    first0, w0, h0, inv_w0, inv_h0 = _params(meta, table, k, lv)
-                    if top > 0:
-                        first1, w1, h1, inv_w1, inv_h1 = _params(meta, table, k, lv + 1)
-                x, y = (u * W - 0.5) * s, ((1.0 - v) * H - 0.5) * s
-                c0, c1, c2 = _bilinear(tex, nch, first0, w0, h0, inv_w0, inv_h0, x, y)
-                if top > 0:
-                    t = lod - lv
-                    d0, d1, d2 = _bilinear(tex, nch, first1, w1, h1, inv_w1, inv_h1, 0.5 * x, 0.5 * y)
-                    c0, c1, c2 = c0 + t * (d0 - c0), c1 + t * (d1 - c1), c2 + t * (d2 - c2)
+                s = table[k, lv, 2]
+                xs[c], ys[c] = (u * table[k, 0, 3] - 0.5) * s, ((1.0 - v) * table[k, 0, 4] - 0.5) * s
+                blend[c] = lod - lv if top > 0 else -1.0  # −1: a single level
+                obj[c], lvl[c] = k, lv
+            for c in range(width):
+                k = obj[c]
+                if k < 0:
+                    continue
+                lv, x, y, a = lvl[c], xs[c], ys[c], blend[c]
+                first, w, h, inv_w, inv_h, pow2 = _params(meta, table, k, lv)
+                c0, c1, c2 = _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, x, y)
+                if a >= 0.0:
+                    first, w, h, inv_w, inv_h, pow2 = _params(meta, table, k, lv + 1)
+                    d0, d1, d2 = _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, 0.5 * x, 0.5 * y)
+                    c0, c1, c2 = c0 + a * (d0 - c0), c1 + a * (d1 - c1), c2 + a * (d2 - c2)
                 p = r * width + c
                 out[p, 0] = c0
                 if nch == 3:
@@ -197,6 +221,9 @@ class Renderer:
     mask are always exact at the pixel centres.  ``compile_seconds`` is the JIT warm-up time (first
     run: compilation; later runs: numba's on-disk cache).
     """
+
+    _PAD = True
+    """Mip levels packed with their wrap-around row and column (:func:`_pack`)."""
 
     def __init__(self, scene: Scene, camera: Camera, *, supersample: int = 1, near: float = 1e-3) -> None:
         if int(supersample) != supersample or supersample < 1:
@@ -225,11 +252,12 @@ class Renderer:
         self._verts = np.concatenate(verts)
         self._faces = np.concatenate(faces).astype(np.int32)
         self._uv = np.concatenate(uv)
+        self._face_uv = np.ascontiguousarray(self._uv[self._faces])  # (F, 3, 2)
         self._vnorm = np.concatenate(vnorm)
         self._fnorm = np.concatenate(fnorm)
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
-        self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects])
+        self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects], self._PAD)
         self._tex_table = _level_table(self._tex_meta)
         self._grey = self._tex.reshape(-1, 3) @ GREY_WEIGHTS.astype(np.float32)  # same mip layout
         t0 = time.perf_counter()
@@ -245,10 +273,14 @@ class Renderer:
     def _rasterise(self, verts_cam: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
         return rasterise(verts_cam, self._faces, camera.K, camera.width, camera.height, self.near)
 
-    def _sample(self, tri, bary, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
+    def _barycentrics(self, tri: NDArray[np.int32], coef: F64) -> F64:
+        """(H, W, 2) barycentrics (b1, b2) of the pixels' hits, from the rasteriser's face coefficients."""
+        return barycentrics(coef, tri)
+
+    def _sample(self, tri, coef, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
         """Texture of every pixel's hit into ``image`` (H·W, channels) (:func:`_texture`)."""
         run_parts(
-            _texture, tri, bary, zbuf, self._faces, self._uv, face_n, self._texdens, self._face_obj,
+            _texture, tri, coef, zbuf, self._face_uv, face_n, self._texdens, self._face_obj,
             camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, self._tex_table, image,
         )  # fmt: skip
 
@@ -265,13 +297,13 @@ class Renderer:
         Without colour gains or mixing, grey images sample the grey mip pyramid (one channel instead of
         three), which equals the grey of the RGB image because shading and sampling are linear.
         """
-        zbuf, tri, bary = self._raster(T_wc, camera)
+        zbuf, tri, coef = self._raster(T_wc, camera)
         R = T_wc[:3, :3]
         M = lighting.channel_matrix()
         mixed = not np.array_equal(M, np.eye(3))
         rgb = color or mixed
         image = np.zeros((camera.height * camera.width, 3 if rgb else 1), np.float32)
-        self._sample(tri, bary, zbuf, self._fnorm @ R, camera, self._tex if rgb else self._grey, image)
+        self._sample(tri, coef, zbuf, self._fnorm @ R, camera, self._tex if rgb else self._grey, image)
         nch = 3 if color else 1
         if lighting.is_uniform:
             return image.reshape(camera.height, camera.width, nch), zbuf, tri
@@ -280,7 +312,7 @@ class Renderer:
         add = None
         if lighting.needs_geometry:
             faces_hit = self._faces[tri.ravel()[idx]]
-            b = bary.reshape(-1, 2)[idx]
+            b = self._barycentrics(tri, coef).reshape(-1, 2)[idx]
             normals = (
                 (1.0 - b[:, :1] - b[:, 1:]) * self._vnorm[faces_hit[:, 0]]
                 + b[:, :1] * self._vnorm[faces_hit[:, 1]]

@@ -4,13 +4,14 @@ in a forked child, and on one core."""
 import multiprocessing
 import threading
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 
 import numpy as np
 import pytest
 
 from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.geometry import make_pose, so3_exp
-from dvs_core.world import Lighting, Renderer, Spot, parallel
+from dvs_core.world import Lighting, Renderer, Spot, make_scene, parallel
 
 POSES = {  # rotation vector (deg), translation (m) relative to the reference pose
     "reference": ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
@@ -37,6 +38,17 @@ def test_same_images_depth_and_mask_as_the_previous_renderer(saddle_renderer, pr
             assert np.array_equal(new.image, old.image), (pose, color, lighting)  # bit for bit
     assert np.array_equal(new.depth, old.depth) and np.array_equal(new.mask, old.mask)
     assert 0 < new.mask.sum() < new.mask.size or pose == "grazing-near-plane"
+
+
+def test_textures_of_any_size_give_the_previous_images(camera, T_moved):
+    """Photographs of 300 and 427 texels (no power of two) take the general wrap-around path."""
+    scene = make_scene("saddle", texture="chelsea", background_texture="rocket", background_tile=0.4)
+    new, old = Renderer(scene, camera), PreviousRenderer(scene, camera)
+    for color in (False, True):
+        a = new.render(T_moved, color=color, quantise=False)
+        b = old.render(T_moved, color=color, quantise=False)
+        assert np.array_equal(a.image, b.image), color
+    assert a.image.std() > 10  # a textured image, not a constant one
 
 
 def test_supersampled_images_are_the_previous_ones(saddle_renderer, T_moved):
@@ -87,3 +99,14 @@ def test_a_forked_child_renders_after_the_parent_did(saddle_renderer, T_moved):
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
         child = pool.submit(_render_in_child).result(timeout=120)
     assert np.array_equal(parent, child)
+
+
+def test_the_bench_budget_names_every_kernel_of_a_frame(saddle_renderer, T_moved):
+    """``dvs bench render``'s per-kernel table: the four two-part kernels of a noisy frame, in order."""
+    from dvs_core.bench.render import kernel_budget
+
+    noisy = partial(saddle_renderer.render, T_moved, noise_sigma=0.5, rng=np.random.default_rng(0))
+    budget = kernel_budget(noisy, 3)
+    assert list(budget) == ["other", "_setup", "_scan", "_texture", "_finish"]
+    assert all(v > 0 for v in budget.values())
+    assert budget["_texture"] > budget["_setup"]  # 77k pixels sampled vs 20k faces set up
