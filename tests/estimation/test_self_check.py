@@ -252,10 +252,12 @@ def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
 
 def test_terrain_bumps_off_by_pixels_are_not_ok():
     """Terrain at a large motion (brick): the polynomial ρ* misses bumps 3–7 px off while test 3 read
-    0.43 px RMS; reported ok at 2.25 px. The searched tiles read 1.7 px."""
+    0.43 px RMS; reported ok at 2.25 px. The searched tiles read 1.7 px (test 6), and the bumps, which
+    lose the template's contrast at the warp, are unchecked tiles the parallax field bends (test 4)."""
     o = _bench_pair(52, "terrain", 1)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
-    assert o.error > 1.0 and not o.ok and "searched" in (o.failure or "")
+    assert o.error > 1.0 and not o.ok
+    assert (o.failure or "").startswith(("unverified", "inconsistent: searched"))
 
 
 @pytest.mark.parametrize(("seed", "index"), [(52, 28), (53, 0)])
