@@ -8,9 +8,7 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
 0. **What can be read.**  Pixels where the warped current image is clipped (≤ 0.5 or ≥ 254.5) are left
    out: saturation flattens the image, so their residual says nothing about the warp.  At least
    :data:`_MIN_USABLE` of the template must remain.  The median absolute residual must stay below
-   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged, unless a bias and
-   gain of each tile bring it below (the gain surface of (30), pulled off by an occluder or clipped
-   pixels, misfits the whole template while the warp is right).
+   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged.
 1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
@@ -36,10 +34,7 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off: the read
    is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
    read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
-   several pixels leave residuals beyond the rejection point instead, which test 2 counts.  A read
-   between that bound and the 1 px limit defers to test 6, which measures instead of bounding
-   (planar fits of the Fig. 2 saddle at random starts read 0.55–0.66 px here and were 0.49–0.60 px
-   off: usable).
+   several pixels leave residuals beyond the rejection point instead, which test 2 counts.
 4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read), or the
    current image shows less than :data:`_MIN_CONTRAST` of its contrast at the warp (an occluder: the
    local gain of test 3 explains r ≈ α − I* as registered), no residual checks the warp, and the
@@ -56,14 +51,13 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    fundamental matrix are evidence independent of the residuals: the warp must pass within
    :data:`_MAX_FEATURE_PX` of them (median).  A registration locked onto the wrong part of a
    low-texture image (an occluder over its texture, 111 px off) fits its residuals, not its matches.
-6. **Searched tiles** (``initialise``, and when test 3 defers to it).  Each textured tile is moved over
+6. **Searched tiles** (``initialise`` only).  Each textured tile is moved over
    the integer shifts of [−4, 4]² px and compared with the template under its own gain and bias
    (:mod:`dvs_core.estimation.tile_search`); the RMS of the shifts that fit it best, refined to
    subpixel, must stay within :data:`MAX_SEARCHED_PX`, the usable limit (terrain bumps 3–7 px off at
    a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error); and the tiles whose
    texture is found must hold :data:`_MIN_INLIERS` of the template's gradient energy, as in test 2 (over
-   a smooth marble texture, registrations 30–90 px off passed tests 0–5).  Test 0 defers to it too
-   when only the photometric model misfits.
+   a smooth marble texture, registrations 30–90 px off passed tests 0–5).
 """
 
 from __future__ import annotations
@@ -115,7 +109,7 @@ _TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
 MAX_SEARCHED_PX = 1.0
 """Test 6: the usable limit itself, on the RMS of the searched shifts (current-image pixels), which is
-not a lower bound; test 3 reading between 0.5 px and this defers to it."""
+not a lower bound."""
 _MIN_GRADIENT = 1.0
 """Mean squared template gradient (grey²/px²) a tile needs in its weakest direction to be read: a 1 px
 shift then leaves a residual of at least 1 grey level RMS."""
@@ -132,8 +126,6 @@ class Check:
     """Share of the visible template's gradient energy within the rejection point (test 2)."""
     misregistration_px: float
     """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
-    searched_px: float = float("nan")
-    """Test 6's RMS of the searched shifts (current-image pixels) when it was made."""
 
 
 def robust_scale(r: F32) -> float:
@@ -149,18 +141,6 @@ def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bo
     channel."""
     with np.errstate(invalid="ignore"):
         return np.all(np.abs(r) <= TUKEY * sigma + slack, axis=0)
-
-
-def _locally_corrected(level: Level, r: F32, visible: NDArray[np.bool_]) -> F32:
-    """The visible residuals (C, n) less each tile's least-squares bias and gain error α + γ·I* (test 0:
-    an occluder or clipping pulls the gain surface of (30) off over the whole template, and the residual
-    then grows everywhere though the warp is right: 0.01–0.03 px off, median |r| 9–16 grey levels)."""
-    A, b, _, _ = _moments(level, r, visible)
-    ab = np.linalg.solve(A[:, 2:, 2:] + 1e-9 * np.eye(2), b[:, 2:, None])[:, :, 0]  # (k², 2): α, γ
-    k = _TILES
-    t = np.clip(((level.pn[visible] + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
-    tile = t[:, 1] * k + t[:, 0]
-    return r[:, visible] - ab[tile, 0] - ab[tile, 1] * level.ref[:, visible]
 
 
 def shift_slack(level: Level, px_per_level_px: float) -> F64:
@@ -223,15 +203,8 @@ def self_check(
     rv = r[:, visible][:, ::4]  # every 4th pixel: the scale to 1 %, 4x cheaper
     median = float(np.median(np.abs(rv)))
     contrast = float(np.std(level.ref[:, visible]))
-    limit = max(_MAX_MEDIAN * contrast, _MIN_MEDIAN)
-    searched = float("nan")
-    if failure is None and median > limit:
-        local = float(np.median(np.abs(_locally_corrected(level, r, visible)[:, ::4])))
-        if local > limit or warped is None:
-            failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
-        else:  # the photometric model misfits, the warp may be right: measure it
-            s = search_tiles(level, geo, r, basis, px_per_level_px, warped)
-            searched, failure = s.rms_px, _search_verdict(s)
+    if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
+        failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
     sigma = robust_scale(rv)
     e_inl, e_vis, A, b, count = _inlier_moments(
         level.pn, level.grad, level.ref, r, visible, TUKEY * sigma, _SLACK_PX / px_per_level_px,
@@ -246,15 +219,10 @@ def self_check(
             f"< {100 * _MIN_INLIERS:.0f} %)"
         )
     if failure is None and shift > _MAX_MISREGISTRATION_PX:
-        if shift <= MAX_SEARCHED_PX and warped is not None:  # a lower bound within the limit: measure
-            if np.isnan(searched):
-                s = search_tiles(level, geo, r, basis, px_per_level_px, warped)
-                searched, failure = s.rms_px, _search_verdict(s)
-        else:
-            failure = (
-                f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
-                f"template (> {_MAX_MISREGISTRATION_PX} px)"
-            )
+        failure = (
+            f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
+            f"template (> {_MAX_MISREGISTRATION_PX} px)"
+        )
     bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
@@ -262,7 +230,7 @@ def self_check(
             f"{bend:.1f} px away from the homography of the checked part (> {_MAX_BEND_PX} px more than the "
             f"{supported:.1f} px it bends there)"
         )
-    return Check(failure, frac, shift, searched)
+    return Check(failure, frac, shift)
 
 
 def search_failure(

@@ -192,8 +192,6 @@ class DirectEstimator:
 
     def _search_failure(self, fit: _Fit) -> str | None:
         """Test 6 of the self-check: the tiles searched for their texture around the warp."""
-        if fit.check is not None and np.isfinite(fit.check.searched_px):
-            return None  # an earlier test deferred to it, and it passed
         assert fit.res.residuals is not None and fit.res.warped is not None
         basis = self.template.rho_basis
         return search_failure(fit.level, fit.res.geo, fit.res.residuals, basis, 1.0, fit.res.warped)

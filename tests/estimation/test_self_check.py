@@ -220,8 +220,8 @@ def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels)
 
 def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
     """Test 6 on a real rendered pair: the correct planar estimate reads < 0.1 px; moved by 0.7 px it
-    reads 0.7 ± 0.15 px and passes, though test 3 reads it above its 0.5 px bound (test 3 defers to
-    the search there); moved by 3 px, beyond test 3's linear range, it reads 3 ± 0.4 px and fails."""
+    reads 0.7 ± 0.15 px and passes (test 3 reads it above its 0.5 px bound and rejects it); moved by
+    3 px, beyond test 3's linear range, it reads 3 ± 0.4 px and fails."""
     from dvs_core.estimation.check import search_failure, search_tiles
 
     pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
@@ -246,7 +246,7 @@ def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
         )
     assert reads[0.0][3] is None and reads[0.0][0] < 0.1
     test3, searched, verdict, _ = reads[0.7]
-    assert test3 > 0.5 and abs(searched - 0.7) < 0.15 and verdict is None
+    assert test3 > 0.5 and abs(searched - 0.7) < 0.15 and verdict is not None and reads[0.7][3] is None
     assert abs(reads[3.0][1] - 3.0) < 0.4 and reads[3.0][3] is not None
 
 
@@ -269,15 +269,6 @@ def test_parallax_bent_under_an_occluder_is_not_ok(seed, index):
     o = _bench_pair(seed, "saddle", index)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
     assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
-
-
-def test_an_occluder_pulling_the_gain_surface_is_not_divergence():
-    """A plane (grass) with an occluder, registered 0.01 px off: the occluder pulls the gain surface of
-    (30) and the median residual (13 grey levels) read as divergence. A bias and gain per tile explain
-    it, and test 6 finds the texture where the warp puts it."""
-    o = _bench_pair(53, "plane", 18)
-    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.3f} px; {o.failure}")
-    assert o.condition == "occluder" and o.ok and o.error < 0.05
 
 
 def test_texture_not_found_at_the_warp_is_not_ok():
