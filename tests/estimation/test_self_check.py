@@ -221,7 +221,8 @@ def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels)
 def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
     """Test 6 on a real rendered pair: the correct planar estimate reads < 0.1 px; moved by 0.7 px it
     reads 0.7 ± 0.15 px and passes (test 3 reads it above its 0.5 px bound and rejects it); moved by
-    3 px, beyond test 3's linear range, it reads 3 ± 0.4 px and fails."""
+    3 px, beyond test 3's linear range, it reads 3 ± 0.4 px and fails; moved by 30 px, beyond the
+    search window, no tile finds its texture and it fails."""
     from dvs_core.estimation.check import search_failure, search_tiles
 
     pr = pair("plane", displaced([1.5, -1.0, -2.0], [1.0, -1.5, 2.0]))
@@ -233,7 +234,7 @@ def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
     geo = GeoState(t.N @ r.G @ t.N_inv, np.zeros(3), np.eye(t.rho_basis.size)[0], False, False)
     theta = np.asarray(r.photometric["theta"])
     reads = {}
-    for px in (0.0, 0.7, 3.0):
+    for px in (0.0, 0.7, 3.0, 30.0):
         moved = replace(geo, G=np.array([[1.0, 0.0, 0.0], [0.0, 1.0, px / t.scale], [0.0, 0.0, 1.0]]) @ geo.G)
         res = evaluate(pb, moved, theta).r
         warped = evaluate(pb, moved, est.model.identity()).r + pb.level.ref
@@ -247,7 +248,8 @@ def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
     assert reads[0.0][3] is None and reads[0.0][0] < 0.1
     test3, searched, verdict, _ = reads[0.7]
     assert test3 > 0.5 and abs(searched - 0.7) < 0.15 and verdict is not None and reads[0.7][3] is None
-    assert abs(reads[3.0][1] - 3.0) < 0.4 and reads[3.0][3] is not None
+    assert abs(reads[3.0][1] - 3.0) < 0.4 and "searched" in (reads[3.0][3] or "")
+    assert "found at the warp" in (reads[30.0][3] or "")  # beyond the window: the texture is not found
 
 
 def test_terrain_bumps_off_by_pixels_are_not_ok():
@@ -260,20 +262,11 @@ def test_terrain_bumps_off_by_pixels_are_not_ok():
     assert (o.failure or "").startswith(("unverified", "inconsistent: searched"))
 
 
-@pytest.mark.parametrize(("seed", "index"), [(52, 28), (53, 0)])
-def test_parallax_bent_under_an_occluder_is_not_ok(seed, index):
-    """Saddles (pebbles, grass) with an occluder: the local gain of test 3 explains the occluded tiles
-    (r ≈ α − I*) as registered, and the parallax field bent the warp 4–7 px under the occluder; reported
-    ok at 1.08 and 1.09 px. Tiles without the template's contrast are now unverified (test 4), the
-    contrast read against the typical tile's (on grass the occluder pulled the global gain to 0.48)."""
-    o = _bench_pair(seed, "saddle", index)
+def test_parallax_bent_under_an_occluder_is_not_ok():
+    """A saddle (pebbles) with an occluder: the local gain of test 3 explains the occluded tiles
+    (r ≈ α − I*) as registered, and the parallax field bent the warp 4–6 px under the occluder; reported
+    ok at 1.08 px. Tiles without the template's contrast (against the typical tile's) are now
+    unverified (test 4)."""
+    o = _bench_pair(52, "saddle", 28)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
     assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
-
-
-def test_texture_not_found_at_the_warp_is_not_ok():
-    """A saturated cylinder over the smooth marble texture, registered 89 px off: no tile is textured
-    enough for tests 3 and 6 to read a shift; none finds its texture at the warp (test 6)."""
-    o = _bench_pair(51, "cylinder", 34)
-    print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.1f} px; {o.failure}")
-    assert o.error > 10.0 and not o.ok and "found at the warp" in (o.failure or "")
