@@ -35,12 +35,14 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
    read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
    several pixels leave residuals beyond the rejection point instead, which test 2 counts.
-4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read) no
-   residual checks the warp, and the parallax field ρ* e of (29) is free to bend it there (over a
-   photograph's flat sky, 4–8 px off while every textured tile read < 0.3 px; 60–70 px off over a
-   sky whose textured strip was half occluded).  At the centres of those tiles the warp may depart
-   from the homography that best fits it at the textured tiles' centres by at most
-   :data:`_MAX_BEND_PX` more than it does at the textured tiles themselves (the bend the residuals
+4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read), or the
+   current image shows less than :data:`_MIN_CONTRAST` of its contrast at the warp (an occluder: the
+   local gain of test 3 explains r ≈ α − I* as registered), no residual checks the warp, and the
+   parallax field ρ* e of (29) is free to bend it there (over a photograph's flat sky, 4–8 px off while
+   every textured tile read < 0.3 px; 60–70 px off over a sky whose textured strip was half occluded;
+   4–7 px under occluders over a saddle and a sphere cap).  At the centres of those tiles the warp may
+   depart from the homography that best fits it at the checked tiles' centres by at most
+   :data:`_MAX_BEND_PX` more than it does at the checked tiles themselves (the bend the residuals
    confirm); a planar warp passes by construction.  A true parallax that grows beyond that over a
    flat region is rejected too (a curved surface seen at a large motion): nothing in the images
    confirms it, and giving the extrapolation credit (a quadratic growth with the distance) let the
@@ -49,11 +51,17 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    fundamental matrix are evidence independent of the residuals: the warp must pass within
    :data:`_MAX_FEATURE_PX` of them (median).  A registration locked onto the wrong part of a
    low-texture image (an occluder over its texture, 111 px off) fits its residuals, not its matches.
+6. **Searched tiles** (``initialise`` only).  Each textured tile is moved over
+   the integer shifts of [−4, 4]² px and compared with the template under its own gain and bias
+   (:mod:`dvs_core.estimation.tile_search`); the RMS of the shifts that fit it best, refined to
+   subpixel, must stay within :data:`MAX_SEARCHED_PX`, the usable limit (terrain bumps 3–7 px off at
+   a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error); and the tiles whose
+   texture is found must hold :data:`_MIN_INLIERS` of the template's gradient energy, as in test 2 (over
+   a smooth marble texture, registrations 30–90 px off passed tests 0–5).
 """
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -63,13 +71,15 @@ from numpy.typing import NDArray
 
 from dvs_core.estimation.bases import PolyBasis
 from dvs_core.estimation.template import Level
+from dvs_core.estimation.tile_search import Search, searched_misregistration
 from dvs_core.estimation.warp import GeoState, project
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 __all__ = [
-    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "self_check", "warp_failure",
+    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "search_failure",
+    "search_tiles", "self_check", "shift_slack", "warp_failure",
 ]
 
 TUKEY = 4.685
@@ -85,12 +95,21 @@ _MIN_USABLE = 0.25
 """Share of the template that must be visible and unclipped for the check to read it."""
 _CLIP_LOW, _CLIP_HIGH = 0.5, 254.5
 _MAX_BEND_PX = 1.0
+_MIN_CONTRAST = 0.5
+"""Test 4: share κ of the template's local contrast a tile of the current image must show at the warp for
+its texture to check the warp, κ = 1 + γ (γ the local gain error of test 3) over its median over the
+textured tiles: an occluder or a patch the warp misses shows none (1 + γ ≈ 0: r ≈ α − I*), a light the
+gain surface cannot follow changes it by tens of %, and an occluder that pulls the gain of (30) to
+0.5 lowers every tile's 1 + γ alike."""
 _MAX_FEATURE_PX, _MIN_FEATURES = 2.0, 15
 """Test 5: 1 px the estimate may be off plus 1 px for the localisation of SIFT keypoints."""
 """Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
 extrapolation of the part they check: as far as an estimate may be off and still be used."""
 _TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
+MAX_SEARCHED_PX = 1.0
+"""Test 6: the usable limit itself, on the RMS of the searched shifts (current-image pixels), which is
+not a lower bound."""
 _MIN_GRADIENT = 1.0
 """Mean squared template gradient (grey²/px²) a tile needs in its weakest direction to be read: a 1 px
 shift then leaves a residual of at least 1 grey level RMS."""
@@ -122,6 +141,13 @@ def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bo
     channel."""
     with np.errstate(invalid="ignore"):
         return np.all(np.abs(r) <= TUKEY * sigma + slack, axis=0)
+
+
+def shift_slack(level: Level, px_per_level_px: float) -> F64:
+    """The residual (C, N) a misregistration of :data:`_SLACK_PX` full-resolution pixels leaves on a level:
+    0.5 px·|∇I*| (resampling and blur leave residuals ∝ |∇I*| at a correct estimate)."""
+    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
+    return _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
 
 
 def warp_failure(geo: GeoState, pn: F64, basis: PolyBasis) -> str | None:
@@ -197,14 +223,58 @@ def self_check(
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
-    bend, supported = _unverified_bend(level, geo, basis, level.to_level * px_per_level_px)
+    bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
-            f"unverified: where the template has no texture the parallax field bends the warp {bend:.1f} px "
-            f"away from the homography of the textured part (> {_MAX_BEND_PX} px more than the "
+            f"unverified: where the template has no texture or is hidden the parallax field bends the warp "
+            f"{bend:.1f} px away from the homography of the checked part (> {_MAX_BEND_PX} px more than the "
             f"{supported:.1f} px it bends there)"
         )
     return Check(failure, frac, shift)
+
+
+def search_failure(
+    level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
+) -> str | None:
+    """Test 6 (``initialise``) on the tiles searched for their texture (:func:`search_tiles`)."""
+    return _search_verdict(search_tiles(level, geo, r, basis, px_per_level_px, warped))
+
+
+def search_tiles(
+    level: Level, geo: GeoState, r: F32, basis: PolyBasis, px_per_level_px: float, warped: F32
+) -> Search:
+    """Test 6's measurement (:mod:`dvs_core.estimation.tile_search`), shifts in full-resolution px of the
+    current image over the tiles test 3 calls textured; ``r`` the residuals (C, N) at ``geo`` (for the
+    visible pixels), ``warped`` the current image sampled at the warp (for the clipped ones)."""
+    visible = np.all(np.isfinite(r), axis=0) & ~clipped_mask(warped)
+    A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
+    textured = _weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0)
+    seen = np.where(visible, warped, np.float32(np.nan))
+    scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
+    return searched_misregistration(level, seen, textured, A[:, 0, 0] + A[:, 1, 1], _TILES, scale)
+
+
+def _search_verdict(s: Search) -> str | None:
+    if s.found < _MIN_INLIERS:
+        return (
+            f"inconsistent: the template's texture is found at the warp in only {100 * s.found:.0f} % of "
+            f"its gradient energy (< {100 * _MIN_INLIERS:.0f} %)"
+        )
+    if s.rms_px > MAX_SEARCHED_PX:
+        return (
+            f"inconsistent: searched tile by tile, the template's texture lies {s.rms_px:.2f} px RMS away "
+            f"from the warp (> {MAX_SEARCHED_PX} px)"
+        )
+    return None
+
+
+def _magnification(geo: GeoState, basis: PolyBasis) -> float:
+    """Linear magnification of the warp (29) at the template's centre (current per template length)."""
+    h = 0.05
+    pts = np.array([[0.0, 0.0], [h, 0.0], [0.0, h]])
+    p, _ = project(geo.G, geo.e, pts, basis.values(pts) @ geo.c)
+    a, b = p[1] - p[0], p[2] - p[0]
+    return float(np.sqrt(abs(a[0] * b[1] - a[1] * b[0])) / h)
 
 
 def feature_failure(
@@ -227,16 +297,24 @@ def feature_failure(
 
 
 def _unverified_bend(
-    level: Level, geo: GeoState, basis: PolyBasis, px_per_unit: float
+    level: Level, geo: GeoState, basis: PolyBasis, r: F32, px_per_unit: float
 ) -> tuple[float, float]:
     """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
-    untextured tiles between the warp (29) and the homography that best fits it at the centres of the
-    textured ones.  ``supported``: the largest distance at those (the bend the residuals confirm)."""
+    unchecked tiles (untextured, or without the template's contrast at the warp) between the warp (29)
+    and the homography that best fits it at the centres of the checked ones.  ``supported``: the largest
+    distance at those (the bend the residuals confirm)."""
     if not np.any(geo.e != 0):
         return 0.0, 0.0  # a planar warp is a homography
-    centre, textured, flat = _tile_grid(level)
+    A, b, count, centre = _moments(level, r, np.all(np.isfinite(r), axis=0))
+    present = count >= _min_count(level)
+    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    gain = 1.0 + np.linalg.solve(A + 1e-9 * np.eye(4), b[:, :, None])[:, 3, 0]  # 1 + γ of test 3
+    if textured.any():  # κ: against the typical tile (an occluder pulls the global gain of (30) to 0.5)
+        textured &= gain >= _MIN_CONTRAST * float(np.median(gain[textured]))
+    flat = present & ~textured
     if not flat.any() or textured.sum() < 4:
         return 0.0, 0.0
+    centre = centre / np.maximum(count / r.shape[0], 1.0)[:, None]
     p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
     H, _ = cv2.findHomography(centre[textured], p[textured], 0)
     if H is None:
@@ -246,32 +324,14 @@ def _unverified_bend(
     return float(np.max(d[flat])), float(np.max(d[textured]))
 
 
-_GRIDS: dict[int, tuple[weakref.ref[Level], tuple[F64, NDArray[np.bool_], NDArray[np.bool_]]]] = {}
-"""The tile grid of test 4 per level (:func:`_tile_grid`), keyed by ``id`` while the level lives."""
-
-
 def _min_count(level: Level) -> float:
     """(pixel, channel) terms a tile needs to be read: a quarter of a full tile's share of the template."""
     return 0.25 * level.ref.shape[0] * len(level.pn) / _TILES**2
 
 
-def _tile_grid(level: Level) -> tuple[F64, NDArray[np.bool_], NDArray[np.bool_]]:
-    """Test 4's tiles of a level, which depend on the template alone: their centres (mean p* of their
-    pixels), the textured ones (weakest eigenvalue of Σ∇I*∇I*ᵀ ≥ :data:`_MIN_GRADIENT` per term) and
-    the flat ones (present but not textured); computed once per level."""
-    hit = _GRIDS.get(id(level))
-    if hit is not None and hit[0]() is level:
-        return hit[1]
-    C, N = level.ref.shape
-    every, r0 = np.ones(N, dtype=np.bool_), np.zeros((C, N), np.float32)  # b, unused here, is 0
-    to_level = np.float32(level.to_level)
-    A, _, count, centre = _tile_moments(level.pn, level.grad, level.ref, r0, every, to_level, _TILES)
-    present = count >= _min_count(level)
-    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
-    grid = (centre / np.maximum(count / C, 1.0)[:, None], textured, present & ~textured)
-    key = id(level)
-    _GRIDS[key] = (weakref.ref(level, lambda _: _GRIDS.pop(key, None)), grid)
-    return grid
+def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
+    """:func:`_tile_moments` of a level over the pixels ``sel``."""
+    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)
 
 
 def _weakest(S: F64) -> F64:

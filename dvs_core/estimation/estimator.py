@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
-from dvs_core.estimation.check import Check, feature_failure, self_check
+from dvs_core.estimation.check import Check, feature_failure, search_failure, self_check
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
@@ -163,6 +163,8 @@ class DirectEstimator:
                     c = np.eye(t.rho_basis.size)[k]
                     seeds.append((replace(planar.res.geo, c=c, e_free=True, c_free=True), planar.res.theta))
             parallax = self._multistart(pyr, seeds) if seeds else None
+            if parallax is not None and planar.res.failure is None and not parallax.res.rms <= planar.res.rms:
+                parallax = _best([parallax, self._parallax_from(pyr, planar)])  # it nests the planar fit
             if o.parallax == "on" and parallax is not None:
                 best = parallax
             elif parallax is not None:
@@ -171,7 +173,7 @@ class DirectEstimator:
         self._prior = None
         self._correction = float("inf")
         self._since_test = 0
-        failure = _failure(best) or self._feature_failure(best, fm)
+        failure = _failure(best) or self._feature_failure(best, fm) or self._search_failure(best)
         if failure is None:
             self._state = (replace(best.res.geo, e_free=not self.planar, c_free=False), best.res.theta)
             if not self.planar:
@@ -187,6 +189,12 @@ class DirectEstimator:
         inl = fm.H_inliers | fm.F_inliers
         ref, cur = t.to_normalised(fm.ref[inl]), t.to_normalised(fm.cur[inl])
         return feature_failure(fit.res.geo, t.rho_basis, ref, cur, t.scale)
+
+    def _search_failure(self, fit: _Fit) -> str | None:
+        """Test 6 of the self-check: the tiles searched for their texture around the warp."""
+        assert fit.res.residuals is not None and fit.res.warped is not None
+        basis = self.template.rho_basis
+        return search_failure(fit.level, fit.res.geo, fit.res.residuals, basis, 1.0, fit.res.warped)
 
     def refine(
         self,

@@ -1,7 +1,9 @@
 """Planar or parallax: the model choice of ``parallax="auto"`` by a penalised direct cost (BIC).
 
 Both models are fitted by the direct cost (32).  On the finest level, over the pixels that both fits see
-and both explain (residual within 4.685 σ under each, σ = 1.4826·MAD of the parallax fit's residuals),
+and both explain (residual within 4.685 σ + 0.5 px·|∇I*| under each, the self-check's inlier rule, σ =
+1.4826·MAD of the parallax fit's residuals: without the gradient term, on a photograph with flat parts σ
+sits near the quantisation floor and the textured pixels, where the parallax shows, drop out),
 RSS_pl and RSS_par are the sums of squared residuals.  For Gaussian residuals the log-likelihood ratio
 of the nested models is (n/2)·ln(RSS_pl / RSS_par), and Schwarz's criterion keeps the parallax model iff
 
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.estimation.check import inlier_mask, robust_scale
+from dvs_core.estimation.check import inlier_mask, robust_scale, shift_slack
 from dvs_core.estimation.template import Level
 
 F32 = NDArray[np.float32]
@@ -48,7 +50,8 @@ class ModelChoice:
 def choose_parallax(level: Level, r_planar: F32, r_parallax: F32, extra_params: int) -> ModelChoice:
     """Schwarz's test of the module docstring on the finest-level residuals (C, N) of both fits."""
     sigma = robust_scale(r_parallax)
-    both = inlier_mask(r_parallax, sigma) & inlier_mask(r_planar, sigma)
+    slack = shift_slack(level, 2.0**level.index)
+    both = inlier_mask(r_parallax, sigma, slack) & inlier_mask(r_planar, sigma, slack)
     n = int(both.sum()) * r_parallax.shape[0]
     if n < 10 * extra_params:
         return ModelChoice(False, float("nan"), float("nan"), float("nan"), float("nan"))
