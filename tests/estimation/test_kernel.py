@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from scenes import K_HAT
 
-from dvs_core.estimation import DirectEstimator, EstimatorOptions
+from dvs_core import parallel
+from dvs_core.estimation import DirectEstimator, EstimatorOptions, solver
 from dvs_core.estimation.solver import evaluate
 from dvs_core.estimation.warp import GeoState, tangent_basis
 from dvs_core.geometry import sl3_exp
@@ -88,3 +89,25 @@ def test_tracking_from_the_converged_estimate_stops_at_once_and_keeps_the_estima
     r = est.track(cur)
     assert r.ok and r.converged and r.iterations <= 2
     assert np.abs(r.warp(p) - r0.warp(p)).max() < 0.01
+
+
+def test_the_pass_split_over_two_threads_equals_the_one_thread_pass(monkeypatch):
+    """The fused pass in parts taken by two threads (dvs_core.parallel) gives the one-call pass: the same
+    residuals and samples bit for bit, the same sums to float32 rounding."""
+    ref, cur = _images(True, (0.6, -0.4))
+    opts = EstimatorOptions(parallax="on", photometric="surface", color=True, pyramid_levels=1)
+    est = DirectEstimator(ref, REGION, K_HAT, options=opts)
+    pb = est._problem(est._pyramid(cur, 1), 0, None)
+    c = np.zeros(est.template.rho_basis.size)
+    geo = GeoState(np.eye(3), np.array([1e-3, -1e-3, 5e-4]), c, True, True)
+    theta = est.model.identity()
+    assert parallel.two_cores() and len(pb.level.pn) // solver._SPLIT_MIN >= solver._PARTS
+    split = evaluate(pb, geo, theta)
+    monkeypatch.setattr(parallel, "_POOL", None)
+    whole = evaluate(pb, geo, theta)
+    assert np.array_equal(split.r, whole.r, equal_nan=True)
+    assert np.array_equal(split.warped, whole.warped, equal_nan=True)
+    assert np.array_equal(split.visible, whole.visible) and split.n_visible == whole.n_visible
+    np.testing.assert_allclose(split.H, whole.H, rtol=1e-5, atol=1e-6 * np.abs(whole.H).max())
+    np.testing.assert_allclose(split.b, whole.b, rtol=1e-5, atol=1e-6 * np.abs(whole.b).max())
+    assert split.cost == pytest.approx(whole.cost, rel=1e-6)
