@@ -248,7 +248,7 @@ def search_tiles(
     visible pixels), ``warped`` the current image sampled at the warp (for the clipped ones)."""
     visible = np.all(np.isfinite(r), axis=0) & ~clipped_mask(warped)
     A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
-    textured = _weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0)
+    textured = _textured(A, count)
     seen = np.where(visible, warped, np.float32(np.nan))
     scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
     return searched_misregistration(level, seen, textured, A[:, 0, 0] + A[:, 1, 1], _TILES, scale)
@@ -307,7 +307,7 @@ def _unverified_bend(
         return 0.0, 0.0  # a planar warp is a homography
     A, b, count, centre = _moments(level, r, np.all(np.isfinite(r), axis=0))
     present = count >= _min_count(level)
-    textured = present & (_weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0))
+    textured = present & _textured(A, count)
     gain = 1.0 + np.linalg.solve(A + 1e-9 * np.eye(4), b[:, :, None])[:, 3, 0]  # 1 + γ of test 3
     if textured.any():  # κ: against the typical tile (an occluder pulls the global gain of (30) to 0.5)
         textured &= gain >= _MIN_CONTRAST * float(np.median(gain[textured]))
@@ -332,6 +332,12 @@ def _min_count(level: Level) -> float:
 def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
     """:func:`_tile_moments` of a level over the pixels ``sel``."""
     return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)
+
+
+def _textured(A: F64, count: F64) -> NDArray[np.bool_]:
+    """Tiles whose template gradient reads a shift in every direction: the weakest eigenvalue of their
+    gradient moments (A's δ block) at least :data:`_MIN_GRADIENT` per (pixel, channel) term."""
+    return _weakest(A[:, :2, :2]) >= _MIN_GRADIENT * np.maximum(count, 1.0)
 
 
 def _weakest(S: F64) -> F64:
@@ -371,8 +377,7 @@ def _tile_of(pn, n, k):  # type: ignore[no-untyped-def]  # pragma: no cover - ji
 @numba.njit(cache=True, nogil=True, inline="always")
 def _accumulate(A, b, count, t, grad, ref, r, n, to_level, f):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Add pixel n's terms, one per channel, to tile t's moments: f = (g_u, g_v, 1, I*) (g = ∇I* in level
-    pixels), A += f fᵀ, b += f r (a non-finite residual counts as 0),
-    count += 1."""
+    pixels), A += f fᵀ, b += f r (a non-finite residual counts as 0), count += 1."""
     for ch in range(r.shape[0]):
         f[0] = grad[ch, n, 0] / to_level
         f[1] = grad[ch, n, 1] / to_level
@@ -385,7 +390,6 @@ def _accumulate(A, b, count, t, grad, ref, r, n, to_level, f):  # type: ignore[n
             for j in range(4):
                 A[t, i, j] += f[i] * f[j]
         count[t] += 1.0
-
 
 
 @numba.njit(cache=True, nogil=True)
