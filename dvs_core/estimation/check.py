@@ -251,7 +251,8 @@ def search_tiles(
     textured = _textured(A, count)
     seen = np.where(visible, warped, np.float32(np.nan))
     scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
-    return searched_misregistration(level, seen, textured, A[:, 0, 0] + A[:, 1, 1], _TILES, scale)
+    energy = A[:, 0, 0] + A[:, 1, 1]
+    return searched_misregistration(level, seen, textured, energy, _TILES, _min_count(level), scale)
 
 
 def _search_verdict(s: Search) -> str | None:

@@ -55,12 +55,19 @@ class Search(NamedTuple):
 
 
 def searched_misregistration(
-    level: Level, warped: F32, textured: NDArray[np.bool_], energy: F64, tiles: int, magnification: float
+    level: Level,
+    warped: F32,
+    textured: NDArray[np.bool_],
+    energy: F64,
+    tiles: int,
+    min_count: float,
+    magnification: float,
 ) -> Search:
     """The searched shifts of the ``tiles`` × ``tiles`` grid (module docstring): their RMS over the
     ``textured`` tiles whose texture is found (count-weighted, in ``magnification`` units per template
-    pixel), and the share of ``energy`` (per tile) in the tiles whose texture is found; ``warped`` is
-    I(w(p*)) (C, N) on the level's pixels, NaN where it says nothing (not visible, clipped)."""
+    pixel), and the share of ``energy`` (per tile) in the tiles whose texture is found, over the tiles
+    seen in at least ``min_count`` (pixel, channel) terms; ``warped`` is I(w(p*)) (C, N) on the level's
+    pixels, NaN where it says nothing (not visible, clipped)."""
     _, _, bw, bh = level.box
     C = warped.shape[0]
     T = np.full((C, bh * bw), np.nan, np.float32)
@@ -80,7 +87,7 @@ def searched_misregistration(
     best = np.argmin(np.where(np.isfinite(mse), mse, np.inf).reshape(side * side, -1), axis=0)
     iy, ix = np.divmod(best, side)
     t = np.arange(k * k)
-    seen = count >= 0.25 * C * len(level.pn) / k**2
+    seen = count >= min_count
     found = seen & (rho2.reshape(side, side, k * k)[iy, ix, t] >= MIN_MATCH)
     share = float(np.sum(energy[found]) / max(np.sum(energy[seen]), 1e-12))
     read = textured & found
