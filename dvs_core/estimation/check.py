@@ -58,6 +58,18 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error); and the tiles whose
    texture is found must hold :data:`_MIN_INLIERS` of the template's gradient energy, as in test 2 (over
    a smooth marble texture, registrations 30–90 px off passed tests 0–5).
+7. **A second explanation** (``initialise``, a planar fit chosen by ``parallax="auto"``).  The parallax
+   fit of the same pair is another warp the data may hold.  When its residuals pass tests 0–3 as well,
+   the residuals accept both, and test 4 shows only that the parallax fit's departure from a
+   homography is unconfirmed where nothing is textured or seen; the planar fit's absence of departure
+   there is unconfirmed just as much (a planar warp passes test 4 by construction).  If the parallax
+   fit were the right one, the planar fit would be off by the distance between the two warps, so the
+   planar fit is usable only if that distance, RMS over the template (the measure of the usable limit),
+   stays within :data:`MAX_DISAGREEMENT_PX`, the limit itself.  Where the images do decide (the
+   parallax fit fails tests 0–3), the planar fit stands.  Without this test, planar fits of a cylinder
+   seen at a large motion (2.3 px off: the parallax fit, 0.12 px off, was 2.3 px RMS away) and of an
+   occluded saddle (1.4 px off; the parallax fit bent 14 px RMS under the occluder) passed tests 0–6:
+   their error lay where no tile reads it.
 """
 
 from __future__ import annotations
@@ -78,8 +90,8 @@ F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 __all__ = [
-    "Check", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale", "search_failure",
-    "search_tiles", "self_check", "shift_slack", "warp_failure",
+    "Check", "ambiguity_failure", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale",
+    "search_failure", "search_tiles", "self_check", "shift_slack", "warp_failure",
 ]
 
 TUKEY = 4.685
@@ -126,6 +138,8 @@ class Check:
     """Share of the visible template's gradient energy within the rejection point (test 2)."""
     misregistration_px: float
     """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
+    residuals_fit: bool = False
+    """Tests 0–3 pass: the residuals accept the warp (test 4 may still refuse what they cannot see)."""
 
 
 def robust_scale(r: F32) -> float:
@@ -223,6 +237,7 @@ def self_check(
             f"inconsistent: the residuals show a local misregistration of {shift:.2f} px RMS over the "
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
+    residuals_fit = failure is None
     bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
@@ -230,7 +245,7 @@ def self_check(
             f"{bend:.1f} px away from the homography of the checked part (> {_MAX_BEND_PX} px more than the "
             f"{supported:.1f} px it bends there)"
         )
-    return Check(failure, frac, shift)
+    return Check(failure, frac, shift, residuals_fit)
 
 
 def search_failure(
@@ -294,6 +309,28 @@ def feature_failure(
     return (
         f"inconsistent: the warp passes {d:.1f} px (median) from the {len(ref_n)} RANSAC-consistent feature "
         f"matches (> {_MAX_FEATURE_PX} px)"
+    )
+
+
+MAX_DISAGREEMENT_PX = 1.0
+"""Test 7: RMS distance (full-resolution px) over the template between the planar fit and a parallax fit
+the residuals accept as well: the usable limit, the planar fit's error if the parallax fit is right."""
+
+
+def ambiguity_failure(
+    planar: GeoState, alternative: GeoState, basis: PolyBasis, pn: F64, px_per_unit: float
+) -> str | None:
+    """Test 7 (``initialise``): None if the warp of ``alternative`` (a parallax fit whose residuals pass
+    tests 0–3) stays within :data:`MAX_DISAGREEMENT_PX` RMS of the ``planar`` one over the template
+    points ``pn`` (normalised; ``px_per_unit`` converts to pixels)."""
+    p_pl, _ = project(planar.G, planar.e, pn, np.zeros(len(pn)))
+    p_alt, _ = project(alternative.G, alternative.e, pn, basis.values(pn) @ alternative.c)
+    d = float(np.sqrt(np.mean(np.sum((p_pl - p_alt) ** 2, axis=1)))) * px_per_unit
+    if np.isfinite(d) and d <= MAX_DISAGREEMENT_PX:
+        return None
+    return (
+        f"ambiguous: a parallax warp the residuals accept as well lies {d:.1f} px RMS from the planar one "
+        f"(> {MAX_DISAGREEMENT_PX} px); what tells them apart is not seen or not textured"
     )
 
 

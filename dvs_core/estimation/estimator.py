@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
-from dvs_core.estimation.check import Check, feature_failure, search_failure, self_check
+from dvs_core.estimation.check import Check, ambiguity_failure, feature_failure, search_failure, self_check
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
@@ -138,7 +138,9 @@ class DirectEstimator:
         matrix F (:func:`parallax_seed`) and from the planar fit (e = 0, ρ* along the first basis
         function).  The parallax model is always fitted unless ``parallax="off"``; of its fits the one
         of lowest cost is kept, and with ``"auto"`` it is compared with the planar fit by the penalised
-        cost of :mod:`dvs_core.estimation.selection`.
+        cost of :mod:`dvs_core.estimation.selection`.  A planar choice must then pass test 7 (no parallax
+        fit the residuals accept lies more than 1 px from it); a planar choice the self-check refuses gives
+        way to the parallax fit when that one passes every test.
         """
         t0 = time.perf_counter()
         t = self.template
@@ -152,7 +154,7 @@ class DirectEstimator:
         G_h = sl3_normalise(t.N @ fm.H @ t.N_inv) if fm is not None and fm.H is not None else np.eye(3)
         c0 = np.eye(t.rho_basis.size)[0]
         planar = self._register(pyr, GeoState(G_h, np.zeros(3), c0, False, False), None, all_levels, None)
-        best = planar
+        best, parallax = planar, None
         if o.parallax != "off":
             seeds: list[tuple[GeoState, F64 | None]] = []
             seed = self._parallax_seed(fm)
@@ -169,17 +171,34 @@ class DirectEstimator:
                 best = parallax
             elif parallax is not None:
                 best = self._choose(planar, parallax)
+        failure = self._verdict(best, fm)
+        if o.parallax == "auto" and parallax is not None and best is planar:
+            if failure is None:
+                failure = self._ambiguity_failure(planar, parallax)
+            elif self._verdict(parallax, fm) is None:  # the planar fit is refused, the parallax fit usable
+                best, failure = parallax, None
         self.planar = bool(np.all(best.res.geo.e == 0))
         self._prior = None
         self._correction = float("inf")
         self._since_test = 0
-        failure = _failure(best) or self._feature_failure(best, fm) or self._search_failure(best)
         if failure is None:
             self._state = (replace(best.res.geo, e_free=not self.planar, c_free=False), best.res.theta)
             if not self.planar:
                 self._prior = _prior(best.res.geo.c, best.info)
         reg = self._result(best, t0)
         return reg if reg.failure == failure else replace(reg, failure=failure)
+
+    def _verdict(self, fit: _Fit, fm: FeatureMatch | None) -> str | None:
+        """Why ``fit`` is not usable after ``initialise`` (tests 0–6 of the self-check), or None."""
+        return _failure(fit) or self._feature_failure(fit, fm) or self._search_failure(fit)
+
+    def _ambiguity_failure(self, planar: _Fit, parallax: _Fit) -> str | None:
+        """Test 7 of the self-check: the planar fit against a parallax fit its residuals accept as well."""
+        if parallax.res.failure is not None or parallax.check is None or not parallax.check.residuals_fit:
+            return None  # the images tell the parallax fit apart
+        t = self.template
+        pn = t.levels[0].pn[::4]
+        return ambiguity_failure(planar.res.geo, parallax.res.geo, t.rho_basis, pn, t.scale)
 
     def _feature_failure(self, fit: _Fit, fm: FeatureMatch | None) -> str | None:
         """Test 5 of the self-check: the warp against the RANSAC-consistent matches (``feature_failure``)."""
