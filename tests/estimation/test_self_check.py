@@ -12,7 +12,7 @@ from dvs_core.bench import generalisation
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.check import self_check
 from dvs_core.estimation.solver import evaluate
-from dvs_core.estimation.warp import GeoState
+from dvs_core.estimation.warp import GeoState, project
 from dvs_core.world.groundtruth import true_correspondences
 from dvs_core.world.lighting import Lighting, Spot
 
@@ -270,3 +270,43 @@ def test_parallax_bent_under_an_occluder_is_not_ok():
     o = _bench_pair(52, "saddle", 28)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, error {o.error:.2f} px; {o.failure}")
     assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "unverified" in (o.failure or "")
+
+
+def _warp_at(geo: GeoState, t, pn: np.ndarray) -> np.ndarray:
+    """The warp (29) of ``geo`` at the normalised template points ``pn``."""
+    return project(geo.G, geo.e, pn, t.rho_basis.values(pn) @ geo.c)[0]
+
+
+def test_ambiguity_reads_the_planar_fits_error_when_the_parallax_fit_is_right():
+    """Test 7 on a real rendered saddle pair: the distance between the planar and the parallax fit
+    (0.03 px off) is the planar fit's error to within the parallax fit's; the planar warp moved 1.5 px
+    away from the parallax one is refused as ambiguous."""
+    from dvs_core.estimation.check import ambiguity_failure
+
+    pr = pair("saddle", displaced(*SMALL))
+    fits = {}
+    for mode in ("off", "on"):
+        est = DirectEstimator(pr.ref.image, REGION, K_HAT, options=EstimatorOptions(parallax=mode))
+        r = est.initialise(pr.cur.image)
+        t = est.template
+        geo = GeoState(t.N @ r.G @ t.N_inv, t.N @ r.e, r.coefficients, False, False)
+        fits[mode] = (geo, pr.error(r))
+    (planar, err_pl), (parallax, err_par) = fits["off"], fits["on"]
+    pn = t.levels[0].pn
+    d = float(np.sqrt(np.mean(np.sum((_warp_at(planar, t, pn) - _warp_at(parallax, t, pn)) ** 2, axis=1))))
+    print(f"planar {err_pl:.3f} px off, parallax {err_par:.3f} px off, {d * t.scale:.3f} px apart")
+    assert err_par < 0.05 and 0.1 < err_pl < 1.0
+    assert abs(d * t.scale - err_pl) < err_par + 0.01
+    assert ambiguity_failure(planar, parallax, t.rho_basis, pn, t.scale) is None
+    shift = np.array([[1.0, 0.0, 1.5 / t.scale], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    moved = replace(planar, G=shift @ planar.G)
+    assert "ambiguous" in (ambiguity_failure(moved, parallax, t.rho_basis, pn, t.scale) or "")
+
+
+def test_planar_fit_of_an_occluded_saddle_a_parallax_fit_contradicts_is_not_ok():
+    """An occluded saddle (astronaut), fresh seed 57: the planar fit, 1.37 px off, passed tests 0–6 (the
+    error lies under the occluder); the parallax fit, which its residuals accept as well, lies 15 px RMS
+    away, so nothing seen tells the two apart (test 7)."""
+    o = _bench_pair(57, "saddle", 8)
+    print(f"{o.condition} / {o.texture}: ok={o.ok}, planar={o.planar}, error {o.error:.2f} px; {o.failure}")
+    assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "ambiguous" in (o.failure or "")
