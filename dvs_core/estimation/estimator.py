@@ -139,8 +139,8 @@ class DirectEstimator:
         function).  The parallax model is always fitted unless ``parallax="off"``; of its fits the one
         of lowest cost is kept, and with ``"auto"`` it is compared with the planar fit by the penalised
         cost of :mod:`dvs_core.estimation.selection`.  A planar choice must then pass test 7 (no parallax
-        fit the residuals accept lies more than 1 px from it); a planar choice the self-check refuses gives
-        way to the parallax fit when that one passes every test.
+        fit the residuals accept lies more than 1 px from it); a planar choice the self-check refuses
+        (tests 0–7) gives way to the parallax fit when that one passes tests 0–6.
         """
         t0 = time.perf_counter()
         t = self.template
@@ -173,9 +173,8 @@ class DirectEstimator:
                 best = self._choose(planar, parallax)
         failure = self._verdict(best, fm)
         if o.parallax == "auto" and parallax is not None and best is planar:
-            if failure is None:
-                failure = self._ambiguity_failure(planar, parallax)
-            elif self._verdict(parallax, fm) is None:  # the planar fit is refused, the parallax fit usable
+            failure = failure or self._ambiguity_failure(planar, parallax)
+            if failure is not None and self._verdict(parallax, fm) is None:  # it nests the planar model
                 best, failure = parallax, None
         self.planar = bool(np.all(best.res.geo.e == 0))
         self._prior = None
