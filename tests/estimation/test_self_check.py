@@ -310,3 +310,29 @@ def test_planar_fit_of_an_occluded_saddle_a_parallax_fit_contradicts_is_not_ok()
     o = _bench_pair(57, "saddle", 8)
     print(f"{o.condition} / {o.texture}: ok={o.ok}, planar={o.planar}, error {o.error:.2f} px; {o.failure}")
     assert o.condition == "occluder" and o.error > 1.0 and not o.ok and "ambiguous" in (o.failure or "")
+
+
+def test_refused_planar_start_gives_way_to_a_usable_parallax_fit():
+    """A random Fig. 2-sized start of the sweep (320×240, sweep seed 3, sample 52): the penalised cost chose
+    the planar fit, 0.60 px off, which test 3 reads at 0.66 px and refuses, and the run stopped at step 1;
+    the parallax fit, 0.03 px off, passes every test and is now returned."""
+    from dvs_core.scenarios import load_scenario
+    from dvs_core.sim.loop import Simulation
+
+    start = {
+        "camera.width": 320, "camera.height": 240, "camera.au": 250, "camera.av": 250, "world.seed": 3,
+        "initial.translation_cm": [-29.052, -16.782, -60.240],
+        "initial.rotation_deg": [-5.333, 16.560, 6.708],
+        "assumed.au": 372.63, "assumed.av": 272.78, "assumed.u0": 154.17, "assumed.v0": 102.41,
+    }  # fmt: skip
+    sim = Simulation(load_scenario("paper-fig2-saddle").with_overrides(start))
+    reg = sim.step().registration
+    ref, cur = sim.reference_frame, sim.current_frame
+    pix, ok = true_correspondences(ref, cur.T_wc, renderer=sim.renderer)
+    x0, y0, w, h = sim.template_box
+    grid = np.zeros(ref.image.shape[:2], dtype=bool)
+    grid[y0 : y0 + h, x0 : x0 + w] = True
+    sel = grid.ravel() & ok
+    err = float(np.sqrt(np.mean(np.sum((reg.warp(ref.camera.pixel_grid()[sel]) - pix[sel]) ** 2, axis=1))))
+    print(f"ok={reg.ok}, planar={reg.planar}, error {err:.3f} px; {reg.failure}")
+    assert reg.ok and not reg.planar and err < 0.1
