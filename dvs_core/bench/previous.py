@@ -208,8 +208,9 @@ class PreviousRenderer(Renderer):
     def _barycentrics(self, tri: NDArray[np.int32], bary: NDArray[np.float64]) -> NDArray[np.float64]:
         return bary  # that commit's rasteriser stored them per pixel
 
-    def _sample(self, tri, bary, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
+    def _sample(self, raster, R, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
+        zbuf, tri, bary = raster
         _texture(
-            tri, bary, zbuf, self._faces, self._uv, face_n, self._texdens, self._face_obj, camera.K_inv,
-            float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, image,
+            tri, bary, zbuf, self._faces, self._uv, self._fnorm @ R, self._texdens, self._face_obj,
+            camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, image,
         )  # fmt: skip

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from dvs_core.world.parallel import BAND, run_parts
 
-__all__ = ["finish", "standard_normal"]
+__all__ = ["finish", "finish_rows", "standard_normal"]
 
 _R = 3.6541528853610088
 """Start of the ziggurat's tail (its base layer ends there)."""
@@ -99,21 +99,28 @@ def _slow(seed, k):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True, nogil=True)
-def _finish(image, sigma, seed, quantise, band, part, parts):  # type: ignore[no-untyped-def]
-    """image (H, M) float32 in place, rows in bands of ``band`` (band b ≡ part mod parts): + σ·noise
-    (as float32, as the previous renderer added numpy's), clip to [0, 255], round when ``quantise``."""
-    height, m = image.shape
-    for b in range(part, (height + band - 1) // band, parts):
-        for r in range(b * band, min((b + 1) * band, height)):
-            for c in range(m):
-                v = image[r, c]
-                if sigma > 0.0:
-                    v += np.float32(sigma * _normal(seed, r * m + c))
-                if v < 0.0:
-                    v = np.float32(0.0)
-                elif v > 255.0:
-                    v = np.float32(255.0)
-                image[r, c] = np.rint(v) if quantise else v
+def finish_rows(image, sigma, seed, quantise, r0, r1):  # type: ignore[no-untyped-def]
+    """Rows r0 … r1 − 1 of image (H, M) float32 in place: + σ·noise (as float32, as the previous renderer
+    added numpy's), clip to [0, 255], round when ``quantise``."""
+    m = image.shape[1]
+    for r in range(r0, r1):
+        for c in range(m):
+            v = image[r, c]
+            if sigma > 0.0:
+                v += np.float32(sigma * _normal(seed, r * m + c))
+            if v < 0.0:
+                v = np.float32(0.0)
+            elif v > 255.0:
+                v = np.float32(255.0)
+            image[r, c] = np.rint(v) if quantise else v
+
+
+@numba.njit(cache=True, nogil=True)
+def _finish(image, sigma, seed, quantise, part, parts):  # type: ignore[no-untyped-def]
+    """:func:`finish_rows` over bands of :data:`BAND` rows (band b ≡ part mod parts)."""
+    height = image.shape[0]
+    for b in range(part, (height + BAND - 1) // BAND, parts):
+        finish_rows(image, sigma, seed, quantise, b * BAND, min((b + 1) * BAND, height))
 
 
 def finish(image: NDArray[np.float32], sigma: float, seed: int, quantise: bool) -> None:
@@ -122,7 +129,7 @@ def finish(image: NDArray[np.float32], sigma: float, seed: int, quantise: bool) 
     if image.dtype != np.float32 or not image.flags.c_contiguous:
         raise ValueError("finish needs a C-contiguous float32 image")
     flat = image.reshape(image.shape[0], -1)
-    run_parts(_finish, flat, float(sigma), np.uint64(seed), bool(quantise), BAND)
+    run_parts(_finish, flat, float(sigma), np.uint64(seed), bool(quantise))
 
 
 def standard_normal(seed: int, n: int) -> NDArray[np.float64]:

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from dvs_core.world.parallel import BAND, run_parts
 
-__all__ = ["barycentrics", "rasterise", "warm_up"]
+__all__ = ["barycentrics", "bins", "rasterise", "scan", "scan_band", "warm_up"]
 
 _SPAN_MIN = 6
 """Boxes at most this many columns wide are scanned whole (finding the span would cost more)."""
@@ -119,43 +119,66 @@ def _span(e, s, r, c0, c1):  # type: ignore[no-untyped-def]
     return int(lo), int(hi)
 
 
-@numba.njit(cache=True, nogil=True)
-def _scan(coef, box, near, zbuf, tri, part, parts):  # type: ignore[no-untyped-def]
-    """Z-buffer the faces in order over this part's rows (bands b ≡ part mod parts): depth and face."""
-    height, width = zbuf.shape
+@numba.njit(cache=True)
+def bins(box, height):  # type: ignore[no-untyped-def]
+    """The faces of each band of :data:`BAND` rows, in face order: band b's are
+    ``order[start[b]:start[b + 1]]`` (a face whose box spans several bands is in each of them)."""
     n_bands = (height + BAND - 1) // BAND
-    for b in range(part, n_bands, parts):
-        for r in range(b * BAND, min((b + 1) * BAND, height)):
-            for c in range(width):
-                zbuf[r, c] = np.inf
-                tri[r, c] = -1
-    for f in range(coef.shape[0]):
-        c0, c1, r0, r1 = box[f, 0], box[f, 1], box[f, 2], box[f, 3]
-        if c0 > c1:
-            continue
+    start = np.zeros(n_bands + 1, np.int64)
+    for f in range(box.shape[0]):
+        if box[f, 0] <= box[f, 1]:
+            for b in range(box[f, 2] // BAND, box[f, 3] // BAND + 1):
+                start[b + 1] += 1
+    for b in range(n_bands):
+        start[b + 1] += start[b]
+    order = np.empty(start[n_bands], np.int64)
+    fill = start[:n_bands].copy()
+    for f in range(box.shape[0]):
+        if box[f, 0] <= box[f, 1]:
+            for b in range(box[f, 2] // BAND, box[f, 3] // BAND + 1):
+                order[fill[b]] = f
+                fill[b] += 1
+    return start, order
+
+
+@numba.njit(cache=True, nogil=True)
+def scan_band(coef, box, start, order, near, zbuf, tri, b):  # type: ignore[no-untyped-def]
+    """Z-buffer band b's faces (:func:`bins`) in order over its rows: depth and face per pixel."""
+    height, width = zbuf.shape
+    top, bottom = b * BAND, min((b + 1) * BAND, height) - 1
+    for r in range(top, bottom + 1):
+        for c in range(width):
+            zbuf[r, c] = np.inf
+            tri[r, c] = -1
+    for i in range(start[b], start[b + 1]):
+        f = order[i]
+        c0, c1 = box[f, 0], box[f, 1]
         e = coef[f]
         num = e[12]
         s = 1.0 if num > 0.0 else -1.0  # a hit in front (z > 0) has sign(dᵀn) = sign(num)
-        b = r0 // BAND
-        b += (part - b) % parts
-        while b * BAND <= r1:
-            for r in range(max(r0, b * BAND), min(r1, b * BAND + BAND - 1) + 1):
-                lo, hi = (c0, c1) if c1 - c0 < _SPAN_MIN else _span(e, s, r, c0, c1)
-                for c in range(lo, hi + 1):
-                    den = e[9] * c + e[10] * r + e[11]
-                    if not s * den > 0.0:
-                        continue
-                    n0 = e[0] * c + e[1] * r + e[2]
-                    n1 = e[3] * c + e[4] * r + e[5]
-                    n2 = e[6] * c + e[7] * r + e[8]
-                    if s * n0 < 0.0 or s * n1 < 0.0 or s * n2 < 0.0:  # a barycentric b_i = n_i/den < 0
-                        continue
-                    z = num / den
-                    if z < near or z >= zbuf[r, c]:
-                        continue
-                    zbuf[r, c] = z
-                    tri[r, c] = f
-            b += parts
+        for r in range(max(box[f, 2], top), min(box[f, 3], bottom) + 1):
+            lo, hi = (c0, c1) if c1 - c0 < _SPAN_MIN else _span(e, s, r, c0, c1)
+            for c in range(lo, hi + 1):
+                den = e[9] * c + e[10] * r + e[11]
+                if not s * den > 0.0:
+                    continue
+                n0 = e[0] * c + e[1] * r + e[2]
+                n1 = e[3] * c + e[4] * r + e[5]
+                n2 = e[6] * c + e[7] * r + e[8]
+                if s * n0 < 0.0 or s * n1 < 0.0 or s * n2 < 0.0:  # a barycentric b_i = n_i/den < 0
+                    continue
+                z = num / den
+                if z < near or z >= zbuf[r, c]:
+                    continue
+                zbuf[r, c] = z
+                tri[r, c] = f
+
+
+@numba.njit(cache=True, nogil=True)
+def _scan(coef, box, start, order, near, zbuf, tri, part, parts):  # type: ignore[no-untyped-def]
+    """:func:`scan_band` over this part's bands (b ≡ part mod parts)."""
+    for b in range(part, start.size - 1, parts):
+        scan_band(coef, box, start, order, near, zbuf, tri, b)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -201,10 +224,18 @@ def rasterise(
         _setup, np.ascontiguousarray(verts_cam, dtype=np.float64), faces, K, np.linalg.inv(K),
         width, height, float(near), coef, box,
     )  # fmt: skip
+    return (*scan(coef, box, width, height, near), coef)
+
+
+def scan(
+    coef: NDArray[np.float64], box: NDArray[np.int64], width: int, height: int, near: float
+) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+    """The z-buffer (depth, np.inf where empty) and triangle per pixel (−1) of faces set up by
+    :func:`_setup` (``coef`` may carry more columns after its 13)."""
     zbuf = np.empty((height, width))
     tri = np.empty((height, width), dtype=np.int32)
-    run_parts(_scan, coef, box, float(near), zbuf, tri)
-    return zbuf, tri, coef
+    run_parts(_scan, coef, box, *bins(box, height), float(near), zbuf, tri)
+    return zbuf, tri
 
 
 def barycentrics(coef: NDArray[np.float64], tri: NDArray[np.int32]) -> NDArray[np.float64]:

@@ -24,9 +24,9 @@ from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
-from dvs_core.world.noise import finish
+from dvs_core.world.noise import finish, finish_rows
 from dvs_core.world.parallel import BAND, run_parts
-from dvs_core.world.raster import barycentrics, rasterise, warm_up
+from dvs_core.world.raster import _setup, barycentrics, bins, scan, scan_band, warm_up
 from dvs_core.world.scene import Scene
 
 F32 = NDArray[np.float32]
@@ -144,74 +144,162 @@ def _params(meta, table, k, lv):  # type: ignore[no-untyped-def]
     return meta[k, lv, 0], meta[k, lv, 1], meta[k, lv, 2], table[k, lv, 0], table[k, lv, 1], meta[k, lv, 4]
 
 
-@numba.njit(cache=True, nogil=True)
-def _texture(  # type: ignore[no-untyped-def]
-    tri, coef, zbuf, face_uv, face_n, texdens, face_obj, kinv, focal, tex, meta, table, out, part, parts
-):
-    """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels), over the
-    rows of ``part`` (bands b ≡ part mod parts, :mod:`dvs_core.world.parallel`).
+_LOG2_TERMS = tuple(2.0 / (k * np.log(2.0)) for k in (1, 3, 5, 7, 9, 11))
+"""log2 m = (2/ln 2)(s + s³/3 + … + s¹¹/11) + O(s¹³), s = (m − 1)/(m + 1): for m in [√½, √2], |s| ≤ 0.172,
+the error is below 1e-11 (:func:`_log2_row`)."""
 
-    UV is the barycentric blend of the vertex UVs (trimesh convention, v up), ``face_uv`` (F, 3, 2) the
-    UVs of each face's vertices; the barycentrics b_i = n_i / dᵀn come from the rasteriser's face
-    coefficients ``coef`` with its arithmetic (:func:`~dvs_core.world.raster.rasterise`).  The mip level is
-    log2 of the pixel's footprint in texels: texel density × z‖d‖ / (focal √cos θ), θ between the
-    ray d and the face normal (the geometric mean of the footprint's two axes).  Level-0 texel centres
-    are at UV (i + ½)/W; level-l texel i sits on level-0 texel 2^l·i (pyrDown, :func:`_mip_pyramid`),
-    so the level-l texel coordinate is (u·W − ½)/2^l, W the level-0 width, and half that on level l + 1.
-    Each row goes in two loops, where to sample (UV, level and blend weight of every pixel) then the
-    lookups: shorter independent iterations, which the core overlaps better than one long chain of
-    dependent divisions, log2 and loads per pixel (about 5 % less CPU time, the same bits).
+
+@numba.njit(cache=True, inline="always")
+def _log2_row(x, bits, out, n):  # type: ignore[no-untyped-def]
+    """out[:n] = log2 x[:n] for finite x ≥ 1 (overwrites x; ``bits`` is x viewed as uint64).
+
+    The exponent and mantissa m ∈ [1, 2) come from the bits, then the series of ``_LOG2_TERMS`` on m or
+    m/2: straight-line loops over a row, which the compiler vectorises (libm's log2, one call a pixel,
+    was a quarter of the texture pass)."""
+    t1, t3, t5, t7, t9, t11 = _LOG2_TERMS
+    for c in range(n):
+        b = bits[c]
+        out[c] = np.float64(np.int64(b >> np.uint64(52)) - 1023)
+        bits[c] = (b & np.uint64(0x000FFFFFFFFFFFFF)) | np.uint64(0x3FF0000000000000)
+    for c in range(n):
+        m = x[c]
+        big = m > 1.4142135623730951
+        m = 0.5 * m if big else m
+        s = (m - 1.0) / (m + 1.0)
+        s2 = s * s
+        poly = s * (t1 + s2 * (t3 + s2 * (t5 + s2 * (t7 + s2 * (t9 + s2 * t11)))))
+        out[c] += poly + (1.0 if big else 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _faces(  # type: ignore[no-untyped-def]
+    verts, faces, K, kinv, width, height, near, coef, box, face_uv, texdens, face_obj, table, focal,
+    part, parts,
+):  # fmt: skip
+    """The rasteriser's set-up of this part's faces (:func:`~dvs_core.world.raster._setup`, coef[:, :13]),
+    then each visible face's texture coefficients (:func:`_texture_band`), all affine in the pixel (c, r)
+    over the denominator dᵀn = coef[9:12]·(c, r, 1):
+
+    coef[13:16], coef[16:19]: the level-0 texel coordinates X = u·W − ½ and Y = (1 − v)·H − ½ times dᵀn.
+    With the barycentrics b_i = n_i / dᵀn, u = t0 + b1 (t1 − t0) + b2 (t2 − t0) (t_i the vertex UVs), so
+    X·dᵀn = (t0·W − ½) dᵀn + W (t1 − t0) n_1 + W (t2 − t0) n_2 (n_i = coef[3i:3i+3]·(c, r, 1)), and Y alike.
+    coef[19] = (texel density × v0ᵀn / focal)⁴ and coef[20] = 1/‖n‖² for the mip level: the depth is
+    z = v0ᵀn / dᵀn and the cosine n̂ᵀd = dᵀn / ‖n‖, n = coef[9:12] K the face's unnormalised normal."""
+    _setup(verts, faces, K, kinv, width, height, near, coef, box, part, parts)
+    n_faces = faces.shape[0]
+    for f in range(n_faces * part // parts, n_faces * (part + 1) // parts):
+        if box[f, 0] > box[f, 1]:
+            continue
+        e, t = coef[f], face_uv[f]
+        k = face_obj[f]
+        W, H = table[k, 0, 3], table[k, 0, 4]
+        x0, x1, x2 = t[0, 0] * W - 0.5, W * (t[1, 0] - t[0, 0]), W * (t[2, 0] - t[0, 0])
+        y0, y1, y2 = (1.0 - t[0, 1]) * H - 0.5, -H * (t[1, 1] - t[0, 1]), -H * (t[2, 1] - t[0, 1])
+        for j in range(3):
+            e[13 + j] = x0 * e[9 + j] + x1 * e[3 + j] + x2 * e[6 + j]
+            e[16 + j] = y0 * e[9 + j] + y1 * e[3 + j] + y2 * e[6 + j]
+        g = texdens[f] * e[12] / focal
+        e[19] = (g * g) * (g * g)
+        n2 = 0.0
+        for j in range(3):
+            n = e[9] * K[0, j] + e[10] * K[1, j] + e[11] * K[2, j]
+            n2 += n * n
+        e[20] = 1.0 / n2
+
+
+@numba.njit(cache=True)
+def _rows(width):  # type: ignore[no-untyped-def]
+    """Scratch rows of :func:`_texture_band`: X, Y, footprint⁴ (and its bits), level, object."""
+    fp = np.empty(width)
+    xs, ys, lods = np.empty(width), np.empty(width), np.empty(width)
+    return xs, ys, fp, fp.view(np.uint64), lods, np.empty(width, np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows):  # type: ignore[no-untyped-def]
+    """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels; 0 where no
+    hit) over band b's rows, with the per-face coefficients of :func:`_faces`.
+
+    UV is the barycentric blend of the vertex UVs (trimesh convention, v up): the level-0 texel
+    coordinates X = u·W − ½, Y = (1 − v)·H − ½ (texel centres at UV (i + ½)/W) are coef[13:16] and
+    coef[16:19] over dᵀn, one reciprocal a pixel.  The mip level is log2 of the pixel's footprint in
+    texels: texel density × z‖d‖ / (focal √cos θ), θ between the ray d and the face normal (the
+    geometric mean of the footprint's two axes), cos θ at least 0.05; as ¼ log2 of footprint⁴ =
+    coef[19] ‖d‖⁶ / ((dᵀn)⁴ max((dᵀn)² coef[20], 0.0025 ‖d‖²)) it needs no square root.  Level-l texel i
+    sits on level-0 texel 2^l·i (pyrDown, :func:`_mip_pyramid`), so the level-l coordinate is X/2^l,
+    and half that on level l + 1.  Each row goes in three loops: where to sample, the levels
+    (:func:`_log2_row`), the lookups: short independent iterations that the core overlaps.
     """
     height, width = tri.shape
     nch = out.shape[1]
-    xs, ys, blend = np.empty(width), np.empty(width), np.empty(width)
-    obj, lvl = np.empty(width, np.int64), np.empty(width, np.int64)
-    for band in range(part, (height + BAND - 1) // BAND, parts):
-        for r in range(band * BAND, min((band + 1) * BAND, height)):
-            dy = kinv[1, 1] * r + kinv[1, 2]
-            for c in range(width):
-                f = tri[r, c]
-                if f < 0:
-                    obj[c] = -1
-                    continue
-                e, t = coef[f], face_uv[f]
-                den = e[9] * c + e[10] * r + e[11]
-                b1 = (e[3] * c + e[4] * r + e[5]) / den
-                b2 = (e[6] * c + e[7] * r + e[8]) / den
-                b0 = 1.0 - b1 - b2
-                u = b0 * t[0, 0] + b1 * t[1, 0] + b2 * t[2, 0]
-                v = b0 * t[0, 1] + b1 * t[1, 1] + b2 * t[2, 1]
-                dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
-                dn2 = dx * dx + dy * dy + 1.0
-                dn = np.sqrt(dn2)
-                ndotd = max(abs(face_n[f, 0] * dx + face_n[f, 1] * dy + face_n[f, 2]), 0.05 * dn)
-                scale = texdens[f] * zbuf[r, c] / focal
-                # footprint² = scale² ‖d‖³/|nᵀd|
-                lod = 0.5 * np.log2(max(scale * scale * dn2 * dn / ndotd, 1.0))
-                k = face_obj[f]
-                top = meta[k, 0, 3] - 1
-                lod = min(lod, float(top))
-                lv = min(int(lod), max(top - 1, 0))
-                s = table[k, lv, 2]
-                xs[c], ys[c] = (u * table[k, 0, 3] - 0.5) * s, ((1.0 - v) * table[k, 0, 4] - 0.5) * s
-                blend[c] = lod - lv if top > 0 else -1.0  # −1: a single level
-                obj[c], lvl[c] = k, lv
-            for c in range(width):
-                k = obj[c]
-                if k < 0:
-                    continue
-                lv, x, y, a = lvl[c], xs[c], ys[c], blend[c]
-                first, w, h, inv_w, inv_h, pow2 = _params(meta, table, k, lv)
-                c0, c1, c2 = _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, x, y)
-                if a >= 0.0:
-                    first, w, h, inv_w, inv_h, pow2 = _params(meta, table, k, lv + 1)
-                    d0, d1, d2 = _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, 0.5 * x, 0.5 * y)
-                    c0, c1, c2 = c0 + a * (d0 - c0), c1 + a * (d1 - c1), c2 + a * (d2 - c2)
-                p = r * width + c
-                out[p, 0] = c0
-                if nch == 3:
-                    out[p, 1] = c1
-                    out[p, 2] = c2
+    xs, ys, fp, bits, lods, obj = rows
+    for r in range(b * BAND, min((b + 1) * BAND, height)):
+        dy = kinv[1, 1] * r + kinv[1, 2]
+        for c in range(width):
+            f = tri[r, c]
+            if f < 0:
+                obj[c], fp[c] = -1, 1.0
+                continue
+            e = coef[f]
+            den = e[9] * c + e[10] * r + e[11]
+            inv = 1.0 / den
+            xs[c] = (e[13] * c + e[14] * r + e[15]) * inv
+            ys[c] = (e[16] * c + e[17] * r + e[18]) * inv
+            dx = kinv[0, 0] * c + kinv[0, 1] * r + kinv[0, 2]
+            dn2 = dx * dx + dy * dy + 1.0
+            inv2 = inv * inv
+            fp[c] = max(e[19] * inv2 * inv2 * dn2 * dn2 * dn2 / max(den * den * e[20], 0.0025 * dn2), 1.0)
+            obj[c] = face_obj[f]
+        _log2_row(fp, bits, lods, width)
+        for c in range(width):
+            p = r * width + c
+            k = obj[c]
+            if k < 0:
+                for j in range(nch):
+                    out[p, j] = 0.0
+                continue
+            top = meta[k, 0, 3] - 1
+            lod = min(0.25 * lods[c], float(top))
+            lv = min(int(lod), max(top - 1, 0))
+            s = table[k, lv, 2]
+            x, y = xs[c] * s, ys[c] * s
+            first, w, h, inv_w, inv_h, pow2 = _params(meta, table, k, lv)
+            c0, c1, c2 = _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, x, y)
+            if top > 0:
+                a = lod - lv
+                first, w, h, inv_w, inv_h, pow2 = _params(meta, table, k, lv + 1)
+                d0, d1, d2 = _bilinear(tex, nch, first, w, h, inv_w, inv_h, pow2, 0.5 * x, 0.5 * y)
+                c0, c1, c2 = c0 + a * (d0 - c0), c1 + a * (d1 - c1), c2 + a * (d2 - c2)
+            out[p, 0] = c0
+            if nch == 3:
+                out[p, 1] = c1
+                out[p, 2] = c2
+
+
+@numba.njit(cache=True, nogil=True)
+def _texture(tri, coef, face_obj, kinv, tex, meta, table, out, part, parts):  # type: ignore[no-untyped-def]
+    """:func:`_texture_band` over this part's bands (b ≡ part mod parts, :mod:`dvs_core.world.parallel`)."""
+    rows = _rows(tri.shape[1])
+    for b in range(part, (tri.shape[0] + BAND - 1) // BAND, parts):
+        _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows)
+
+
+@numba.njit(cache=True, nogil=True)
+def _frame(  # type: ignore[no-untyped-def]
+    coef, box, start, order, near, zbuf, tri, face_obj, kinv, tex, meta, table, out, image, sigma, seed,
+    quantise, part, parts,
+):  # fmt: skip
+    """A whole frame of uniform lighting in one pass over this part's bands: each band z-buffered
+    (:func:`~dvs_core.world.raster.scan_band`), textured (:func:`_texture_band`) and finished — noise,
+    clipping, rounding on ``image``, ``out`` seen as (H, W·channels)
+    (:func:`~dvs_core.world.noise.finish_rows`) — while its rows are in the cache; one hand-off to the
+    helper thread instead of three."""
+    height = zbuf.shape[0]
+    rows = _rows(zbuf.shape[1])
+    for b in range(part, (height + BAND - 1) // BAND, parts):
+        scan_band(coef, box, start, order, near, zbuf, tri, b)
+        _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows)
+        finish_rows(image, sigma, seed, quantise, b * BAND, min((b + 1) * BAND, height))
 
 
 class Renderer:
@@ -264,6 +352,7 @@ class Renderer:
         warm_up()
         for color in (False, True):
             self._shade(np.eye(4), Camera.centred(4, 4, 4.0), Lighting.uniform(), color)
+            self._draw(np.eye(4), Camera.centred(4, 4, 4.0), color, 0.5, 1, True)
         self.compile_seconds = time.perf_counter() - t0
 
     def _raster(self, T_wc: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
@@ -271,18 +360,47 @@ class Renderer:
         return self._rasterise((self._verts - t) @ R, camera)  # Rᵀ (X − t)
 
     def _rasterise(self, verts_cam: F64, camera: Camera) -> tuple[F64, NDArray[np.int32], F64]:
-        return rasterise(verts_cam, self._faces, camera.K, camera.width, camera.height, self.near)
+        coef, box = self._set_up(verts_cam, camera)
+        return (*scan(coef, box, camera.width, camera.height, self.near), coef)
+
+    def _set_up(self, verts_cam: F64, camera: Camera) -> tuple[F64, NDArray[np.int64]]:
+        """Per face: the rasteriser's and the texture pass's coefficients, the screen box (:func:`_faces`)."""
+        coef, box = np.empty((len(self._faces), 21)), np.empty((len(self._faces), 4), np.int64)
+        K = np.ascontiguousarray(camera.K, dtype=np.float64)
+        run_parts(
+            _faces, np.ascontiguousarray(verts_cam), self._faces, K, camera.K_inv, camera.width,
+            camera.height, self.near, coef, box, self._face_uv, self._texdens, self._face_obj,
+            self._tex_table, float(np.sqrt(camera.au * camera.av)),
+        )  # fmt: skip
+        return coef, box
+
+    def _draw(
+        self, T_wc: F64, camera: Camera, color: bool, sigma: float, seed: int, quantise: bool
+    ) -> tuple[F32, F64, NDArray[np.int32]]:
+        """The finished image (H·W, channels) of uniform lighting, its depth and triangle per pixel, in two
+        passes on both cores: the faces' set-up, then every band of rows start to end (:func:`_frame`)."""
+        R, t = T_wc[:3, :3], T_wc[:3, 3]
+        coef, box = self._set_up((self._verts - t) @ R, camera)
+        h, w = camera.height, camera.width
+        zbuf, tri = np.empty((h, w)), np.empty((h, w), np.int32)
+        out = np.empty((h * w, 3 if color else 1), np.float32)
+        run_parts(
+            _frame, coef, box, *bins(box, h), self.near, zbuf, tri, self._face_obj, camera.K_inv,
+            self._tex if color else self._grey, self._tex_meta, self._tex_table, out, out.reshape(h, -1),
+            float(sigma), np.uint64(seed), bool(quantise),
+        )  # fmt: skip
+        return out, zbuf, tri
 
     def _barycentrics(self, tri: NDArray[np.int32], coef: F64) -> F64:
         """(H, W, 2) barycentrics (b1, b2) of the pixels' hits, from the rasteriser's face coefficients."""
         return barycentrics(coef, tri)
 
-    def _sample(self, tri, coef, zbuf, face_n, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
-        """Texture of every pixel's hit into ``image`` (H·W, channels) (:func:`_texture`)."""
-        run_parts(
-            _texture, tri, coef, zbuf, self._face_uv, face_n, self._texdens, self._face_obj,
-            camera.K_inv, float(np.sqrt(camera.au * camera.av)), tex, self._tex_meta, self._tex_table, image,
-        )  # fmt: skip
+    def _sample(self, raster, R, camera, tex, image) -> None:  # type: ignore[no-untyped-def]
+        """Texture of every pixel's hit into ``image`` (H·W, channels) (:func:`_texture`); ``raster`` is
+        :meth:`_raster`'s (depth, triangle, coefficients) of the pose of rotation R."""
+        _, tri, coef = raster
+        meta, table = self._tex_meta, self._tex_table
+        run_parts(_texture, tri, coef, self._face_obj, camera.K_inv, tex, meta, table, image)
 
     def depth(self, T_wc: F64) -> tuple[F64, NDArray[np.int32]]:
         """Exact depth (np.inf where empty) and object index (−1) at the pixel centres of ``camera``."""
@@ -297,13 +415,14 @@ class Renderer:
         Without colour gains or mixing, grey images sample the grey mip pyramid (one channel instead of
         three), which equals the grey of the RGB image because shading and sampling are linear.
         """
-        zbuf, tri, coef = self._raster(T_wc, camera)
+        raster = self._raster(T_wc, camera)
+        zbuf, tri, coef = raster
         R = T_wc[:3, :3]
         M = lighting.channel_matrix()
         mixed = not np.array_equal(M, np.eye(3))
         rgb = color or mixed
         image = np.zeros((camera.height * camera.width, 3 if rgb else 1), np.float32)
-        self._sample(tri, coef, zbuf, self._fnorm @ R, camera, self._tex if rgb else self._grey, image)
+        self._sample(raster, R, camera, self._tex if rgb else self._grey, image)
         nch = 3 if color else 1
         if lighting.is_uniform:
             return image.reshape(camera.height, camera.width, nch), zbuf, tri
@@ -358,7 +477,11 @@ class Renderer:
         if noise_sigma > 0:  # one draw from rng per frame: the seed of this frame's noise (noise.py)
             rng = np.random.default_rng() if rng is None else rng
             seed = int(rng.integers(0, 2**63))
-        if self.supersample == 1:
+        fused = self.supersample == 1 and lighting.is_uniform  # finished in the one pass over the rows
+        if fused:
+            image, depth, tri = self._draw(T_wc, self.camera, color, noise_sigma, seed, quantise)
+            truth = partial(_with_object_index, depth, tri, self._face_obj)
+        elif self.supersample == 1:
             image, depth, tri = self._shade(T_wc, self.camera, lighting, color)
             truth = partial(_with_object_index, depth, tri, self._face_obj)
         else:
@@ -368,7 +491,8 @@ class Renderer:
             truth = partial(self.depth, T_wc)
         image = np.ascontiguousarray(image.reshape(self.camera.height, self.camera.width, -1))
         image = image if color else image[..., 0]
-        finish(image, noise_sigma, seed, quantise)
+        if not fused:
+            finish(image, noise_sigma, seed, quantise)
         return Frame(image, T_wc, self.camera, truth)
 
 

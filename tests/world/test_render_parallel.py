@@ -1,5 +1,10 @@
 """The two-core renderer draws the same images as the previous single-threaded one, from any thread,
-in a forked child, and on one core."""
+in a forked child, and on one core.
+
+"The same" against the previous renderer: its texel coordinates come from per-face affine coefficients
+and its mip level from a series (renderer.py), the same quantities in another order of rounding, so the
+unrounded images may differ in the last float32 bits (≤ 1e-3 grey is asserted; 4e-6 seen) and the 8-bit
+images by at most 1 grey level, at most 0.01 grey RMS (issue 15).  Depth and mask stay bit for bit."""
 
 import multiprocessing
 import threading
@@ -28,15 +33,22 @@ def previous(saddle_renderer):
     return PreviousRenderer(saddle_renderer.scene, saddle_renderer.camera)
 
 
+def assert_same(new, old, T, **kw) -> None:  # type: ignore[no-untyped-def]
+    """``new`` and ``old`` render T to 1e-3 grey unrounded, to ≤ 1 grey max and ≤ 0.01 grey RMS in 8 bits."""
+    a, b = new.render(T, quantise=False, **kw).image, old.render(T, quantise=False, **kw).image
+    assert np.abs(a - b).max() <= 1e-3, kw
+    a, b = new.render(T, **kw).image, old.render(T, **kw).image
+    assert np.abs(a - b).max() <= 1 and np.sqrt(np.mean((a - b) ** 2)) <= 0.01, kw
+
+
 @pytest.mark.parametrize("pose", list(POSES))
 def test_same_images_depth_and_mask_as_the_previous_renderer(saddle_renderer, previous, T_ref, pose):
     rotvec, t = POSES[pose]
     T = T_ref @ make_pose(so3_exp(np.radians(rotvec)), t)
     for color in (False, True):
         for lighting in (None, LIT):
-            new = saddle_renderer.render(T, color=color, lighting=lighting, quantise=False)
-            old = previous.render(T, color=color, lighting=lighting, quantise=False)
-            assert np.array_equal(new.image, old.image), (pose, color, lighting)  # bit for bit
+            assert_same(saddle_renderer, previous, T, color=color, lighting=lighting)
+    new, old = saddle_renderer.render(T), previous.render(T)
     assert np.array_equal(new.depth, old.depth) and np.array_equal(new.mask, old.mask)
     assert 0 < new.mask.sum() < new.mask.size or pose == "grazing-near-plane"
 
@@ -46,17 +58,15 @@ def test_textures_of_any_size_give_the_previous_images(camera, T_moved):
     scene = make_scene("saddle", texture="chelsea", background_texture="rocket", background_tile=0.4)
     new, old = Renderer(scene, camera), PreviousRenderer(scene, camera)
     for color in (False, True):
-        a = new.render(T_moved, color=color, quantise=False)
-        b = old.render(T_moved, color=color, quantise=False)
-        assert np.array_equal(a.image, b.image), color
-    assert a.image.std() > 10  # a textured image, not a constant one
+        assert_same(new, old, T_moved, color=color)
+    assert new.render(T_moved).image.std() > 10  # a textured image, not a constant one
 
 
 def test_supersampled_images_are_the_previous_ones(saddle_renderer, T_moved):
     new = Renderer(saddle_renderer.scene, saddle_renderer.camera, supersample=2)
     old = PreviousRenderer(saddle_renderer.scene, saddle_renderer.camera, supersample=2)
-    a, b = new.render(T_moved, quantise=False), old.render(T_moved, quantise=False)
-    assert np.array_equal(a.image, b.image) and np.array_equal(a.depth, b.depth)
+    assert_same(new, old, T_moved)
+    assert np.array_equal(new.render(T_moved).depth, old.render(T_moved).depth)
 
 
 def test_one_core_draws_the_same_image(saddle_renderer, T_moved, monkeypatch):
@@ -103,11 +113,11 @@ def test_a_forked_child_renders_after_the_parent_did(saddle_renderer, T_moved):
 
 
 def test_the_bench_budget_names_every_kernel_of_a_frame(saddle_renderer, T_moved):
-    """``dvs bench render``'s per-kernel table: the four two-part kernels of a noisy frame, in order."""
+    """``dvs bench render``'s per-kernel table: the two two-part kernels of a noisy frame, in order."""
     from dvs_core.bench.render import kernel_budget
 
     noisy = partial(saddle_renderer.render, T_moved, noise_sigma=0.5, rng=np.random.default_rng(0))
     budget = kernel_budget(noisy, 3)
-    assert list(budget) == ["other", "_setup", "_scan", "_texture", "_finish"]
+    assert list(budget) == ["other", "_faces", "_frame"]  # the faces' set-up, then every band start to end
     assert all(v > 0 for v in budget.values())
-    assert budget["_texture"] > budget["_setup"]  # 77k pixels sampled vs 20k faces set up
+    assert budget["_frame"] > budget["_faces"]  # 77k pixels drawn vs 20k faces set up
