@@ -86,7 +86,10 @@ class Lighting:
 
     @property
     def is_uniform(self) -> bool:
-        return self == Lighting() and self.color_mix is None
+        """Whether it shows the texture as-is: ambient 1 and no other term (where the light is, and what
+        kind, then does not matter: the Fig. 2 scenario places one that has no diffuse part)."""
+        plain = self.ambient == 1.0 and self.gain == 1.0 and self.bias == 0.0 and self.color_mix is None
+        return plain and not self.needs_geometry and self.color_gain == (1.0, 1.0, 1.0)
 
     @property
     def needs_geometry(self) -> bool:

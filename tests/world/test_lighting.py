@@ -99,3 +99,18 @@ def test_grey_is_the_grey_of_the_rgb_image_under_any_lighting(saddle_renderer, T
     grey = saddle_renderer.render(T_moved, lighting=light, quantise=False).image
     inside = (rgb.min(axis=2) > 0) & (rgb.max(axis=2) < 255)  # clipping is not linear
     assert np.allclose(grey[inside], (rgb @ [0.299, 0.587, 0.114])[inside], atol=1e-2)
+
+
+
+def test_a_placed_light_without_diffuse_shows_the_texture_as_is(saddle_renderer, T_moved):
+    """The Fig. 2 scenario's light (placed, no diffuse part) takes the one-pass uniform path, and its image
+    is the general lighting pass's (here with an identity colour mix, which changes nothing)."""
+    placed = Lighting(position=(0.3, -0.5, -1.0), kind="directional", direction=(1.0, 0.0, 0.0))
+    assert placed.is_uniform
+    changed = [Lighting(diffuse=0.1), Lighting(ambient=0.9), Lighting(bias=1.0), Lighting(specular=0.1)]
+    changed += [Lighting(color_gain=(1.0, 1.0, 0.9)), Lighting(color_mix=np.eye(3)), Lighting(spot=Spot())]
+    assert not any(light.is_uniform for light in changed)
+    for color in (False, True):
+        a = saddle_renderer.render(T_moved, color=color, quantise=False, lighting=placed).image
+        b = saddle_renderer.render(T_moved, color=color, quantise=False, lighting=changed[5]).image
+        assert np.array_equal(a, b)
