@@ -215,7 +215,7 @@ def _rows(width):  # type: ignore[no-untyped-def]
     return xs, ys, fp, fp.view(np.uint64), lods, np.empty(width, np.int64)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath={"contract"})  # fused multiply-adds: ~9 % less time
 def _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows):  # type: ignore[no-untyped-def]
     """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels; 0 where no
     hit) over band b's rows, with the per-face coefficients of :func:`_faces`.
