@@ -2,15 +2,17 @@
 
 "previous" is the renderer of commit 4846aee (one thread, :mod:`dvs_core.bench.previous`), timed in the
 same run, frame for frame in turn with the current one so that both see the same machine load; "same"
-is the largest pixel difference between their images (0: bit for bit).  The peer renders the same frame
+is the largest and the RMS difference between their 8-bit images (0: bit for bit; the issue allows
+≤ 1 and ≤ 0.01 grey).  The peer renders the same frame
 the straightforward way: one embree ray per pixel (``mesh.ray.intersects_id``), barycentric UV of the
 hit, bilinear texture lookup (cv2.remap, no mip-mapping) and grey conversion; "rays only" is the ray
 casting alone.  Figures are medians over ``--runs`` frames of the Fig. 2 saddle scene seen from the
 reference pose; the targets are the issue's (640×480: 12 ms grey, 15 ms RGB on two cores).  "CPU" is
 the process CPU time per frame (all threads); "two idle cores" estimates the wall time on an unloaded
 machine from thread CPU times (:func:`two_core_ms`), for a machine shared with other work.  A second
-table gives the current renderer's CPU budget per kernel (:func:`kernel_budget`), with and without the
-camera noise of the Fig. 2 scenario (σ = 0.5).
+table gives the current renderer's CPU budget per two-core pass (:func:`kernel_budget`: the faces'
+set-up, then the pass over the bands of rows), with and without the camera noise of the Fig. 2 scenario
+(σ = 0.5); a third the same frames on one thread split into their stages (:func:`stage_budget`).
 """
 
 from __future__ import annotations
@@ -27,15 +29,17 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
+from dvs_core import parallel
 from dvs_core.bench import machine_line
 from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.camera import Camera
-from dvs_core.world.lighting import GREY_WEIGHTS
+from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
+from dvs_core.world.noise import finish
 from dvs_core.world.parallel import part_times
 from dvs_core.world.renderer import Renderer
 from dvs_core.world.scene import Scene, make_scene, reference_pose
 
-__all__ = ["cpu_times", "main", "parse_size", "two_core_ms"]
+__all__ = ["cpu_times", "main", "parse_size", "stage_budget", "two_core_ms"]
 
 T = TypeVar("T")
 
@@ -154,6 +158,21 @@ def kernel_budget(fn: Callable[[], object], runs: int) -> dict[str, float]:
     return {k: 1e3 * float(np.median([r.get(k, 0.0) for r in rows])) for k in rows[0]}
 
 
+def stage_budget(renderer: Renderer, T_wc: NDArray[np.float64], color: bool, sigma: float, runs: int) -> dict:
+    """:func:`kernel_budget` of a frame on one thread, drawn in separate stages (the general lighting
+    path's set-up, z-buffer and texture passes, then the finish) instead of the one pass over the bands."""
+
+    def frame() -> None:
+        image = renderer._shade(T_wc, renderer.camera, Lighting.uniform(), color)[0]
+        finish(np.ascontiguousarray(image), sigma, 1, True)
+
+    pool, parallel._POOL = parallel._POOL, None  # what a one-core machine gets
+    try:
+        return kernel_budget(frame, runs)
+    finally:
+        parallel._POOL = pool
+
+
 def two_core_ms(fn: Callable[[], object], runs: int) -> float:
     """Median over ``runs`` calls of :func:`cpu_times`'s two-idle-cores estimate."""
     fn()
@@ -169,6 +188,15 @@ def parse_size(text: str) -> tuple[int, int]:
     if not (16 <= w <= 4096 and 16 <= h <= 4096):
         raise argparse.ArgumentTypeError(f"size must be between 16x16 and 4096x4096, got {text!r}")
     return w, h
+
+
+def _print_budget(budgets: list[tuple[str, dict[str, float]]]) -> None:
+    for i, (label, budget) in enumerate(budgets):
+        if i == 0:
+            print("| frame | " + " | ".join(k.lstrip("_") for k in budget) + " | total |")
+            print("|---|" + "---|" * (len(budget) + 1))
+        cells = " | ".join(f"{v:.2f}" for v in budget.values())
+        print(f"| {label} | {cells} | {sum(budget.values()):.2f} |")
 
 
 def main(argv: list[str]) -> int:
@@ -192,10 +220,11 @@ def main(argv: list[str]) -> int:
     T = reference_pose(1.0)
     print(
         "| frame | previous ms | dvs ms | speed-up | target ms | CPU ms previous / dvs "
-        "| two idle cores ms previous / dvs | same: max abs diff | peer ms | rays ms |"
+        "| two idle cores ms previous / dvs | same: max / RMS diff | peer ms | rays ms |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     budgets: list[tuple[str, dict[str, float]]] = []
+    stages: list[tuple[str, dict[str, float]]] = []
     for w, h in sizes:
         cam = Camera.centred(w, h, 500.0 * w / 640)
         renderer, previous = Renderer(scene, cam), PreviousRenderer(scene, cam)
@@ -206,8 +235,11 @@ def main(argv: list[str]) -> int:
             noisy = partial(renderer.render, T, color=color, noise_sigma=0.5, rng=np.random.default_rng(0))
             budgets += [(f"{w}x{h} {kind}", kernel_budget(now, args.runs))]
             budgets += [(f"{w}x{h} {kind} noisy", kernel_budget(noisy, args.runs))]
+            stages += [(f"{w}x{h} {kind}", stage_budget(renderer, T, color, 0.0, args.runs))]
+            stages += [(f"{w}x{h} {kind} noisy", stage_budget(renderer, T, color, 0.5, args.runs))]
             (ours, before), (cpu_ours, cpu_before) = _paired_ms([now, then], args.runs)
-            diff = np.abs(now().image - then().image).max()
+            diff = now().image - then().image
+            same = f"{np.abs(diff).max():g} / {np.sqrt(np.mean(diff**2)):.4f}"
             idle_ours, idle_before = two_core_ms(now, args.runs), two_core_ms(then, args.runs)
             target = TARGET_MS.get((w, h, color))
             peer_ms = rays_ms = "–"
@@ -217,17 +249,14 @@ def main(argv: list[str]) -> int:
             print(
                 f"| {w}x{h} {kind} | {before:.2f} | {ours:.2f} | "
                 f"{before / ours:.2f}x | {'–' if target is None else f'{target:.0f}'} | "
-                f"{cpu_before:.1f} / {cpu_ours:.1f} | {idle_before:.1f} / {idle_ours:.1f} | {diff:g} | "
+                f"{cpu_before:.1f} / {cpu_ours:.1f} | {idle_before:.1f} / {idle_ours:.1f} | {same} | "
                 f"{peer_ms} | {rays_ms} |"
             )
     if peer is not None:
         print(f"peer: trimesh {trimesh.__version__} ray casting, embree: {peer.uses_embree}")
     print("\ndvs per-kernel budget, CPU ms per frame (both threads; the 'noisy' rows add the camera noise):")
-    for i, (label, budget) in enumerate(budgets):
-        if i == 0:
-            print("| frame | " + " | ".join(k.lstrip("_") for k in budget) + " | total |")
-            print("|---|" + "---|" * (len(budget) + 1))
-        cells = " | ".join(f"{v:.2f}" for v in budget.values())
-        print(f"| {label} | {cells} | {sum(budget.values()):.2f} |")
+    _print_budget(budgets)
+    print("\nthe same frames on one thread, drawn stage by stage, CPU ms per frame:")
+    _print_budget(stages)
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     return 0

@@ -7,6 +7,7 @@ write disjoint memory, need no locks, and give the same image however they are s
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -26,7 +27,10 @@ box) stays small."""
 def run_parts(kernel: Callable[..., None], *args: object) -> None:
     """``kernel(*args, part, PARTS)`` for every part on two threads; ``kernel(*args, 0, 1)`` on one core."""
     if not two_cores():
+        t0 = time.thread_time()
         kernel(*args, 0, 1)
+        if _TIMES is not None:
+            _TIMES.append((kernel.__name__, time.thread_time() - t0, 0.0))
         return
     cpu: list[tuple[float, float]] | None = [] if _TIMES is not None else None
     share(lambda part, parts: kernel(*args, part, parts), PARTS, cpu)
@@ -39,8 +43,8 @@ _TIMES: list[tuple[str, float, float]] | None = None
 
 @contextmanager
 def part_times() -> Iterator[list[tuple[str, float, float]]]:
-    """Record (kernel name, thread CPU seconds of the calling thread, of the helper thread) of every
-    :func:`run_parts` call in the block.
+    """Record (kernel name, thread CPU seconds of the calling thread, of the helper thread: 0 on one
+    core) of every :func:`run_parts` call in the block.
 
     For benchmarks on a shared machine: with the main thread's own CPU time they give the critical path
     of a frame on two idle cores.  One recording at a time, from one thread.

@@ -35,7 +35,7 @@ def test_snapshot_writes_both_views_with_the_saddle_fully_in_view(tmp_path, caps
         assert 0 < u0 < u1 < 639 and 0 < v0 < v1 < 479
 
 
-def test_render_bench_prints_previous_and_new_side_by_side_with_identical_images(capsys):
+def test_render_bench_prints_previous_and_new_side_by_side_with_the_same_images(capsys):
     assert render_bench.main(["--runs", "10", "--peer-runs", "1", "--size", "320x240"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("machine:")
@@ -45,15 +45,22 @@ def test_render_bench_prints_previous_and_new_side_by_side_with_identical_images
     for row in rows:
         previous, ours, speed_up = float(row[1]), float(row[2]), float(row[3].strip(" x"))
         assert previous > 0 and ours > 0 and np.isclose(speed_up, previous / ours, rtol=0.01)
-        assert float(row[7]) == 0.0  # the same image, bit for bit
+        largest, rms = (float(v) for v in row[7].split("/"))
+        assert largest <= 1 and rms <= 0.01  # the same image to the tolerance
         assert float(row[8]) > 0  # the ray-casting peer ran
-    budget = [line.strip("|").split("|") for line in out[split:] if line.startswith("| ")]
-    assert [c.strip() for c in budget[0]] == ["frame", "other", "setup", "scan", "texture", "finish", "total"]
-    labels = [r[0].strip() for r in budget[1:]]
-    assert labels == ["320x240 grey", "320x240 grey noisy", "320x240 RGB", "320x240 RGB noisy"]
-    for row in budget[1:]:
-        cells = [float(c) for c in row[1:]]
-        assert min(cells) > 0 and np.isclose(sum(cells[:-1]), cells[-1], atol=0.02)
+    split2 = next(i for i, line in enumerate(out) if "on one thread" in line)
+    columns = {
+        split: ["frame", "other", "faces", "frame", "total"],  # two passes on both cores
+        split2: ["frame", "other", "faces", "scan", "texture", "finish", "total"],  # one thread, stage by stage
+    }
+    for start, names in columns.items():
+        budget = [line.strip("|").split("|") for line in out[start:] if line.startswith("| ")][:5]
+        assert [c.strip() for c in budget[0]] == names
+        labels = [r[0].strip() for r in budget[1:]]
+        assert labels == ["320x240 grey", "320x240 grey noisy", "320x240 RGB", "320x240 RGB noisy"]
+        for row in budget[1:]:
+            cells = [float(c) for c in row[1:]]
+            assert min(cells) > 0 and np.isclose(sum(cells[:-1]), cells[-1], atol=0.02)
 
 
 def test_render_bench_rejects_a_bad_size():
