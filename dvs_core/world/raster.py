@@ -8,11 +8,13 @@ pixel coordinates (u, v), so each triangle is scanned over the bounding box of i
 Both windings are drawn (surfaces are two-sided); ties on shared edges go to the first triangle.
 
 Two passes, each split over both cores (:mod:`dvs_core.world.parallel`): the set-up of every face
-(near-plane clipping, screen box, the affine coefficients) over halves of the faces, then the scan over
-bands of rows, each part taking all faces in order over its own rows (so the ties stay the same).
-Faces whose box misses the screen are culled in the set-up.  Within a row the scan starts and ends at
-the columns where the edge functions dᵀc_i change sign (one pixel of margin for rounding), not at the
-box, and each pixel runs the same arithmetic as a full per-pixel test: the images do not change.
+(near-plane clipping, screen box, the affine coefficients) over parts of the faces, then the scan over
+bands of rows.  Between them the faces are binned by band (:func:`bins`), in face order, so a band
+draws only the faces whose box meets it, in order (the ties stay the same), instead of every part
+visiting every face's box.  Faces whose box misses the screen are culled in the set-up.  Within a row
+the scan starts and ends at the columns where the edge functions dᵀc_i change sign (one pixel of margin
+for rounding), not at the box, and each pixel runs the same arithmetic as a full per-pixel test: the
+images do not change.
 """
 
 from __future__ import annotations

@@ -1,13 +1,15 @@
 """Renderer: the images a real camera would see of a :class:`~dvs_core.world.scene.Scene`.
 
 Pipeline per frame: camera-frame vertices → numba z-buffer rasteriser (exact ray/triangle depth and
-face per pixel, :mod:`dvs_core.world.raster`) → perspective-correct barycentrics from the face's
-coefficients → UV → trilinear mip-mapped texture
-sampling (level from the texel footprint of the pixel, so minified textures do not alias) →
-lighting (:mod:`dvs_core.world.lighting`) → optional k×k supersampling (area average) → grey
-conversion, Gaussian noise and 8-bit quantisation.  The scene is frozen when the renderer is built.
-The rasteriser and the texture pass each run on both cores (:mod:`dvs_core.world.parallel`) and give
-the same images, bit for bit, as the single-threaded renderer they replaced (tests/world).
+face per pixel, :mod:`dvs_core.world.raster`) → texel coordinates from the face's perspective-correct
+affine coefficients → trilinear mip-mapped texture sampling (level from the texel footprint of the
+pixel, so minified textures do not alias) → lighting (:mod:`dvs_core.world.lighting`) → optional k×k
+supersampling (area average) → grey conversion, Gaussian noise and 8-bit quantisation.  The scene is
+frozen when the renderer is built.  Under uniform lighting a frame is two passes on both cores
+(:mod:`dvs_core.world.parallel`): the faces' set-up (:func:`_faces`), then each band of rows
+z-buffered, textured and finished in turn (:func:`_frame`).  The images equal those of the
+single-threaded renderer of commit 4846aee to ≤ 1 grey and ≤ 0.01 grey RMS (the same quantities
+rounded in another order; tests/world), depth and mask bit for bit.
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ def test_render_bench_prints_previous_and_new_side_by_side_with_the_same_images(
     split2 = next(i for i, line in enumerate(out) if "on one thread" in line)
     columns = {
         split: ["frame", "other", "faces", "frame", "total"],  # two passes on both cores
-        split2: ["frame", "other", "faces", "scan", "texture", "finish", "total"],  # one thread, stage by stage
+        split2: ["frame", "other", "faces", "scan", "texture", "finish", "total"],  # one thread, by stage
     }
     for start, names in columns.items():
         budget = [line.strip("|").split("|") for line in out[start:] if line.startswith("| ")][:5]
