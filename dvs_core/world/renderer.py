@@ -152,19 +152,21 @@ the error is below 1e-11 (:func:`_log2_row`)."""
 
 
 @numba.njit(cache=True, inline="always")
-def _log2_row(x, bits, out, n):  # type: ignore[no-untyped-def]
-    """out[:n] = log2 x[:n] for finite x ≥ 1 (overwrites x; ``bits`` is x viewed as uint64).
+def _log2_row(bits, mant, mant_bits, out, n):  # type: ignore[no-untyped-def]
+    """out[:n] = log2 x[:n] for finite x ≥ 1 given as their bits (``bits``); ``mant`` is scratch (its
+    bits ``mant_bits``).
 
-    The exponent and mantissa m ∈ [1, 2) come from the bits, then the series of ``_LOG2_TERMS`` on m or
-    m/2: straight-line loops over a row, which the compiler vectorises (libm's log2, one call a pixel,
-    was a quarter of the texture pass)."""
+    The exponent and the mantissa m ∈ [1, 2) come from the bits, then the series of ``_LOG2_TERMS`` on
+    m or m/2, in straight-line loops over separate arrays: the compiler vectorises the series (packed
+    divisions and FMAs, given :func:`_texture_band`'s ``error_model="numpy"``, no zero-division test);
+    libm's log2, one call a pixel, was a quarter of the texture pass."""
     t1, t3, t5, t7, t9, t11 = _LOG2_TERMS
     for c in range(n):
         b = bits[c]
         out[c] = np.float64(np.int64(b >> np.uint64(52)) - 1023)
-        bits[c] = (b & np.uint64(0x000FFFFFFFFFFFFF)) | np.uint64(0x3FF0000000000000)
+        mant_bits[c] = (b & np.uint64(0x000FFFFFFFFFFFFF)) | np.uint64(0x3FF0000000000000)
     for c in range(n):
-        m = x[c]
+        m = mant[c]
         big = m > 1.4142135623730951
         m = 0.5 * m if big else m
         s = (m - 1.0) / (m + 1.0)
@@ -211,13 +213,14 @@ def _faces(  # type: ignore[no-untyped-def]
 
 @numba.njit(cache=True)
 def _rows(width):  # type: ignore[no-untyped-def]
-    """Scratch rows of :func:`_texture_band`: X, Y, footprint⁴ (and its bits), level, object."""
-    fp = np.empty(width)
+    """Scratch rows of :func:`_texture_band`: X, Y, footprint⁴, the log2 scratch (:func:`_log2_row`),
+    level, object."""
+    fp, mant = np.empty(width), np.empty(width)
     xs, ys, lods = np.empty(width), np.empty(width), np.empty(width)
-    return xs, ys, fp, fp.view(np.uint64), lods, np.empty(width, np.int64)
+    return xs, ys, fp, fp.view(np.uint64), mant, mant.view(np.uint64), lods, np.empty(width, np.int64)
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"contract"})  # fused multiply-adds: ~9 % less time
+@numba.njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")  # FMAs, no zero-division test
 def _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows):  # type: ignore[no-untyped-def]
     """Trilinear mip-mapped texture value of each pixel's hit into ``out`` (H·W, channels; 0 where no
     hit) over band b's rows, with the per-face coefficients of :func:`_faces`.
@@ -234,7 +237,7 @@ def _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows):  #
     """
     height, width = tri.shape
     nch = out.shape[1]
-    xs, ys, fp, bits, lods, obj = rows
+    xs, ys, fp, bits, mant, mant_bits, lods, obj = rows
     for r in range(b * BAND, min((b + 1) * BAND, height)):
         dy = kinv[1, 1] * r + kinv[1, 2]
         for c in range(width):
@@ -252,7 +255,7 @@ def _texture_band(tri, coef, face_obj, kinv, tex, meta, table, out, b, rows):  #
             inv2 = inv * inv
             fp[c] = max(e[19] * inv2 * inv2 * dn2 * dn2 * dn2 / max(den * den * e[20], 0.0025 * dn2), 1.0)
             obj[c] = face_obj[f]
-        _log2_row(fp, bits, lods, width)
+        _log2_row(bits, mant, mant_bits, lods, width)
         for c in range(width):
             p = r * width + c
             k = obj[c]
