@@ -20,8 +20,8 @@ BAND = 8
 
 PARTS = 8
 """Parts per kernel call, taken in turn by the two threads: enough that one thread losing its core for
-a while does not hold up the frame, few enough that a part's fixed cost (the scan visits every face's
-box) stays small."""
+a while does not hold up the frame, few enough that a part's fixed cost (its scratch rows, taking it from
+the counter) stays small; 4, 16 and 30 gave the same frame time (the scan visits only its bands' faces)."""
 
 
 def run_parts(kernel: Callable[..., None], *args: object) -> None:
