@@ -47,7 +47,11 @@ def _affine(c0: float, c1: float, c2: float, kinv: NDArray[np.float64]) -> tuple
     return A, B, C
 
 
-@numba.njit(cache=True, nogil=True)
+# The set-up and the scan are compiled with error_model="numpy", without Python's test of every division
+# for a zero divisor (5-8 % of the scan's time, the same bits): none can be zero there (a clipped vertex
+# has z ≥ near > 0, an edge is cut only between z on either side of near, _span divides by A ≠ 0, a
+# depth by a dᵀn of the hit's sign).
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _setup(verts, faces, K, kinv, width, height, near, coef, box, part, parts):  # type: ignore[no-untyped-def]
     """Per face: box = (c0, c1, r0, r1) of its clipped projection (c0 > c1: culled) and
     coef = (edge functions 0, 1, 2, dᵀn as (A, B, C) each, v0ᵀn)."""
@@ -103,7 +107,7 @@ def _setup(verts, faces, K, kinv, width, height, near, coef, box, part, parts): 
         box[f, 0], box[f, 1], box[f, 2], box[f, 3] = c0, c1, r0, r1
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def _span(e, s, r, c0, c1):  # type: ignore[no-untyped-def]
     """Columns [lo, hi] of row r where s·(A c + B r + C) ≥ 0 for the three edge functions in ``e``,
     widened by one pixel, within [c0, c1] (lo > hi: none)."""
@@ -143,7 +147,7 @@ def bins(box, height):  # type: ignore[no-untyped-def]
     return start, order
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def scan_band(coef, box, start, order, near, zbuf, tri, b):  # type: ignore[no-untyped-def]
     """Z-buffer band b's faces (:func:`bins`) in order over its rows: depth and face per pixel."""
     height, width = zbuf.shape
