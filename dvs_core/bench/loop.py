@@ -2,9 +2,10 @@
 
 Runs real closed loops of the Fig. 2 task scaled to ``--size`` (α = 500 px at 640×480, K̂ = 900/800 at
 640×480, both scaled with the width) twice: with the renderer of commit 4846aee
-(:mod:`dvs_core.bench.previous`) and with the current one.  Both render bit-identical images before the
-camera noise; the noise has the same distribution but another stream (numpy's generator then,
-:mod:`dvs_core.world.noise` now), so the two trajectories differ by the noise alone.  The table gives
+(:mod:`dvs_core.bench.previous`) and with the current one.  Both render the same images before the
+camera noise (to ≤ 1 grey and ≤ 0.01 grey RMS, tests/world/test_render_parallel.py); the noise has the
+same distribution but another stream (numpy's generator then, :mod:`dvs_core.world.noise` now), so the
+two trajectories differ by the noise alone.  The table gives
 the per-step medians of each stage side by side and the loop rate against the 30 Hz target (the paper's
 rate).  The render and the ESM pass take turns on the two
 cores: each splits its work over the calling thread and one helper that sleeps while the other runs.
