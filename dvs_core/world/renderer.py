@@ -347,7 +347,7 @@ class Renderer:
         self._uv = np.concatenate(uv)
         self._face_uv = np.ascontiguousarray(self._uv[self._faces])  # (F, 3, 2)
         self._vnorm = np.concatenate(vnorm)
-        self._fnorm = np.concatenate(fnorm)
+        self._fnorm = np.concatenate(fnorm)  # unit face normals: the previous renderer's texture pass (bench)
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
         self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects], self._PAD)
