@@ -308,18 +308,33 @@ class DirectEstimator:
     def _refit_parallax(self, pyr: list[F32], fit: _Fit) -> _Fit:
         """While the self-check reads a local misregistration above :data:`_RETEST_PX`, refit the parallax
         model by :meth:`_parallax_from` (at most every :data:`_REFIT_FRAMES` frames) and keep the
-        refit when it lowers the cost: a prior accumulated while the parallax was barely observable (an
-        initialisation near the reference) would otherwise pin a wrong ρ* and e near the saddle at 0."""
+        refit when it lowers the posterior cost (:meth:`_posterior_cost`): a prior accumulated while the
+        parallax was barely observable (an initialisation near the reference) would otherwise pin a wrong
+        ρ* and e near the saddle at 0.  The prior's information grows with ‖e‖², so that case is cheap to
+        leave; near the goal, where e → 0 leaves ρ* unobservable, a refit that lowers the RMS by noise
+        (0.001 grey) but moves ρ* away from what the run has seen is refused: kept, it moved the plane of
+        G and so ε_ω of (15), and the loop settled 20 mm and 1.2° from the goal with ε ≈ 0."""
         self._since_test += 1
         misfit = fit.check is not None and fit.check.misregistration_px > _RETEST_PX
         if not misfit or self._since_test < _REFIT_FRAMES:
             return fit
         self._since_test = 0
         refit = self._parallax_from(pyr, fit)
-        if _failure(refit) is not None or not refit.res.rms < fit.res.rms:
+        if _failure(refit) is not None or not self._posterior_cost(refit) < self._posterior_cost(fit):
             return fit
         self._prior = _prior(refit.res.geo.c, refit.info)
         return refit._replace(info=np.zeros_like(self._prior.info))  # its information is in the new prior
+
+    def _posterior_cost(self, fit: _Fit) -> float:
+        """Cost of (32) per template pixel under the tracker's Gaussian prior on ρ*'s coefficients (the
+        cost tracking minimises): ½ Σ_channels r² at the fit's RMS, plus ½ (c − c₀)ᵀ Λ (c − c₀) / N."""
+        assert fit.res.residuals is not None
+        channels, n = fit.res.residuals.shape
+        data = 0.5 * channels * fit.res.rms**2
+        if self._prior is None:
+            return data
+        d = fit.res.geo.c - self._prior.c0
+        return data + 0.5 * float(d @ self._prior.info @ d) / n
 
     def _parallax_from(self, pyr: list[F32], fit: _Fit) -> _Fit:
         """The parallax model fitted on the finest level, without prior, from the homography of ``fit``

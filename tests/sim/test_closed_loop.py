@@ -101,3 +101,28 @@ def test_saddle_run_with_a_short_assumed_focal_length_boosts_its_gains():
     notes = " | ".join(sim.notes)
     assert "gains ×" in notes, notes
     assert 1.5 < sim.boost.factor <= 2.0 and sim.boost.mu < 0.2, (sim.boost.factor, sim.boost.mu)
+
+
+def test_a_parallax_refit_near_the_goal_does_not_move_the_equilibrium():
+    """Random start 77 of ``dvs sweep --random-starts --seed 5`` (α̂v = 0.65 α, principal point 19 px
+    off): a refit of ρ* at step ~167, where e is small and ρ* barely observable, lowered the RMS by
+    0.001 grey and was kept; it moved the plane of G, ε_ω of (15) read 0.0015 where the true one was
+    0.008, and the loop settled 20 mm and 1.2° from the goal with ε ≈ 0 (stopped by the trend test).
+    Refits are now kept only when they lower the posterior cost under the tracker's prior on ρ*; with
+    the old rule (keep a refit whose RMS is lower) this run still fails."""
+    sc = load_scenario("paper-fig2-saddle").with_overrides(
+        {
+            **SMALL,
+            "assumed.au": 252.3,
+            "assumed.av": 161.7,
+            "assumed.u0": 154.8,
+            "assumed.v0": 100.9,
+            "world.seed": 4,
+            "initial.translation_cm": [19.3, -24.1, -27.8],
+            "initial.rotation_deg": [-3.8, -12.2, 17.8],
+        }
+    )
+    res = Simulation(sc).run()
+    s = res.summary()
+    assert res.status == "converged", s
+    assert s["final_translation_mm"] < 1.0 and s["final_rotation_deg"] < 0.1, s
