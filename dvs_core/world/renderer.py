@@ -298,7 +298,8 @@ def _frame(  # type: ignore[no-untyped-def]
     (:func:`~dvs_core.world.raster.scan_band`), textured (:func:`_texture_band`) and finished — noise,
     clipping, rounding on ``image``, ``out`` seen as (H, W·channels)
     (:func:`~dvs_core.world.noise.finish_rows`) — while its rows are in the cache; one hand-off to the
-    helper thread instead of three."""
+    helper thread instead of three.  (numba's cache of this function and of :func:`_faces` does not see
+    edits to raster.py or noise.py: touch this file, or clear its __pycache__, after changing them.)"""
     height = zbuf.shape[0]
     rows = _rows(zbuf.shape[1])
     for b in range(part, (height + BAND - 1) // BAND, parts):
