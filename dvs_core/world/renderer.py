@@ -148,7 +148,7 @@ def _params(meta, table, k, lv):  # type: ignore[no-untyped-def]
 
 _LOG2_TERMS = tuple(2.0 / (k * np.log(2.0)) for k in (1, 3, 5, 7, 9, 11))
 """log2 m = (2/ln 2)(s + s³/3 + … + s¹¹/11) + O(s¹³), s = (m − 1)/(m + 1): for m in [√½, √2], |s| ≤ 0.172,
-the error is below 1e-11 (:func:`_log2_row`)."""
+the error is below 3e-11, 7e-12 in the mip level (:func:`_log2_row`)."""
 
 
 @numba.njit(cache=True, inline="always")

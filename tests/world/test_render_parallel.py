@@ -121,3 +121,15 @@ def test_the_bench_budget_names_every_kernel_of_a_frame(saddle_renderer, T_moved
     assert list(budget) == ["other", "_faces", "_frame"]  # the faces' set-up, then every band start to end
     assert all(v > 0 for v in budget.values())
     assert budget["_frame"] > budget["_faces"]  # 77k pixels drawn vs 20k faces set up
+
+
+def test_the_texture_pass_log2_series_is_libm_log2_to_3e_11():
+    """The mip level's log2 (renderer._log2_row): exponent from the bits, series on the mantissa."""
+    from dvs_core.world.renderer import _log2_row
+
+    near_sqrt2 = np.sqrt(2.0) * np.array([1 - 1e-16, 1.0])  # either side of the series' switch to m/2
+    x = np.concatenate([np.geomspace(1.0, 1e300, 20001), 2.0 ** np.arange(60), near_sqrt2])
+    mant, out = np.empty_like(x), np.empty_like(x)
+    _log2_row(x.copy().view(np.uint64), mant, mant.view(np.uint64), out, x.size)
+    assert np.abs(out - np.log2(x)).max() < 3e-11  # the series' next term, (2/ln 2) s¹³/13 at s = 0.172
+    assert np.array_equal(out[20001:20061], np.arange(60.0))  # powers of two exactly
