@@ -22,6 +22,7 @@ spinning workers otherwise take the second core).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import replace
 from typing import NamedTuple
@@ -45,6 +46,7 @@ from dvs_core.estimation.solver import (
     LevelResult,
     Prior,
     Problem,
+    Window,
     c_information,
     control_points,
     evaluate,
@@ -278,10 +280,10 @@ class DirectEstimator:
         prior = self._prior if refine else None
         n_track = min(self.options.track_levels, len(self.template.levels))
         n = 1 if self._correction < _SINGLE_LEVEL_PX else n_track
-        pyr = self._pyramid(img, n)
+        pyr = self._pyramid(img, n, geo)
         fit = self._register(pyr, geo, theta, range(n - 1, -1, -1), prior)
         if _failure(fit) is not None and n < n_track:  # the prediction was worse than the last one
-            pyr = self._pyramid(img, n_track)
+            pyr = self._pyramid(img, n_track, geo)
             again = self._register(pyr, geo, theta, range(n_track - 1, -1, -1), prior)
             fit = again._replace(
                 iterations=fit.iterations + again.iterations, history=fit.history + again.history
@@ -305,7 +307,7 @@ class DirectEstimator:
             self._plane.observe(final.geo.G, *plane_step)
         return self._result(fit, t0)
 
-    def _refit_parallax(self, pyr: list[F32], fit: _Fit) -> _Fit:
+    def _refit_parallax(self, pyr: list[_LevelImage], fit: _Fit) -> _Fit:
         """While the self-check reads a local misregistration above :data:`_RETEST_PX`, refit the parallax
         model by :meth:`_parallax_from` (at most every :data:`_REFIT_FRAMES` frames) and keep the
         refit when it lowers the cost: a prior accumulated while the parallax was barely observable (an
@@ -321,14 +323,14 @@ class DirectEstimator:
         self._prior = _prior(refit.res.geo.c, refit.info)
         return refit._replace(info=np.zeros_like(self._prior.info))  # its information is in the new prior
 
-    def _parallax_from(self, pyr: list[F32], fit: _Fit) -> _Fit:
+    def _parallax_from(self, pyr: list[_LevelImage], fit: _Fit) -> _Fit:
         """The parallax model fitted on the finest level, without prior, from the homography of ``fit``
         with e = 0 and ρ* along the first basis function (off the saddle of the bilinear term ρ*e)."""
         c0 = np.eye(self.template.rho_basis.size)[0]
         seed = replace(fit.res.geo, e=np.zeros(3), c=c0, e_free=True, c_free=True)
         return self._register(pyr, seed, fit.res.theta, range(0, -1, -1), None)
 
-    def _retest_parallax(self, pyr: list[F32], planar: _Fit) -> _Fit:
+    def _retest_parallax(self, pyr: list[_LevelImage], planar: _Fit) -> _Fit:
         """Every :data:`_RETEST_FRAMES` planar frames, or every :data:`_RETEST_MIN_FRAMES` while the
         self-check reads a local misregistration above :data:`_RETEST_PX` in the planar fit, fit the
         parallax model from the planar estimate on the finest level and switch to it when the penalised
@@ -366,18 +368,35 @@ class DirectEstimator:
         return err
 
     # ---------------------------------------------------------------------------------- internal
-    def _pyramid(self, img: F32, n: int) -> list[F32]:
-        """Gradient stacks (:func:`gradient_stack`) of the n finest levels of a validated current image."""
-        pyr = [img]
+    def _pyramid(self, img: F32, n: int, geo: GeoState | None = None) -> list[_LevelImage]:
+        """Gradient stacks (:func:`gradient_stack`) of the n finest levels of a validated current image;
+        with ``geo`` (tracking) each over the window the template warps to under ``geo``
+        (:func:`_level_image`)."""
+        levels = [img]
         for _ in range(1, n):
-            pyr.append(np.asarray(cv2.pyrDown(pyr[-1]), dtype=np.float32))
-        return [gradient_stack(p) for p in pyr]
+            levels.append(np.asarray(cv2.pyrDown(levels[-1]), dtype=np.float32))
+        bounds = None if geo is None else self._warped_bounds(geo)
+        return [_level_image(p, None if bounds is None else bounds / 2.0**lv) for lv, p in enumerate(levels)]
 
-    def _problem(self, pyr: list[F32], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
+    def _warped_bounds(self, geo: GeoState) -> F64 | None:
+        """(x_min, y_min, x_max, y_max) of the template's pixels warped by (29) under ``geo`` (every
+        :data:`_BOUNDS_STRIDE`-th, in full-resolution pixels of the current image); None when the warp
+        is not finite there."""
+        t = self.template
+        lv = t.levels[0]
+        k = slice(None, None, _BOUNDS_STRIDE)
+        p, _ = project(geo.G, geo.e, lv.pn[k], lv.rho[k] @ geo.c)
+        u, v = p[:, 0], p[:, 1]  # column by column: numpy's min(axis=0) of an (N, 2) array is 10x slower
+        box = np.array([u.min(), v.min(), u.max(), v.max()])
+        if not np.all(np.isfinite(box)):
+            return None
+        return box * t.scale + np.tile(t.N_inv[:2, 2], 2)
+
+    def _problem(self, pyr: list[_LevelImage], lv: int, prior: Prior | None, scale: float = 1.0) -> Problem:
         o = self.options
         return Problem(
             level=self.template.levels_for_scale(scale)[lv],
-            stack=pyr[lv],
+            stack=pyr[lv].stack,
             model=self.model,
             control_rho=self._control_rho,
             robust=o.robust_kernel if o.robust else None,
@@ -386,10 +405,11 @@ class DirectEstimator:
             tol_px=(o.tolerance if lv == 0 else max(o.tolerance, _COARSE_TOLERANCE)) * 2.0**lv,
             px_per_unit=self.template.scale,
             prior=prior,
+            window=pyr[lv].window,
         )
 
     def _register(
-        self, pyr: list[F32], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None,
+        self, pyr: list[_LevelImage], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None,
         *, check: bool = True,
     ) -> _Fit:
         """Coarse-to-fine ESM, then the self-check on the last level (skipped with ``check`` False: the
@@ -442,7 +462,7 @@ class DirectEstimator:
             return again
         return res
 
-    def _multistart(self, pyr: list[F32], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
+    def _multistart(self, pyr: list[_LevelImage], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
         """The parallax model from several seeds, scored by the direct cost: each seed is refined on the
         coarse levels, the :data:`_FINISH` of lowest cost (:func:`_fit_cost`) on the finest, and the
         usable fit of lowest cost is kept.  The bilinear term ρ*e has several minima (e and ρ* of
@@ -485,7 +505,7 @@ class DirectEstimator:
         a, b = p[1] - p[0], p[2] - p[0]
         return float(np.sqrt(abs(a[0] * b[1] - a[1] * b[0])) / h)
 
-    def _information(self, pyr: list[F32], res: LevelResult) -> F64:
+    def _information(self, pyr: list[_LevelImage], res: LevelResult) -> F64:
         """Information Λ (sum over pixels) the finest level carries about the parallax coefficients c."""
         geo = replace(res.geo, c_free=True)
         return c_information(evaluate(self._problem(pyr, 0, None), geo, res.theta), geo)
@@ -549,6 +569,42 @@ class DirectEstimator:
             inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),
             misregistration_px=fit.check.misregistration_px if fit.check else float("nan"),
         )
+
+
+class _LevelImage(NamedTuple):
+    """One level of the current image's pyramid: its gradient stack, and where it lies in the level
+    (None: the whole level)."""
+
+    stack: F32
+    window: Window | None
+
+
+_WINDOW_MARGIN = 24
+"""Level pixels the tracking window extends beyond the predicted warp of the template on each side (the
+sampled pixels' bounds, :data:`_BOUNDS_STRIDE`): a pass whose warp leaves the window runs on the whole
+level instead (:class:`~dvs_core.estimation.solver.Window`)."""
+_BOUNDS_STRIDE = 7
+"""The window's bounds are those of every 7th template pixel (row-major: ≤ 6 px from a row's end)."""
+
+
+def _level_image(level: F32, bounds: F64 | None) -> _LevelImage:
+    """The gradient stack of a level, over the whole level (``bounds`` None) or over the window
+    ``bounds`` (x_min, y_min, x_max, y_max, level pixels) widened by :data:`_WINDOW_MARGIN`.  The
+    window's Sobel derivatives are those of the whole level: they are taken on the window grown by one
+    pixel, then cut.  Tracking at 640×480: the Fig. 2 template warps to about a fifth of the image."""
+    H, W = level.shape[:2]
+    if bounds is None:
+        return _LevelImage(gradient_stack(level), None)
+    x0 = max(int(np.floor(bounds[0])) - _WINDOW_MARGIN, 0)
+    y0 = max(int(np.floor(bounds[1])) - _WINDOW_MARGIN, 0)
+    x1 = min(int(np.ceil(bounds[2])) + _WINDOW_MARGIN + 1, W)
+    y1 = min(int(np.ceil(bounds[3])) + _WINDOW_MARGIN + 1, H)
+    if x1 - x0 < 4 or y1 - y0 < 4:  # the template is warped out of the image: nothing to save
+        return _LevelImage(gradient_stack(level), None)
+    gx0, gy0, gx1, gy1 = max(x0 - 1, 0), max(y0 - 1, 0), min(x1 + 1, W), min(y1 + 1, H)
+    grown = gradient_stack(np.ascontiguousarray(level[gy0:gy1, gx0:gx1]))
+    stack = np.ascontiguousarray(grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0])
+    return _LevelImage(stack, Window(x0, y0, W, H, functools.cache(lambda: gradient_stack(level))))
 
 
 def _info(fit: _Fit) -> F64:

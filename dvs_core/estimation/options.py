@@ -90,9 +90,9 @@ class EstimatorOptions:
         IRLS with an M-estimator (``robust_kernel``, scale from the MAD of the residuals) in (32).
     pyramid_levels, max_iterations, tolerance
         Coarse-to-fine levels (at most as many as the template's size supports); iteration guard per
-        level; a level stops when a step moves the template corners and centre by less than
-        ``tolerance`` pixels (full resolution), when the contraction of the last two steps predicts that
-        the next one would, or when a step below 5·``tolerance`` raises the cost (the noise floor of the
+        level; a level stops where the next step (solved from the last pass's system, not taken)
+        would move the template corners and centre by less than ``tolerance`` pixels (full
+        resolution), or when a step below 5·``tolerance`` raises the cost (the noise floor of the
         minimum).
     track_levels
         Levels used by ``track`` after a frame whose prediction needed a large correction; after a good

@@ -4,15 +4,17 @@ Each iteration is one fused pass (:func:`dvs_core.estimation.kernels.esm_pass`):
 sampling of the current level and its gradient, model (30), residual, ESM Jacobian and the Gauss–Newton
 system, all at once; the cost of a trial step and the system for the next step come from the same pass.
 Levenberg damping is used only after a step that raises the cost beyond the floating-point noise; the
-level stops when a step moves the template control points by less than ``tol_px`` (full-resolution
-pixels), or when the contraction of the last two steps predicts that the next one would.  Optional IRLS
+level stops where the next step, solved from the system of the last pass, would move the template
+control points by less than ``tol_px`` (full-resolution pixels): that step is not taken, which saves the
+pass that would only confirm it.  Optional IRLS
 M-estimator weights (scale from the MAD of the last accepted residuals) and an optional Gaussian prior
 on the parallax coefficients (recursive refinement of ρ*).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -27,7 +29,7 @@ from dvs_core.parallel import share, two_cores
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
-__all__ = ["Evaluation", "LevelResult", "Prior", "Problem", "evaluate", "solve_level"]
+__all__ = ["Evaluation", "LevelResult", "Prior", "Problem", "Window", "evaluate", "solve_level"]
 
 _CONTROL = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0], [0.0, 0.0]])
 _ROBUST = {None: 0, "huber": 1, "tukey": 2}
@@ -53,8 +55,22 @@ class Prior:
 
 
 @dataclass(frozen=True)
+class Window:
+    """Where a :class:`Problem`'s stack lies in its level: level pixels from (x0, y0) of a level
+    ``width`` × ``height``; ``full`` returns the whole level's stack (made once, for the rare pass whose
+    warp leaves the window: :func:`evaluate` then runs on it, so a window never changes a result)."""
+
+    x0: int
+    y0: int
+    width: int
+    height: int
+    full: Callable[[], F32]
+
+
+@dataclass(frozen=True)
 class Problem:
-    """One level: template data, the current level ``stack`` = [I, ∂I/∂u, ∂I/∂v] (H, W, 3C) float32."""
+    """One level: template data, the current level ``stack`` = [I, ∂I/∂u, ∂I/∂v] (H, W, 3C) float32 —
+    the whole level, or with ``window`` the part of it the template warps to (tracking)."""
 
     level: Level
     stack: F32
@@ -66,6 +82,7 @@ class Problem:
     tol_px: float
     px_per_unit: float
     prior: Prior | None = None
+    window: Window | None = None
 
 
 @dataclass(frozen=True)
@@ -121,8 +138,9 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
     r = np.empty((lv.ref.shape[0], N), np.float32)
     warped = np.empty_like(r)
     vis = np.empty(N, np.bool_)
+    x0, y0 = (pb.window.x0, pb.window.y0) if pb.window is not None else (0, 0)
     args = (
-        pb.stack, lv.to_level, lv.origin[0], lv.origin[1], geo.G, geo.e, geo.c, parallax,
+        pb.stack, lv.to_level, lv.origin[0] - x0, lv.origin[1] - y0, geo.G, geo.e, geo.c, parallax,
         geo.e_free, geo.c_free, sign, lv.pn, lv.rho, lv.rho_du, lv.rho_dv, lv.ref, lv.grad, lv.phi,
         np.ascontiguousarray(mix), np.ascontiguousarray(a), np.ascontiguousarray(beta),
         pb.model.n_params, _ROBUST[pb.robust], sigma,
@@ -135,6 +153,8 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         H, b, cost, n_vis = sums[0]
         for H2, b2, cost2, n2 in sums[1:]:
             H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
+    if pb.window is not None and n_vis < N and _left_window(pb, geo, sign, ~vis):
+        return evaluate(replace(pb, stack=pb.window.full(), window=None), geo, theta, sigma)
     if geo.c_free:
         H, b = _to_tangent(H, b, tangent_basis(geo.c), 8 + (3 if geo.e_free else 0))
     cost = cost / n_vis if n_vis else float("inf")
@@ -142,6 +162,18 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         d = geo.c - pb.prior.c0
         cost += 0.5 * float(d @ pb.prior.info @ d) / len(vis)
     return Evaluation(cost=cost, H=H, b=b, r=r, warped=warped, visible=vis, n_visible=int(n_vis))
+
+
+def _left_window(pb: Problem, geo: GeoState, sign: float, hidden: NDArray[np.bool_]) -> bool:
+    """Whether a pixel the pass found outside the window of ``pb`` would be seen in the whole level
+    (the pass's own test: q₃ on the side of the centre's, 1 ≤ x ≤ W − 2, 1 ≤ y ≤ H − 2)."""
+    assert pb.window is not None
+    lv, w = pb.level, pb.window
+    p, q3 = project(geo.G, geo.e, lv.pn[hidden], lv.rho[hidden] @ geo.c)
+    x, y = (p * lv.to_level + lv.origin).T
+    with np.errstate(invalid="ignore"):
+        seen = (q3 * sign > 1e-12) & (x >= 1.0) & (x <= w.width - 2.0) & (y >= 1.0) & (y <= w.height - 2.0)
+    return bool(np.any(seen))
 
 
 def _to_tangent(H: F64, b: F64, T: F64, k: int) -> tuple[F64, F64]:
@@ -191,7 +223,8 @@ def control_points(geo: GeoState, control_rho: F64, px_per_unit: float) -> F64:
 
 
 def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
-    """Minimise (32) on one level from (geo, theta); stops when a step moves the control points < tol_px."""
+    """Minimise (32) on one level from (geo, theta); stops where the next step would move the control
+    points < tol_px (that step not taken), or where a step below _FLOOR·tol_px raises the cost."""
     sigma = 1.0
     ev = evaluate(pb, geo, theta, sigma)
     if pb.robust and ev.n_visible:
@@ -203,11 +236,10 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         return LevelResult(geo, theta, 0, costs, False, failure, ev.visible_fraction, float("nan"))
     costs.append(ev.cost)
     ng = geo.n_params
-    lam, converged, it, last = 0.0, False, 0, float("inf")
+    lam, converged, it = 0.0, False, 0
     H, b = _system(pb, ev, geo)
     cp = control_points(geo, pb.control_rho, pb.px_per_unit)
-    while it < pb.max_iterations and not converged:
-        it += 1
+    while it < pb.max_iterations:
         A = H + lam * np.diag(np.maximum(np.diag(H), 1e-9)) if lam else H
         try:
             step = np.linalg.solve(A, b)
@@ -226,6 +258,10 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             continue
         cp_new = control_points(geo_new, pb.control_rho, pb.px_per_unit)
         shift = float(np.abs(cp_new - cp).max())
+        if shift < pb.tol_px:  # the step from here moves the template < tol: converged here, no pass more
+            converged = True
+            break
+        it += 1
         ev_new = evaluate(pb, geo_new, theta_new, sigma)
         if np.isfinite(ev_new.cost) and ev_new.cost <= ev.cost * (1.0 + _NOISE):
             geo, theta, ev, cp = geo_new, theta_new, ev_new, cp_new
@@ -234,13 +270,13 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             if failure:
                 break
             costs.append(ev.cost)
-            converged = _small(shift, last, pb.tol_px)
-            last = shift
-            if pb.robust and not converged:
+            if pb.robust:
                 sigma = min(sigma, _sigma(ev))  # IRLS: the next pass weighs with the scale of these residuals
             H, b = _system(pb, ev, geo)
-        else:  # the step raises the cost: a small one means the noise floor of the minimum, else damp
-            converged = shift < _FLOOR * pb.tol_px
+        elif shift < _FLOOR * pb.tol_px:  # a small step that raises the cost: the noise floor of the minimum
+            converged = True
+            break
+        else:  # a long one: damp
             lam = max(10.0 * lam, 1e-4)
             if lam > 1e6:
                 break
@@ -253,16 +289,6 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
         geo, theta, it, costs, converged and failure is None, failure, ev.visible_fraction, rms, med, info,
         ev.r, ev.warped, sigma,
     )  # fmt: skip
-
-
-def _small(shift: float, last: float, tol: float) -> bool:
-    """Stop when this step, or the next one predicted from the contraction shift/last, is below tol px.
-
-    Gauss–Newton near the minimum contracts the steps by a steady ratio κ = shift/last (κ < ½ checked):
-    the remaining displacement is about κ·shift, so a further iteration would move the template < tol.
-    """
-    ratio = shift / last if 0.0 < last < float("inf") else float("inf")
-    return shift < tol or (ratio < 0.5 and ratio * shift < tol)
 
 
 def _check(pb: Problem, ev: Evaluation, geo: GeoState) -> str | None:

@@ -1,13 +1,17 @@
-"""Tracking (issue 11): planar to parallax as the parallax becomes observable; the planar predictor."""
+"""Tracking (issue 11): planar to parallax as the parallax becomes observable; the planar predictor; the
+stopping rule and the tracking window (issue 15)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
-from pairs import K_HAT, REGION, TRUE_CAMERA, Pair, renderer
+from pairs import K_HAT, REGION, TRUE_CAMERA, Pair, displaced, renderer
 
-from dvs_core.estimation import DirectEstimator, EstimatorOptions
-from dvs_core.geometry import se3_exp
+from dvs_core.estimation import DirectEstimator, EstimatorOptions, solver
+from dvs_core.estimation.solver import control_points, evaluate, solve_level
+from dvs_core.geometry import se3_exp, sl3_exp
 from dvs_core.world.scene import reference_pose
 
 
@@ -54,3 +58,65 @@ def test_planar_tracking_predicts_the_translation_through_the_plane():
     print("starting costs with / without the twist:", np.round(starts[True], 1), np.round(starts[False], 1))
     assert max(starts[True][2:]) < np.median(starts[False][2:]) / 3
     assert starts[True][0] <= starts[False][0] * 1.01  # no translation prediction before b is learnt
+
+
+def _tracked_saddle(frames: int = 3) -> tuple[DirectEstimator, np.ndarray]:
+    """An estimator tracking the saddle from a Fig. 2-like start 5 cm / 3.6° away, and its last image."""
+    rd = renderer("saddle")
+    T = displaced([4.0, -3.0, -5.0], [2.0, 1.5, 3.0])
+    est = DirectEstimator(rd.render(reference_pose()).image, REGION, K_HAT)
+    image = rd.render(T).image
+    assert est.initialise(image).ok
+    twist, dt = np.array([0.03, -0.02, 0.04, 0.02, 0.01, -0.02]), 0.05
+    for _ in range(frames):
+        T = T @ se3_exp(twist * dt)
+        image = rd.render(T).image
+        assert est.track(image, twist=twist, dt=dt).ok
+    return est, image
+
+
+def test_a_level_stops_before_the_step_below_tolerance_without_a_pass_to_confirm_it(monkeypatch):
+    """The stopping rule on a real tracked frame: the level returns where the next step (solved from the
+    last pass) moves the control points < tol, without the pass that would take it; iterating on to the
+    minimum (tol 0) moves them less than 2·tol more, and the last step it took was not below tol."""
+    est, image = _tracked_saddle()
+    geo, theta = est._state
+    geo = replace(geo, c_free=True, G=geo.G @ sl3_exp(np.array([4e-3, -3e-3, 0, 0, 2e-3, 0, 0, 0])))
+    pb = est._problem(est._pyramid(image, 1, geo), 0, None)
+    passes = []
+    monkeypatch.setattr(solver, "evaluate", lambda *a: passes.append(1) or evaluate(*a))
+    res = solve_level(pb, geo, theta)
+    assert res.converged and res.failure is None and 2 <= res.iterations <= 6
+    assert len(passes) == res.iterations + 1  # the start and one pass per step taken, none more
+    ev = evaluate(pb, res.geo, res.theta)
+    H, b = solver._system(pb, ev, res.geo)
+    dx = -np.linalg.solve(H, b)
+    cp = control_points(res.geo, pb.control_rho, pb.px_per_unit)
+    nxt = control_points(res.geo.updated(dx[: res.geo.n_params]), pb.control_rho, pb.px_per_unit)
+    assert np.abs(nxt - cp).max() < pb.tol_px
+    before = solve_level(replace(pb, max_iterations=res.iterations - 1), geo, theta)  # the last step: needed
+    assert np.abs(control_points(before.geo, pb.control_rho, pb.px_per_unit) - cp).max() >= pb.tol_px
+    full = solve_level(replace(pb, tol_px=0.0, max_iterations=res.iterations + 4), geo, theta)
+    far = np.abs(control_points(full.geo, pb.control_rho, pb.px_per_unit) - cp).max()
+    print(f"iterations {res.iterations}, next step {np.abs(nxt - cp).max():.4f} px, minimum {far:.4f} px")
+    assert far < 2 * pb.tol_px
+
+
+def test_the_tracking_window_gives_the_whole_level_pass_and_falls_back_when_the_warp_leaves_it():
+    """Tracking takes the gradients on the window the template warps to: the pass equals the whole
+    level's (residuals and samples bit for bit), also for a warp 40 px away that leaves the window
+    (the pass then runs on the whole level)."""
+    est, image = _tracked_saddle(frames=1)
+    geo, theta = est._state
+    geo = replace(geo, c_free=True)
+    img = np.asarray(image, dtype=np.float32)
+    whole = est._problem(est._pyramid(img, 1), 0, None)
+    win = est._problem(est._pyramid(img, 1, geo), 0, None)
+    assert win.window is not None and win.stack.size < whole.stack.size / 3
+    for dx_px in (0.0, 40.0):
+        g = replace(geo, G=geo.G @ np.array([[1.0, 0.0, dx_px / est.template.scale], [0, 1, 0], [0, 0, 1]]))
+        a, b = evaluate(whole, g, theta), evaluate(win, g, theta)
+        assert np.array_equal(a.r, b.r, equal_nan=True) and np.array_equal(a.warped, b.warped, equal_nan=True)
+        assert a.n_visible == b.n_visible == len(whole.level.pn)
+        np.testing.assert_allclose(b.H, a.H, rtol=1e-6, atol=1e-9 * np.abs(a.H).max())
+        np.testing.assert_allclose(b.b, a.b, rtol=1e-6, atol=1e-9 * np.abs(a.b).max())
