@@ -6,7 +6,8 @@ system, all at once; the cost of a trial step and the system for the next step c
 Levenberg damping is used only after a step that raises the cost beyond the floating-point noise; the
 level stops where the next step, solved from the system of the last pass, would move the template
 control points by less than ``tol_px`` (full-resolution pixels): that step is not taken, which saves the
-pass that would only confirm it.  Optional IRLS
+pass that would only confirm it (but from e = 0 with e free, the saddle of ρ*e, a first step is taken:
+the model would otherwise stay planar).  Optional IRLS
 M-estimator weights (scale from the MAD of the last accepted residuals) and an optional Gaussian prior
 on the parallax coefficients (recursive refinement of ρ*).
 """
@@ -258,7 +259,8 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
             continue
         cp_new = control_points(geo_new, pb.control_rho, pb.px_per_unit)
         shift = float(np.abs(cp_new - cp).max())
-        if shift < pb.tol_px:  # the step from here moves the template < tol: converged here, no pass more
+        saddle = geo.e_free and not np.any(geo.e)  # e = 0 exactly: a step must leave the saddle of ρ*e
+        if shift < pb.tol_px and not saddle:  # the step from here moves the template < tol: converged here
             converged = True
             break
         it += 1
