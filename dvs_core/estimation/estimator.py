@@ -530,6 +530,17 @@ class DirectEstimator:
         G = t.N_inv @ geo.G @ t.N
         e = t.N_inv @ geo.e
         planar = bool(np.all(geo.e == 0))
+        x0, y0, w, h = t.bbox
+        rho_map = np.full((h, w), np.nan, dtype=np.float32)
+        if not planar:
+            lv0 = t.levels[0]
+            bx0, by0, bw, bh = lv0.box
+            vals = (lv0.rho_box @ geo.c).reshape(bh, bw)
+            sub = vals[y0 - by0 : y0 - by0 + h, x0 - bx0 : x0 - bx0 + w]
+            rho_map[:] = sub
+        else:
+            rho_map[:] = 0.0
+        rho_map[~t.mask[y0 : y0 + h, x0 : x0 + w]] = np.nan
         M, a, beta = self.model.split(final.theta)
         photometric: dict[str, object] = {
             "kind": self.model.kind,
@@ -552,7 +563,7 @@ class DirectEstimator:
             ms=1e3 * (time.perf_counter() - t0),
             failure=failure,
             planar=planar,
-            rho_map=t.rho_map(None if planar else geo.c),
+            rho_map=rho_map,
             _basis=t.rho_basis,
             _N=t.N,
             inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),

@@ -150,9 +150,6 @@ class Template:
         self._footprints = self._make_footprints(levels)
         self.levels: list[Level] = self._build(self.image)
         self._smoothed: dict[float, list[Level]] = {}
-        bx0, by0, bw, _ = self.levels[0].box
-        self._map_index = (ys - y0) * self.bbox[2] + (xs - x0)  # the region's pixels in the bbox, flat
-        self._map_basis = np.ascontiguousarray(self.levels[0].rho_box[(ys - by0) * bw + (xs - bx0)])
 
     def _make_footprints(self, n_levels: int) -> list[_Footprint]:
         """Footprints of the levels of the region's mask pyramid (cv2.pyrDown, a pixel is in the level's
@@ -214,13 +211,6 @@ class Template:
             blurred = cv2.GaussianBlur(self.image, (0, 0), sigma)
             self._smoothed[sigma] = self._build(np.ascontiguousarray(blurred))
         return self._smoothed[sigma]
-
-    def rho_map(self, c: F64 | None) -> F32:
-        """ρ* = Σ c_k b_k over the region's bounding box (h, w), NaN off the region; 0 with c None."""
-        _, _, w, h = self.bbox
-        out = np.full(h * w, np.nan, dtype=np.float32)
-        out[self._map_index] = 0.0 if c is None else self._map_basis @ c
-        return out.reshape(h, w)
 
     def to_normalised(self, pixels: F64) -> F64:
         return (pixels - self.N_inv[:2, 2]) / self.scale

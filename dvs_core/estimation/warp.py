@@ -54,13 +54,26 @@ def tangent_basis(c: F64) -> F64:
     """Orthonormal basis (n, n−1) of the tangent space of the unit sphere at c (unit vector).
 
     The Householder reflection H that maps c to ±e₁ is orthogonal and symmetric, so its columns 2..n span
-    c⊥ orthonormally (closed form, no QR per call).
+    c⊥ orthonormally (closed form, no QR per call; jitted: a dozen calls a frame).
     """
+    return _tangent_basis(np.asarray(c, dtype=np.float64))
+
+
+@numba.njit(cache=True)
+def _tangent_basis(c: F64) -> F64:  # pragma: no cover - jitted
+    n = c.shape[0]
     k = int(np.argmax(np.abs(c)))
     w = c.copy()
-    w[k] += np.copysign(1.0, c[k])
-    H = np.eye(len(c)) - np.outer(w, w) * (2.0 / float(w @ w))
-    return np.delete(H, k, axis=1)
+    w[k] += 1.0 if c[k] >= 0.0 else -1.0
+    f = 2.0 / float(w @ w)
+    out = np.empty((n, n - 1))
+    for i in range(n):
+        m = 0
+        for j in range(n):
+            if j != k:
+                out[i, m] = (1.0 if i == j else 0.0) - w[i] * w[j] * f
+                m += 1
+    return out
 
 
 def project(G: F64, e: F64, pn: F64, rho: F64) -> tuple[F64, F64]:
