@@ -120,3 +120,26 @@ def test_the_tracking_window_gives_the_whole_level_pass_and_falls_back_when_the_
         assert a.n_visible == b.n_visible == len(whole.level.pn)
         np.testing.assert_allclose(b.H, a.H, rtol=1e-6, atol=1e-9 * np.abs(a.H).max())
         np.testing.assert_allclose(b.b, a.b, rtol=1e-6, atol=1e-9 * np.abs(a.b).max())
+
+
+def test_tracking_carries_the_correction_of_the_predicted_g_to_the_next_frame():
+    """K̂ = 900/800 for a 500 px camera biases the twist prediction steadily: each frame needed 3-5 ESM
+    iterations to correct the same error.  Carried to the next frame (G only), the correction leaves
+    1-2, and the estimate stays as accurate."""
+    rd = renderer("saddle")
+    ref = rd.render(reference_pose())
+    T = displaced([4.0, -3.0, -5.0], [2.0, 1.5, 3.0])
+    est = DirectEstimator(ref.image, REGION, K_HAT)
+    assert est.initialise(rd.render(T).image).ok
+    twist, dt = np.array([0.03, -0.02, 0.04, 0.02, 0.01, -0.02]), 0.05
+    iterations, errors = [], []
+    for _ in range(6):
+        T = T @ se3_exp(twist * dt)
+        cur = rd.render(T)
+        r = est.track(cur.image, twist=twist, dt=dt)
+        assert r.ok
+        iterations.append(r.iterations)
+        errors.append(Pair(ref, cur, "saddle").error(r))
+    print(f"iterations {iterations}, errors {np.round(errors, 4)}")
+    assert iterations[0] >= 3 and max(iterations[1:]) <= 2
+    assert max(errors) <= 0.02
