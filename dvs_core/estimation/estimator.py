@@ -122,7 +122,6 @@ class DirectEstimator:
         self._state: tuple[GeoState, F64 | None] | None = None  # (geometry, θ; None: θ restarts)
         self._prior: Prior | None = None
         self._correction = float("inf")
-        self._lag: _Lag | None = None
         self.planar: bool | None = None if o.parallax == "auto" else o.parallax == "off"
         self._since_test = 0
 
@@ -175,7 +174,7 @@ class DirectEstimator:
         self.planar = bool(np.all(best.res.geo.e == 0))
         self._prior = None
         self._correction = float("inf")
-        self._lag = None
+        self.predictor.carry(None)
         self._since_test = 0
         failure = _failure(best) or self._feature_failure(best, fm) or self._search_failure(best)
         if failure is None:
@@ -278,11 +277,8 @@ class DirectEstimator:
                 unknown = self._plane.b is None and bool(np.any(step != 0))  # rotation alone: worse than none
                 G_n, e_n = geo.G if unknown else self._plane.predict(*plane_step), np.zeros(3)
             predicted = replace(geo, G=G_n, e=e_n)
-            lag = self._lag
-            if lag is None or lag.version != self.intrinsics.version:
-                geo = predicted
-            else:
-                geo = replace(predicted, G=sl3_normalise(lag.G @ predicted.G))
+            G_lag = self.predictor.carried(t.N_inv @ G_n @ t.N)
+            geo = predicted if G_lag is None else replace(predicted, G=sl3_normalise(t.N @ G_lag @ t.N_inv))
         refine = self.options.refine_parallax and not self.planar
         geo = replace(geo, c_free=refine)
         prior = self._prior if refine else None
@@ -307,10 +303,10 @@ class DirectEstimator:
         elif refine:
             fit = self._refit_parallax(pyr, fit)
         final = fit.res
-        self._lag = None  # none after a refit or a retest replaced the fit (e and ρ* jump)
-        if predicted is not None and fit is tracked:
-            lag_G = sl3_normalise(final.geo.G @ np.linalg.inv(predicted.G))
-            self._lag = _Lag(lag_G, self.intrinsics.version)
+        if predicted is not None:  # none after a refit or a retest replaced the fit (e and ρ* jump)
+            t = self.template
+            pair = (t.N_inv @ predicted.G @ t.N, t.N_inv @ final.geo.G @ t.N)
+            self.predictor.carry(pair if fit is tracked else None)
         self._state = (replace(final.geo, c_free=False), final.theta)
         if refine and self._prior is not None:
             self._prior = _prior(final.geo.c, self._prior.info + _info(fit))
@@ -597,19 +593,6 @@ class DirectEstimator:
             inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),
             misregistration_px=fit.check.misregistration_px if fit.check else float("nan"),
         )
-
-
-class _Lag(NamedTuple):
-    """What the registration of the last frame corrected in the twist prediction of G, G_fit·G_pred⁻¹
-    (normalised coordinates), carried to the next prediction.  The predictor maps the twist with the
-    assumed K̂, whose error biases the prediction steadily (paper-fig2-saddle at 640×480: 0.8–2.8 px a
-    frame, changing by a few hundredths of a pixel from one frame to the next).  G only: carrying the
-    correction of e as well (e is weakly observable) fed the prediction into the estimate of e, and
-    the measured slowest mode of the gain-boost run moved from 0.18 to 0.20 (its theory: 0.16).
-    Learnt under one K̂ (``version``)."""
-
-    G: F64
-    version: int
 
 
 class _LevelImage(NamedTuple):

@@ -7,6 +7,9 @@ e ∝ K̂ t ← K̂ exp(−[ω dt]×) K̂⁻¹ e − κ K̂ v dt, where κ (the 
 e) is learnt online from the observed changes of e.  Without κ the translation only seeds the direction
 of e when e is still 0 (the saddle of the bilinear ρ* e term).
 
+The registration's last correction of the predicted G is carried to the next prediction
+(:meth:`TwistPredictor.carry`).
+
 K̂ is read at call time from the run's :class:`~dvs_core.camera.SharedCamera`.  κ is fitted in the
 pixel gauge of the K̂ it was observed under (its step is −K̂ v dt), so a change of K̂ restarts it: after a
 live calibration change the predictor is exactly a fresh one built with the new K̂ (it relearns κ from
@@ -34,11 +37,12 @@ class TwistPredictor:
         self._restart()
 
     def _restart(self) -> None:
-        """Forget κ (and a pending prediction): a fresh predictor for the current K̂."""
+        """Forget κ, a pending prediction and the carried correction: a fresh predictor for the current K̂."""
         self._version = self.intrinsics.version
         self._num = 0.0
         self._den = 0.0
         self._pending: tuple[F64, F64] | None = None
+        self._lag: F64 | None = None
 
     def _current(self) -> None:
         if self._version != self.intrinsics.version:
@@ -72,6 +76,25 @@ class TwistPredictor:
         if k is not None:
             return G_new, e_rot + k * step
         return G_new, e_rot
+
+    def carry(self, pair: tuple[F64, F64] | None) -> None:
+        """Keep the correction G_fit·G_pred⁻¹ that the registration made to a predicted G, ``pair`` =
+        (G_pred, G_fit) in pixel coordinates, for :meth:`carried` (None: forget it).
+
+        The twist is mapped with the assumed K̂, whose error biases the predicted G steadily
+        (paper-fig2-saddle at 640×480: 0.8–2.8 px a frame, changing by a few hundredths of a pixel from
+        one frame to the next), so the last correction is a good start for the next.  G only: carrying
+        the correction of e as well (e is weakly observable) fed the prediction into the estimate of e,
+        and the slowest mode the gain-boost run measures from ε moved from 0.18 to 0.20 (theory 0.16).
+        """
+        self._current()
+        self._lag = None if pair is None else sl3_normalise(pair[1] @ np.linalg.inv(pair[0]))
+
+    def carried(self, G: F64) -> F64 | None:
+        """A predicted G (pixel coordinates) moved by the carried correction, or None without one (a
+        fresh predictor, a change of K̂, a frame whose fit a refit replaced)."""
+        self._current()
+        return None if self._lag is None else sl3_normalise(self._lag @ G)
 
     @property
     def translation_step(self) -> F64 | None:
