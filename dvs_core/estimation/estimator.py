@@ -11,9 +11,11 @@ and with ``parallax="auto"`` the parallax model is kept when Schwarz's penalised
 parallax model every ``_RETEST_FRAMES`` frames.  ρ* belongs to the reference image: once estimated it
 is kept, and each ``track`` call refines it recursively under a Gaussian prior that accumulates the
 information of the previous frames.  ``track`` starts from the last estimate moved by the twist
-predictor, on the finest level alone when the previous frame's prediction was good (its correction
-below ``_SINGLE_LEVEL_PX``), else on ``track_levels`` levels coarse to fine.  Coarse levels stop at
-steps of ``_COARSE_TOLERANCE`` of their own pixels, the finest at ``tolerance``.
+predictor (and by the correction the last frame made to its G, :meth:`TwistPredictor.carry`), on the
+finest level alone when the previous frame's prediction was good (its correction below
+``_SINGLE_LEVEL_PX``), else on ``track_levels`` levels coarse to fine, with the current image's
+gradients on a window around the predicted warp (:func:`_level_image`).  Coarse levels stop at steps of
+``_COARSE_TOLERANCE`` of their own pixels, the finest at ``tolerance``.
 
 Threads: the fused pass runs on two threads (:mod:`dvs_core.estimation.solver`), and constructing an
 estimator limits BLAS to one thread for the process (:mod:`dvs_core.estimation.blas`: OpenBLAS's
