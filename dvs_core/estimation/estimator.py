@@ -556,17 +556,6 @@ class DirectEstimator:
         G = t.N_inv @ geo.G @ t.N
         e = t.N_inv @ geo.e
         planar = bool(np.all(geo.e == 0))
-        x0, y0, w, h = t.bbox
-        rho_map = np.full((h, w), np.nan, dtype=np.float32)
-        if not planar:
-            lv0 = t.levels[0]
-            bx0, by0, bw, bh = lv0.box
-            vals = (lv0.rho_box @ geo.c).reshape(bh, bw)
-            sub = vals[y0 - by0 : y0 - by0 + h, x0 - bx0 : x0 - bx0 + w]
-            rho_map[:] = sub
-        else:
-            rho_map[:] = 0.0
-        rho_map[~t.mask[y0 : y0 + h, x0 : x0 + w]] = np.nan
         M, a, beta = self.model.split(final.theta)
         photometric: dict[str, object] = {
             "kind": self.model.kind,
@@ -589,12 +578,26 @@ class DirectEstimator:
             ms=1e3 * (time.perf_counter() - t0),
             failure=failure,
             planar=planar,
-            rho_map=rho_map,
+            _rho_map=functools.partial(_rho_map, t, None if planar else geo.c.copy()),
             _basis=t.rho_basis,
             _N=t.N,
             inlier_fraction=fit.check.inlier_fraction if fit.check else float("nan"),
             misregistration_px=fit.check.misregistration_px if fit.check else float("nan"),
         )
+
+
+def _rho_map(t: Template, c: F64 | None) -> F32:
+    """ρ* (coefficients ``c``; None: planar, zero) over the template's bounding box, NaN outside the
+    template (:attr:`Registration.rho_map`)."""
+    x0, y0, w, h = t.bbox
+    out = np.zeros((h, w), dtype=np.float32)
+    if c is not None:
+        lv0 = t.levels[0]
+        bx0, by0, bw, bh = lv0.box
+        vals = (lv0.rho_box @ c).reshape(bh, bw)
+        out[:] = vals[y0 - by0 : y0 - by0 + h, x0 - bx0 : x0 - bx0 + w]
+    out[~t.mask[y0 : y0 + h, x0 : x0 + w]] = np.nan
+    return out
 
 
 class _LevelImage(NamedTuple):

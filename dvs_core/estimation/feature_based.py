@@ -31,6 +31,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 
 import cv2
 import numpy as np
@@ -460,28 +461,33 @@ class FeatureEstimator:
             A = np.stack([warped[vis], np.ones(int(vis.sum()))], axis=1).astype(float)
             (gain, bias), *_ = np.linalg.lstsq(A, self._ref_box[vis].astype(float), rcond=None)
             rms = float(np.sqrt(np.mean((A @ [gain, bias] - self._ref_box[vis]) ** 2)))
-        rho_map = rho_box.reshape(self._box_mask.shape).astype(np.float32)
-        rho_map[~self._box_mask] = np.nan
         return Registration(
             G=G, e=e, coefficients=self._coef.copy(),
             photometric={"kind": "gain_bias", "gain": np.array([[gain]]), "bias": np.array([bias]),
                          "surface": np.zeros(0), "theta": np.array([gain, bias])},
             iterations=fit.iterations, cost_history=list(fit.costs), rms=rms, converged=fit.converged,
             visible_fraction=visible, ms=1e3 * (time.perf_counter() - t0), failure=failure, planar=planar,
-            rho_map=rho_map, _basis=t.rho_basis, _N=t.N,
+            _rho_map=partial(_masked, rho_box, self._box_mask), _basis=t.rho_basis, _N=t.N,
         )  # fmt: skip
 
     def _failed(self, reason: str, t0: float) -> Registration:
         t = self.template
-        nan_map = np.full(self._box_mask.shape, np.nan, dtype=np.float32)
         return Registration(
             G=np.eye(3), e=np.zeros(3), coefficients=np.eye(t.rho_basis.size)[0],
             photometric={"kind": "gain_bias", "gain": np.eye(1), "bias": np.zeros(1), "surface": np.zeros(0),
                          "theta": np.array([1.0, 0.0])},
             iterations=0, cost_history=[], rms=float("nan"), converged=False, visible_fraction=0.0,
-            ms=1e3 * (time.perf_counter() - t0), failure=reason, planar=True, rho_map=nan_map,
+            ms=1e3 * (time.perf_counter() - t0), failure=reason, planar=True,
+            _rho_map=partial(np.full, self._box_mask.shape, np.nan, dtype=np.float32),
             _basis=t.rho_basis, _N=t.N,
         )  # fmt: skip
+
+
+def _masked(rho_box: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float32]:
+    """The box's ρ* values as a float32 map, NaN outside the template mask (:attr:`Registration.rho_map`)."""
+    out = rho_box.reshape(mask.shape).astype(np.float32)
+    out[~mask] = np.nan
+    return out
 
 
 def _separated(kp: Sequence[cv2.KeyPoint], radius: float) -> list[int]:

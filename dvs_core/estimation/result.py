@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,7 +21,8 @@ class Registration:
     """Estimated warp (29) in pixel coordinates: p ∝ G p* + ρ*(p*) e, det G = 1.
 
     ``rho_at`` evaluates the parallax field (gauge: orthogonal to {1, u, v} over the template, unit RMS;
-    zero in planar mode).  ``photometric`` holds the gains S (``gain``: the global S_ij, (C, C)),
+    zero in planar mode); ``rho_map`` is that field over the template's bounding box (NaN outside the
+    template), made on first read.  ``photometric`` holds the gains S (``gain``: the global S_ij, (C, C)),
     biases β and the raw coefficients.  ``cost_history`` lists the cost (32) per template pixel after
     each accepted iteration, all levels coarse to fine; ``rms`` is the final RMS grey-level error.
     ``ok`` is False with a ``failure`` reason when the registration diverged, produced NaNs, too
@@ -40,7 +43,7 @@ class Registration:
     ms: float
     failure: str | None
     planar: bool
-    rho_map: NDArray[np.float32] = field(repr=False)
+    _rho_map: Callable[[], NDArray[np.float32]] = field(repr=False)
     _basis: PolyBasis = field(repr=False)
     _N: F64 = field(repr=False)
     inlier_fraction: float = float("nan")
@@ -51,6 +54,11 @@ class Registration:
     @property
     def ok(self) -> bool:
         return self.failure is None
+
+    @cached_property
+    def rho_map(self) -> NDArray[np.float32]:
+        """ρ*(p*) over the template's bounding box (H, W), NaN outside the template."""
+        return self._rho_map()
 
     def rho_at(self, pixels: ArrayLike) -> F64:
         """ρ*(p*) at reference pixels (N, 2)."""
