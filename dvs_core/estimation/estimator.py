@@ -339,19 +339,23 @@ class DirectEstimator:
     def _refit_parallax(self, pyr: list[_LevelImage], fit: _Fit) -> _Fit:
         """While the self-check reads a local misregistration above :data:`_RETEST_PX`, refit the parallax
         model by :meth:`_parallax_from` (at most every :data:`_REFIT_FRAMES` frames) and keep the
-        refit when it lowers the posterior cost (:meth:`_posterior_cost`): a prior accumulated while the
-        parallax was barely observable (an initialisation near the reference) would otherwise pin a wrong
-        ρ* and e near the saddle at 0.  The prior's information grows with ‖e‖², so that case is cheap to
-        leave; near the goal, where e → 0 leaves ρ* unobservable, a refit that lowers the RMS by noise
-        (0.001 grey) but moves ρ* away from what the run has seen is refused: kept, it moved the plane of
-        G and so ε_ω of (15), and the loop settled 20 mm and 1.2° from the goal with ε ≈ 0."""
+        refit when it lowers the posterior cost (:meth:`_posterior_cost`) or when the data reject the prior
+        (:meth:`_prior_rejected`).  A prior accumulated while the parallax was barely observable (an
+        initialisation near the reference) would otherwise pin a wrong ρ* and e near the saddle at 0; its
+        information grows with ‖e‖², so it gives way at once.  A prior that a wrong initial split of ρ*
+        and G gathered at a large baseline is confident but wrong: the refit's gain is then significant.
+        Near the goal, where e → 0 leaves ρ* unobservable, a refit that lowers the RMS by noise (0.001
+        grey) and moves ρ* away from what the run has seen is refused: kept, it moved the plane of G and
+        so ε_ω of (15), and the loop settled 20 mm and 1.2° from the goal with ε ≈ 0."""
         self._since_test += 1
         misfit = fit.check is not None and fit.check.misregistration_px > _RETEST_PX
         if not misfit or self._since_test < _REFIT_FRAMES:
             return fit
         self._since_test = 0
         refit = self._parallax_from(pyr, fit)
-        if _failure(refit) is not None or not self._posterior_cost(refit) < self._posterior_cost(fit):
+        if _failure(refit) is not None:
+            return fit
+        if not (self._posterior_cost(refit) < self._posterior_cost(fit) or self._prior_rejected(fit, refit)):
             return fit
         self._prior = _prior(refit.res.geo.c, refit.info)
         return refit._replace(info=np.zeros_like(self._prior.info))  # its information is in the new prior
@@ -366,6 +370,14 @@ class DirectEstimator:
             return data
         d = fit.res.geo.c - self._prior.c0
         return data + 0.5 * float(d @ self._prior.info @ d) / n
+
+    def _prior_rejected(self, fit: _Fit, refit: _Fit) -> bool:
+        """Schwarz's test of :mod:`dvs_core.estimation.selection` between the tracked fit and the refit
+        free of the prior, the n_b − 1 coefficients of ρ* (on the sphere of the scale gauge) counted as
+        the parameters the prior held: the refit explains the image significantly better."""
+        assert fit.res.residuals is not None and refit.res.residuals is not None
+        extra = self.template.rho_basis.size - 1
+        return choose_parallax(refit.level, fit.res.residuals, refit.res.residuals, extra).parallax
 
     def _parallax_from(self, pyr: list[_LevelImage], fit: _Fit) -> _Fit:
         """The parallax model fitted on the finest level, without prior, from the homography of ``fit``

@@ -103,26 +103,37 @@ def test_saddle_run_with_a_short_assumed_focal_length_boosts_its_gains():
     assert 1.5 < sim.boost.factor <= 2.0 and sim.boost.mu < 0.2, (sim.boost.factor, sim.boost.mu)
 
 
-def test_a_parallax_refit_near_the_goal_does_not_move_the_equilibrium():
-    """Random start 77 of ``dvs sweep --random-starts --seed 5`` (α̂v = 0.65 α, principal point 19 px
-    off): a refit of ρ* at step ~167, where e is small and ρ* barely observable, lowered the RMS by
-    0.001 grey and was kept; it moved the plane of G, ε_ω of (15) read 0.0015 where the true one was
-    0.008, and the loop settled 20 mm and 1.2° from the goal with ε ≈ 0 (stopped by the trend test).
-    Refits are now kept only when they lower the posterior cost under the tracker's prior on ρ*; with
-    the old rule (keep a refit whose RMS is lower) this run still fails."""
-    sc = load_scenario("paper-fig2-saddle").with_overrides(
-        {
-            **SMALL,
-            "assumed.au": 252.3,
-            "assumed.av": 161.7,
-            "assumed.u0": 154.8,
-            "assumed.v0": 100.9,
-            "world.seed": 4,
-            "initial.translation_cm": [19.3, -24.1, -27.8],
-            "initial.rotation_deg": [-3.8, -12.2, 17.8],
-        }
-    )
-    res = Simulation(sc).run()
+START_77_OF_SEED_5 = {  # α̂v = 0.65 α, principal point 19 px off
+    "assumed.au": 252.3,
+    "assumed.av": 161.7,
+    "assumed.u0": 154.8,
+    "assumed.v0": 100.9,
+    "world.seed": 4,
+    "initial.translation_cm": [19.3, -24.1, -27.8],
+    "initial.rotation_deg": [-3.8, -12.2, 17.8],
+}
+START_15_OF_SEED_7 = {  # α̂ = 1.8 α / 1.3 α, its initial split of ρ* and G off by 0.3 in ε_ω
+    "assumed.au": 446.7,
+    "assumed.av": 323.9,
+    "assumed.u0": 166.1,
+    "assumed.v0": 126.6,
+    "world.seed": 4,
+    "initial.translation_cm": [20.8, 4.8, -32.1],
+    "initial.rotation_deg": [-1.3, -22.6, 3.4],
+}
+
+
+@pytest.mark.parametrize("start", [START_77_OF_SEED_5, START_15_OF_SEED_7], ids=["near-goal", "wrong-prior"])
+def test_a_parallax_refit_is_kept_only_when_the_data_call_for_it(start):
+    """Two random starts of ``dvs sweep --random-starts`` (seeds 5 and 7) that the rule for keeping a
+    refit of ρ* while tracking decides.  Start 77: a refit at step ~167, where e is small and ρ* barely
+    observable, lowered the RMS by 0.001 grey and was kept; it moved the plane of G, ε_ω of (15) read
+    0.0015 where the true one was 0.008, and the loop settled 20 mm and 1.2° from the goal with ε ≈ 0.
+    Start 15: the initialisation's split of ρ* and G was off (ε_ω 0.68 against 0.40 true) and its prior,
+    gathered at a large baseline, was confident; keeping refits only when they lowered the posterior
+    cost left ε_ω wandering by 0.002 near the goal until the trend test stopped the run at 0.2 mm.
+    A refit is kept when it lowers the posterior cost or when Schwarz's test finds its gain significant."""
+    res = Simulation(load_scenario("paper-fig2-saddle").with_overrides({**SMALL, **start})).run()
     s = res.summary()
     assert res.status == "converged", s
     assert s["final_translation_mm"] < 1.0 and s["final_rotation_deg"] < 0.1, s
