@@ -206,9 +206,8 @@ def self_check(
     current image sampled at the warp, for the clipped pixels); ``px_per_level_px`` converts the level's
     pixels to full-resolution ones (2^level)."""
     failure = warp_failure(geo, _grid_points(level), basis)
-    visible = np.all(np.isfinite(r), axis=0)
-    if warped is not None:
-        visible &= ~clipped_mask(warped)
+    finite = np.all(np.isfinite(r), axis=0)
+    visible = finite & ~clipped_mask(warped) if warped is not None else finite
     n_vis = int(visible.sum())
     if n_vis < _MIN_USABLE * len(visible):
         share = 100 * n_vis / max(len(visible), 1)
@@ -220,9 +219,10 @@ def self_check(
     if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
         failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
     sigma = robust_scale(rv)
-    e_inl, e_vis, A, b, count = _inlier_moments(
-        level.pn, level.grad, level.ref, r, visible, TUKEY * sigma, _SLACK_PX / px_per_level_px,
-        np.float32(level.to_level), _TILES,
+    parallax = bool(np.any(geo.e != 0))  # test 4 reads the moments of every finite pixel
+    e_inl, e_vis, A, b, count, *finite_moments = _inlier_moments(
+        level.pn, level.grad, level.ref, r, visible, finite, parallax, TUKEY * sigma,
+        _SLACK_PX / px_per_level_px, np.float32(level.to_level), _TILES,
     )  # Σ|∇I*|² over the inliers and the visible pixels (the information about a shift); tile moments
     frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(A, b, count, _min_count(level), sigma) * px_per_level_px
@@ -238,7 +238,10 @@ def self_check(
             f"template (> {_MAX_MISREGISTRATION_PX} px)"
         )
     residuals_fit = failure is None
-    bend, supported = _unverified_bend(level, geo, basis, r, level.to_level * px_per_level_px)
+    px = level.to_level * px_per_level_px
+    bend, supported = (  # a planar warp is a homography
+        _unverified_bend(level, geo, basis, tuple(finite_moments), r.shape[0], px) if parallax else (0.0, 0.0)
+    )
     if failure is None and bend > _MAX_BEND_PX + supported:
         failure = (
             f"unverified: where the template has no texture or is hidden the parallax field bends the warp "
@@ -335,15 +338,20 @@ def ambiguity_failure(
 
 
 def _unverified_bend(
-    level: Level, geo: GeoState, basis: PolyBasis, r: F32, px_per_unit: float
+    level: Level,
+    geo: GeoState,
+    basis: PolyBasis,
+    moments: tuple[F64, F64, F64, F64],
+    channels: int,
+    px_per_unit: float,
 ) -> tuple[float, float]:
-    """Test 4: (bend, supported).  ``bend``: the largest distance (full-resolution px) at the centres of the
-    unchecked tiles (untextured, or without the template's contrast at the warp) between the warp (29)
-    and the homography that best fits it at the centres of the checked ones.  ``supported``: the largest
-    distance at those (the bend the residuals confirm)."""
-    if not np.any(geo.e != 0):
-        return 0.0, 0.0  # a planar warp is a homography
-    A, b, count, centre = _moments(level, r, np.all(np.isfinite(r), axis=0))
+    """Test 4 of a parallax warp: (bend, supported), from the tile moments (A, b, count, Σ p_n) of
+    :func:`_tile_moments` over the pixels whose residuals (``channels`` of them) are finite.  ``bend``:
+    the largest distance (full-resolution px) at the centres of the unchecked tiles (untextured, or
+    without the template's contrast at the warp) between the warp (29) and the homography that best fits
+    it at the centres of the checked ones.  ``supported``: the largest distance at those (the bend the
+    residuals confirm)."""
+    A, b, count, centre = moments
     present = count >= _min_count(level)
     textured = present & _textured(A, count)
     gain = 1.0 + np.linalg.solve(A + 1e-9 * np.eye(4), b[:, :, None])[:, 3, 0]  # 1 + γ of test 3
@@ -352,7 +360,7 @@ def _unverified_bend(
     flat = present & ~textured
     if not flat.any() or textured.sum() < 4:
         return 0.0, 0.0
-    centre = centre / np.maximum(count / r.shape[0], 1.0)[:, None]
+    centre = centre / np.maximum(count / channels, 1.0)[:, None]
     p, _ = project(geo.G, geo.e, centre, basis.values(centre) @ geo.c)
     H, _ = cv2.findHomography(centre[textured], p[textured], 0)
     if H is None:
@@ -431,18 +439,29 @@ def _accumulate(A, b, count, t, grad, ref, r, n, to_level, f):  # type: ignore[n
 
 
 @numba.njit(cache=True, nogil=True)
-def _inlier_moments(pn, grad, ref, r, visible, tukey_sigma, slack_per_grad, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Tests 2–3 in one pass over the visible pixels.  A pixel is an inlier when |r| ≤ 4.685 σ
-    (``tukey_sigma``) + ``slack_per_grad``·|∇I*| (∇I* in level pixels) in every channel.  Returns Σ|∇I*|²
-    (normalised units) over the inliers and over the visible pixels, and the inliers' tile moments of
-    :func:`_tile_moments` (A, b, count)."""
+def _inlier_moments(pn, grad, ref, r, visible, finite, with_finite, tukey_sigma, slack_per_grad, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Tests 2–3 in one pass over the visible pixels, and with ``with_finite`` the tile moments test 4
+    reads.  A pixel is an inlier when |r| ≤ 4.685 σ (``tukey_sigma``) + ``slack_per_grad``·|∇I*| (∇I* in
+    level pixels) in every channel.  Returns Σ|∇I*|² (normalised units) over the inliers and over the
+    visible pixels, the inliers' tile moments of :func:`_tile_moments` (A, b, count), and those of the
+    ``finite`` pixels (A, b, count, Σ p_n; zero without ``with_finite``), each summed in pixel order as
+    :func:`_tile_moments` sums them."""
     C, N = r.shape
     A = np.zeros((k * k, 4, 4))
     b = np.zeros((k * k, 4))
     count = np.zeros(k * k)
+    A_f = np.zeros((k * k, 4, 4))
+    b_f = np.zeros((k * k, 4))
+    count_f = np.zeros(k * k)
+    centre_f = np.zeros((k * k, 2))
     f = np.empty(4)
     e_inl = e_vis = 0.0
     for n in range(N):
+        if with_finite and finite[n]:
+            t = _tile_of(pn, n, k)
+            centre_f[t, 0] += pn[n, 0]
+            centre_f[t, 1] += pn[n, 1]
+            _accumulate(A_f, b_f, count_f, t, grad, ref, r, n, to_level, f)
         if not visible[n]:
             continue
         e = 0.0
@@ -456,7 +475,7 @@ def _inlier_moments(pn, grad, ref, r, visible, tukey_sigma, slack_per_grad, to_l
         if inlier:
             e_inl += e
             _accumulate(A, b, count, _tile_of(pn, n, k), grad, ref, r, n, to_level, f)
-    return e_inl, e_vis, A, b, count
+    return e_inl, e_vis, A, b, count, A_f, b_f, count_f, centre_f
 
 
 @numba.njit(cache=True, nogil=True)

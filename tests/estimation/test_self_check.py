@@ -193,7 +193,8 @@ def test_tile_moments_equal_the_bincount_of_the_products(channels):
 @pytest.mark.parametrize("channels", [1, 3])
 def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
     """The one-pass inliers, gradient energies and tile moments of tests 2–3 give exactly what the
-    separate steps give: ``inlier_mask`` with the slack 0.5 px·|∇I*|, Σ|∇I*|², ``_tile_moments``."""
+    separate steps give: ``inlier_mask`` with the slack 0.5 px·|∇I*|, Σ|∇I*|², ``_tile_moments`` (of the
+    inliers for test 3, of the finite pixels for test 4)."""
     from dvs_core.estimation.check import TUKEY, _inlier_moments, _tile_moments, inlier_mask
 
     rng = np.random.default_rng(5)
@@ -203,10 +204,11 @@ def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels)
     ref = rng.uniform(0.0, 255.0, (channels, n)).astype(np.float32)
     r = rng.standard_t(2.0, (channels, n)).astype(np.float32) * 3.0  # heavy tails: many outliers
     r[:, :20] = np.nan
-    visible = np.all(np.isfinite(r), axis=0) & (rng.uniform(size=n) < 0.9)
+    finite = np.all(np.isfinite(r), axis=0)
+    visible = finite & (rng.uniform(size=n) < 0.9)  # less the clipped pixels
     to_level = np.float32(41.5)
-    e_inl, e_vis, A, b, count = _inlier_moments(
-        pn, grad, ref, r, visible, TUKEY * sigma, 0.5 / px, to_level, k
+    e_inl, e_vis, A, b, count, *finite_moments = _inlier_moments(
+        pn, grad, ref, r, visible, finite, True, TUKEY * sigma, 0.5 / px, to_level, k
     )
     g = grad / to_level
     inl = inlier_mask(r, sigma, 0.5 / px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))) & visible
@@ -216,6 +218,9 @@ def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels)
     want = _tile_moments(pn, grad, ref, r, inl, to_level, k)
     for got, w in zip((A, b, count), want[:3], strict=True):
         np.testing.assert_array_equal(got, w)
+    for got, w in zip(finite_moments, _tile_moments(pn, grad, ref, r, finite, to_level, k), strict=True):
+        np.testing.assert_array_equal(got, w)
+    assert finite_moments[2].sum() > count.sum()
 
 
 def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
