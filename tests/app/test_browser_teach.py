@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from app.browser import Browser, available
+from app.lessons_gui import LessonsTab
 
 if available() is None:
     pytest.skip(
@@ -33,6 +34,20 @@ def click(b: Browser, selector: str, text: str) -> None:
     )
     for kind in ("mousePressed", "mouseReleased"):
         b.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
+
+
+def next_step(b: Browser, tab: LessonsTab, index: int) -> None:
+    """Click "Next" until the lesson (server side) is at step ``index`` (0-based): a click that lands
+    while the panel is still laying out misses the button, and the lesson stays where it was."""
+    deadline = time.monotonic() + 60
+    while tab.index < index:
+        assert time.monotonic() < deadline, f"the lesson did not reach step {index + 1}"
+        click(b, "button", "Next")
+        t_click = time.monotonic()
+        while tab.index < index and time.monotonic() < t_click + 10:
+            time.sleep(0.2)
+    assert tab.index == index
+    b.wait_for(f"document.body.innerText.includes('step {index + 1} of 4')", timeout=60)
 
 
 def test_docs_render_from_local_assets(demo):
@@ -82,8 +97,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         tab.wait(120)
         assert api.get("/state").json()["scenario"] == "paper-fig2-saddle"
 
-        click(b, "button", "Next")  # step 2: the side-by-side comparison
-        b.wait_for("document.body.innerText.includes('step 2 of 4')", timeout=60)
+        next_step(b, tab, 1)  # step 2: the side-by-side comparison
         tab.wait(120)
         deadline = time.monotonic() + 180
         while tab.comparison.status == "running":
@@ -101,12 +115,10 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         time.sleep(1.0)
         shot = b.screenshot()
 
-        click(b, "button", "Next")  # step 3: planning off in the live run
-        b.wait_for("document.body.innerText.includes('step 3 of 4')", timeout=60)
+        next_step(b, tab, 2)  # step 3: planning off in the live run
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "proportional"
-        click(b, "button", "Next")  # step 4: back on
-        b.wait_for("document.body.innerText.includes('step 4 of 4')", timeout=60)
+        next_step(b, tab, 3)  # step 4: back on
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "planned"
         click(b, "button", "Back")  # going back restores step 3's settings
