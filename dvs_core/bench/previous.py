@@ -10,6 +10,8 @@ the figures the new renderer is compared with.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import cv2
 import numba
 import numpy as np
@@ -164,6 +166,14 @@ class PreviousRenderer(Renderer):
     """:class:`Renderer` with the kernels and the per-frame steps of commit 4846aee."""
 
     _PAD = False  # that commit's texture layout: levels packed without their wrap-around row and column
+
+    @cached_property
+    def _fnorm(self) -> NDArray[np.float64]:
+        """Unit face normals in the world (F, 3): that commit's texture pass reads them (the current one
+        takes the normals from the rasteriser's face coefficients)."""
+        return np.concatenate(
+            [np.asarray(o.mesh.face_normals) @ o.T_wo[:3, :3].T for o in self.scene.objects]
+        )
 
     def render(
         self,

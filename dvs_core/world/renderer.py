@@ -325,7 +325,7 @@ class Renderer:
         if not near > 0:
             raise ValueError(f"near must be positive, got {near}")
         self.scene, self.camera, self.supersample, self.near = scene, camera, int(supersample), float(near)
-        verts, faces, uv, vnorm, fnorm, dens, obj = [], [], [], [], [], [], []
+        verts, faces, uv, vnorm, dens, obj = [], [], [], [], [], []
         offset = 0
         for k, o in enumerate(scene.objects):
             R = o.T_wo[:3, :3]
@@ -336,7 +336,6 @@ class Renderer:
             faces.append(f + offset)
             uv.append(t)
             vnorm.append(np.asarray(o.mesh.vertex_normals) @ R.T)
-            fnorm.append(np.asarray(o.mesh.face_normals) @ R.T)
             h, w = o.texture.shape[:2]
             duv = t[f[:, 1:]] - t[f[:, :1]]
             uv_area = 0.5 * np.abs(duv[:, 0, 0] * duv[:, 1, 1] - duv[:, 0, 1] * duv[:, 1, 0]) * w * h
@@ -348,7 +347,6 @@ class Renderer:
         self._uv = np.concatenate(uv)
         self._face_uv = np.ascontiguousarray(self._uv[self._faces])  # (F, 3, 2)
         self._vnorm = np.concatenate(vnorm)
-        self._fnorm = np.concatenate(fnorm)  # unit face normals: the previous renderer's texture pass (bench)
         self._texdens = np.concatenate(dens)
         self._face_obj = np.concatenate(obj)
         self._tex, self._tex_meta = _pack([_mip_pyramid(o.texture) for o in scene.objects], self._PAD)
