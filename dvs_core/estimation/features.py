@@ -17,10 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dvs_core.estimation.bases import PolyBasis
+from dvs_core.estimation.hamming import ratio_matches
 from dvs_core.geometry import skew
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
+I64 = NDArray[np.int64]
 
 __all__ = ["FeatureMatch", "ReferenceFeatures", "model_matrix", "parallax_seed"]
 
@@ -129,12 +131,11 @@ def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatc
     kp, des = ref.detector.detectAndCompute(img, None)
     if des is None or len(kp) < 12:
         return None
-    pairs = cv2.BFMatcher(ref.norm).knnMatch(ref.descriptors, des, k=2)
-    good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    if len(good) < 12:
+    query, train = _ratio_matches(ref, des, ratio)
+    if len(query) < 12:
         return None
-    pts = ref.points[[m.queryIdx for m in good]]
-    cur = np.array([kp[m.trainIdx].pt for m in good], dtype=float)
+    pts = ref.points[query]
+    cur = np.array([kp[j].pt for j in train], dtype=float)
     H, hin = cv2.findHomography(pts, cur, cv2.RANSAC, 2.0, maxIters=4000, confidence=0.999)
     F, fin = _fundamental(pts, cur)
     if F is not None and F.shape != (3, 3):
@@ -148,6 +149,21 @@ def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatc
         F=F,
         F_inliers=ok if fin is None else fin.ravel() > 0,
         detector=ref.name,
+    )
+
+
+def _ratio_matches(ref: _Keypoints, des: NDArray, ratio: float) -> tuple[I64, I64]:
+    """(template, current) keypoint indices of the ratio-test matches, in template order: ORB's binary
+    descriptors by :func:`~dvs_core.estimation.hamming.ratio_matches` (the matches of OpenCV's
+    brute-force matcher at a quarter of its time), SIFT's by OpenCV's brute-force matcher."""
+    assert ref.descriptors is not None
+    if ref.norm == cv2.NORM_HAMMING:
+        return ratio_matches(ref.descriptors, des, ratio)
+    pairs = cv2.BFMatcher(ref.norm).knnMatch(ref.descriptors, des, k=2)
+    good = [m[0] for m in pairs if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+    return (
+        np.array([m.queryIdx for m in good], dtype=np.int64),
+        np.array([m.trainIdx for m in good], dtype=np.int64),
     )
 
 
