@@ -27,9 +27,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dvs_core.estimation.template import Level
+from dvs_core.parallel import share
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
 
 __all__ = ["Search", "searched_misregistration"]
 
@@ -43,6 +45,8 @@ MIN_GAIN = 2.0
 """A tile moves to its best shift only if that halves the mean squared residual at the warp: a tile off
 by d leaves |∇I*|²d² on top of the noise there, which the right shift removes; a shift that gains less
 is the noise of a weakly textured tile choosing among 81 shifts."""
+_PARTS = 4
+"""Parts (bands of tile rows) the two threads share (:func:`dvs_core.parallel.share`)."""
 
 
 class Search(NamedTuple):
@@ -79,9 +83,8 @@ def searched_misregistration(
     tv = np.clip(((level.pn[:, 1] + 1.0) * 0.5 * k).astype(np.int64), 0, k - 1)
     tile = np.full(bh * bw, -1, np.int64)
     tile[level.sel] = tv * k + tu
-    mse, rho2, count = _shift_costs(
-        T.reshape(C, bh, bw), B.reshape(C, bh, bw), tile.reshape(bh, bw), k * k, RADIUS
-    )
+    grid = (C, bh, bw)
+    mse, rho2, count = _shift_costs(T.reshape(grid), B.reshape(grid), tile.reshape(bh, bw), k, RADIUS)
     side = 2 * RADIUS + 1
     mse = mse.reshape(side, side, k * k)
     best = np.argmin(np.where(np.isfinite(mse), mse, np.inf).reshape(side * side, -1), axis=0)
@@ -118,57 +121,157 @@ def _vertex(mse: F64, iy: NDArray[np.int64], ix: NDArray[np.int64], t: NDArray[n
     return np.clip(off, -0.5, 0.5)
 
 
-@numba.njit(cache=True, nogil=True)
-def _shift_costs(T, B, tile, n_tiles, R):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    """For every shift d of [−R, R]² (row-major, dy outer) and tile: the mean squared residual of the
-    least-squares fit I*(p) ≈ a + g·B(p + d) per channel, summed over the channels, ρ² of that fit
-    (explained share of the template's variance), and the tile's count of (pixel, channel) terms at
-    d = 0."""
-    C, H, W = T.shape
+def _shift_costs(T: F32, B: F32, tile: I64, k: int, R: int) -> tuple[F64, F64, F64]:
+    """For every shift d of [−R, R]² (row-major, dy outer) and tile of the k × k grid: the mean squared
+    residual of the least-squares fit I*(p) ≈ a + g·B(p + d) per channel, summed over the channels, ρ²
+    of that fit (explained share of the template's variance), and the tile's count of (pixel, channel)
+    terms at d = 0.  The rows of tiles are shared by the two threads (:func:`dvs_core.parallel.share`):
+    a tile's sums are taken by one thread over its pixels in row-major order, so the result does not
+    depend on the split."""
     side = 2 * R + 1
+    n_tiles = k * k
+    sums = np.zeros((n_tiles, T.shape[0], 6, side * side))  # n, Σt, Σb, Σtt, Σbb, Σtb per shift
     mse = np.full((side * side, n_tiles), np.inf)
     rho2 = np.zeros((side * side, n_tiles))
     count = np.zeros(n_tiles)
-    s = np.zeros((n_tiles, C, 6))  # n, Σt, Σb, Σtt, Σbb, Σtb
-    for dy in range(-R, R + 1):
-        for dx in range(-R, R + 1):
-            s[:] = 0.0
-            for y in range(max(0, -dy), min(H, H - dy)):
-                for x in range(max(0, -dx), min(W, W - dx)):
-                    tt = tile[y, x]
-                    if tt < 0:
-                        continue
-                    for ch in range(C):
-                        tv = T[ch, y, x]
-                        bv = B[ch, y + dy, x + dx]
-                        if not (np.isfinite(tv) and np.isfinite(bv)):
-                            continue
-                        s[tt, ch, 0] += 1.0
-                        s[tt, ch, 1] += tv
-                        s[tt, ch, 2] += bv
-                        s[tt, ch, 3] += tv * tv
-                        s[tt, ch, 4] += bv * bv
-                        s[tt, ch, 5] += tv * bv
-            j = (dy + R) * side + (dx + R)
-            for tt in range(n_tiles):
-                sse = 0.0
-                var = 0.0
-                n_all = 0.0
-                for ch in range(C):
-                    n = s[tt, ch, 0]
-                    if n < 8:
-                        continue
-                    stt = s[tt, ch, 3] - s[tt, ch, 1] ** 2 / n
-                    sbb = s[tt, ch, 4] - s[tt, ch, 2] ** 2 / n
-                    stb = s[tt, ch, 5] - s[tt, ch, 1] * s[tt, ch, 2] / n
-                    fit = stb * stb / sbb if sbb > 1e-9 else 0.0
-                    sse += (stt - fit) / n
-                    var += stt / n
-                    n_all += n
-                if n_all == 0:
-                    continue
-                mse[j, tt] = sse
-                rho2[j, tt] = 1.0 - sse / var if var > 1e-9 else 0.0
-                if dx == 0 and dy == 0:
-                    count[tt] = n_all
+    box = _tile_boxes(tile, n_tiles)
+    parts = min(_PARTS, k)
+    out = (sums, mse, rho2, count)
+    share(lambda i, n: _part(T, B, tile, box, k, R, k * i // n, k * (i + 1) // n, *out), parts)
     return mse, rho2, count
+
+
+@numba.njit(cache=True, nogil=True)
+def _part(T, B, tile, box, k, R, row0, row1, s, mse, rho2, count):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """:func:`_shift_costs` for the tiles of the grid rows row0 … row1 − 1 (``box``: their bounding boxes,
+    :func:`_tile_boxes`).  A tile's sums at a shift run
+    over its pixels in row-major order, each pixel counted when both it and the shifted pixel are
+    finite (products in float32 as the images, sums in float64).  Where the shifted images of the
+    tile's bounding box are all inside and finite (most tiles), n, Σt and Σtt are the same at every
+    shift: taken once, in the same order, so the same sums."""
+    C = T.shape[0]
+    side = 2 * R + 1
+    for tt in range(row0 * k, row1 * k):
+        y0, y1, x0, x1 = box[tt]
+        if y1 <= y0:
+            continue
+        for ch in range(C):
+            inside = _finite(B[ch], y0 - R, y1 + R, x0 - R, x1 + R)
+            n = 0.0
+            st = 0.0
+            stt = 0.0
+            if inside:
+                for y in range(y0, y1):
+                    for x in range(x0, x1):
+                        tv = T[ch, y, x]
+                        if tile[y, x] == tt and np.isfinite(tv):
+                            n += 1.0
+                            st += tv
+                            stt += tv * tv
+            for dy in range(-R, R + 1):
+                for dx in range(-R, R + 1):
+                    j = (dy + R) * side + (dx + R)
+                    if inside:
+                        sb, sbb, stb = _shifted_sums(T[ch], B[ch], tile, tt, y0, y1, x0, x1, dy, dx)
+                        sums = (n, st, sb, stt, sbb, stb)
+                    else:
+                        sums = _checked_sums(T[ch], B[ch], tile, tt, y0, y1, x0, x1, dy, dx)
+                    for m in range(6):
+                        s[tt, ch, m, j] = sums[m]
+        for j in range(side * side):
+            sse = 0.0
+            var = 0.0
+            n_all = 0.0
+            for ch in range(C):
+                n = s[tt, ch, 0, j]
+                if n < 8:
+                    continue
+                stt = s[tt, ch, 3, j] - s[tt, ch, 1, j] ** 2 / n
+                sbb = s[tt, ch, 4, j] - s[tt, ch, 2, j] ** 2 / n
+                stb = s[tt, ch, 5, j] - s[tt, ch, 1, j] * s[tt, ch, 2, j] / n
+                fit = stb * stb / sbb if sbb > 1e-9 else 0.0
+                sse += (stt - fit) / n
+                var += stt / n
+                n_all += n
+            if n_all == 0:
+                continue
+            mse[j, tt] = sse
+            rho2[j, tt] = 1.0 - sse / var if var > 1e-9 else 0.0
+            if j == R * side + R:
+                count[tt] = n_all
+
+
+@numba.njit(cache=True, nogil=True)
+def _tile_boxes(tile, n_tiles):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """(y0, y1, x0, x1) bounding each tile's pixels (y1 = y0 = 0 for a tile without pixels)."""
+    H, W = tile.shape
+    box = np.zeros((n_tiles, 4), np.int64)
+    box[:, 0] = H
+    box[:, 2] = W
+    for y in range(H):
+        for x in range(W):
+            tt = tile[y, x]
+            if tt >= 0:
+                box[tt, 0] = min(box[tt, 0], y)
+                box[tt, 1] = max(box[tt, 1], y + 1)
+                box[tt, 2] = min(box[tt, 2], x)
+                box[tt, 3] = max(box[tt, 3], x + 1)
+    for tt in range(n_tiles):
+        if box[tt, 1] == 0:
+            box[tt, 0] = 0
+    return box
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _finite(img, y0, y1, x0, x1):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """Whether img[y0:y1, x0:x1] lies inside the image and is finite."""
+    H, W = img.shape
+    if y0 < 0 or x0 < 0 or y1 > H or x1 > W:
+        return False
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            if not np.isfinite(img[y, x]):
+                return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _shifted_sums(T, B, tile, tt, y0, y1, x0, x1, dy, dx):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Σb, Σbb, Σtb of tile ``tt`` at shift (dy, dx), the shifted box inside and finite."""
+    sb = 0.0
+    sbb = 0.0
+    stb = 0.0
+    for y in range(y0, y1):
+        for x in range(x0, x1):
+            tv = T[y, x]
+            if tile[y, x] == tt and np.isfinite(tv):
+                bv = B[y + dy, x + dx]
+                sb += bv
+                sbb += bv * bv
+                stb += tv * bv
+    return sb, sbb, stb
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _checked_sums(T, B, tile, tt, y0, y1, x0, x1, dy, dx):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """n, Σt, Σb, Σtt, Σbb, Σtb of tile ``tt`` at shift (dy, dx) over the pixels whose shifted pixel is
+    inside the image and finite."""
+    H, W = B.shape
+    n = 0.0
+    st = 0.0
+    sb = 0.0
+    stt = 0.0
+    sbb = 0.0
+    stb = 0.0
+    for y in range(max(y0, -dy), min(y1, H - dy)):
+        for x in range(max(x0, -dx), min(x1, W - dx)):
+            tv = T[y, x]
+            bv = B[y + dy, x + dx]
+            if tile[y, x] == tt and np.isfinite(tv) and np.isfinite(bv):
+                n += 1.0
+                st += tv
+                sb += bv
+                stt += tv * tv
+                sbb += bv * bv
+                stb += tv * bv
+    return n, st, sb, stt, sbb, stb

@@ -341,3 +341,49 @@ def test_refused_planar_start_gives_way_to_a_usable_parallax_fit():
     err = float(np.sqrt(np.mean(np.sum((reg.warp(ref.camera.pixel_grid()[sel]) - pix[sel]) ** 2, axis=1))))
     print(f"ok={reg.ok}, planar={reg.planar}, error {err:.3f} px; {reg.failure}")
     assert reg.ok and not reg.planar and err < 0.1
+
+
+def test_the_tile_search_sums_are_those_of_their_definition():
+    """The kernel of test 6 (tile_search._shift_costs) against its definition evaluated by numpy, tile by
+    tile and shift by shift, on random images with NaN holes and tiles cut by the image's edge and by
+    a mask (both of its paths: shifted boxes inside and finite, and checked pixel by pixel)."""
+    from dvs_core.estimation.tile_search import _shift_costs
+
+    rng = np.random.default_rng(3)
+    C, H, W, k, R = 2, 40, 36, 4, 2
+    T = rng.normal(100, 30, (C, H, W)).astype(np.float32)
+    B = (0.8 * np.roll(T, 1, axis=2) + 5 + rng.normal(0, 3, T.shape)).astype(np.float32)
+    B[:, 3:6, 20:24] = np.nan  # a hole in one tile's search window
+    T[0, 30, 5] = np.nan
+    ys, xs = np.mgrid[0:H, 0:W]
+    tile = (np.minimum(ys * k // H, k - 1) * k + np.minimum(xs * k // W, k - 1)).astype(np.int64)
+    tile[(ys - 20) ** 2 + (xs - 18) ** 2 > 19**2] = -1  # a round template
+    mse, rho2, count = _shift_costs(T, B, tile, k, R)
+    side = 2 * R + 1
+    for tt in range(k * k):
+        for j in range(side * side):
+            dy, dx = j // side - R, j % side - R
+            sse = var = n_all = 0.0
+            for ch in range(C):
+                shifted = np.full((H, W), np.nan)
+                shifted[max(0, -dy) : H - max(0, dy), max(0, -dx) : W - max(0, dx)] = B[
+                    ch, max(0, dy) : H + min(0, dy), max(0, dx) : W + min(0, dx)
+                ]
+                use = (tile == tt) & np.isfinite(T[ch]) & np.isfinite(shifted)
+                t, b = T[ch][use].astype(float), shifted[use]
+                if use.sum() < 8:
+                    continue
+                stt, sbb = np.sum((t - t.mean()) ** 2), np.sum((b - b.mean()) ** 2)
+                stb = np.sum((t - t.mean()) * (b - b.mean()))
+                sse += (stt - stb**2 / sbb) / len(t)
+                var += stt / len(t)
+                n_all += len(t)
+            if n_all == 0:
+                assert mse[j, tt] == np.inf
+                continue
+            assert mse[j, tt] == pytest.approx(sse, rel=1e-3)  # float32 products: 1e-5 here, a pixel 1e-2
+            assert rho2[j, tt] == pytest.approx(1 - sse / var, abs=1e-4)
+            if dy == dx == 0:
+                assert count[tt] == n_all
+    best = np.argmin(mse.reshape(side * side, -1), axis=0)
+    assert np.mean(best == R * side + R + 1) > 0.8  # B is T moved one pixel right: found at dx = 1
