@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -57,6 +58,7 @@ from dvs_core.estimation.solver import (
 from dvs_core.estimation.template import Level, Template, as_channels, gradient_stack
 from dvs_core.estimation.warp import GeoState, project
 from dvs_core.geometry import sl3_normalise
+from dvs_core.parallel import share
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -157,18 +159,21 @@ class DirectEstimator:
         all_levels = range(len(t.levels) - 1, -1, -1)
         G_h = sl3_normalise(t.N @ fm.H @ t.N_inv) if fm is not None and fm.H is not None else np.eye(3)
         c0 = np.eye(t.rho_basis.size)[0]
-        planar = self._register(pyr, GeoState(G_h, np.zeros(3), c0, False, False), None, all_levels, None)
+        plane_seed = GeoState(G_h, np.zeros(3), c0, False, False)
+        f_seed = self._parallax_seed(fm) if o.parallax != "off" else None
+        jobs = [functools.partial(self._register, pyr, plane_seed, None, all_levels, None)]
+        if f_seed is not None:  # independent of the planar fit: on the other thread meanwhile
+            jobs.append(functools.partial(self._coarse, pyr, f_seed, None))
+        planar, *coarse = _concurrently(jobs)
         best, parallax = planar, None
         if o.parallax != "off":
             seeds: list[tuple[GeoState, F64 | None]] = []
-            seed = self._parallax_seed(fm)
-            if seed is not None:
-                seeds.append((seed, None))
             if planar.res.failure is None:
                 for k in range(min(_PLANE_SEEDS, t.rho_basis.size)):
                     c = np.eye(t.rho_basis.size)[k]
                     seeds.append((replace(planar.res.geo, c=c, e_free=True, c_free=True), planar.res.theta))
-            parallax = self._multistart(pyr, seeds) if seeds else None
+            coarse += _concurrently([functools.partial(self._coarse, pyr, g, th) for g, th in seeds])
+            parallax = self._finish(pyr, coarse) if coarse else None
             if parallax is not None and planar.res.failure is None and not parallax.res.rms <= planar.res.rms:
                 parallax = _best([parallax, self._parallax_from(pyr, planar)])  # it nests the planar fit
             if o.parallax == "on" and parallax is not None:
@@ -469,7 +474,7 @@ class DirectEstimator:
         *, check: bool = True,
     ) -> _Fit:
         """Coarse-to-fine ESM, then the self-check on the last level (skipped with ``check`` False: the
-        coarse passes of :meth:`_multistart` are ranked by their cost alone)."""
+        coarse passes of :meth:`_coarse` are ranked by their cost alone)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
@@ -518,26 +523,34 @@ class DirectEstimator:
             return again
         return res
 
-    def _multistart(self, pyr: list[_LevelImage], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
-        """The parallax model from several seeds, scored by the direct cost: each seed is refined on the
-        coarse levels, the :data:`_FINISH` of lowest cost (:func:`_fit_cost`) on the finest, and the
+    def _coarse(self, pyr: list[_LevelImage], geo: GeoState, theta: F64 | None) -> _Fit:
+        """One seed of the parallax model refined on the coarse levels (:meth:`_finish` ends it), or on
+        the one level of a single-level pyramid (then checked: a complete fit)."""
+        n = len(self.template.levels)
+        if n == 1:
+            return self._register(pyr, geo, theta, range(0, -1, -1), None)
+        return self._register(pyr, geo, theta, range(n - 1, 0, -1), None, check=False)
+
+    def _finish(self, pyr: list[_LevelImage], coarse: list[_Fit]) -> _Fit:
+        """The parallax model from several seeds (:meth:`_coarse`), scored by the direct cost: the
+        :data:`_FINISH` of lowest cost (:func:`_fit_cost`) are refined on the finest level, and the
         usable fit of lowest cost is kept.  The bilinear term ρ*e has several minima (e and ρ* of
         another shape that fit the template almost as well but split G wrongly): one seed alone lands
         in a wrong one on about one Fig. 2-sized start in ten, and then the planar fit's seeds, ρ* along
         one basis function each, usually find the right one."""
-        n = len(self.template.levels)
-        if n == 1:
-            return _best([self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds])
-        coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None, check=False) for g, th in seeds]
+        if len(self.template.levels) == 1:
+            return _best(coarse)
         alive = sorted((f for f in coarse if f.res.failure is None), key=_fit_cost)
         if not alive:
             return _best(coarse)
-        fine = []
-        for f in alive[:_FINISH]:
-            end = self._register(pyr, f.res.geo, f.res.theta, range(0, -1, -1), None)
-            total, history = f.iterations + end.iterations, f.history + end.history
-            fine.append(end._replace(iterations=total, history=history))
-        return _best(fine)
+        fine = _concurrently(
+            [functools.partial(self._register, pyr, f.res.geo, f.res.theta, range(0, -1, -1), None)
+             for f in alive[:_FINISH]]
+        )  # fmt: skip
+        return _best([
+            end._replace(iterations=f.iterations + end.iterations, history=f.history + end.history)
+            for f, end in zip(alive, fine, strict=False)
+        ])  # fmt: skip
 
     def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
         """``parallax="auto"``: the penalised cost decides between the fits the solver finished, and the
@@ -686,6 +699,14 @@ class _Fit(NamedTuple):
     history: list[float]
     level: Level
     check: Check | None
+
+
+def _concurrently(jobs: Sequence[Callable[[], _Fit]]) -> list[_Fit]:
+    """``[job() for job in jobs]``, the jobs (independent fits) taken in turn by the calling thread and
+    the helper thread (:func:`dvs_core.parallel.share`): each fit is computed as it would be alone (a
+    pass that finds the helper busy does its own parts, in the same order), so the results do not
+    depend on the scheduling; the fits' Python steps hold the GIL, their kernels do not."""
+    return share(lambda k, _: jobs[k](), len(jobs))
 
 
 def _failure(fit: _Fit) -> str | None:

@@ -10,6 +10,7 @@ bilinear term ρ* e at (G, e, ρ*) = (I, 0, 0).  All in normalised template coor
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -19,10 +20,13 @@ from numpy.typing import NDArray
 from dvs_core.estimation.bases import PolyBasis
 from dvs_core.estimation.hamming import ratio_matches
 from dvs_core.geometry import skew
+from dvs_core.parallel import share
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 I64 = NDArray[np.int64]
+_Detected = tuple[Sequence[cv2.KeyPoint], NDArray | None]
+"""What ``cv2.Feature2D.detectAndCompute`` returns: keypoints and their descriptors (None: no keypoint)."""
 
 __all__ = ["FeatureMatch", "ReferenceFeatures", "model_matrix", "parallax_seed"]
 
@@ -58,7 +62,6 @@ class _Keypoints:
     """One detector's template keypoints (pixels of the reference image) and their descriptors."""
 
     name: str
-    detector: cv2.Feature2D
     norm: int
     points: F64
     descriptors: NDArray | None
@@ -102,21 +105,32 @@ class ReferenceFeatures:
         """The template's keypoints of detector ``name`` ("orb" or "sift"), detected on first use."""
         if name not in self._keypoints:
             make, norm = self._detectors[name]
-            det = make()
-            kp, des = det.detectAndCompute(self._crop, self._crop_mask)
+            kp, des = make().detectAndCompute(self._crop, self._crop_mask)
             pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2) + self._offset
-            self._keypoints[name] = _Keypoints(name, det, norm, pts, des)
+            self._keypoints[name] = _Keypoints(name, norm, pts, des)
         return self._keypoints[name]
+
+    def _detect(self, name: str, img: NDArray[np.uint8]) -> tuple[_Keypoints, _Detected]:
+        """The template's keypoints of detector ``name`` and the keypoints and descriptors of ``img``;
+        on first use both detections at once on the two threads (:func:`dvs_core.parallel.share`:
+        OpenCV releases the GIL), each with its own detector (the same keypoints as one detector)."""
+        make, _ = self._detectors[name]
+        if name in self._keypoints:
+            return self._keypoints[name], make().detectAndCompute(img, None)
+        cur: list[_Detected] = []
+        jobs = (lambda: self.keypoints(name), lambda: cur.append(make().detectAndCompute(img, None)))
+        share(lambda k, _: jobs[k](), 2)
+        return self._keypoints[name], cur[0]
 
     def match(self, image: F32, ratio: float = 0.75) -> FeatureMatch | None:
         """Ratio-test matches and RANSAC H / F, from ORB or, when ORB's homography has fewer than
         :data:`MIN_INLIERS` inliers, from whichever of ORB and SIFT has more; None if both have fewer
         than 12 matches."""
         img = _u8(image)
-        fm = _match(self.keypoints("orb"), img, ratio)
+        fm = _match(*self._detect("orb", img), ratio)
         if _support(fm) >= self.MIN_INLIERS:
             return fm
-        slow = _match(self.keypoints("sift"), img, ratio)
+        slow = _match(*self._detect("sift", img), ratio)
         return slow if _support(slow) >= _support(fm) and slow is not None else fm
 
 
@@ -124,11 +138,12 @@ def _support(fm: FeatureMatch | None) -> int:
     return 0 if fm is None or fm.H is None else int(fm.H_inliers.sum())
 
 
-def _match(ref: _Keypoints, img: NDArray[np.uint8], ratio: float) -> FeatureMatch | None:
-    """Ratio-test matches of ``ref`` in ``img`` and RANSAC H / F; None if fewer than 12 matches."""
+def _match(ref: _Keypoints, current: _Detected, ratio: float) -> FeatureMatch | None:
+    """Ratio-test matches of ``ref`` among the ``current`` image's keypoints and RANSAC H / F; None if
+    fewer than 12 matches."""
     if ref.descriptors is None or len(ref.points) < 12:
         return None
-    kp, des = ref.detector.detectAndCompute(img, None)
+    kp, des = current
     if des is None or len(kp) < 12:
         return None
     query, train = _ratio_matches(ref, des, ratio)

@@ -69,7 +69,7 @@ def _two_nearest(q, t, lo, hi, nearest, first, second):  # type: ignore[no-untyp
         for j in range(t.shape[0]):
             d = 0
             for w in range(words):
-                d += _popcount(q[i, w] ^ t[j, w])
+                d += _popcount(q[i, w] ^ t[j, w])  # type: ignore[call-arg]  # typingctx: numba's
             if d < d1:
                 d2 = d1
                 d1 = d
