@@ -129,6 +129,8 @@ def _shift_costs(T: F32, B: F32, tile: I64, k: int, R: int) -> tuple[F64, F64, F
     a tile's sums are taken by one thread over its pixels in row-major order, so the result does not
     depend on the split."""
     side = 2 * R + 1
+    if side % 3:
+        raise ValueError(f"the search window's side must be a multiple of 3 (R = 1, 4, 7 …), got R = {R}")
     n_tiles = k * k
     sums = np.zeros((n_tiles, T.shape[0], 6, side * side))  # n, Σt, Σb, Σtt, Σbb, Σtb per shift
     mse = np.full((side * side, n_tiles), np.inf)
@@ -169,15 +171,18 @@ def _part(T, B, tile, box, k, R, row0, row1, s, mse, rho2, count):  # type: igno
                             st += tv
                             stt += tv * tv
             for dy in range(-R, R + 1):
-                for dx in range(-R, R + 1):
+                for dx in range(-R, R + 1, 3):
                     j = (dy + R) * side + (dx + R)
                     if inside:
-                        sb, sbb, stb = _shifted_sums(T[ch], B[ch], tile, tt, y0, y1, x0, x1, dy, dx)
-                        sums = (n, st, sb, stt, sbb, stb)
+                        three = _shifted_sums(T[ch], B[ch], tile, tt, y0, y1, x0, x1, dy, dx)
+                        for i in range(3):
+                            s[tt, ch, 0, j + i], s[tt, ch, 1, j + i], s[tt, ch, 3, j + i] = n, st, stt
+                            s[tt, ch, 2, j + i], s[tt, ch, 4, j + i], s[tt, ch, 5, j + i] = three[i]
                     else:
-                        sums = _checked_sums(T[ch], B[ch], tile, tt, y0, y1, x0, x1, dy, dx)
-                    for m in range(6):
-                        s[tt, ch, m, j] = sums[m]
+                        for i in range(3):
+                            sums = _checked_sums(T[ch], B[ch], tile, tt, y0, y1, x0, x1, dy, dx + i)
+                            for m in range(6):
+                                s[tt, ch, m, j + i] = sums[m]
         for j in range(side * side):
             sse = 0.0
             var = 0.0
@@ -237,19 +242,26 @@ def _finite(img, y0, y1, x0, x1):  # type: ignore[no-untyped-def]  # pragma: no 
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _shifted_sums(T, B, tile, tt, y0, y1, x0, x1, dy, dx):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Σb, Σbb, Σtb of tile ``tt`` at shift (dy, dx), the shifted box inside and finite."""
-    sb = 0.0
-    sbb = 0.0
-    stb = 0.0
+    """(Σb, Σbb, Σtb) of tile ``tt`` at the shifts (dy, dx), (dy, dx + 1), (dy, dx + 2), the shifted box
+    inside and finite: three shifts in one sweep (nine independent sums: the sweep is not bound by the
+    latency of one sum's additions), each sum in the tiles's row-major order."""
+    a0 = a1 = a2 = b0 = b1 = b2 = c0 = c1 = c2 = 0.0
     for y in range(y0, y1):
+        row = B[y + dy]
         for x in range(x0, x1):
             tv = T[y, x]
             if tile[y, x] == tt and np.isfinite(tv):
-                bv = B[y + dy, x + dx]
-                sb += bv
-                sbb += bv * bv
-                stb += tv * bv
-    return sb, sbb, stb
+                v0, v1, v2 = row[x + dx], row[x + dx + 1], row[x + dx + 2]
+                a0 += v0
+                a1 += v1
+                a2 += v2
+                b0 += v0 * v0
+                b1 += v1 * v1
+                b2 += v2 * v2
+                c0 += tv * v0
+                c1 += tv * v1
+                c2 += tv * v2
+    return (a0, b0, c0), (a1, b1, c1), (a2, b2, c2)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

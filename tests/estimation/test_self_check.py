@@ -350,7 +350,7 @@ def test_the_tile_search_sums_are_those_of_their_definition():
     from dvs_core.estimation.tile_search import _shift_costs
 
     rng = np.random.default_rng(3)
-    C, H, W, k, R = 2, 40, 36, 4, 2
+    C, H, W, k, R = 2, 40, 36, 4, 4
     T = rng.normal(100, 30, (C, H, W)).astype(np.float32)
     B = (0.8 * np.roll(T, 1, axis=2) + 5 + rng.normal(0, 3, T.shape)).astype(np.float32)
     B[:, 3:6, 20:24] = np.nan  # a hole in one tile's search window
