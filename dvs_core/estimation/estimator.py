@@ -161,7 +161,7 @@ class DirectEstimator:
         c0 = np.eye(t.rho_basis.size)[0]
         plane_seed = GeoState(G_h, np.zeros(3), c0, False, False)
         f_seed = self._parallax_seed(fm) if o.parallax != "off" else None
-        jobs = [functools.partial(self._register, pyr, plane_seed, None, all_levels, None)]
+        jobs = [functools.partial(self._register, pyr, plane_seed, None, all_levels, None, check=False)]
         if f_seed is not None:  # independent of the planar fit: on the other thread meanwhile
             jobs.append(functools.partial(self._coarse, pyr, f_seed, None))
         planar, *coarse = _concurrently(jobs)
@@ -180,6 +180,8 @@ class DirectEstimator:
                 best = parallax
             elif parallax is not None:
                 best = self._choose(planar, parallax)
+        if best is planar:  # the planar fit's self-check is needed only now, if it is chosen
+            best = planar = self._checked(planar)
         failure = self._verdict(best, fm)
         if o.parallax == "auto" and parallax is not None and best is planar:
             failure = failure or self._ambiguity_failure(planar, parallax)
@@ -473,8 +475,8 @@ class DirectEstimator:
         self, pyr: list[_LevelImage], geo: GeoState, theta: F64 | None, levels: range, prior: Prior | None,
         *, check: bool = True,
     ) -> _Fit:
-        """Coarse-to-fine ESM, then the self-check on the last level (skipped with ``check`` False: the
-        coarse passes of :meth:`_coarse` are ranked by their cost alone)."""
+        """Coarse-to-fine ESM, then the self-check on the last level (deferred with ``check`` False:
+        :meth:`_checked` makes it when a verdict needs it)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity())
@@ -495,15 +497,21 @@ class DirectEstimator:
             geo, theta = res.geo, res.theta
             scale = self._scale(geo)
         assert res is not None
-        info, verdict = None, None
-        if res.failure is None:
-            if not np.all(res.geo.e == 0):
-                info = res.c_information if res.c_information is not None else self._information(pyr, res)
-            assert res.residuals is not None and res.warped is not None
-            if check:
-                basis, px = self.template.rho_basis, 2.0**pb.level.index
-                verdict = self_check(pb.level, res.geo, res.residuals, basis, px, res.warped)
-        return _Fit(res, total, info, history, pb.level, verdict)
+        info = None
+        if res.failure is None and not np.all(res.geo.e == 0):
+            info = res.c_information if res.c_information is not None else self._information(pyr, res)
+        fit = _Fit(res, total, info, history, pb.level, None)
+        return self._checked(fit) if check else fit
+
+    def _checked(self, fit: _Fit) -> _Fit:
+        """``fit`` with the self-check of its last level (tests 0–4), made now if :meth:`_register` did
+        not (a fit the solver failed has none)."""
+        res = fit.res
+        if fit.check is not None or res.failure is not None:
+            return fit
+        assert res.residuals is not None and res.warped is not None
+        basis, px = self.template.rho_basis, 2.0**fit.level.index
+        return fit._replace(check=self_check(fit.level, res.geo, res.residuals, basis, px, res.warped))
 
     def _repolish(self, pb: Problem, res: LevelResult) -> LevelResult:
         """Robust weights: restart h on the finest level from the least-trimmed-squares gain and bias at
@@ -543,14 +551,25 @@ class DirectEstimator:
         alive = sorted((f for f in coarse if f.res.failure is None), key=_fit_cost)
         if not alive:
             return _best(coarse)
+        finest = range(0, -1, -1)
         fine = _concurrently(
-            [functools.partial(self._register, pyr, f.res.geo, f.res.theta, range(0, -1, -1), None)
+            [functools.partial(self._register, pyr, f.res.geo, f.res.theta, finest, None, check=False)
              for f in alive[:_FINISH]]
         )  # fmt: skip
-        return _best([
+        return self._best_checked([
             end._replace(iterations=f.iterations + end.iterations, history=f.history + end.history)
             for f, end in zip(alive, fine, strict=False)
         ])  # fmt: skip
+
+    def _best_checked(self, fits: list[_Fit]) -> _Fit:
+        """:func:`_best` of fits whose self-check may be deferred, checking them in order of cost until one
+        is usable: the same fit (the first usable one of that order), without checking those after it."""
+        ranked = sorted(fits, key=_fit_cost)  # stable: ties in the order of ``fits``, as min() takes them
+        for i, fit in enumerate(ranked):
+            ranked[i] = self._checked(fit)
+            if _failure(ranked[i]) is None:
+                return ranked[i]
+        return ranked[0]
 
     def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
         """``parallax="auto"``: the penalised cost decides between the fits the solver finished, and the
