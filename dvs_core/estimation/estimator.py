@@ -472,7 +472,7 @@ class DirectEstimator:
         coarse passes of :meth:`_multistart` are ranked by their cost alone)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
-            ev = evaluate(pb, geo, self.model.identity())
+            ev = evaluate(pb, geo, self.model.identity(), system=False)
             vis = ev.visible if ev.visible.any() else np.ones_like(ev.visible)
             theta = self.model.initial(np.nan_to_num(ev.warped)[:, vis], pb.level.ref[:, vis])
         total, history = 0, []

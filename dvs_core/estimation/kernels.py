@@ -71,7 +71,7 @@ def _bilinear(stack, iy, ix, k, w00, w01, w10, w11):  # type: ignore[no-untyped-
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     stack, to_level, ox, oy, G, e, c, parallax, e_free, c_free, sign,
-    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, n0, n1, r_out, w_out, vis,
+    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, system, n0, n1, r_out, w_out, vis,
 ):
     """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
 
@@ -85,6 +85,8 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     visible) and their visibility to vis (N,) (so that disjoint ranges can run on two threads).
     Returns (H, b, Σρ(r), visible count) of the range, with ``c_free`` over the parameters
     [x_G (8), e (3 if ``e_free``), c (nb), h] (c in basis coefficients, see the module docstring).
+    Without ``system`` the pass stops at the residuals (a robust scale, a sample at the warp: a third
+    of the time) and H, b stay zero.
     """
     Hh, Ww = stack.shape[0], stack.shape[1]
     C = ref.shape[0]
@@ -136,6 +138,19 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
         w01 = fx * (1.0 - fy)
         w10 = (1.0 - fx) * fy
         w11 = fx * fy
+        if not system:  # the residuals alone: no gradient samples, no Jacobian
+            s = 1.0
+            for k in range(ns):
+                s += a[k] * phi[n, 1 + k]
+            for ch in range(C):
+                smp[ch] = _bilinear(stack, iy, ix, ch, w00, w01, w10, w11)
+            for ch in range(C):
+                mixed = 0.0
+                for j in range(C):
+                    mixed += mix[ch, j] * smp[j]
+                r_out[ch, n] = s * mixed + beta[ch] - ref[ch, n]
+                w_out[ch, n] = smp[ch]
+            continue
         if C == 1:  # grey: the three samples written out (a constant trip count, ~10 % faster)
             smp[0] = _bilinear(stack, iy, ix, 0, w00, w01, w10, w11)
             smp[1] = _bilinear(stack, iy, ix, 1, w00, w01, w10, w11)

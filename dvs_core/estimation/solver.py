@@ -128,9 +128,13 @@ class LevelResult:
     """Robust scale of the last IRLS pass (1 without robust weights)."""
 
 
-def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Evaluation:
+def evaluate(
+    pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0, *, system: bool = True
+) -> Evaluation:
     """Residual of (32) at (g, h) and its Gauss–Newton system (one fused pass), the parallax
-    coefficients in the tangent coordinates of c (:func:`_to_tangent`)."""
+    coefficients in the tangent coordinates of c (:func:`_to_tangent`).  Without ``system``, the
+    residuals, the sample at the warp and the visibility alone (a third of the pass): ``H`` and ``b``
+    are empty and ``cost`` is NaN."""
     lv = pb.level
     parallax = geo.e_free or bool(np.any(geo.e != 0.0))
     sign = 1.0 if geo.G[2, 2] + float(pb.control_rho[4] @ geo.c) * geo.e[2] >= 0 else -1.0  # q₃ at the centre
@@ -144,7 +148,7 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         pb.stack, lv.to_level, lv.origin[0] - x0, lv.origin[1] - y0, geo.G, geo.e, geo.c, parallax,
         geo.e_free, geo.c_free, sign, lv.pn, lv.rho, lv.rho_du, lv.rho_dv, lv.ref, lv.grad, lv.phi,
         np.ascontiguousarray(mix), np.ascontiguousarray(a), np.ascontiguousarray(beta),
-        pb.model.n_params, _ROBUST[pb.robust], sigma,
+        pb.model.n_params, _ROBUST[pb.robust], sigma, system,
     )  # fmt: skip
     parts = min(_PARTS, N // _SPLIT_MIN) if two_cores() else 1
     if parts <= 1:
@@ -155,7 +159,9 @@ def evaluate(pb: Problem, geo: GeoState, theta: F64, sigma: float = 1.0) -> Eval
         for H2, b2, cost2, n2 in sums[1:]:
             H, b, cost, n_vis = H + H2, b + b2, cost + cost2, n_vis + n2
     if pb.window is not None and n_vis < N and _left_window(pb, geo, sign, ~vis):
-        return evaluate(replace(pb, stack=pb.window.full(), window=None), geo, theta, sigma)
+        return evaluate(replace(pb, stack=pb.window.full(), window=None), geo, theta, sigma, system=system)
+    if not system:
+        return Evaluation(float("nan"), np.zeros((0, 0)), np.zeros(0), r, warped, vis, int(n_vis))
     if geo.c_free:
         H, b = _to_tangent(H, b, tangent_basis(geo.c), 8 + (3 if geo.e_free else 0))
     cost = cost / n_vis if n_vis else float("inf")
@@ -227,10 +233,10 @@ def solve_level(pb: Problem, geo: GeoState, theta: F64) -> LevelResult:
     """Minimise (32) on one level from (geo, theta); stops where the next step would move the control
     points < tol_px (that step not taken), or where a step below _FLOOR·tol_px raises the cost."""
     sigma = 1.0
+    if pb.robust:  # the weights' scale from the residuals at the start, then the weighted pass
+        first = evaluate(pb, geo, theta, system=False)
+        sigma = _sigma(first) if first.n_visible else sigma
     ev = evaluate(pb, geo, theta, sigma)
-    if pb.robust and ev.n_visible:
-        sigma = _sigma(ev)
-        ev = evaluate(pb, geo, theta, sigma)
     costs: list[float] = []
     failure = _check(pb, ev, geo)
     if failure:
