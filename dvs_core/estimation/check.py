@@ -23,8 +23,8 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    (the information of (32) about a shift): below it the template is mostly occluded, or the fit
    explains less than half of it.  Counting pixels instead would let the flat parts of a photograph
    (sky), which fit any warp, vouch for a registration their textured parts reject.
-3. **Local consistency.**  The template is cut into :data:`_TILES` × :data:`_TILES` tiles.  In each, the
-   inlier residuals are regressed on the template gradient, a local bias and a local gain,
+3. **Local consistency.**  The template is cut into 16 × 16 tiles (:mod:`~dvs_core.estimation.tiles`).
+   In each, the inlier residuals are regressed on the template gradient, a local bias and a local gain,
    r ≈ ∇I*ᵀδ + α + γ(I* − Ī*) (the first-order expansion of (32) for a local shift δ of the warp and a
    local error of (30): a light the gain surface cannot follow, a nearly clipped patch, which
    otherwise read as shifts of 0.5–2.4 px at registrations 0.04–0.12 px off): δ is the misregistration the
@@ -84,6 +84,7 @@ from numpy.typing import NDArray
 from dvs_core.estimation.bases import PolyBasis
 from dvs_core.estimation.template import Level
 from dvs_core.estimation.tile_search import Search, searched_misregistration
+from dvs_core.estimation.tiles import TILES, add_residual, add_terms, tile_moments
 from dvs_core.estimation.warp import GeoState, project
 
 F64 = NDArray[np.float64]
@@ -117,7 +118,6 @@ _MAX_FEATURE_PX, _MIN_FEATURES = 2.0, 15
 """Test 5: 1 px the estimate may be off plus 1 px for the localisation of SIFT keypoints."""
 """Test 4: the warp the residuals cannot check may depart this far (full-resolution px) from the rigid
 extrapolation of the part they check: as far as an estimate may be off and still be used."""
-_TILES = 16
 _MAX_MISREGISTRATION_PX = 0.5
 MAX_SEARCHED_PX = 1.0
 """Test 6: the usable limit itself, on the RMS of the searched shifts (current-image pixels), which is
@@ -213,16 +213,18 @@ def self_check(
         share = 100 * n_vis / max(len(visible), 1)
         failure = failure or f"only {share:.0f} % of the template is visible and unclipped"
         return Check(failure, 0.0, float("nan"))
-    rv = r[:, visible][:, ::4]  # every 4th pixel: the scale to 1 %, 4x cheaper
+    seen = r if n_vis == len(visible) else r[:, visible]
+    rv = seen[:, ::4]  # every 4th pixel: the scale to 1 %, 4x cheaper
     median = float(np.median(np.abs(rv)))
-    contrast = float(np.std(level.ref[:, visible]))
+    contrast = level.contrast if n_vis == len(visible) else float(np.std(level.ref[:, visible]))
     if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
         failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
     sigma = robust_scale(rv)
     parallax = bool(np.any(geo.e != 0))  # test 4 reads the moments of every finite pixel
-    e_inl, e_vis, A, b, count, *finite_moments = _inlier_moments(
-        level.pn, level.grad, level.ref, r, visible, finite, parallax, TUKEY * sigma,
-        _SLACK_PX / px_per_level_px, np.float32(level.to_level), _TILES,
+    ts = level.tiles
+    e_inl, e_vis, A, b, count, *finite_moments = _check_moments(
+        ts.tile, ts.energy, ts.grad_norm, ts.A, ts.count, ts.centre, level.pn, level.grad, level.ref, r,
+        visible, finite, parallax, TUKEY * sigma, _SLACK_PX / px_per_level_px, np.float32(level.to_level),
     )  # Σ|∇I*|² over the inliers and the visible pixels (the information about a shift); tile moments
     frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(A, b, count, _min_count(level), sigma) * px_per_level_px
@@ -270,7 +272,7 @@ def search_tiles(
     seen = np.where(visible, warped, np.float32(np.nan))
     scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
     energy = A[:, 0, 0] + A[:, 1, 1]
-    return searched_misregistration(level, seen, textured, energy, _TILES, _min_count(level), scale)
+    return searched_misregistration(level, seen, textured, energy, TILES, _min_count(level), scale)
 
 
 def _search_verdict(s: Search) -> str | None:
@@ -346,7 +348,8 @@ def _unverified_bend(
     px_per_unit: float,
 ) -> tuple[float, float]:
     """Test 4 of a parallax warp: (bend, supported), from the tile moments (A, b, count, Σ p_n) of
-    :func:`_tile_moments` over the pixels whose residuals (``channels`` of them) are finite.  ``bend``:
+    :func:`~dvs_core.estimation.tiles.tile_moments` over the pixels whose residuals (``channels`` of
+    them) are finite.  ``bend``:
     the largest distance (full-resolution px) at the centres of the unchecked tiles (untextured, or
     without the template's contrast at the warp) between the warp (29) and the homography that best fits
     it at the centres of the checked ones.  ``supported``: the largest distance at those (the bend the
@@ -372,12 +375,12 @@ def _unverified_bend(
 
 def _min_count(level: Level) -> float:
     """(pixel, channel) terms a tile needs to be read: a quarter of a full tile's share of the template."""
-    return 0.25 * level.ref.shape[0] * len(level.pn) / _TILES**2
+    return 0.25 * level.ref.shape[0] * len(level.pn) / TILES**2
 
 
 def _moments(level: Level, r: F32, sel: NDArray[np.bool_]) -> tuple[F64, F64, F64, F64]:
-    """:func:`_tile_moments` of a level over the pixels ``sel``."""
-    return _tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), _TILES)
+    """:func:`~dvs_core.estimation.tiles.tile_moments` of a level over the pixels ``sel``."""
+    return tile_moments(level.pn, level.grad, level.ref, r, sel, np.float32(level.to_level), TILES)
 
 
 def _textured(A: F64, count: F64) -> NDArray[np.bool_]:
@@ -397,7 +400,7 @@ def _tile_misregistration(A: F64, b: F64, count: F64, min_count: float, sigma: f
     (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the clipping of
     a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ (white
     residuals of scale σ, A the tile's normal matrix).  A, b, count: the inliers' tile moments
-    (:func:`_inlier_moments`); tiles of fewer than ``min_count`` terms are not read."""
+    (:func:`_check_moments`); tiles of fewer than ``min_count`` terms are not read."""
     use = count >= min_count
     if not use.any():
         return 0.0
@@ -412,88 +415,57 @@ def _tile_misregistration(A: F64, b: F64, count: F64, min_count: float, sigma: f
     return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _tile_of(pn, n, k):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
-    """Index of the tile of the k × k grid over [-1, 1]² holding p_n (the border tiles hold the rest)."""
-    tu = min(max(int((pn[n, 0] + 1.0) * 0.5 * k), 0), k - 1)
-    tv = min(max(int((pn[n, 1] + 1.0) * 0.5 * k), 0), k - 1)
-    return tv * k + tu
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _accumulate(A, b, count, t, grad, ref, r, n, to_level, f):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Add pixel n's terms, one per channel, to tile t's moments: f = (g_u, g_v, 1, I*) (g = ∇I* in level
-    pixels), A += f fᵀ, b += f r (a non-finite residual counts as 0), count += 1."""
-    for ch in range(r.shape[0]):
-        f[0] = grad[ch, n, 0] / to_level
-        f[1] = grad[ch, n, 1] / to_level
-        f[2] = 1.0
-        f[3] = ref[ch, n]
-        rr = r[ch, n]
-        rr = rr if np.isfinite(rr) else 0.0
-        for i in range(4):
-            b[t, i] += f[i] * rr
-            for j in range(4):
-                A[t, i, j] += f[i] * f[j]
-        count[t] += 1.0
-
-
 @numba.njit(cache=True, nogil=True)
-def _inlier_moments(pn, grad, ref, r, visible, finite, with_finite, tukey_sigma, slack_per_grad, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Tests 2–3 in one pass over the visible pixels, and with ``with_finite`` the tile moments test 4
-    reads.  A pixel is an inlier when |r| ≤ 4.685 σ (``tukey_sigma``) + ``slack_per_grad``·|∇I*| (∇I* in
-    level pixels) in every channel.  Returns Σ|∇I*|² (normalised units) over the inliers and over the
-    visible pixels, the inliers' tile moments of :func:`_tile_moments` (A, b, count), and those of the
-    ``finite`` pixels (A, b, count, Σ p_n; zero without ``with_finite``), each summed in pixel order as
-    :func:`_tile_moments` sums them."""
+def _check_moments(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    tile, energy, grad_norm, A_all, count_all, centre_all, pn, grad, ref, r, visible, finite, with_finite,
+    tukey_sigma, slack_per_grad, to_level,
+):
+    """Tests 2–3 in one pass over the pixels, and with ``with_finite`` the tile moments test 4 reads,
+    from the template's tile sums (:class:`~dvs_core.estimation.tiles.TileSums`: ``tile``, ``energy``,
+    ``grad_norm``, ``A_all``, ``count_all``, ``centre_all``).  A visible pixel is an inlier when
+    |r| ≤ 4.685 σ (``tukey_sigma``) + ``slack_per_grad``·|∇I*| (level pixels) in every channel.
+    Returns Σ|∇I*|² (normalised units) over the inliers and over the visible pixels, the inliers' tile
+    moments of :func:`~dvs_core.estimation.tiles.tile_moments` (A, b, count), and those of the
+    ``finite`` pixels (A, b, count, Σ p_n; zero without ``with_finite``).  A and the counts are the
+    template's sums less the pixels left out (outliers, hidden pixels: a few), b is summed over the
+    pixels kept."""
     C, N = r.shape
-    A = np.zeros((k * k, 4, 4))
-    b = np.zeros((k * k, 4))
-    count = np.zeros(k * k)
-    A_f = np.zeros((k * k, 4, 4))
-    b_f = np.zeros((k * k, 4))
-    count_f = np.zeros(k * k)
-    centre_f = np.zeros((k * k, 2))
-    f = np.empty(4)
+    A, count = A_all.copy(), count_all.copy()
+    b = np.zeros((A.shape[0], 4))
+    if with_finite:
+        A_f, count_f, centre_f = A_all.copy(), count_all.copy(), centre_all.copy()
+    else:
+        A_f, count_f, centre_f = np.zeros_like(A), np.zeros_like(count), np.zeros_like(centre_all)
+    b_f = np.zeros_like(b)
+    left = np.empty(N, np.int64)  # pixels left out of the inliers' moments
+    hidden = np.empty(N, np.int64)  # of the finite pixels' (subtracted after the loop: it runs 8x faster)
+    n_left = n_hidden = 0
     e_inl = e_vis = 0.0
     for n in range(N):
-        if with_finite and finite[n]:
-            t = _tile_of(pn, n, k)
-            centre_f[t, 0] += pn[n, 0]
-            centre_f[t, 1] += pn[n, 1]
-            _accumulate(A_f, b_f, count_f, t, grad, ref, r, n, to_level, f)
-        if not visible[n]:
-            continue
-        e = 0.0
-        inlier = True
-        for ch in range(C):
-            e += float(grad[ch, n, 0]) ** 2 + float(grad[ch, n, 1]) ** 2
-            gu = float(grad[ch, n, 0] / to_level)
-            gv = float(grad[ch, n, 1] / to_level)
-            inlier = inlier and abs(float(r[ch, n])) <= tukey_sigma + slack_per_grad * np.sqrt(gu**2 + gv**2)
-        e_vis += e
+        t = tile[n]
+        if with_finite:
+            if finite[n]:
+                add_residual(b_f, t, grad, ref, r, n, to_level)
+            else:
+                hidden[n_hidden] = n
+                n_hidden += 1
+        inlier = visible[n]
         if inlier:
-            e_inl += e
-            _accumulate(A, b, count, _tile_of(pn, n, k), grad, ref, r, n, to_level, f)
-    return e_inl, e_vis, A, b, count, A_f, b_f, count_f, centre_f
-
-
-@numba.njit(cache=True, nogil=True)
-def _tile_moments(pn, grad, ref, r, sel, to_level, k):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Per tile of the k × k grid over the template, over its selected pixels and their channels, with
-    the regressors f = (g_u, g_v, 1, I*) (g = ∇I* in level pixels): A = Σ f fᵀ (k², 4, 4), b = Σ f r
-    (k², 4), the count of (pixel, channel) terms (k²) and Σ p_n over the pixels (k², 2)."""
-    N = r.shape[1]
-    A = np.zeros((k * k, 4, 4))
-    b = np.zeros((k * k, 4))
-    count = np.zeros(k * k)
-    centre = np.zeros((k * k, 2))
+            e_vis += energy[n]
+            for ch in range(C):
+                inlier = inlier and abs(float(r[ch, n])) <= tukey_sigma + slack_per_grad * grad_norm[ch, n]
+        if inlier:
+            e_inl += energy[n]
+            add_residual(b, t, grad, ref, r, n, to_level)
+        else:
+            left[n_left] = n
+            n_left += 1
     f = np.empty(4)
-    for n in range(N):
-        if not sel[n]:
-            continue
-        t = _tile_of(pn, n, k)
-        centre[t, 0] += pn[n, 0]
-        centre[t, 1] += pn[n, 1]
-        _accumulate(A, b, count, t, grad, ref, r, n, to_level, f)
-    return A, b, count, centre
+    for i in range(n_left):
+        add_terms(A, count, tile[left[i]], grad, ref, left[i], to_level, -1.0, f)
+    for i in range(n_hidden):
+        n = hidden[i]
+        add_terms(A_f, count_f, tile[n], grad, ref, n, to_level, -1.0, f)
+        centre_f[tile[n], 0] -= pn[n, 0]
+        centre_f[tile[n], 1] -= pn[n, 1]
+    return e_inl, e_vis, A, b, count, A_f, b_f, count_f, centre_f

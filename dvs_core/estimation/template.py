@@ -10,12 +10,14 @@ Everything here depends on the reference image only and is computed once.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.estimation.bases import PolyBasis, monomial_table, parallax_basis, surface_basis
+from dvs_core.estimation.tiles import TileSums, tile_sums
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -94,6 +96,16 @@ class Level:
     phi: F64
     to_level: float
     origin: F64
+
+    @cached_property
+    def contrast(self) -> float:
+        """Standard deviation of I* over the level's pixels and channels (the self-check's contrast)."""
+        return float(np.std(self.ref))
+
+    @cached_property
+    def tiles(self) -> TileSums:
+        """The template-only tile moments of the self-check (computed on first use)."""
+        return tile_sums(self.pn, self.grad, self.ref, self.to_level)
 
 
 @dataclass(frozen=True)

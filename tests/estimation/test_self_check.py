@@ -161,7 +161,7 @@ def test_clipped_pixels_are_left_out_of_the_check():
 @pytest.mark.parametrize("channels", [1, 3])
 def test_tile_moments_equal_the_bincount_of_the_products(channels):
     """The one-pass tile moments of tests 3–4 give numpy's per-tile bincounts of the same products."""
-    from dvs_core.estimation.check import _tile_moments
+    from dvs_core.estimation.tiles import tile_moments
 
     rng = np.random.default_rng(3)
     n, k = 5000, 16
@@ -172,7 +172,7 @@ def test_tile_moments_equal_the_bincount_of_the_products(channels):
     r[0, :10] = np.nan  # not visible: no residual
     inl = rng.uniform(size=n) < 0.8
     to_level = np.float32(37.5)
-    A, b, count, centre = _tile_moments(pn, grad, ref, r, inl, to_level, k)
+    A, b, count, centre = tile_moments(pn, grad, ref, r, inl, to_level, k)
     t = np.clip(((pn + 1.0) * 0.5 * k).astype(np.intp), 0, k - 1)
     tile = (t[:, 1] * k + t[:, 0])[inl]
     g = (grad[:, inl, :] / to_level).astype(np.float64)  # the kernel divides in float32
@@ -191,11 +191,13 @@ def test_tile_moments_equal_the_bincount_of_the_products(channels):
 
 
 @pytest.mark.parametrize("channels", [1, 3])
-def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
-    """The one-pass inliers, gradient energies and tile moments of tests 2–3 give exactly what the
-    separate steps give: ``inlier_mask`` with the slack 0.5 px·|∇I*|, Σ|∇I*|², ``_tile_moments`` (of the
-    inliers for test 3, of the finite pixels for test 4)."""
-    from dvs_core.estimation.check import TUKEY, _inlier_moments, _tile_moments, inlier_mask
+def test_check_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
+    """The one-pass inliers, gradient energies and tile moments of tests 2–3, made from the template's
+    tile sums less the pixels left out, give what the separate steps give: ``inlier_mask`` with the
+    slack 0.5 px·|∇I*|, Σ|∇I*|², ``tile_moments`` of the inliers (test 3) and of the finite pixels
+    (test 4), to rounding."""
+    from dvs_core.estimation.check import TUKEY, _check_moments, inlier_mask
+    from dvs_core.estimation.tiles import tile_moments, tile_sums
 
     rng = np.random.default_rng(5)
     n, k, sigma, px = 6000, 16, 1.7, 2.0
@@ -207,20 +209,26 @@ def test_inlier_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels)
     finite = np.all(np.isfinite(r), axis=0)
     visible = finite & (rng.uniform(size=n) < 0.9)  # less the clipped pixels
     to_level = np.float32(41.5)
-    e_inl, e_vis, A, b, count, *finite_moments = _inlier_moments(
-        pn, grad, ref, r, visible, finite, True, TUKEY * sigma, 0.5 / px, to_level, k
+    ts = tile_sums(pn, grad, ref, to_level, k)
+    e_inl, e_vis, A, b, count, *finite_moments = _check_moments(
+        ts.tile, ts.energy, ts.grad_norm, ts.A, ts.count, ts.centre, pn, grad, ref, r, visible, finite,
+        True, TUKEY * sigma, 0.5 / px, to_level,
     )
     g = grad / to_level
     inl = inlier_mask(r, sigma, 0.5 / px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))) & visible
     assert 0.3 < inl.sum() / visible.sum() < 0.95
     energy = np.sum(grad.astype(np.float64) ** 2, axis=(0, 2))
-    np.testing.assert_allclose([e_inl, e_vis], [energy[inl].sum(), energy[visible].sum()], rtol=1e-6)
-    want = _tile_moments(pn, grad, ref, r, inl, to_level, k)
-    for got, w in zip((A, b, count), want[:3], strict=True):
-        np.testing.assert_array_equal(got, w)
-    for got, w in zip(finite_moments, _tile_moments(pn, grad, ref, r, finite, to_level, k), strict=True):
-        np.testing.assert_array_equal(got, w)
+    np.testing.assert_allclose([e_inl, e_vis], [energy[inl].sum(), energy[visible].sum()], rtol=1e-12)
+    for got, want in [((A, b, count), tile_moments(pn, grad, ref, r, inl, to_level, k)[:3]),
+                      (finite_moments, tile_moments(pn, grad, ref, r, finite, to_level, k))]:  # fmt: skip
+        for x, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(x, w, rtol=1e-9, atol=1e-9 * np.abs(w).max())
     assert finite_moments[2].sum() > count.sum()
+    e_inl2, e_vis2, *_, count_f, _ = _check_moments(
+        ts.tile, ts.energy, ts.grad_norm, ts.A, ts.count, ts.centre, pn, grad, ref, r, visible, finite,
+        False, TUKEY * sigma, 0.5 / px, to_level,
+    )
+    assert (e_inl2, e_vis2) == (e_inl, e_vis) and not count_f.any()  # without test 4's moments: zero
 
 
 def test_searched_tiles_measure_a_shift_the_linear_read_only_bounds():
