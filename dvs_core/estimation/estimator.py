@@ -479,7 +479,7 @@ class DirectEstimator:
         :meth:`_checked` makes it when a verdict needs it)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
-            ev = evaluate(pb, geo, self.model.identity())
+            ev = evaluate(pb, geo, self.model.identity(), system=False)
             vis = ev.visible if ev.visible.any() else np.ones_like(ev.visible)
             theta = self.model.initial(np.nan_to_num(ev.warped)[:, vis], pb.level.ref[:, vis])
         total, history = 0, []
