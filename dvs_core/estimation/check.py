@@ -267,7 +267,10 @@ def search_tiles(
     current image over the tiles test 3 calls textured; ``r`` the residuals (C, N) at ``geo`` (for the
     visible pixels), ``warped`` the current image sampled at the warp (for the clipped ones)."""
     visible = np.all(np.isfinite(r), axis=0) & ~clipped_mask(warped)
-    A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
+    if visible.all():  # the template's own sums over every pixel (the same sums: no pass)
+        A, count = level.tiles.A, level.tiles.count
+    else:
+        A, _, count, _ = _moments(level, np.zeros_like(warped), visible)
     textured = _textured(A, count)
     seen = np.where(visible, warped, np.float32(np.nan))
     scale = _magnification(geo, basis) * px_per_level_px  # current full-resolution px per level px
