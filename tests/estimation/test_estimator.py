@@ -161,3 +161,31 @@ def test_level_problem_is_the_problem_track_solves(ref):
     assert est.level_problem(img, 2).level.index == 2
     with pytest.raises(ValueError, match="level"):
         est.level_problem(img, len(t.levels))
+
+
+@pytest.mark.parametrize("parallax", ["auto", "on"])
+def test_initialise_runs_its_fits_at_once_with_the_result_of_one_after_the_other(monkeypatch, parallax):
+    """The Fig. 2 start pair: the fits initialise runs at once on the two threads
+    (estimator._concurrently) give bitwise the registration they give run one after the other (the
+    ESM passes still shared by the threads when the helper is free), the same verdict, and it is
+    usable."""
+    from pairs import FIG2, pair
+    from pairs import REGION as FIG2_REGION
+    from pairs import displaced as fig2_displaced
+
+    from dvs_core import parallel
+    from dvs_core.estimation import estimator
+
+    p = pair("saddle", fig2_displaced(*FIG2))
+    options = EstimatorOptions(parallax=parallax)
+    assert parallel.two_cores()
+    at_once = DirectEstimator(p.ref.image, FIG2_REGION, K_HAT, options=options).initialise(p.cur.image)
+    monkeypatch.setattr(estimator, "_concurrently", lambda jobs: [job() for job in jobs])
+    in_turn = DirectEstimator(p.ref.image, FIG2_REGION, K_HAT, options=options).initialise(p.cur.image)
+    a, b = at_once, in_turn
+    print(f"{parallax}: ok={a.ok} planar={a.planar} rms {a.rms:.4f} error {p.error(a):.4f} px")
+    assert a.ok and a.failure is None and p.error(a) < 0.1
+    for x, y in [(a.G, b.G), (a.e, b.e), (a.coefficients, b.coefficients)]:
+        np.testing.assert_array_equal(x, y)
+    assert (a.rms, a.iterations, a.planar, a.failure) == (b.rms, b.iterations, b.planar, b.failure)
+    assert a.inlier_fraction == b.inlier_fraction and a.misregistration_px == b.misregistration_px
