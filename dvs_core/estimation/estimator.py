@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -58,7 +57,6 @@ from dvs_core.estimation.solver import (
 from dvs_core.estimation.template import Level, Template, as_channels, gradient_stack
 from dvs_core.estimation.warp import GeoState, project
 from dvs_core.geometry import sl3_normalise
-from dvs_core.parallel import share
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -160,20 +158,18 @@ class DirectEstimator:
         G_h = sl3_normalise(t.N @ fm.H @ t.N_inv) if fm is not None and fm.H is not None else np.eye(3)
         c0 = np.eye(t.rho_basis.size)[0]
         plane_seed = GeoState(G_h, np.zeros(3), c0, False, False)
-        f_seed = self._parallax_seed(fm) if o.parallax != "off" else None
-        jobs = [functools.partial(self._register, pyr, plane_seed, None, all_levels, None, check=False)]
-        if f_seed is not None:  # independent of the planar fit: on the other thread meanwhile
-            jobs.append(functools.partial(self._coarse, pyr, f_seed, None))
-        planar, *coarse = _concurrently(jobs)
+        planar = self._register(pyr, plane_seed, None, all_levels, None, check=False)  # checked if chosen
         best, parallax = planar, None
         if o.parallax != "off":
             seeds: list[tuple[GeoState, F64 | None]] = []
+            seed = self._parallax_seed(fm)
+            if seed is not None:
+                seeds.append((seed, None))
             if planar.res.failure is None:
                 for k in range(min(_PLANE_SEEDS, t.rho_basis.size)):
                     c = np.eye(t.rho_basis.size)[k]
                     seeds.append((replace(planar.res.geo, c=c, e_free=True, c_free=True), planar.res.theta))
-            coarse += _concurrently([functools.partial(self._coarse, pyr, g, th) for g, th in seeds])
-            parallax = self._finish(pyr, coarse) if coarse else None
+            parallax = self._multistart(pyr, seeds) if seeds else None
             if parallax is not None and planar.res.failure is None and not parallax.res.rms <= planar.res.rms:
                 parallax = _best([parallax, self._parallax_from(pyr, planar)])  # it nests the planar fit
             if o.parallax == "on" and parallax is not None:
@@ -476,7 +472,8 @@ class DirectEstimator:
         *, check: bool = True,
     ) -> _Fit:
         """Coarse-to-fine ESM, then the self-check on the last level (deferred with ``check`` False:
-        :meth:`_checked` makes it when a verdict needs it)."""
+        :meth:`_checked` makes it when a verdict needs it; the coarse passes of :meth:`_multistart` are
+        ranked by their cost alone)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity(), system=False)
@@ -531,35 +528,26 @@ class DirectEstimator:
             return again
         return res
 
-    def _coarse(self, pyr: list[_LevelImage], geo: GeoState, theta: F64 | None) -> _Fit:
-        """One seed of the parallax model refined on the coarse levels (:meth:`_finish` ends it), or on
-        the one level of a single-level pyramid (then checked: a complete fit)."""
+    def _multistart(self, pyr: list[_LevelImage], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
+        """The parallax model from several seeds, scored by the direct cost: each seed is refined on the
+        coarse levels, the :data:`_FINISH` of lowest cost (:func:`_fit_cost`) on the finest, and the
+        usable fit of lowest cost is kept (:meth:`_best_checked`).  The bilinear term ρ*e has several
+        minima (e and ρ* of another shape that fit the template almost as well but split G wrongly):
+        one seed alone lands in a wrong one on about one Fig. 2-sized start in ten, and then the planar
+        fit's seeds, ρ* along one basis function each, usually find the right one."""
         n = len(self.template.levels)
         if n == 1:
-            return self._register(pyr, geo, theta, range(0, -1, -1), None)
-        return self._register(pyr, geo, theta, range(n - 1, 0, -1), None, check=False)
-
-    def _finish(self, pyr: list[_LevelImage], coarse: list[_Fit]) -> _Fit:
-        """The parallax model from several seeds (:meth:`_coarse`), scored by the direct cost: the
-        :data:`_FINISH` of lowest cost (:func:`_fit_cost`) are refined on the finest level, and the
-        usable fit of lowest cost is kept.  The bilinear term ρ*e has several minima (e and ρ* of
-        another shape that fit the template almost as well but split G wrongly): one seed alone lands
-        in a wrong one on about one Fig. 2-sized start in ten, and then the planar fit's seeds, ρ* along
-        one basis function each, usually find the right one."""
-        if len(self.template.levels) == 1:
-            return _best(coarse)
+            return _best([self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds])
+        coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None, check=False) for g, th in seeds]
         alive = sorted((f for f in coarse if f.res.failure is None), key=_fit_cost)
         if not alive:
             return _best(coarse)
-        finest = range(0, -1, -1)
-        fine = _concurrently(
-            [functools.partial(self._register, pyr, f.res.geo, f.res.theta, finest, None, check=False)
-             for f in alive[:_FINISH]]
-        )  # fmt: skip
-        return self._best_checked([
-            end._replace(iterations=f.iterations + end.iterations, history=f.history + end.history)
-            for f, end in zip(alive, fine, strict=False)
-        ])  # fmt: skip
+        fine = []
+        for f in alive[:_FINISH]:
+            end = self._register(pyr, f.res.geo, f.res.theta, range(0, -1, -1), None, check=False)
+            total, history = f.iterations + end.iterations, f.history + end.history
+            fine.append(end._replace(iterations=total, history=history))
+        return self._best_checked(fine)
 
     def _best_checked(self, fits: list[_Fit]) -> _Fit:
         """:func:`_best` of fits whose self-check may be deferred, checking them in order of cost until one
@@ -718,14 +706,6 @@ class _Fit(NamedTuple):
     history: list[float]
     level: Level
     check: Check | None
-
-
-def _concurrently(jobs: Sequence[Callable[[], _Fit]]) -> list[_Fit]:
-    """``[job() for job in jobs]``, the jobs (independent fits) taken in turn by the calling thread and
-    the helper thread (:func:`dvs_core.parallel.share`): each fit is computed as it would be alone (a
-    pass that finds the helper busy does its own parts, in the same order), so the results do not
-    depend on the scheduling; the fits' Python steps hold the GIL, their kernels do not."""
-    return share(lambda k, _: jobs[k](), len(jobs))
 
 
 def _failure(fit: _Fit) -> str | None:

@@ -164,27 +164,31 @@ def test_level_problem_is_the_problem_track_solves(ref):
 
 
 @pytest.mark.parametrize("parallax", ["auto", "on"])
-def test_initialise_runs_its_fits_at_once_with_the_result_of_one_after_the_other(monkeypatch, parallax):
-    """The Fig. 2 start pair: the fits initialise runs at once on the two threads
-    (estimator._concurrently) give bitwise the registration they give run one after the other (the
-    ESM passes still shared by the threads when the helper is free), the same verdict, and it is
-    usable."""
+def test_initialise_defers_the_self_checks_without_changing_the_result(monkeypatch, parallax):
+    """The Fig. 2 start pair: initialise self-checks a fit only when a verdict needs it (the planar fit
+    if chosen, the finished parallax fits up to the first usable one); with every fit checked as it
+    ends, the registration is bitwise the same, with the same verdict, and it is usable."""
     from pairs import FIG2, pair
     from pairs import REGION as FIG2_REGION
     from pairs import displaced as fig2_displaced
 
-    from dvs_core import parallel
-    from dvs_core.estimation import estimator
-
     p = pair("saddle", fig2_displaced(*FIG2))
     options = EstimatorOptions(parallax=parallax)
-    assert parallel.two_cores()
-    at_once = DirectEstimator(p.ref.image, FIG2_REGION, K_HAT, options=options).initialise(p.cur.image)
-    monkeypatch.setattr(estimator, "_concurrently", lambda jobs: [job() for job in jobs])
-    in_turn = DirectEstimator(p.ref.image, FIG2_REGION, K_HAT, options=options).initialise(p.cur.image)
-    a, b = at_once, in_turn
-    print(f"{parallax}: ok={a.ok} planar={a.planar} rms {a.rms:.4f} error {p.error(a):.4f} px")
+    from dvs_core.estimation import estimator
+
+    calls: list[int] = []
+    self_check = estimator.self_check
+    monkeypatch.setattr(estimator, "self_check", lambda *a: calls.append(1) or self_check(*a))
+    deferred = DirectEstimator(p.ref.image, FIG2_REGION, K_HAT, options=options).initialise(p.cur.image)
+    n_deferred = len(calls)
+    register = DirectEstimator._register
+    monkeypatch.setattr(DirectEstimator, "_register", lambda self, *a, check=True: register(self, *a))
+    eager = DirectEstimator(p.ref.image, FIG2_REGION, K_HAT, options=options).initialise(p.cur.image)
+    n_eager = len(calls) - n_deferred
+    a, b = deferred, eager
+    print(f"{parallax}: ok={a.ok} error {p.error(a):.4f} px; {n_deferred} of {n_eager} self-checks")
     assert a.ok and a.failure is None and p.error(a) < 0.1
+    assert n_deferred < n_eager
     for x, y in [(a.G, b.G), (a.e, b.e), (a.coefficients, b.coefficients)]:
         np.testing.assert_array_equal(x, y)
     assert (a.rms, a.iterations, a.planar, a.failure) == (b.rms, b.iterations, b.planar, b.failure)
