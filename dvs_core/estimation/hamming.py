@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-from numba import types
-from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from dvs_core.parallel import share
@@ -47,15 +45,15 @@ def ratio_matches(query: NDArray[np.uint8], train: NDArray[np.uint8], ratio: flo
     return np.flatnonzero(keep), nearest[keep]
 
 
-@intrinsic
-def _popcount(typingctx, x):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """Set bits of a 64-bit word (LLVM's ctpop: one POPCNT instruction)."""
-    sig = types.uint64(types.uint64)
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        return builder.ctpop(args[0])
-
-    return sig, codegen
+@numba.njit(cache=True, nogil=True, inline="always")
+def _popcount(x):  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
+    """Set bits of a 64-bit word by the SWAR sum, which LLVM compiles to the CPU's POPCNT instruction
+    (a numba intrinsic calling LLVM's ctpop directly keeps the kernel out of numba's cache: 0.4 s of
+    compiling at each process's first ``initialise``)."""
+    x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
+    x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
+    x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    return (x * np.uint64(0x0101010101010101)) >> np.uint64(56)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -69,7 +67,7 @@ def _two_nearest(q, t, lo, hi, nearest, first, second):  # type: ignore[no-untyp
         for j in range(t.shape[0]):
             d = 0
             for w in range(words):
-                d += _popcount(q[i, w] ^ t[j, w])  # type: ignore[call-arg]  # typingctx: numba's
+                d += _popcount(q[i, w] ^ t[j, w])
             if d < d1:
                 d2 = d1
                 d1 = d
