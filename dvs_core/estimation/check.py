@@ -160,8 +160,7 @@ def inlier_mask(r: F32, sigma: float, slack: F64 | float = 0.0) -> NDArray[np.bo
 def shift_slack(level: Level, px_per_level_px: float) -> F64:
     """The residual (C, N) a misregistration of :data:`_SLACK_PX` full-resolution pixels leaves on a level:
     0.5 px·|∇I*| (resampling and blur leave residuals ∝ |∇I*| at a correct estimate)."""
-    g = level.grad / np.float32(level.to_level)  # (C, N, 2): ∇I* in level pixels
-    return _SLACK_PX / px_per_level_px * np.sqrt(np.sum(g.astype(np.float64) ** 2, axis=2))
+    return _SLACK_PX / px_per_level_px * level.tiles.grad_norm  # |∇I*| in level pixels, cached
 
 
 def warp_failure(geo: GeoState, pn: F64, basis: PolyBasis) -> str | None:
