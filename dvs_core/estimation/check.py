@@ -70,6 +70,12 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    seen at a large motion (2.3 px off: the parallax fit, 0.12 px off, was 2.3 px RMS away) and of an
    occluded saddle (1.4 px off; the parallax fit bent 14 px RMS under the occluder) passed tests 0–6:
    their error lay where no tile reads it.
+8. **Each tile's own scale** (``initialise``).  Test 3's noise term σ² tr [A⁻¹]_δδ assumes white
+   residuals of the global scale σ.  An occluder that pulls the gain surface of (30) misfits the visible
+   part as well: σ grows to tens of grey levels, every pixel counts as an inlier and the noise term
+   swallows the tiles' shifts (0.00 px read for a cylinder 1.56 px off, whose tiles left 3.6 grey levels
+   each to their own fit against σ = 31.8).  Test 3's bound is applied again to the read whose noise
+   term takes each tile's own scale, the variance its local fit leaves.
 """
 
 from __future__ import annotations
@@ -91,7 +97,8 @@ F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 
 __all__ = [
-    "Check", "ambiguity_failure", "clipped_mask", "feature_failure", "inlier_mask", "robust_scale",
+    "Check", "ambiguity_failure", "clipped_mask", "feature_failure", "inlier_mask", "local_scale_failure",
+    "robust_scale",
     "search_failure", "search_tiles", "self_check", "shift_slack", "warp_failure",
 ]
 
@@ -140,6 +147,8 @@ class Check:
     """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
     residuals_fit: bool = False
     """Tests 0–3 pass: the residuals accept the warp (test 4 may still refuse what they cannot see)."""
+    local_misregistration_px: float = float("nan")
+    """Test 3's read with each tile's own residual scale for the noise term (test 8)."""
 
 
 def robust_scale(r: F32) -> float:
@@ -221,12 +230,13 @@ def self_check(
     sigma = robust_scale(rv)
     parallax = bool(np.any(geo.e != 0))  # test 4 reads the moments of every finite pixel
     ts = level.tiles
-    e_inl, e_vis, A, b, count, *finite_moments = _check_moments(
+    e_inl, e_vis, A, b, count, q, *finite_moments = _check_moments(
         ts.tile, ts.energy, ts.grad_norm, ts.A, ts.count, ts.centre, level.pn, level.grad, level.ref, r,
         visible, finite, parallax, TUKEY * sigma, _SLACK_PX / px_per_level_px, np.float32(level.to_level),
     )  # Σ|∇I*|² over the inliers and the visible pixels (the information about a shift); tile moments
     frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(A, b, count, _min_count(level), sigma) * px_per_level_px
+    local = _tile_misregistration(A, b, count, _min_count(level), sigma, q) * px_per_level_px
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
@@ -249,7 +259,17 @@ def self_check(
             f"{bend:.1f} px away from the homography of the checked part (> {_MAX_BEND_PX} px more than the "
             f"{supported:.1f} px it bends there)"
         )
-    return Check(failure, frac, shift, residuals_fit)
+    return Check(failure, frac, shift, residuals_fit, local)
+
+
+def local_scale_failure(check: Check | None) -> str | None:
+    """Test 8 (``initialise``): test 3's bound on the read that takes each tile's own residual scale."""
+    if check is None or not check.local_misregistration_px > _MAX_MISREGISTRATION_PX:
+        return None
+    return (
+        f"inconsistent: against each tile's own residual scale the residuals show a local misregistration "
+        f"of {check.local_misregistration_px:.2f} px RMS over the template (> {_MAX_MISREGISTRATION_PX} px)"
+    )
 
 
 def search_failure(
@@ -397,12 +417,16 @@ def _weakest(S: F64) -> F64:
     return 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
 
 
-def _tile_misregistration(A: F64, b: F64, count: F64, min_count: float, sigma: float) -> float:
+def _tile_misregistration(
+    A: F64, b: F64, count: F64, min_count: float, sigma: float, rr: F64 | None = None
+) -> float:
     """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·I*
     (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the clipping of
     a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ (white
     residuals of scale σ, A the tile's normal matrix).  A, b, count: the inliers' tile moments
-    (:func:`_check_moments`); tiles of fewer than ``min_count`` terms are not read."""
+    (:func:`_check_moments`); tiles of fewer than ``min_count`` terms are not read.  With ``rr`` (the
+    inliers' Σ r² per tile) the noise term takes each tile's own scale instead of σ: the variance its
+    local fit leaves, s² = (Σ r² − bᵀA⁻¹b) / (count − 4) (test 8)."""
     use = count >= min_count
     if not use.any():
         return 0.0
@@ -411,8 +435,14 @@ def _tile_misregistration(A: F64, b: F64, count: F64, min_count: float, sigma: f
     textured = _weakest(np.linalg.inv(cov)) >= _MIN_GRADIENT * count[use]
     if not textured.any():
         return 0.0
-    x = np.einsum("tij,tj->ti", inv, b[use])[textured]
-    noise = sigma**2 * (cov[textured, 0, 0] + cov[textured, 1, 1])
+    x_all = np.einsum("tij,tj->ti", inv, b[use])
+    x = x_all[textured]
+    if rr is None:
+        var: F64 | float = sigma**2
+    else:
+        left = rr[use] - np.einsum("ti,ti->t", b[use], x_all)
+        var = (np.maximum(left, 0.0) / np.maximum(count[use] - 4.0, 1.0))[textured]
+    noise = var * (cov[textured, 0, 0] + cov[textured, 1, 1])
     w = count[use][textured]
     return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))
 
@@ -427,7 +457,7 @@ def _check_moments(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     ``grad_norm``, ``A_all``, ``count_all``, ``centre_all``).  A visible pixel is an inlier when
     |r| ≤ 4.685 σ (``tukey_sigma``) + ``slack_per_grad``·|∇I*| (level pixels) in every channel.
     Returns Σ|∇I*|² (normalised units) over the inliers and over the visible pixels, the inliers' tile
-    moments of :func:`~dvs_core.estimation.tiles.tile_moments` (A, b, count), and those of the
+    moments of :func:`~dvs_core.estimation.tiles.tile_moments` (A, b, count) and Σ r², and those of the
     ``finite`` pixels (A, b, count, Σ p_n; zero without ``with_finite``).  A and the counts are the
     template's sums less the pixels left out (outliers, hidden pixels: a few), b is summed over the
     pixels kept."""
@@ -439,6 +469,7 @@ def _check_moments(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     else:
         A_f, count_f, centre_f = np.zeros_like(A), np.zeros_like(count), np.zeros_like(centre_all)
     b_f = np.zeros_like(b)
+    q = np.zeros(A.shape[0])  # the inliers' Σ r² per tile (test 8)
     left = np.empty(N, np.int64)  # pixels left out of the inliers' moments
     hidden = np.empty(N, np.int64)  # of the finite pixels' (subtracted after the loop: it runs 8x faster)
     n_left = n_hidden = 0
@@ -459,6 +490,8 @@ def _check_moments(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
         if inlier:
             e_inl += energy[n]
             add_residual(b, t, grad, ref, r, n, to_level)
+            for ch in range(C):
+                q[t] += float(r[ch, n]) ** 2
         else:
             left[n_left] = n
             n_left += 1
@@ -470,4 +503,4 @@ def _check_moments(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
         add_terms(A_f, count_f, tile[n], grad, ref, n, to_level, -1.0, f)
         centre_f[tile[n], 0] -= pn[n, 0]
         centre_f[tile[n], 1] -= pn[n, 1]
-    return e_inl, e_vis, A, b, count, A_f, b_f, count_f, centre_f
+    return e_inl, e_vis, A, b, count, q, A_f, b_f, count_f, centre_f

@@ -35,7 +35,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera, SharedCamera
 from dvs_core.estimation.blas import limit_blas_threads
-from dvs_core.estimation.check import Check, ambiguity_failure, feature_failure, search_failure, self_check
+from dvs_core.estimation.check import (
+    Check,
+    ambiguity_failure,
+    feature_failure,
+    local_scale_failure,
+    search_failure,
+    self_check,
+)
 from dvs_core.estimation.features import FeatureMatch, ReferenceFeatures, parallax_seed
 from dvs_core.estimation.options import EstimatorOptions
 from dvs_core.estimation.photometric import PhotometricModel
@@ -196,8 +203,11 @@ class DirectEstimator:
         return reg if reg.failure == failure else replace(reg, failure=failure)
 
     def _verdict(self, fit: _Fit, fm: FeatureMatch | None) -> str | None:
-        """Why ``fit`` is not usable after ``initialise`` (tests 0–6 of the self-check), or None."""
-        return _failure(fit) or self._feature_failure(fit, fm) or self._search_failure(fit)
+        """Why ``fit`` is not usable after ``initialise`` (tests 0–6 and 8 of the self-check), or None."""
+        return (
+            _failure(fit) or self._feature_failure(fit, fm) or self._search_failure(fit)
+            or local_scale_failure(fit.check)
+        )
 
     def _ambiguity_failure(self, planar: _Fit, parallax: _Fit) -> str | None:
         """Test 7 of the self-check: the planar fit against a parallax fit its residuals accept as well."""
