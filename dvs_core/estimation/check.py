@@ -491,7 +491,8 @@ def _check_moments(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
             e_inl += energy[n]
             add_residual(b, t, grad, ref, r, n, to_level)
             for ch in range(C):
-                q[t] += float(r[ch, n]) ** 2
+                rr = np.float64(r[ch, n])
+                q[t] += rr * rr
         else:
             left[n_left] = n
             n_left += 1

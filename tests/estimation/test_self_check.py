@@ -195,7 +195,7 @@ def test_check_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
     """The one-pass inliers, gradient energies and tile moments of tests 2–3, made from the template's
     tile sums less the pixels left out, give what the separate steps give: ``inlier_mask`` with the
     slack 0.5 px·|∇I*|, Σ|∇I*|², ``tile_moments`` of the inliers (test 3) and of the finite pixels
-    (test 4), to rounding."""
+    (test 4), and the inliers' Σ r² per tile (test 8), to rounding."""
     from dvs_core.estimation.check import TUKEY, _check_moments, inlier_mask
     from dvs_core.estimation.tiles import tile_moments, tile_sums
 
@@ -210,7 +210,7 @@ def test_check_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
     visible = finite & (rng.uniform(size=n) < 0.9)  # less the clipped pixels
     to_level = np.float32(41.5)
     ts = tile_sums(pn, grad, ref, to_level, k)
-    e_inl, e_vis, A, b, count, *finite_moments = _check_moments(
+    e_inl, e_vis, A, b, count, q, *finite_moments = _check_moments(
         ts.tile, ts.energy, ts.grad_norm, ts.A, ts.count, ts.centre, pn, grad, ref, r, visible, finite,
         True, TUKEY * sigma, 0.5 / px, to_level,
     )
@@ -224,6 +224,9 @@ def test_check_pass_equals_the_numpy_inlier_mask_energies_and_moments(channels):
         for x, w in zip(got, want, strict=True):
             np.testing.assert_allclose(x, w, rtol=1e-9, atol=1e-9 * np.abs(w).max())
     assert finite_moments[2].sum() > count.sum()
+    tile = ts.tile[inl]  # test 8's Σ r² of the inliers per tile
+    want_q = np.bincount(tile, weights=np.sum(r[:, inl].astype(np.float64) ** 2, axis=0), minlength=k * k)
+    np.testing.assert_allclose(q, want_q, rtol=1e-12)
     e_inl2, e_vis2, *_, count_f, _ = _check_moments(
         ts.tile, ts.energy, ts.grad_norm, ts.A, ts.count, ts.centre, pn, grad, ref, r, visible, finite,
         False, TUKEY * sigma, 0.5 / px, to_level,
