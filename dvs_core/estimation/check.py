@@ -80,7 +80,9 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
 
 import cv2
 import numba
@@ -147,8 +149,13 @@ class Check:
     """Pixel-weighted RMS of the tiles' residual shifts δ (full-resolution pixels)."""
     residuals_fit: bool = False
     """Tests 0–3 pass: the residuals accept the warp (test 4 may still refuse what they cannot see)."""
-    local_misregistration_px: float = float("nan")
-    """Test 3's read with each tile's own residual scale for the noise term (test 8)."""
+    local_read: Callable[[], float] | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def local_misregistration_px(self) -> float:
+        """Test 3's read with each tile's own residual scale for the noise term (test 8), made on first
+        use (``initialise`` reads it; a tracked frame does not)."""
+        return self.local_read() if self.local_read is not None else float("nan")
 
 
 def robust_scale(r: F32) -> float:
@@ -236,7 +243,7 @@ def self_check(
     )  # Σ|∇I*|² over the inliers and the visible pixels (the information about a shift); tile moments
     frac = e_inl / max(e_vis, 1e-12)
     shift = _tile_misregistration(A, b, count, _min_count(level), sigma) * px_per_level_px
-    local = _tile_misregistration(A, b, count, _min_count(level), sigma, q) * px_per_level_px
+    local = partial(_local_read, A, b, count, _min_count(level), sigma, q, px_per_level_px)
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
@@ -393,6 +400,11 @@ def _unverified_bend(
     q = np.c_[centre, np.ones(len(centre))] @ H.T
     d = np.linalg.norm(q[:, :2] / q[:, 2:] - p, axis=1) * px_per_unit
     return float(np.max(d[flat])), float(np.max(d[textured]))
+
+
+def _local_read(A: F64, b: F64, count: F64, min_count: float, sigma: float, rr: F64, px: float) -> float:
+    """Test 8's read (full-resolution px): :func:`_tile_misregistration` with the tiles' own scales."""
+    return _tile_misregistration(A, b, count, min_count, sigma, rr) * px
 
 
 def _min_count(level: Level) -> float:
