@@ -151,7 +151,7 @@ class DirectEstimator:
         of lowest cost is kept, and with ``"auto"`` it is compared with the planar fit by the penalised
         cost of :mod:`dvs_core.estimation.selection`.  A planar choice must then pass test 7 (no parallax
         fit the residuals accept lies more than 1 px from it); a planar choice the self-check refuses
-        (tests 0–7) gives way to the parallax fit when that one passes tests 0–6.
+        (tests 0–8) gives way to the parallax fit when that one passes tests 0–6 and 8.
         """
         t0 = time.perf_counter()
         t = self.template
