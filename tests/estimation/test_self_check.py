@@ -398,3 +398,18 @@ def test_the_tile_search_sums_are_those_of_their_definition():
                 assert count[tt] == n_all
     best = np.argmin(mse.reshape(side * side, -1), axis=0)
     assert np.mean(best == R * side + R + 1) > 0.8  # B is T moved one pixel right: found at dx = 1
+
+
+def test_each_tiles_own_scale_refuses_a_fit_whose_occluder_inflated_the_global_one():
+    """Test 8 on a generalisation pair that passed tests 0–7 (seed 73, plane 17: an occluder over a
+    photograph, 1.002 px off): the global robust scale is inflated, so test 3 reads under its 0.5 px bound;
+    with each tile's own scale the read is above it, and ``initialise`` refuses the fit."""
+    from dvs_core.bench.generalisation import pair_rng, run_pair
+    from dvs_core.estimation import EstimatorOptions
+
+    opts = EstimatorOptions(parallax="auto", photometric="surface", robust=False, robust_kernel="tukey")
+    o = run_pair("plane", pair_rng(73, "plane", 17), opts, ecc=False)
+    print(f"{o.condition}: ok={o.ok}, error {o.error:.3f} px, read {o.misregistration_px:.2f}; {o.failure}")
+    assert o.condition == "occluder" and o.error > 1.0
+    assert not o.ok and "own residual scale" in (o.failure or "")
+    assert o.misregistration_px < 0.5  # what tests 0–7 saw
