@@ -8,6 +8,7 @@ import io
 import json
 import struct
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -86,6 +87,15 @@ def _watch(b: Browser, viewer: Viewer, seconds: float) -> tuple[int, int, dict[s
     return redraws, panels, {k: n1[k] - n0[k] for k in n1}, t1 - t0
 
 
+def _until(condition: Callable[[], bool], *, timeout: float) -> None:
+    """Poll ``condition`` every 20 ms until it holds (AssertionError after ``timeout`` seconds): the
+    view's thread sends at its own ticks, later than the engine's steps on a loaded machine."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"not within {timeout} s"
+        time.sleep(0.02)
+
+
 @pytest.mark.skipif(available() is None, reason="chromium is not installed")
 def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redraw(api, demo):
     """In a real Chromium: while the run plays, the status, the image panels and the charts (at
@@ -97,9 +107,11 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
         b.wait_for("document.body.innerText.includes('plane ·')")
         try:
             viewer.scene_period = 3600.0  # the new run's scene goes at once, then none while playing
+            scenes = viewer.sent["scene"]
             api.post("/run/reset")
             api.post("/run/start")
             demo.engine.wait(lambda s: s.k >= 2, timeout=60)
+            _until(lambda: viewer.sent["scene"] > scenes, timeout=30)  # the new run's scene has gone
             time.sleep(0.5)
             redraws, panels, sent, _ = _watch(b, viewer, 3.0)
             assert sent["scene"] == 0 and sent["images"] >= 3 and sent["plots"] >= 3, sent
