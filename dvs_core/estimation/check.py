@@ -150,6 +150,7 @@ class Check:
     residuals_fit: bool = False
     """Tests 0–3 pass: the residuals accept the warp (test 4 may still refuse what they cannot see)."""
     local_read: Callable[[], float] | None = field(default=None, repr=False, compare=False)
+    """Makes test 8's read from tests 2–3's tile moments (kept by the check, ≈ 0.5 ms to run)."""
 
     @cached_property
     def local_misregistration_px(self) -> float:
