@@ -107,11 +107,11 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
         b.wait_for("document.body.innerText.includes('plane ·')")
         try:
             viewer.scene_period = 3600.0  # the new run's scene goes at once, then none while playing
-            scenes = viewer.sent["scene"]
             api.post("/run/reset")
             api.post("/run/start")
-            demo.engine.wait(lambda s: s.k >= 2, timeout=60)
-            _until(lambda: viewer.sent["scene"] > scenes, timeout=30)  # the new run's scene has gone
+            snap = demo.engine.wait(lambda s: s.k >= 2, timeout=60)
+            # the view has drawn the playing run up to that step (its scene went with its first tick)
+            _until(lambda: (viewer._drawn_run, viewer._drawn_version) >= (snap.run, snap.version), timeout=30)
             time.sleep(0.5)
             redraws, panels, sent, _ = _watch(b, viewer, 3.0)
             assert sent["scene"] == 0 and sent["images"] >= 3 and sent["plots"] >= 3, sent
