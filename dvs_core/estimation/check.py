@@ -58,18 +58,21 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    a large motion, where test 3 read 0.43 px RMS, read 1.7 px for a 2.25 px error); and the tiles whose
    texture is found must hold :data:`_MIN_INLIERS` of the template's gradient energy, as in test 2 (over
    a smooth marble texture, registrations 30–90 px off passed tests 0–5).
-7. **A second explanation** (``initialise``, a planar fit chosen by ``parallax="auto"``).  The parallax
-   fit of the same pair is another warp the data may hold.  When its residuals pass tests 0–3 as well,
-   the residuals accept both, and test 4 shows only that the parallax fit's departure from a
-   homography is unconfirmed where nothing is textured or seen; the planar fit's absence of departure
-   there is unconfirmed just as much (a planar warp passes test 4 by construction).  If the parallax
-   fit were the right one, the planar fit would be off by the distance between the two warps, so the
-   planar fit is usable only if that distance, RMS over the template (the measure of the usable limit),
-   stays within :data:`MAX_DISAGREEMENT_PX`, the limit itself.  Where the images do decide (the
-   parallax fit fails tests 0–3), the planar fit stands.  Without this test, planar fits of a cylinder
-   seen at a large motion (2.3 px off: the parallax fit, 0.12 px off, was 2.3 px RMS away) and of an
-   occluded saddle (1.4 px off; the parallax fit bent 14 px RMS under the occluder) passed tests 0–6:
-   their error lay where no tile reads it.
+7. **A second explanation** (``initialise``).  ``initialise`` fits the parallax model from several
+   seeds (and the planar one).  When another parallax fit's residuals pass tests 0–3 as well, the
+   residuals accept both warps, and whatever tells them apart lies where no residual reads it (no
+   texture, hidden, clipped): test 4 shows only that a parallax fit's departure from a homography is
+   unconfirmed there, and the absence of that departure in a planar fit, or another departure in
+   another parallax fit, is unconfirmed just as much (a planar warp passes test 4 by construction).
+   If the other fit were the right one, the returned one would be off by the distance between the two
+   warps, so it is usable only if that distance, RMS over the template (the measure of the usable
+   limit), stays within :data:`MAX_DISAGREEMENT_PX`, the limit itself, for every such fit.  Where the
+   images do decide (the other fit fails tests 0–3), the returned fit stands.  Without this test,
+   planar fits of a cylinder seen at a large motion (2.3 px off: the parallax fit, 0.12 px off, was
+   2.3 px RMS away) and of an occluded saddle (1.4 px off; the parallax fit bent 14 px RMS under the
+   occluder) passed tests 0–6; and a parallax fit of a sphere cap under an occluder, 1.39 px off, passed
+   tests 0–6 and 8: the seed of lowest cost, 0.57 px off and 1.65 px RMS from it, had failed test 4
+   only.  Their error lay where no tile reads it.
 8. **Each tile's own scale** (``initialise``).  Test 3's noise term σ² tr [A⁻¹]_δδ assumes white
    residuals of the global scale σ.  An occluder that pulls the gain surface of (30) misfits the visible
    part as well: σ grows to tens of grey levels, every pixel counts as an inlier and the noise term
@@ -348,24 +351,28 @@ def feature_failure(
 
 
 MAX_DISAGREEMENT_PX = 1.0
-"""Test 7: RMS distance (full-resolution px) over the template between the planar fit and a parallax fit
-the residuals accept as well: the usable limit, the planar fit's error if the parallax fit is right."""
+"""Test 7: RMS distance (full-resolution px) over the template between the returned fit and another
+parallax fit the residuals accept as well: the usable limit, the returned fit's error if the other one is
+right."""
 
 
 def ambiguity_failure(
-    planar: GeoState, alternative: GeoState, basis: PolyBasis, pn: F64, px_per_unit: float
+    kept: GeoState, alternative: GeoState, basis: PolyBasis, pn: F64, px_per_unit: float
 ) -> str | None:
-    """Test 7 (``initialise``): None if the warp of ``alternative`` (a parallax fit whose residuals pass
-    tests 0–3) stays within :data:`MAX_DISAGREEMENT_PX` RMS of the ``planar`` one over the template
-    points ``pn`` (normalised; ``px_per_unit`` converts to pixels)."""
-    p_pl, _ = project(planar.G, planar.e, pn, np.zeros(len(pn)))
-    p_alt, _ = project(alternative.G, alternative.e, pn, basis.values(pn) @ alternative.c)
-    d = float(np.sqrt(np.mean(np.sum((p_pl - p_alt) ** 2, axis=1)))) * px_per_unit
+    """Test 7 (``initialise``): None if the warp of ``alternative`` (another parallax fit whose residuals
+    pass tests 0–3) stays within :data:`MAX_DISAGREEMENT_PX` RMS of the ``kept`` one (planar or
+    parallax) over the template points ``pn`` (normalised; ``px_per_unit`` converts to pixels)."""
+    rho = basis.values(pn)
+    p_kept, _ = project(kept.G, kept.e, pn, rho @ kept.c)  # e = 0: the planar warp, whatever ρ*
+    p_alt, _ = project(alternative.G, alternative.e, pn, rho @ alternative.c)
+    d = float(np.sqrt(np.mean(np.sum((p_kept - p_alt) ** 2, axis=1)))) * px_per_unit
     if np.isfinite(d) and d <= MAX_DISAGREEMENT_PX:
         return None
+    model = "planar" if not np.any(kept.e) else "parallax"
     return (
-        f"ambiguous: a parallax warp the residuals accept as well lies {d:.1f} px RMS from the planar one "
-        f"(> {MAX_DISAGREEMENT_PX} px); what tells them apart is not seen or not textured"
+        f"ambiguous: another parallax warp the residuals accept as well lies {d:.1f} px RMS from the "
+        f"{model} one returned (> {MAX_DISAGREEMENT_PX} px); what tells them apart is not seen or not "
+        f"textured"
     )
 
 

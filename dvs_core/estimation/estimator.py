@@ -167,6 +167,7 @@ class DirectEstimator:
         plane_seed = GeoState(G_h, np.zeros(3), c0, False, False)
         planar = self._register(pyr, plane_seed, None, all_levels, None, check=False)  # checked if chosen
         best, parallax = planar, None
+        fits: list[_Fit] = []  # the parallax fits made (test 7's other explanations)
         if o.parallax != "off":
             seeds: list[tuple[GeoState, F64 | None]] = []
             seed = self._parallax_seed(fm)
@@ -176,20 +177,20 @@ class DirectEstimator:
                 for k in range(min(_PLANE_SEEDS, t.rho_basis.size)):
                     c = np.eye(t.rho_basis.size)[k]
                     seeds.append((replace(planar.res.geo, c=c, e_free=True, c_free=True), planar.res.theta))
-            parallax = self._multistart(pyr, seeds) if seeds else None
+            parallax, fits = self._multistart(pyr, seeds) if seeds else (None, [])
             if parallax is not None and planar.res.failure is None and not parallax.res.rms <= planar.res.rms:
-                parallax = _best([parallax, self._parallax_from(pyr, planar)])  # it nests the planar fit
+                fits.append(self._parallax_from(pyr, planar))  # it nests the planar fit
+                parallax = _best([parallax, fits[-1]])
             if o.parallax == "on" and parallax is not None:
                 best = parallax
             elif parallax is not None:
                 best = self._choose(planar, parallax)
         if best is planar:  # the planar fit's self-check is needed only now, if it is chosen
             best = planar = self._checked(planar)
-        failure = self._verdict(best, fm)
-        if o.parallax == "auto" and parallax is not None and best is planar:
-            failure = failure or self._ambiguity_failure(planar, parallax)
-            if failure is not None and self._verdict(parallax, fm) is None:  # it nests the planar model
-                best, failure = parallax, None
+        failure = self._verdict(best, fm) or self._ambiguity_failure(best, fits)
+        if o.parallax == "auto" and parallax is not None and best is planar and failure is not None:
+            if (self._verdict(parallax, fm) or self._ambiguity_failure(parallax, fits)) is None:
+                best, failure = parallax, None  # it nests the planar model
         self.planar = bool(np.all(best.res.geo.e == 0))
         self._prior = None
         self._correction = float("inf")
@@ -209,13 +210,22 @@ class DirectEstimator:
             or local_scale_failure(fit.check)
         )
 
-    def _ambiguity_failure(self, planar: _Fit, parallax: _Fit) -> str | None:
-        """Test 7 of the self-check: the planar fit against a parallax fit its residuals accept as well."""
-        if parallax.res.failure is not None or parallax.check is None or not parallax.check.residuals_fit:
-            return None  # the images tell the parallax fit apart
+    def _ambiguity_failure(self, kept: _Fit, fits: list[_Fit]) -> str | None:
+        """Test 7 of the self-check: the fit ``kept`` against each other parallax fit of ``fits`` whose
+        residuals pass tests 0–3 as well (the first that lies too far from it); the others' self-checks
+        are made here if they were deferred."""
         t = self.template
         pn = t.levels[0].pn[::4]
-        return ambiguity_failure(planar.res.geo, parallax.res.geo, t.rho_basis, pn, t.scale)
+        for other in fits:
+            if other.res is kept.res or other.res.failure is not None:
+                continue
+            other = self._checked(other)
+            if other.check is None or not other.check.residuals_fit:
+                continue  # the images tell it apart
+            failure = ambiguity_failure(kept.res.geo, other.res.geo, t.rho_basis, pn, t.scale)
+            if failure is not None:
+                return failure
+        return None
 
     def _feature_failure(self, fit: _Fit, fm: FeatureMatch | None) -> str | None:
         """Test 5 of the self-check: the warp against the RANSAC-consistent matches (``feature_failure``)."""
@@ -538,20 +548,24 @@ class DirectEstimator:
             return again
         return res
 
-    def _multistart(self, pyr: list[_LevelImage], seeds: list[tuple[GeoState, F64 | None]]) -> _Fit:
+    def _multistart(
+        self, pyr: list[_LevelImage], seeds: list[tuple[GeoState, F64 | None]]
+    ) -> tuple[_Fit, list[_Fit]]:
         """The parallax model from several seeds, scored by the direct cost: each seed is refined on the
         coarse levels, the :data:`_FINISH` of lowest cost (:func:`_fit_cost`) on the finest, and the
         usable fit of lowest cost is kept (:meth:`_best_checked`).  The bilinear term ρ*e has several
         minima (e and ρ* of another shape that fit the template almost as well but split G wrongly):
         one seed alone lands in a wrong one on about one Fig. 2-sized start in ten, and then the planar
-        fit's seeds, ρ* along one basis function each, usually find the right one."""
+        fit's seeds, ρ* along one basis function each, usually find the right one.  Returns the kept fit
+        and the finished ones (test 7 compares them)."""
         n = len(self.template.levels)
         if n == 1:
-            return _best([self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds])
+            done = [self._register(pyr, g, th, range(0, -1, -1), None) for g, th in seeds]
+            return _best(done), done
         coarse = [self._register(pyr, g, th, range(n - 1, 0, -1), None, check=False) for g, th in seeds]
         alive = sorted((f for f in coarse if f.res.failure is None), key=_fit_cost)
         if not alive:
-            return _best(coarse)
+            return _best(coarse), []
         fine = []
         for f in alive[:_FINISH]:
             end = self._register(pyr, f.res.geo, f.res.theta, range(0, -1, -1), None, check=False)
@@ -559,15 +573,16 @@ class DirectEstimator:
             fine.append(end._replace(iterations=total, history=history))
         return self._best_checked(fine)
 
-    def _best_checked(self, fits: list[_Fit]) -> _Fit:
+    def _best_checked(self, fits: list[_Fit]) -> tuple[_Fit, list[_Fit]]:
         """:func:`_best` of fits whose self-check may be deferred, checking them in order of cost until one
-        is usable: the same fit (the first usable one of that order), without checking those after it."""
+        is usable: the same fit (the first usable one of that order), without checking those after it;
+        and the fits in that order, with the checks made."""
         ranked = sorted(fits, key=_fit_cost)  # stable: ties in the order of ``fits``, as min() takes them
         for i, fit in enumerate(ranked):
             ranked[i] = self._checked(fit)
             if _failure(ranked[i]) is None:
-                return ranked[i]
-        return ranked[0]
+                return ranked[i], ranked
+        return ranked[0], ranked
 
     def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
         """``parallax="auto"``: the penalised cost decides between the fits the solver finished, and the
