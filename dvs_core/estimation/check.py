@@ -86,6 +86,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property, partial
+from typing import NamedTuple
 
 import cv2
 import numba
@@ -246,8 +247,9 @@ def self_check(
         visible, finite, parallax, TUKEY * sigma, _SLACK_PX / px_per_level_px, np.float32(level.to_level),
     )  # Σ|∇I*|² over the inliers and the visible pixels (the information about a shift); tile moments
     frac = e_inl / max(e_vis, 1e-12)
-    shift = _tile_misregistration(A, b, count, _min_count(level), sigma) * px_per_level_px
-    local = partial(_local_read, A, b, count, _min_count(level), sigma, q, px_per_level_px)
+    fits = _tile_fits(A, b, count, _min_count(level))
+    shift = _read(fits, sigma**2) * px_per_level_px
+    local = partial(_own_scale_read, fits, q, px_per_level_px)
     if failure is None and frac < _MIN_INLIERS:
         failure = (
             f"inconsistent: only {100 * frac:.0f} % of the visible template's gradient energy fits the "
@@ -410,9 +412,11 @@ def _unverified_bend(
     return float(np.max(d[flat])), float(np.max(d[textured]))
 
 
-def _local_read(A: F64, b: F64, count: F64, min_count: float, sigma: float, rr: F64, px: float) -> float:
-    """Test 8's read (full-resolution px): :func:`_tile_misregistration` with the tiles' own scales."""
-    return _tile_misregistration(A, b, count, min_count, sigma, rr) * px
+def _own_scale_read(fits: _TileFits, rr: F64, px: float) -> float:
+    """Test 8's read (full-resolution px): :func:`_read` with each tile's own scale, the variance its local
+    fit leaves, s² = (Σ r² − bᵀA⁻¹b) / (count − 4) (``rr`` the inliers' Σ r² per tile)."""
+    left = rr[fits.tiles] - fits.explained
+    return _read(fits, np.maximum(left, 0.0) / np.maximum(fits.weight - 4.0, 1.0)) * px
 
 
 def _min_count(level: Level) -> float:
@@ -437,33 +441,41 @@ def _weakest(S: F64) -> F64:
     return 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det, 0.0)))
 
 
-def _tile_misregistration(
-    A: F64, b: F64, count: F64, min_count: float, sigma: float, rr: F64 | None = None
-) -> float:
-    """Pixel-weighted RMS over the textured tiles of the shift δ of the local fit r ≈ ∇I*ᵀδ + α + γ·I*
-    (level px; α, γ a local bias and gain error: a light the gain surface cannot follow, the clipping of
-    a nearly saturated patch), less the part noise alone would give, E‖δ‖² = σ² tr [A⁻¹]_δδ (white
-    residuals of scale σ, A the tile's normal matrix).  A, b, count: the inliers' tile moments
-    (:func:`_check_moments`); tiles of fewer than ``min_count`` terms are not read.  With ``rr`` (the
-    inliers' Σ r² per tile) the noise term takes each tile's own scale instead of σ: the variance its
-    local fit leaves, s² = (Σ r² − bᵀA⁻¹b) / (count − 4) (test 8)."""
-    use = count >= min_count
-    if not use.any():
-        return 0.0
+class _TileFits(NamedTuple):
+    """Test 3's local fits r ≈ ∇I*ᵀδ + α + γ·I* (level px; α, γ a local bias and gain error: a light the
+    gain surface cannot follow, the clipping of a nearly saturated patch) over the textured tiles it
+    reads: their indices, (δ, α, γ) = A⁻¹b, tr [A⁻¹]_δδ, bᵀA⁻¹b and the count of (pixel, channel)
+    terms (the weight)."""
+
+    tiles: NDArray[np.intp]
+    x: F64
+    trace: F64
+    explained: F64
+    weight: F64
+
+
+def _tile_fits(A: F64, b: F64, count: F64, min_count: float) -> _TileFits:
+    """The local fits of the tiles of at least ``min_count`` terms whose template gradient reads a shift
+    in every direction once α and γ are free; A, b, count: the inliers' tile moments
+    (:func:`_check_moments`)."""
+    use = np.flatnonzero(count >= min_count)
     inv = np.linalg.inv(A[use] + 1e-9 * np.eye(4))
     cov = inv[:, :2, :2]  # (A⁻¹)_δδ: its inverse is the information about δ with α, γ free
     textured = _weakest(np.linalg.inv(cov)) >= _MIN_GRADIENT * count[use]
-    if not textured.any():
+    x = np.einsum("tij,tj->ti", inv[textured], b[use][textured])
+    explained = np.einsum("ti,ti->t", b[use][textured], x)
+    trace = cov[textured, 0, 0] + cov[textured, 1, 1]
+    return _TileFits(use[textured], x, trace, explained, count[use][textured])
+
+
+def _read(fits: _TileFits, var: F64 | float) -> float:
+    """Pixel-weighted RMS over the tiles of ``fits`` of their shift δ, less the part noise alone would
+    give, E‖δ‖² = var · tr [A⁻¹]_δδ (white residuals of variance ``var``: σ² in test 3, each tile's own
+    in test 8); 0 without a tile to read."""
+    if not len(fits.tiles):
         return 0.0
-    x_all = np.einsum("tij,tj->ti", inv, b[use])
-    x = x_all[textured]
-    if rr is None:
-        var: F64 | float = sigma**2
-    else:
-        left = rr[use] - np.einsum("ti,ti->t", b[use], x_all)
-        var = (np.maximum(left, 0.0) / np.maximum(count[use] - 4.0, 1.0))[textured]
-    noise = var * (cov[textured, 0, 0] + cov[textured, 1, 1])
-    w = count[use][textured]
+    x, w = fits.x, fits.weight
+    noise = var * fits.trace
     return float(np.sqrt(max(np.sum(w * (x[:, 0] ** 2 + x[:, 1] ** 2 - noise)), 0.0) / np.sum(w)))
 
 

@@ -413,3 +413,19 @@ def test_each_tiles_own_scale_refuses_a_fit_whose_occluder_inflated_the_global_o
     assert o.condition == "occluder" and o.error > 1.0
     assert not o.ok and "own residual scale" in (o.failure or "")
     assert o.misregistration_px < 0.5  # what tests 0–7 saw
+
+
+def test_a_parallax_fit_another_accepted_parallax_fit_contradicts_is_not_ok():
+    """Test 7 between parallax fits, on a generalisation pair that passed tests 0–6 and 8 (seed 78,
+    sphere cap 5: an occluder over a photograph, 1.39 px off): the seed of lowest cost failed test 4
+    only, its residuals accept it too, and it lies 1.7 px RMS from the fit returned, so ``initialise``
+    refuses that fit."""
+    from dvs_core.bench.generalisation import pair_rng, run_pair
+    from dvs_core.estimation import EstimatorOptions
+
+    opts = EstimatorOptions(parallax="auto", photometric="surface", robust=False, robust_kernel="tukey")
+    o = run_pair("sphere_cap", pair_rng(78, "sphere_cap", 5), opts, ecc=False)
+    print(f"{o.condition}: ok={o.ok}, planar={o.planar}, error {o.error:.3f} px; {o.failure}")
+    assert o.condition == "occluder" and o.error > 1.0 and not o.planar
+    assert not o.ok and "ambiguous: another parallax warp" in (o.failure or "")
+    assert o.misregistration_px < 0.5 and o.inliers > 0.9  # what tests 2–3 saw
