@@ -211,19 +211,19 @@ class DirectEstimator:
         )
 
     def _ambiguity_failure(self, kept: _Fit, fits: list[_Fit]) -> str | None:
-        """Test 7 of the self-check: the fit ``kept`` against each other parallax fit of ``fits`` whose
-        residuals pass tests 0–3 as well (the first that lies too far from it); the others' self-checks
-        are made here if they were deferred."""
+        """Test 7 of the self-check: the fit ``kept`` against each other parallax fit of ``fits`` that lies
+        too far from it and whose residuals pass tests 0–3 as well (the first such); the others'
+        self-checks are made here, for the far ones only, if they were deferred."""
         t = self.template
         pn = t.levels[0].pn[::4]
         for other in fits:
             if other.res is kept.res or other.res.failure is not None:
                 continue
-            other = self._checked(other)
-            if other.check is None or not other.check.residuals_fit:
-                continue  # the images tell it apart
             failure = ambiguity_failure(kept.res.geo, other.res.geo, t.rho_basis, pn, t.scale)
-            if failure is not None:
+            if failure is None:
+                continue
+            other = self._checked(other)
+            if other.check is not None and other.check.residuals_fit:  # else the images tell it apart
                 return failure
         return None
 
