@@ -8,7 +8,10 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
 0. **What can be read.**  Pixels where the warped current image is clipped (≤ 0.5 or ≥ 254.5) are left
    out: saturation flattens the image, so their residual says nothing about the warp.  At least
    :data:`_MIN_USABLE` of the template must remain.  The median absolute residual must stay below
-   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged.
+   0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged, or much of the
+   template shows what the photometric model (30) cannot explain (of the occluded generalisation pairs
+   it refused on fresh seeds 79–82, 25 of 27 were within 1 px: the occluder's residuals, not a
+   divergence, so the verdict says both).
 1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
@@ -238,7 +241,11 @@ def self_check(
     median = float(np.median(np.abs(rv)))
     contrast = level.contrast if n_vis == len(visible) else float(np.std(level.ref[:, visible]))
     if failure is None and median > max(_MAX_MEDIAN * contrast, _MIN_MEDIAN):
-        failure = f"diverged: median absolute error {median:.1f} grey levels after registration"
+        failure = (
+            f"unexplained: the median absolute residual is {median:.1f} grey levels after registration "
+            f"(> {_MAX_MEDIAN} x the template's contrast and {_MIN_MEDIAN:.0f}): the fit diverged, or much "
+            f"of the template shows what the photometric model cannot explain (an occluder, clipping)"
+        )
     sigma = robust_scale(rv)
     parallax = bool(np.any(geo.e != 0))  # test 4 reads the moments of every finite pixel
     ts = level.tiles

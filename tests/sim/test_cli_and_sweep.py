@@ -130,15 +130,15 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
         assert object_in_view(base, t_cm, r_deg)
     outcomes = [
         Outcome(0, "v", "converged", "ok", 300, 0.2, 0.01, starts[0]),
-        Outcome(1, "v", "failed", "registration failed: diverged: median 12.5 grey", 91, 350, 21, starts[1]),
-        Outcome(2, "v", "failed", "registration failed: diverged: median 8.1 grey", 60, 40, 3, starts[2]),
+        Outcome(1, "v", "failed", "registration failed: unexplained: median 12.5 grey", 91, 350, 21, starts[1]),
+        Outcome(2, "v", "failed", "registration failed: unexplained: median 8.1 grey", 60, 40, 3, starts[2]),
         Outcome(3, "v", "budget", "step budget of 600 steps reached", 600, 1.1, 0.05, starts[3]),
     ]
     outcomes[0].notes[:] = ["step 180: ... gains ×1.62 (control/rate.py)", "step 290: ... widened to ..."]
     outcomes[3].notes.append("step 200: ... gains ×1.10 (control/rate.py)")
     assert loop_actions(outcomes) == {"gain boost": 2, "widened (30)": 1}
     assert failure_reasons(outcomes) == {
-        "failed: registration failed: diverged: median # grey": 2,
+        "failed: registration failed: unexplained: median # grey": 2,
         "budget: step budget of # steps reached": 1,
     }
     worst = worst_cases(outcomes, 2)
