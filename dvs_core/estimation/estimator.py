@@ -49,7 +49,7 @@ from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.plane_motion import PlaneTranslation
 from dvs_core.estimation.predictor import TwistPredictor
 from dvs_core.estimation.result import Registration
-from dvs_core.estimation.selection import choose_parallax
+from dvs_core.estimation.selection import choose_parallax, common_inliers
 from dvs_core.estimation.solver import (
     _CONTROL,
     LevelResult,
@@ -184,7 +184,7 @@ class DirectEstimator:
             if o.parallax == "on" and parallax is not None:
                 best = parallax
             elif parallax is not None:
-                best = self._choose(planar, parallax)
+                best = self._choose(pyr, planar, parallax)
         if best is planar:  # the planar fit's self-check is needed only now, if it is chosen
             best = planar = self._checked(planar)
         failure = self._verdict(best, fm) or self._ambiguity_failure(best, fits)
@@ -420,7 +420,7 @@ class DirectEstimator:
             return planar
         self._since_test = 0
         parallax = self._parallax_from(pyr, planar)
-        best = self._choose(planar, parallax)
+        best = self._choose(pyr, planar, parallax)
         if best is parallax:
             self.planar = False
             self._prior = _prior(parallax.res.geo.c, parallax.info)
@@ -584,19 +584,43 @@ class DirectEstimator:
                 return ranked[i], ranked
         return ranked[0], ranked
 
-    def _choose(self, planar: _Fit, parallax: _Fit) -> _Fit:
+    def _choose(self, pyr: list[_LevelImage], planar: _Fit, parallax: _Fit) -> _Fit:
         """``parallax="auto"``: the penalised cost decides between the fits the solver finished, and the
         self-check judges the one it chooses: falling back to the other model because the chosen one
         fails the check would report as usable a planar fit of a scene whose parallax the data show
-        (off by 1.4–3 px where the check reads a lower bound)."""
+        (off by 1.4–3 px where the check reads a lower bound).  With robust weights the test reads the
+        fits refitted by least squares over the pixels both explain (:mod:`~dvs_core.estimation.selection`);
+        the fits themselves are kept."""
         if parallax.res.failure is not None:
             return planar
         if planar.res.failure is not None:
             return parallax
-        assert planar.res.residuals is not None and parallax.res.residuals is not None
+        r_pl, r_par = planar.res.residuals, parallax.res.residuals
+        assert r_pl is not None and r_par is not None
         extra = 3 + self.template.rho_basis.size - 1
-        choice = choose_parallax(parallax.level, planar.res.residuals, parallax.res.residuals, extra)
+        level = parallax.level
+        both = common_inliers(level, r_pl, r_par)
+        if self.options.robust and both.any():
+            r_pl, r_par = (self._least_squares(pyr, level, both, fit) for fit in (planar, parallax))
+        choice = choose_parallax(level, r_pl, r_par, extra, both)
         return parallax if choice.parallax else planar
+
+    def _least_squares(
+        self, pyr: list[_LevelImage], level: Level, keep: NDArray[np.bool_], fit: _Fit
+    ) -> F32:
+        """The residuals (C, N) of ``fit`` refitted by least squares (no robust weights) over the pixels
+        ``keep`` of ``level`` (the finest), from its estimate, to a tenth of the tolerance; NaN elsewhere
+        (the model choice's RSS under robust weights).  The fit's own residuals if the refit fails."""
+        assert fit.res.residuals is not None
+        idx = np.flatnonzero(keep)
+        tol = 0.1 * self.options.tolerance
+        pb = replace(self._problem(pyr, 0, None), level=level.subset(idx), robust=None, tol_px=tol)
+        res = solve_level(pb, fit.res.geo, fit.res.theta)
+        if res.failure is not None or res.residuals is None:
+            return fit.res.residuals
+        out = np.full_like(fit.res.residuals, np.nan)
+        out[:, idx] = res.residuals
+        return out
 
     def _scale(self, geo: GeoState) -> float:
         """Linear magnification of the template in the current image (area ratio of a small triangle)."""

@@ -17,6 +17,14 @@ parallax fit's residuals over blocks of m = 8×8 pixels: f = 1 for white residua
 pixels per independent sample when they are correlated over less than a block.  The threshold is
 derived, not tuned: on a plane the parallax model only fits noise and the test keeps the plane; on a
 curved surface the planar fit leaves the parallax in its residuals and the ratio grows with it.
+
+The likelihood ratio compares the two models' least-squares minima over the same pixels.  With robust
+weights the fits minimise a weighted cost instead, and the solver stops them where their steps get
+short, not where their RSS over the common pixels is least: on planes, the RSS ratio of the robust fits
+read 1.006–1.43 and the test chose the parallax model for 8 of 46 planes of fresh seeds 79–80.  So with
+robust weights both fits are first refitted by least squares over the common pixels (from the robust
+estimates, on the finest level), and the test reads their residuals there (ratios 0.997–1.004 on those
+planes).
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from dvs_core.estimation.template import Level
 
 F32 = NDArray[np.float32]
 
-__all__ = ["ModelChoice", "choose_parallax"]
+__all__ = ["ModelChoice", "choose_parallax", "common_inliers"]
 
 _BLOCK = 8
 
@@ -47,11 +55,21 @@ class ModelChoice:
     rss_ratio: float
 
 
-def choose_parallax(level: Level, r_planar: F32, r_parallax: F32, extra_params: int) -> ModelChoice:
-    """Schwarz's test of the module docstring on the finest-level residuals (C, N) of both fits."""
+def common_inliers(level: Level, r_planar: F32, r_parallax: F32) -> NDArray[np.bool_]:
+    """The pixels (N,) both fits see and explain, by the rule of the module docstring (σ of the
+    parallax fit's residuals (C, N))."""
     sigma = robust_scale(r_parallax)
     slack = shift_slack(level, 2.0**level.index)
-    both = inlier_mask(r_parallax, sigma, slack) & inlier_mask(r_planar, sigma, slack)
+    return inlier_mask(r_parallax, sigma, slack) & inlier_mask(r_planar, sigma, slack)
+
+
+def choose_parallax(
+    level: Level, r_planar: F32, r_parallax: F32, extra_params: int, both: NDArray[np.bool_] | None = None
+) -> ModelChoice:
+    """Schwarz's test of the module docstring on the finest-level residuals (C, N) of both fits, over the
+    pixels ``both`` (default :func:`common_inliers`)."""
+    if both is None:
+        both = common_inliers(level, r_planar, r_parallax)
     n = int(both.sum()) * r_parallax.shape[0]
     if n < 10 * extra_params:
         return ModelChoice(False, float("nan"), float("nan"), float("nan"), float("nan"))

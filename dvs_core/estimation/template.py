@@ -9,7 +9,7 @@ Everything here depends on the reference image only and is computed once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import cv2
@@ -106,6 +106,20 @@ class Level:
     def tiles(self) -> TileSums:
         """The template-only tile moments of the self-check (computed on first use)."""
         return tile_sums(self.pn, self.grad, self.ref, self.to_level)
+
+    def subset(self, keep: NDArray[np.intp]) -> Level:
+        """The level over its pixels ``keep`` (indices into its N pixels) alone: a problem (32) over them."""
+        return replace(
+            self,
+            sel=self.sel[keep],
+            pn=self.pn[keep],
+            ref=np.ascontiguousarray(self.ref[:, keep]),
+            grad=np.ascontiguousarray(self.grad[:, keep]),
+            rho=self.rho[keep],
+            rho_du=self.rho_du[keep],
+            rho_dv=self.rho_dv[keep],
+            phi=self.phi[keep],
+        )
 
 
 @dataclass(frozen=True)

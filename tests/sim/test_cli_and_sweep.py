@@ -130,7 +130,7 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
         assert object_in_view(base, t_cm, r_deg)
     outcomes = [
         Outcome(0, "v", "converged", "ok", 300, 0.2, 0.01, starts[0]),
-        Outcome(1, "v", "failed", "registration failed: unexplained: median 12.5 grey", 91, 350, 21, starts[1]),
+        Outcome(1, "v", "failed", "registration failed: unexplained: median 12 grey", 91, 350, 21, starts[1]),
         Outcome(2, "v", "failed", "registration failed: unexplained: median 8.1 grey", 60, 40, 3, starts[2]),
         Outcome(3, "v", "budget", "step budget of 600 steps reached", 600, 1.1, 0.05, starts[3]),
     ]
