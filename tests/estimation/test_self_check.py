@@ -429,3 +429,19 @@ def test_a_parallax_fit_another_accepted_parallax_fit_contradicts_is_not_ok():
     assert o.condition == "occluder" and o.error > 1.0 and not o.planar
     assert not o.ok and "ambiguous: another parallax warp" in (o.failure or "")
     assert o.misregistration_px < 0.5 and o.inliers > 0.9  # what tests 2–3 saw
+
+
+@pytest.mark.parametrize("index", [1, 6])
+def test_robust_model_choice_keeps_planes_planar(index):
+    """Under robust weights the fits minimise a weighted cost and stop where their steps get short: on
+    these planes (fresh seed 79 / 80, saturation over gravel and bark) the robust planar fit's RSS over
+    the common pixels was 17 % / 35 % above the parallax fit's, and Schwarz's test chose the parallax
+    model.  Refitted by least squares over those pixels, the two agree and the plane stays planar."""
+    from dvs_core.bench.generalisation import pair_rng, run_pair
+
+    seed = {1: 79, 6: 80}[index]
+    opts = EstimatorOptions(parallax="auto", photometric="surface", robust=True, robust_kernel="tukey")
+    o = run_pair("plane", pair_rng(seed, "plane", index), opts, ecc=False)
+    print(f"{o.condition}/{o.texture}: ok={o.ok}, planar={o.planar}, error {o.error:.3f} px")
+    assert o.condition == "saturation"
+    assert o.ok and o.planar and o.error < 0.05
