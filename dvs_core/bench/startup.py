@@ -37,8 +37,10 @@ F64 = NDArray[np.float64]
 OPTIONS: dict[str, dict[str, object]] = {
     "defaults": {},
     "auto, surface, ρ* deg 5": {"parallax": "auto", "photometric": "surface", "parallax_degree": 5},
+    "robust (Tukey)": {"robust": True, "robust_kernel": "tukey"},
 }
-"""Option sets timed: the library's defaults, and the registration bench's "own initialise" row."""
+"""Option sets timed: the library's defaults, the registration bench's "own initialise" row, and robust
+weights (what they cost, against the defaults)."""
 FRAMES = 8
 """Tracking frames after the start pair, each 3 mm and 0.3° further along the way back to the reference."""
 _ROOT = Path(__file__).resolve().parent.parent.parent
