@@ -15,13 +15,16 @@ from dvs_core.geometry import se3_exp, sl3_exp
 from dvs_core.world.scene import reference_pose
 
 
-@pytest.mark.parametrize("parallax", ["auto", "on"])
-def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows(parallax):
+@pytest.mark.parametrize(("parallax", "robust"), [("auto", False), ("on", False), ("auto", True)])
+def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows(parallax, robust):
     """Initialised at the reference (no parallax visible), the tracker stayed planar for good (auto) or
-    kept the ρ* of the reference (on): 0.024 px rising to 0.27 px over 30 frames."""
+    kept the ρ* of the reference (on): 0.024 px rising to 0.27 px over 30 frames.  With robust weights
+    of the residuals' MAD alone, the weights rejected the strong gradients that read the motion and the
+    error grew 0.05 px a frame (0.46 px by frame 8)."""
     rd = renderer("saddle")
     ref = rd.render(reference_pose())
-    est = DirectEstimator(ref.image, REGION, K_HAT, options=EstimatorOptions(parallax=parallax))
+    opts = EstimatorOptions(parallax=parallax, robust=robust, robust_kernel="tukey")
+    est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
     assert est.initialise(ref.image).ok
     twist, dt, T = np.array([0.06, -0.04, 0.05, 0.02, 0.03, -0.02]), 0.1, reference_pose()
     errors, planar = [], []
@@ -32,7 +35,7 @@ def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows
         assert r.ok
         errors.append(Pair(ref, cur, "saddle").error(r))
         planar.append(r.planar)
-    print(f"parallax={parallax}: planar {planar}, errors {np.round(errors, 3)}")
+    print(f"parallax={parallax}, robust={robust}: planar {planar}, errors {np.round(errors, 3)}")
     assert not planar[-1] and max(errors[2:]) <= 0.03 and max(errors) <= 0.1  # planar lock-in: 0.64 px
 
 
