@@ -146,3 +146,28 @@ def test_tracking_carries_the_correction_of_the_predicted_g_to_the_next_frame():
     print(f"iterations {iterations}, errors {np.round(errors, 4)}")
     assert iterations[0] >= 3 and max(iterations[1:]) <= 2
     assert max(errors) <= 0.02
+
+
+def test_robust_tracking_holds_through_an_occluder_that_appears_and_changes():
+    """Tukey weights while tracking the saddle from the reference: a constant square over a quarter of
+    the template appears at frame 4 and changes its grey at frame 9.  Every frame is ok and within
+    0.05 px (the weights of the residuals' MAD alone drifted to 0.5 px by frame 8, occluder or not)."""
+    rd = renderer("saddle")
+    ref = rd.render(reference_pose())
+    opts = EstimatorOptions(parallax="auto", robust=True, robust_kernel="tukey")
+    est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
+    assert est.initialise(ref.image).ok
+    twist, dt, T = np.array([0.06, -0.04, 0.05, 0.02, 0.03, -0.02]), 0.1, reference_pose()
+    x0, y0, w, h = REGION
+    errors = []
+    for k in range(12):
+        T = T @ se3_exp(twist * dt)
+        cur = rd.render(T)
+        img = cur.image.copy()
+        if k >= 4:
+            img[y0 : y0 + h // 2, x0 : x0 + w // 2] = 200.0 if k < 9 else 40.0
+        r = est.track(img, twist=twist, dt=dt)
+        assert r.ok, (k, r.failure)
+        errors.append(Pair(ref, cur, "saddle").error(r))
+    print(f"errors {np.round(errors, 3)}")
+    assert max(errors) <= 0.05
