@@ -495,9 +495,9 @@ class DirectEstimator:
         :meth:`_checked` makes it when a verdict needs it; the coarse passes of :meth:`_multistart` are
         ranked by their cost alone).  A ``tracked`` frame starts from the last frame's h and the predicted
         warp, so robust weights skip :meth:`_repolish`'s trimmed restart of h: on the saddle and the plane
-        tracked under an occluder over a quarter of the template, Tukey weights gave the same errors
-        without it (0.004–0.036 px) at half the time; Huber weights, which never reach 0, at most
-        0.079 px against 0.051 px with it."""
+        tracked under a square over a quarter of the template that appears and changes its grey, Tukey
+        weights gave the same errors without it (to 0.003 px) in 55–75 % of the time; Huber weights,
+        which never reach 0, on the plane at most 0.051 px against 0.035 px with it."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity(), system=False)

@@ -71,8 +71,7 @@ def _bilinear(stack, iy, ix, k, w00, w01, w10, w11):  # type: ignore[no-untyped-
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     stack, to_level, ox, oy, G, e, c, parallax, e_free, c_free, sign,
-    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, spread, system, n0, n1, r_out, w_out,
-    vis,
+    pn, B, Bu, Bv, ref, gref, phi, mix, a, beta, n_phot, robust, sigma, system, n0, n1, r_out, w_out, vis,
 ):
     """One evaluation of (32) with its Gauss–Newton system at (G, e, c, h).
 
@@ -81,11 +80,9 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
     ref (C, N), gref (C, N, 2) float32: I* and ∇I* (normalised units); phi (N, ≥1+len(a)) surface basis.
     Photometric (30): pred_c = s(p*) Σ_j mix[c, j] I_j + β_c, s = 1 + Σ a_k φ_{k+1}; ``n_phot`` = 0 when
     h is fixed ("none"), else its parameters are [vec mix, a, β].  robust: 0 least squares, 1 Huber,
-    2 Tukey, of scale sigma + spread[ch, n] for the pixel's channel ch (spread (C, N): what resampling
-    and blur add at a strong gradient; unread without robust weights).  Pixels n0 ≤ n < n1 only: their
-    residuals go to r_out (C, N) float32, the current image sampled at the warp, I(w(p*)) before (30),
-    to w_out (C, N) float32 (both NaN when not visible) and their visibility to vis (N,) (so that
-    disjoint ranges can run on two threads).
+    2 Tukey (scale sigma).  Pixels n0 ≤ n < n1 only: their residuals go to r_out (C, N) float32, the
+    current image sampled at the warp, I(w(p*)) before (30), to w_out (C, N) float32 (both NaN when not
+    visible) and their visibility to vis (N,) (so that disjoint ranges can run on two threads).
     Returns (H, b, Σρ(r), visible count) of the range, with ``c_free`` over the parameters
     [x_G (8), e (3 if ``e_free``), c (nb), h] (c in basis coefficients, see the module docstring).
     Without ``system`` the pass stops at the residuals (a robust scale, a sample at the warp: a third
@@ -222,21 +219,20 @@ def esm_pass(  # type: ignore[no-untyped-def]  # pragma: no cover - jitted
             if robust == 0:
                 cost += 0.5 * r * r
             else:
-                scale = sigma + spread[ch, n]
-                ar = abs(r) / scale
+                ar = abs(r) / sigma
                 if robust == 1:
                     if ar <= 1.345:
                         cost += 0.5 * r * r
                     else:
                         wgt = 1.345 / ar
-                        cost += scale * scale * (1.345 * ar - 0.5 * 1.345 * 1.345)
+                        cost += sigma * sigma * (1.345 * ar - 0.5 * 1.345 * 1.345)
                 elif ar < 4.685:
                     t2 = 1.0 - (ar / 4.685) ** 2
                     wgt = t2 * t2
-                    cost += scale * scale * 4.685**2 / 6.0 * (1.0 - t2 * t2 * t2)
+                    cost += sigma * sigma * 4.685**2 / 6.0 * (1.0 - t2 * t2 * t2)
                 else:
                     wgt = 0.0
-                    cost += scale * scale * 4.685**2 / 6.0
+                    cost += sigma * sigma * 4.685**2 / 6.0
                 for j in range(P):
                     WJ[j, fill] = JT[j, fill] * wgt
             wr[fill] = wgt * r

@@ -21,7 +21,6 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from dvs_core.estimation.check import TUKEY, shift_slack
 from dvs_core.estimation.kernels import esm_pass
 from dvs_core.estimation.photometric import PhotometricModel
 from dvs_core.estimation.template import Level
@@ -149,7 +148,7 @@ def evaluate(
         pb.stack, lv.to_level, lv.origin[0] - x0, lv.origin[1] - y0, geo.G, geo.e, geo.c, parallax,
         geo.e_free, geo.c_free, sign, lv.pn, lv.rho, lv.rho_du, lv.rho_dv, lv.ref, lv.grad, lv.phi,
         np.ascontiguousarray(mix), np.ascontiguousarray(a), np.ascontiguousarray(beta),
-        pb.model.n_params, _ROBUST[pb.robust], sigma, _spread(pb), system,
+        pb.model.n_params, _ROBUST[pb.robust], sigma, system,
     )  # fmt: skip
     parts = min(_PARTS, N // _SPLIT_MIN) if two_cores() else 1
     if parts <= 1:
@@ -170,23 +169,6 @@ def evaluate(
         d = geo.c - pb.prior.c0
         cost += 0.5 * float(d @ pb.prior.info @ d) / len(vis)
     return Evaluation(cost=cost, H=H, b=b, r=r, warped=warped, visible=vis, n_visible=int(n_vis))
-
-
-_UNREAD = np.zeros((1, 1))
-
-
-def _spread(pb: Problem) -> F64:
-    """The part of the robust weights' scale each (channel, pixel) adds to σ (C, N): the self-check's
-    inlier slack, 0.5 px·|∇I*| (:func:`~dvs_core.estimation.check.shift_slack`), over Tukey's 4.685, so
-    that Tukey's rejection point is the check's inlier bound, 4.685 σ + 0.5 px·|∇I*|.  σ, the MAD of the
-    residuals, is set by the flat pixels; at a strong gradient resampling and blur leave residuals
-    ∝ |∇I*| at a correct estimate, and with σ alone the weights rejected exactly the pixels that read
-    the motion: tracking the parallax model of the saddle from the reference, the error grew 0.05 px a
-    frame (0.02–0.03 px with least squares).  Unread without robust weights."""
-    if pb.robust is None:
-        return _UNREAD
-    lv = pb.level
-    return shift_slack(lv, 2.0**lv.index) / TUKEY
 
 
 def _left_window(pb: Problem, geo: GeoState, sign: float, hidden: NDArray[np.bool_]) -> bool:

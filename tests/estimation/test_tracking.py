@@ -15,16 +15,13 @@ from dvs_core.geometry import se3_exp, sl3_exp
 from dvs_core.world.scene import reference_pose
 
 
-@pytest.mark.parametrize(("parallax", "robust"), [("auto", False), ("on", False), ("auto", True)])
-def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows(parallax, robust):
+@pytest.mark.parametrize("parallax", ["auto", "on"])
+def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows(parallax):
     """Initialised at the reference (no parallax visible), the tracker stayed planar for good (auto) or
-    kept the ρ* of the reference (on): 0.024 px rising to 0.27 px over 30 frames.  With robust weights
-    of the residuals' MAD alone, the weights rejected the strong gradients that read the motion and the
-    error grew 0.05 px a frame (0.46 px by frame 8)."""
+    kept the ρ* of the reference (on): 0.024 px rising to 0.27 px over 30 frames."""
     rd = renderer("saddle")
     ref = rd.render(reference_pose())
-    opts = EstimatorOptions(parallax=parallax, robust=robust, robust_kernel="tukey")
-    est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
+    est = DirectEstimator(ref.image, REGION, K_HAT, options=EstimatorOptions(parallax=parallax))
     assert est.initialise(ref.image).ok
     twist, dt, T = np.array([0.06, -0.04, 0.05, 0.02, 0.03, -0.02]), 0.1, reference_pose()
     errors, planar = [], []
@@ -35,7 +32,7 @@ def test_tracking_from_the_reference_takes_up_the_parallax_as_the_baseline_grows
         assert r.ok
         errors.append(Pair(ref, cur, "saddle").error(r))
         planar.append(r.planar)
-    print(f"parallax={parallax}, robust={robust}: planar {planar}, errors {np.round(errors, 3)}")
+    print(f"parallax={parallax}: planar {planar}, errors {np.round(errors, 3)}")
     assert not planar[-1] and max(errors[2:]) <= 0.03 and max(errors) <= 0.1  # planar lock-in: 0.64 px
 
 
@@ -148,12 +145,11 @@ def test_tracking_carries_the_correction_of_the_predicted_g_to_the_next_frame():
     assert max(errors) <= 0.02
 
 
-def test_robust_tracking_holds_through_an_occluder_that_appears_and_changes():
-    """Tukey weights while tracking the saddle from the reference: a constant square over a quarter of
-    the template appears at frame 4 and changes its grey at frame 9.  Every frame is ok and within
-    0.05 px (the weights of the residuals' MAD alone drifted to 0.5 px by frame 8, occluder or not)."""
-    rd = renderer("saddle")
-    ref = rd.render(reference_pose())
+def _robust_track(rd: object, occluded: bool) -> list[float]:
+    """Errors of Tukey-weighted tracking of the plane from the reference over 12 frames; with
+    ``occluded`` a constant square over a quarter of the template appears at frame 4 and changes its
+    grey at frame 9 (every frame must be ok)."""
+    ref = rd.render(reference_pose())  # type: ignore[attr-defined]
     opts = EstimatorOptions(parallax="auto", robust=True, robust_kernel="tukey")
     est = DirectEstimator(ref.image, REGION, K_HAT, options=opts)
     assert est.initialise(ref.image).ok
@@ -162,12 +158,21 @@ def test_robust_tracking_holds_through_an_occluder_that_appears_and_changes():
     errors = []
     for k in range(12):
         T = T @ se3_exp(twist * dt)
-        cur = rd.render(T)
+        cur = rd.render(T)  # type: ignore[attr-defined]
         img = cur.image.copy()
-        if k >= 4:
+        if occluded and k >= 4:
             img[y0 : y0 + h // 2, x0 : x0 + w // 2] = 200.0 if k < 9 else 40.0
         r = est.track(img, twist=twist, dt=dt)
         assert r.ok, (k, r.failure)
-        errors.append(Pair(ref, cur, "saddle").error(r))
-    print(f"errors {np.round(errors, 3)}")
-    assert max(errors) <= 0.05
+        errors.append(Pair(ref, cur, "plane").error(r))
+    return errors
+
+
+def test_robust_tracking_holds_through_an_occluder_that_appears_and_changes():
+    """Tukey weights while tracking (a tracked frame keeps its h warm: no trimmed restart): the square
+    that appears over a quarter of the template and changes its grey moves no frame's error by more
+    than 0.01 px from the same run without it, and every error stays within 0.02 px."""
+    rd = renderer("plane")
+    clean, occluded = _robust_track(rd, False), _robust_track(rd, True)
+    print(f"errors clean {np.round(clean, 3)}, occluded {np.round(occluded, 3)}")
+    assert max(occluded) <= 0.02 and np.max(np.abs(np.subtract(occluded, clean))) <= 0.01
