@@ -102,10 +102,14 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
     ``view_hz``) change on the page without a 3-D redraw; the 3-D updates (at ``scene_hz``) ask for
     them."""
     viewer = demo.viewer
+    gains = api.get("/gains").json()
     with Browser(timeout=60) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('plane ·')")
         try:
+            # a tenth of the gain: the small plane run converges in ≈ 4 s flat out, and a run that ends
+            # sends every part at once (the scene too) inside the watch
+            assert api.put("/gains", json={"lam": gains["lam"] / 10}).status_code == 200
             viewer.scene_period = 3600.0  # the new run's scene goes at once, then none while playing
             api.post("/run/reset")
             api.post("/run/start")
@@ -114,6 +118,7 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
             _until(lambda: (viewer._drawn_run, viewer._drawn_version) >= (snap.run, snap.version), timeout=30)
             time.sleep(0.5)
             redraws, panels, sent, _ = _watch(b, viewer, 3.0)
+            assert demo.engine.snapshot.playing, "the run ended inside the watch"
             assert sent["scene"] == 0 and sent["images"] >= 3 and sent["plots"] >= 3, sent
             assert panels >= 3  # the I and error panels went on changing on the page …
             assert redraws == 0  # … and no window of it asked the 3-D view to redraw
@@ -121,8 +126,10 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
             api.post("/run/reset")
             api.post("/run/start")
             redraws, _, sent, seconds = _watch(b, viewer, 3.0)
+            assert demo.engine.snapshot.playing, "the run ended inside the watch"
             assert 3 <= sent["scene"] <= seconds / 0.5 + 1, (sent, seconds)
             assert redraws >= sent["scene"] - 1  # each 3-D update asks (its image, when decoded, too)
         finally:
             api.post("/run/pause")
+            api.put("/gains", json=gains)
             viewer.scene_period = 1.0 / SCENE_HZ
