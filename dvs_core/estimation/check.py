@@ -422,7 +422,7 @@ def _unverified_bend(
 def _own_scale_read(fits: _TileFits, rr: F64, px: float) -> float:
     """Test 8's read (full-resolution px): :func:`_read` with each tile's own scale, the variance its local
     fit leaves, s² = (Σ r² − bᵀA⁻¹b) / (count − 4) (``rr`` the inliers' Σ r² per tile)."""
-    left = rr[fits.tiles] - fits.explained
+    left = rr[fits.tiles] - np.einsum("ti,ti->t", fits.b, fits.x)  # Σ r² − bᵀA⁻¹b
     return _read(fits, np.maximum(left, 0.0) / np.maximum(fits.weight - 4.0, 1.0)) * px
 
 
@@ -451,13 +451,13 @@ def _weakest(S: F64) -> F64:
 class _TileFits(NamedTuple):
     """Test 3's local fits r ≈ ∇I*ᵀδ + α + γ·I* (level px; α, γ a local bias and gain error: a light the
     gain surface cannot follow, the clipping of a nearly saturated patch) over the textured tiles it
-    reads: their indices, (δ, α, γ) = A⁻¹b, tr [A⁻¹]_δδ, bᵀA⁻¹b and the count of (pixel, channel)
-    terms (the weight)."""
+    reads: their indices, b, (δ, α, γ) = A⁻¹b, tr [A⁻¹]_δδ and the count of (pixel, channel) terms
+    (the weight)."""
 
     tiles: NDArray[np.intp]
+    b: F64
     x: F64
     trace: F64
-    explained: F64
     weight: F64
 
 
@@ -469,10 +469,10 @@ def _tile_fits(A: F64, b: F64, count: F64, min_count: float) -> _TileFits:
     inv = np.linalg.inv(A[use] + 1e-9 * np.eye(4))
     cov = inv[:, :2, :2]  # (A⁻¹)_δδ: its inverse is the information about δ with α, γ free
     textured = _weakest(np.linalg.inv(cov)) >= _MIN_GRADIENT * count[use]
-    x = np.einsum("tij,tj->ti", inv[textured], b[use][textured])
-    explained = np.einsum("ti,ti->t", b[use][textured], x)
+    bt = b[use][textured]
+    x = np.einsum("tij,tj->ti", inv[textured], bt)
     trace = cov[textured, 0, 0] + cov[textured, 1, 1]
-    return _TileFits(use[textured], x, trace, explained, count[use][textured])
+    return _TileFits(use[textured], bt, x, trace, count[use][textured])
 
 
 def _read(fits: _TileFits, var: F64 | float) -> float:

@@ -213,16 +213,17 @@ class DirectEstimator:
     def _ambiguity_failure(self, kept: _Fit, fits: list[_Fit]) -> str | None:
         """Test 7 of the self-check: the fit ``kept`` against each other parallax fit of ``fits`` that lies
         too far from it and whose residuals pass tests 0–3 as well (the first such); the others'
-        self-checks are made here, for the far ones only, if they were deferred."""
+        self-checks are made here, for the far ones only, if they were deferred (and kept in ``fits``:
+        the fallback to the parallax fit reads them again)."""
         t = self.template
         pn = t.levels[0].pn[::4]
-        for other in fits:
+        for i, other in enumerate(fits):
             if other.res is kept.res or other.res.failure is not None:
                 continue
             failure = ambiguity_failure(kept.res.geo, other.res.geo, t.rho_basis, pn, t.scale)
             if failure is None:
                 continue
-            other = self._checked(other)
+            fits[i] = other = self._checked(other)
             if other.check is not None and other.check.residuals_fit:  # else the images tell it apart
                 return failure
         return None
@@ -605,26 +606,13 @@ class DirectEstimator:
         level = parallax.level
         both = common_inliers(level, r_pl, r_par)
         if self.options.robust and both.any():
-            r_pl, r_par = (self._least_squares(pyr, level, both, fit) for fit in (planar, parallax))
+            idx = np.flatnonzero(both)
+            tol = 0.1 * self.options.tolerance
+            pb = replace(self._problem(pyr, 0, None), level=level.subset(idx), robust=None, tol_px=tol)
+            r_pl, r_par = (_least_squares(pb, idx, fit) for fit in (planar, parallax))
         choice = choose_parallax(level, r_pl, r_par, extra, both)
         return parallax if choice.parallax else planar
 
-    def _least_squares(
-        self, pyr: list[_LevelImage], level: Level, keep: NDArray[np.bool_], fit: _Fit
-    ) -> F32:
-        """The residuals (C, N) of ``fit`` refitted by least squares (no robust weights) over the pixels
-        ``keep`` of ``level`` (the finest), from its estimate, to a tenth of the tolerance; NaN elsewhere
-        (the model choice's RSS under robust weights).  The fit's own residuals if the refit fails."""
-        assert fit.res.residuals is not None
-        idx = np.flatnonzero(keep)
-        tol = 0.1 * self.options.tolerance
-        pb = replace(self._problem(pyr, 0, None), level=level.subset(idx), robust=None, tol_px=tol)
-        res = solve_level(pb, fit.res.geo, fit.res.theta)
-        if res.failure is not None or res.residuals is None:
-            return fit.res.residuals
-        out = np.full_like(fit.res.residuals, np.nan)
-        out[:, idx] = res.residuals
-        return out
 
     def _scale(self, geo: GeoState) -> float:
         """Linear magnification of the template in the current image (area ratio of a small triangle)."""
@@ -766,6 +754,19 @@ def _failure(fit: _Fit) -> str | None:
     if fit.res.failure is not None:
         return fit.res.failure
     return fit.check.failure if fit.check is not None else None
+
+
+def _least_squares(pb: Problem, idx: NDArray[np.intp], fit: _Fit) -> F32:
+    """The residuals (C, N) of ``fit`` refitted by ``pb``, the least-squares problem over the finest
+    level's pixels ``idx`` (the model choice's RSS under robust weights), from its estimate; NaN at the
+    other pixels.  The fit's own residuals if the refit fails."""
+    assert fit.res.residuals is not None
+    res = solve_level(pb, fit.res.geo, fit.res.theta)
+    if res.failure is not None or res.residuals is None:
+        return fit.res.residuals
+    out = np.full_like(fit.res.residuals, np.nan)
+    out[:, idx] = res.residuals
+    return out
 
 
 def _fit_cost(fit: _Fit) -> float:
