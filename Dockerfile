@@ -20,14 +20,16 @@ RUN apt-get update \
     && apt-get install -y --no-install-recommends libglib2.0-0 \
     && rm -rf /var/lib/apt/lists/*
 
-WORKDIR /opt/dvs
-COPY pyproject.toml README.md ./
-COPY dvs_core ./dvs_core
-COPY app ./app
-COPY assets ./assets
-# Editable install: dvs_core finds its scenario files in /opt/dvs/assets next to the package.
-RUN pip install -e . \
+# A regular (not editable) install, as from the wheel: the scenarios, lessons and textures of assets/
+# are installed with the package (dvs_core.assets), and the sources are removed afterwards.
+COPY pyproject.toml README.md /tmp/dvs-src/
+COPY dvs_core /tmp/dvs-src/dvs_core
+COPY app /tmp/dvs-src/app
+COPY assets /tmp/dvs-src/assets
+RUN pip install /tmp/dvs-src \
+    && rm -rf /tmp/dvs-src \
     && useradd --create-home dvs
+WORKDIR /home/dvs
 USER dvs
 
 EXPOSE 8080 8000

@@ -21,9 +21,10 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .scenarios import Scenario, load_named_yaml, load_scenario
+from .shipped import asset_dir
 from .sim.compare import ComparisonSpec, Variant
 
-LESSON_DIR = Path(__file__).resolve().parent.parent / "assets" / "lessons"
+LESSON_DIR = asset_dir("lessons")
 
 
 class _Model(BaseModel):

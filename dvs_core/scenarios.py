@@ -24,9 +24,10 @@ from .camera import Camera
 from .control.options import ErrorName, LawName
 from .estimation.options import INT_BOUNDS, EstimatorOptions, FeatureEstimatorOptions, Parallax, Photometric
 from .geometry import make_pose, so3_exp
+from .shipped import asset_dir
 
 M = TypeVar("M", bound=BaseModel)
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "assets" / "scenarios"
+SCENARIO_DIR = asset_dir("scenarios")
 
 Position = Annotated[float, Field(ge=-100.0, le=100.0, description="m")]
 Vec3 = tuple[Position, Position, Position]

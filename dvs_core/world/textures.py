@@ -24,13 +24,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ..shipped import asset_dir
+
 U8 = NDArray[np.uint8]
 F32 = NDArray[np.float32]
 
 __all__ = ["PHOTOS", "TEXTURES", "TEXTURE_DIR", "load_texture"]
 
 _N = 1024  # texture side (texels); a power of two so that the mip pyramid halves exactly
-TEXTURE_DIR = Path(__file__).resolve().parent.parent.parent / "assets" / "textures"
+TEXTURE_DIR = asset_dir("textures")
 """Where the shipped photographs live (``assets/textures`` next to the package)."""
 
 

@@ -1,0 +1,1 @@
+"""The shipped data files: scenarios/, lessons/, textures/ (installed as the package ``dvs_core.assets``)."""
