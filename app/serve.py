@@ -8,6 +8,7 @@ servers and any scripted runs within a few seconds.
 
 from __future__ import annotations
 
+import errno
 import socket
 import threading
 import time
@@ -30,6 +31,24 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def listening_socket(host: str, port: int, what: str) -> socket.socket:
+    """A TCP socket bound to ``host:port`` for ``what`` (uvicorn serves on it); ValueError naming the
+    port when it is out of range, in use or cannot be bound, so that a start fails with one line."""
+    if not 1 <= port <= 65535:
+        raise ValueError(f"the {what} port must be 1-65535, got {port}")
+    bare = host.strip("[]")
+    sock = socket.socket(socket.AF_INET6 if ":" in bare else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's servers do
+    try:
+        sock.bind((bare, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise ValueError(f"port {port} ({what}) is already in use on {host}") from None
+        raise ValueError(f"cannot listen on {host}:{port} ({what}): {exc.strerror or exc}") from None
+    return sock
 
 
 class Demo:
@@ -55,13 +74,26 @@ class Demo:
         scene_hz: float = SCENE_HZ,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
-        self.host = host
-        self.policy = Policy.for_bind(host, token)
-        self.engine = Engine(sc, rate=rate, defaults=overrides)
-        with guarded_websockets(self.policy):
-            self.viewer = Viewer(self.engine, host=host, port=viser_port, view_hz=view_hz, scene_hz=scene_hz)
+        # both ports are checked before anything is built: viser would move to the next free port
+        # without a word, and a bind error of uvicorn's would end its thread, not the start
+        listening_socket(host, viser_port, "browser view").close()
+        self._api_socket = listening_socket(host, api_port, "REST API")
+        try:
+            self.host = host
+            self.policy = Policy.for_bind(host, token)
+            self.engine = Engine(sc, rate=rate, defaults=overrides)
+            with guarded_websockets(self.policy):
+                self.viewer = Viewer(
+                    self.engine, host=host, port=viser_port, view_hz=view_hz, scene_hz=scene_hz
+                )
+            if self.viewer.server.get_port() != viser_port:  # taken between the check and viser's bind
+                self.viewer.stop()
+                raise ValueError(f"port {viser_port} (browser view) is already in use on {host}")
+        except BaseException:
+            self._api_socket.close()
+            raise
         self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
-        self.viewer_url = f"http://{host}:{self.viewer.server.get_port()}"
+        self.viewer_url = f"http://{host}:{viser_port}"
         self.api_url = f"http://{host}:{api_port}"
         self.app = create_app(self.engine, self.runs, viewer_url=self.viewer_url, policy=self.policy)
         config = uvicorn.Config(
@@ -75,7 +107,9 @@ class Demo:
             timeout_graceful_shutdown=1,  # then open connections are closed
         )
         self.http = uvicorn.Server(config)
-        self._http_thread = threading.Thread(target=self.http.run, name="dvs-rest", daemon=True)
+        self._http_thread = threading.Thread(
+            target=self.http.run, kwargs={"sockets": [self._api_socket]}, name="dvs-rest", daemon=True
+        )
 
     def start(self, *, play: bool = True, timeout: float = 30.0) -> None:
         """Start the engine, the view's refresh and the REST server (returns once it listens)."""
@@ -99,4 +133,5 @@ class Demo:
         self.engine.close(timeout=2.0)
         if self._http_thread.is_alive():
             self._http_thread.join(2.0)
+        self._api_socket.close()
         self.viewer.stop()

@@ -359,6 +359,10 @@ def load_named_yaml(model: type[M], directory: Path, name_or_path: str | Path, k
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as exc:
         raise ValueError(f"{kind} file {path} is not valid YAML: {exc}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot read {kind} file {path}: {getattr(exc, 'strerror', None) or exc}") from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"{kind} file {path} must hold a mapping of fields, not a {type(data).__name__}")
     data.setdefault("name", path.stem)
     return model.model_validate(data)
 

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import importlib
+import socket
 import subprocess
 import sys
 
 from app.cli import COMMANDS, main
+from app.serve import free_port
 from dvs_core.cli import COMMANDS as LIBRARY
 
 
@@ -38,3 +40,41 @@ def test_each_command_refuses_bad_arguments_with_exit_code_2(capsys):
     assert main(["sweep", "plane", "--variants", "x"]) == 2 and "unknown variants" in capsys.readouterr().err
     assert main(["bench", "nope"]) == 2 and "unknown benchmark 'nope'" in capsys.readouterr().err
     assert main(["run", "no-such-scenario"]) == 2 and "dvs run:" in capsys.readouterr().err
+
+
+def _one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
+    """The command failed with exit code 2 and one line on stderr holding ``needles`` (no traceback)."""
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+def test_a_scenario_file_that_is_not_a_mapping_or_an_uncreatable_folder_is_one_line(tmp_path):
+    listed = tmp_path / "list.yaml"
+    listed.write_text("- a\n- b\n")
+    _one_line_error(dvs("run", str(listed)), "dvs run:", str(listed), "mapping", "list")
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    _one_line_error(dvs("run", "plane", "--out", str(blocker / "run")), "cannot create the folder", "file/run")
+    _one_line_error(dvs("snapshot", "--out", str(blocker / "snap")), "dvs snapshot:", "file/snap")
+    _one_line_error(dvs("compare", "02-calibration", "--out", str(blocker / "c")), "dvs compare:")
+    _one_line_error(dvs("sweep", "plane", "--out", str(blocker / "s")), "dvs sweep:")
+    _one_line_error(dvs("run", str(tmp_path)), "unknown scenario")  # a folder: no suffix, no file
+    _one_line_error(dvs("run", "plane", "--nope"), "dvs run: unrecognized arguments: --nope")
+
+
+def test_dvs_serve_names_a_bad_or_taken_port_and_exits():
+    _one_line_error(dvs("serve", "--viser-port", "70000"), "--viser-port", "70000", "1-65535")
+    _one_line_error(dvs("serve", "--api-port", "http"), "--api-port", "'http'")
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        busy = str(taken.getsockname()[1])
+        free = str(free_port())
+        line = _one_line_error(dvs("serve", "--scenario", "plane", "--viser-port", busy, "--api-port", free))
+        assert line == f"dvs serve: port {busy} (browser view) is already in use on 127.0.0.1"
+        line = _one_line_error(dvs("serve", "--scenario", "plane", "--viser-port", free, "--api-port", busy))
+        assert line == f"dvs serve: port {busy} (REST API) is already in use on 127.0.0.1"

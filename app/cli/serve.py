@@ -20,6 +20,7 @@ import signal
 import sys
 import threading
 
+from dvs_core.cli import Parser, port
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
 
 from ..security import LOOPBACK, TOKEN_ENV
@@ -28,15 +29,15 @@ from ..viewer import SCENE_HZ
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="dvs serve", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
     )
     p.add_argument(
         "--scenario", default="paper-fig2-saddle", help=f"one of {', '.join(list_scenarios())} or a YAML path"
     )
     p.add_argument("--host", default="127.0.0.1", help="bind address of both servers (default 127.0.0.1)")
-    p.add_argument("--viser-port", type=int, default=8080, help="browser view (default 8080)")
-    p.add_argument("--api-port", type=int, default=8000, help="REST API, docs at /docs (default 8000)")
+    p.add_argument("--viser-port", type=port, default=8080, help="browser view (default 8080)")
+    p.add_argument("--api-port", type=port, default=8000, help="REST API, docs at /docs (default 8000)")
     p.add_argument(
         "--rate", type=float, default=None, help="loop rate, Hz (default real time 1/dt; 0 = flat out)"
     )

@@ -26,6 +26,7 @@ from dvs_core.association import Metric, Predictions, associate
 from dvs_core.association.api import DEFAULT_MAX_NODES, Method
 from dvs_core.association.slam import EKFSlam, SlamConfig, make_world, observe, simulate
 from dvs_core.bench import machine_line
+from dvs_core.cli import Parser
 
 COMBOS: tuple[tuple[Method, Metric], ...] = (("nn", "smd"), ("nn", "ml"), ("jcbb", "smd"), ("jcbb", "ml"))
 METRICS: tuple[Metric, ...] = ("smd", "ml")
@@ -250,7 +251,7 @@ def plot(results: list[dict[str, dict[str, float]]], path: str) -> None:
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="dvs bench association",
         description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,

@@ -18,6 +18,7 @@ import numpy as np
 from dvs_core.association import Method, Metric
 from dvs_core.bench import machine_line
 from dvs_core.camera import Camera
+from dvs_core.cli import Parser
 from dvs_core.estimation import DirectEstimator, FeatureEstimator, FeatureEstimatorOptions
 from dvs_core.estimation.result import Registration
 from dvs_core.geometry import make_pose, so3_exp
@@ -97,7 +98,7 @@ def run(pairs: int, seed: int, width: int, height: int, focal: float) -> dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="dvs bench features",
         description=__doc__.split("\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,

@@ -20,7 +20,6 @@ same SIFT homography) side by side.  Each pair has its own random stream (seed, 
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from collections.abc import Callable
@@ -34,6 +33,7 @@ from numpy.typing import NDArray
 
 from dvs_core.bench import machine_line
 from dvs_core.bench.registration import CAMERA, K_HAT, REGION, _ecc
+from dvs_core.cli import Parser
 from dvs_core.estimation import DirectEstimator, EstimatorOptions
 from dvs_core.estimation.features import ReferenceFeatures
 from dvs_core.geometry import inv_pose, make_pose, rotation_angle_deg, so3_exp
@@ -224,7 +224,7 @@ def run_pair(kind: str, rng: np.random.Generator, options: EstimatorOptions, ecc
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="dvs bench generalisation", description=__doc__.splitlines()[0])
+    ap = Parser(prog="dvs bench generalisation", description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=50, help="random pairs per shape (default 50)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kind", action="append", choices=KINDS, help="shape (repeatable; default all)")

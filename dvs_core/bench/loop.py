@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..cli import Parser
 from ..scenarios import Scenario
 from ..world.renderer import Frame, Renderer
 from . import machine_line
@@ -245,7 +246,7 @@ def _row(w: int, h: int, s: Stages) -> None:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="dvs bench loop", description=__doc__.splitlines()[0])
+    p = Parser(prog="dvs bench loop", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="paper-fig2-saddle")
     p.add_argument("--steps", type=int, default=300, help="steps per run")
     p.add_argument("--size", type=parse_size, default=(320, 240), help="WxH, e.g. 640x480 (default 320x240)")

@@ -23,7 +23,6 @@ registration must-shows with the object textured by each ``--texture`` (:mod:`dv
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -34,6 +33,7 @@ from numpy.typing import NDArray
 
 from dvs_core.bench import machine_line, mustshow, startup
 from dvs_core.camera import Camera
+from dvs_core.cli import Parser
 from dvs_core.estimation import DirectEstimator, EstimatorOptions, Registration
 from dvs_core.estimation.features import ReferenceFeatures
 from dvs_core.estimation.solver import solve_level
@@ -201,7 +201,7 @@ ESM_TEN = "ESM 10 par (30k px)"
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="dvs bench registration", description=__doc__.splitlines()[0])
+    ap = Parser(prog="dvs bench registration", description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=4, help="random poses per family (default 4)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--supersample", type=int, default=2, help="renderer supersampling (default 2)")

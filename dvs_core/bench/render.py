@@ -33,6 +33,7 @@ from dvs_core import parallel
 from dvs_core.bench import machine_line
 from dvs_core.bench.previous import PreviousRenderer
 from dvs_core.camera import Camera
+from dvs_core.cli import Parser
 from dvs_core.world.lighting import GREY_WEIGHTS, Lighting
 from dvs_core.world.noise import finish
 from dvs_core.world.parallel import part_times
@@ -200,7 +201,7 @@ def _print_budget(budgets: list[tuple[str, dict[str, float]]]) -> None:
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="dvs bench render", description=__doc__.splitlines()[0])
+    parser = Parser(prog="dvs bench render", description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=15, help="frames per figure (median; ≥ 10)")
     parser.add_argument("--peer-runs", type=int, default=5, help="frames per peer figure (0: no peer)")
     parser.add_argument(

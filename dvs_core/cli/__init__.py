@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+from pathlib import Path
+from typing import NoReturn
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("dvs_core.cli.run", "run a scenario headless and write telemetry and figures"),
@@ -23,9 +25,37 @@ COMMANDS: dict[str, tuple[str, str]] = {
 """command → (module with ``main(argv) -> int``, one line of help)."""
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (``dvs run: argument --n: ...``) and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (--help for usage)\n")
+
+
+def output_folder(path: Path) -> Path:
+    """``path``, created with its parents before any work is done (a run must not end in a traceback
+    because its folder cannot be made); ValueError naming the folder if it cannot be."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create the folder {path}: {exc.strerror or exc}") from exc
+    return path
+
+
+def port(text: str) -> int:
+    """An argparse type: a TCP port number, 1-65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number (1-65535)") from None
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{value} is not a port number (1-65535)")
+    return value
+
+
 def dispatch(argv: list[str], commands: dict[str, tuple[str, str]], *, description: str) -> int:
     """``dvs COMMAND [ARGS...]``: the module of COMMAND in ``commands`` runs ARGS; its exit code."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="dvs",
         description=description,
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -8,7 +8,6 @@ size: ``--set camera.width=320 --set camera.height=240 --set camera.au=250 --set
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -18,10 +17,11 @@ import matplotlib.pyplot as plt
 from ..lessons import list_lessons, load_lesson
 from ..scenarios import add_overrides_argument
 from ..sim.compare import run_comparison
+from . import Parser, output_folder
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="dvs compare", description=__doc__)
+    p = Parser(prog="dvs compare", description=__doc__)
     p.add_argument("lesson", help=f"one of {', '.join(list_lessons())} or a lesson YAML path")
     add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="folder (default runs/compare-LESSON-TIME)")
@@ -37,11 +37,11 @@ def main(argv: list[str]) -> int:
         assert action is not None  # ``steps`` are those with a 'compare' action
         spec = action.comparison
         spec.scenarios(base)  # validate before running anything
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = output_folder(args.out or Path("runs") / f"compare-{lesson.name}-{stamp}")
     except ValueError as exc:
         print(f"dvs compare: {exc}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / f"compare-{lesson.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    out.mkdir(parents=True, exist_ok=True)
     cmp = run_comparison(base, spec)
     plt.close(cmp.figure(out / "comparison.png"))
     cmp.write_csv(out / "comparison.csv")

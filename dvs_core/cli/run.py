@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -12,10 +11,11 @@ from tqdm import tqdm
 
 from ..scenarios import add_overrides_argument, list_scenarios, load_scenario
 from ..sim import Simulation, StepInfo
+from . import Parser, output_folder
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="dvs run", description=__doc__)
+    p = Parser(prog="dvs run", description=__doc__)
     p.add_argument("scenario", help=f"name ({', '.join(list_scenarios())}) or path to a YAML file")
     add_overrides_argument(p)
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/SCENARIO-TIME)")
@@ -24,11 +24,11 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     try:
         sc = load_scenario(args.scenario).with_overrides(args.overrides)
+        out = output_folder(args.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
         sim = Simulation(sc)
     except ValueError as exc:
         print(f"dvs run: {exc}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     bar = tqdm(total=sc.stop.max_steps, disable=args.quiet, unit="step", desc=sc.name)
 
     def progress(k: int, info: StepInfo) -> None:

@@ -7,7 +7,7 @@ Defaults reproduce the paper's Fig. 2 set-up: a 640×480 camera with αu = αv =
 
 from __future__ import annotations
 
-import argparse
+import sys
 from pathlib import Path
 
 import cv2
@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dvs_core.camera import Camera
+from dvs_core.cli import Parser, output_folder
 from dvs_core.scenarios import FIG2_INITIAL, InitialPose
 from dvs_core.world.renderer import Renderer
 from dvs_core.world.scene import make_scene, reference_pose
@@ -35,7 +36,7 @@ def _write(path: Path, image: NDArray[np.float32]) -> None:
 
 
 def main(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="dvs snapshot", description=__doc__.splitlines()[0])
+    parser = Parser(prog="dvs snapshot", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True, help="output directory (created)")
     parser.add_argument("--shape", default="saddle", choices=sorted(SHAPES))
     parser.add_argument("--texture", default="pebbles", choices=sorted(TEXTURES))
@@ -48,10 +49,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--supersample", type=int, default=2)
     parser.add_argument("--grey", action="store_true", help="write grey images instead of RGB")
     args = parser.parse_args(argv)
+    try:
+        output_folder(args.out)
+    except ValueError as exc:
+        print(f"dvs snapshot: {exc}", file=sys.stderr)
+        return 2
     scene = make_scene(args.shape, size=args.size, curvature=args.curvature, texture=args.texture)
     camera = Camera.centred(args.width, args.height, args.focal)
     renderer = Renderer(scene, camera, supersample=args.supersample)
-    args.out.mkdir(parents=True, exist_ok=True)
     poses = {"reference": reference_pose(args.distance), "displaced": displaced_pose(distance=args.distance)}
     for name, T_wc in poses.items():
         frame = renderer.render(T_wc, color=not args.grey)

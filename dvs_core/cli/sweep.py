@@ -26,10 +26,11 @@ from ..sim.sweep import (
     success_by_start,
     worst_cases,
 )
+from . import Parser, output_folder
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="dvs sweep", description=sweep.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("scenario", help=f"one of {', '.join(list_scenarios())} or a YAML path")
@@ -66,6 +67,8 @@ def main(argv: list[str]) -> int:
         return 2
     try:
         base = load_scenario(args.scenario).with_overrides(args.overrides)
+        if args.out:
+            output_folder(args.out)
     except ValueError as exc:
         print(f"dvs sweep: {exc}", file=sys.stderr)
         return 2
@@ -104,7 +107,6 @@ def main(argv: list[str]) -> int:
     md += "\n\nworst cases:\n" + worst
     print("worst cases:", worst, sep="\n")
     if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "outcomes.json").write_text(
             json.dumps([asdict(o) for o in outcomes], indent=1, default=float, ensure_ascii=False)
         )
