@@ -56,28 +56,32 @@ def test_a_command_that_times_out_is_dropped_not_applied_later(engine):
 
 
 def test_a_flood_of_updates_does_not_starve_the_loop(engine):
-    """Flat out (rate 0) a step is always due: steps and command groups must alternate."""
+    """Flat out (rate 0) a step is always due: steps and command groups must alternate.  The flood
+    lasts a number of update groups, not a time window, so the run cannot reach its budget on any
+    machine (a group costs at least one step)."""
     engine.call("update", {"stop.tol_v": 1e-12, "stop.tol_w": 1e-12})  # the run must not end meanwhile
     engine.call("start")
     engine.wait(lambda s: s.k >= 3, timeout=60)
     stop = threading.Event()
     versions: set[int] = set()  # one per update group the engine ran (merged requests share it)
+    groups = 40  # well inside the scenario's 600-step budget
 
     def flood(lam: float) -> None:
         while not stop.is_set():
             versions.add(engine.call("update", {"control.lam": lam}).version)
+            if len(versions) >= groups:
+                stop.set()
 
     threads = [threading.Thread(target=flood, args=(lam,)) for lam in (9.0, 11.0)]
     k0 = engine.snapshot.k
     for t in threads:
         t.start()
-    time.sleep(3.0)
-    stop.set()
     for t in threads:
-        t.join()
+        t.join(timeout=120)
+    stop.set()
     steps = engine.snapshot.k - k0
     assert engine.snapshot.phase == "running", engine.snapshot.reason
-    print(f"\nflood: {len(versions)} update groups and {steps} steps in 3 s")
+    print(f"\nflood: {len(versions)} update groups and {steps} steps")
     assert len(versions) > 10 and steps >= len(versions) - 2  # the bug: ~0 steps among the commands
     snap = engine.snapshot  # hz is measured from the time since the last step: a stall reads as slow
     assert snap.rate(snap.stepped_at + 10.0) == pytest.approx(0.1) and snap.rate() > 0

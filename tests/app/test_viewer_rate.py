@@ -96,29 +96,35 @@ def _until(condition: Callable[[], bool], *, timeout: float) -> None:
         time.sleep(0.02)
 
 
+LASTING_HZ = 20.0  # a new step for every tick of the view (10 Hz); the budget then lasts 650 s
+LASTING_STEPS = 13_000  # 320×240 pixels × steps within the served bound (1e9)
+
+
 @pytest.mark.skipif(available() is None, reason="chromium is not installed")
 def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redraw(api, demo):
     """In a real Chromium: while the run plays, the status, the image panels and the charts (at
     ``view_hz``) change on the page without a 3-D redraw; the 3-D updates (at ``scene_hz``) ask for
     them."""
-    viewer = demo.viewer
-    gains = api.get("/gains").json()
+    viewer, eng = demo.viewer, demo.engine
+    stop = eng.snapshot.scenario.stop
     with Browser(timeout=60) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('plane ·')")
         try:
-            # a tenth of the gain: the small plane run converges in ≈ 4 s flat out, and a run that ends
-            # sends every part at once (the scene too) inside the watch
-            assert api.put("/gains", json={"lam": gains["lam"] / 10}).status_code == 200
+            # the runs outlast the watches by construction: tolerances no run reaches, a budget at the
+            # served bound, and at most LASTING_HZ steps a second (a run that ends sends every part at
+            # once, the scene too)
+            eng.call("update", {"stop.tol_v": 1e-12, "stop.tol_w": 1e-12, "stop.max_steps": LASTING_STEPS})
+            eng.rate = LASTING_HZ
             viewer.scene_period = 3600.0  # the new run's scene goes at once, then none while playing
             api.post("/run/reset")
             api.post("/run/start")
-            snap = demo.engine.wait(lambda s: s.k >= 2, timeout=60)
+            snap = eng.wait(lambda s: s.k >= 2, timeout=60)
             # the view has drawn the playing run up to that step (its scene went with its first tick)
             _until(lambda: (viewer._drawn_run, viewer._drawn_version) >= (snap.run, snap.version), timeout=30)
             time.sleep(0.5)
             redraws, panels, sent, _ = _watch(b, viewer, 3.0)
-            assert demo.engine.snapshot.playing, "the run ended inside the watch"
+            assert eng.snapshot.playing, eng.snapshot.reason
             assert sent["scene"] == 0 and sent["images"] >= 3 and sent["plots"] >= 3, sent
             assert panels >= 3  # the I and error panels went on changing on the page …
             assert redraws == 0  # … and no window of it asked the 3-D view to redraw
@@ -126,10 +132,11 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
             api.post("/run/reset")
             api.post("/run/start")
             redraws, _, sent, seconds = _watch(b, viewer, 3.0)
-            assert demo.engine.snapshot.playing, "the run ended inside the watch"
+            assert eng.snapshot.playing, eng.snapshot.reason
             assert 3 <= sent["scene"] <= seconds / 0.5 + 1, (sent, seconds)
             assert redraws >= sent["scene"] - 1  # each 3-D update asks (its image, when decoded, too)
         finally:
             api.post("/run/pause")
-            api.put("/gains", json=gains)
+            eng.rate = 0
+            eng.call("update", {f"stop.{k}": v for k, v in stop.model_dump().items()})
             viewer.scene_period = 1.0 / SCENE_HZ

@@ -102,10 +102,14 @@ def test_a_level_stops_before_the_step_below_tolerance_without_a_pass_to_confirm
     assert far < 2 * pb.tol_px
 
 
+F32_GREY = 1e-3  # float32 carries ≈ 1.5e-5 grey at 255: ample for a few roundings, far below the noise
+
+
 def test_the_tracking_window_gives_the_whole_level_pass_and_falls_back_when_the_warp_leaves_it():
     """Tracking takes the gradients on the window the template warps to: the pass equals the whole
-    level's (residuals and samples bit for bit), also for a warp 40 px away that leaves the window
-    (the pass then runs on the whole level)."""
+    level's, also for a warp 40 px away that leaves the window (the pass then runs on the whole level).
+    Equal to float32 rounding, not bit for bit: the window's pyramid is filtered over another extent,
+    and the vectorised loops of the two paths may add in another order on another CPU."""
     est, image = _tracked_saddle(frames=1)
     geo, theta = est._state
     geo = replace(geo, c_free=True)
@@ -116,7 +120,8 @@ def test_the_tracking_window_gives_the_whole_level_pass_and_falls_back_when_the_
     for dx_px in (0.0, 40.0):
         g = replace(geo, G=geo.G @ np.array([[1.0, 0.0, dx_px / est.template.scale], [0, 1, 0], [0, 0, 1]]))
         a, b = evaluate(whole, g, theta), evaluate(win, g, theta)
-        assert np.array_equal(a.r, b.r, equal_nan=True) and np.array_equal(a.warped, b.warped, equal_nan=True)
+        np.testing.assert_allclose(b.r, a.r, rtol=0, atol=F32_GREY)  # NaN (not seen) at the same pixels
+        np.testing.assert_allclose(b.warped, a.warped, rtol=0, atol=F32_GREY)
         assert a.n_visible == b.n_visible == len(whole.level.pn)
         np.testing.assert_allclose(b.H, a.H, rtol=1e-6, atol=1e-9 * np.abs(a.H).max())
         np.testing.assert_allclose(b.b, a.b, rtol=1e-6, atol=1e-9 * np.abs(a.b).max())
