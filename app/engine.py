@@ -35,7 +35,7 @@ import trimesh
 
 from dvs_core.camera import Camera
 from dvs_core.estimation import Registration
-from dvs_core.scenarios import Scenario, load_scenario, served
+from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim import Phase, Simulation, Telemetry
 from dvs_core.sim.lighting import lighting_at
 from dvs_core.sim.loop import LIVE_PREFIXES
@@ -155,6 +155,17 @@ class Snapshot:
         return self.log.telemetry(since, self.n).arrays()
 
 
+def shipped_scenario(name: Any) -> str:
+    """``name`` if it names a shipped scenario, else ValueError.  A selection comes from the network
+    (REST, the browser view), and :func:`~dvs_core.scenarios.load_scenario` also reads paths: a
+    value is matched against the shipped names only, never looked up on disk, so no file is read
+    and the answer does not depend on what exists."""
+    names = list_scenarios()
+    if isinstance(name, str) and name in names:
+        return name
+    raise ValueError(f"unknown scenario {name!r:.64}; choose from {', '.join(names)}")
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.flags.writeable = False
     return a
@@ -222,7 +233,8 @@ class Engine:
     Commands are bounded: at most ``max_queue`` pending (then :class:`QueueFull`), a command that
     repeats the last pending one's kind (update, reset, start, pause) is merged into it, and a step
     that is due runs before the next command.  Changes asked for over the network (update, select)
-    are validated with :func:`~dvs_core.scenarios.served`: shipped texture names only, bounded cost.
+    are validated with :func:`~dvs_core.scenarios.served`: shipped texture names only, bounded cost;
+    a select names a shipped scenario (:func:`shipped_scenario`), never a file.
 
     >>> eng = Engine(load_scenario("plane")); eng.start()
     >>> eng.call("start"); snap = eng.wait(lambda s: s.k >= 10)
@@ -411,7 +423,8 @@ class Engine:
 
     def _selected(self, arg: Any) -> Scenario:
         name, overrides = arg
-        base = load_scenario(name).with_overrides(self.defaults)  # the session's own --set: trusted
+        # the session's own --set (defaults) are trusted; the request's overrides are not
+        base = load_scenario(shipped_scenario(name)).with_overrides(self.defaults)
         return base.with_overrides(overrides or {}, context=served(base))
 
     def _apply(self, overrides: dict[str, Any]) -> None:

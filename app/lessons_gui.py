@@ -143,8 +143,12 @@ class LessonsTab:
             self._jobs.put(("open", self.lessons[name]))
 
     def open(self, name: str) -> None:
-        """Select the lesson's scenario (a new run) and reach its first step; the chooser shows it."""
-        lesson = self.lessons[name]
+        """Select the lesson's scenario (a new run) and reach its first step; the chooser shows it.
+        ``name`` must be a shipped lesson's (ValueError otherwise): the lessons are read once, from
+        the shipped set, and a name is never looked up on disk."""
+        lesson = self.lessons.get(name)
+        if lesson is None:
+            raise ValueError(f"unknown lesson {name!r:.64}; choose from {', '.join(self.lessons)}")
         if self.choice.value != lesson.title:
             self._echo = lesson.title
             self.choice.value = lesson.title  # type: ignore[misc]  # viser's setter, which mypy misses

@@ -45,6 +45,7 @@ from viser import uplot
 
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
+from .gui_guard import guard_gui_updates
 from .lessons_gui import LessonsTab
 from .overlay import GREEN, annotate, shrink, whole_planned_path
 from .settings import ERROR_LABELS
@@ -183,13 +184,17 @@ class Viewer:
         self.period = 1.0 / view_hz
         self.scene_period = 1.0 / scene_hz
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        # before any widget exists: each GUI message is checked against its widget when it comes, so
+        # the widgets built below and those added later are all covered
+        guard_gui_updates(self.server)
         self.server.scene.set_up_direction("-y")
         self.server.scene.add_light_ambient("/light", intensity=0.6)
         # no shadow maps: the 6 m background filling the shadow pass cost a software-WebGL client
         # ~0.6 s per frame (the textures carry the renderer's own shading anyway)
         self.server.scene.configure_default_lights(cast_shadow=False)
         self.server.scene.configure_environment_map(None)
-        self.server.gui.configure_theme(control_width="large")
+        # no share button: the guard refuses its request (a public tunnel to the viewer)
+        self.server.gui.configure_theme(control_width="large", show_share_button=False)
         self.controls = Controls(self.server, engine)
         tabs = self.server.gui.add_tab_group()
         with tabs.add_tab("View"):

@@ -58,7 +58,8 @@ def test_a_scenario_file_that_is_not_a_mapping_or_an_uncreatable_folder_is_one_l
     _one_line_error(dvs("run", str(listed)), "dvs run:", str(listed), "mapping", "list")
     blocker = tmp_path / "file"
     blocker.write_text("")
-    _one_line_error(dvs("run", "plane", "--out", str(blocker / "run")), "cannot create the folder", "file/run")
+    run = dvs("run", "plane", "--out", str(blocker / "run"))
+    _one_line_error(run, "cannot create the folder", "file/run")
     _one_line_error(dvs("snapshot", "--out", str(blocker / "snap")), "dvs snapshot:", "file/snap")
     _one_line_error(dvs("compare", "02-calibration", "--out", str(blocker / "c")), "dvs compare:")
     _one_line_error(dvs("sweep", "plane", "--out", str(blocker / "s")), "dvs sweep:")
