@@ -21,6 +21,7 @@ from dvs_core.scenarios import load_scenario
 from .api import create_app
 from .compare import manager_for
 from .engine import Engine
+from .http_limits import REQUEST_TIMEOUT, bounded_h11
 from .runs import RunManager
 from .security import Policy, guarded_websockets
 from .viewer import SCENE_HZ, Viewer
@@ -72,6 +73,8 @@ class Demo:
         token: str | None = None,
         view_hz: float = 10.0,
         scene_hz: float = SCENE_HZ,
+        request_timeout: float = REQUEST_TIMEOUT,
+        allow_hosts: tuple[str, ...] = (),
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         # both ports are checked before anything is built: viser would move to the next free port
@@ -80,7 +83,7 @@ class Demo:
         self._api_socket = listening_socket(host, api_port, "REST API")
         try:
             self.host = host
-            self.policy = Policy.for_bind(host, token)
+            self.policy = Policy.for_bind(host, token, allow_hosts)
             self.engine = Engine(sc, rate=rate, defaults=overrides)
             with guarded_websockets(self.policy):
                 self.viewer = Viewer(
@@ -102,7 +105,8 @@ class Demo:
             port=api_port,
             log_level="warning",
             lifespan="off",
-            limit_concurrency=256,  # beyond: 503 at once
+            http=bounded_h11(request_timeout),  # deadlines for idle and slow clients (app.http_limits)
+            limit_concurrency=256,  # beyond: 503 at once (idle connections are bounded below it)
             timeout_keep_alive=30,  # polling clients keep their connection (no close-vs-reuse race)
             timeout_graceful_shutdown=1,  # then open connections are closed
         )
