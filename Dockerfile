@@ -6,6 +6,11 @@
 # Ports:  8080  viser browser view   (open http://localhost:8080)
 #         8000  REST API             (OpenAPI docs at http://localhost:8000/docs)
 # Extra arguments go to `dvs serve`, e.g.  docker run ... dvs dvs serve --host 0.0.0.0 --scenario paper-fig2-arm
+#
+# For a class: inside the container the machine's own addresses are the container's, so name the
+# host's (the ones the students type) and set a token:
+#   docker run --rm -p 8080:8080 -p 8000:8000 -e DVS_ALLOW_HOSTS=192.168.1.5,laptop.local \
+#       -e DVS_TOKEN=... dvs
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \

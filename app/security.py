@@ -1,7 +1,9 @@
 """Who may drive the demonstrator: the request checks in front of the REST API and viser's websocket.
 
-* **Host** — every request must name one of the server's own hosts (the loopback names and the bind
-  address): a page of another site that rebinds its DNS name to 127.0.0.1 is refused (403).
+* **Host** — every request must name one of the server's own hosts: the loopback names and the bind
+  address; beyond loopback also this machine's addresses and host names (what a student on the
+  same network types) and the names given with ``--allow-host`` (a name behind a proxy).  A page of
+  another site that rebinds its DNS name to this machine's address is refused (403).
 * **Origin** — a state-changing request (POST, PUT, DELETE, PATCH) or a websocket that carries an
   ``Origin`` must come from the server's own origin (scheme://Host); ``Sec-Fetch-Site: cross-site``
   is refused as well (403).  Clients that send no Origin (curl, scripts) are not browsers: allowed.
@@ -20,6 +22,8 @@ from __future__ import annotations
 
 import hmac
 import json
+import re
+import socket
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -28,6 +32,9 @@ from typing import Any
 from urllib.parse import urlsplit
 
 LOOPBACK = frozenset({"localhost", "127.0.0.1", "::1"})
+WILDCARD = frozenset({"0.0.0.0", "::", ""})  # a bind on every interface
+ALLOW_ENV = "DVS_ALLOW_HOSTS"  # comma-separated --allow-host names (e.g. for the Docker image)
+_HOSTNAME = re.compile(r"[a-z0-9]([a-z0-9.-]{0,251}[a-z0-9])?|[0-9a-f:.]{2,45}")
 MAX_BODY = 64 * 1024  # bytes
 TOKEN_ENV = "DVS_TOKEN"
 CHANGES = frozenset({"POST", "PUT", "DELETE", "PATCH"})
@@ -37,13 +44,48 @@ PUBLIC_PREFIX = "/docs-static/"  # the docs' own assets (app/docs_offline.py)
 
 
 def _hostname(netloc: str) -> str | None:
-    """'127.0.0.1:8000' → '127.0.0.1', '[::1]:80' → '::1', None if malformed."""
+    """'127.0.0.1:8000' → '127.0.0.1', '[::1]:80' → '::1', '[fe80::1%eth0]' → 'fe80::1', None if
+    malformed."""
     try:
         parts = urlsplit(f"//{netloc}")
         parts.port  # noqa: B018 - raises ValueError on a bad port
     except ValueError:
         return None
-    return parts.hostname
+    return parts.hostname.split("%", 1)[0] if parts.hostname else None
+
+
+def allowed_name(name: str) -> str:
+    """``name`` lower-cased if it can be a Host name (a DNS name or an IP address), else ValueError."""
+    bare = name.strip().strip("[]").lower()
+    if not _HOSTNAME.fullmatch(bare):
+        raise ValueError(f"--allow-host {name[:100]!r} is not a host name or an address")
+    return bare
+
+
+def machine_addresses() -> frozenset[str]:
+    """This machine's own IP addresses, on every interface (loopback included)."""
+    import psutil
+
+    families = (socket.AF_INET, socket.AF_INET6)
+    nics = psutil.net_if_addrs().values()
+    return frozenset(a.address.split("%", 1)[0].lower() for nic in nics for a in nic if a.family in families)
+
+
+def machine_names() -> frozenset[str]:
+    """This machine's host name and its mDNS name (``NAME.local``); no DNS lookup, which can hang on
+    a network without a resolver."""
+    name = socket.gethostname().lower()
+    return frozenset({name, f"{name.split('.', 1)[0]}.local"})
+
+
+def room_hosts(host: str) -> list[str]:
+    """What to give the class for a server bound to ``host``: the machine's addresses beyond
+    loopback and its names for a bind on every interface, else the bind address itself."""
+    bare = host.strip("[]").lower()
+    if bare not in WILDCARD:
+        return [bare]
+    ips = sorted(machine_addresses() - LOOPBACK, key=lambda a: (":" in a, a))
+    return [*ips, *sorted(machine_names())]
 
 
 @dataclass(frozen=True)
@@ -55,9 +97,14 @@ class Policy:
     max_body: int = MAX_BODY
 
     @classmethod
-    def for_bind(cls, host: str, token: str | None = None) -> Policy:
-        """Loopback names plus the bind address (a browser may be pointed at it, even at 0.0.0.0)."""
-        return cls(LOOPBACK | {host.strip("[]").lower()}, token or None)
+    def for_bind(cls, host: str, token: str | None = None, allow: tuple[str, ...] = ()) -> Policy:
+        """Loopback names, the bind address (a browser may be pointed at it, even at 0.0.0.0) and the
+        ``allow`` names; beyond loopback also this machine's own addresses and names."""
+        bare = host.strip("[]").lower()
+        hosts = LOOPBACK | {bare} | {allowed_name(n) for n in allow}
+        if bare not in LOOPBACK:
+            hosts |= machine_addresses() | machine_names()
+        return cls(frozenset(hosts), token or None)
 
     def refuse(
         self, path: str, headers: Mapping[str, str], *, token: bool, origin: bool

@@ -23,7 +23,7 @@ import threading
 from dvs_core.cli import Parser, port
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
 
-from ..security import LOOPBACK, TOKEN_ENV
+from ..security import ALLOW_ENV, LOOPBACK, TOKEN_ENV, room_hosts
 from ..serve import Demo
 from ..viewer import SCENE_HZ
 
@@ -59,10 +59,38 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         default=os.environ.get(TOKEN_ENV),
         help=f"REST requests must carry 'Authorization: Bearer TOKEN' (default: ${TOKEN_ENV}, if set)",
     )
+    p.add_argument(
+        "--allow-host",
+        dest="allow_hosts",
+        action="append",
+        default=[n for n in os.environ.get(ALLOW_ENV, "").split(",") if n.strip()],
+        metavar="NAME",
+        help="also answer requests for this host name (repeatable; e.g. a name behind a proxy; "
+        f"default: ${ALLOW_ENV}, comma-separated). Beyond loopback the machine's own addresses "
+        "and names are allowed already",
+    )
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
     )
     return p.parse_args(argv)
+
+
+def _print_banner(demo: Demo, host: str, token: str | None) -> None:
+    """The URLs (for the class too, when bound beyond loopback) and a warning for an open server."""
+    view_port, api_port = demo.viewer_url.rsplit(":", 1)[1], demo.api_url.rsplit(":", 1)[1]
+    print(f"dvs serve: view  {demo.viewer_url}", flush=True)
+    print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
+    if host.strip("[]") in LOOPBACK:
+        return
+    for name in room_hosts(host):
+        shown = f"[{name}]" if ":" in name else name
+        print(f"dvs serve: for the class: http://{shown}:{view_port}  (REST http://{shown}:{api_port})")
+    if not token:
+        print(
+            f"dvs serve: warning: served beyond loopback without a token (--token or ${TOKEN_ENV}): "
+            "anyone who reaches this machine can drive the run",
+            flush=True,
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -79,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
             token=args.token,
             view_hz=args.view_hz,
             scene_hz=args.scene_hz,
+            allow_hosts=tuple(args.allow_hosts),
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)
@@ -88,10 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         demo.start(play=args.play)
-        print(f"dvs serve: view  {demo.viewer_url}", flush=True)
-        print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
-        if args.host.strip("[]") not in LOOPBACK and not args.token:
-            print(f"dvs serve: bound beyond loopback without a token (--token or ${TOKEN_ENV})", flush=True)
+        _print_banner(demo, args.host, args.token)
         print("dvs serve: Ctrl-C to stop", flush=True)
         stop.wait()
     except RuntimeError as exc:
