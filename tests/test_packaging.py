@@ -4,11 +4,13 @@ outside the repository, and every third-party import is a declared dependency.""
 from __future__ import annotations
 
 import ast
+import functools
 import importlib.metadata as md
 import re
 import signal
 import subprocess
 import sys
+import sysconfig
 import time
 import tomllib
 from pathlib import Path
@@ -32,9 +34,14 @@ def _name(requirement: str) -> str:
     return re.sub(r"[-_.]+", "-", match.group(0)).lower()
 
 
+@functools.cache
+def _providers() -> dict[str, list[str]]:
+    return md.packages_distributions()  # reads every installed distribution's file list: slow
+
+
 def _distributions(module: str) -> set[str]:
     """The installed distributions that provide top-level ``module`` (normalised names)."""
-    return {_name(d) for d in md.packages_distributions().get(module, [])}
+    return {_name(d) for d in _providers().get(module, [])}
 
 
 def _third_party_imports() -> dict[str, dict[str, bool]]:
@@ -92,15 +99,28 @@ def test_every_third_party_import_is_a_declared_dependency():
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A fresh venv with the wheel of this checkout installed (not editable): its ``bin`` folder."""
+    """A fresh venv with the wheel of this checkout installed (not editable): its ``bin`` folder.
+
+    The wheel goes in without its dependencies, which the venv reads from this test's own
+    environment through a path file: a path listed there is put on sys.path but its own path files
+    are not read, so this checkout's editable install stays out, and the dependencies need no second
+    download (that they are all declared is the test above)."""
     tmp = tmp_path_factory.mktemp("wheel")
     build = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", str(tmp), str(ROOT)]
     subprocess.run(build, check=True, timeout=600)
     (wheel,) = tmp.glob("dvs-*.whl")
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
-    pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--disable-pip-version-check"]
-    subprocess.run([*pip, str(wheel)], check=True, timeout=900)
+    python = str(venv / "bin" / "python")
+    site = subprocess.run(
+        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    Path(site, "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    pip = [python, "-m", "pip", "install", "--quiet", "--no-deps", "--disable-pip-version-check"]
+    subprocess.run([*pip, str(wheel)], check=True, timeout=600)
     return venv / "bin"
 
 
