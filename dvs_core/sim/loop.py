@@ -34,6 +34,7 @@ from ..scenarios import ControlSpec, Scenario
 from ..world.renderer import Frame, Renderer
 from ..world.robots import Mounting, make_robot
 from ..world.scene import make_scene, reference_pose
+from .goal import GoalCheck, check_goal
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
 from .watch import DIVERGE_STEPS, SETTLE, ErrorTrend, RmsWatch, SettledError
@@ -486,7 +487,17 @@ class Simulation:
                 f"{tol}, but the {self.watch.describe(reg.rms)}: the estimate does not explain "
                 "the image, the camera may not be at the goal"
             )
+        goal = self.goal_check()
+        if goal.agrees is False:
+            return "suspect", f"{tol}, but {goal.describe()}"
         return "converged", tol
+
+    def goal_check(self) -> GoalCheck:
+        """The current image against the reference image I* around the template (goal.py): the goal
+        is I = I*, not only a template warp at the identity."""
+        assert self.current_frame is not None  # a step has been seen
+        floor = self.watch.floor if self.watch.floor is not None else float("nan")
+        return check_goal(self.current_frame.image, self.reference_frame.image, self.template_box, floor)
 
     def _act(self, out: ControlOutput | None, eps: np.ndarray) -> np.ndarray:
         """The twist sent to the robot: the law's while the run goes on, zero once it has ended or
