@@ -10,6 +10,9 @@ Everything else (viser callbacks, REST handlers) talks to it in two ways only:
   between steps; each command returns a Future that resolves to the snapshot after it was applied
   or raises the ValueError that rejected it (a rejected command changes nothing).
 
+Once started, the engine first warms the estimator up (:meth:`Engine._warm_up`): until then its
+snapshots carry the :data:`WARM_UP` notice and commands wait in the queue, then are applied.
+
 The Scenario in the snapshot is the single source of truth for every setting shown by the GUI and
 the REST API.
 """
@@ -24,8 +27,9 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future
+from concurrent.futures import FIRST_COMPLETED, Future
 from concurrent.futures import TimeoutError as FutureTimeout
+from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Literal
@@ -43,6 +47,9 @@ from dvs_core.sim.loop import LIVE_PREFIXES
 from .overlay import error_rgb, to_rgb8
 
 CommandKind = Literal["start", "pause", "step", "reset", "update", "select"]
+WARM_UP = "compiling the estimator (first run only)…"
+"""The notice of the snapshots published while the engine warms the estimator up: numba compiles its
+kernels in the first process of a clone (then loads them from its on-disk cache, much faster)."""
 
 
 class TelemetryLog:
@@ -136,6 +143,7 @@ class Snapshot:
     n: int = 0  # telemetry rows of this snapshot: log rows [0, n)
     message: str = ""  # the last engine fault, if any
     stepped_at: float = 0.0  # time.perf_counter() of the last step
+    notice: str = ""  # what holds the engine before it takes commands (WARM_UP), "" once it does
 
     def rate(self, now: float | None = None) -> float:
         """Loop rate while playing, Hz: 1 / max(median step interval, time since the last step), so a
@@ -234,7 +242,8 @@ class Engine:
     repeats the last pending one's kind (update, reset, start, pause) is merged into it, and a step
     that is due runs before the next command.  Changes asked for over the network (update, select)
     are validated with :func:`~dvs_core.scenarios.served`: shipped texture names only, bounded cost;
-    a select names a shipped scenario (:func:`shipped_scenario`), never a file.
+    a select names a shipped scenario (:func:`shipped_scenario`), never a file.  The command timeout
+    counts from the end of the warm-up: a command sent during it waits for it, then is applied.
 
     >>> eng = Engine(load_scenario("plane")); eng.start()
     >>> eng.call("start"); snap = eng.wait(lambda s: s.k >= 10)
@@ -269,6 +278,10 @@ class Engine:
         self._version = 0
         self._run = 0
         self._message = ""
+        self._notice = WARM_UP  # from the first snapshot on: nothing is warmed up before start()
+        # resolved when the warm-up ends; running, so that no waiter can cancel it for the others
+        self._ready: Future[None] = Future()
+        self._ready.set_running_or_notify_cancel()
         self._build(scenario)  # in the caller's thread: the engine thread does not run yet
 
     # ------------------------------------------------------------------ public (any thread)
@@ -306,9 +319,12 @@ class Engine:
 
     def call(self, kind: CommandKind, arg: Any = None, *, timeout: float | None = None) -> Snapshot:
         """Submit and wait; raises what the engine raised (ValueError for a rejected change), or
-        :class:`CommandTimeout` — the command dropped — if the engine did not take it in time."""
+        :class:`CommandTimeout` — the command dropped — if the engine did not take it within
+        ``timeout`` of the end of its warm-up (the warm-up holds every command, and may take a while
+        on a fresh clone: it must not drop them)."""
         timeout = self.command_timeout if timeout is None else timeout
         fut = self.submit(kind, arg)
+        wait_futures((fut, self._ready), return_when=FIRST_COMPLETED)
         try:
             return fut.result(timeout)
         except FutureTimeout:
@@ -321,6 +337,8 @@ class Engine:
         timeout = self.command_timeout if timeout is None else timeout
         fut = self.submit(kind, arg)
         waiter = asyncio.wrap_future(fut)
+        ready = asyncio.wrap_future(self._ready)
+        await asyncio.wait({waiter, ready}, return_when=asyncio.FIRST_COMPLETED)
         done, _ = await asyncio.wait({waiter}, timeout=timeout)
         if not done and fut.cancel():
             raise CommandTimeout(self._late(kind, timeout))
@@ -396,6 +414,7 @@ class Engine:
             n=len(self._log),
             message=self._message,
             stepped_at=self._last_step_t,
+            notice=self._notice,
         )
         with self._cond:
             self._snap = snap
@@ -513,9 +532,27 @@ class Engine:
                 self._qcond.wait(wait)
             return self._pending.popleft() if self._pending and not self._closing else None
 
-    def _loop(self) -> None:
-        """One command at a time, each step that is due first (a flood of commands cannot starve it)."""
+    def _warm_up(self) -> None:
+        """Compile the estimator's numba kernels (or load them from numba's cache) before the first
+        Start rather than inside it, where the view would sit at "ready (playing) · step 0" with no
+        word of why and commands would time out behind it: one step of a throwaway Simulation of the
+        live scenario runs what the live run's first step will (registration, its checks, the
+        control law).  The live Simulation is not touched.  A failure is only printed: the live run's
+        first step meets it again and reports it as its own fault."""
         try:
+            Simulation(self.sim.scenario).step()
+        except Exception:
+            traceback.print_exc(file=sys.stderr)
+        finally:
+            self._notice = ""
+            self._publish()
+            self._ready.set_result(None)
+
+    def _loop(self) -> None:
+        """The warm-up, then one command at a time, each step that is due first (a flood of commands
+        cannot starve it)."""
+        try:
+            self._warm_up()
             while not self._closing:
                 if self._next_step_in() == 0.0:
                     self._step()

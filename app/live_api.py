@@ -61,6 +61,11 @@ class State(BaseModel):
     )
     reason: str = Field(description="why the run ended (or failed)")
     message: str = Field(description="the last engine fault, if any")
+    notice: str = Field(
+        description="what the engine is busy with before it takes commands, e.g. 'compiling the "
+        "estimator (first run only)…' after a start (commands sent meanwhile are held, then "
+        "applied); empty once it is ready"
+    )
 
 
 def state_of(s: Snapshot) -> State:
@@ -82,6 +87,7 @@ def state_of(s: Snapshot) -> State:
         rotation_error_deg=float(np.degrees(np.linalg.norm(s.r_err))),
         reason=s.reason,
         message=s.message,
+        notice=s.notice,
     )
 
 

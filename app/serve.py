@@ -125,8 +125,8 @@ class Demo:
             if not self._http_thread.is_alive() or time.monotonic() > deadline:
                 raise RuntimeError(f"the REST server did not start on {self.api_url}")
             time.sleep(0.02)
-        if play:
-            self.engine.call("start")
+        if play:  # queued: the engine applies it after its warm-up, and the banner need not wait
+            self.engine.submit("start")
 
     def close(self) -> None:
         """Stop accepting requests, cancel scripted runs and comparisons, stop the loop and the view

@@ -68,6 +68,14 @@ REFERENCE_RGB, CURRENT_RGB, ROBOT_RGB, P_STAR_RGB = (0, 170, 0), (40, 90, 255), 
 MUTE = 0.3  # the background's texture keeps this much of its contrast, blended into MUTE_GREY
 MUTE_GREY = 225.0
 LOG_FLOOR = {"mm": 1e-3, "deg": 1e-4, "grey": 1e-2}  # log charts: smaller values are drawn at the floor
+CLEARED = {  # the charts' one sample before a run's first step (chart_data): zero, or the log floor
+    "t": np.zeros(1),
+    "twist": np.zeros((1, 6)),
+    "eps": np.zeros((1, 6)),
+    "t_err_norm": np.full(1, np.nan),
+    "r_err_deg": np.full(1, np.nan),
+    "rms": np.full(1, np.nan),
+}
 LEGEND = (
     (REFERENCE_RGB, "▭", "reference camera c* (frustum with I*): the goal"),
     (CURRENT_RGB, "▭", "current camera c (frustum with the current I)"),
@@ -165,6 +173,30 @@ def _decimate(n: int) -> slice:
     return slice(None, None, max(1, -(-n // MAX_POINTS)))
 
 
+def chart_data(tel: dict[str, np.ndarray]) -> tuple[tuple[np.ndarray, ...], ...]:
+    """The data of the charts v, ω, ε, pose error and RMS, in that order: (t, y₁, …) of each, decimated
+    to MAX_POINTS samples, in the charts' units (m/s, deg/s, mm, deg, grey levels).
+
+    Before the run's first step (no sample) each chart gets CLEARED's one sample at t = 0, never
+    zero-length arrays: viser's client keeps a chart's x range relative to the extent of its x data,
+    and the extent of no data (+∞ to −∞) makes that relative range NaN for good — the chart's x scale
+    stays unset and no line is drawn after a reset or a new run until the page is reloaded.  One
+    sample has a zero extent, which the client leaves alone."""
+    if not len(tel["t"]):
+        tel = CLEARED
+    d = _decimate(len(tel["t"]))
+    t = tel["t"][d]
+    tw, eps = tel["twist"][d], tel["eps"][d]
+    mm, deg = log_values(1000.0 * tel["t_err_norm"][d], "mm"), log_values(tel["r_err_deg"][d], "deg")
+    return (
+        (t, *tw[:, :3].T),
+        (t, *np.degrees(tw[:, 3:]).T),
+        (t, *eps.T),
+        (t, mm, deg),
+        (t, log_values(tel["rms"][d], "grey")),
+    )
+
+
 class Viewer:
     """The viser server of the demonstrator; ``start()`` launches its refresh thread."""
 
@@ -230,34 +262,33 @@ class Viewer:
             self.img_error = gui.add_image(
                 blank, label="photometric error", format="jpeg", jpeg_quality=JPEG_QUALITY
             )
-        z = np.zeros(1)
+        v, w, eps, pose, rms = chart_data(snap.telemetry())
         x_axis: dict[str, uplot.Scale] = {"x": {"time": False}}
         with gui.add_folder("Plots"):
             self.plot_v = gui.add_uplot(
-                (z, z, z, z),
+                v,
                 self._series(T_LABEL, [f"v{a} m/s" for a in XYZ]),
                 title="v",
                 scales=x_axis,
                 aspect=2.0,
             )
             self.plot_w = gui.add_uplot(
-                (z, z, z, z),
+                w,
                 self._series(T_LABEL, [f"ω{a} deg/s" for a in XYZ]),
                 title="ω",
                 scales=x_axis,
                 aspect=2.0,
             )
             self.plot_eps = gui.add_uplot(
-                (z,) * 7,
+                eps,
                 self._series(T_LABEL, [f"εv{a}" for a in XYZ] + [f"εω{a}" for a in XYZ]),
                 title=self._eps_title(snap),
                 scales=x_axis,
                 aspect=2.0,
             )
-            one = np.ones(1)
             log: uplot.Scale = {"distr": 3, "log": 10}
             self.plot_pose = gui.add_uplot(
-                (z, one, one),
+                pose,
                 (
                     {"label": T_LABEL},
                     {"label": "|t| mm", "stroke": COLOURS[0], "scale": "mm"},
@@ -269,12 +300,13 @@ class Viewer:
                 axes=({}, {"scale": "mm", "side": 3}, {"scale": "deg", "side": 1, "grid": {"show": False}}),
             )
             self.plot_rms = gui.add_uplot(
-                (z, one),
+                rms,
                 self._series(T_LABEL, ["RMS grey levels"]),
                 title="RMS grey-level error of (32), log scale",
                 scales={**x_axis, "y": log},
                 aspect=2.0,
             )
+        self.charts = (self.plot_v, self.plot_w, self.plot_eps, self.plot_pose, self.plot_rms)
 
     @staticmethod
     def _eps_title(snap: Snapshot) -> str:
@@ -481,16 +513,9 @@ class Viewer:
         self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
 
     def _plots(self, tel: dict[str, np.ndarray]) -> None:
-        """Every chart from the telemetry (empty, i.e. cleared, before the run's first step)."""
-        d = _decimate(len(tel["t"]))
-        t = tel["t"][d]
-        tw, eps = tel["twist"][d], tel["eps"][d]
-        self.plot_v.data = (t, *tw[:, :3].T)
-        self.plot_w.data = (t, *np.degrees(tw[:, 3:]).T)
-        self.plot_eps.data = (t, *eps.T)
-        mm, deg = log_values(1000.0 * tel["t_err_norm"][d], "mm"), log_values(tel["r_err_deg"][d], "deg")
-        self.plot_pose.data = (t, mm, deg)
-        self.plot_rms.data = (t, log_values(tel["rms"][d], "grey"))
+        """Every chart from the telemetry (cleared before the run's first step: see chart_data)."""
+        for chart, data in zip(self.charts, chart_data(tel), strict=True):
+            chart.data = data
 
 
 def surface_point(info: SceneInfo, p_star: tuple[float, float]) -> np.ndarray | None:
@@ -517,15 +542,16 @@ def _fmt(value: float, spec: str, unit: str = "") -> str:
 
 
 def status_line(snap: Snapshot, gui_error: str = "") -> str:
-    """HTML (viser's HTML widget: a tenth of a markdown one's cost to the page at every tick): phase,
-    step, simulated time and the loop's real rate, in steps/s and as simulated seconds per real
+    """HTML (viser's HTML widget: a tenth of a markdown one's cost to the page at every tick): phase
+    (the engine's notice instead while it has one, e.g. the estimator's warm-up: why nothing moves
+    yet), step, simulated time and the loop's real rate, in steps/s and as simulated seconds per real
     second; what the method sees (‖ε_v‖, ‖ε_ω‖ of the control error, the RMS grey-level error of the
     registration (32)); the ground-truth pose error (final when done).  Unknown values (before step 0,
     a rate while paused) read "—"."""
     ev, ew = (float(np.linalg.norm(snap.eps[i : i + 3])) for i in (0, 3))
     t_mm, r_deg = 1000.0 * float(np.linalg.norm(snap.t_err)), float(np.degrees(np.linalg.norm(snap.r_err)))
     final = "final " if snap.phase not in ("ready", "running") else ""
-    name, phase = html.escape(snap.scenario.name), html.escape(snap.phase)
+    name, phase = html.escape(snap.scenario.name), html.escape(snap.notice or snap.phase)
     head = f"<b>{name}</b> · <b>{phase}</b>{' (playing)' if snap.playing else ''}"
     rate = f"{snap.hz:.1f} steps/s ({snap.hz * snap.scenario.dt:.2f}× real time)" if snap.hz > 0 else "—"
     lines = [

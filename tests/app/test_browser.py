@@ -73,7 +73,7 @@ def _client_nodes(b: Browser) -> set[str]:
 
 def test_switching_scenario_in_a_real_browser_replaces_the_object(api, demo):
     """The page's own scene tree: after a switch the old object's node is gone, the new one is there,
-    the charts are empty and the status line names the new scenario with no "nan"."""
+    the charts are cleared and the status line names the new scenario with no "nan"."""
     with Browser(timeout=60) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('plane ·')")
@@ -89,7 +89,7 @@ def test_switching_scenario_in_a_real_browser_replaces_the_object(api, demo):
             nodes = _client_nodes(b)
             assert "/world/plane" not in nodes, sorted(nodes)
             assert {"/world/saddle", "/world/background", *NODES} <= nodes
-            b.wait_for(f"{CHART_LENGTHS} === '[0,0,0,0,0]'")  # sent after the new meshes
+            b.wait_for(f"{CHART_LENGTHS} === '[1,1,1,1,1]'")  # cleared, sent after the new meshes
             text = b.evaluate("document.body.innerText")
             assert "nan" not in text.lower() and "‖εv‖ —" in text
         finally:

@@ -1,5 +1,6 @@
 """The engine's command queue (issue 12 item 3) on a real Engine and Simulation (320×240): bounded,
-repeats merged, a command that times out is dropped and never applied, due steps run first, hz is live."""
+repeats merged, a command that times out is dropped and never applied, due steps run first, hz is live;
+the estimator's warm-up at start is announced, and the commands sent during it are held and applied."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ from collections.abc import Iterator
 
 import pytest
 
-from app.engine import CommandTimeout, Engine, QueueFull
+from app.engine import WARM_UP, CommandTimeout, Engine, QueueFull
+from app.live_api import state_of
+from app.viewer import status_line
 from dvs_core.scenarios import load_scenario
 
 BIG = {"camera.width": 640, "camera.height": 480, "camera.au": 500.0, "camera.av": 500.0}
@@ -19,6 +22,7 @@ BIG = {"camera.width": 640, "camera.height": 480, "camera.au": 500.0, "camera.av
 def engine(small) -> Iterator[Engine]:
     eng = Engine(load_scenario("plane").with_overrides(small), rate=0, defaults=small, max_queue=3)
     eng.start()
+    eng.wait(lambda s: not s.notice, timeout=300)  # warmed up (a fresh clone compiles the kernels)
     yield eng
     eng.close()
 
@@ -87,3 +91,29 @@ def test_a_flood_of_updates_does_not_starve_the_loop(engine):
     assert snap.rate(snap.stepped_at + 10.0) == pytest.approx(0.1) and snap.rate() > 0
     engine.call("pause")
     assert engine.snapshot.rate() == 0.0
+
+
+def test_commands_sent_while_the_estimator_warms_up_are_held_then_applied(small):
+    """From its construction until its thread has warmed the estimator up, the engine's snapshots carry
+    WARM_UP, which GET /state and the view's status line show instead of "ready"; commands sent
+    meanwhile wait for the warm-up (their timeout runs from its end), then are applied in order."""
+    eng = Engine(load_scenario("plane").with_overrides(small), rate=0, defaults=small)
+    try:
+        warming = eng.snapshot
+        assert warming.notice == WARM_UP and state_of(warming).notice == WARM_UP
+        assert f"<b>{WARM_UP}</b> · step 0" in status_line(warming)
+        assert "<b>ready</b>" not in status_line(warming)
+        eng.start()
+        # most likely sent during the warm-up, but the test holds whether or not it has ended
+        held = eng.submit("update", {"control.lam": 4.25})
+        applied = eng.call("update", {"control.gamma": 3.5})  # its timeout runs from the warm-up's end
+        assert held.done()  # queued before it, so answered no later
+        first, control = held.result(), applied.scenario.control
+        assert first.notice == "" and first.scenario.control.lam == 4.25
+        assert applied.notice == "" and (control.lam, control.gamma) == (4.25, 3.5)
+        assert first.version > warming.version and first.run == warming.run  # live changes: no reset
+        stepped = eng.call("step")
+        assert (stepped.k, stepped.phase, state_of(stepped).notice) == (1, "running", "")
+        assert "<b>running</b> · step 1" in status_line(stepped)
+    finally:
+        eng.close()

@@ -9,8 +9,7 @@ from app.overlay import to_rgb8
 
 
 def _chart_lengths(viewer) -> list[int]:
-    plots = (viewer.plot_v, viewer.plot_w, viewer.plot_eps, viewer.plot_pose, viewer.plot_rms)
-    return [len(p.data[0]) for p in plots]
+    return [len(p.data[0]) for p in viewer.charts]
 
 
 def test_reset_shows_the_new_initial_image_clears_the_charts_and_reads_dashes(api, demo):
@@ -23,7 +22,8 @@ def test_reset_shows_the_new_initial_image_clears_the_charts_and_reads_dashes(ap
     assert api.post("/run/reset").status_code == 200
     viewer.refresh()
     snap = eng.snapshot
-    assert _chart_lengths(viewer) == [0] * 5  # the charts clear
+    assert _chart_lengths(viewer) == [1] * 5  # the charts clear: one placeholder sample …
+    assert all(p.data[0].tolist() == [0.0] for p in viewer.charts)  # … at t = 0 (see chart_data)
     status = viewer.controls.status.content
     assert "nan" not in status.lower()
     assert "‖εv‖ — · ‖εω‖ — · RMS — grey" in status and "simulated t —" in status
