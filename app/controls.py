@@ -4,7 +4,9 @@ to the engine's Scenario.
 A user's change posts an engine command; the engine's snapshot is the one source of truth, and
 :meth:`Controls.sync` writes it back into the handles (so a REST change shows here too).  While
 ``sync`` assigns, the callbacks ignore the echo; a handle the user touched in the last
-``HOLD_S`` seconds is left alone until the engine has had time to apply it.
+``HOLD_S`` seconds is left alone until the engine has had time to apply it.  A value the settings
+model refuses (the REST API's own validation) changes nothing: the status line says why, with a
+number's allowed interval, and the field shows the value in use again.
 
 Every control carries a hint (viser's tooltip) naming its equation: a settings field's is its REST
 description (:data:`app.settings.DOCS`), so the page and /docs say the same.  Beside the chooser,
@@ -28,7 +30,7 @@ from dvs_core.scenarios import Scenario, list_scenarios
 from dvs_core.sim.overrides import overrides_of
 
 from .engine import Engine, Snapshot
-from .settings import DOCS, ERROR_LABELS, SECTIONS, bounds, choices, describe
+from .settings import DOCS, ERROR_LABELS, SECTIONS, choices, describe, interval
 
 HOLD_S = 0.5
 RUN_HINT = (
@@ -50,6 +52,7 @@ class Binding:
     handle: Any
     to_gui: Callable[[Any], Any] = lambda v: v
     from_gui: Callable[[Any], Any] = lambda v: v
+    allowed: str = ""  # a number's interval, stated when a value outside it is refused
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -93,9 +96,13 @@ class Controls:
             return getattr(g[section], field)
 
         def number(section: str, field: str, label: str, **kw: Any) -> None:
-            lo, hi = bounds(section, field)
-            value = current(section, field)
-            self._bind(section, field, gui.add_number(label, value, min=lo, max=hi, hint=DOCS[field], **kw))
+            # No min/max for viser: its number input clamps a value outside them to the nearest bound
+            # when it loses focus and sends that, which the run would then use as if it were typed.
+            # The settings model refuses the value instead, and the refusal states the interval.
+            allowed = interval(section, field)
+            hint = f"{DOCS[field]} Allowed: {allowed}."
+            handle = gui.add_number(label, current(section, field), hint=hint, **kw)
+            self._bind(section, field, handle, allowed=allowed)
 
         def dropdown(section: str, field: str, label: str, names: dict[str, str] | None = None) -> None:
             names = names or {v: v for v in choices(section, field)}  # value -> what the GUI shows
@@ -153,7 +160,7 @@ class Controls:
             slider("spot_strength", "Strength", 0.0, 5.0, 0.01)
 
     # ------------------------------------------------------------------ GUI → engine
-    def _bind(self, section: str, field: str, handle: Any, **conv: Callable[[Any], Any]) -> None:
+    def _bind(self, section: str, field: str, handle: Any, **conv: Any) -> None:
         b = Binding(section, field, handle, **conv)
         self.bindings.append(b)
         handle.on_update(lambda _: self._echo_safe(lambda: self._changed(b)))
@@ -176,8 +183,9 @@ class Controls:
         section = SECTIONS[b.section]
         try:
             update = section.model(**{b.field: b.from_gui(b.handle.value)})
-        except ValueError as exc:
-            self.error = f"rejected: {describe(exc)}"
+        except ValueError as exc:  # the field shows the value in use again after HOLD_S (sync)
+            allowed = f" (allowed: {b.allowed})" if b.allowed else ""
+            self.error = f"rejected: {b.handle.label} = {b.handle.value!r}{allowed}: {describe(exc)}"
             return
         self._post("update", section.overrides(self.engine.snapshot.scenario, update))
 

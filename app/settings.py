@@ -298,10 +298,17 @@ def choices(section: str, field: str) -> tuple[Any, ...]:
     return get_args(literal)
 
 
-def bounds(section: str, field: str) -> tuple[float | None, float | None]:
-    """(min, max) of a numeric settings field; an exclusive bound is nudged inside by 1e-3."""
+def interval(section: str, field: str) -> str:
+    """The allowed values of a numeric settings field as an interval, e.g. ``(10, 10000]`` (``-∞`` or
+    ``∞`` for a side without a bound): what the GUI's hint and its refusals state."""
     prop = SECTIONS[section].model.model_json_schema()["properties"][field]
     alt = next(a for a in prop.get("anyOf", [prop]) if a.get("type") in ("number", "integer"))
-    lo = alt.get("minimum", alt["exclusiveMinimum"] + 1e-3 if "exclusiveMinimum" in alt else None)
-    hi = alt.get("maximum", alt["exclusiveMaximum"] - 1e-3 if "exclusiveMaximum" in alt else None)
-    return lo, hi
+
+    def side(inclusive: str, exclusive: str, unbounded: str) -> tuple[bool, str]:
+        if inclusive in alt:
+            return True, f"{alt[inclusive]:g}"
+        return False, f"{alt[exclusive]:g}" if exclusive in alt else unbounded
+
+    closed_lo, lo = side("minimum", "exclusiveMinimum", "-∞")
+    closed_hi, hi = side("maximum", "exclusiveMaximum", "∞")
+    return f"{'[' if closed_lo else '('}{lo}, {hi}{']' if closed_hi else ')'}"

@@ -65,7 +65,7 @@ def test_legend_description_true_k_hints_and_log_charts_in_the_page(api, demo):
         text = b.wait_for("document.body.innerText.includes('true K') && document.body.innerText")
         assert "true K (ground truth" in text and "αu 250 · αv 250" in text
         hint = _hover_hint(b, _input_of("γ"))
-        assert hint == DOCS["gamma"] and "(28)" in hint
+        assert hint == f"{DOCS['gamma']} Allowed: [0, 1000]." and "(28)" in hint  # and its interval
 
         b.select_tab("Lessons")  # a button's hint too (the comparison's)
         button = "[...document.querySelectorAll('button')].find(e => e.innerText.includes('with the live'))"

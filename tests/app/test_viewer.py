@@ -36,9 +36,9 @@ def test_a_rejected_gui_edit_is_reported_and_put_back(api, demo):
     controls = demo.viewer.controls
     before = demo.engine.snapshot.scenario
     controls.set_value("calibration", "au", 5.0)  # below the allowed 10 < αu
-    assert controls.error.startswith("rejected: au: Input should be greater than 10")
+    assert controls.error == "rejected: αu = 5.0 (allowed: (10, 10000]): au: Input should be greater than 10"
     time.sleep(HOLD_S + 0.1)
     demo.viewer.refresh()
     assert controls.value("calibration", "au") == before.assumed.au  # the engine's value again
-    assert "rejected: au" in controls.status.content
+    assert "rejected: αu = 5.0 (allowed: (10, 10000])" in controls.status.content
     assert demo.engine.snapshot.scenario == before

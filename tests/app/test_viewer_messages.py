@@ -98,8 +98,7 @@ def hostile(controls: Any) -> list[tuple[str, dict[str, Any]]]:
         update(lam, {"update_cb": []}),  # (b) every viewer's λ callbacks gone
         update(lam, {"__class__": "x"}),  # (c)
         update(lam, {"value": 20.0, "update_cb": []}),
-        update(lam, {"value": 1e6}),  # (d) out of its range
-        update(lam, {"value": float("nan")}),
+        update(lam, {"value": float("nan")}),  # (d)
         update(lam, {"value": "20"}),
         update(lam, {"value": True}),
         update(lam, {}),
@@ -143,6 +142,9 @@ def test_hostile_gui_messages_change_nothing_and_a_valid_one_applies(api, demo, 
             for kind, fields in messages:
                 send(ws, kind, **fields)
             send(ws, "ShareUrlRequest")  # ignored: no public tunnel
+            # out of λ's range: passed to the settings model, which refuses it on screen
+            send(ws, "GuiUpdateMessage", uuid=lam._impl.uuid, updates={"value": 1e6})
+            until(lambda: "λ = 1000000.0 (allowed: (0, 100])" in controls.error, lambda: controls.error)
             send(ws, "GuiUpdateMessage", uuid=lam._impl.uuid, updates={"value": new})  # (e) valid
             until(lambda: engine.snapshot.scenario.control.lam == new, lambda: _stuck(demo, lam, new))
             until(lambda: refused() >= len(messages), "every hostile message refused")

@@ -70,7 +70,7 @@ def test_lighting_schedule_blends_linearly():
 def test_estimator_bounds_are_the_options_own(field):
     """One range per estimator option: the scenario (and the REST/GUI settings derived from it) accept
     exactly what EstimatorOptions accepts."""
-    from app.settings import bounds
+    from app.settings import interval
     from dvs_core.estimation import EstimatorOptions
     from dvs_core.estimation.options import INT_BOUNDS
 
@@ -85,4 +85,4 @@ def test_estimator_bounds_are_the_options_own(field):
         with pytest.raises(ValueError, match=field):
             EstimatorOptions(**{field: v})
     if field == "pyramid_levels":  # the method settings of the REST API and the GUI
-        assert bounds("method", field) == (lo, hi)
+        assert interval("method", field) == f"[{lo}, {hi}]"
