@@ -8,6 +8,11 @@ done the 3-D view shows each variant's camera trajectory in its own colour, and 
 control-point paths on the initial image and the pose-error curves with a legend naming the
 variants.  Besides a lesson's own comparison steps, "Compare with the live settings" runs the live
 task against the same task with one setting changed (:data:`PRESETS`).
+
+A lesson owns its scenario: choosing it (again, or Restart) starts it over on a fresh run of its
+scenario; a scenario switched by hand (GUI or REST) leaves the lesson, saying so, since its steps
+would act on the wrong scene.  The tab's comparison belongs to the scene it was run on: leaving a
+lesson or switching the scenario clears its drawings.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, Comp
 from dvs_core.world.scene import reference_pose
 
 from .compare import ComparisonRecord, manager_for
-from .engine import Engine
+from .engine import Engine, Snapshot
 from .overlay import shrink
 from .runs import Busy
 
@@ -48,7 +53,8 @@ HINTS = {
     "lesson": "A guided experiment: a scenario and a few steps, each saying what to look at and why, "
     "citing the paper's equations, e.g. the control error (12) or the planned path (24).",
     "nav": "Next applies the next step (its settings, a start or a comparison); Back restores the "
-    "settings of the step before. The text cites the equations involved, e.g. (12), (24), (30).",
+    "settings of the step before; Restart starts the lesson over from its first step on a fresh run. "
+    "The text cites the equations involved, e.g. (12), (24), (30).",
     "against": "The one setting the comparison changes: path planning (24)/(26) off, the error (9), "
     "(16) or the pose oracle (4), the planar model (29), no photometric model (30), features.",
     "compare": "Runs the live task and its variant side by side from the same start pose (2), as "
@@ -110,13 +116,15 @@ class LessonsTab:
         self._jobs: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._echo: str | None = None  # a chooser value set by open(), whose callback is ignored
         self._drawn: list[Any] = []  # the comparison's scene nodes and charts
+        self._scene = self._base.name  # the scenario the lesson and the comparison belong to
+        self._leaving = False  # a "switched" job is queued (sync queues one at a time)
         gui = server.gui
         self._by_title = {lesson.title: name for name, lesson in self.lessons.items()}
         self.choice = gui.add_dropdown(
             "Lesson", ("—", *self._by_title), initial_value="—", hint=HINTS["lesson"]
         )
         self.text = gui.add_markdown("Choose a lesson: each is a scenario and a few steps to try.")
-        self.nav = gui.add_button_group("Step", ("Back", "Next"), hint=HINTS["nav"])
+        self.nav = gui.add_button_group("Step", ("Back", "Next", "Restart"), hint=HINTS["nav"])
         self.status = gui.add_markdown("")
         self.folder = gui.add_folder("Comparison")
         with self.folder:
@@ -130,7 +138,7 @@ class LessonsTab:
             self.cmp_text = gui.add_markdown("_no comparison yet_")
         self.compare_button.on_click(lambda _: self.compare_live(self.against.value))
         self.choice.on_update(lambda _: self._chosen())
-        self.nav.on_click(lambda ev: self.move(1 if ev.target.value == "Next" else -1))
+        self.nav.on_click(lambda ev: self._navigate(ev.target.value))
         threading.Thread(target=self._work, name="dvs-lessons", daemon=True).start()
 
     # ------------------------------------------------------------------ lesson navigation
@@ -139,8 +147,13 @@ class LessonsTab:
             self._echo = None
             return
         name = self._by_title.get(self.choice.value)
-        if name is not None:
-            self._jobs.put(("open", self.lessons[name]))
+        self._jobs.put(("open", self.lessons[name]) if name is not None else ("leave", ""))
+
+    def _navigate(self, button: str) -> None:
+        if button == "Restart":
+            self.restart()
+        else:
+            self.move(1 if button == "Next" else -1)
 
     def open(self, name: str) -> None:
         """Select the lesson's scenario (a new run) and reach its first step; the chooser shows it.
@@ -158,10 +171,23 @@ class LessonsTab:
         """Go ``delta`` steps forward (Next: +1) or back (Back: −1), clamped to the lesson."""
         self._jobs.put(("move", delta))
 
+    def restart(self) -> None:
+        """Start the open lesson over: a fresh run of its scenario, its first step."""
+        if self.lesson is not None:
+            self._jobs.put(("open", self.lesson))
+
     def compare_live(self, preset: str) -> None:
         """Compare the live task (its current settings) with the same task changed by ``preset``."""
         variants = [Variant(name="live settings"), Variant(name=preset, overrides=PRESETS[preset])]
         self._jobs.put(("compare", ComparisonSpec(variants=variants)))
+
+    def sync(self, snap: Snapshot) -> None:
+        """Called at every view tick: a scenario other than the tab's (switched by hand) queues the
+        job that leaves the lesson and clears the comparison (the worker checks again: a lesson's
+        own select, still in its queue, is not a switch)."""
+        if snap.scenario.name != self._scene and not self._leaving:
+            self._leaving = True
+            self._jobs.put(("switched", None))
 
     def wait(self, timeout: float = 60.0) -> None:
         """Block until every queued navigation has been applied (for tests and scripts)."""
@@ -181,9 +207,14 @@ class LessonsTab:
                     self._compare(arg)
                     self._show_status()
                 elif kind == "open":
-                    self.lesson = arg
+                    self._leave("", chooser=False)  # the chooser shows the lesson being opened
                     self._base = self.engine.call("select", (arg.scenario, arg.overrides)).scenario
+                    self._scene, self.lesson = self._base.name, arg
                     self._reach(0)
+                elif kind == "leave":
+                    self._leave("")
+                elif kind == "switched":
+                    self._switched()
                 elif self.lesson is not None:
                     self._reach(min(max(self.index + arg, 0), len(self.lesson.steps) - 1))
             except Exception as exc:  # a rejected command: say why, keep the tab usable
@@ -210,6 +241,40 @@ class LessonsTab:
             self._compare(action.comparison)
         self._show_status()
 
+    def _switched(self) -> None:
+        self._leaving = False
+        name = self.engine.snapshot.scenario.name
+        if name == self._scene:
+            return
+        title = self.lesson.title if self.lesson is not None else ""
+        self._scene = name
+        self._leave(f"Left the lesson “{title}”: the scenario was switched to {name}." if title else "")
+
+    def _leave(self, why: str, *, chooser: bool = True) -> None:
+        """Leave the lesson (if any; the chooser back to "—") and clear the comparison: its run and
+        its drawings.  ``why`` replaces the lesson's text."""
+        self.lesson, self.index = None, 0
+        if chooser and self.choice.value != "—":
+            self._echo = "—"
+            self.choice.value = "—"  # type: ignore[misc]  # viser's setter, which mypy misses
+        self.text.content = why or "Choose a lesson: each is a scenario and a few steps to try."
+        self.message = ""
+        self._show_status()
+        self._clear_comparison()
+
+    def _clear_comparison(self) -> None:
+        if self.comparison is not None:
+            with contextlib.suppress(KeyError):  # already deleted over REST
+                self.manager.delete(self.comparison.id)
+            self.comparison = None
+        self._remove_drawings()
+        self.cmp_text.content = "_no comparison yet_"
+
+    def _remove_drawings(self) -> None:
+        for handle in self._drawn:
+            handle.remove()
+        self._drawn = []
+
     def _fail(self, exc: BaseException) -> None:
         self.message = f"{type(exc).__name__}: {exc}"
         self._show_status()
@@ -221,10 +286,7 @@ class LessonsTab:
     def _compare(self, spec: ComparisonSpec) -> None:
         """Run the variants of the live task (its current settings); the tab keeps one comparison."""
         base = self.engine.snapshot.scenario
-        if self.comparison is not None:
-            with contextlib.suppress(KeyError):  # already deleted over REST
-                self.manager.delete(self.comparison.id)
-            self.comparison = None
+        self._clear_comparison()
         deadline = time.monotonic() + BUSY_WAIT_S
         while True:
             try:
@@ -255,9 +317,7 @@ class LessonsTab:
 
     def show(self, cmp: Comparison) -> None:
         """Draw a finished comparison: trajectories in the 3-D view, paths, curves with a legend."""
-        for handle in self._drawn:
-            handle.remove()
-        self._drawn = []
+        self._remove_drawings()
         T = reference_pose(cmp.results[0].scenario["world"]["distance"])
         gui, scene = self.server.gui, self.server.scene
         rows = []

@@ -435,6 +435,7 @@ class Viewer:
     def _update(self, snap: Snapshot, *, force: bool) -> None:
         # every tick: the settings (a rejected GUI edit is put back) and the status line
         self.controls.sync(snap)
+        self.lessons.sync(snap)  # a scenario switched by hand leaves the lesson
         status = status_line(snap, self.controls.error)
         if self.controls.status.content != status:
             self.controls.status.content = status

@@ -1,7 +1,7 @@
 """Headless Chromium: a lesson runs through its steps, a comparison shows two trajectories and a chart
 legend with two variants, and /docs renders from local assets only (no network needed).
 
-The lesson test clicks the page's own Lessons tab and Next / Back buttons (real mouse events over
+The lesson test clicks the page's own Lessons tab and Next / Back / Restart buttons (real mouse events over
 DevTools); the screenshot is kept as artifacts/lesson.png.
 """
 
@@ -125,15 +125,23 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         b.wait_for("document.body.innerText.includes('step 3 of 4')", timeout=60)
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "proportional"
-    (artifacts / "lesson.png").write_bytes(shot)
 
-    # two trajectories in the 3-D view, each its own colour, from the same start to different ends
-    nodes = scene.scene._handle_from_node_name  # viser keeps no public node list
-    lines = [nodes[f"/comparison/{i}"] for i in range(2)]
-    assert "/comparison/2" not in nodes
-    colours = [tuple(np.asarray(h.colors).reshape(-1, 3)[0]) for h in lines]
-    assert colours[0] != colours[1]
-    starts = [np.asarray(h.points)[0, 0] for h in lines]
-    ends = [np.asarray(h.points)[-1, 1] for h in lines]
-    np.testing.assert_allclose(starts[0], starts[1], atol=1e-6)
-    assert np.linalg.norm(ends[0] - ends[1]) > 1e-4
+        # two trajectories in the 3-D view, each its own colour, from the same start to different ends
+        nodes = scene.scene._handle_from_node_name  # viser keeps no public node list
+        lines = [nodes[f"/comparison/{i}"] for i in range(2)]
+        assert "/comparison/2" not in nodes
+        colours = [tuple(np.asarray(h.colors).reshape(-1, 3)[0]) for h in lines]
+        assert colours[0] != colours[1]
+        starts = [np.asarray(h.points)[0, 0] for h in lines]
+        ends = [np.asarray(h.points)[-1, 1] for h in lines]
+        np.testing.assert_allclose(starts[0], starts[1], atol=1e-6)
+        assert np.linalg.norm(ends[0] - ends[1]) > 1e-4
+
+        run = demo.engine.snapshot.run
+        click(b, "button", "Restart")  # the lesson from its first step, its comparison cleared
+        b.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=60)
+        tab.wait(120)
+        assert tab.index == 0 and demo.engine.snapshot.run > run
+        b.wait_for("document.body.innerText.includes('no comparison yet')", timeout=60)
+        assert not any(name.startswith("/comparison/") for name in nodes)
+    (artifacts / "lesson.png").write_bytes(shot)
