@@ -4,10 +4,11 @@ Reaching a step applies it through the engine's command queue (never touching th
 settings the lesson's 'set' steps have made by then (:meth:`dvs_core.lessons.Lesson.settings_at`,
 so going back restores them), then the step's action — start, pause, reset, or a side-by-side
 comparison of the current task.  A comparison runs as scripted runs (:mod:`app.compare`); when it is
-done the 3-D view shows each variant's camera trajectory in its own colour, and the tab shows the
-control-point paths on the initial image and the pose-error curves with a legend naming the
-variants.  Besides a lesson's own comparison steps, "Compare with the live settings" runs the live
-task against the same task with one setting changed (:data:`PRESETS`).
+done the 3-D view shows each variant's camera trajectory in its own colour, and the tab shows a
+table of the outcomes (status, steps, final errors and RMS, why each run ended), the control-point
+paths on the initial image and the curves the lessons point at (:data:`COMPARISON_CHARTS`) with a
+legend naming the variants.  Besides a lesson's own comparison steps, "Compare with the live
+settings" runs the live task against the same task with one setting changed (:data:`PRESETS`).
 
 A lesson owns its scenario: choosing it (again, or Restart) starts it over on a fresh run of its
 scenario; a scenario switched by hand (GUI or REST) leaves the lesson, saying so, since its steps
@@ -21,6 +22,7 @@ import contextlib
 import queue
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -58,7 +60,8 @@ HINTS = {
     "against": "The one setting the comparison changes: path planning (24)/(26) off, the error (9), "
     "(16) or the pose oracle (4), the planar model (29), no photometric model (30), features.",
     "compare": "Runs the live task and its variant side by side from the same start pose (2), as "
-    "scripted runs; the trajectories, paths and the |t|, |θu| errors are drawn per variant.",
+    "scripted runs; the trajectories, paths and the curves of |t|, |θu|, ε (12), the RMS of (32) "
+    "and the velocities are drawn per variant, with each run's outcome and why it ended.",
 }
 
 
@@ -89,14 +92,40 @@ def paths_image(cmp: Comparison) -> np.ndarray:
     return out
 
 
-def aligned_curves(cmp: Comparison, key: str, scale: float = 1.0) -> tuple[np.ndarray, ...]:
-    """(t, y_1, …, y_n) on the longest run's time axis; a finished run holds its final value (the
-    robot has stopped)."""
+def _norm(
+    key: str, scale: float = 1.0, cols: slice = slice(None)
+) -> Callable[[dict[str, np.ndarray]], np.ndarray]:
+    """The per-step norm of ``arrays[key][:, cols]`` (or the array itself if it has one column)."""
+
+    def value(arrays: dict[str, np.ndarray]) -> np.ndarray:
+        a = np.asarray(arrays[key], dtype=float)
+        return scale * (np.linalg.norm(a[:, cols], axis=1) if a.ndim == 2 else a)
+
+    return value
+
+
+# The comparison's charts: (title, the per-step value, log scale).  The lessons point at these:
+# the pose error (ground truth), the control error (12), the registration RMS of (32), the velocities.
+COMPARISON_CHARTS: tuple[tuple[str, Callable[[dict[str, np.ndarray]], np.ndarray], bool], ...] = (
+    ("translation error |t| (mm, log)", _norm("t_err_norm", 1000.0), True),
+    ("rotation error |θu| (deg, log)", _norm("r_err_deg"), True),
+    ("control error ‖ε‖ of (12) (log)", _norm("eps"), True),
+    ("RMS grey-level error of (32) (log)", _norm("rms"), True),
+    ("speed ‖v‖ (m/s)", _norm("twist", 1.0, slice(0, 3)), False),
+    ("rotation speed ‖ω‖ (deg/s)", _norm("twist", float(np.degrees(1.0)), slice(3, 6)), False),
+)
+
+
+def aligned_curves(
+    cmp: Comparison, value: Callable[[dict[str, np.ndarray]], np.ndarray]
+) -> tuple[np.ndarray, ...]:
+    """(t, y_1, …, y_n) of ``value(arrays)`` on the longest run's time axis; a finished run holds its
+    final value (the robot has stopped)."""
     n = max(r.steps for r in cmp.results)
     longest = max(cmp.results, key=lambda r: r.steps)
     ys = []
     for r in cmp.results:
-        y = np.asarray(r.arrays[key], dtype=float) * scale
+        y = value(r.arrays)
         ys.append(np.concatenate([y, np.full(n - len(y), y[-1] if len(y) else np.nan)]))
     return (np.asarray(longest.arrays["t"], dtype=float), *ys)
 
@@ -330,9 +359,13 @@ class LessonsTab:
             )
             rows.append(
                 f"| {name} ({COLOUR_NAMES[i]}) | {r.status} | {r.steps} | "
-                f"{r.final_translation_mm:.2f} mm | {r.final_rotation_deg:.3f}° |"
+                f"{r.final_translation_mm:.2f} mm | {r.final_rotation_deg:.3f}° | "
+                f"{r.arrays['rms'][-1]:.2f} | {_cell(r.reason)} |"
             )
-        table = "| variant | outcome | steps | final \\|t\\| | final \\|θu\\| |\n|---|---|---|---|---|\n"
+        table = (
+            "| variant | outcome | steps | final \\|t\\| | final \\|θu\\| | final RMS | why it ended |\n"
+            "|---|---|---|---|---|---|---|\n"
+        )
         self.cmp_text.content = (
             f"Variants differ in `{', '.join(cmp.differs)}`; their camera trajectories are drawn in "
             "the 3-D view in these colours.\n\n" + table + "\n".join(rows)
@@ -341,24 +374,19 @@ class LessonsTab:
             {"label": n, "stroke": VARIANT_COLOURS[i], "width": 1.5} for i, n in enumerate(cmp.names)
         ]
         series: tuple[uplot.Series, ...] = ({"label": "t (s)"}, *variants)
-        log: dict[str, uplot.Scale] = {"x": {"time": False}, "y": {"distr": 3}}
+        linear: dict[str, uplot.Scale] = {"x": {"time": False}}
+        log: dict[str, uplot.Scale] = {**linear, "y": {"distr": 3}}
         with self.folder:
             self._drawn.append(gui.add_image(paths_image(cmp), label="control-point paths on I₀"))
-            self._drawn.append(
-                gui.add_uplot(
-                    aligned_curves(cmp, "t_err_norm", 1000.0),
-                    series,
-                    title="translation error |t| (mm, log)",
-                    scales=log,
-                    aspect=1.6,
+            for title, value, on_log in COMPARISON_CHARTS:
+                data = aligned_curves(cmp, value)
+                if on_log:  # zeros and NaN have no place on a log axis: not drawn
+                    data = (data[0], *(np.where(y > 0, y, np.nan) for y in data[1:]))
+                self._drawn.append(
+                    gui.add_uplot(data, series, title=title, scales=log if on_log else linear, aspect=1.6)
                 )
-            )
-            self._drawn.append(
-                gui.add_uplot(
-                    aligned_curves(cmp, "r_err_deg"),
-                    series,
-                    title="rotation error |θu| (deg, log)",
-                    scales=log,
-                    aspect=1.6,
-                )
-            )
+
+
+def _cell(text: str) -> str:
+    """A markdown table cell: no pipes or line breaks."""
+    return text.replace("|", "\\|").replace("\n", " ")

@@ -88,6 +88,25 @@ class Lesson(_Model):
                 keys.update(step.action.overrides)
         return keys
 
+    def served_runs(self, defaults: dict[str, Any] | None = None) -> list[tuple[int, str, Scenario]]:
+        """(step index, name, scenario) of every run the lesson makes the class watch, in step order:
+        the live run of each 'start' step (named "live") and each variant of each 'compare' step,
+        at the lesson's settings and those its 'set' steps made by then (what the view serves, and
+        what the lesson's text is checked against)."""
+        base = self.base(defaults)
+        runs: list[tuple[int, str, Scenario]] = []
+        for i, step in enumerate(self.steps):
+            a = step.action
+            if a is None or a.kind not in ("start", "compare"):
+                continue
+            task = base.with_overrides(self.settings_at(i, base))
+            if a.kind == "start":
+                runs.append((i, "live", task))
+            else:
+                spec = a.comparison
+                runs += [(i, n, sc) for n, sc in zip(spec.names, spec.scenarios(task), strict=True)]
+        return runs
+
     @model_validator(mode="after")
     def _check(self) -> Lesson:
         sc = self.base()

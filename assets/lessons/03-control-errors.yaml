@@ -3,7 +3,10 @@ summary: >
   A 71° initial rotation is servoed with the nonmetric error (12), the plane-based error (9) and the
   pose-based error (4), which needs the true pose (here an oracle from the simulator).
 scenario: paper-fig2-saddle
-overrides: {initial.rotation_deg: [10.0, -10.0, 70.0]}
+# This lesson's own image size: 320×240 with the focal lengths halved (the view of the paper's
+# 640×480 task at a quarter of the pixels, quick on a laptop in class). Every figure and claim
+# of the text is of the run served at these settings: tests/sim/test_lesson_claims.py checks it.
+overrides: {camera.width: 320, camera.height: 240, camera.au: 250.0, camera.av: 250.0, assumed.au: 450.0, assumed.av: 400.0, initial.rotation_deg: [10.0, -10.0, 70.0]}
 steps:
   - text: |
       **Three errors.** The pose-based error (4) uses the translation t and the axis-angle θu of the
@@ -19,8 +22,8 @@ steps:
       **Side by side.** The three errors servo the same task from the same start. Look at the 3-D
       view: with (4) the camera centre goes in a straight line (t is controlled directly); with (9)
       and (12) it curves, because they control the image of the object, not the camera. All three
-      converge; (9) takes longest, (4) ends closest (it is given the true pose). Measured at
-      320×240: (12) 328 steps, 0.26 mm; (9) 461 steps, 0.22 mm; (4) 220 steps, 0.006 mm.
+      converge: (12) and (9) in about 320 steps each, under 0.1 mm from the goal; (4), given the
+      true pose, is the fastest (about 225 steps) and ends closest (within 0.01 mm).
     action:
       kind: compare
       variants:

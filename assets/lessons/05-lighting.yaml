@@ -3,6 +3,10 @@ summary: >
   While the camera servos, the light moves, dims and a local spot appears. The photometric model (30)
   — a smooth gain surface S and a bias β — absorbs the change; a global gain and bias alone do not.
 scenario: lighting-change
+# This lesson's own image size: 320×240 with the focal lengths halved (the view of the paper's
+# 640×480 task at a quarter of the pixels, quick on a laptop in class). Every figure and claim
+# of the text is of the run served at these settings: tests/sim/test_lesson_claims.py checks it.
+overrides: {camera.width: 320, camera.height: 240, camera.au: 250.0, camera.av: 250.0, assumed.au: 300.0, assumed.av: 280.0}
 steps:
   - text: |
       **Brightness constancy does not hold.** From step 20 the light moves and dims (×0.8, +20 grey
@@ -12,15 +16,17 @@ steps:
       the geometry in the same ESM problem.
     action: {kind: reset}
   - text: |
-      **Run it** and watch the photometric error image while the light changes: the residual stays
-      small, because S follows the spot and the shading.
+      **Run it** and watch the photometric error image and the RMS chart while the light changes: the
+      residual stays small (the RMS falls from about 3.3 to about 1.8 grey levels and never climbs
+      back to its start while the light changes), because S follows the spot and the shading. The run converges about 1.7 mm and 0.1° from the goal: the change
+      of light costs some accuracy, not the task.
     action: {kind: start}
   - text: |
       **Side by side.** The full model (30) against a global gain and bias only (S constant).
-      The global model cannot explain the spot and the moving shading: the unexplained residual
-      biases the registration, so both runs "converge" but the global one stops about a centimetre
-      from the goal with a residual RMS five times larger (measured at 640×480: 9.6 mm / 0.55°,
-      RMS 10 grey levels, against 0.44 mm / 0.03°, RMS 1.8 with the gain surface).
+      The global model cannot explain the spot and the moving shading: once the light starts to
+      change, the residual it leaves grows until the divergence watch stops the robot, at about
+      step 75, some 8 cm from the goal (the table gives the reason: "the registration is
+      diverging"), while the gain surface converges.
     action:
       kind: compare
       variants:

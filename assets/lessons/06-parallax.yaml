@@ -3,6 +3,10 @@ summary: >
   The saddle is not a plane. The warp (29) with the parallax field ρ* fits it; forcing ρ* = 0 (a
   homography only) leaves a residual that the controller cannot remove.
 scenario: paper-fig2-saddle
+# This lesson's own image size: 320×240 with the focal lengths halved (the view of the paper's
+# 640×480 task at a quarter of the pixels, quick on a laptop in class). Every figure and claim
+# of the text is of the run served at these settings: tests/sim/test_lesson_claims.py checks it.
+overrides: {camera.width: 320, camera.height: 240, camera.au: 250.0, camera.av: 250.0, assumed.au: 450.0, assumed.av: 400.0}
 steps:
   - text: |
       **The model.** The warp (29) maps p\* to p ∝ G p\* + ρ\*(p\*) e: a homography G of a plane Π
@@ -12,17 +16,17 @@ steps:
       its translation part; with ρ\* = 0 it reduces to the plane-based error (9).
     action: {kind: reset}
   - text: |
-      **Side by side.** Parallax on against off, same start. Look at the RMS grey-level error: the
-      planar model cannot fit the saddle, so its registration residual stays about twice as high
-      (the surface's relief is left unexplained). Near the goal its ε oscillates around 10⁻³ and
-      never meets the stopping tolerance: the run ends on the step budget, while the parallax model
-      converges. Measured at 320×240: parallax 323 steps, 0.21 mm, RMS 0.8; planar 600 steps
-      (budget), 0.23 mm / 0.055°, RMS 1.6 grey levels.
+      **Side by side.** Parallax on against off, same start. The planar model cannot fit the
+      saddle: the surface's relief is left in the residuals, which the estimator's self-check reads
+      as a local misregistration. So the planar run is refused at its first step, before the robot
+      moves (the table gives the reason), rather than servoing on an estimate it knows to be wrong;
+      the parallax model converges, under 0.1 mm from the goal.
     action:
       kind: compare
       variants:
         - {name: "parallax ρ* (29)", overrides: {estimator.parallax: "on"}}
         - {name: "planar (ρ* = 0)", overrides: {estimator.parallax: "off"}}
   - text: |
-      **Your turn.** In *Settings → Method*, set *Parallax ρ\** to `off` and press Start; watch the
-      photometric error image: the residual follows the saddle's relief.
+      **Your turn.** In *Settings → Method*, set *Parallax ρ\** to `off` and press Start: the status
+      line says why the run stops at once; the photometric error image shows the residual that
+      follows the saddle's relief.

@@ -3,6 +3,10 @@ summary: >
   The same servoing task with the direct method (all the template's pixels, ESM on (29)–(30)) and with
   a feature-based estimator (SIFT matches associated with the matching likelihood of Blanco et al.).
 scenario: paper-fig2-saddle
+# This lesson's own image size: 320×240 with the focal lengths halved (the view of the paper's
+# 640×480 task at a quarter of the pixels, quick on a laptop in class). Every figure and claim
+# of the text is of the run served at these settings: tests/sim/test_lesson_claims.py checks it.
+overrides: {camera.width: 320, camera.height: 240, camera.au: 250.0, camera.av: 250.0, assumed.au: 450.0, assumed.av: 400.0}
 steps:
   - text: |
       **Two ways to estimate G, e and ρ\*.** The direct method registers every pixel of the template
@@ -13,12 +17,11 @@ steps:
       the same parameters to the matches.
     action: {kind: reset}
   - text: |
-      **Side by side.** Look at the error curves near the goal: the direct estimate uses thousands of
-      pixels and settles; the feature-based one is limited by the keypoints' localisation noise, so
-      its ε (12) stays noisier and the run may end on the step budget a few tenths of a millimetre
-      away. The feature-based run is also slower per step (keypoint detection and association).
-      Measured at 320×240 (600-step budget): direct converged in 323 steps at 0.21 mm; features
-      0.40 mm / 0.05° after 600 steps, RMS 1.4 against 0.8 grey levels.
+      **Side by side.** Look at the ε curves near the goal: the direct estimate uses thousands of
+      pixels and settles, and the run converges in about 310 steps, under 0.1 mm from the goal. The
+      feature-based one is limited by the keypoints' localisation noise: near the goal its ε (12)
+      stays several times larger and noisier, and the run ends without converging, more than a
+      millimetre away (the table gives the reason).
     action:
       kind: compare
       variants:

@@ -17,7 +17,10 @@ from __future__ import annotations
 
 import csv
 import io
+import multiprocessing
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -160,6 +163,25 @@ def run_comparison(
                 progress(name, sim.k)
         results.append(sim.result())
     return Comparison(spec.names, results, spec.differs)
+
+
+def _run_to_end(scenario_json: str) -> RunResult:
+    """One run to its end (in a worker process: the scenario travels as its JSON)."""
+    return Simulation(Scenario.model_validate_json(scenario_json)).run()
+
+
+def run_scenarios(scenarios: list[Scenario], *, workers: int | None = None) -> list[RunResult]:
+    """Each scenario run to its end, in order; a scenario listed twice is run once.  The runs go to
+    ``workers`` processes (default: one per core), started fresh rather than forked, so that a
+    caller's threads (a server's, a test session's) cannot leave a lock held in a worker."""
+    keys = [sc.model_dump_json() for sc in scenarios]
+    distinct = list(dict.fromkeys(keys))
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        max_workers=min(workers or os.cpu_count() or 1, len(distinct)), mp_context=context
+    ) as pool:
+        done = dict(zip(distinct, pool.map(_run_to_end, distinct), strict=True))
+    return [done[k] for k in keys]
 
 
 # ---------------------------------------------------------------------- the figure

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from app.browser import Browser, available
-from app.lessons_gui import LessonsTab
+from app.lessons_gui import COMPARISON_CHARTS, LessonsTab
 
 if available() is None:
     pytest.skip(
@@ -110,7 +110,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
             " return l.length ? l : null; })()",
             timeout=30,
         )
-        assert len(legends) == 2  # the |t| and |θu| charts, each naming both variants
+        assert len(legends) == len(COMPARISON_CHARTS)  # |t|, |θu|, ε, RMS, v, ω: each names both
         b.wait_for("document.body.innerText.includes('(blue)') && document.body.innerText.includes('(red)')")
         time.sleep(1.0)
         shot = b.screenshot()

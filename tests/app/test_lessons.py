@@ -1,4 +1,5 @@
-"""Lessons: validated data files beside the scenarios, listed over REST, and their point measured."""
+"""Lessons: validated data files beside the scenarios, listed over REST, compared from the tab (what
+their texts claim is checked in tests/sim/test_lesson_claims.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import pytest
 import yaml
 
 from dvs_core.lessons import LESSON_DIR, list_lessons, load_lesson
-from dvs_core.sim.compare import run_comparison
 
 EQUATION = re.compile(r"\((4|9|12|16|20|24|26|27|28|29|30)\)")
 
@@ -90,9 +90,9 @@ def test_unknown_lesson_names_the_choices():
 def test_settings_at_a_step_restore_when_going_back():
     lesson = load_lesson("02-calibration")
     base = lesson.base()
-    assert (base.assumed.au, base.assumed.av) == (900.0, 800.0)  # the paper's K̂
-    assert lesson.settings_at(0, base) == {"assumed.au": 500.0, "assumed.av": 500.0}  # K̂ = K
-    assert lesson.settings_at(len(lesson.steps) - 1, base) == {"assumed.au": 900.0, "assumed.av": 800.0}
+    assert (base.assumed.au, base.assumed.av) == (450.0, 400.0)  # the paper's K̂, at the lesson's 320×240
+    assert lesson.settings_at(0, base) == {"assumed.au": 250.0, "assumed.av": 250.0}  # K̂ = K
+    assert lesson.settings_at(len(lesson.steps) - 1, base) == {"assumed.au": 450.0, "assumed.av": 400.0}
     plan = load_lesson("04-path-planning")
     assert plan.settings_at(0, plan.base()) == {"control.law": "planned"}  # before the step that sets it
     assert plan.settings_at(2, plan.base()) == {"control.law": "proportional"}
@@ -111,31 +111,6 @@ def test_lessons_over_rest(api):
     r = api.get("/lessons/nope")
     assert r.status_code == 422 and "01-fig2" in str(r.json()["detail"])  # names only, never a path
     assert "lessons" in api.get("/openapi.json").json()["paths"]["/lessons"]["get"]["tags"]
-
-
-def _straightness_px(cp: np.ndarray, goal: np.ndarray) -> float:
-    """Mean distance (px) of a control-point path from the straight image line start → p*."""
-    cp = cp[np.all(np.isfinite(cp), axis=1)]
-    d = (goal - cp[0]) / np.linalg.norm(goal - cp[0])
-    rel = cp - cp[0]
-    return float(np.mean(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])))
-
-
-@pytest.mark.slow
-def test_the_path_planning_lesson_shows_its_point(small):
-    """Lesson 04's comparison, at 320×240 for 150 steps: the planned control point goes straight
-    (Fig. 2(b)) closer than the proportional one (both at λ = 10)."""
-    lesson = load_lesson("04-path-planning")
-    spec = next(s.action.comparison for s in lesson.steps if s.action and s.action.kind == "compare")
-    cmp = run_comparison(lesson.base({**small, "stop.max_steps": 150}), spec)
-    planned, proportional = cmp.results
-    goal = np.asarray(planned.control_point)
-    bend = [_straightness_px(r.arrays["cp_actual"], goal) for r in cmp.results]
-    print(
-        f"mean distance from the straight line: planned {bend[0]:.2f} px, proportional {bend[1]:.2f} px; "
-        f"|t| {planned.final_translation_mm:.2f} vs {proportional.final_translation_mm:.2f} mm"
-    )
-    assert bend[0] < 0.7 * bend[1]  # measured 2.3 vs 4.2 px
 
 
 def test_compare_the_live_settings_from_the_tab(api, demo):
@@ -162,6 +137,7 @@ def test_compare_the_live_settings_from_the_tab(api, demo):
             assert time.monotonic() < deadline
             time.sleep(0.1)
         assert "live settings (blue)" in tab.cmp_text.content and "off (20) (red)" in tab.cmp_text.content
+        assert "| why it ended |" in tab.cmp_text.content and live.reason in tab.cmp_text.content
         nodes = demo.viewer.server.scene._handle_from_node_name
         assert "/comparison/0" in nodes and "/comparison/1" in nodes
         tab.manager.delete(rec.id)
