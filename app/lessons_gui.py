@@ -10,6 +10,10 @@ paths on the initial image and the curves the lessons point at (:data:`COMPARISO
 legend naming the variants.  Besides a lesson's own comparison steps, "Compare with the live
 settings" runs the live task against the same task with one setting changed (:data:`PRESETS`).
 
+While a lesson is open, its step's text is also shown over the 3-D view in every connected page (a
+viser notification: the "lesson card"), so that the class reads it beside the images and charts of
+the View tab, which the Lessons tab would hide.
+
 A lesson owns its scenario: choosing it (again, or Restart) starts it over on a fresh run of its
 scenario; a scenario switched by hand (GUI or REST) leaves the lesson, saying so, since its steps
 would act on the wrong scene.  The tab's comparison belongs to the scene it was run on: leaving a
@@ -40,6 +44,14 @@ from .overlay import shrink
 from .runs import Busy
 
 PANEL_WIDTH = 320
+# The lesson card is a viser notification, i.e. a Mantine one, which viser caps at 200 px high and
+# 20em wide (no option for either): a step's text would be cut off.  A page-wide style lifts the cap
+# (Mantine's static class names are its documented styling API) and widens the card.  It must sit
+# outside the tab group (Viewer), whose hidden tabs are not in the page.
+CARD_STYLE = (
+    "<style>.mantine-Notifications-root{--notifications-container-width:26em !important}"
+    ".mantine-Notification-root{max-height:none !important}</style>"
+)
 POLL_S = 0.25
 PRESETS: dict[str, dict[str, Any]] = {  # "compare the live task against …": one setting different
     "path planning off (20)": {"control.law": "proportional"},
@@ -145,6 +157,8 @@ class LessonsTab:
         self._jobs: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._echo: str | None = None  # a chooser value set by open(), whose callback is ignored
         self._drawn: list[Any] = []  # the comparison's scene nodes and charts
+        self._cards: dict[int, viser.NotificationHandle] = {}  # client id -> its lesson card
+        self._cards_lock = threading.Lock()  # the worker and viser's connection callbacks
         self._scene = self._base.name  # the scenario the lesson and the comparison belong to
         self._leaving = False  # a "switched" job is queued (sync queues one at a time)
         gui = server.gui
@@ -168,6 +182,8 @@ class LessonsTab:
         self.compare_button.on_click(lambda _: self.compare_live(self.against.value))
         self.choice.on_update(lambda _: self._chosen())
         self.nav.on_click(lambda ev: self._navigate(ev.target.value))
+        server.on_client_connect(lambda client: self._show_card(client))
+        server.on_client_disconnect(lambda client: self._forget_card(client))
         threading.Thread(target=self._work, name="dvs-lessons", daemon=True).start()
 
     # ------------------------------------------------------------------ lesson navigation
@@ -257,6 +273,8 @@ class LessonsTab:
         self.index = index
         step = lesson.steps[index]
         self.text.content = f"**{lesson.title}** · step {index + 1} of {len(lesson.steps)}\n\n{step.text}"
+        for client in self.server.get_clients().values():
+            self._show_card(client)
         self.message = ""
         current = self.engine.snapshot.scenario
         want = lesson.settings_at(index, self._base)
@@ -279,10 +297,36 @@ class LessonsTab:
         self._scene = name
         self._leave(f"Left the lesson “{title}”: the scenario was switched to {name}." if title else "")
 
+    def card(self) -> tuple[str, str] | None:
+        """(title, body) of the lesson card: the open lesson's step in plain text (a notification
+        shows no markdown), or None when no lesson is open."""
+        lesson = self.lesson
+        if lesson is None:
+            return None
+        title = f"{lesson.title} · step {self.index + 1} of {len(lesson.steps)}"
+        return title, plain(lesson.steps[self.index].text)
+
+    def _show_card(self, client: viser.ClientHandle) -> None:
+        """Show ``client`` the lesson card of the current step (none when no lesson is open).  A new
+        card each time rather than an update: a card the user closed comes back at the next step."""
+        card = self.card()
+        with self._cards_lock:
+            old = self._cards.pop(client.client_id, None)
+            if old is not None:
+                old.remove()
+            if card is not None:
+                self._cards[client.client_id] = client.add_notification(*card, color="blue")
+
+    def _forget_card(self, client: viser.ClientHandle) -> None:
+        with self._cards_lock:
+            self._cards.pop(client.client_id, None)
+
     def _leave(self, why: str, *, chooser: bool = True) -> None:
         """Leave the lesson (if any; the chooser back to "—") and clear the comparison: its run and
         its drawings.  ``why`` replaces the lesson's text."""
         self.lesson, self.index = None, 0
+        for client in self.server.get_clients().values():
+            self._show_card(client)  # removed
         if chooser and self.choice.value != "—":
             self._echo = "—"
             self.choice.value = "—"  # type: ignore[misc]  # viser's setter, which mypy misses
@@ -385,6 +429,14 @@ class LessonsTab:
                 self._drawn.append(
                     gui.add_uplot(data, series, title=title, scales=log if on_log else linear, aspect=1.6)
                 )
+
+
+def plain(markdown: str) -> str:
+    """A step's markdown as one paragraph of plain text: no emphasis marks or escapes (an escaped
+    star, as in p\\*, stays a star)."""
+    kept = "\x00"
+    text = markdown.replace("\\*", kept).replace("*", "").replace("\\", "").replace(kept, "*")
+    return " ".join(text.split())
 
 
 def _cell(text: str) -> str:

@@ -46,7 +46,7 @@ from viser import uplot
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
 from .gui_guard import guard_gui_updates
-from .lessons_gui import LessonsTab
+from .lessons_gui import CARD_STYLE, LessonsTab
 from .overlay import GREEN, annotate, shrink, whole_planned_path
 from .settings import ERROR_LABELS
 
@@ -228,6 +228,7 @@ class Viewer:
         # no share button: the guard refuses its request (a public tunnel to the viewer)
         self.server.gui.configure_theme(control_width="large", show_share_button=False)
         self.controls = Controls(self.server, engine)
+        self.server.gui.add_html(CARD_STYLE)  # the lesson cards' style, whichever tab is open
         tabs = self.server.gui.add_tab_group()
         with tabs.add_tab("View"):
             with self.server.gui.add_folder("3-D view legend"):
