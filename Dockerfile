@@ -11,6 +11,8 @@
 # host's (the ones the students type) and set a token:
 #   docker run --rm -p 8080:8080 -p 8000:8000 -e DVS_ALLOW_HOSTS=192.168.1.5,laptop.local \
 #       -e DVS_TOKEN=... dvs
+# Scripted runs are kept in /data (a volume): give it a name to keep them across containers,
+#   docker run ... -v dvs-data:/data dvs
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -18,7 +20,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     NUMBA_CACHE_DIR=/tmp/numba-cache \
-    MPLCONFIGDIR=/tmp/matplotlib
+    MPLCONFIGDIR=/tmp/matplotlib \
+    XDG_DATA_HOME=/data
 
 # OpenCV (headless) still links against GLib.
 RUN apt-get update \
@@ -33,9 +36,11 @@ COPY app /tmp/dvs-src/app
 COPY assets /tmp/dvs-src/assets
 RUN pip install /tmp/dvs-src \
     && rm -rf /tmp/dvs-src \
-    && useradd --create-home dvs
+    && useradd --create-home dvs \
+    && mkdir -p /data/dvs && chown -R dvs /data
 WORKDIR /home/dvs
 USER dvs
+VOLUME /data
 
 EXPOSE 8080 8000
 STOPSIGNAL SIGTERM

@@ -6,7 +6,8 @@
     GET  /runs/{id}/figures/{figure,errors}.png
     DELETE /runs/{id}                            cancel (if running) and forget
 
-429 when ``max_active`` runs are in progress, 409 when ``max_stored`` records are kept.
+429 when ``max_active`` runs are in progress, 409 when ``max_stored`` records are kept.  With a data
+folder (``dvs serve --data``) the records outlive the server; a run it stopped shows as ``interrupted``.
 """
 
 # no `from __future__ import annotations`: FastAPI reads the request and response models' annotations
@@ -18,7 +19,7 @@ from pydantic import BaseModel
 
 from dvs_core.scenarios import load_scenario, served
 
-from .runs import FIGURES, Busy, FigureName, Full, NotReady, RunManager, RunRecord
+from .runs import FIGURES, Busy, FigureName, Full, NotReady, RunManager, RunRecord, Status
 from .schemas import (
     CSV,
     PNG,
@@ -48,12 +49,15 @@ class RunRequest(BaseModel):
 class RunInfo(BaseModel):
     id: str
     scenario: str
-    status: Literal["running", "done", "failed", "cancelled"]
+    status: Status
     step: int
     max_steps: int
     created: float
-    error: str
+    error: str  # why it failed or was interrupted
     summary: dict[str, Any] | None
+    finished: float | None = None
+    stored: bool = False  # kept in the server's data folder: it outlives a restart
+    overrides: dict[str, Any] = {}
 
 
 def _info(rec: RunRecord) -> RunInfo:
@@ -83,7 +87,7 @@ def runs_router(runs: RunManager) -> APIRouter:
         except ValueError as exc:
             raise unprocessable(["body", "overrides"], exc) from exc
         try:
-            return _info(runs.submit(sc))
+            return _info(runs.submit(sc, req.overrides))
         except Busy as exc:
             raise HTTPException(429, detail=str(exc)) from exc
         except Full as exc:
@@ -109,10 +113,11 @@ def runs_router(runs: RunManager) -> APIRouter:
         since: int = Query(0, ge=0, le=10**9),
         format: Literal["json", "csv"] | None = Query(None),
     ) -> Response:
-        rec = record(run_id)
-        if rec.result is None:
-            raise HTTPException(409, detail=f"run {run_id} has no result yet (status {rec.status})")
-        arrays = {k: v[since:] for k, v in rec.result.arrays.items()}
+        record(run_id)
+        try:
+            arrays = {k: v[since:] for k, v in runs.arrays(run_id).items()}
+        except NotReady as exc:
+            raise HTTPException(409, detail=str(exc)) from exc
         return telemetry_table(arrays, since, format, request.headers.get("accept", ""))
 
     @router.get(

@@ -12,6 +12,7 @@ import errno
 import socket
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import uvicorn
@@ -75,8 +76,12 @@ class Demo:
         scene_hz: float = SCENE_HZ,
         request_timeout: float = REQUEST_TIMEOUT,
         allow_hosts: tuple[str, ...] = (),
+        data_dir: Path | None = None,
     ) -> None:
         sc = load_scenario(scenario).with_overrides(overrides or {})
+        # scripted runs (kept in ``data_dir`` if given) first: a store that cannot be opened is a
+        # ValueError before any port is taken
+        self.runs = RunManager(max_active=max_runs, max_stored=max_stored, data_dir=data_dir)
         # both ports are checked before anything is built: viser would move to the next free port
         # without a word, and a bind error of uvicorn's would end its thread, not the start
         listening_socket(host, viser_port, "browser view").close()
@@ -95,7 +100,6 @@ class Demo:
         except BaseException:
             self._api_socket.close()
             raise
-        self.runs = RunManager(max_active=max_runs, max_stored=max_stored)
         self.viewer_url = f"http://{host}:{viser_port}"
         self.api_url = f"http://{host}:{api_port}"
         self.app = create_app(self.engine, self.runs, viewer_url=self.viewer_url, policy=self.policy)

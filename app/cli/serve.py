@@ -2,11 +2,15 @@
 
     dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
               [--rate HZ] [--view-hz HZ] [--scene-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
+              [--data DIR|none] [--max-stored N]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
 loopback, --token (or the DVS_TOKEN environment variable) makes every REST request carry
 ``Authorization: Bearer TOKEN``.
+
+Scripted runs (POST /runs) are kept in --data DIR (runs.sqlite and runs/<id>/), so that their results
+outlive the server; at most --max-stored of them, then POST /runs is refused until some are deleted.
 
 Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs within a few seconds (the ports
 are free again), then exits 0.
@@ -19,13 +23,22 @@ import os
 import signal
 import sys
 import threading
+from pathlib import Path
 
-from dvs_core.cli import Parser, port
+from dvs_core.cli import Parser, output_folder, port
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
 
 from ..security import ALLOW_ENV, LOOPBACK, TOKEN_ENV, room_hosts
 from ..serve import Demo
 from ..viewer import SCENE_HZ
+
+STORED_IN_MEMORY, STORED_ON_DISK = 20, 1000  # default --max-stored: results in memory / in a folder
+
+
+def default_data_dir() -> Path:
+    """Where scripted runs are kept unless --data says otherwise (the XDG data folder)."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "dvs"
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -69,6 +82,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         f"default: ${ALLOW_ENV}, comma-separated). Beyond loopback the machine's own addresses "
         "and names are allowed already",
     )
+    p.add_argument(
+        "--data",
+        default=str(default_data_dir()),
+        metavar="DIR",
+        help="folder that keeps scripted runs across restarts (default $XDG_DATA_HOME/dvs or "
+        "~/.local/share/dvs); 'none': in memory only",
+    )
+    p.add_argument(
+        "--max-stored",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"scripted runs kept at most; beyond, POST /runs is 409 until some are deleted "
+        f"(default {STORED_ON_DISK} with --data, {STORED_IN_MEMORY} with --data none)",
+    )
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
     )
@@ -97,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         overrides = parse_assignments(args.overrides)
+        data = None if args.data.lower() == "none" else output_folder(Path(args.data).expanduser())
+        default_stored = STORED_IN_MEMORY if data is None else STORED_ON_DISK
+        max_stored = default_stored if args.max_stored is None else args.max_stored
         demo = Demo(
             args.scenario,
             host=args.host,
@@ -108,10 +139,14 @@ def main(argv: list[str] | None = None) -> int:
             view_hz=args.view_hz,
             scene_hz=args.scene_hz,
             allow_hosts=tuple(args.allow_hosts),
+            data_dir=data,
+            max_stored=max_stored,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)
         return 2
+    if demo.runs.store is not None and demo.runs.store.notice:
+        print(f"dvs serve: warning: {demo.runs.store.notice}", file=sys.stderr, flush=True)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -99,12 +99,14 @@ class Served:
 
 @pytest.fixture()
 def spawn(small) -> Iterator[Callable[..., Served]]:
-    """Start `dvs serve` processes (small images, extra CLI args); all are stopped after the test."""
+    """Start `dvs serve` processes (small images, extra CLI args, scripted runs kept in ``data`` or in
+    memory only); all are stopped after the test."""
     started: list[Served] = []
 
-    def start(*args: str) -> Served:
+    def start(*args: str, data: Path | None = None) -> Served:
         sets = [a for k, v in small.items() for a in ("--set", f"{k}={v}")]
-        started.append(Served([*sets, *args], free_port(), free_port()))
+        store = ["--data", str(data) if data is not None else "none"]  # never the user's own folder
+        started.append(Served([*sets, *store, *args], free_port(), free_port()))
         return started[-1]
 
     yield start

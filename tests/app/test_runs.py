@@ -78,6 +78,7 @@ def test_limits_on_concurrent_and_stored_runs(api, small):
         ids.append(r.json()["id"])
         assert wait_run(api, ids[-1])["summary"]["steps"] == 2
     r = api.post("/runs", json={"overrides": short})
-    assert r.status_code == 409 and "limit 2" in r.json()["detail"] and "DELETE" in r.json()["detail"]
+    detail = r.json()["detail"]
+    assert r.status_code == 409 and "limit 2" in detail and "--max-stored" in detail and "DELETE" in detail
     for i in ids:
         assert api.delete(f"/runs/{i}").status_code == 204
