@@ -48,6 +48,8 @@ from .engine import Engine, SceneInfo, Snapshot
 from .gui_guard import guard_gui_updates
 from .lessons_gui import CARD_STYLE, LessonsTab
 from .overlay import GREEN, annotate, shrink, whole_planned_path
+from .page_keys import HELP as KEYS_HELP
+from .page_keys import install_keys
 from .settings import ERROR_LABELS
 
 PANEL_WIDTH = 320  # display width of the panel images, px
@@ -62,7 +64,10 @@ FRUSTUM_LINE = 0.004  # frustum edges, m (viser's 0.02 made fat lines, most of a
 BACKGROUND_HALF = 1.0  # the 3-D view draws the background's central 2 m square (the cameras see ≈ 1 m)
 XYZ = ("x", "y", "z")
 T_LABEL = "t (s, simulated)"  # the loop's real rate is in the status line
-STATUS_HTML = '<div style="font-size:0.875rem;line-height:1.55;padding:0 0.75rem 0.5rem">{}</div>'
+STATUS_HTML = (  # data-dvs-playing: what the space key does (app.page_keys)
+    '<div data-dvs-playing="{playing}" style="font-size:0.875rem;line-height:1.55;padding:0 0.75rem 0.5rem">'
+    "{lines}</div>"
+)
 COLOURS = ("#d62728", "#2ca02c", "#1f77b4", "#ff7f0e", "#9467bd", "#8c564b")
 REFERENCE_RGB, CURRENT_RGB, ROBOT_RGB, P_STAR_RGB = (0, 170, 0), (40, 90, 255), (255, 140, 0), (230, 30, 30)
 MUTE = 0.3  # the background's texture keeps this much of its contrast, blended into MUTE_GREY
@@ -219,6 +224,7 @@ class Viewer:
         # before any widget exists: each GUI message is checked against its widget when it comes, so
         # the widgets built below and those added later are all covered
         guard_gui_updates(self.server)
+        install_keys(self.server)
         self.server.scene.set_up_direction("-y")
         self.server.scene.add_light_ambient("/light", intensity=0.6)
         # no shadow maps: the 6 m background filling the shadow pass cost a software-WebGL client
@@ -233,6 +239,7 @@ class Viewer:
         with tabs.add_tab("View"):
             with self.server.gui.add_folder("3-D view legend"):
                 self.legend = self.server.gui.add_html(legend_html())
+                self.server.gui.add_html(f'<div style="font-size:0.8em">{KEYS_HELP}</div>')
             self._build_panels(engine.snapshot)
         with tabs.add_tab("Settings"):
             self.controls.add_settings()
@@ -562,4 +569,4 @@ def status_line(snap: Snapshot, gui_error: str = "") -> str:
         f"{final}ground truth: pose error {t_mm:.2f} mm / {r_deg:.3f}°",
     ]
     lines += [f"<i>{html.escape(m)}</i>" for m in (snap.reason, snap.message, gui_error) if m]
-    return STATUS_HTML.format("<br>".join(lines))
+    return STATUS_HTML.format(playing=int(snap.playing), lines="<br>".join(lines))
