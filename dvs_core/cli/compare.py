@@ -2,8 +2,8 @@
 
 Runs the variants of the lesson's (first) comparison step from the settings the lesson has reached
 there, then writes ``comparison.png`` (one figure, all variants) and ``comparison.csv`` (one row per
-variant and step) and prints one line per variant.  ``--set`` overrides apply on top, e.g. the image
-size: ``--set camera.width=320 --set camera.height=240 --set camera.au=250 --set camera.av=250``.
+variant and step) and prints one line per variant.  ``--set`` overrides apply on top of the lesson's
+own settings (each lesson fixes its image size, 320×240), e.g. ``--set world.seed=3``.
 """
 
 from __future__ import annotations

@@ -63,6 +63,29 @@ def api(demo: Demo) -> Iterator[httpx.Client]:
         yield c
 
 
+LASTING = {"stop.tol_v": 1e-12, "stop.tol_w": 1e-12, "stop.max_steps": 10_000}  # no convergence, no budget
+
+
+@pytest.fixture()
+def lasting(api: httpx.Client, demo: Demo) -> Iterator[dict]:
+    """The shared demo's live run made to last while a page watches it (LASTING, 20 steps/s); its
+    stopping rules, rate and pause are restored afterwards.  Yields LASTING (a scenario switch in the
+    test passes it on)."""
+    eng = demo.engine
+    stop = eng.snapshot.scenario.stop
+    original = {key: getattr(stop, key.removeprefix("stop.")) for key in LASTING}
+    eng.call("update", LASTING)
+    eng.rate = 20
+    try:
+        yield dict(LASTING)
+    finally:
+        eng.rate = 0
+        api.post("/run/pause")
+        if eng.snapshot.scenario.name != "plane":
+            api.put("/scenario", json={"name": "plane"})
+        eng.call("update", original)
+
+
 class Served:
     """A real `dvs serve` process on free loopback ports (``api``: its REST base URL)."""
 

@@ -29,7 +29,6 @@ if available() is None:
 STEPS = 20  # the run is watched once it has this many steps
 COVERED = 0.5  # a drawn line has series-coloured pixels in at least this fraction of the columns
 TOLERANCE = 60  # max per-channel difference of a pixel to a series colour (anti-aliasing)
-LASTING = {"stop.tol_v": 1e-12, "stop.tol_w": 1e-12, "stop.max_steps": 10_000}  # no convergence, no budget
 
 CHARTS = """((uuids) => JSON.stringify(uuids.map(uuid => {
   const entry = (window.__viserTestpoints?.uplots ?? {})[uuid];
@@ -96,32 +95,20 @@ def _run_and_check(api, demo, b: Browser, uuids: list[str]) -> None:
     api.post("/run/pause")
 
 
-def test_the_charts_draw_after_start_reset_and_a_scenario_switch(api, demo):
+def test_the_charts_draw_after_start_reset_and_a_scenario_switch(api, demo, lasting):
     """A run that lasts (no convergence, no budget, 20 steps/s), watched in a 1400×900 page."""
-    eng = demo.engine
-    stop = eng.snapshot.scenario.stop
-    original = {key: getattr(stop, key.removeprefix("stop.")) for key in LASTING}
     uuids = _uuids(demo)
-    try:
-        eng.call("update", LASTING)
-        eng.rate = 20
-        with Browser(width=1400, height=900, timeout=60) as b:
-            b.open(demo.viewer_url)
-            b.wait_for(
-                "document.body.innerText.includes('plane ·') && document.body.innerText.includes('step 0')"
-            )
-            _run_and_check(api, demo, b, uuids)  # the page opened at step 0, then Start
+    with Browser(width=1400, height=900, timeout=60) as b:
+        b.open(demo.viewer_url)
+        b.wait_for(
+            "document.body.innerText.includes('plane ·') && document.body.innerText.includes('step 0')"
+        )
+        _run_and_check(api, demo, b, uuids)  # the page opened at step 0, then Start
 
-            assert api.post("/run/reset").status_code == 200
-            _run_and_check(api, demo, b, uuids)  # Reset, then Start
+        assert api.post("/run/reset").status_code == 200
+        _run_and_check(api, demo, b, uuids)  # Reset, then Start
 
-            switched = api.put("/scenario", json={"name": "paper-fig2-saddle", "overrides": LASTING})
-            assert switched.status_code == 200, switched.text
-            b.wait_for("document.body.innerText.includes('paper-fig2-saddle ·')")
-            _run_and_check(api, demo, b, uuids)  # another scenario, then Start
-    finally:
-        eng.rate = 0  # the shared demo's settings, as they were
-        api.post("/run/pause")
-        if eng.snapshot.scenario.name != "plane":
-            api.put("/scenario", json={"name": "plane"})
-        eng.call("update", original)
+        switched = api.put("/scenario", json={"name": "paper-fig2-saddle", "overrides": lasting})
+        assert switched.status_code == 200, switched.text
+        b.wait_for("document.body.innerText.includes('paper-fig2-saddle ·')")
+        _run_and_check(api, demo, b, uuids)  # another scenario, then Start

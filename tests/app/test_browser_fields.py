@@ -15,7 +15,6 @@ if available() is None:
         allow_module_level=True,
     )
 
-LASTING = {"stop.tol_v": 1e-12, "stop.tol_w": 1e-12, "stop.max_steps": 10_000}  # no convergence, no budget
 AU = (
     "document.getElementById([...document.querySelectorAll('label')]"
     ".find(l => l.innerText.trim() === 'αu').htmlFor)"
@@ -35,14 +34,12 @@ def _au_in_use(api) -> float:
     return float(api.get("/calibration").json()["au"])
 
 
-def test_an_out_of_range_value_is_refused_with_its_interval_and_the_field_shows_the_value_in_use(api, demo):
+def test_an_out_of_range_value_is_refused_with_its_interval_and_the_field_shows_the_value_in_use(
+    api, demo, lasting
+):
     eng = demo.engine
-    stop = eng.snapshot.scenario.stop
-    original_stop = {key: getattr(stop, key.removeprefix("stop.")) for key in LASTING}
     original_au = _au_in_use(api)
     try:
-        eng.call("update", LASTING)
-        eng.rate = 20
         with Browser(width=1400, height=900, timeout=60) as b:
             b.open(demo.viewer_url)
             b.wait_for(f"{STATUS}.includes('plane ·')")
@@ -68,7 +65,4 @@ def test_an_out_of_range_value_is_refused_with_its_interval_and_the_field_shows_
                 b.wait_for(f"!{STATUS}.includes('rejected:')", timeout=30)  # the refusal is cleared
             assert api.post("/run/pause").status_code == 200
     finally:
-        eng.rate = 0  # the shared demo's settings, as they were
-        api.post("/run/pause")
         api.put("/calibration", json={"au": original_au})
-        eng.call("update", original_stop)

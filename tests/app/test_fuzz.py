@@ -1,8 +1,10 @@
 """Schema fuzzing (schemathesis 4) of every REST operation of a real `dvs serve` on loopback.
 
 Positive and negative data, the checks of issue 12 (no 5xx, documented status codes and content types,
-responses that match their schemas), bounded to FUZZ_SECONDS.  `make fuzz` runs the same command
-against a server you started.  The figures (operations, examples, failures) are printed."""
+responses that match their schemas), bounded to FUZZ_EXAMPLES test cases per operation and phase —
+an amount of work, not a time window, so that a slow machine runs the same test, only longer.  `make
+fuzz` runs the same command against a server you started.  The figures (operations, examples,
+failures) are printed."""
 
 from __future__ import annotations
 
@@ -14,17 +16,18 @@ from pathlib import Path
 
 import pytest
 
-FUZZ_SECONDS = int(os.environ.get("DVS_FUZZ_SECONDS", "60"))
+FUZZ_EXAMPLES = int(os.environ.get("DVS_FUZZ_EXAMPLES", "4"))
 CHECKS = "not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance"
 
 
-def fuzz(api: str, report: Path, seconds: int = FUZZ_SECONDS, seed: int = 1) -> subprocess.CompletedProcess:
+def fuzz(api: str, report: Path, examples: int = FUZZ_EXAMPLES, seed: int = 1) -> subprocess.CompletedProcess:
     st = Path(sys.executable).with_name("schemathesis")
     cmd = [str(st), "run", f"{api}/openapi.json", "--checks", CHECKS, "--mode", "all"]
-    cmd += ["--max-time", str(seconds), "--seed", str(seed), "--workers", "1"]
+    cmd += ["--max-examples", str(examples), "--seed", str(seed), "--workers", "1"]
     cmd += ["--report", "json", "--report-json-path", str(report)]
     # run in the report's folder: schemathesis keeps a .schemathesis/ cache in its working directory
-    return subprocess.run(cmd, cwd=report.parent, capture_output=True, text=True, timeout=seconds + 120)
+    # the timeout only stops a hung run: it is many times what the work takes on a slow machine
+    return subprocess.run(cmd, cwd=report.parent, capture_output=True, text=True, timeout=1800)
 
 
 @pytest.mark.slow
