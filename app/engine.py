@@ -20,13 +20,14 @@ the REST API.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import copy
 import sys
 import threading
 import time
 import traceback
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures import wait as wait_futures
@@ -270,6 +271,7 @@ class Engine:
         self._pending: deque[_Command] = deque()
         self._qcond = threading.Condition()
         self._closing = False
+        self._hold: threading.Event | None = None  # set by held(); the loop sets it when it holds
         self._cond = threading.Condition()
         self._thread = threading.Thread(target=self._loop, name="dvs-engine", daemon=True)
         self._playing = False
@@ -316,6 +318,28 @@ class Engine:
                 self._pending.append(_Command(kind, [(arg, fut)]))
                 self._qcond.notify()
         return fut
+
+    @contextlib.contextmanager
+    def held(self) -> Iterator[None]:
+        """Hold the engine thread for the duration of the block: it ends the command or step under
+        way, then neither steps nor takes a command until the block ends (entering waits for that).
+        Commands submitted meanwhile queue, merge and time out exactly as behind a slow command:
+        what a test of the queue needs, without depending on how long a command takes."""
+        holding = threading.Event()
+        with self._qcond:
+            if self._hold is not None:
+                raise RuntimeError("the engine is held already")
+            self._hold = holding
+            self._qcond.notify_all()
+        try:
+            while not holding.wait(0.1):
+                if not self._thread.is_alive():
+                    raise EngineStopped("the engine is not running")
+            yield
+        finally:
+            with self._qcond:
+                self._hold = None
+                self._qcond.notify_all()
 
     def call(self, kind: CommandKind, arg: Any = None, *, timeout: float | None = None) -> Snapshot:
         """Submit and wait; raises what the engine raised (ValueError for a rejected change), or
@@ -530,7 +554,16 @@ class Engine:
             wait = self._next_step_in()
             if not self._pending and not self._closing and wait != 0.0:
                 self._qcond.wait(wait)
+            if self._hold is not None:  # asked to hold while waiting: hold before anything else
+                return None
             return self._pending.popleft() if self._pending and not self._closing else None
+
+    def _hold_if_asked(self) -> None:
+        """While :meth:`held` holds the engine: say so, then wait for the end of its block."""
+        with self._qcond:
+            while self._hold is not None and not self._closing:
+                self._hold.set()
+                self._qcond.wait()
 
     def _warm_up(self) -> None:
         """Compile the estimator's numba kernels (or load them from numba's cache) before the first
@@ -554,6 +587,7 @@ class Engine:
         try:
             self._warm_up()
             while not self._closing:
+                self._hold_if_asked()
                 if self._next_step_in() == 0.0:
                     self._step()
                 cmd = self._take()

@@ -18,8 +18,10 @@ steps:
       **Side by side.** Planned against proportional, from the same start. In the image panel the
       planned control point (blue) stays nearer the straight line (on average about 3 px from it)
       than the proportional one (red), with the same gain λ = 10, which bows away from it (about
-      5 px). Both converge, in about 300 steps. In the speed chart the proportional run peaks
-      earlier (about step 30, against 50 for the planned one, which follows its path of T steps).
+      5 px). Both converge, in about 300 steps. In the velocity charts the proportional run starts
+      at its largest velocities (v at its 1 m/s limit, ω at its peak: the initial error is the
+      largest), while the planned one starts at about 0.4 m/s and builds up to the limit over about
+      50 steps as it follows its path of T steps.
     action:
       kind: compare
       variants:

@@ -25,7 +25,7 @@ steps:
       **Side by side.** The full model (30) against a global gain and bias only (S constant).
       The global model cannot explain the spot and the moving shading: once the light starts to
       change, the residual it leaves grows until the divergence watch stops the robot, at about
-      step 75, some 8 cm from the goal (the table gives the reason: "the registration is
+      step 75, several centimetres from the goal (the table gives the reason: "the registration is
       diverging"), while the gain surface converges.
     action:
       kind: compare

@@ -15,8 +15,6 @@ from app.live_api import state_of
 from app.viewer import status_line
 from dvs_core.scenarios import load_scenario
 
-BIG = {"camera.width": 640, "camera.height": 480, "camera.au": 500.0, "camera.av": 500.0}
-
 
 @pytest.fixture()
 def engine(small) -> Iterator[Engine]:
@@ -27,23 +25,13 @@ def engine(small) -> Iterator[Engine]:
     eng.close()
 
 
-def busy(eng: Engine):
-    """Keep the engine thread busy with a scenario build (≈ 0.5–2 s); returns its Future once taken."""
-    fut = eng.submit("select", ("plane", BIG))
-    deadline = time.monotonic() + 10
-    while not fut.running() and not fut.done():
-        assert time.monotonic() < deadline
-        time.sleep(0.001)
-    return fut
-
-
 def test_repeated_updates_merge_and_the_queue_is_bounded(engine):
-    build = busy(engine)
-    updates = [engine.submit("update", {"control.lam": 1.0 + i}) for i in range(20)]
-    steps = [engine.submit(kind) for kind in ("step", "pause")]  # 3 pending groups: the bound
-    with pytest.raises(QueueFull):
-        engine.submit("step").result(1)
-    build.result(30)
+    with engine.held():  # the engine stands still: every command below queues behind it
+        updates = [engine.submit("update", {"control.lam": 1.0 + i}) for i in range(20)]
+        steps = [engine.submit(kind) for kind in ("step", "pause", "reset")]  # 4 pending groups
+        with pytest.raises(QueueFull):  # max_queue = 3 groups: the reset was one too many
+            steps[-1].result(0)
+        assert not any(f.done() for f in updates + steps[:2])
     snaps = [f.result(30) for f in updates]
     assert len({s.version for s in snaps}) == 1  # one merged update answered all 20
     assert snaps[0].scenario.control.lam == 20.0  # the last one wins, as if applied in turn
@@ -51,12 +39,23 @@ def test_repeated_updates_merge_and_the_queue_is_bounded(engine):
 
 
 def test_a_command_that_times_out_is_dropped_not_applied_later(engine):
-    build = busy(engine)
-    with pytest.raises(CommandTimeout, match="dropped"):
-        engine.call("update", {"control.lam": 42.0}, timeout=0.05)
-    after = build.result(30)
+    with engine.held():  # not taken within its timeout, by construction
+        with pytest.raises(CommandTimeout, match="dropped"):
+            engine.call("update", {"control.lam": 42.0}, timeout=0.05)
     engine.call("pause")  # drains the queue
-    assert after.scenario.control.lam != 42.0 and engine.snapshot.scenario.control.lam != 42.0
+    assert engine.snapshot.scenario.control.lam != 42.0
+
+
+def test_held_holds_the_steps_and_the_commands(engine):
+    """No step runs and no command is taken inside a held() block, even while playing."""
+    engine.call("start")
+    with engine.held():
+        k = engine.snapshot.k
+        step = engine.submit("step")
+        time.sleep(0.2)  # however long the block lasts, held means nothing moves
+        assert engine.snapshot.k == k and not step.done()  # playing, yet held: no step, no command
+    assert step.result(60).k > k  # released: the step is taken, and the run goes on
+    engine.call("pause")
 
 
 def test_a_flood_of_updates_does_not_starve_the_loop(engine):

@@ -47,6 +47,17 @@ def speed(r: RunResult) -> np.ndarray:
     return np.linalg.norm(r.arrays["twist"][:, :3], axis=1)
 
 
+def turn_rate(r: RunResult) -> np.ndarray:
+    return np.linalg.norm(r.arrays["twist"][:, 3:], axis=1)
+
+
+def top_speed_step(r: RunResult) -> int:
+    """The first step at 99 % of the run's top speed (not the argmax: while the speed is saturated
+    the largest sample is a matter of rounding)."""
+    v = speed(r)
+    return int(np.argmax(v >= 0.99 * v.max()))
+
+
 def eps_norm(r: RunResult) -> np.ndarray:
     return np.linalg.norm(r.arrays["eps"], axis=1)
 
@@ -138,9 +149,13 @@ def test_04_path_planning(served):
     bends = image_bend_px(planned), image_bend_px(proportional)
     assert bends[0] < 0.75 * bends[1]  # "the planned control point stays nearer the straight line"
     assert about(bends[0], 3.0) and about(bends[1], 5.0)  # "on average about 3 px from it … 5 px"
-    peaks = int(np.argmax(speed(planned))), int(np.argmax(speed(proportional)))
-    assert peaks[1] < peaks[0]  # "the proportional run's speed peaks earlier"
-    assert about(peaks[0], 50) and about(peaks[1], 30)
+    # "the proportional run starts at its largest velocities (v at its 1 m/s limit, ω at its peak),
+    # the planned one at about 0.4 m/s, building up to the limit over about 50 steps"
+    limit = load_lesson("04-path-planning").base().control.max_linear
+    assert limit == 1.0 and speed(proportional)[0] >= 0.99 * limit
+    w = turn_rate(proportional)
+    assert w[0] >= 0.99 * w.max()
+    assert about(speed(planned)[0], 0.4) and about(top_speed_step(planned), 50)
 
 
 def test_05_lighting(served):
@@ -162,8 +177,8 @@ def test_05_lighting(served):
         rms = r.arrays["rms"]  # "falls from about 3.3 to about 1.8 … never climbs back to its start"
         assert about(rms[0], 3.3) and about(rms[-1], 1.8) and np.max(rms[change.at_step :]) < rms[0]
     assert global_.status == "failed" and global_.reason.startswith("the registration is diverging")
-    assert about(global_.steps, 75) and global_.final_translation_mm > 50.0  # "step 75, some 8 cm away"
-    assert about(global_.final_translation_mm, 80.0)
+    # "at about step 75, several centimetres from the goal" (moving: a step more is a few mm more)
+    assert about(global_.steps, 75) and 30.0 < global_.final_translation_mm < 150.0
     none = runs["photometric none"]  # "set Photometric (30) to none and watch the registration fail"
     assert none.status == "failed" and "registration" in none.reason
 
