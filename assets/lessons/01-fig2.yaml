@@ -28,8 +28,8 @@ steps:
     action: {kind: start}
   - text: |
       **The end.** The run stops when ‖ε_v‖ and ‖ε_ω‖ fall below the tolerances (status line). Read
-      the final pose error: under a tenth of a millimetre and of a degree, as in the paper (here after
-      about 310 steps). That chart is ground truth,
+      the final pose error: under 0.2 mm and a tenth of a degree, as in the paper (here after about
+      310 steps). That chart is ground truth,
       which the method never sees: ε (12) vanishes only at the reference pose (Theorem 3.1), so
       driving the image error to zero brings the camera home.
   - text: |

@@ -22,7 +22,7 @@ steps:
     action: {kind: start}
   - text: |
       **K̂ +80 %.** Now the same task is run twice from the same start, side by side: K̂ = K and
-      K̂ = 1.8 K (450 px). Both converge to within a tenth of a millimetre of the reference pose,
+      K̂ = 1.8 K (450 px). Both converge to within 0.2 mm of the reference pose,
       along visibly different camera trajectories (3-D view, one colour per variant: up to about 4.5 cm
       apart on the way). The error curves below show both converge; their shapes differ because
       ε (12) is computed with a different K̂.

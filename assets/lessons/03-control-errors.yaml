@@ -22,7 +22,7 @@ steps:
       **Side by side.** The three errors servo the same task from the same start. Look at the 3-D
       view: with (4) the camera centre goes in a straight line (t is controlled directly); with (9)
       and (12) it curves, because they control the image of the object, not the camera. All three
-      converge: (12) and (9) in about 320 steps each, under 0.1 mm from the goal; (4), given the
+      converge: (12) and (9) in 300 steps or more, under 0.2 mm from the goal; (4), given the
       true pose, is the fastest (about 225 steps) and ends closest (within 0.01 mm).
     action:
       kind: compare

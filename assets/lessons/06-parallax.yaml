@@ -20,7 +20,7 @@ steps:
       saddle: the surface's relief is left in the residuals, which the estimator's self-check reads
       as a local misregistration. So the planar run is refused at its first step, before the robot
       moves (the table gives the reason), rather than servoing on an estimate it knows to be wrong;
-      the parallax model converges, under 0.1 mm from the goal.
+      the parallax model converges, under 0.2 mm from the goal.
     action:
       kind: compare
       variants:

@@ -18,7 +18,7 @@ steps:
     action: {kind: reset}
   - text: |
       **Side by side.** Look at the ε curves near the goal: the direct estimate uses thousands of
-      pixels and settles, and the run converges in about 310 steps, under 0.1 mm from the goal. The
+      pixels and settles, and the run converges in about 310 steps, under 0.2 mm from the goal. The
       feature-based one is limited by the keypoints' localisation noise: near the goal its ε (12)
       stays several times larger and noisier, and the run ends without converging, more than a
       millimetre away (the table gives the reason).

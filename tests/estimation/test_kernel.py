@@ -91,7 +91,7 @@ def test_tracking_from_the_converged_estimate_stops_at_once_and_keeps_the_estima
     assert np.abs(r.warp(p) - r0.warp(p)).max() < 0.01
 
 
-def test_the_pass_split_over_two_threads_equals_the_one_thread_pass(monkeypatch):
+def test_the_pass_split_over_two_threads_equals_the_one_thread_pass(helper_thread, monkeypatch):
     """The fused pass in parts taken by two threads (dvs_core.parallel) gives the one-call pass: the same
     residuals and samples bit for bit, the same sums to float32 rounding."""
     ref, cur = _images(True, (0.6, -0.4))

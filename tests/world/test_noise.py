@@ -20,7 +20,7 @@ def test_the_noise_is_standard_normal():
     assert abs(np.corrcoef(z, other)[0, 1]) < 0.01  # another seed, another draw
 
 
-def test_finish_adds_clips_and_rounds_like_numpy(monkeypatch):
+def test_finish_adds_clips_and_rounds_like_numpy(helper_thread, monkeypatch):
     rng = np.random.default_rng(1)
     image = rng.uniform(-20.0, 275.0, (48, 30, 3)).astype(np.float32)
     z = standard_normal(77, image.size).reshape(image.shape)

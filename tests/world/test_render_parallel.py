@@ -69,7 +69,7 @@ def test_supersampled_images_are_the_previous_ones(saddle_renderer, T_moved):
     assert np.array_equal(new.render(T_moved).depth, old.render(T_moved).depth)
 
 
-def test_one_core_draws_the_same_image(saddle_renderer, T_moved, monkeypatch):
+def test_one_core_draws_the_same_image(saddle_renderer, T_moved, helper_thread, monkeypatch):
     both = saddle_renderer.render(T_moved, color=True, quantise=False).image
     monkeypatch.setattr(parallel, "_POOL", None)  # what a one-core machine gets
     one = saddle_renderer.render(T_moved, color=True, quantise=False).image
