@@ -1,7 +1,7 @@
 """``dvs bench loop``: closed-loop rate (render + register + control + robot), previous renderer vs now.
 
 Runs real closed loops of the Fig. 2 task scaled to ``--size`` (α = 500 px at 640×480, K̂ = 900/800 at
-640×480, both scaled with the width) twice: with the renderer of commit 4846aee
+640×480, both scaled with the width) twice: with the single-threaded previous renderer
 (:mod:`dvs_core.bench.previous`) and with the current one.  Both render the same images before the
 camera noise (to ≤ 1 grey and ≤ 0.01 grey RMS, tests/world/test_render_parallel.py); the noise has the
 same distribution but another stream (numpy's generator then, :mod:`dvs_core.world.noise` now), so the
@@ -111,7 +111,7 @@ class _CpuTimed:
 
 
 def run(sc: Scenario, *, previous: bool = False) -> Stages:
-    """One closed loop of ``sc``; ``previous`` renders its steps with the renderer of commit 4846aee."""
+    """One closed loop of ``sc``; ``previous`` renders its steps with the previous (single-threaded) one."""
     from ..sim import Simulation
     from .previous import PreviousRenderer
 

@@ -1,7 +1,7 @@
-"""The renderer as of commit 4846aee (one thread), kept callable as the baseline of ``dvs bench render``
-and ``dvs bench loop`` ("previous" columns) and as the reference of the same-image tests.
+"""The single-threaded renderer the parallel one replaced, kept callable as the baseline of
+``dvs bench render`` and ``dvs bench loop`` ("previous" columns) and as the reference of the same-image tests.
 
-:class:`PreviousRenderer` is :class:`~dvs_core.world.renderer.Renderer` with that commit's two kernels,
+:class:`PreviousRenderer` is :class:`~dvs_core.world.renderer.Renderer` with that renderer's two kernels,
 the single-threaded z-buffer (every face clipped, then its whole screen box tested pixel by pixel) and
 the single-threaded texture pass (mip-level constants recomputed per sample), and its per-frame steps
 (object mask always computed, camera noise drawn after the kernels).  Do not optimise these: they are
@@ -163,7 +163,7 @@ def _texture(tri, bary, zbuf, faces, uv, face_n, texdens, face_obj, kinv, focal,
 
 
 class PreviousRenderer(Renderer):
-    """:class:`Renderer` with the kernels and the per-frame steps of commit 4846aee."""
+    """:class:`Renderer` with the kernels and the per-frame steps of the single-threaded renderer."""
 
     _PAD = False  # that commit's texture layout: levels packed without their wrap-around row and column
 

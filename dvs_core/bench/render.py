@@ -1,6 +1,6 @@
 """``dvs bench render``: ms per frame of the renderer vs its previous version and vs trimesh + embree.
 
-"previous" is the renderer of commit 4846aee (one thread, :mod:`dvs_core.bench.previous`), timed in the
+"previous" is the single-threaded renderer (:mod:`dvs_core.bench.previous`), timed in the
 same run, frame for frame in turn with the current one so that both see the same machine load; "same"
 is the largest and the RMS difference between their 8-bit images (0: bit for bit; the issue allows
 ≤ 1 and ≤ 0.01 grey).  The peer renders the same frame

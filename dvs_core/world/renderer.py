@@ -8,7 +8,7 @@ supersampling (area average) → grey conversion, Gaussian noise and 8-bit quant
 frozen when the renderer is built.  Under uniform lighting a frame is two passes on both cores
 (:mod:`dvs_core.world.parallel`): the faces' set-up (:func:`_faces`), then each band of rows
 z-buffered, textured and finished in turn (:func:`_frame`).  The images equal those of the
-single-threaded renderer of commit 4846aee to ≤ 1 grey and ≤ 0.01 grey RMS (the same quantities
+single-threaded renderer (:mod:`dvs_core.bench.previous`) to ≤ 1 grey and ≤ 0.01 grey RMS (the same quantities
 rounded in another order; tests/world), depth and mask bit for bit.
 """
 
