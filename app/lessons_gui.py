@@ -35,7 +35,14 @@ import viser
 from viser import uplot
 
 from dvs_core.lessons import Lesson, list_lessons, load_lesson, scenario_value
-from dvs_core.sim.compare import COLOUR_NAMES, VARIANT_COLOURS, Comparison, ComparisonSpec, Variant
+from dvs_core.sim.compare import (
+    COLOUR_NAMES,
+    VARIANT_COLOURS,
+    Comparison,
+    ComparisonSpec,
+    Variant,
+    log_drawable,
+)
 from dvs_core.world.scene import reference_pose
 
 from .compare import ComparisonRecord, manager_for
@@ -424,8 +431,8 @@ class LessonsTab:
             self._drawn.append(gui.add_image(paths_image(cmp), label="control-point paths on I₀"))
             for title, value, on_log in COMPARISON_CHARTS:
                 data = aligned_curves(cmp, value)
-                if on_log:  # zeros and NaN have no place on a log axis: not drawn
-                    data = (data[0], *(np.where(y > 0, y, np.nan) for y in data[1:]))
+                if on_log:
+                    data = (data[0], *(log_drawable(y) for y in data[1:]))
                 self._drawn.append(
                     gui.add_uplot(data, series, title=title, scales=log if on_log else linear, aspect=1.6)
                 )

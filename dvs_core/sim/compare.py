@@ -185,8 +185,8 @@ def run_scenarios(scenarios: list[Scenario], *, workers: int | None = None) -> l
 
 
 # ---------------------------------------------------------------------- the figure
-def _positive(y: np.ndarray) -> np.ndarray:
-    """Values for a log axis: zeros and NaN are not drawn."""
+def log_drawable(y: np.ndarray) -> np.ndarray:
+    """Values for a log axis: zeros and NaN are not drawn (the figure's and the view's curves)."""
     return np.where(np.isfinite(y) & (y > 0), y, np.nan)
 
 
@@ -228,7 +228,7 @@ def _curve(
     log: bool = True,
 ) -> None:
     for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
-        y = _positive(values(r)) if log else values(r)
+        y = log_drawable(values(r)) if log else values(r)
         ax.plot(r.arrays["t"], y, color=VARIANT_COLOURS[i], lw=1.2, label=name)
     if log:
         ax.set_yscale("log")
