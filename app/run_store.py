@@ -16,6 +16,7 @@ stays done after a power loss too (NORMAL would keep the file consistent but may
 
 from __future__ import annotations
 
+import fcntl
 import io
 import json
 import os
@@ -118,6 +119,13 @@ class RunStore:
 
     def __init__(self, folder: Path) -> None:
         self.folder = output_folder(Path(folder))
+        # one server per folder: a second one would mark the first one's running runs interrupted
+        self._lock_file = open(self.folder / ".lock", "a")  # held until close()
+        try:
+            fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock_file.close()
+            raise ValueError(f"the run store {self.folder} is in use by another dvs serve") from None
         self.db_path = self.folder / "runs.sqlite"
         self.runs_dir = output_folder(self.folder / "runs")
         self.notice: str | None = None
@@ -291,3 +299,4 @@ class RunStore:
             )
             self._db.close()
             self._closed = True
+            self._lock_file.close()  # releases the folder

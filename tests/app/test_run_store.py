@@ -127,6 +127,16 @@ def test_a_corrupt_index_is_moved_aside_and_the_server_starts_afresh(tmp_path, s
         assert db.execute("SELECT count(*) FROM runs").fetchone() == (0,)
 
 
+def test_a_folder_serves_one_store_at_a_time(tmp_path):
+    """A second server on the same folder is refused before it touches the index (it would mark the
+    first one's running runs interrupted); the folder is free again once the first one closes."""
+    first = RunStore(tmp_path / "data")
+    with pytest.raises(ValueError, match="in use by another dvs serve"):
+        RunStore(tmp_path / "data")
+    first.close()
+    RunStore(tmp_path / "data").close()
+
+
 def test_a_store_that_cannot_open_is_one_line(tmp_path):
     (tmp_path / "runs.sqlite").mkdir()  # not a file sqlite can open, and not corrupt data either
     try:
