@@ -4,8 +4,9 @@ Live run (app.live_api):       GET /, /state, /telemetry, /images/{reference,cur
                                POST /run/{start,pause,step,reset}
 Settings (app.settings_api):   GET/PUT /gains /calibration /lighting (live) and /method (resets);
                                GET/PUT /scenario
-Scripted runs (app.runs_api):  POST /runs; GET /runs; GET /runs/{id}; GET /runs/{id}/telemetry;
-                               GET /runs/{id}/figures/{figure,errors}.png; DELETE /runs/{id}
+Scripted runs (app.runs_api):  POST /runs; POST /runs/batch; GET /runs[?filters]; GET /runs/store;
+                               GET /runs/{id}[/telemetry|/figures/{figure,errors}.png|/export];
+                               DELETE /runs/{id}
 Lessons (app.lessons_api):     GET /lessons; GET /lessons/{name}
 Comparisons (app.compare):     POST /comparisons; GET /comparisons[/{id}[/figure.png|/telemetry.csv]];
                                DELETE /comparisons/{id}

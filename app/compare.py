@@ -36,7 +36,8 @@ from dvs_core.sim.compare import (
     distinct_names,
 )
 
-from .runs import _PLOT_LOCK, Busy, Full, NotReady, RunManager, RunRecord
+from .run_figures import PLOT_LOCK
+from .runs import Busy, Full, NotReady, RunManager, RunRecord
 from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented, unprocessable
 
 TAG = "comparisons"
@@ -73,8 +74,8 @@ class ComparisonRecord:
 
     @property
     def status(self) -> str:
-        """running while any variant runs; then failed / cancelled if any did; else done."""
-        states = [r.status for r in self.runs]
+        """running while any variant waits or runs; then failed / cancelled if any did; else done."""
+        states = ["running" if r.status == "queued" else r.status for r in self.runs]
         for s in ("running", "failed", "cancelled"):
             if s in states:
                 return s
@@ -107,6 +108,7 @@ class ComparisonManager:
 
     def __init__(self, *, max_active: int = MAX_VARIANTS, max_stored: int = 5) -> None:
         self.runs = RunManager(max_active=max_active, max_stored=max_active * max_stored)
+        self.runs.start()
         self.max_stored = max_stored
         self._items: dict[str, ComparisonRecord] = {}
         self._lock = threading.Lock()
@@ -121,14 +123,7 @@ class ComparisonManager:
         with self._lock:
             if len(self._items) >= self.max_stored:
                 raise Full(f"{len(self._items)} comparisons stored (limit {self.max_stored}); delete some")
-            started: list[RunRecord] = []
-            try:
-                for sc in scenarios:
-                    started.append(self.runs.submit(sc))
-            except (Busy, Full):
-                for rec in started:
-                    self.runs.delete(rec.id)
-                raise
+            started, _ = self.runs.submit_many([(sc, {}) for sc in scenarios])  # all or none
             item = ComparisonRecord(f"c{next(self._ids)}", spec, base, started)
             self._items[item.id] = item
         return item
@@ -159,7 +154,7 @@ class ComparisonManager:
             if item.png is None:
                 import matplotlib.pyplot as plt
 
-                with _PLOT_LOCK:
+                with PLOT_LOCK:
                     fig = cmp.figure()
                     buf = io.BytesIO()
                     fig.savefig(buf, format="png", bbox_inches="tight")
@@ -238,7 +233,7 @@ def comparisons_router(manager: ComparisonManager) -> APIRouter:
     @router.get(
         "/{comparison_id}/figure.png",
         summary="one figure with all variants (finished only)",
-        responses={**documented(404, 409, 422, png=True), **PNG},
+        responses={**documented(404, 409, 422, binary=True), **PNG},
     )
     def figure(comparison_id: str) -> Response:
         ready(comparison_id)

@@ -137,7 +137,7 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
         "/images/{which}.png",
         summary="reference, current or photometric error image",
         response_class=PNGResponse,
-        responses={**documented(404, 422, png=True), **PNG},
+        responses={**documented(404, 422, binary=True), **PNG},
     )
     def image(
         which: Literal["reference", "current", "error"],

@@ -8,8 +8,6 @@ answer (the fuzz test checks it).
 
 # no `from __future__ import annotations`: FastAPI reads these annotations
 
-import csv
-import io
 import sys
 import traceback
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -20,7 +18,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 from dvs_core.scenarios import list_scenarios
-from dvs_core.sim.telemetry import columns
+from dvs_core.sim.telemetry import csv_table
 
 from .engine import CommandKind, CommandTimeout, Engine, EngineStopped, QueueFull, Snapshot
 from .security import MAX_BODY
@@ -71,9 +69,9 @@ def unprocessable(loc: list[Any], exc: BaseException, *, prefix: str = "") -> HT
 Responses = dict[int | str, dict[str, Any]]  # FastAPI's ``responses``
 
 
-def documented(*codes: int, png: bool = False) -> Responses:
-    """Documented errors (with 401 and 403, which any request can meet).  ``png``: for a route whose
-    own media type is PNG, under which FastAPI would file the error model."""
+def documented(*codes: int, binary: bool = False) -> Responses:
+    """Documented errors (with 401 and 403, which any request can meet).  ``binary``: for a route whose
+    own media type is not JSON (PNG, zip), under which FastAPI would file the error model."""
     why = {
         400: "the body is not parseable JSON (e.g. nested too deep)",
         401: "the server runs with a token and the request has none (or a wrong one)",
@@ -85,8 +83,9 @@ def documented(*codes: int, png: bool = False) -> Responses:
         422: "invalid input: each problem names its field",
         429: "too many commands or runs pending; retry later",
         503: "the engine did not take the command in time (dropped), or is stopped",
+        507: "the run store's disk quota is reached (dvs serve --quota); delete runs first",
     }
-    if png:
+    if binary:
         problem = {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
         return {c: {"description": why[c], "content": problem} for c in (401, 403, *codes)}
     return {c: {"model": Problem, "description": why[c]} for c in (401, 403, *codes)}
@@ -100,8 +99,23 @@ CSV: Responses = {
 }
 
 
+ZIP: Responses = {200: {"content": {"application/zip": {}}, "description": "zip archive"}}
+
+
 class PNGResponse(Response):
     media_type = "image/png"
+
+
+class ZipResponse(Response):
+    media_type = "application/zip"
+
+
+class RunRequest(BaseModel):
+    """A headless run of a shipped scenario with dotted-key overrides, beside the live one."""
+
+    model_config = STRICT
+    scenario: ScenarioName = "plane"
+    overrides: Overrides = {}
 
 
 class TelemetryTable(BaseModel):
@@ -116,15 +130,9 @@ class TelemetryTable(BaseModel):
 def telemetry_table(arrays: dict[str, np.ndarray], since: int, fmt: str | None, accept: str) -> Response:
     """Telemetry from step ``since`` on, as JSON (NaN → null) or CSV (one row per step)."""
     n = len(arrays["t"])
-    k = list(range(since, since + n))
     if fmt == "csv" or (fmt is None and "text/csv" in accept):
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(["k", *columns()])
-        if n:
-            M = np.column_stack([a.reshape(n, -1) for a in arrays.values()])
-            w.writerows([i, *row] for i, row in zip(k, M.tolist(), strict=True))
-        return Response(buf.getvalue(), media_type="text/csv; charset=utf-8")
+        return Response(csv_table(arrays, since), media_type="text/csv; charset=utf-8")
+    k = list(range(since, since + n))
     null = np.array(None, dtype=object)  # what np.where makes of None: JSON null where not finite
     data = {name: np.where(np.isfinite(a), a, null).tolist() for name, a in arrays.items()}
     return JSONResponse({"since": since, "next": since + n, "k": k, "data": data})

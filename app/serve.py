@@ -70,7 +70,9 @@ class Demo:
         rate: float | None = None,
         overrides: dict[str, Any] | None = None,
         max_runs: int = 2,
-        max_stored: int = 20,
+        max_stored: int | None = 20,
+        quota_bytes: int | None = None,
+        max_age_s: float | None = None,
         token: str | None = None,
         view_hz: float = 10.0,
         scene_hz: float = SCENE_HZ,
@@ -81,11 +83,21 @@ class Demo:
         sc = load_scenario(scenario).with_overrides(overrides or {})
         # scripted runs (kept in ``data_dir`` if given) first: a store that cannot be opened is a
         # ValueError before any port is taken
-        self.runs = RunManager(max_active=max_runs, max_stored=max_stored, data_dir=data_dir)
-        # both ports are checked before anything is built: viser would move to the next free port
-        # without a word, and a bind error of uvicorn's would end its thread, not the start
-        listening_socket(host, viser_port, "browser view").close()
-        self._api_socket = listening_socket(host, api_port, "REST API")
+        self.runs = RunManager(
+            max_active=max_runs,
+            max_stored=max_stored,
+            data_dir=data_dir,
+            quota_bytes=quota_bytes,
+            max_age_s=max_age_s,
+        )
+        try:
+            # both ports are checked before anything is built: viser would move to the next free port
+            # without a word, and a bind error of uvicorn's would end its thread, not the start
+            listening_socket(host, viser_port, "browser view").close()
+            self._api_socket = listening_socket(host, api_port, "REST API")
+        except BaseException:
+            self.runs.close()  # releases the data folder
+            raise
         try:
             self.host = host
             self.policy = Policy.for_bind(host, token, allow_hosts)
@@ -99,6 +111,7 @@ class Demo:
                 raise ValueError(f"port {viser_port} (browser view) is already in use on {host}")
         except BaseException:
             self._api_socket.close()
+            self.runs.close()
             raise
         self.viewer_url = f"http://{host}:{viser_port}"
         self.api_url = f"http://{host}:{api_port}"
@@ -123,6 +136,7 @@ class Demo:
         """Start the engine, the view's refresh and the REST server (returns once it listens)."""
         self.engine.start()
         self.viewer.start()
+        self.runs.start()  # the queued runs a store kept resume
         self._http_thread.start()
         deadline = time.monotonic() + timeout
         while not self.http.started:

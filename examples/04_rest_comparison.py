@@ -25,7 +25,7 @@ def compare(url: str, base: dict) -> None:
             r.raise_for_status()
             ids[name] = r.json()["id"]
         for name, run_id in ids.items():
-            while (run := api.get(f"/runs/{run_id}").json())["status"] == "running":
+            while (run := api.get(f"/runs/{run_id}").json())["status"] in ("queued", "running"):
                 time.sleep(0.5)
             s = run["summary"]
             print(f"{name:16s} {s['status']:10s} {s['steps']:4d} steps  "

@@ -13,8 +13,8 @@ from dvs_core.cli import COMMANDS as LIBRARY
 
 
 def test_dvs_offers_serve_on_top_of_every_library_command():
-    assert list(COMMANDS) == ["serve", "run", "compare", "sweep", "snapshot", "bench"]
-    assert {k: v for k, v in COMMANDS.items() if k != "serve"} == LIBRARY
+    assert list(COMMANDS) == ["serve", "runs", "run", "compare", "sweep", "snapshot", "bench"]
+    assert {k: v for k, v in COMMANDS.items() if k not in ("serve", "runs")} == LIBRARY
     for module, _ in COMMANDS.values():
         assert callable(importlib.import_module(module).main), module
         assert module.startswith("app.cli." if module.startswith("app") else "dvs_core.cli.")
@@ -79,3 +79,13 @@ def test_dvs_serve_names_a_bad_or_taken_port_and_exits():
         assert line == f"dvs serve: port {busy} (browser view) is already in use on 127.0.0.1"
         line = _one_line_error(dvs("serve", "--scenario", "plane", "--viser-port", free, "--api-port", busy))
         assert line == f"dvs serve: port {busy} (REST API) is already in use on 127.0.0.1"
+
+
+def test_the_scripted_run_limits_and_the_runs_command_refuse_bad_arguments_in_one_line(tmp_path):
+    _one_line_error(dvs("serve", "--quota", "0"), "--quota", "above 0")
+    _one_line_error(dvs("serve", "--max-age", "nan"), "--max-age", "above 0")
+    _one_line_error(dvs("serve", "--quota", "5", "--data", "none"), "--quota needs a data folder")
+    _one_line_error(dvs("serve", "--workers", "0", "--data", str(tmp_path / "d")), "concurrent runs (0)")
+    _one_line_error(dvs("runs", "list", "--data", str(tmp_path)), "no run store in", str(tmp_path))
+    _one_line_error(dvs("runs", "list", "--since", "yesterday"), "'yesterday' is not an ISO date")
+    _one_line_error(dvs("runs", "frobnicate"), "invalid choice")

@@ -30,6 +30,8 @@ def test_example_runs(script: Path, tmp_path: Path):
     if script.stem.startswith("02"):
         median = float(re.search(r"median ([0-9.]+) px", text).group(1))
         assert "ok=True" in text and median < 0.1, text
+    elif script.stem.startswith("06"):  # a batch across a killed server: every run is accounted for
+        assert re.search(r"after the restart: (\d+) of \1 runs listed \(none lost\)", text), text
     else:
         assert "converged" in text or "100%" in text, text
     if script.stem.startswith("01"):

@@ -1,6 +1,6 @@
 """The ``dvs`` command line: the library's commands (:mod:`dvs_core.cli`) and ``dvs serve`` (app.cli.serve).
 
-    dvs serve | run | compare | sweep | snapshot | bench  [ARGS...]      (also: python -m app.cli ...)
+    dvs serve | runs | run | compare | sweep | snapshot | bench  [ARGS...]   (also: python -m app.cli ...)
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from dvs_core.cli import dispatch
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.cli.serve", "start the demonstrator: engine thread + viser view + REST API"),
+    "runs": ("app.cli.runs", "list, show and export the scripted runs a dvs serve keeps (its --data)"),
     **LIBRARY_COMMANDS,
 }
 

@@ -2,15 +2,18 @@
 
     dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
               [--rate HZ] [--view-hz HZ] [--scene-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
-              [--data DIR|none] [--max-stored N]
+              [--data DIR|none] [--quota MB] [--max-age DAYS] [--max-stored N] [--workers N]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
 loopback, --token (or the DVS_TOKEN environment variable) makes every REST request carry
 ``Authorization: Bearer TOKEN``.
 
-Scripted runs (POST /runs) are kept in --data DIR (runs.sqlite and runs/<id>/), so that their results
-outlive the server; at most --max-stored of them, then POST /runs is refused until some are deleted.
+Scripted runs (POST /runs, POST /runs/batch) are kept in --data DIR (runs.sqlite and runs/<id>/), so
+that their results outlive the server; --workers of them step at once, the others wait queued (and
+resume after a restart).  Retention is stated, never silent: past --quota MB of store a new run is
+refused (507) until some are deleted; with --max-age DAYS the runs that ended longer ago are removed,
+each removal printed.  `dvs runs list|show|export` reads the same folder.
 
 Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs within a few seconds (the ports
 are free again), then exits 0.
@@ -25,14 +28,15 @@ import sys
 import threading
 from pathlib import Path
 
-from dvs_core.cli import Parser, output_folder, port
+from dvs_core.cli import Parser, output_folder, port, positive
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
 
 from ..security import ALLOW_ENV, LOOPBACK, TOKEN_ENV, room_hosts
 from ..serve import Demo
 from ..viewer import SCENE_HZ
 
-STORED_IN_MEMORY, STORED_ON_DISK = 20, 1000  # default --max-stored: results in memory / in a folder
+STORED_IN_MEMORY = 20  # default --max-stored with --data none (results in memory)
+QUOTA_MB = 1024.0  # default --quota with a data folder
 
 
 def default_data_dir() -> Path:
@@ -90,12 +94,35 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "~/.local/share/dvs); 'none': in memory only",
     )
     p.add_argument(
+        "--quota",
+        type=positive,
+        default=None,
+        metavar="MB",
+        help=f"disk the run store may take; beyond, POST /runs is 507 until runs are deleted "
+        f"(default {QUOTA_MB:g} MB; not with --data none)",
+    )
+    p.add_argument(
+        "--max-age",
+        type=positive,
+        default=None,
+        metavar="DAYS",
+        help="remove scripted runs that ended more than DAYS ago (at start and at each new run; "
+        "each removal is printed; default: keep them)",
+    )
+    p.add_argument(
         "--max-stored",
         type=int,
         default=None,
         metavar="N",
         help=f"scripted runs kept at most; beyond, POST /runs is 409 until some are deleted "
-        f"(default {STORED_ON_DISK} with --data, {STORED_IN_MEMORY} with --data none)",
+        f"(default: no count with --data, {STORED_IN_MEMORY} with --data none)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="scripted runs that step at once; the others wait queued (default 2)",
     )
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
@@ -108,6 +135,7 @@ def _print_banner(demo: Demo, host: str, token: str | None) -> None:
     view_port, api_port = demo.viewer_url.rsplit(":", 1)[1], demo.api_url.rsplit(":", 1)[1]
     print(f"dvs serve: view  {demo.viewer_url}", flush=True)
     print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
+    _print_retention(demo)
     if host.strip("[]") in LOOPBACK:
         return
     for name in room_hosts(host):
@@ -121,13 +149,32 @@ def _print_banner(demo: Demo, host: str, token: str | None) -> None:
         )
 
 
+def _print_retention(demo: Demo) -> None:
+    """Where scripted runs are kept and for how long: the retention is stated, never silent."""
+    runs = demo.runs
+    if runs.store is None:
+        print(f"dvs serve: scripted runs in memory only (at most {runs.max_stored}; --data DIR keeps them)")
+        return
+    days = None if runs.max_age_s is None else runs.max_age_s / 86400
+    age = "kept until deleted" if days is None else f"removed {days:g} days after they end"
+    assert runs.quota_bytes is not None  # main gives a store its quota
+    used = runs.store.used_bytes()
+    print(
+        f"dvs serve: scripted runs in {runs.store.folder} ({used / 1e6:.1f} of {runs.quota_bytes / 1e6:g} MB "
+        f"quota, {age}, {runs.max_active} at once)",
+        flush=True,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         overrides = parse_assignments(args.overrides)
         data = None if args.data.lower() == "none" else output_folder(Path(args.data).expanduser())
-        default_stored = STORED_IN_MEMORY if data is None else STORED_ON_DISK
-        max_stored = default_stored if args.max_stored is None else args.max_stored
+        if data is None and args.quota is not None:
+            raise ValueError("--quota needs a data folder (not --data none)")
+        quota_mb = QUOTA_MB if args.quota is None else args.quota
+        max_stored = STORED_IN_MEMORY if data is None and args.max_stored is None else args.max_stored
         demo = Demo(
             args.scenario,
             host=args.host,
@@ -141,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
             allow_hosts=tuple(args.allow_hosts),
             data_dir=data,
             max_stored=max_stored,
+            max_runs=args.workers,
+            quota_bytes=None if data is None else int(quota_mb * 1e6),
+            max_age_s=None if args.max_age is None else args.max_age * 86400,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)

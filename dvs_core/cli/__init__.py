@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 from pathlib import Path
 from typing import NoReturn
 
@@ -40,6 +41,17 @@ def output_folder(path: Path) -> Path:
     except OSError as exc:
         raise ValueError(f"cannot create the folder {path}: {exc.strerror or exc}") from exc
     return path
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number above 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text} is not a number above 0")
+    return value
 
 
 def port(text: str) -> int:

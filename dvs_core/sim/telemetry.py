@@ -7,6 +7,7 @@ Like Corke's toolbox, a run keeps its whole history: ``result.plot()`` draws the
 from __future__ import annotations
 
 import csv
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +48,19 @@ def columns() -> list[str]:
     for name, width in FIELDS.items():
         out += [name] if width == 1 else [f"{name}_{i}" for i in range(width)]
     return out
+
+
+def csv_table(arrays: dict[str, np.ndarray], first: int = 0) -> str:
+    """Telemetry as CSV: a ``k`` column (the step, from ``first``) then :func:`columns`, one row per
+    step, every value at full precision (``repr``, so the text reads back to the same floats)."""
+    n = len(arrays["t"])
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["k", *columns()])
+    if n:
+        M = np.column_stack([a.reshape(n, -1) for a in arrays.values()])
+        w.writerows([i, *row] for i, row in zip(range(first, first + n), M.tolist(), strict=True))
+    return buf.getvalue()
 
 
 @dataclass

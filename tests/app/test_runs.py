@@ -1,4 +1,5 @@
-"""Scripted (headless) runs over REST: start → status → telemetry → figures → delete; limits."""
+"""Scripted (headless) runs over REST: start → status → telemetry → figures → delete; the queue and
+the limits."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ def wait_run(api, run_id, timeout=90.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         r = api.get(f"/runs/{run_id}").json()
-        if r["status"] != "running":
+        if r["status"] not in ("queued", "running"):
             return r
         time.sleep(0.1)
     raise TimeoutError(f"run {run_id} still running: {r}")
@@ -58,27 +59,77 @@ def test_invalid_scripted_run_is_422(api):
     assert api.get("/runs").json() == []
 
 
-def test_limits_on_concurrent_and_stored_runs(api, small):
-    """The test demo allows 1 concurrent run and 2 stored results."""
+def test_runs_beyond_the_workers_wait_in_order_and_the_record_limit_refuses(api, small):
+    """The test demo steps 1 run at a time and keeps 2 records (in memory): a second run waits queued
+    with its place, starts when the first is gone, and a third record is refused, nothing evicted."""
     r = api.post("/runs", json={"overrides": {**small, "stop.max_steps": 100000}})
     assert r.status_code == 422 and "at most 13020 steps at this image size" in r.json()["detail"][0]["msg"]
-    long = {**small, "stop.max_steps": 13000}  # pixels × steps ≤ 1e9: 320 × 240 × 13 000 ≈ 1.0e9
+    long = {**small, "stop.max_steps": 13000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}  # never ends here
     a = api.post("/runs", json={"overrides": long}).json()
+    b = api.post("/runs", json={"overrides": {**small, "stop.max_steps": 2}}).json()
+    assert (a["status"], a["position"]) == ("running", None)
+    assert (b["status"], b["position"], b["started"], b["provenance"]) == ("queued", 1, None, None)
+    assert api.get(f"/runs/{b['id']}").json()["position"] == 1
     r = api.post("/runs", json={"overrides": long})
-    assert r.status_code == 429 and "limit 1" in r.json()["detail"]
-    assert api.get(f"/runs/{a['id']}/telemetry").status_code == 409  # no result while running
-    assert api.delete(f"/runs/{a['id']}").status_code == 204  # cancels it
-    short = {**small, "stop.max_steps": 2}
-    ids = []
-    for _ in range(2):
-        deadline = time.monotonic() + 30
-        while (r := api.post("/runs", json={"overrides": short})).status_code == 429:
-            assert time.monotonic() < deadline  # the cancelled run's worker is still winding down
-            time.sleep(0.1)
-        ids.append(r.json()["id"])
-        assert wait_run(api, ids[-1])["summary"]["steps"] == 2
-    r = api.post("/runs", json={"overrides": short})
     detail = r.json()["detail"]
     assert r.status_code == 409 and "limit 2" in detail and "--max-stored" in detail and "DELETE" in detail
-    for i in ids:
-        assert api.delete(f"/runs/{i}").status_code == 204
+    assert api.get(f"/runs/{b['id']}/telemetry").status_code == 409  # no result while queued
+    store = api.get("/runs/store").json()
+    assert (store["active"], store["queued"], store["max_active"], store["folder"]) == (1, 1, 1, None)
+    assert store["by_status"] == {"running": 1, "queued": 1}
+    assert api.delete(f"/runs/{a['id']}").status_code == 204  # cancels it: the queued one starts
+    done = wait_run(api, b["id"])
+    assert done["status"] == "done" and done["summary"]["steps"] == 2, done
+    assert done["provenance"]["seeds"] == {"world.seed": 0} and done["provenance"]["wall_s"] >= 0
+    assert api.delete(f"/runs/{b['id']}").status_code == 204
+    assert api.get("/runs").json() == []
+
+
+def test_a_queued_run_can_be_deleted_before_it_starts(api, small):
+    long = {**small, "stop.max_steps": 13000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
+    a = api.post("/runs", json={"overrides": long}).json()
+    b = api.post("/runs", json={"overrides": {**small, "stop.max_steps": 2}}).json()
+    assert api.delete(f"/runs/{b['id']}").status_code == 204
+    assert api.get(f"/runs/{b['id']}").status_code == 404
+    assert [r["id"] for r in api.get("/runs").json()] == [a["id"]]
+    assert api.get("/runs/store").json()["queued"] == 0
+    assert api.delete(f"/runs/{a['id']}").status_code == 204
+
+
+def test_a_worker_process_that_dies_fails_its_run_and_the_next_run_gets_a_new_one(small):
+    import multiprocessing
+    import os
+    import signal
+
+    from app.runs import RunManager
+    from dvs_core.scenarios import load_scenario
+
+    long = load_scenario("plane").with_overrides(
+        {**small, "stop.max_steps": 13000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
+    )
+    others = set(multiprocessing.active_children())  # the shared demo's workers, if any
+    runs = RunManager(max_active=1)
+    runs.start()
+    try:
+        cut = runs.submit(long)
+        deadline = time.monotonic() + 120
+        while runs.get(cut.id).step == 0:
+            assert time.monotonic() < deadline, "the run did not step"
+            time.sleep(0.05)
+        (child,) = set(multiprocessing.active_children()) - others
+        os.kill(child.pid, signal.SIGKILL)
+        while runs.get(cut.id).status == "running":
+            assert time.monotonic() < deadline, "the run was not marked"
+            time.sleep(0.05)
+        rec = runs.get(cut.id)
+        assert rec.status == "failed" and "the worker process ended (exit code -9)" in rec.error, rec.error
+        nxt = runs.submit(load_scenario("plane").with_overrides({**small, "stop.max_steps": 3}))
+        while runs.get(nxt.id).status in ("queued", "running"):
+            assert time.monotonic() < deadline, "the next run did not end"
+            time.sleep(0.05)
+        assert runs.get(nxt.id).status == "done" and runs.get(nxt.id).summary["steps"] == 3
+        (again,) = set(multiprocessing.active_children()) - others
+        assert again.pid != child.pid
+    finally:
+        runs.close(timeout=30.0)
+    assert set(multiprocessing.active_children()) <= others  # closing ends its worker processes

@@ -1,0 +1,28 @@
+"""The two figures of a scripted run, as PNG bytes (app.runs, its worker processes, app.compare)."""
+
+from __future__ import annotations
+
+import io
+import threading
+from typing import Literal, get_args
+
+from dvs_core.sim import RunResult
+
+FigureName = Literal["figure", "errors"]  # paper_figure (Fig. 2 layout), error_figure (Fig. 3 (f)-(g) style)
+FIGURES: tuple[FigureName, ...] = get_args(FigureName)
+PLOT_LOCK = threading.Lock()  # matplotlib's pyplot state is not thread-safe
+
+
+def render_figure(result: RunResult, name: str) -> bytes:
+    """PNG bytes of figure ``name`` (one of FIGURES) of ``result``."""
+    import matplotlib.pyplot as plt
+
+    from dvs_core.sim.figures import error_figure, paper_figure
+
+    make = {"figure": paper_figure, "errors": error_figure}[name]
+    with PLOT_LOCK:
+        fig = make(result)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", bbox_inches="tight")
+        plt.close(fig)
+    return buf.getvalue()
