@@ -1,8 +1,9 @@
 """Side-by-side comparisons over REST (and for the Lessons tab): 2–4 variants of one task at once.
 
-Each variant is a scripted run of :class:`app.runs.RunManager` (the same worker threads, limits and
+Each variant is a scripted run of :class:`app.runs.RunManager` (the same worker processes, limits and
 cancellation as ``POST /runs``); a comparison groups them and, once all are done, draws ONE figure
-and writes ONE CSV (:mod:`dvs_core.sim.compare`).
+and writes ONE CSV (:mod:`dvs_core.sim.compare`).  Comparisons live in memory: unlike scripted runs,
+a restart forgets them.
 
     POST /comparisons                      {scenario, overrides, variants: [{name, overrides}, ...]}
     GET  /comparisons                      all comparisons

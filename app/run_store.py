@@ -77,6 +77,12 @@ class _Corrupt(sqlite3.DatabaseError):
 _UNREADABLE = {sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB}  # other errors (permissions...) are not it
 
 
+def default_data_dir() -> Path:
+    """Where scripted runs are kept unless ``dvs serve --data`` says otherwise (the XDG data folder)."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "dvs"
+
+
 def run_seq(run_id: str) -> int | None:
     """The row number of a run id this store could have made (``r17`` → 17), else None."""
     m = _ID.fullmatch(run_id)

@@ -255,9 +255,10 @@ class RunManager:
                 self.store.delete(run_id)
         if old:
             days = self.max_age_s / 86400
+            named = ", ".join(old[:10]) + (f" and {len(old) - 10} more" if len(old) > 10 else "")
             print(
                 f"dvs: removed {len(old)} scripted runs that ended more than {days:g} days ago "
-                f"(--max-age {days:g}): {', '.join(old)}",
+                f"(--max-age {days:g}): {named}",
                 file=sys.stderr,
                 flush=True,
             )

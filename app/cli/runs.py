@@ -20,9 +20,8 @@ from typing import get_args
 from dvs_core.cli import Parser
 
 from ..run_export import export_archive
-from ..run_store import StoreView
+from ..run_store import StoreView, default_data_dir
 from ..runs import FIGURES, RunRecord, Status, select
-from .serve import default_data_dir
 
 
 def _since(text: str) -> float:

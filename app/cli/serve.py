@@ -31,18 +31,13 @@ from pathlib import Path
 from dvs_core.cli import Parser, output_folder, port, positive
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
 
+from ..run_store import default_data_dir
 from ..security import ALLOW_ENV, LOOPBACK, TOKEN_ENV, room_hosts
 from ..serve import Demo
 from ..viewer import SCENE_HZ
 
 STORED_IN_MEMORY = 20  # default --max-stored with --data none (results in memory)
 QUOTA_MB = 1024.0  # default --quota with a data folder
-
-
-def default_data_dir() -> Path:
-    """Where scripted runs are kept unless --data says otherwise (the XDG data folder)."""
-    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
-    return Path(base) / "dvs"
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
