@@ -108,7 +108,7 @@ class ComparisonManager:
     """Comparisons over a RunManager of their own: all variants of one comparison run at once."""
 
     def __init__(self, *, max_active: int = MAX_VARIANTS, max_stored: int = 5) -> None:
-        self.runs = RunManager(max_active=max_active, max_stored=max_active * max_stored)
+        self.runs = RunManager(max_active=max_active, max_stored=max_active * max_stored, figures=False)
         self.runs.start()
         self.max_stored = max_stored
         self._items: dict[str, ComparisonRecord] = {}

@@ -33,7 +33,7 @@ from dvs_core.scenarios import Scenario
 from dvs_core.sim import RunResult
 
 from .provenance import machine, seeds
-from .run_figures import FIGURES, FigureName, render_figure
+from .run_figures import FIGURES, FigureName
 from .run_store import DONE, RunStore, StoredRun
 from .run_worker import Outcome, RunFailed, Worker
 
@@ -139,7 +139,9 @@ class RunManager:
 
     Retention: ``max_stored`` records at most (None: no count), ``quota_bytes`` of store on disk
     (None: no quota), runs ended more than ``max_age_s`` ago removed (None: kept).  Queued runs start
-    once :meth:`start` has been called (a store's queued runs resume then)."""
+    once :meth:`start` has been called (a store's queued runs resume then).  ``figures``: the workers
+    draw each run's FIGURES as it ends (a request for them never waits on matplotlib); off for runs
+    whose figures nobody asks for (a comparison's variants)."""
 
     def __init__(
         self,
@@ -150,6 +152,7 @@ class RunManager:
         quota_bytes: int | None = None,
         max_age_s: float | None = None,
         max_queued: int = MAX_QUEUED,
+        figures: bool = True,
     ) -> None:
         if max_active < 1 or (max_stored is not None and max_stored < 1):
             raise ValueError(
@@ -158,7 +161,7 @@ class RunManager:
         if data_dir is None and quota_bytes is not None:
             raise ValueError("a disk quota needs a data folder (--data DIR)")
         self.max_active, self.max_stored, self.max_queued = max_active, max_stored, max_queued
-        self.quota_bytes, self.max_age_s = quota_bytes, max_age_s
+        self.quota_bytes, self.max_age_s, self.figures = quota_bytes, max_age_s, figures
         self.store = RunStore(data_dir) if data_dir is not None else None
         self._runs: dict[str, RunRecord] = {}
         self._queue: deque[RunRecord] = deque()
@@ -312,7 +315,7 @@ class RunManager:
         try:
             outcome = worker.run(
                 rec.scenario,
-                figures=self.store is not None,  # in memory they are drawn when first asked for
+                figures=self.figures or self.store is not None,  # a stored run keeps them
                 on_step=lambda k: setattr(rec, "step", k),
                 cancel=rec.cancel,
             )
@@ -330,6 +333,7 @@ class RunManager:
         with self._lock:
             rec.stored = finished is not None
             rec.result = None if rec.stored else outcome.result  # a stored one is read from the store
+            rec.figures = {} if rec.stored else dict(outcome.figures)
             rec.summary, rec.finished = outcome.summary, finished or time.time()
             rec.status = "cancelled" if outcome.cancelled and not rec.stored else DONE
 
@@ -415,8 +419,8 @@ class RunManager:
             raise KeyError(f"no scripted run {run_id!r}") from None
 
     def figure(self, run_id: str, name: str) -> bytes:
-        """PNG of a finished run's figure ``name`` (one of FIGURES): read from the store for a stored
-        run (not kept in memory: the store may hold many), else rendered once and cached."""
+        """PNG of a finished run's figure ``name`` (one of FIGURES), as its worker drew it: read from
+        the store for a stored run (not kept in memory: the store may hold many)."""
         if name not in FIGURES:
             raise KeyError(f"no figure {name!r}; choose from {', '.join(FIGURES)}")
         rec = self._finished(run_id)
@@ -427,7 +431,7 @@ class RunManager:
             except FileNotFoundError:  # deleted meanwhile
                 raise KeyError(f"no scripted run {run_id!r}") from None
         if name not in rec.figures:
-            rec.figures[name] = render_figure(rec.result, name)
+            raise KeyError(f"run {run_id} was run without figures")
         return rec.figures[name]
 
     def close(self, timeout: float = 2.0) -> None:

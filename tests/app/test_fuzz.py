@@ -24,6 +24,8 @@ def fuzz(api: str, report: Path, examples: int = FUZZ_EXAMPLES, seed: int = 1) -
     st = Path(sys.executable).with_name("schemathesis")
     cmd = [str(st), "run", f"{api}/openapi.json", "--checks", CHECKS, "--mode", "all"]
     cmd += ["--max-examples", str(examples), "--seed", str(seed), "--workers", "1"]
+    # a hang check, not a speed goal: its default (10 s) failed a heavy request on one loaded core
+    cmd += ["--request-timeout", "120"]
     cmd += ["--report", "json", "--report-json-path", str(report)]
     # run in the report's folder: schemathesis keeps a .schemathesis/ cache in its working directory
     # the timeout only stops a hung run: it is many times what the work takes on a slow machine
