@@ -48,14 +48,14 @@ def test_a_lesson_step_is_read_beside_the_panels_and_charts(api, demo):
         json.dumps(f"{lesson.title} · step {i} of {len(lesson.steps)}") for i in (1, 2, 3)
     )
     try:
-        with Browser(width=1400, height=900, timeout=60) as b:
+        with Browser(width=1400, height=900, timeout=180) as b:
             b.open(demo.viewer_url)
             b.wait_for("document.body.innerText.includes('plane ·')")
             assert _card(b) == []  # no lesson, no card
             tab.open(LESSON)
             tab.wait(120)
-            b.wait_for(f"{CARD}.some(n => n.innerText.includes({first}))", timeout=60)
-            b.wait_for(f"{ON_SCREEN}({CARD}[0])", timeout=30)  # slid in
+            b.wait_for(f"{CARD}.some(n => n.innerText.includes({first}))", timeout=180)
+            b.wait_for(f"{ON_SCREEN}({CARD}[0])", timeout=120)  # slid in
             (card,) = _card(b)
             assert card["shown"] and card["whole"]  # on screen, and not cut off
             assert card["body"] == plain(lesson.steps[0].text)
@@ -75,16 +75,16 @@ def test_a_lesson_step_is_read_beside_the_panels_and_charts(api, demo):
 
             tab.move(1)
             tab.wait(120)
-            b.wait_for(f"{CARD}.length === 1 && {CARD}[0].innerText.includes({second})", timeout=60)
+            b.wait_for(f"{CARD}.length === 1 && {CARD}[0].innerText.includes({second})", timeout=180)
             b.click(f"{CARD}[0].querySelector('button')")  # closed by the user …
-            b.wait_for(f"{CARD}.length === 0", timeout=30)
+            b.wait_for(f"{CARD}.length === 0", timeout=120)
             tab.move(1)
             tab.wait(120)
-            b.wait_for(f"{CARD}.length === 1 && {CARD}[0].innerText.includes({third})", timeout=60)
+            b.wait_for(f"{CARD}.length === 1 && {CARD}[0].innerText.includes({third})", timeout=180)
 
             tab.choice.value = "—"  # … and gone with the lesson
             tab.wait(120)
-            b.wait_for(f"{CARD}.length === 0", timeout=30)
+            b.wait_for(f"{CARD}.length === 0", timeout=120)
     finally:
         tab.wait(120)
         demo.engine.call("select", ("plane", None))

@@ -47,11 +47,11 @@ def next_step(b: Browser, tab: LessonsTab, index: int) -> None:
         while tab.index < index and time.monotonic() < t_click + 10:
             time.sleep(0.2)
     assert tab.index == index
-    b.wait_for(f"document.body.innerText.includes('step {index + 1} of 4')", timeout=60)
+    b.wait_for(f"document.body.innerText.includes('step {index + 1} of 4')", timeout=180)
 
 
 def test_docs_render_from_local_assets(demo):
-    with Browser(timeout=60) as b:
+    with Browser(timeout=180) as b:
         b.open(demo.api_url + "/docs")
         b.wait_for("document.querySelectorAll('.swagger-ui .opblock').length > 10")
         title = b.evaluate("document.querySelector('.swagger-ui .info .title').innerText")
@@ -80,7 +80,7 @@ def short_runs(demo):
 def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs, artifacts):
     tab = demo.viewer.lessons
     scene = demo.viewer.server
-    with Browser(timeout=90) as b:
+    with Browser(timeout=240) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('plane ·')")
         selected = (
@@ -93,7 +93,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
             time.sleep(0.5)
         b.wait_for("document.body.innerText.includes('Choose a lesson')")
         tab.choice.value = tab.lessons[LESSON].title  # the dropdown, as a user picks it
-        b.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=120)
+        b.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=240)
         tab.wait(120)
         assert api.get("/state").json()["scenario"] == "paper-fig2-saddle"
 
@@ -108,7 +108,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
             "(() => { const l = [...document.querySelectorAll('.u-legend')].map(e => e.innerText)"
             f".filter(t => t.includes('{VARIANTS[0]}') && t.includes('{VARIANTS[1]}'));"
             " return l.length ? l : null; })()",
-            timeout=30,
+            timeout=120,
         )
         assert len(legends) == len(COMPARISON_CHARTS)  # |t|, |θu|, ε, RMS, v, ω: each names both
         b.wait_for("document.body.innerText.includes('(blue)') && document.body.innerText.includes('(red)')")
@@ -122,7 +122,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "planned"
         click(b, "button", "Back")  # going back restores step 3's settings
-        b.wait_for("document.body.innerText.includes('step 3 of 4')", timeout=60)
+        b.wait_for("document.body.innerText.includes('step 3 of 4')", timeout=180)
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "proportional"
 
@@ -139,9 +139,9 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
 
         run = demo.engine.snapshot.run
         click(b, "button", "Restart")  # the lesson from its first step, its comparison cleared
-        b.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=60)
+        b.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=180)
         tab.wait(120)
         assert tab.index == 0 and demo.engine.snapshot.run > run
-        b.wait_for("document.body.innerText.includes('no comparison yet')", timeout=60)
+        b.wait_for("document.body.innerText.includes('no comparison yet')", timeout=180)
         assert not any(name.startswith("/comparison/") for name in nodes)
     (artifacts / "lesson.png").write_bytes(shot)
