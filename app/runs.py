@@ -301,12 +301,14 @@ class RunManager:
             self.store.end(rec.id, "failed", reason)
 
     def _worker(self) -> Worker:
-        with self._lock:
-            while self._idle:
-                worker = self._idle.pop()
-                if worker.alive:
-                    return worker
-        return Worker()  # spawned on first need, then kept for the next run
+        while True:
+            with self._lock:
+                worker = self._idle.pop() if self._idle else None
+            if worker is None:
+                return Worker()  # spawned on first need, then kept for the next run
+            if worker.alive:
+                return worker
+            worker.close(0.0)  # died between runs: reaped, and another one taken
 
     def _step_through(self, rec: RunRecord) -> None:
         if not self._begin(rec):
@@ -326,10 +328,11 @@ class RunManager:
             return
         finally:
             with self._lock:
-                if worker.alive and self._open:
+                kept = worker.alive and self._open
+                if kept:
                     self._idle.append(worker)
-                else:
-                    worker.close(1.0)
+            if not kept:
+                worker.close(1.0)
         with self._lock:
             rec.stored = finished is not None
             rec.result = None if rec.stored else outcome.result  # a stored one is read from the store
