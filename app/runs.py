@@ -185,6 +185,7 @@ class RunManager:
 
     def start(self) -> None:
         """Remove what is past its age, then start the queued runs (in order)."""
+        machine()  # read once here (a git call), not under the lock when the first run starts
         with self._lock:
             self._open = True
             self._expire()
