@@ -392,8 +392,7 @@ class LessonsTab:
             if rec.status == "done":
                 self.show(rec.comparison())
             else:
-                errors = "; ".join(r.error for r in rec.runs if r.error)
-                self.cmp_text.content = f"comparison {rec.status}: {errors}"
+                self.cmp_text.content = f"comparison {rec.status}: {rec.describe()['reason']}"
 
     def show(self, cmp: Comparison) -> None:
         """Draw a finished comparison: trajectories in the 3-D view, paths, curves with a legend."""

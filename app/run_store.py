@@ -42,7 +42,6 @@ import numpy as np
 from dvs_core.cli import output_folder
 
 INTERRUPTED = "the server stopped during the run"
-_ID = re.compile(r"r([1-9][0-9]{0,17})")
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -83,10 +82,16 @@ def default_data_dir() -> Path:
     return Path(base) / "dvs"
 
 
+def numbered(prefix: str, text: str) -> int | None:
+    """The row number in an id made of ``prefix`` and a row number (``r17`` → 17), else None: the
+    one form of text a store takes for an id."""
+    m = re.fullmatch(rf"{prefix}([1-9][0-9]{{0,17}})", text)
+    return int(m.group(1)) if m else None
+
+
 def run_seq(run_id: str) -> int | None:
     """The row number of a run id this store could have made (``r17`` → 17), else None."""
-    m = _ID.fullmatch(run_id)
-    return int(m.group(1)) if m else None
+    return numbered("r", run_id)
 
 
 @dataclass(frozen=True)

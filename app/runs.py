@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -141,7 +142,9 @@ class RunManager:
     (None: no quota), runs ended more than ``max_age_s`` ago removed (None: kept).  Queued runs start
     once :meth:`start` has been called (a store's queued runs resume then).  ``figures``: the workers
     draw each run's FIGURES as it ends (a request for them never waits on matplotlib); off for runs
-    whose figures nobody asks for (a comparison's variants)."""
+    whose figures nobody asks for (a comparison's variants).  ``store_type``: the store's class (one
+    with tables of its own, app.comparison_store).  ``on_result(record, result)`` is called in the
+    run's thread with the whole result of every run that ends done, before the record says so."""
 
     def __init__(
         self,
@@ -153,6 +156,8 @@ class RunManager:
         max_age_s: float | None = None,
         max_queued: int = MAX_QUEUED,
         figures: bool = True,
+        store_type: type[RunStore] = RunStore,
+        on_result: Callable[[RunRecord, RunResult], None] | None = None,
     ) -> None:
         if max_active < 1 or (max_stored is not None and max_stored < 1):
             raise ValueError(
@@ -162,7 +167,8 @@ class RunManager:
             raise ValueError("a disk quota needs a data folder (--data DIR)")
         self.max_active, self.max_stored, self.max_queued = max_active, max_stored, max_queued
         self.quota_bytes, self.max_age_s, self.figures = quota_bytes, max_age_s, figures
-        self.store = RunStore(data_dir) if data_dir is not None else None
+        self.on_result = on_result
+        self.store = store_type(data_dir) if data_dir is not None else None
         self._runs: dict[str, RunRecord] = {}
         self._queue: deque[RunRecord] = deque()
         for row in self.store.rows() if self.store is not None else ():
@@ -318,7 +324,7 @@ class RunManager:
         try:
             outcome = worker.run(
                 rec.scenario,
-                figures=self.figures or self.store is not None,  # a stored run keeps them
+                figures=self.figures,
                 on_step=lambda k: setattr(rec, "step", k),
                 cancel=rec.cancel,
             )
@@ -334,6 +340,8 @@ class RunManager:
                     self._idle.append(worker)
             if not kept:
                 worker.close(1.0)
+        if self.on_result is not None and not outcome.cancelled:
+            self.on_result(rec, outcome.result)
         with self._lock:
             rec.stored = finished is not None
             rec.result = None if rec.stored else outcome.result  # a stored one is read from the store
@@ -405,6 +413,19 @@ class RunManager:
         if self.store is not None:
             self.store.delete(rec.id)
 
+    def cancel(self, run_id: str, reason: str) -> None:
+        """End a queued run as cancelled with ``reason`` (kept, unlike :meth:`delete`), or stop a
+        running one."""
+        with self._lock:
+            rec = self._runs[run_id]
+            queued = rec.status == "queued"
+            if queued:
+                self._queue.remove(rec)
+                rec.status, rec.error, rec.finished = "cancelled", reason, time.time()
+        rec.cancel.set()
+        if queued and self.store is not None:
+            self.store.end(rec.id, "cancelled", reason)
+
     def _finished(self, run_id: str) -> RunRecord:
         rec = self.get(run_id)
         if not rec.has_result:
@@ -428,14 +449,14 @@ class RunManager:
         if name not in FIGURES:
             raise KeyError(f"no figure {name!r}; choose from {', '.join(FIGURES)}")
         rec = self._finished(run_id)
+        if not self.figures:
+            raise KeyError(f"run {run_id} was run without figures")
         if rec.result is None:
             assert self.store is not None  # has_result without a result: stored
             try:
                 return self.store.figure(rec.id, name)
             except FileNotFoundError:  # deleted meanwhile
                 raise KeyError(f"no scripted run {run_id!r}") from None
-        if name not in rec.figures:
-            raise KeyError(f"run {run_id} was run without figures")
         return rec.figures[name]
 
     def close(self, timeout: float = 2.0) -> None:

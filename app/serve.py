@@ -20,7 +20,8 @@ import uvicorn
 from dvs_core.scenarios import load_scenario
 
 from .api import create_app
-from .compare import manager_for
+from .compare import IN_MEMORY_DEFAULT as COMPARISONS_IN_MEMORY
+from .compare import ComparisonManager, manager_for
 from .engine import Engine
 from .http_limits import REQUEST_TIMEOUT, bounded_h11
 from .runs import RunManager
@@ -90,18 +91,30 @@ class Demo:
             quota_bytes=quota_bytes,
             max_age_s=max_age_s,
         )
+        try:  # comparisons beside them, in a folder of their own
+            self.comparisons = ComparisonManager(
+                max_stored=None if data_dir is not None else COMPARISONS_IN_MEMORY,
+                data_dir=None if data_dir is None else data_dir / "comparisons",
+                quota_bytes=quota_bytes,
+                max_age_s=max_age_s,
+            )
+        except BaseException:
+            self.runs.close()
+            raise
         try:
             # both ports are checked before anything is built: viser would move to the next free port
             # without a word, and a bind error of uvicorn's would end its thread, not the start
             listening_socket(host, viser_port, "browser view").close()
             self._api_socket = listening_socket(host, api_port, "REST API")
         except BaseException:
+            self.comparisons.close()
             self.runs.close()  # releases the data folder
             raise
         try:
             self.host = host
             self.policy = Policy.for_bind(host, token, allow_hosts)
             self.engine = Engine(sc, rate=rate, defaults=overrides)
+            manager_for(self.engine, self.comparisons)  # the REST API's and the Lessons tab's
             with guarded_websockets(self.policy):
                 self.viewer = Viewer(
                     self.engine, host=host, port=viser_port, view_hz=view_hz, scene_hz=scene_hz
@@ -111,6 +124,7 @@ class Demo:
                 raise ValueError(f"port {viser_port} (browser view) is already in use on {host}")
         except BaseException:
             self._api_socket.close()
+            self.comparisons.close()
             self.runs.close()
             raise
         self.viewer_url = f"http://{host}:{viser_port}"
@@ -151,7 +165,7 @@ class Demo:
         (≈ 5 s at most)."""
         self.http.should_exit = True
         self.runs.close(timeout=2.0)
-        manager_for(self.engine).close(timeout=1.0)
+        self.comparisons.close(timeout=1.0)
         self.engine.close(timeout=2.0)
         if self._http_thread.is_alive():
             self._http_thread.join(2.0)

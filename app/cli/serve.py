@@ -13,7 +13,9 @@ Scripted runs (POST /runs, POST /runs/batch) are kept in --data DIR (runs.sqlite
 that their results outlive the server; --workers of them step at once, the others wait queued (and
 resume after a restart).  Retention is stated, never silent: past --quota MB of store a new run is
 refused (507) until some are deleted; with --max-age DAYS the runs that ended longer ago are removed,
-each removal printed.  `dvs runs list|show|export` reads the same folder.
+each removal printed.  `dvs runs list|show|export` reads the same folder.  Comparisons (POST
+/comparisons, the Lessons tab's) are kept beside them in DIR/comparisons, under the same quota (each
+store its own) and age.
 
 Ctrl-C or SIGTERM stops the loop, the servers and any scripted runs within a few seconds (the ports
 are free again), then exits 0.
@@ -148,7 +150,10 @@ def _print_retention(demo: Demo) -> None:
     """Where scripted runs are kept and for how long: the retention is stated, never silent."""
     runs = demo.runs
     if runs.store is None:
-        print(f"dvs serve: scripted runs in memory only (at most {runs.max_stored}; --data DIR keeps them)")
+        print(
+            f"dvs serve: scripted runs and comparisons in memory only (at most {runs.max_stored} and "
+            f"{demo.comparisons.max_stored}; --data DIR keeps them)"
+        )
         return
     days = None if runs.max_age_s is None else runs.max_age_s / 86400
     age = "kept until deleted" if days is None else f"removed {days:g} days after they end"
@@ -156,7 +161,7 @@ def _print_retention(demo: Demo) -> None:
     used = runs.store.used_bytes()
     print(
         f"dvs serve: scripted runs in {runs.store.folder} ({used / 1e6:.1f} of {runs.quota_bytes / 1e6:g} MB "
-        f"quota, {age}, {runs.max_active} at once)",
+        f"quota, {age}, {runs.max_active} at once); comparisons in {runs.store.folder / 'comparisons'}",
         flush=True,
     )
 

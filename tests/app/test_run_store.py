@@ -90,21 +90,55 @@ def test_a_new_manager_serves_the_stored_run_unchanged(tmp_path, small):
     third.close()
 
 
-def test_a_killed_server_keeps_its_finished_runs_and_marks_the_cut_one_interrupted(tmp_path, spawn, small):
+def comparison(overrides: dict) -> dict:
+    """A two-variant comparison request of the plane with ``overrides``."""
+    variants = [{"name": "planned"}, {"name": "(20)", "overrides": {"control.law": "proportional"}}]
+    return {"scenario": "plane", "overrides": overrides, "variants": variants}
+
+
+def drawings(api: httpx.Client, comparison_id: str) -> list[bytes]:
+    """A comparison's figure and CSV, as served."""
+    return [
+        api.get(f"/comparisons/{comparison_id}/{name}").content for name in ("figure.png", "telemetry.csv")
+    ]
+
+
+def test_a_killed_server_keeps_its_finished_work_and_marks_the_cut_work_interrupted(tmp_path, spawn, small):
+    """Runs and comparisons alike: what ended before a SIGKILL is served the same, byte for byte."""
     server = spawn(data=tmp_path)
     with httpx.Client(base_url=server.api, timeout=60) as api:
         first = api.post("/runs", json={"overrides": {**small, **SHORT}}).json()
+        made = api.post("/comparisons", json=comparison({**small, **SHORT})).json()
         done = wait_run(api, first["id"])
         assert done["status"] == "done" and done["stored"], done
         csv = api.get(f"/runs/{first['id']}/telemetry", params={"format": "csv"}).content
         figures = {n: api.get(f"/runs/{first['id']}/figures/{n}.png").content for n in FIGURES}
+        compared = wait_for(
+            lambda: (c := api.get(f"/comparisons/{made['id']}").json())["status"] != "running" and c,
+            "the comparison",
+        )
+        assert compared["status"] == "done", compared
+        drawn = [
+            api.get(f"/comparisons/{made['id']}/{name}").content for name in ("figure.png", "telemetry.csv")
+        ]
         second = api.post("/runs", json={"overrides": {**small, **LONG}}).json()
+        lasting = api.post("/comparisons", json=comparison({**small, **LONG})).json()
         wait_for(lambda: api.get(f"/runs/{second['id']}").json()["step"] > 0, "the long run to step")
+        wait_for(
+            lambda: all(v["step"] > 0 for v in api.get(f"/comparisons/{lasting['id']}").json()["variants"]),
+            "the long comparison to step",
+        )
     server.proc.kill()  # SIGKILL: no clean-up of any kind
     server.proc.wait(timeout=30)
 
     again = spawn(data=tmp_path)
     with httpx.Client(base_url=again.api, timeout=60) as api:
+        kept = {c["id"]: c for c in api.get("/comparisons").json()}
+        assert kept[made["id"]] == compared
+        assert drawings(api, made["id"]) == drawn
+        cut_short = kept[lasting["id"]]
+        assert cut_short["status"] == "interrupted" and cut_short["reason"] == INTERRUPTED, cut_short
+        assert api.get(f"/comparisons/{lasting['id']}/figure.png").status_code == 409
         listed = {r["id"]: r for r in api.get("/runs").json()}
         assert listed[first["id"]] == done
         assert api.get(f"/runs/{first['id']}/telemetry", params={"format": "csv"}).content == csv
