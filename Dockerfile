@@ -11,7 +11,7 @@
 # host's (the ones the students type) and set a token:
 #   docker run --rm -p 8080:8080 -p 8000:8000 -e DVS_ALLOW_HOSTS=192.168.1.5,laptop.local \
 #       -e DVS_TOKEN=... dvs
-# Scripted runs are kept in /data (a volume): give it a name to keep them across containers,
+# Scripted runs and comparisons are kept in /data (a volume): name it to keep them across containers,
 #   docker run ... -v dvs-data:/data dvs
 FROM python:3.11-slim
 
