@@ -42,7 +42,11 @@ def listening_socket(host: str, port: int, what: str) -> socket.socket:
     if not 1 <= port <= 65535:
         raise ValueError(f"the {what} port must be 1-65535, got {port}")
     bare = host.strip("[]")
-    sock = socket.socket(socket.AF_INET6 if ":" in bare else socket.AF_INET, socket.SOCK_STREAM)
+    # the protocol named, as getaddrinfo would give it: asyncio turns Nagle's algorithm off only on
+    # sockets whose proto is TCP, and without that each answer on a kept-alive connection waited for
+    # the client's delayed ACK
+    family = socket.AF_INET6 if ":" in bare else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's servers do
     try:
         sock.bind((bare, port))

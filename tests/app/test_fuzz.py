@@ -34,7 +34,9 @@ def fuzz(api: str, report: Path, examples: int = FUZZ_EXAMPLES, seed: int = 1) -
 
 @pytest.mark.slow
 def test_schemathesis_finds_no_failure(spawn, tmp_path):
-    server = spawn()
+    # few scripted runs at once and few kept: the fuzz tests the answers, and runs it started beside
+    # it would take the cores its requests are answered on
+    server = spawn("--workers", "1", "--max-stored", "2")
     out = fuzz(server.api, tmp_path / "fuzz.json")
     log = server.stop()
     report = json.loads((tmp_path / "fuzz.json").read_text())
