@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import io
 import socket
 import subprocess
 import sys
@@ -20,19 +22,32 @@ def test_dvs_offers_serve_on_top_of_every_library_command():
         assert module.startswith("app.cli." if module.startswith("app") else "dvs_core.cli.")
 
 
-def dvs(*args: str) -> subprocess.CompletedProcess:
+def dvs_process(*args: str) -> subprocess.CompletedProcess:
     """`python -m app.cli ARGS` (this checkout's code, as the helpers and tests run it)."""
     cmd = [sys.executable, "-m", "app.cli", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
 
 
+def dvs(*args: str) -> subprocess.CompletedProcess:
+    """`dvs ARGS` run by the same ``main`` in this process, its exit code and what it printed (an
+    exception would fail the test as a traceback would; a process start per case is seconds)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse's own exits
+            code = exc.code if isinstance(exc.code, int) else 2
+    return subprocess.CompletedProcess(["dvs", *args], code, out.getvalue(), err.getvalue())
+
+
 def test_python_m_app_cli_lists_the_commands_and_dispatches():
-    proc = dvs("--help")
+    proc = dvs_process("--help")
     assert proc.returncode == 0, proc.stderr
     for name in COMMANDS:
         assert f"  {name} " in proc.stdout, name
-    bad = dvs("nope")
+    bad = dvs_process("nope")
     assert bad.returncode == 2 and "invalid choice: 'nope'" in bad.stderr
+    _one_line_error(dvs_process("run", "plane", "--nope"), "dvs run: unrecognized arguments: --nope")
 
 
 def test_each_command_refuses_bad_arguments_with_exit_code_2(capsys):
