@@ -20,7 +20,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from dvs_core.association.predictions import F64, Predictions
 
@@ -35,6 +34,10 @@ def chi2_threshold(gate: float, dof: int) -> float:
     """Gate on d²: the ``gate`` quantile of the chi² distribution with ``dof`` degrees of freedom."""
     if not 0.0 < gate < 1.0:
         raise ValueError(f"gate must be a probability in (0, 1), got {gate}")
+    # imported on first use: scipy.stats takes longer to import than the rest of the library, and
+    # only the feature-based estimator gates (every process a run or a server starts imports this)
+    from scipy.stats import chi2
+
     return float(chi2.ppf(gate, dof))
 
 

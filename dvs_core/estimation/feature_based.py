@@ -36,7 +36,6 @@ from functools import partial
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from dvs_core.association import Association, Method, Predictions, associate, chi2_threshold
 from dvs_core.camera import Camera, SharedCamera
@@ -496,6 +495,8 @@ def _separated(kp: Sequence[cv2.KeyPoint], radius: float) -> list[int]:
     SIFT reports several orientations (and nearby scales) at one location; such twins would be
     ambiguous predictions that no association can tell apart.
     """
+    from scipy.spatial import cKDTree  # on first use: only this estimator needs scipy at all
+
     pts = np.array([k.pt for k in kp], dtype=float).reshape(-1, 2)
     neighbours: list[list[int]] = [[] for _ in kp]
     for i, j in cKDTree(pts).query_pairs(radius) if len(kp) else ():
