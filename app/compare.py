@@ -133,7 +133,9 @@ class ComparisonRecord:
 
 
 class ComparisonManager:
-    """Comparisons over a RunManager of their own: all variants of one comparison run at once.
+    """Comparisons over a RunManager of their own: ``max_active`` variants step at once, in worker
+    processes (by default as many as a comparison has variants; ``dvs serve`` gives its --workers,
+    so that comparisons do not take more cores than scripted runs may).
 
     Given a ``data_dir``, they are kept in a :class:`ComparisonStore` there with their variants' runs
     (the same ``quota_bytes`` and ``max_age_s`` as scripted runs): a new manager on the folder lists
@@ -152,7 +154,7 @@ class ComparisonManager:
     ) -> None:
         self.runs = RunManager(
             max_active=max_active,
-            max_stored=None if max_stored is None else max_active * max_stored,
+            max_stored=None if max_stored is None else MAX_VARIANTS * max_stored,
             data_dir=data_dir,
             quota_bytes=quota_bytes,
             max_age_s=max_age_s,

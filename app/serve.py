@@ -97,6 +97,7 @@ class Demo:
         )
         try:  # comparisons beside them, in a folder of their own
             self.comparisons = ComparisonManager(
+                max_active=max_runs,
                 max_stored=None if data_dir is not None else COMPARISONS_IN_MEMORY,
                 data_dir=None if data_dir is None else data_dir / "comparisons",
                 quota_bytes=quota_bytes,

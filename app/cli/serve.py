@@ -119,7 +119,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         type=int,
         default=2,
         metavar="N",
-        help="scripted runs that step at once; the others wait queued (default 2)",
+        help="scripted runs (and comparison variants) that step at once; the others wait queued (default 2)",
     )
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"

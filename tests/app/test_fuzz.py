@@ -34,9 +34,9 @@ def fuzz(api: str, report: Path, examples: int = FUZZ_EXAMPLES, seed: int = 1) -
 
 @pytest.mark.slow
 def test_schemathesis_finds_no_failure(spawn, tmp_path):
-    # few scripted runs at once and few kept: the fuzz tests the answers, and runs it started beside
-    # it would take the cores its requests are answered on
-    server = spawn("--workers", "1", "--max-stored", "2")
+    # the default set-up (a store), with a quota that a few runs and comparisons fill: the fuzz tests
+    # the answers (507 past it), and runs it started beside it would take the cores it is answered on
+    server = spawn("--workers", "1", "--max-stored", "2", "--quota", "1", data=tmp_path / "data")
     out = fuzz(server.api, tmp_path / "fuzz.json")
     log = server.stop()
     report = json.loads((tmp_path / "fuzz.json").read_text())
