@@ -48,8 +48,8 @@ from .runs import Busy, Full, NotReady, RunManager, RunRecord
 from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented, unprocessable
 
 TAG = "comparisons"
-IN_MEMORY = 5  # drawn comparisons whose whole results stay in memory (with a store)
-IN_MEMORY_DEFAULT = 5  # comparisons kept at most without a store
+RESULTS_KEPT = 5  # drawn comparisons whose whole results stay in memory (with a store)
+MAX_IN_MEMORY = 5  # comparisons kept at most without a store
 EXAMPLE: dict[str, Any] = {
     "scenario": "paper-fig2-saddle",
     "overrides": {"stop.max_steps": 400},
@@ -147,7 +147,7 @@ class ComparisonManager:
         self,
         *,
         max_active: int = MAX_VARIANTS,
-        max_stored: int | None = IN_MEMORY_DEFAULT,
+        max_stored: int | None = MAX_IN_MEMORY,
         data_dir: Path | None = None,
         quota_bytes: int | None = None,
         max_age_s: float | None = None,
@@ -275,7 +275,7 @@ class ComparisonManager:
         """Keep (under the lock) the results of the last few drawn comparisons in memory only: the
         store holds every figure and CSV, and the Lessons tab draws the newest from its results."""
         drawn = [c for c in self._items.values() if c.drawn and c.results and c is not newest]
-        for c in drawn[: max(0, len(drawn) - IN_MEMORY + 1)]:
+        for c in drawn[: max(0, len(drawn) - RESULTS_KEPT + 1)]:
             c.results = {}
 
     def get(self, comparison_id: str) -> ComparisonRecord:

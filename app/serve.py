@@ -20,7 +20,7 @@ import uvicorn
 from dvs_core.scenarios import load_scenario
 
 from .api import create_app
-from .compare import IN_MEMORY_DEFAULT as COMPARISONS_IN_MEMORY
+from .compare import MAX_IN_MEMORY as COMPARISONS_IN_MEMORY
 from .compare import ComparisonManager, manager_for
 from .engine import Engine
 from .http_limits import REQUEST_TIMEOUT, bounded_h11
