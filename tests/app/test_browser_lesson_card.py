@@ -67,8 +67,11 @@ def test_a_lesson_step_is_read_beside_the_panels_and_charts(api, demo):
                     "{ const r = i.getBoundingClientRect(); return [r.top, r.bottom, r.width]; }))"
                 )
             )
-            visible = [p for p in panels if p[2] > 100 and p[0] >= 0 and p[1] <= 900]
-            assert visible, panels  # an image panel is on screen with the card
+            # most of an image panel is on screen with the card: how far down the panels start
+            # depends on how many lines the status above them takes (its notice and messages vary
+            # with the run's timing)
+            images = [(top, bottom) for top, bottom, width in panels if width > 100]
+            assert any(min(bot, 900) - max(top, 0) >= 0.5 * (bot - top) for top, bot in images), panels
             charts = "[...document.querySelectorAll('.uplot')]"
             b.evaluate(f"{charts}[0].scrollIntoView()")  # the sidebar scrolled to the charts
             assert b.evaluate(f"{ON_SCREEN}({charts}[0])") and _card(b)[0]["shown"]
