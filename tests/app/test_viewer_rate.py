@@ -98,6 +98,7 @@ def _until(condition: Callable[[], bool], *, timeout: float) -> None:
 
 LASTING_HZ = 20.0  # a new step for every tick of the view (10 Hz); the budget then lasts 650 s
 LASTING_STEPS = 13_000  # 320×240 pixels × steps within the served bound (1e9)
+WATCH_PERIOD_S = 0.5  # the view's tick while the GUI-only updates are watched
 
 
 @pytest.mark.skipif(available() is None, reason="chromium is not installed")
@@ -106,7 +107,7 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
     ``view_hz``) change on the page without a 3-D redraw; the 3-D updates (at ``scene_hz``) ask for
     them."""
     viewer, eng = demo.viewer, demo.engine
-    stop = eng.snapshot.scenario.stop
+    stop, period = eng.snapshot.scenario.stop, viewer.period
     with Browser(timeout=60) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('plane ·')")
@@ -122,8 +123,13 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
             snap = eng.wait(lambda s: s.k >= 2, timeout=60)
             # the view has drawn the playing run up to that step (its scene went with its first tick)
             _until(lambda: (viewer._drawn_run, viewer._drawn_version) >= (snap.run, snap.version), timeout=30)
-            time.sleep(0.5)
-            redraws, panels, sent, _ = _watch(b, viewer, 3.0)
+            # the view's ticks spaced so that the page applies each window before the next comes,
+            # however loaded the machine: a page that falls behind drains its whole queue on a 3-D
+            # frame (viser's client), and that redraw would say nothing of the GUI-only path
+            viewer.period = WATCH_PERIOD_S
+            time.sleep(WATCH_PERIOD_S)
+            redraws, panels, sent, _ = _watch(b, viewer, 8 * WATCH_PERIOD_S)
+            viewer.period = period
             assert eng.snapshot.playing, eng.snapshot.reason
             assert sent["scene"] == 0 and sent["images"] >= 3 and sent["plots"] >= 3, sent
             assert panels >= 3  # the I and error panels went on changing on the page …
@@ -140,3 +146,4 @@ def test_while_playing_the_panels_follow_and_only_3d_updates_make_the_page_redra
             eng.rate = 0
             eng.call("update", {f"stop.{k}": v for k, v in stop.model_dump().items()})
             viewer.scene_period = 1.0 / SCENE_HZ
+            viewer.period = period
