@@ -17,7 +17,6 @@ There is one :class:`ComparisonManager` per engine (:func:`manager_for`), shared
 
 # no `from __future__ import annotations`: FastAPI reads the request model's annotations
 
-import io
 import itertools
 import sys
 import threading
@@ -42,7 +41,7 @@ from dvs_core.sim.compare import (
 )
 
 from .comparison_store import Artefact, ComparisonStore, StoredComparison
-from .run_figures import PLOT_LOCK
+from .run_figures import png_of
 from .run_store import INTERRUPTED
 from .runs import Busy, Full, NotReady, RunManager, RunRecord
 from .schemas import CSV, PNG, STRICT, Overrides, ScenarioName, documented, unprocessable
@@ -319,14 +318,7 @@ class ComparisonManager:
 
 def _drawn(cmp: Comparison) -> tuple[bytes, bytes]:
     """The comparison's figure (PNG) and CSV (UTF-8)."""
-    import matplotlib.pyplot as plt
-
-    with PLOT_LOCK:
-        fig = cmp.figure()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches="tight")
-        plt.close(fig)
-    return buf.getvalue(), cmp.csv_text().encode()
+    return png_of(cmp.figure), cmp.csv_text().encode()
 
 
 _MANAGERS: "weakref.WeakKeyDictionary[Any, ComparisonManager]" = weakref.WeakKeyDictionary()

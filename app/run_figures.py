@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import io
 import threading
-from typing import Literal, get_args
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Literal, get_args
 
 from dvs_core.sim import RunResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 FigureName = Literal["figure", "errors"]  # paper_figure (Fig. 2 layout), error_figure (Fig. 3 (f)-(g) style)
 FIGURES: tuple[FigureName, ...] = get_args(FigureName)
@@ -15,13 +19,18 @@ PLOT_LOCK = threading.Lock()  # matplotlib's pyplot state is not thread-safe
 
 def render_figure(result: RunResult, name: str) -> bytes:
     """PNG bytes of figure ``name`` (one of FIGURES) of ``result``."""
-    import matplotlib.pyplot as plt
-
     from dvs_core.sim.figures import error_figure, paper_figure
 
     make = {"figure": paper_figure, "errors": error_figure}[name]
+    return png_of(lambda: make(result))
+
+
+def png_of(draw: Callable[[], Figure]) -> bytes:
+    """PNG bytes of the figure ``draw`` makes (under PLOT_LOCK; the figure is closed after)."""
+    import matplotlib.pyplot as plt
+
     with PLOT_LOCK:
-        fig = make(result)
+        fig = draw()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", bbox_inches="tight")
         plt.close(fig)
