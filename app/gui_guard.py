@@ -12,7 +12,8 @@ from the network like a REST body, and the Host/Origin checks (app.security) say
 :func:`guard_gui_updates` puts a check in front of viser's handlers, on the server's websocket and
 on each client connection (whose ``client.gui`` registers handlers of its own).  The widget is
 looked up when the message comes, so widgets added later (a comparison's) are covered.  A refused
-message changes nothing, calls no callback, and costs one warning line in the log.
+message changes nothing, calls no callback, and costs one warning line in the log.  With a presenter
+(app.presenter), a watcher's GUI messages are all refused.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ MAX_TEXT = 1000  # characters of a text input
 SHOWN = 80  # characters of a refused value quoted in the log
 
 Check = Callable[[Any, Any], str | None]  # (widget, value) → why the value is refused, or None
+Drives = Callable[[ClientId], bool]  # whether a viewer connection may change the run (app.presenter)
+WATCHING = "this viewer watches: the presenter drives the run"
 
 
 def _shown(value: Any) -> str:
@@ -166,14 +169,17 @@ def _concerns(gui: GuiApi, client_id: ClientId, uuid: Any) -> bool:
     return _holds(gui, uuid)
 
 
-def _checked(gui: GuiApi, original: Callable[..., Any], guarded: Guarded) -> Callable[..., Any]:
-    """``original`` (viser's handler on ``gui``) behind the check of ``guarded``."""
+def _checked(
+    gui: GuiApi, original: Callable[..., Any], guarded: Guarded, drives: Drives
+) -> Callable[..., Any]:
+    """``original`` (viser's handler on ``gui``) behind the check of ``guarded``, for the viewers
+    that ``drives``."""
 
     async def handler(client_id: ClientId, message: Any) -> None:
         if not _concerns(gui, client_id, getattr(message, guarded.widget_field)):
             return  # another scope's widget: checked there
         try:
-            why = guarded.refusal(gui, message)
+            why = guarded.refusal(gui, message) if drives(client_id) else WATCHING
         except Exception as exc:  # a message of an unforeseen shape: refused, not passed unchecked
             why = f"unreadable ({type(exc).__name__})"
         if why is not None:
@@ -186,7 +192,7 @@ def _checked(gui: GuiApi, original: Callable[..., Any], guarded: Guarded) -> Cal
     return handler
 
 
-def _guard(interface: WebsockMessageHandler) -> int:
+def _guard(interface: WebsockMessageHandler, drives: Drives) -> int:
     """Put the checks in front of every viser GUI handler registered on ``interface`` (the server's
     websocket or one client connection); the number of handlers guarded."""
     count = 0
@@ -195,27 +201,27 @@ def _guard(interface: WebsockMessageHandler) -> int:
             gui = getattr(original, "__self__", None)
             if isinstance(gui, GuiApi) and getattr(original, "__func__", None) is guarded.handler:
                 interface.unregister_handler(kind, original)
-                interface.register_handler(kind, _checked(gui, original, guarded))
+                interface.register_handler(kind, _checked(gui, original, guarded, drives))
                 count += 1
     return count
 
 
-def guard_gui_updates(server: viser.ViserServer) -> None:
+def guard_gui_updates(server: viser.ViserServer, drives: Drives) -> None:
     """Check every GUI message of ``server``'s viewers against its widget before viser applies it,
-    and refuse share-URL requests (a viewer must not publish the server on the internet).
+    refuse every GUI message of a viewer that does not ``drives`` (a watcher, app.presenter), and
+    refuse share-URL requests (a viewer must not publish the server on the internet).
 
     Call once, after the ViserServer is created; it covers widgets added at any time and every
     client connection opened afterwards.  Raises RuntimeError if viser's handlers are not where
     this viser version keeps them (a viser that changed them must not run unguarded)."""
     websock = server._websock_server
-    if _guard(websock) != len(GUARDED):
+    if _guard(websock, drives) != len(GUARDED):
         raise RuntimeError("viser's GUI message handlers were not found: the viewer would be unguarded")
     websock.unregister_handler(_messages.ShareUrlRequest)
+
+    def guard_connection(connection: WebsockClientConnection) -> None:
+        _guard(connection, drives)  # the checks on a new connection's ``client.gui`` handlers
+
     # viser builds a client's ``client.gui`` (with its own handlers) in its connect callback, which
     # runs before this one, and both run before the connection's first message is read
-    websock.on_client_connect(_guard_connection)
-
-
-def _guard_connection(connection: WebsockClientConnection) -> None:
-    """The checks on a new client connection (its ``client.gui``'s handlers)."""
-    _guard(connection)
+    websock.on_client_connect(guard_connection)

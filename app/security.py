@@ -11,8 +11,9 @@
   ``max_body`` bytes (else 413): a cross-site HTML form can send neither.
 * **Token** — optional (``dvs serve --token`` or the DVS_TOKEN environment variable), for a bind
   beyond loopback: every REST request but the docs must carry ``Authorization: Bearer <token>`` (401).
-  The browser view cannot send one (viser's client has no such option); it keeps the Host/Origin
-  checks only.
+  The browser view cannot send one (viser's client has no such option): with a token, only the
+  views opened with the presenter's link (``?key=TOKEN``) drive the run, the others watch
+  (app.presenter).
 
 viser has no option for Origin or Host checks, so :func:`guarded_websockets` wraps the handshake hook
 (``process_request``) of the websockets server viser starts.
@@ -24,7 +25,7 @@ import hmac
 import json
 import re
 import socket
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from http import HTTPStatus
@@ -192,10 +193,14 @@ class Guard:
 
 
 # ------------------------------------------------------------------------------ viser's websocket
+Page = Callable[[Any, Any], Any]  # (connection, request) → a response of its own, or None
+
+
 @contextmanager
-def guarded_websockets(policy: Policy) -> Iterator[None]:
+def guarded_websockets(policy: Policy, page: Page | None = None) -> Iterator[None]:
     """Within the block, websockets servers (viser's) check :class:`Policy` in their handshake:
-    Host on every request, Origin on every websocket.  Start the ViserServer inside it."""
+    Host on every request, Origin on every websocket; then ``page`` may answer a request that passed
+    (the presenter's link, app.presenter).  Start the ViserServer inside it."""
     import websockets.asyncio.server as wss
 
     real = wss.serve
@@ -210,6 +215,9 @@ def guarded_websockets(policy: Policy) -> Iterator[None]:
             refused = policy.refuse(request.path, headers, token=False, origin=websocket)
             if refused:
                 return connection.respond(HTTPStatus(refused[0]), refused[1] + "\n")
+            answer = page(connection, request) if page else None
+            if answer is not None:
+                return answer
             return process_request(connection, request) if process_request else None
 
         return real(*args, process_request=check, **kwargs)

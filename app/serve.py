@@ -24,6 +24,7 @@ from .compare import MAX_IN_MEMORY as COMPARISONS_IN_MEMORY
 from .compare import ComparisonManager, manager_for
 from .engine import Engine
 from .http_limits import REQUEST_TIMEOUT, bounded_h11
+from .presenter import Roles
 from .runs import RunManager
 from .security import Policy, guarded_websockets
 from .viewer import SCENE_HZ, Viewer
@@ -120,9 +121,15 @@ class Demo:
             self.policy = Policy.for_bind(host, token, allow_hosts)
             self.engine = Engine(sc, rate=rate, defaults=overrides)
             manager_for(self.engine, self.comparisons)  # the REST API's and the Lessons tab's
-            with guarded_websockets(self.policy):
+            self.roles = Roles(token, viser_port)  # with a token, one presenter and many watchers
+            with guarded_websockets(self.policy, self.roles.page):
                 self.viewer = Viewer(
-                    self.engine, host=host, port=viser_port, view_hz=view_hz, scene_hz=scene_hz
+                    self.engine,
+                    host=host,
+                    port=viser_port,
+                    view_hz=view_hz,
+                    scene_hz=scene_hz,
+                    roles=self.roles,
                 )
             if self.viewer.server.get_port() != viser_port:  # taken between the check and viser's bind
                 self.viewer.stop()

@@ -50,6 +50,7 @@ from .lessons_gui import CARD_STYLE, LessonsTab
 from .overlay import GREEN, annotate, shrink, whole_planned_path
 from .page_keys import HELP as KEYS_HELP
 from .page_keys import install_keys
+from .presenter import Roles
 from .settings import ERROR_LABELS
 
 PANEL_WIDTH = 320  # display width of the panel images, px
@@ -213,6 +214,7 @@ class Viewer:
         port: int = 8080,
         view_hz: float = 10.0,
         scene_hz: float = SCENE_HZ,
+        roles: Roles,
     ) -> None:
         for name, hz in (("view_hz", view_hz), ("scene_hz", scene_hz)):
             if not (np.isfinite(hz) and 0 < hz <= 60):
@@ -221,9 +223,11 @@ class Viewer:
         self.period = 1.0 / view_hz
         self.scene_period = 1.0 / scene_hz
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.roles = roles
+        self.roles.attach(self.server)  # each connection's role, before any of its messages
         # before any widget exists: each GUI message is checked against its widget when it comes, so
         # the widgets built below and those added later are all covered
-        guard_gui_updates(self.server)
+        guard_gui_updates(self.server, self.roles.drives)
         install_keys(self.server)
         self.server.scene.set_up_direction("-y")
         self.server.scene.add_light_ambient("/light", intensity=0.6)

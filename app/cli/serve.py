@@ -7,7 +7,9 @@
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
 loopback, --token (or the DVS_TOKEN environment variable) makes every REST request carry
-``Authorization: Bearer TOKEN``.
+``Authorization: Bearer TOKEN``, and only the views opened with the presenter's link
+(``http://HOST:PORT/?key=TOKEN``, printed at start) drive the run: every other view watches it
+read-only, controls disabled (app.presenter).
 
 Scripted runs (POST /runs, POST /runs/batch) are kept in --data DIR (runs.sqlite and runs/<id>/), so
 that their results outlive the server; --workers of them step at once, the others wait queued (and
@@ -33,6 +35,7 @@ from pathlib import Path
 from dvs_core.cli import Parser, output_folder, port, positive
 from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_assignments
 
+from ..presenter import KEY_PARAM
 from ..run_store import default_data_dir
 from ..security import ALLOW_ENV, LOOPBACK, TOKEN_ENV, room_hosts
 from ..serve import Demo
@@ -71,7 +74,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument(
         "--token",
         default=os.environ.get(TOKEN_ENV),
-        help=f"REST requests must carry 'Authorization: Bearer TOKEN' (default: ${TOKEN_ENV}, if set)",
+        help=f"REST requests must carry 'Authorization: Bearer TOKEN', and only the view opened with "
+        f"?key=TOKEN drives the run, the others watch (default: ${TOKEN_ENV}, if set)",
     )
     p.add_argument(
         "--allow-host",
@@ -133,6 +137,12 @@ def _print_banner(demo: Demo, host: str, token: str | None) -> None:
     print(f"dvs serve: view  {demo.viewer_url}", flush=True)
     print(f"dvs serve: REST  {demo.api_url}  (OpenAPI docs: {demo.api_url}/docs)", flush=True)
     _print_retention(demo)
+    if token:
+        print(
+            f"dvs serve: presenter: {demo.viewer_url}/?{KEY_PARAM}={token}  (drives the run; every other "
+            "view watches read-only)",
+            flush=True,
+        )
     if host.strip("[]") in LOOPBACK:
         return
     for name in room_hosts(host):

@@ -97,11 +97,13 @@ class Served:
         self.proc = subprocess.Popen(
             cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
         )
+        token = args[args.index("--token") + 1] if "--token" in args else None
+        auth = {"Authorization": f"Bearer {token}"} if token else {}
         deadline = time.monotonic() + 90
         while True:
             assert self.proc.poll() is None, self.proc.stdout.read()
             try:
-                httpx.get(f"{self.api}/state", timeout=2).raise_for_status()
+                httpx.get(f"{self.api}/state", headers=auth, timeout=2).raise_for_status()
                 return
             except httpx.TransportError:
                 assert time.monotonic() < deadline, "dvs serve did not answer"

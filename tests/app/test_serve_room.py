@@ -54,3 +54,15 @@ def test_dvs_serve_on_every_interface_answers_the_room_and_prints_its_urls(spawn
     shown = f"[{student}]" if ":" in student else student
     assert f"dvs serve: for the class: http://{shown}:{view}  (REST http://{shown}:{api})" in out, out
     assert "warning: served beyond loopback without a token" in out
+
+
+def test_dvs_serve_with_a_token_prints_the_presenter_link_and_no_warning(spawn):
+    served = spawn("--host", "0.0.0.0", "--token", "class-key")
+    api, view = served.ports
+    link = httpx.get(f"http://127.0.0.1:{view}/?key=class-key", timeout=30)
+    assert link.status_code == 303 and link.headers["location"] == "/"
+    assert httpx.get(f"http://127.0.0.1:{api}/state", timeout=30).status_code == 401  # REST wants it too
+    out = served.stop()
+    presenter = f"dvs serve: presenter: http://0.0.0.0:{view}/?key=class-key  (drives the run; every"
+    assert presenter in out, out
+    assert "without a token" not in out

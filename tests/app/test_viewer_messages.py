@@ -42,14 +42,18 @@ CAMERA = {  # what a browser sends first: viser runs a widget's callbacks only f
 
 
 @contextmanager
-def viewer_socket(demo: Any) -> Iterator[wsc.ClientConnection]:
-    """A websocket to the viewer, opened as a script would (no Origin), that has announced its
-    camera; the scene it receives is kept unread (no size or queue limit: the server never waits)."""
+def viewer_socket(demo: Any, cookie: str | None = None) -> Iterator[wsc.ClientConnection]:
+    """A websocket to the viewer, opened as a script would (no Origin, the Cookie header ``cookie``
+    if given), that has announced its camera; the scene it receives is kept unread (no size or queue
+    limit: the server never waits)."""
     url = demo.viewer_url.replace("http", "ws", 1)
     proto = [f"viser-v{viser.__version__}"]
     server = demo.viewer.server
     known = set(server.get_clients())
-    with wsc.connect(url, subprotocols=proto, max_size=None, max_queue=None, open_timeout=30) as ws:
+    headers = {} if cookie is None else {"Cookie": cookie}
+    with wsc.connect(
+        url, subprotocols=proto, max_size=None, max_queue=None, open_timeout=30, additional_headers=headers
+    ) as ws:
         send(ws, "ViewerCameraMessage", **CAMERA)
         until(lambda: bool(set(server.get_clients()) - known), "the viewer is a connected client")
         yield ws
