@@ -11,6 +11,7 @@
 # host's (the ones the students type) and set a token:
 #   docker run --rm -p 8080:8080 -p 8000:8000 -e DVS_ALLOW_HOSTS=192.168.1.5,laptop.local \
 #       -e DVS_TOKEN=... dvs
+# The lecturer opens http://192.168.1.5:8080/?key=<the token> and drives; the class watches.
 # Scripted runs and comparisons are kept in /data (a volume): name it to keep them across containers,
 #   docker run ... -v dvs-data:/data dvs
 FROM python:3.11-slim
