@@ -14,6 +14,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.cli.serve", "start the demonstrator: engine thread + viser view + REST API"),
     "runs": ("app.cli.runs", "list, show and export the scripted runs a dvs serve keeps (its --data)"),
     **LIBRARY_COMMANDS,
+    "bench": (
+        "app.cli.bench",
+        "benchmarks: render, registration, generalisation, loop, association, features, viewers, all",
+    ),
 }
 
 

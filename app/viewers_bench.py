@@ -1,0 +1,304 @@
+"""``dvs bench viewers``: what the server pays per viewer — the presenter's loop rate with 0, 1, 10 and
+N viewers, side by side.
+
+    dvs bench viewers [--n 30] [--seconds 8] [--rounds 2] [--scenario paper-fig2-saddle]
+                      [--view-hz 10] [--scene-hz 1] [--set K=V ...]
+
+A viewer here is a real websocket client of viser's — its subprotocol, its camera message first as a
+browser sends, then every message the server sends read off the socket — that draws nothing: what
+the browsers of a class, on machines of their own, cost the lecturer's server.  The clients run in a
+child process (their reading is not the server's work), all in one asyncio loop.  For each count of
+viewers, each round connects them, resets and starts the live run flat out (no step budget, no
+convergence), warms up for 2 s and counts the steps for ``--seconds``; then one more client joins
+while the run plays, as a late student or a page refresh does, and the time until it holds the whole
+current state (viser's replay, ended by its ReplayDoneMessage) is taken.
+
+Reported per count (medians over rounds): the loop rate and its ratio to 0 viewers in the same run,
+the bytes per second each viewer receives, the server's resident memory (in the first round: it only
+grows) and its growth per viewer beyond the first (the first makes the server build the scene's
+messages, which the others share), the server's cores (all its threads) and the clients', and the
+late join (ms, kB).
+Goal (issue 25): at least 85 % of the 0-viewer loop rate with 30 viewers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import multiprocessing
+import os
+import sys
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+import msgspec
+import numpy as np
+import psutil
+
+from dvs_core.scenarios import add_overrides_argument, parse_assignments
+
+from .serve import Demo, free_port
+from .viewer import SCENE_HZ
+
+WARMUP_S = 2.0
+GOAL = 0.85  # of the 0-viewer loop rate, with --n viewers
+CAMERA = {  # a browser's first message: viser counts a client as connected once it has sent it
+    "wxyz": (1.0, 0.0, 0.0, 0.0),
+    "position": (0.0, 0.0, -1.0),
+    "fov": 1.0,
+    "near": 0.01,
+    "far": 100.0,
+    "image_height": 800,
+    "image_width": 1280,
+    "look_at": (0.0, 0.0, 0.0),
+    "up_direction": (0.0, -1.0, 0.0),
+}
+REPLAY_DONE = b"ReplayDoneMessage"  # the type name viser puts at the end of a joining client's replay
+
+
+# ------------------------------------------------------------------------ the clients (child process)
+class _Clients:
+    """N viewer connections in one asyncio loop; each reads every message and counts its bytes."""
+
+    def __init__(self) -> None:
+        self.sockets: list[Any] = []
+        self.tasks: list[asyncio.Task[None]] = []
+        self.bytes = 0
+        self.messages = 0
+
+    @staticmethod
+    async def _open(url: str) -> Any:
+        import viser
+        import websockets.asyncio.client as wsc
+
+        ws = await wsc.connect(
+            url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, compression=None  # type: ignore[list-item]
+        )
+        await ws.send(msgspec.msgpack.encode({"type": "ViewerCameraMessage", **CAMERA}))
+        return ws
+
+    async def _read(self, ws: Any) -> None:
+        async for message in ws:
+            self.bytes += len(message)
+            self.messages += 1
+
+    async def connect(self, url: str, n: int) -> None:
+        self.sockets = list(await asyncio.gather(*(self._open(url) for _ in range(n))))
+        self.tasks = [asyncio.create_task(self._read(ws)) for ws in self.sockets]
+
+    async def close(self) -> None:
+        await asyncio.gather(*(ws.close() for ws in self.sockets), return_exceptions=True)
+        await asyncio.gather(*self.tasks, return_exceptions=True)
+        self.sockets, self.tasks = [], []
+
+    async def join(self, url: str) -> tuple[float, int]:
+        """One more client: seconds from connecting until its replay of the current state is whole,
+        and the bytes of that replay."""
+        import zstandard
+
+        t0 = time.perf_counter()
+        ws = await self._open(url)
+        unzip, size = zstandard.ZstdDecompressor(), 0
+        try:
+            async for message in ws:
+                size += len(message)
+                inner, packed = (int.from_bytes(message[i : i + 8], "little") for i in (0, 8))
+                if REPLAY_DONE in unzip.decompress(message[16 : 16 + packed], max_output_size=inner):
+                    return time.perf_counter() - t0, size
+            raise RuntimeError("the server closed a joining viewer before its replay was whole")
+        finally:
+            await ws.close()
+
+
+def _serve_clients(pipe: Connection) -> None:
+    """The child process: run the parent's commands (connect N, read the counters, join, close)."""
+
+    async def main() -> None:
+        clients = _Clients()
+        loop = asyncio.get_running_loop()
+        while True:
+            command, *args = await loop.run_in_executor(None, pipe.recv)
+            if command == "connect":
+                await clients.connect(*args)
+                pipe.send(len(clients.sockets))
+            elif command == "read":
+                pipe.send((clients.bytes, clients.messages))
+            elif command == "join":
+                pipe.send(await clients.join(*args))
+            elif command == "close":
+                await clients.close()
+                pipe.send(0)
+            else:
+                await clients.close()
+                return
+
+    asyncio.run(main())
+
+
+class ClientProcess:
+    """The viewers' child process, driven over a pipe."""
+
+    def __init__(self) -> None:
+        context = multiprocessing.get_context("spawn")  # no copy of the server's threads
+        self._pipe, child = context.Pipe()
+        self.process = context.Process(target=_serve_clients, args=(child,), daemon=True)
+        self.process.start()
+        self.cpu = psutil.Process(self.process.pid)
+
+    def ask(self, *command: Any) -> Any:
+        self._pipe.send(command)
+        if not self._pipe.poll(120):
+            raise RuntimeError(f"the viewer clients did not answer {command[0]!r}")
+        return self._pipe.recv()
+
+    def cpu_s(self) -> float:
+        times = self.cpu.cpu_times()
+        return times.user + times.system
+
+    def close(self) -> None:
+        if self.process.is_alive():
+            self._pipe.send(("quit",))
+            self.process.join(10)
+        if self.process.is_alive():
+            self.process.kill()
+
+
+# ------------------------------------------------------------------------------ the server (this one)
+def _wait_clients(demo: Demo, n: int, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(demo.viewer.server.get_clients()) != n:
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{n} viewers did not connect ({len(demo.viewer.server.get_clients())} did)")
+        time.sleep(0.05)
+
+
+def _round(demo: Demo, clients: ClientProcess, n: int, seconds: float) -> dict[str, float]:
+    """One round with ``n`` viewers: loop rate, bytes per viewer, memory, cores, a late join."""
+    me, eng = psutil.Process(), demo.engine
+    url = demo.viewer_url.replace("http", "ws", 1)
+    if n:
+        clients.ask("connect", url, n)
+    _wait_clients(demo, n)
+    eng.call("reset")
+    eng.call("start")
+    time.sleep(WARMUP_S)
+    s0, t0, c0, k0 = eng.snapshot, time.perf_counter(), time.process_time(), clients.cpu_s()
+    b0, _ = clients.ask("read")
+    time.sleep(seconds)
+    s1, t1, c1, k1 = eng.snapshot, time.perf_counter(), time.process_time(), clients.cpu_s()
+    b1, _ = clients.ask("read")
+    rss = me.memory_info().rss
+    # a late join needs others before it: the first viewer's scene comes after its replay
+    join_s, join_bytes = clients.ask("join", url) if n else (float("nan"), 0)
+    eng.call("pause")
+    clients.ask("close")
+    _wait_clients(demo, 0)
+    steps = s1.k - s0.k
+    if not s1.playing or steps < 2:
+        raise RuntimeError(f"the run stopped during the round ({s1.phase}: {s1.reason})")
+    wall = t1 - t0
+    return {
+        "steps_per_s": steps / wall,
+        "kB_per_s_per_viewer": (b1 - b0) / wall / n / 1e3 if n else 0.0,
+        "server_rss_MB": rss / 1e6,
+        "server_cores": (c1 - c0) / wall,
+        "client_cores": (k1 - k0) / wall,
+        "join_ms": 1e3 * join_s,
+        "join_kB": join_bytes / 1e3,
+    }
+
+
+Figures = dict[int, dict[str, float]]  # count of viewers → its figures
+
+
+def measure(demo: Demo, counts: tuple[int, ...], *, seconds: float, rounds: int) -> Figures:
+    """Median figures per count of viewers, rounds interleaved (each round visits every count)."""
+    rows: dict[int, list[dict[str, float]]] = {n: [] for n in counts}
+    clients = ClientProcess()
+    try:
+        for _ in range(rounds):
+            for n in counts:
+                rows[n].append(_round(demo, clients, n, seconds))
+    finally:
+        clients.close()
+    out = {n: {key: float(np.median([r[key] for r in v])) for key in v[0]} for n, v in rows.items()}
+    base = out[counts[0]]
+    first = {n: v[0]["server_rss_MB"] for n, v in rows.items()}  # memory only grows: the first round's
+    for n, r in out.items():
+        r["vs_0_viewers"] = r["steps_per_s"] / base["steps_per_s"]
+        r["server_rss_MB"] = first[n]
+        # the first viewer makes the server build the scene's messages, which every later one shares
+        r["rss_MB_per_viewer"] = (first[n] - first[1]) / (n - 1) if n > 1 else float("nan")
+    return out
+
+
+def table(result: Figures) -> str:
+    lines = [
+        f"{'viewers':>7} {'steps/s':>8} {'× 0 viewers':>11} {'kB/s per viewer':>15} {'server RSS MB':>13} "
+        f"{'MB per viewer':>13} {'server cores':>12} {'client cores':>12} {'late join ms':>12} {'join kB':>8}"
+    ]
+    for n, r in result.items():
+        lines.append(
+            f"{n:>7} {r['steps_per_s']:>8.1f} {r['vs_0_viewers']:>11.2f} {r['kB_per_s_per_viewer']:>15.1f} "
+            f"{r['server_rss_MB']:>13.0f} {r['rss_MB_per_viewer']:>13.2f} {r['server_cores']:>12.2f} "
+            f"{r['client_cores']:>12.2f} {r['join_ms']:>12.0f} {r['join_kB']:>8.0f}"
+        )
+    return "\n".join(lines)
+
+
+def _count(text: str) -> int:
+    n = int(text)
+    if not 1 <= n <= 200:
+        raise argparse.ArgumentTypeError(f"--n must be 1-200, got {n}")
+    return n
+
+
+def main(argv: list[str] | None = None) -> int:
+    from dvs_core.bench import machine_line
+    from dvs_core.cli import Parser, positive
+
+    p = Parser(prog="dvs bench viewers", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--n", type=_count, default=30, help="the largest count of viewers (default 30)")
+    p.add_argument("--seconds", type=positive, default=8.0, help="counted seconds per round (default 8)")
+    p.add_argument("--rounds", type=_count, default=2, help="rounds, each visiting every count (default 2)")
+    p.add_argument("--scenario", default="paper-fig2-saddle", help="the live run (default paper-fig2-saddle)")
+    p.add_argument("--view-hz", type=positive, default=10.0, help="status and image panels, Hz (default 10)")
+    p.add_argument("--scene-hz", type=positive, default=SCENE_HZ, help=f"3-D scene Hz (default {SCENE_HZ:g})")
+    add_overrides_argument(p)
+    args = p.parse_args(argv)
+    counts = tuple(sorted({0, *(c for c in (1, 10) if c < args.n), args.n}))
+    # the rate is measured on a run that goes on: no step budget, no convergence stop
+    overrides = {"stop.max_steps": 100_000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
+    try:
+        overrides |= parse_assignments(args.overrides)
+        demo = Demo(
+            args.scenario,
+            viser_port=free_port(),
+            api_port=free_port(),
+            rate=0,
+            overrides=overrides,
+            view_hz=args.view_hz,
+            scene_hz=args.scene_hz,
+        )
+    except ValueError as exc:
+        print(f"dvs bench viewers: {exc}", file=sys.stderr)
+        return 2
+    try:
+        demo.start(play=False)
+        result = measure(demo, counts, seconds=args.seconds, rounds=args.rounds)
+    finally:
+        demo.close()
+    top = result[args.n]["vs_0_viewers"]
+    print(
+        f"{args.scenario}, engine flat out, panels {args.view_hz:g} Hz, 3-D scene {args.scene_hz:g} Hz, "
+        f"viewers read every message and draw nothing; medians of {args.rounds} rounds; "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
+    print(machine_line())
+    print(table(result))
+    verdict = "met" if top >= GOAL else "NOT met"
+    print(f"goal: {args.n} viewers keep ≥ {GOAL:.0%} of the 0-viewer loop rate: {top:.0%}, {verdict}")
+    print(json.dumps({str(n): {k: round(v, 3) for k, v in r.items()} for n, r in result.items()}, indent=2))
+    return 0
