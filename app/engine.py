@@ -44,8 +44,7 @@ from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim import Phase, Simulation, Telemetry
 from dvs_core.sim.lighting import lighting_at
 from dvs_core.sim.loop import LIVE_PREFIXES
-
-from .overlay import error_rgb, to_rgb8
+from dvs_core.sim.overlay import error_panel, error_rgb, to_rgb8
 
 CommandKind = Literal["start", "pause", "step", "reset", "update", "select"]
 WARM_UP = "compiling the estimator (first run only)…"
@@ -109,10 +108,7 @@ class ViewSource:
     def views(self) -> Views:
         if self.image is None or self.registration is None or self.error_image is None:
             return self.initial
-        crop = error_rgb(self.error_image(self.image, self.registration))  # over the template's box
-        full = np.zeros((*self.image.shape[:2], 3), dtype=np.uint8)  # black outside it
-        x0, y0 = self.box[:2]
-        full[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
+        full = error_panel(self.error_image(self.image, self.registration), self.box, self.image.shape)
         return replace(self.initial, current=_frozen(to_rgb8(self.image)), error=_frozen(full))
 
 

@@ -43,11 +43,11 @@ from dvs_core.sim.compare import (
     Variant,
     log_drawable,
 )
+from dvs_core.sim.overlay import shrink
 from dvs_core.world.scene import reference_pose
 
 from .compare import ComparisonRecord, manager_for
 from .engine import Engine, Snapshot
-from .overlay import shrink
 from .runs import Busy
 
 PANEL_WIDTH = 320

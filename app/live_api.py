@@ -18,9 +18,9 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from pydantic import BaseModel, Field
 
 from dvs_core.sim import Phase
+from dvs_core.sim.overlay import annotate, png, whole_planned_path
 
 from .engine import Engine, Snapshot
-from .overlay import annotate, png, whole_planned_path
 from .schemas import CSV, PNG, READ, PNGResponse, TelemetryTable, documented, engine_command, telemetry_table
 
 TAG = "live run"

@@ -43,11 +43,12 @@ import viser.transforms as vtf
 from PIL import Image
 from viser import uplot
 
+from dvs_core.sim.overlay import GREEN, annotate, shrink, whole_planned_path
+
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
 from .gui_guard import guard_gui_updates
 from .lessons_gui import CARD_STYLE, LessonsTab
-from .overlay import GREEN, annotate, shrink, whole_planned_path
 from .page_keys import HELP as KEYS_HELP
 from .page_keys import install_keys
 from .presenter import Roles

@@ -11,12 +11,18 @@ import sys
 
 from app.cli import COMMANDS, main
 from app.serve import free_port
+from dvs_core.bench import BENCHMARKS as LIBRARY_BENCHMARKS
 from dvs_core.cli import COMMANDS as LIBRARY
 
 
 def test_dvs_offers_serve_on_top_of_every_library_command():
     assert list(COMMANDS) == ["serve", "runs", "run", "compare", "sweep", "snapshot", "bench"]
-    assert {k: v for k, v in COMMANDS.items() if k not in ("serve", "runs")} == LIBRARY
+    ours = ("serve", "runs", "bench")  # bench: the library's benchmarks and the demonstrator's
+    shared = {k: v for k, v in LIBRARY.items() if k != "bench"}
+    assert {k: v for k, v in COMMANDS.items() if k not in ours} == shared
+    assert COMMANDS["bench"][0] == "app.cli.bench"
+    for name in LIBRARY_BENCHMARKS:
+        assert f" {name}," in COMMANDS["bench"][1]
     for module, _ in COMMANDS.values():
         assert callable(importlib.import_module(module).main), module
         assert module.startswith("app.cli." if module.startswith("app") else "dvs_core.cli.")

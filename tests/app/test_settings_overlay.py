@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from app.overlay import BLUE, GREEN, YELLOW, annotate, error_rgb, shrink, to_rgb8
 from app.settings import CALIBRATION, GAINS, LIGHTING, METHOD, describe
 from dvs_core.scenarios import load_scenario
+from dvs_core.sim.overlay import BLUE, GREEN, YELLOW, annotate, error_rgb, shrink, to_rgb8
 
 
 @pytest.fixture(scope="module")

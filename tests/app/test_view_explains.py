@@ -12,9 +12,9 @@ import cv2
 import numpy as np
 
 from app.controls import HOLD_S
-from app.overlay import whole_planned_path
 from app.settings import DOCS, ERROR_LABELS
 from app.viewer import LEGEND, LOG_FLOOR, log_values
+from dvs_core.sim.overlay import whole_planned_path
 
 EQUATION = re.compile(r"\(\d{1,2}\)")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.overlay import to_rgb8
+from dvs_core.sim.overlay import to_rgb8
 
 
 def _chart_lengths(viewer) -> list[int]:

@@ -1,6 +1,8 @@
 """Display images drawn as in the paper's figures: template outline, planned path (green) and actual
 path (blue) of the control point p* (Fig. 2 (a)-(c): the path (24) planned for ε_v and the one
-followed), and the photometric error image of the registration (32).  cv2 only, RGB uint8 out."""
+followed), and the photometric error image of the registration (32).  cv2 only, RGB uint8 out; the
+browser view (app.viewer), the REST images and the run videos (:mod:`dvs_core.sim.video`) draw them.
+"""
 
 from __future__ import annotations
 
@@ -35,6 +37,16 @@ def error_rgb(error: np.ndarray) -> U8:
     valid = np.isfinite(e)
     g = np.where(valid, 128.0 + ERROR_GAIN * np.nan_to_num(e), 0.0)
     return to_rgb8(g)
+
+
+def error_panel(crop: np.ndarray, box: tuple[int, int, int, int], shape: tuple[int, ...]) -> U8:
+    """The registration's error image (32), ``crop`` over the template's ``box``, as a full
+    ``shape`` image (:func:`error_rgb`; black outside the template's box)."""
+    inside = error_rgb(crop)
+    full = np.zeros((*shape[:2], 3), dtype=np.uint8)
+    x0, y0 = box[:2]
+    full[y0 : y0 + inside.shape[0], x0 : x0 + inside.shape[1]] = inside
+    return full
 
 
 def _polyline(img: U8, points: np.ndarray, color: tuple[int, int, int], scale: float) -> None:
