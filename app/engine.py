@@ -44,7 +44,8 @@ from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim import Phase, Simulation, Telemetry
 from dvs_core.sim.lighting import lighting_at
 from dvs_core.sim.loop import LIVE_PREFIXES
-from dvs_core.sim.overlay import error_panel, error_rgb, to_rgb8
+from dvs_core.sim.overlay import error_panel, to_rgb8
+from dvs_core.sim.replay import unregistered_error
 
 CommandKind = Literal["start", "pause", "step", "reset", "update", "select"]
 WARM_UP = "compiling the estimator (first run only)…"
@@ -196,12 +197,7 @@ def _initial_views(sim: Simulation, reference: np.ndarray) -> Views:
         noise_sigma=w.noise_sigma,
         rng=copy.deepcopy(sim.rng),
     )
-    diff = np.asarray(frame.image, np.float32) - np.asarray(sim.reference_frame.image, np.float32)
-    inside = np.zeros(diff.shape[:2], dtype=bool)
-    x0, y0, bw, bh = sim.template_box
-    inside[y0 : y0 + bh, x0 : x0 + bw] = True
-    diff[~(inside & sim.estimator.template.mask)] = np.nan
-    return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(error_rgb(diff)))
+    return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(unregistered_error(sim, frame.image)))
 
 
 def _scene_info(sim: Simulation) -> SceneInfo:

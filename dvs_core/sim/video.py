@@ -5,8 +5,9 @@ the template (yellow), the whole planned path (24) of p* (thin green) and p* (re
 image I with the planned path so far (green) and the actual one (blue), as in Fig. 2; the
 photometric error of the registration (32); below them the camera's path around c* seen from above
 (x, z) and from the front (x, y), and the step's figures (the pose error is ground truth, shown as
-the telemetry shows it).  The images are the run's own, recorded as it steps (no re-rendering): a
-frame per 1/fps of simulated time, and the last one held for a second.
+the telemetry shows it).  :class:`VideoRecorder` records the run's own images as it steps, with the
+registration's error: a frame for the first step of each 1/fps of simulated time and for the last
+step, which is held for a second; :mod:`dvs_core.sim.replay` makes the same frames after a run.
 
 MP4 is H.264 (yuv420p, which browsers, slides and players read) and GIF a palette fitted to the
 frames, both through the ffmpeg binary that imageio-ffmpeg ships in its wheel (OpenCV's own has no
@@ -15,6 +16,7 @@ H.264 encoder).  ``dvs run SCENARIO --video run.mp4`` records one.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -141,23 +143,84 @@ def path_view(
     return img
 
 
-class VideoRecorder:
-    """Records a :class:`Simulation`'s run as a video; pass it as ``sim.run(progress=...)`` (or call
-    it after each step), then :meth:`close`.
+@dataclass(frozen=True)
+class Layout:
+    """What every frame of one run shares: the reference panel, its scale to full-resolution pixels,
+    the template's box, p* and the law (for the planned path), the path views' half width (m)."""
 
-    >>> with VideoRecorder(sim, Path("run.mp4")) as video:
-    ...     result = sim.run(progress=video)
-    """
+    reference: U8
+    scale: float
+    box: tuple[int, int, int, int]
+    p_star: tuple[float, float] | None
+    law: str
+    half: float
+    name: str
 
-    def __init__(self, sim: Simulation, path: Path, *, fps: float = 25.0) -> None:
+    @classmethod
+    def of(cls, sim: Simulation, first_position: np.ndarray) -> Layout:
+        """The layout of ``sim``'s run, whose camera started at ``first_position`` (m, in c*)."""
+        reference, scale = shrink(to_rgb8(sim.reference_frame.image), PANEL_WIDTH)
+        p_star = tuple(sim.controller.p_star) if sim.controller is not None else None
+        half = 1.2 * float(np.nanmax(np.abs(first_position))) + 0.02  # the start and some margin
+        return cls(
+            reference, scale, sim.template_box, p_star, sim.scenario.control.law, half, sim.scenario.name
+        )
+
+    @property
+    def panel(self) -> tuple[int, int]:
+        h, w = self.reference.shape[:2]
+        return w, h
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of a frame: three panels by two, padded to whole macro blocks."""
+        w, h = self.panel
+        return -(-3 * w // BLOCK) * BLOCK, -(-2 * h // BLOCK) * BLOCK
+
+
+def compose(
+    layout: Layout, image: np.ndarray, error: U8 | None, tel: dict[str, np.ndarray], status: list[str]
+) -> U8:
+    """One frame: I* (template, whole planned path, p*), ``image`` with the paths so far (``tel``:
+    the telemetry up to this step, the fields of HISTORY), the full-size ``error`` image (black if
+    None), the camera path from above and from the front, and ``status`` lines under the figures."""
+    s, (pw, ph) = layout.scale, layout.panel
+    plan = whole_planned_path(tel, layout.p_star, layout.law)
+    reference = annotate(layout.reference, box=layout.box, plan=plan, p_star=layout.p_star, scale=s)
+    current, _ = shrink(to_rgb8(image), PANEL_WIDTH)
+    current = annotate(
+        current, plan=plan, planned=tel["cp_planned"], actual=tel["cp_actual"], p_star=layout.p_star, scale=s
+    )
+    err = np.zeros_like(current) if error is None else shrink(error, PANEL_WIDTH)[0]
+    frame = np.full((layout.size[1], layout.size[0], 3), 255, np.uint8)
+    for i, panel in enumerate((reference, current, err)):
+        frame[:ph, i * pw : (i + 1) * pw] = panel[:ph, :pw]
+    side = f"±{layout.half:.2f} m around c* (+)"
+    views = ((0, 2, f"camera path from above (x, z), {side}"), (0, 1, f"from the front (x, y), {side}"))
+    for i, (a, b, title) in enumerate(views):
+        frame[ph : 2 * ph, i * pw : (i + 1) * pw] = path_view(
+            tel["t_err"], (a, b), layout.half, (pw, ph), title
+        )
+    figures = [
+        layout.name,
+        f"step {len(tel['t']) - 1}   t = {tel['t'][-1]:.2f} s",
+        f"|t| = {1e3 * tel['t_err_norm'][-1]:.2f} mm",
+        f"|theta u| = {tel['r_err_deg'][-1]:.3f} deg",
+        f"RMS = {tel['rms'][-1]:.2f} grey",
+    ]
+    _text(frame, figures + status, 2 * pw + 10, ph + 22)
+    for i, title in enumerate(("reference I*", "current I", "photometric error (32)")):
+        _text(frame, [title], i * pw + 6, ph - 8, 0.4, boxed=True)
+    return frame
+
+
+class Encoder:
+    """Frames into an MP4 (H.264, yuv420p) or a GIF (one fitted palette) through imageio-ffmpeg."""
+
+    def __init__(self, path: Path, size: tuple[int, int], fps: float) -> None:
         import imageio_ffmpeg
 
-        self.sim, self.path, self.fps = sim, check_video_path(Path(path), fps), fps
-        ref = to_rgb8(sim.reference_frame.image)
-        self._reference, self._scale = shrink(ref, PANEL_WIDTH)
-        ph, pw = self._reference.shape[:2]
-        self.size = (-(-3 * pw // BLOCK) * BLOCK, -(-2 * ph // BLOCK) * BLOCK)  # (w, h), padded
-        self._panel = (pw, ph)
+        self.path, self.fps, self.frames = check_video_path(Path(path), fps), fps, 0
         gif = self.path.suffix.lower() == ".gif"
         options: dict[str, Any] = (
             {"codec": "gif", "pix_fmt_out": "pal8", "output_params": ["-vf", PALETTE, "-loop", "0"]}
@@ -165,93 +228,97 @@ class VideoRecorder:
             else {"codec": "libx264", "pix_fmt_out": "yuv420p", "quality": 8}
         )
         self._writer = imageio_ffmpeg.write_frames(
-            str(self.path), self.size, fps=fps, macro_block_size=1, ffmpeg_log_level="error", **options
+            str(self.path), size, fps=fps, macro_block_size=1, ffmpeg_log_level="error", **options
         )
         self._writer.send(None)  # start ffmpeg
-        self._due = 0.0  # simulated time of the next frame
-        self._frame: U8 | None = None
-        self._half: float | None = None  # half width of the path views, m (from the start)
-        self.frames = 0
-        self._history = {name: _Series() for name in HISTORY}
+        self._last: U8 | None = None
 
-    # a callable for Simulation.run(progress=...)
-    def __call__(self, k: int, info: StepInfo) -> None:
-        row = self.sim.telemetry.arrays(len(self.sim.telemetry) - 1)  # the step just taken
-        for name, series in self._history.items():
-            series.add(row[name][-1])
-        t = float(row["t"][-1])
-        if t + 1e-9 < self._due and self.sim.active:
-            return
-        self._frame = self.compose(info, {name: series.view() for name, series in self._history.items()})
-        self._send(self._frame)
-        self._due = t + 1.0 / self.fps
-
-    def _send(self, frame: U8) -> None:
+    def send(self, frame: U8) -> None:
         self._writer.send(np.ascontiguousarray(frame))
-        self.frames += 1
-
-    def compose(self, info: StepInfo, tel: dict[str, np.ndarray]) -> U8:
-        """The frame of the step just taken (``info``: its registration; ``tel``: the telemetry
-        so far, the fields of HISTORY)."""
-        sim, s = self.sim, self._scale
-        p_star = tuple(sim.controller.p_star) if sim.controller is not None else None
-        plan = whole_planned_path(tel, p_star, sim.scenario.control.law)
-        assert sim.current_frame is not None  # a step has been taken
-        image = sim.current_frame.image
-        reference = annotate(self._reference, box=sim.template_box, plan=plan, p_star=p_star, scale=s)
-        current, _ = shrink(to_rgb8(image), PANEL_WIDTH)
-        current = annotate(
-            current, plan=plan, planned=tel["cp_planned"], actual=tel["cp_actual"], p_star=p_star, scale=s
-        )
-        if info.registration.ok:
-            crop = sim.estimator.error_image(image, info.registration)
-            error, _ = shrink(error_panel(crop, sim.template_box, image.shape), PANEL_WIDTH)
-        else:
-            error = np.zeros_like(current)
-        positions = tel["t_err"]
-        if self._half is None:
-            self._half = 1.2 * float(np.nanmax(np.abs(positions[0]))) + 0.02
-        pw, ph = self._panel
-        frame = np.full((self.size[1], self.size[0], 3), 255, np.uint8)
-        for i, panel in enumerate((reference, current, error)):
-            frame[:ph, i * pw : (i + 1) * pw] = panel[:ph, :pw]
-        side = f"±{self._half:.2f} m around c* (+)"
-        views = ((0, 2, f"camera path from above (x, z), {side}"), (0, 1, f"from the front (x, y), {side}"))
-        for i, (a, b, title) in enumerate(views):
-            view = path_view(positions, (a, b), self._half, (pw, ph), title)
-            frame[ph : 2 * ph, i * pw : (i + 1) * pw] = view
-        _text(frame, self._lines(tel, info), 2 * pw + 10, ph + 22)
-        for i, title in enumerate(("reference I*", "current I", "photometric error (32)")):
-            _text(frame, [title], i * pw + 6, ph - 8, 0.4, boxed=True)
-        return frame
-
-    def _lines(self, tel: dict[str, np.ndarray], info: StepInfo) -> list[str]:
-        sim = self.sim
-        lines = [
-            sim.scenario.name,
-            f"step {info.k}   t = {tel['t'][-1]:.2f} s",
-            f"|t| = {1e3 * tel['t_err_norm'][-1]:.2f} mm",
-            f"|theta u| = {tel['r_err_deg'][-1]:.3f} deg",
-            f"RMS = {tel['rms'][-1]:.2f} grey",
-            f"{sim.phase}",
-        ]
-        if not sim.active and sim.reason:
-            lines += wrapped(sim.reason)
-        return lines
+        self._last, self.frames = frame, self.frames + 1
 
     def close(self) -> Path:
         """Hold the last frame for HOLD_S, finish the file; the path written."""
-        if self._frame is not None:
+        if self._last is not None:
             for _ in range(max(1, round(HOLD_S * self.fps))):
-                self._send(self._frame)
+                self.send(self._last)
         self._writer.close()
         return self.path
+
+
+def slot_of(t: float, fps: float) -> int:
+    """The 1/fps slot of simulated time ``t`` (s): a video shows the first step of each slot."""
+    return int(np.floor(t * fps + 1e-9))
+
+
+def ending(phase: str, reason: str, active: bool) -> list[str]:
+    """The status lines of a frame: the phase, and the reason once the run has ended."""
+    return [phase, *(wrapped(reason) if not active and reason else [])]
+
+
+class VideoRecorder:
+    """Records a :class:`Simulation`'s run as a video as it steps, with the registration's error
+    image (32); pass it as ``sim.run(progress=...)`` (or call it after each step), then
+    :meth:`close`.
+
+    >>> with VideoRecorder(sim, Path("run.mp4")) as video:
+    ...     result = sim.run(progress=video)
+    """
+
+    def __init__(self, sim: Simulation, path: Path, *, fps: float = 25.0) -> None:
+        self.sim, self.fps = sim, fps
+        self.path = check_video_path(Path(path), fps)
+        self._encoder: Encoder | None = None  # opened at step 0, once p* is known
+        self._layout: Layout | None = None
+        self._slot = -1  # the 1/fps slot of simulated time of the last frame
+        self._history = {name: _Series() for name in HISTORY}
+
+    @property
+    def frames(self) -> int:
+        return self._encoder.frames if self._encoder is not None else 0
+
+    @property
+    def size(self) -> tuple[int, int]:
+        assert self._layout is not None, "no step recorded yet"
+        return self._layout.size
+
+    # a callable for Simulation.run(progress=...)
+    def __call__(self, k: int, info: StepInfo) -> None:
+        sim = self.sim
+        row = sim.telemetry.arrays(len(sim.telemetry) - 1)  # the step just taken
+        for name, series in self._history.items():
+            series.add(row[name][-1])
+        slot = slot_of(float(row["t"][-1]), self.fps)
+        if slot == self._slot and sim.active:
+            return
+        if self._layout is None:
+            self._layout = Layout.of(sim, row["t_err"][-1])
+            self._encoder = Encoder(self.path, self._layout.size, self.fps)
+        assert sim.current_frame is not None and self._encoder is not None  # a step has been taken
+        image = sim.current_frame.image
+        error = None
+        if info.registration.ok:
+            error = error_panel(
+                sim.estimator.error_image(image, info.registration), sim.template_box, image.shape
+            )
+        tel = {name: series.view() for name, series in self._history.items()}
+        self._encoder.send(
+            compose(self._layout, image, error, tel, ending(sim.phase, sim.reason, sim.active))
+        )
+        self._slot = slot
+
+    def close(self) -> Path:
+        """Finish the file (the last frame held for HOLD_S); the path written."""
+        if self._encoder is None:
+            raise ValueError("no step was recorded: the run did not start")
+        return self._encoder.close()
 
     def __enter__(self) -> VideoRecorder:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.close()
+        if self._encoder is not None:
+            self._encoder.close()
 
 
 # one palette for the whole GIF, fitted to its frames (ffmpeg's two-pass filter, in one graph)
