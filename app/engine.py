@@ -33,7 +33,7 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 import trimesh
@@ -47,6 +47,7 @@ from dvs_core.sim.loop import LIVE_PREFIXES
 from dvs_core.sim.overlay import error_panel, to_rgb8
 from dvs_core.sim.replay import unregistered_error
 
+T = TypeVar("T")
 CommandKind = Literal["start", "pause", "step", "reset", "update", "select"]
 WARM_UP = "compiling the estimator (first run only)…"
 """The notice of the snapshots published while the engine warms the estimator up: numba compiles its
@@ -316,7 +317,8 @@ class Engine:
         """Hold the engine thread for the duration of the block: it ends the command or step under
         way, then neither steps nor takes a command until the block ends (entering waits for that).
         Commands submitted meanwhile queue, merge and time out exactly as behind a slow command:
-        what a test of the queue needs, without depending on how long a command takes."""
+        what a replay needs (:meth:`replay`), and a test of the queue, without depending on how long
+        a command takes."""
         holding = threading.Event()
         with self._qcond:
             if self._hold is not None:
@@ -332,6 +334,15 @@ class Engine:
             with self._qcond:
                 self._hold = None
                 self._qcond.notify_all()
+
+    def replay(self, fn: Callable[[Simulation], T]) -> T:
+        """``fn(sim)`` on the live run's Simulation between the engine's steps and commands (the
+        engine held meanwhile): a replay renders with the run's renderer, which must not run beside
+        a step (dvs_core.sim.replay).  ValueError while the run plays: pause it first."""
+        with self.held():
+            if self._playing:
+                raise ValueError("the run is playing: pause it (or let it end) to replay it")
+            return fn(self.sim)
 
     def call(self, kind: CommandKind, arg: Any = None, *, timeout: float | None = None) -> Snapshot:
         """Submit and wait; raises what the engine raised (ValueError for a rejected change), or

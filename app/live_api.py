@@ -5,6 +5,7 @@
     POST /run/{action}         start, pause, step, reset (409 when the run's state does not allow it)
     GET  /telemetry?since=K[&format=csv]
     GET  /images/{reference,current,error}.png[?overlay=false]
+    GET  /video.{mp4,gif}[?fps=25]   the run so far as a video, from its telemetry (app.replay_view)
 
 Handlers only read engine snapshots and post commands (app.engine).
 """
@@ -19,9 +20,22 @@ from pydantic import BaseModel, Field
 
 from dvs_core.sim import Phase
 from dvs_core.sim.overlay import annotate, png, whole_planned_path
+from dvs_core.sim.video import MAX_FPS
 
 from .engine import Engine, Snapshot
-from .schemas import CSV, PNG, READ, PNGResponse, TelemetryTable, documented, engine_command, telemetry_table
+from .replay_view import MAX_FRAMES, VIDEO_FPS, TooLong, video_bytes
+from .schemas import (
+    CSV,
+    PNG,
+    READ,
+    VIDEO,
+    PNGResponse,
+    TelemetryTable,
+    VideoResponse,
+    documented,
+    engine_command,
+    telemetry_table,
+)
 
 TAG = "live run"
 
@@ -160,5 +174,28 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
                 p_star=snap.p_star,
             )
         return PNGResponse(png(img))
+
+    @router.get(
+        "/video.{fmt}",
+        summary="the live run so far as a video: the view's panels and the camera's 3-D path",
+        description="Made from the telemetry (the images rendered again at the recorded poses, as the "
+        "view's replay shows them): MP4 (H.264) or GIF. 409 before the first step or while the run plays "
+        f"(pause it first); 422 beyond {MAX_FRAMES} frames, naming the highest fps that fits.",
+        response_class=VideoResponse,
+        responses={**documented(409, 422, binary=True), **VIDEO},
+    )
+    def video(
+        fmt: Literal["mp4", "gif"],
+        fps: float = Query(VIDEO_FPS, gt=0, le=MAX_FPS, description="frames per simulated second"),
+    ) -> Response:
+        try:
+            data = video_bytes(engine, fmt, fps)
+        except TooLong as exc:
+            raise HTTPException(
+                422, detail=[{"loc": ["query", "fps"], "msg": str(exc), "type": "value_error"}]
+            ) from None
+        except ValueError as exc:
+            raise HTTPException(409, detail=str(exc)) from None
+        return Response(data, media_type="video/mp4" if fmt == "mp4" else "image/gif")
 
     return router

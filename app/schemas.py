@@ -100,6 +100,7 @@ CSV: Responses = {
 
 
 ZIP: Responses = {200: {"content": {"application/zip": {}}, "description": "zip archive"}}
+VIDEO: Responses = {200: {"content": {"video/mp4": {}, "image/gif": {}}, "description": "MP4 or GIF"}}
 
 
 class PNGResponse(Response):
@@ -108,6 +109,10 @@ class PNGResponse(Response):
 
 class ZipResponse(Response):
     media_type = "application/zip"
+
+
+class VideoResponse(Response):
+    media_type = "video/mp4"
 
 
 class RunRequest(BaseModel):

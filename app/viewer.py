@@ -52,6 +52,7 @@ from .lessons_gui import CARD_STYLE, LessonsTab
 from .page_keys import HELP as KEYS_HELP
 from .page_keys import install_keys
 from .presenter import Roles
+from .replay_view import ReplayPanel
 from .settings import ERROR_LABELS
 
 PANEL_WIDTH = 320  # display width of the panel images, px
@@ -246,6 +247,7 @@ class Viewer:
                 self.legend = self.server.gui.add_html(legend_html())
                 self.server.gui.add_html(f'<div style="font-size:0.8em">{KEYS_HELP}</div>')
             self._build_panels(engine.snapshot)
+            self.replay = ReplayPanel(self.server, engine, redraw=self.refresh)
         with tabs.add_tab("Settings"):
             self.controls.add_settings()
         with tabs.add_tab("Lessons"):
@@ -429,7 +431,7 @@ class Viewer:
             t = time.perf_counter()
             try:
                 with self._refresh_lock:
-                    self._refresh(self.engine.snapshot, force=False)
+                    self._refresh(self._shown(), force=False)
             except Exception:  # a display fault must not end the view: report it, try again next tick
                 traceback.print_exc(file=sys.stderr)
             self._stop.wait(max(0.0, self.period - (time.perf_counter() - t)))
@@ -437,7 +439,13 @@ class Viewer:
     def refresh(self) -> None:
         """Bring every handle up to the latest snapshot now (no-op if nothing changed)."""
         with self._refresh_lock:  # the refresh thread, or a caller that wants it done now
-            self._refresh(self.engine.snapshot, force=True)
+            self._refresh(self._shown(), force=True)
+
+    def _shown(self) -> Snapshot:
+        """What the view draws: the live run, or the step a replay shows (app.replay_view)."""
+        live = self.engine.snapshot
+        self.replay.sync(live)
+        return self.replay.shown(live)
 
     def _refresh(self, snap: Snapshot, *, force: bool) -> None:
         if not force and not self.server.get_clients():
