@@ -96,11 +96,12 @@ class ReplayPanel:
     def __init__(self, server: viser.ViserServer, engine: Engine, redraw: Callable[[], None]) -> None:
         self.engine, self._redraw = engine, redraw
         gui = server.gui
-        with gui.add_folder("Replay (from the telemetry)", expand_by_default=False):
+        with gui.add_folder("Replay: step slider, slow motion, video", expand_by_default=False):
             self.slider = gui.add_slider(
                 "step", min=0, max=1, step=1, initial_value=0, disabled=True, hint=HINT
             )
-            self.buttons = gui.add_button_group("Replay", ("◀", "Play", "▶", "Live"), disabled=True)
+            # viser's button groups cannot be disabled: a press is ignored while there is nothing to replay
+            self.buttons = gui.add_button_group("Replay", ("◀", "Play", "▶", "Live"))
             self.speed = gui.add_dropdown("speed", tuple(SPEEDS), initial_value="×0.25", disabled=True)
             self.export = gui.add_button("Export video (MP4)", disabled=True)
         self._lock = threading.Lock()
@@ -126,7 +127,7 @@ class ReplayPanel:
     def sync(self, live: Snapshot) -> None:
         """Enable the folder for a paused or finished run with steps; the slider's range is its steps."""
         usable = not live.playing and live.k > 0
-        for widget in (self.slider, self.buttons, self.speed, self.export):
+        for widget in (self.slider, self.speed, self.export):
             if widget.disabled == usable:
                 widget.disabled = not usable
         last = max(1, live.k - 1)
@@ -159,7 +160,10 @@ class ReplayPanel:
 
     # ---------------------------------------------------------------------------- the buttons
     def _press(self, button: str) -> None:
-        current = self.snapshot.k if self.snapshot is not None else self.engine.snapshot.k - 1
+        live = self.engine.snapshot
+        if live.playing or live.k == 0:
+            return  # nothing to replay
+        current = self.snapshot.k if self.snapshot is not None else live.k - 1
         if button == "Live":
             with self._lock:
                 self.snapshot = None
@@ -198,4 +202,4 @@ class ReplayPanel:
             client.add_notification("No video", str(exc), auto_close_seconds=8.0, color="red")
             return
         name = f"{self.engine.snapshot.scenario.name}-step{self.engine.snapshot.k - 1}.mp4"
-        client.send_file_download(name, data)
+        client.send_file_download(name, data, save_immediately=True)

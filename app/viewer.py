@@ -243,11 +243,11 @@ class Viewer:
         self.server.gui.add_html(CARD_STYLE)  # the lesson cards' style, whichever tab is open
         tabs = self.server.gui.add_tab_group()
         with tabs.add_tab("View"):
+            self.replay = ReplayPanel(self.server, engine, redraw=self.refresh)  # first: beside the images
             with self.server.gui.add_folder("3-D view legend"):
                 self.legend = self.server.gui.add_html(legend_html())
                 self.server.gui.add_html(f'<div style="font-size:0.8em">{KEYS_HELP}</div>')
             self._build_panels(engine.snapshot)
-            self.replay = ReplayPanel(self.server, engine, redraw=self.refresh)
         with tabs.add_tab("Settings"):
             self.controls.add_settings()
         with tabs.add_tab("Lessons"):

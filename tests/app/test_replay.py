@@ -45,7 +45,8 @@ def test_a_playing_run_is_not_replayed(api, demo, lasting):
     assert api.post("/run/start").status_code == 200
     demo.engine.wait(lambda s: s.k > 2 and s.playing, timeout=60)
     r = api.get("/video.mp4")
-    assert (r.status_code, r.json()["detail"]) == (409, "the run is playing: pause it (or let it end) to replay it")
+    playing = "the run is playing: pause it (or let it end) to replay it"
+    assert (r.status_code, r.json()["detail"]) == (409, playing)
 
 
 def test_the_replay_slider_shows_a_past_step_until_the_run_changes(api, demo):
