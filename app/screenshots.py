@@ -1,6 +1,8 @@
-"""The README's two screenshots: a lesson and a side-by-side comparison, JPEG, each under 200 kB.
+"""The README's screenshots: a lesson, a side-by-side comparison, a replay and a video frame, JPEG,
+each under 200 kB.
 
-    python -m app.screenshots [--out docs/img] [--lesson 04-path-planning] [--steps 120] [--set K=V ...]
+    python -m app.screenshots [--out docs/img] [--lesson 04-path-planning] [--steps 120] [--only replay]
+                              [--set K=V ...]
 
 One real demonstrator (the engine flat out, the viser view, the REST API on free loopback ports)
 and one headless Chromium.  The lesson is opened in the Lessons tab and the live run played for
@@ -9,13 +11,16 @@ legend-coloured cameras, trajectory and p*).  Then Next until the lesson's first
 once the comparison is done: ``comparison.jpg`` (each variant's trajectory in its colour, the
 control-point paths and the error curves with a legend naming the variants).  By default the
 images are 320×240 with the focal lengths halved (the paper's task at half size, so the comparison
-takes minutes, not tens of minutes, on two cores).
+takes minutes, not tens of minutes, on two cores).  ``replay.jpg``: the Fig. 2 run played for
+``--steps`` steps and paused, the Replay folder showing step REPLAYED; ``video.jpg``: that step's
+frame of the run's video (``GET /video.mp4``).
 """
 
 from __future__ import annotations
 
 import argparse
 import io
+import tempfile
 import time
 from pathlib import Path
 
@@ -91,11 +96,71 @@ def take(demo: Demo, out: Path, lesson: str, steps: int) -> list[Path]:
     return paths
 
 
+REPLAYED = 60  # the step replay.jpg and video.jpg show
+
+
+def _toggle_until(b: Browser, folder: str, inside: str, *, shown: bool, timeout: float = 60.0) -> None:
+    """Click the folder titled ``folder`` until the text ``inside`` it is ``shown`` (or hidden)."""
+    texts = "[...document.querySelectorAll('div, p, span, button')].filter(e => e.innerText"
+    visible = (
+        f"{texts} && e.innerText.trim().startsWith('{inside}'))"
+        ".some(e => e.getBoundingClientRect().height > 0)"
+    )
+    deadline = time.monotonic() + timeout
+    while b.evaluate(visible) != shown:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the folder {folder!r} did not {'open' if shown else 'close'}")
+        b.click(f"{texts} && e.innerText.trim() === '{folder}').at(-1)")
+        time.sleep(1.0)
+
+
+def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
+    """replay.jpg (the Replay folder on a past step) and video.jpg (that step in the run's video)."""
+    import imageio_ffmpeg
+    import numpy as np
+
+    from dvs_core.sim.replay import frame_steps
+
+    from .replay_view import VIDEO_FPS, video_bytes
+
+    eng = demo.engine
+    eng.call("reset")
+    eng.call("start")
+    eng.wait(lambda s: s.k >= steps or not s.playing, timeout=900)
+    eng.call("pause")
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "replay.jpg", out / "video.jpg"]
+    with Browser(width=WIDTH, height=HEIGHT, timeout=120) as b:
+        b.open(demo.viewer_url)
+        b.wait_for("document.body.innerText.includes('Connected')")
+        _toggle_until(b, "3-D view legend", "Keys:", shown=False)  # folded: the images show
+        _toggle_until(b, "Replay: step slider, slow motion, video", "Export video (MP4)", shown=True)
+        demo.viewer.replay.show(REPLAYED)
+        b.wait_for(f"document.body.innerText.includes('replay of step {REPLAYED} ')", timeout=60)
+        b.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)  # no hover tooltip
+        time.sleep(3.0)
+        _save(b, paths[0])
+    with tempfile.TemporaryDirectory() as folder_:
+        video = Path(folder_) / "run.mp4"
+        video.write_bytes(video_bytes(eng))
+        at = frame_steps(eng.snapshot.telemetry()["t"], VIDEO_FPS).index(REPLAYED)
+        reader = imageio_ffmpeg.read_frames(str(video))
+        w, h = next(reader)["size"]
+        frame = next(f for i, f in enumerate(reader) if i == at)
+    img = Image.fromarray(np.frombuffer(frame, np.uint8).reshape(h, w, 3))
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    paths[1].write_bytes(jpeg(buf.getvalue()))
+    print(f"{paths[1]}: {paths[1].stat().st_size / 1000:.0f} kB")
+    return paths
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m app.screenshots", description=__doc__)
     p.add_argument("--out", type=Path, default=Path("docs/img"))
     p.add_argument("--lesson", default="04-path-planning")
     p.add_argument("--steps", type=int, default=120, help="live steps played before the lesson shot")
+    p.add_argument("--only", choices=("all", "replay"), default="all", help="replay: the last two only")
     add_overrides_argument(p, help="override a scenario field (after the half-size defaults)")
     args = p.parse_args(argv)
     overrides = HALF | parse_assignments(args.overrides)
@@ -104,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         demo.start(play=False)
-        take(demo, args.out, args.lesson, args.steps)
+        if args.only == "all":
+            take(demo, args.out, args.lesson, args.steps)
+        take_replay(demo, args.out, max(args.steps, REPLAYED + 1))
     finally:
         demo.close()
     return 0

@@ -86,7 +86,8 @@ def replay_video(sim: Simulation, path: Path, *, fps: float = 25.0) -> Encoder:
             so_far = {name: tel[name][: k + 1] for name in HISTORY}
             last = k == steps[-1]
             status = [sim.phase if last else "running", *wrapped(REPLAYED)]
-            encoder.send(compose(layout, image, unregistered_error(sim, image), so_far, status))
+            error = unregistered_error(sim, image)
+            encoder.send(compose(layout, image, error, so_far, status, error_title="I - I* (unregistered)"))
     finally:
         encoder.close()
     return encoder

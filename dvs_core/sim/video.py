@@ -179,11 +179,17 @@ class Layout:
 
 
 def compose(
-    layout: Layout, image: np.ndarray, error: U8 | None, tel: dict[str, np.ndarray], status: list[str]
+    layout: Layout,
+    image: np.ndarray,
+    error: U8 | None,
+    tel: dict[str, np.ndarray],
+    status: list[str],
+    error_title: str = "photometric error (32)",
 ) -> U8:
     """One frame: I* (template, whole planned path, p*), ``image`` with the paths so far (``tel``:
     the telemetry up to this step, the fields of HISTORY), the full-size ``error`` image (black if
-    None), the camera path from above and from the front, and ``status`` lines under the figures."""
+    None, titled ``error_title``), the camera path from above and from the front, and ``status``
+    lines under the figures."""
     s, (pw, ph) = layout.scale, layout.panel
     plan = whole_planned_path(tel, layout.p_star, layout.law)
     reference = annotate(layout.reference, box=layout.box, plan=plan, p_star=layout.p_star, scale=s)
@@ -209,7 +215,7 @@ def compose(
         f"RMS = {tel['rms'][-1]:.2f} grey",
     ]
     _text(frame, figures + status, 2 * pw + 10, ph + 22)
-    for i, title in enumerate(("reference I*", "current I", "photometric error (32)")):
+    for i, title in enumerate(("reference I*", "current I", error_title)):
         _text(frame, [title], i * pw + 6, ph - 8, 0.4, boxed=True)
     return frame
 
