@@ -25,9 +25,11 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from dvs_core.bench import table
 from dvs_core.scenarios import Scenario, add_overrides_argument, parse_assignments
 from dvs_core.sim import Simulation
 
@@ -146,20 +148,35 @@ def measure(demo: Demo, *, seconds: float, rounds: int) -> dict[str, dict[str, f
     return out
 
 
-def table(result: dict[str, dict[str, float]]) -> str:
-    """The conditions side by side (the JSON below it has every figure)."""
-    nan = float("nan")
-    lines = [
-        f"{'condition':<10} {'steps/s':>8} {'× headless':>10} {'loop ms':>8} {'own cores':>9} "
-        f"{'client cores':>12} {'3-D Hz':>6} {'panels Hz':>9} {'page fps':>8} {'WebGL fps':>9}"
-    ]
-    for cond, r in result.items():
-        lines.append(
-            f"{cond:<10} {r['steps_per_s']:>8.2f} {r['vs_headless']:>10.2f} {r['loop_ms']:>8.1f} "
-            f"{r['own_cores']:>9.2f} {r['client_cores']:>12.2f} {r.get('scene_hz', nan):>6.1f} "
-            f"{r.get('panels_hz', nan):>9.1f} {r.get('page_fps', nan):>8.1f} {r.get('webgl_fps', nan):>9.1f}"
-        )
-    return "\n".join(lines)
+COLUMNS = (  # the table's columns: header, figure, format (the JSON below it has every figure)
+    ("steps/s", "steps_per_s", ".2f"),
+    ("× headless", "vs_headless", ".2f"),
+    ("loop ms", "loop_ms", ".1f"),
+    ("own cores", "own_cores", ".2f"),
+    ("client cores", "client_cores", ".2f"),
+    ("3-D Hz", "scene_hz", ".1f"),
+    ("panels Hz", "panels_hz", ".1f"),
+    ("page fps", "page_fps", ".1f"),
+    ("WebGL fps", "webgl_fps", ".1f"),
+)
+
+
+GOES_ON = {"stop.max_steps": 100_000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}  # no budget, no convergence
+
+
+def measured_demo(scenario: str, overrides: dict[str, Any], view_hz: float, scene_hz: float) -> Demo:
+    """A demonstrator on free loopback ports whose live run goes on (GOES_ON, then ``overrides``)
+    flat out: what a rate is measured on (here and in app.viewers_bench).  ValueError for a bad
+    scenario or override."""
+    return Demo(
+        scenario,
+        viser_port=free_port(),
+        api_port=free_port(),
+        rate=0,
+        overrides=GOES_ON | overrides,
+        view_hz=view_hz,
+        scene_hz=scene_hz,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,18 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scene-hz", type=float, default=SCENE_HZ, help="rate of the 3-D scene while playing, Hz")
     add_overrides_argument(p)
     args = p.parse_args(argv)
-    # the rate is measured on a run that goes on: no step budget, no convergence stop
-    overrides = {"stop.max_steps": 100000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
-    overrides |= parse_assignments(args.overrides)
-    demo = Demo(
-        args.scenario,
-        viser_port=free_port(),
-        api_port=free_port(),
-        rate=0,
-        overrides=overrides,
-        view_hz=args.view_hz,
-        scene_hz=args.scene_hz,
-    )
+    demo = measured_demo(args.scenario, parse_assignments(args.overrides), args.view_hz, args.scene_hz)
     try:
         demo.start(play=False)
         result = measure(demo, seconds=args.seconds, rounds=args.rounds)
@@ -192,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
             f"medians of {args.rounds} rounds, "
             f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
         )
-        print(table(result))
+        print(table(result, "condition", COLUMNS))
         print(json.dumps(result, indent=2))
     finally:
         demo.close()

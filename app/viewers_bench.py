@@ -39,7 +39,8 @@ import psutil
 
 from dvs_core.scenarios import add_overrides_argument, parse_assignments
 
-from .serve import Demo, free_port
+from .loop_rate import measured_demo
+from .serve import Demo
 from .viewer import SCENE_HZ
 
 WARMUP_S = 2.0
@@ -234,18 +235,17 @@ def measure(demo: Demo, counts: tuple[int, ...], *, seconds: float, rounds: int)
     return out
 
 
-def table(result: Figures) -> str:
-    lines = [
-        f"{'viewers':>7} {'steps/s':>8} {'× 0 viewers':>11} {'kB/s per viewer':>15} {'server RSS MB':>13} "
-        f"{'MB per viewer':>13} {'server cores':>12} {'client cores':>12} {'late join ms':>12} {'join kB':>8}"
-    ]
-    for n, r in result.items():
-        lines.append(
-            f"{n:>7} {r['steps_per_s']:>8.1f} {r['vs_0_viewers']:>11.2f} {r['kB_per_s_per_viewer']:>15.1f} "
-            f"{r['server_rss_MB']:>13.0f} {r['rss_MB_per_viewer']:>13.2f} {r['server_cores']:>12.2f} "
-            f"{r['client_cores']:>12.2f} {r['join_ms']:>12.0f} {r['join_kB']:>8.0f}"
-        )
-    return "\n".join(lines)
+COLUMNS = (  # the table's columns: header, figure, format
+    ("steps/s", "steps_per_s", ".1f"),
+    ("× 0 viewers", "vs_0_viewers", ".2f"),
+    ("kB/s per viewer", "kB_per_s_per_viewer", ".1f"),
+    ("server RSS MB", "server_rss_MB", ".0f"),
+    ("MB per viewer", "rss_MB_per_viewer", ".2f"),
+    ("server cores", "server_cores", ".2f"),
+    ("client cores", "client_cores", ".2f"),
+    ("late join ms", "join_ms", ".0f"),
+    ("join kB", "join_kB", ".0f"),
+)
 
 
 def _count(text: str) -> int:
@@ -256,7 +256,7 @@ def _count(text: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from dvs_core.bench import machine_line
+    from dvs_core.bench import machine_line, table
     from dvs_core.cli import Parser, positive
 
     p = Parser(prog="dvs bench viewers", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -269,19 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     add_overrides_argument(p)
     args = p.parse_args(argv)
     counts = tuple(sorted({0, *(c for c in (1, 10) if c < args.n), args.n}))
-    # the rate is measured on a run that goes on: no step budget, no convergence stop
-    overrides = {"stop.max_steps": 100_000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}
     try:
-        overrides |= parse_assignments(args.overrides)
-        demo = Demo(
-            args.scenario,
-            viser_port=free_port(),
-            api_port=free_port(),
-            rate=0,
-            overrides=overrides,
-            view_hz=args.view_hz,
-            scene_hz=args.scene_hz,
-        )
+        demo = measured_demo(args.scenario, parse_assignments(args.overrides), args.view_hz, args.scene_hz)
     except ValueError as exc:
         print(f"dvs bench viewers: {exc}", file=sys.stderr)
         return 2
@@ -297,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         f"load {os.getloadavg()[0]:.1f}"
     )
     print(machine_line())
-    print(table(result))
+    print(table(result, "viewers", COLUMNS))
     verdict = "met" if top >= GOAL else "NOT met"
     print(f"goal: {args.n} viewers keep ≥ {GOAL:.0%} of the 0-viewer loop rate: {top:.0%}, {verdict}")
     print(json.dumps({str(n): {k: round(v, 3) for k, v in r.items()} for n, r in result.items()}, indent=2))

@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -23,8 +24,9 @@ ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "artifacts"
 
 
-@pytest.fixture(scope="session")
-def demo() -> Iterator[Demo]:
+def small_demo(**options: Any) -> Demo:
+    """A started demonstrator of the plane at SMALL size on free ports, paused at step 0, flat out
+    when played (``options``: more of Demo's, e.g. a token)."""
     d = Demo(
         "plane",
         viser_port=free_port(),
@@ -33,8 +35,15 @@ def demo() -> Iterator[Demo]:
         overrides=SMALL,
         max_runs=1,
         max_stored=2,
+        **options,
     )
     d.start(play=False)
+    return d
+
+
+@pytest.fixture(scope="session")
+def demo() -> Iterator[Demo]:
+    d = small_demo()
     yield d
     d.close()
 

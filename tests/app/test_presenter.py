@@ -13,13 +13,13 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
-from conftest import SMALL
+from conftest import small_demo
 from test_viewer_messages import send, until, viewer_socket, widget
 
 from app.browser import Browser, available
 from app.gui_guard import WATCHING
 from app.presenter import KEY_PARAM
-from app.serve import Demo, free_port
+from app.serve import Demo
 
 TOKEN = "a-lecture-key"
 LESSON = "01-fig2"  # step 1 resets, step 2 starts the run
@@ -28,17 +28,7 @@ RUN_BUTTONS = ("Start", "Pause", "Step", "Reset")
 
 @pytest.fixture(scope="module")
 def lecture() -> Iterator[Demo]:
-    d = Demo(
-        "plane",
-        viser_port=free_port(),
-        api_port=free_port(),
-        rate=0,
-        overrides=SMALL,
-        max_runs=1,
-        max_stored=2,
-        token=TOKEN,
-    )
-    d.start(play=False)
+    d = small_demo(token=TOKEN)
     yield d
     d.close()
 

@@ -21,24 +21,12 @@ import pytest
 import viser
 import websockets.sync.client as wsc
 
+from app.viewers_bench import CAMERA  # a browser's first message: viser runs callbacks after it
 from dvs_core.scenarios import SCENARIO_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 PATHS = (str(ROOT / "pyproject.toml"), "/etc/passwd", str(SCENARIO_DIR / "color.yaml"), "/no/such.yaml")
 FILE_LINES = ("setuptools", "root:", "[project]", "description:")  # what the files above would show
-
-
-CAMERA = {  # what a browser sends first: viser runs a widget's callbacks only for such a client
-    "wxyz": (1.0, 0.0, 0.0, 0.0),
-    "position": (0.0, 0.0, -1.0),
-    "fov": 1.0,
-    "near": 0.01,
-    "far": 100.0,
-    "image_height": 480,
-    "image_width": 640,
-    "look_at": (0.0, 0.0, 0.0),
-    "up_direction": (0.0, -1.0, 0.0),
-}
 
 
 @contextmanager
