@@ -198,7 +198,7 @@ def _round(demo: Demo, clients: ClientProcess, n: int, seconds: float) -> dict[s
     _wait_clients(demo, 0)
     steps = s1.k - s0.k
     if not s1.playing or steps < 2:
-        raise RuntimeError(f"the run stopped during the round ({s1.phase}: {s1.reason})")
+        raise RuntimeError(f"the run stopped during a round (try fewer --seconds): {s1.phase}: {s1.reason}")
     wall = t1 - t0
     return {
         "steps_per_s": steps / wall,
@@ -277,6 +277,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         demo.start(play=False)
         result = measure(demo, counts, seconds=args.seconds, rounds=args.rounds)
+    except RuntimeError as exc:  # the run ended inside a round, or the clients did not connect
+        print(f"dvs bench viewers: {exc}", file=sys.stderr)
+        return 1
     finally:
         demo.close()
     top = result[args.n]["vs_0_viewers"]
