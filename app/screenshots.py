@@ -1,19 +1,21 @@
-"""The README's screenshots: a lesson, a side-by-side comparison, a replay and a video frame, JPEG,
-each under 200 kB.
+"""The README's screenshots: a lesson, a side-by-side comparison, the charts, a replay and a video
+frame, JPEG, each under 200 kB.
 
     python -m app.screenshots [--out docs/img] [--lesson 04-path-planning] [--steps 120] [--only replay]
                               [--set K=V ...]
 
 One real demonstrator (the engine flat out, the viser view, the REST API on free loopback ports)
 and one headless Chromium.  The lesson is opened in the Lessons tab and the live run played for
-``--steps`` steps at its first step: ``lesson.jpg`` (the lesson's text, the 3-D view with its
-legend-coloured cameras, trajectory and p*).  Then Next until the lesson's first comparison step;
-once the comparison is done: ``comparison.jpg`` (each variant's trajectory in its colour, the
-control-point paths and the error curves with a legend naming the variants).  By default the
+``--steps`` steps at its first step: ``lesson.jpg`` (the View tab: the lesson's card over the 3-D
+view with its legend-coloured cameras, trajectory and p*, beside the image panels).  Then Next
+until the lesson's first comparison step; once the comparison is done: ``comparison.jpg`` (each
+variant's trajectory in its colour, the control-point paths and the error curves with a legend
+naming the variants).  By default the
 images are 320×240 with the focal lengths halved (the paper's task at half size, so the comparison
-takes minutes, not tens of minutes, on two cores).  ``replay.jpg``: the Fig. 2 run played for
-``--steps`` steps and paused, the Replay folder showing step REPLAYED; ``video.jpg``: that step's
-frame of the run's video (``GET /video.mp4``).
+takes minutes, not tens of minutes, on two cores).  ``charts.jpg``: the page opened at step 0, then
+the Fig. 2 run started and paused after ``--steps`` steps (the charts drawn in that flow);
+``replay.jpg``: the Replay folder showing step REPLAYED of it; ``video.jpg``: that step's frame of
+the run's video (``GET /video.mp4``).
 """
 
 from __future__ import annotations
@@ -73,11 +75,13 @@ def take(demo: Demo, out: Path, lesson: str, steps: int) -> list[Path]:
         tab.wait(120)
         n_steps = len(tab.lessons[lesson].steps)
         b.wait_for(f"document.body.innerText.includes('step 1 of {n_steps}')", timeout=60)
+        b.select_tab("View")  # the lesson card over the 3-D view, beside the images it speaks of
         eng.call("start")
         eng.wait(lambda s: s.k >= steps or not s.playing, timeout=900)
         eng.call("pause")
         time.sleep(4.0)  # the last images, the charts and the scene
         _save(b, paths[0])
+        b.select_tab("Lessons")
         for _ in range(compare_at):
             tab.move(1)
         tab.wait(120)
@@ -115,7 +119,8 @@ def _toggle_until(b: Browser, folder: str, inside: str, *, shown: bool, timeout:
 
 
 def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
-    """replay.jpg (the Replay folder on a past step) and video.jpg (that step in the run's video)."""
+    """charts.jpg (the charts after a Start from step 0, the page open before it), replay.jpg (the
+    Replay folder on a past step) and video.jpg (that step in the run's video)."""
     import imageio_ffmpeg
     import numpy as np
 
@@ -124,22 +129,30 @@ def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
     from .replay_view import VIDEO_FPS, video_bytes
 
     eng = demo.engine
-    eng.call("reset")
-    eng.call("start")
-    eng.wait(lambda s: s.k >= steps or not s.playing, timeout=900)
-    eng.call("pause")
+    demo.viewer.lessons.choice.value = "—"  # type: ignore[misc]  # leave the lesson, as a user does
+    demo.viewer.lessons.wait(120)
+    eng.call("select", ("paper-fig2-saddle", None))  # a fresh run
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / "replay.jpg", out / "video.jpg"]
+    paths = [out / "charts.jpg", out / "replay.jpg", out / "video.jpg"]
     with Browser(width=WIDTH, height=HEIGHT, timeout=120) as b:
-        b.open(demo.viewer_url)
+        b.open(demo.viewer_url)  # at step 0, then Start: the charts must draw in this flow too
         b.wait_for("document.body.innerText.includes('Connected')")
         _toggle_until(b, "3-D view legend", "Keys:", shown=False)  # folded: the images show
+        eng.call("start")
+        eng.wait(lambda s: s.k >= steps or not s.playing, timeout=900)
+        eng.call("pause")
+        b.wait_for("document.querySelectorAll('.u-legend').length >= 5", timeout=60)
+        b.evaluate("[...document.querySelectorAll('.u-legend')].at(1).scrollIntoView({block: 'end'}); true")
+        b.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)
+        time.sleep(3.0)
+        _save(b, paths[0])
+        b.evaluate("document.querySelector('[data-dvs-playing]').scrollIntoView({block: 'start'}); true")
         _toggle_until(b, "Replay: step slider, slow motion, video", "Export video (MP4)", shown=True)
         demo.viewer.replay.show(REPLAYED)
         b.wait_for(f"document.body.innerText.includes('replay of step {REPLAYED} ')", timeout=60)
         b.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)  # no hover tooltip
         time.sleep(3.0)
-        _save(b, paths[0])
+        _save(b, paths[1])
     with tempfile.TemporaryDirectory() as folder_:
         video = Path(folder_) / "run.mp4"
         video.write_bytes(video_bytes(eng))
@@ -150,8 +163,8 @@ def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
     img = Image.fromarray(np.frombuffer(frame, np.uint8).reshape(h, w, 3))
     buf = io.BytesIO()
     img.save(buf, format="PNG")
-    paths[1].write_bytes(jpeg(buf.getvalue()))
-    print(f"{paths[1]}: {paths[1].stat().st_size / 1000:.0f} kB")
+    paths[2].write_bytes(jpeg(buf.getvalue()))
+    print(f"{paths[2]}: {paths[2].stat().st_size / 1000:.0f} kB")
     return paths
 
 
@@ -160,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("docs/img"))
     p.add_argument("--lesson", default="04-path-planning")
     p.add_argument("--steps", type=int, default=120, help="live steps played before the lesson shot")
-    p.add_argument("--only", choices=("all", "replay"), default="all", help="replay: the last two only")
+    p.add_argument("--only", choices=("all", "replay"), default="all", help="replay: the last three only")
     add_overrides_argument(p, help="override a scenario field (after the half-size defaults)")
     args = p.parse_args(argv)
     overrides = HALF | parse_assignments(args.overrides)
