@@ -96,14 +96,20 @@ def _segments(points: np.ndarray) -> np.ndarray:
     return np.stack([p[:-1], p[1:]], axis=1)
 
 
-def paths_image(cmp: Comparison) -> np.ndarray:
-    """The initial image (RGB, ≤ PANEL_WIDTH wide) with each variant's actual control-point path."""
+def _centres(t_err: np.ndarray, T_wc_ref: np.ndarray) -> np.ndarray:
+    """Camera centres in the world, T_wc* · t of each T_c*c translation ``t_err``."""
+    return t_err @ T_wc_ref[:3, :3].T + T_wc_ref[:3, 3]
+
+
+def paths_image(cmp: Comparison, upto: int | None = None) -> np.ndarray:
+    """The initial image (RGB, ≤ PANEL_WIDTH wide) with each variant's actual control-point path
+    (up to step ``upto`` with a replay)."""
     img = cmp.results[0].initial
     rgb = np.repeat(img[..., None], 3, axis=2) if img.ndim == 2 else img
     small, s = shrink(np.clip(rgb, 0, 255).astype(np.uint8), PANEL_WIDTH)
     out = np.ascontiguousarray(small)
     for i, r in enumerate(cmp.results):
-        p = r.arrays["cp_actual"]
+        p = r.arrays["cp_actual"][: None if upto is None else upto + 1]
         p = p[np.all(np.isfinite(p), axis=1)] * s
         if len(p) >= 2:
             pts = [np.round(p).astype(np.int32)]
@@ -164,6 +170,7 @@ class LessonsTab:
         self._jobs: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._echo: str | None = None  # a chooser value set by open(), whose callback is ignored
         self._drawn: list[Any] = []  # the comparison's scene nodes and charts
+        self.replay_slider: viser.GuiSliderHandle | None = None  # the drawn comparison's step
         self._cards: dict[int, viser.NotificationHandle] = {}  # client id -> its lesson card
         self._cards_lock = threading.Lock()  # the worker and viser's connection callbacks
         self._scene = self._base.name  # the scenario the lesson and the comparison belong to
@@ -353,7 +360,7 @@ class LessonsTab:
     def _remove_drawings(self) -> None:
         for handle in self._drawn:
             handle.remove()
-        self._drawn = []
+        self._drawn, self.replay_slider = [], None
 
     def _fail(self, exc: BaseException) -> None:
         self.message = f"{type(exc).__name__}: {exc}"
@@ -401,7 +408,7 @@ class LessonsTab:
         gui, scene = self.server.gui, self.server.scene
         rows = []
         for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
-            centres = r.arrays["t_err"] @ T[:3, :3].T + T[:3, 3]  # T_wc* · t of each T_c*c
+            centres = _centres(r.arrays["t_err"], T)
             self._drawn.append(
                 scene.add_line_segments(
                     f"/comparison/{i}", _segments(centres), _rgb(VARIANT_COLOURS[i]), thickness=0.006
@@ -427,7 +434,16 @@ class LessonsTab:
         linear: dict[str, uplot.Scale] = {"x": {"time": False}}
         log: dict[str, uplot.Scale] = {**linear, "y": {"distr": 3}}
         with self.folder:
-            self._drawn.append(gui.add_image(paths_image(cmp), label="control-point paths on I₀"))
+            # a replay of the comparison: every variant's trajectory and path cut at one step
+            steps = max(r.steps for r in cmp.results)
+            slider = gui.add_slider(
+                "replay step", min=0, max=max(1, steps - 1), step=1, initial_value=steps - 1
+            )
+            paths = gui.add_image(paths_image(cmp), label="control-point paths on I₀")
+            lines = self._drawn[: len(cmp.results)]
+            slider.on_update(lambda ev: self._cut(cmp, lines, paths, int(ev.target.value)))
+            self._drawn += [slider, paths]
+            self.replay_slider = slider
             for title, value, on_log in COMPARISON_CHARTS:
                 data = aligned_curves(cmp, value)
                 if on_log:
@@ -435,6 +451,15 @@ class LessonsTab:
                 self._drawn.append(
                     gui.add_uplot(data, series, title=title, scales=log if on_log else linear, aspect=1.6)
                 )
+
+    @staticmethod
+    def _cut(cmp: Comparison, lines: list[Any], paths: viser.GuiImageHandle, k: int) -> None:
+        """The comparison as it was at step ``k``: each variant's trajectory and control-point path
+        up to it (a variant that ended earlier is whole)."""
+        T = reference_pose(cmp.results[0].scenario["world"]["distance"])
+        for line, r in zip(lines, cmp.results, strict=True):
+            line.points = _segments(_centres(r.arrays["t_err"][: k + 1], T))
+        paths.image = paths_image(cmp, upto=k)
 
 
 def plain(markdown: str) -> str:

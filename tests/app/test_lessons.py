@@ -140,6 +140,9 @@ def test_compare_the_live_settings_from_the_tab(api, demo):
         assert "| why it ended |" in tab.cmp_text.content and live.reason in tab.cmp_text.content
         nodes = demo.viewer.server.scene._handle_from_node_name
         assert "/comparison/0" in nodes and "/comparison/1" in nodes
+        assert [len(nodes[f"/comparison/{i}"].points) for i in (0, 1)] == [5, 5]  # 6 centres, whole
+        tab.replay_slider.value = 2  # the comparison replayed at step 2: both trajectories cut there
+        assert [len(nodes[f"/comparison/{i}"].points) for i in (0, 1)] == [2, 2]
         tab.manager.delete(rec.id)
     finally:
         demo.engine.call("select", ("plane", None))
