@@ -143,6 +143,7 @@ def test_the_wheel_ships_the_assets_and_runs_outside_the_repository(installed: P
     module, scenarios, n_sc, n_les, n_photo = out.stdout.split()
     assert not Path(module).is_relative_to(ROOT) and not Path(scenarios).is_relative_to(ROOT), out.stdout
     assert (int(n_sc), int(n_les), int(n_photo)) == (6, 7, 7), out.stdout
+    print(f"\ninstalled: {module}\nassets: {scenarios} ({n_sc} scenarios, {n_les} lessons, {n_photo} photos)")
 
     budget = ["--set", "stop.max_steps=3", "--no-figures", "--quiet", "--out", str(tmp_path / "run")]
     run = subprocess.run(
@@ -154,6 +155,7 @@ def test_the_wheel_ships_the_assets_and_runs_outside_the_repository(installed: P
     )
     assert run.returncode == 1, run.stderr  # the budget ends it: not converged
     assert '"status": "budget"' in run.stdout and (tmp_path / "run" / "telemetry.csv").exists(), run.stdout
+    print(f"dvs run plane (3 steps) in {tmp_path}: exit {run.returncode}, budget, telemetry.csv written")
 
     api, view = free_port(), free_port()
     ports = ["--api-port", str(api), "--viser-port", str(view)]
@@ -180,3 +182,4 @@ def test_the_wheel_ships_the_assets_and_runs_outside_the_repository(installed: P
         output, _ = serve.communicate(timeout=60)
     assert serve.returncode == 0, output
     assert "dvs serve: stopped" in output
+    print(f"dvs serve: GET /state {state.status_code} scenario {state.json()['scenario']}; SIGTERM: exit 0")
