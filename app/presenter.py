@@ -67,14 +67,16 @@ WATCH_SCRIPT = """
   };
   const lock = () => {
     for (const el of panel()?.querySelectorAll(controls) ?? []) {
-      if (el.classList.contains("dvs-locked") || el.closest("[role=tablist]")) continue;
-      if ("disabled" in el) el.disabled = true;
+      if (el.closest("[role=tablist]")) continue;
+      if ("disabled" in el && !el.disabled) el.disabled = true;  // again if a redraw enabled it
+      if (el.classList.contains("dvs-locked")) continue;
       el.setAttribute("aria-disabled", "true");
       el.setAttribute("tabindex", "-1");
       el.classList.add("dvs-locked");
     }
   };
-  new MutationObserver(lock).observe(document.documentElement, { childList: true, subtree: true });
+  const watched = { childList: true, subtree: true, attributes: true, attributeFilter: ["disabled"] };
+  new MutationObserver(lock).observe(document.documentElement, watched);
   lock();
 })();
 """
