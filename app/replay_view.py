@@ -33,9 +33,9 @@ PLAY_PERIOD_S = 0.1  # a replayed frame this often while playing
 VIDEO_FPS = 25.0
 MAX_FRAMES = 750  # a video's frames (30 s at 25 fps): its export holds the engine
 HINT = (
-    "Show the run again from its telemetry: drag the slider, step with ◀ ▶, Play in slow motion. The "
-    "images are rendered again at the recorded poses (new noise; the error panel is the unregistered "
-    "I − I*). Live, or any change to the run, returns to the live view."
+    "Show the run again from its telemetry: drag the slider, step with ◀ ▶, Play in slow motion (Play "
+    "again pauses). The images are rendered again at the recorded poses (new noise; the error panel "
+    "is the unregistered I − I*). Live, or any change to the run, returns to the live view."
 )
 
 
@@ -107,11 +107,16 @@ class ReplayPanel:
         self._lock = threading.Lock()
         self.snapshot: Snapshot | None = None  # the replayed step's, while a replay is on
         self._live_version = -1  # the live snapshot the replay was made from
-        self._playing = threading.Event()
+        self._playing = threading.Event()  # Play's thread runs while set
         # the slider's own moves only: the view sets its value too, as a replay goes on
         self.slider.on_update(lambda ev: None if ev.client is None else self.show(int(ev.target.value)))
         self.buttons.on_click(lambda ev: self._press(ev.target.value))
         self.export.on_click(lambda ev: self._export(ev.client))
+
+    @property
+    def playing(self) -> bool:
+        """Whether Play is showing the steps one after the other."""
+        return self._playing.is_set()
 
     # ------------------------------------------------------------------------- what is drawn
     def shown(self, live: Snapshot) -> Snapshot:
@@ -136,8 +141,9 @@ class ReplayPanel:
             if self.snapshot is None:
                 self.slider.value = last  # type: ignore[misc]  # viser's setter, which mypy misses
 
-    def show(self, k: int) -> None:
-        """Replay step ``k`` of the live run (ignored while it plays or before its first step)."""
+    def show(self, k: int, *, playing: bool = False) -> None:
+        """Replay step ``k`` of the live run (ignored while it plays or before its first step;
+        ``playing``: a frame of Play, dropped if Play was stopped meanwhile)."""
         live = self.engine.snapshot
         if live.playing or live.k == 0:
             return
@@ -151,6 +157,8 @@ class ReplayPanel:
             image, T_wc, error = self.engine.replay(render)
         except ValueError:
             return  # the run started meanwhile: the live view goes on
+        if playing and not self._playing.is_set():
+            return  # Live, a step button or a change of the run stopped Play during the rendering
         with self._lock:
             self.snapshot = replay_snapshot(live, k, image, T_wc, error)
             self._live_version = live.version
@@ -185,7 +193,7 @@ class ReplayPanel:
         dt = self.engine.snapshot.scenario.dt
         while self._playing.is_set():
             t0 = time.perf_counter()
-            self.show(k)
+            self.show(k, playing=True)
             last = self.engine.snapshot.k - 1
             if k >= last or self.snapshot is None:
                 break

@@ -66,6 +66,9 @@ def test_the_replay_slider_shows_a_past_step_until_the_run_changes(api, demo):
         assert len(viewer.trajectory.points) == k + 1  # the path up to step 4, then the camera
         send(ws, "GuiUpdateMessage", uuid=panel.buttons._impl.uuid, updates={"value": "▶"})
         until(lambda: panel.snapshot is not None and panel.snapshot.k == k + 1, "one step forward")
+        send(ws, "GuiUpdateMessage", uuid=panel.buttons._impl.uuid, updates={"value": "Play"})
+        until(lambda: panel.snapshot is not None and panel.snapshot.k == STEPS - 1, "Play reaches the end")
+        until(lambda: not panel.playing, "Play stops at the last step")
         steps(api, 1)  # the live run moves on: the view shows it again
         viewer.refresh()
         assert panel.snapshot is None and f"step {STEPS + 1}" in viewer.controls.status.content
