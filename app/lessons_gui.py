@@ -48,9 +48,11 @@ from dvs_core.world.scene import reference_pose
 
 from .compare import ComparisonRecord, manager_for
 from .engine import Engine, Snapshot
+from .replay_view import PLAY_PERIOD_S, SliderPlay
 from .runs import Busy
 
 PANEL_WIDTH = 320
+COMPARISON_SPEED = 0.25  # a comparison's Play: a quarter of simulated time
 # The lesson card is a viser notification, i.e. a Mantine one, which viser caps at 200 px high and
 # 20em wide (no option for either): a step's text would be cut off.  A page-wide style lifts the cap
 # (Mantine's static class names are its documented styling API) and widens the card.  It must sit
@@ -171,6 +173,7 @@ class LessonsTab:
         self._echo: str | None = None  # a chooser value set by open(), whose callback is ignored
         self._drawn: list[Any] = []  # the comparison's scene nodes and charts
         self.replay_slider: viser.GuiSliderHandle | None = None  # the drawn comparison's step
+        self.replay_player: SliderPlay | None = None  # and its ◀ / Play / ▶
         self._cards: dict[int, viser.NotificationHandle] = {}  # client id -> its lesson card
         self._cards_lock = threading.Lock()  # the worker and viser's connection callbacks
         self._scene = self._base.name  # the scenario the lesson and the comparison belong to
@@ -360,7 +363,7 @@ class LessonsTab:
     def _remove_drawings(self) -> None:
         for handle in self._drawn:
             handle.remove()
-        self._drawn, self.replay_slider = [], None
+        self._drawn, self.replay_slider, self.replay_player = [], None, None
 
     def _fail(self, exc: BaseException) -> None:
         self.message = f"{type(exc).__name__}: {exc}"
@@ -439,11 +442,13 @@ class LessonsTab:
             slider = gui.add_slider(
                 "replay step", min=0, max=max(1, steps - 1), step=1, initial_value=steps - 1
             )
+            dt = float(cmp.results[0].scenario["dt"])
+            player = SliderPlay(gui, slider, lambda: max(1, round(COMPARISON_SPEED * PLAY_PERIOD_S / dt)))
             paths = gui.add_image(paths_image(cmp), label="control-point paths on I₀")
             lines = self._drawn[: len(cmp.results)]
             slider.on_update(lambda ev: self._cut(cmp, lines, paths, int(ev.target.value)))
-            self._drawn += [slider, paths]
-            self.replay_slider = slider
+            self._drawn += [slider, player, paths]
+            self.replay_slider, self.replay_player = slider, player
             for title, value, on_log in COMPARISON_CHARTS:
                 data = aligned_curves(cmp, value)
                 if on_log:

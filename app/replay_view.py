@@ -39,6 +39,49 @@ HINT = (
 )
 
 
+class SliderPlay:
+    """◀ / Play / ▶ under a step slider whose own callback draws the step (a comparison's): ◀ ▶ move
+    it one step, Play moves it ``steps_per_frame()`` steps every PLAY_PERIOD_S to its end (Play
+    again pauses).  ``remove()`` stops it and removes the buttons."""
+
+    def __init__(self, gui: viser.GuiApi, slider: viser.GuiSliderHandle, steps_per_frame: Callable[[], int]):
+        self.slider, self._steps = slider, steps_per_frame
+        self.buttons = gui.add_button_group("Replay", ("◀", "Play", "▶"))
+        self._playing = threading.Event()
+        self.buttons.on_click(lambda ev: self._press(ev.target.value))
+
+    @property
+    def playing(self) -> bool:
+        return self._playing.is_set()
+
+    def _move(self, k: int) -> None:
+        # a value set here calls the slider's callback, which draws the step
+        self.slider.value = min(max(k, int(self.slider.min)), int(self.slider.max))  # type: ignore[misc]
+
+    def _press(self, button: str) -> None:
+        if button != "Play":
+            self._playing.clear()
+            self._move(int(self.slider.value) + (1 if button == "▶" else -1))
+        elif self._playing.is_set():
+            self._playing.clear()
+        else:
+            self._playing.set()
+            if int(self.slider.value) >= int(self.slider.max):
+                self._move(0)  # from the start again
+            threading.Thread(target=self._play, name="dvs-slider-play", daemon=True).start()
+
+    def _play(self) -> None:
+        while self._playing.is_set() and int(self.slider.value) < int(self.slider.max):
+            t0 = time.perf_counter()
+            self._move(int(self.slider.value) + self._steps())
+            time.sleep(max(0.0, PLAY_PERIOD_S - (time.perf_counter() - t0)))
+        self._playing.clear()
+
+    def remove(self) -> None:
+        self._playing.clear()
+        self.buttons.remove()
+
+
 class TooLong(ValueError):
     """A video that would exceed MAX_FRAMES: the message names the highest rate that fits."""
 

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from test_viewer_messages import send, until, viewer_socket
 
 from dvs_core.lessons import LESSON_DIR, list_lessons, load_lesson
 
@@ -143,6 +144,13 @@ def test_compare_the_live_settings_from_the_tab(api, demo):
         assert [len(nodes[f"/comparison/{i}"].points) for i in (0, 1)] == [5, 5]  # 6 centres, whole
         tab.replay_slider.value = 2  # the comparison replayed at step 2: both trajectories cut there
         assert [len(nodes[f"/comparison/{i}"].points) for i in (0, 1)] == [2, 2]
+        buttons = tab.replay_player.buttons._impl.uuid
+        with viewer_socket(demo) as ws:  # a viewer's ◀, then Play to the end
+            send(ws, "GuiUpdateMessage", uuid=buttons, updates={"value": "◀"})
+            until(lambda: tab.replay_slider.value == 1, "one step back")
+            send(ws, "GuiUpdateMessage", uuid=buttons, updates={"value": "Play"})
+            until(lambda: tab.replay_slider.value == 5 and not tab.replay_player.playing, "Play to the end")
+        assert [len(nodes[f"/comparison/{i}"].points) for i in (0, 1)] == [5, 5]
         tab.manager.delete(rec.id)
     finally:
         demo.engine.call("select", ("plane", None))
