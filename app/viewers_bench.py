@@ -36,6 +36,10 @@ from typing import Any
 import msgspec
 import numpy as np
 import psutil
+import viser
+import websockets.asyncio.client as wsc
+import zstandard
+from websockets.typing import Subprotocol
 
 from dvs_core.scenarios import add_overrides_argument, parse_assignments
 
@@ -71,12 +75,8 @@ class _Clients:
 
     @staticmethod
     async def _open(url: str) -> Any:
-        import viser
-        import websockets.asyncio.client as wsc
-
-        ws = await wsc.connect(
-            url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, compression=None  # type: ignore[list-item]
-        )
+        protocol = Subprotocol(f"viser-v{viser.__version__}")  # viser refuses another version's client
+        ws = await wsc.connect(url, subprotocols=[protocol], max_size=None, compression=None)
         await ws.send(msgspec.msgpack.encode({"type": "ViewerCameraMessage", **CAMERA}))
         return ws
 
@@ -97,8 +97,6 @@ class _Clients:
     async def join(self, url: str) -> tuple[float, int]:
         """One more client: seconds from connecting until its replay of the current state is whole,
         and the bytes of that replay."""
-        import zstandard
-
         t0 = time.perf_counter()
         ws = await self._open(url)
         unzip, size = zstandard.ZstdDecompressor(), 0
