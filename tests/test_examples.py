@@ -23,7 +23,7 @@ def test_example_runs(script: Path, tmp_path: Path):
         cwd=tmp_path,
         capture_output=True,
         text=True,
-        timeout=240,
+        timeout=1200,  # a hang guard (as pyproject's): example 06 takes about 40 s idle
     )
     assert out.returncode == 0, out.stderr[-2000:]
     text = out.stdout
