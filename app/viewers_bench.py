@@ -289,6 +289,6 @@ def main(argv: list[str] | None = None) -> int:
     print(machine_line())
     print(table(result, "viewers", COLUMNS))
     verdict = "met" if top >= GOAL else "NOT met"
-    print(f"goal: {args.n} viewers keep ≥ {GOAL:.0%} of the 0-viewer loop rate: {top:.0%}, {verdict}")
+    print(f"goal: {args.n} viewers keep ≥ {GOAL:.0%} of the 0-viewer loop rate: {top:.1%}, {verdict}")
     print(json.dumps({str(n): {k: round(v, 3) for k, v in r.items()} for n, r in result.items()}, indent=2))
     return 0
