@@ -34,6 +34,7 @@ import numpy as np
 import viser
 from viser import uplot
 
+from dvs_core.geometry import transform_points
 from dvs_core.lessons import Lesson, list_lessons, load_lesson, scenario_value
 from dvs_core.sim.compare import (
     COLOUR_NAMES,
@@ -96,11 +97,6 @@ def _segments(points: np.ndarray) -> np.ndarray:
     if len(p) < 2:
         p = np.vstack([p, p])
     return np.stack([p[:-1], p[1:]], axis=1)
-
-
-def _centres(t_err: np.ndarray, T_wc_ref: np.ndarray) -> np.ndarray:
-    """Camera centres in the world, T_wc* · t of each T_c*c translation ``t_err``."""
-    return t_err @ T_wc_ref[:3, :3].T + T_wc_ref[:3, 3]
 
 
 def paths_image(cmp: Comparison, upto: int | None = None) -> np.ndarray:
@@ -411,7 +407,7 @@ class LessonsTab:
         gui, scene = self.server.gui, self.server.scene
         rows = []
         for i, (name, r) in enumerate(zip(cmp.names, cmp.results, strict=True)):
-            centres = _centres(r.arrays["t_err"], T)
+            centres = transform_points(T, r.arrays["t_err"])  # T_wc* · t of each T_c*c
             self._drawn.append(
                 scene.add_line_segments(
                     f"/comparison/{i}", _segments(centres), _rgb(VARIANT_COLOURS[i]), thickness=0.006
@@ -463,7 +459,7 @@ class LessonsTab:
         up to it (a variant that ended earlier is whole)."""
         T = reference_pose(cmp.results[0].scenario["world"]["distance"])
         for line, r in zip(lines, cmp.results, strict=True):
-            line.points = _segments(_centres(r.arrays["t_err"][: k + 1], T))
+            line.points = _segments(transform_points(T, r.arrays["t_err"][: k + 1]))
         paths.image = paths_image(cmp, upto=k)
 
 

@@ -43,6 +43,7 @@ import viser.transforms as vtf
 from PIL import Image
 from viser import uplot
 
+from dvs_core.geometry import transform_points
 from dvs_core.sim.overlay import GREEN, annotate, shrink, whole_planned_path
 
 from .controls import Controls
@@ -502,8 +503,7 @@ class Viewer:
     @staticmethod
     def _trajectory(snap: Snapshot, t_err: np.ndarray) -> np.ndarray:
         """Camera centres so far in the world: T_wc* · t of each T_c*c, then the current one."""
-        T = snap.scene.T_wc_ref
-        return np.vstack([t_err @ T[:3, :3].T + T[:3, 3], snap.T_wc[None, :3, 3]])
+        return np.vstack([transform_points(snap.scene.T_wc_ref, t_err), snap.T_wc[None, :3, 3]])
 
     def _place_p_star(self, snap: Snapshot, p_star: tuple[float, float]) -> None:
         """Show p* in the 3-D view once it is chosen (step 0): where c*'s ray through it meets the

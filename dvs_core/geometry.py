@@ -115,6 +115,12 @@ def make_pose(R: ArrayLike | None = None, t: ArrayLike | None = None) -> F64:
     return T
 
 
+def transform_points(T: ArrayLike, points: ArrayLike) -> F64:
+    """(N, 3) ``points`` mapped by the pose T: R p + t for each."""
+    T = np.asarray(T, dtype=float)
+    return np.asarray(points, dtype=float) @ T[:3, :3].T + T[:3, 3]
+
+
 def inv_pose(T: ArrayLike) -> F64:
     """Inverse of a rigid transformation."""
     T = np.asarray(T, dtype=float)

@@ -20,7 +20,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dvs_core.geometry import inv_pose, make_pose, se3_exp, se3_log, so3_exp
+from dvs_core.geometry import inv_pose, make_pose, se3_exp, se3_log, so3_exp, transform_points
 
 F64 = NDArray[np.float64]
 
@@ -548,8 +548,7 @@ class UnicycleRobot:
         half = 0.5 * self.mount.axle
         p = self.mount.offset
         local = np.array([[-half, 0, 0], [half, 0, 0], [0, 0, 0], [p[0], 0, p[2]], p], dtype=float)
-        T = self.T_wb
-        return local @ T[:3, :3].T + T[:3, 3]
+        return transform_points(self.T_wb, local)
 
 
 ROBOTS: dict[str, type] = {"free": FreeFlyer, "arm": Manipulator, "unicycle": UnicycleRobot}
