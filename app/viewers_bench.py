@@ -71,7 +71,6 @@ class _Clients:
         self.sockets: list[Any] = []
         self.tasks: list[asyncio.Task[None]] = []
         self.bytes = 0
-        self.messages = 0
 
     @staticmethod
     async def _open(url: str) -> Any:
@@ -83,7 +82,6 @@ class _Clients:
     async def _read(self, ws: Any) -> None:
         async for message in ws:
             self.bytes += len(message)
-            self.messages += 1
 
     async def connect(self, url: str, n: int) -> None:
         self.sockets = list(await asyncio.gather(*(self._open(url) for _ in range(n))))
@@ -112,7 +110,7 @@ class _Clients:
 
 
 def _serve_clients(pipe: Connection) -> None:
-    """The child process: run the parent's commands (connect N, read the counters, join, close)."""
+    """The child process: run the parent's commands (connect N, read the bytes so far, join, close)."""
 
     async def main() -> None:
         clients = _Clients()
@@ -123,7 +121,7 @@ def _serve_clients(pipe: Connection) -> None:
                 await clients.connect(*args)
                 pipe.send(len(clients.sockets))
             elif command == "read":
-                pipe.send((clients.bytes, clients.messages))
+                pipe.send(clients.bytes)
             elif command == "join":
                 pipe.send(await clients.join(*args))
             elif command == "close":
@@ -184,10 +182,10 @@ def _round(demo: Demo, clients: ClientProcess, n: int, seconds: float) -> dict[s
     eng.call("start")
     time.sleep(WARMUP_S)
     s0, t0, c0, k0 = eng.snapshot, time.perf_counter(), time.process_time(), clients.cpu_s()
-    b0, _ = clients.ask("read")
+    b0 = clients.ask("read")
     time.sleep(seconds)
     s1, t1, c1, k1 = eng.snapshot, time.perf_counter(), time.process_time(), clients.cpu_s()
-    b1, _ = clients.ask("read")
+    b1 = clients.ask("read")
     rss = me.memory_info().rss
     # a late join needs others before it: the first viewer's scene comes after its replay
     join_s, join_bytes = clients.ask("join", url) if n else (float("nan"), 0)
