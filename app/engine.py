@@ -157,9 +157,9 @@ class Snapshot:
         """The display images (made on first use by the reading thread, then kept)."""
         return self.source.views()
 
-    def telemetry(self, since: int = 0) -> dict[str, np.ndarray]:
-        """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..n-1."""
-        return self.log.telemetry(since, self.n).arrays()
+    def telemetry(self, since: int = 0, until: int | None = None) -> dict[str, np.ndarray]:
+        """Telemetry arrays (dvs_core.sim.telemetry.FIELDS) of steps since..until-1 (to n-1)."""
+        return self.log.telemetry(since, self.n if until is None else min(until, self.n)).arrays()
 
 
 def shipped_scenario(name: Any) -> str:

@@ -109,7 +109,7 @@ def replay_snapshot(
 ) -> Snapshot:
     """``snap`` (the live run) as it was at step ``k``: ``image`` and ``error`` its views, ``T_wc``
     the camera, the telemetry cut after step k, the arm hidden (a point at the camera)."""
-    row = snap.telemetry(k)
+    row = snap.telemetry(k, k + 1)
     views = Views(snap.views.reference, to_rgb8(image), error)
     return replace(
         snap,

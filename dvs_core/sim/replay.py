@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..geometry import so3_exp
+from ..geometry import make_pose, so3_exp
 from .lighting import lighting_at
 from .overlay import U8, error_rgb
-from .video import HISTORY, Encoder, Layout, check_video_path, compose, slot_of, wrapped
+from .video import HISTORY, Encoder, Layout, compose, slot_of, wrapped
 
 if TYPE_CHECKING:
     from .loop import Simulation
@@ -32,10 +32,8 @@ def pose_at(sim: Simulation, k: int) -> np.ndarray:
     steps = len(sim.telemetry)
     if not 0 <= k < steps:
         raise ValueError(f"step {k} is not in the run (steps 0 to {steps - 1})")
-    row = sim.telemetry.arrays(k)
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = so3_exp(row["r_err"][0]), row["t_err"][0]
-    return sim.T_wc_ref @ T
+    row = sim.telemetry.arrays(k, k + 1)
+    return sim.T_wc_ref @ make_pose(so3_exp(row["r_err"][0]), row["t_err"][0])
 
 
 def image_at(sim: Simulation, k: int) -> np.ndarray:
@@ -73,7 +71,6 @@ def frame_steps(t: np.ndarray, fps: float) -> list[int]:
 def replay_video(sim: Simulation, path: Path, *, fps: float = 25.0) -> Encoder:
     """Write ``sim``'s run so far as a video (MP4 or GIF, :class:`Encoder`) from its telemetry;
     ValueError before step 0 or for a bad path or rate.  The encoder returned is closed."""
-    check_video_path(Path(path), fps)
     tel = sim.telemetry.arrays()
     if not len(tel["t"]):
         raise ValueError("the run has no step yet: start it first")

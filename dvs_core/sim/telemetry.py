@@ -88,13 +88,15 @@ class Telemetry:
     def __len__(self) -> int:
         return len(self.rows)
 
-    def matrix(self, since: int = 0) -> np.ndarray:
-        if not self.rows[since:]:
+    def matrix(self, since: int = 0, until: int | None = None) -> np.ndarray:
+        """Steps since..until-1 (to the last by default), one row each."""
+        rows = self.rows[since:until]
+        if not rows:
             return np.zeros((0, sum(FIELDS.values())))
-        return np.vstack(self.rows[since:])
+        return np.vstack(rows)
 
-    def arrays(self, since: int = 0) -> dict[str, np.ndarray]:
-        M = self.matrix(since)
+    def arrays(self, since: int = 0, until: int | None = None) -> dict[str, np.ndarray]:
+        M = self.matrix(since, until)
         out, i = {}, 0
         for name, width in FIELDS.items():
             block = M[:, i : i + width]
