@@ -153,6 +153,21 @@ class Browser:
             self.click(tab)
             time.sleep(0.5)
 
+    def fold(self, folder: str, inside: str, *, shown: bool, timeout: float = 60.0) -> None:
+        """Click the viser folder titled ``folder`` until the text ``inside`` it is ``shown`` (or
+        hidden): a click while the panel still lays out may miss, and a folder's state is the page's."""
+        texts = "[...document.querySelectorAll('div, p, span, button')].filter(e => e.innerText"
+        visible = (
+            f"{texts} && e.innerText.trim().startsWith('{inside}'))"
+            ".some(e => e.getBoundingClientRect().height > 0)"
+        )
+        deadline = time.monotonic() + timeout
+        while self.evaluate(visible) != shown:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the folder {folder!r} did not {'open' if shown else 'close'}")
+            self.click(f"{texts} && e.innerText.trim() === '{folder}').at(-1)")
+            time.sleep(1.0)
+
     def screenshot(self) -> bytes:
         return base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
 

@@ -103,21 +103,6 @@ def take(demo: Demo, out: Path, lesson: str, steps: int) -> list[Path]:
 REPLAYED = 60  # the step replay.jpg and video.jpg show
 
 
-def _toggle_until(b: Browser, folder: str, inside: str, *, shown: bool, timeout: float = 60.0) -> None:
-    """Click the folder titled ``folder`` until the text ``inside`` it is ``shown`` (or hidden)."""
-    texts = "[...document.querySelectorAll('div, p, span, button')].filter(e => e.innerText"
-    visible = (
-        f"{texts} && e.innerText.trim().startsWith('{inside}'))"
-        ".some(e => e.getBoundingClientRect().height > 0)"
-    )
-    deadline = time.monotonic() + timeout
-    while b.evaluate(visible) != shown:
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"the folder {folder!r} did not {'open' if shown else 'close'}")
-        b.click(f"{texts} && e.innerText.trim() === '{folder}').at(-1)")
-        time.sleep(1.0)
-
-
 def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
     """charts.jpg (the charts after a Start from step 0, the page open before it), replay.jpg (the
     Replay folder on a past step) and video.jpg (that step in the run's video)."""
@@ -137,7 +122,7 @@ def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
     with Browser(width=WIDTH, height=HEIGHT, timeout=120) as b:
         b.open(demo.viewer_url)  # at step 0, then Start: the charts must draw in this flow too
         b.wait_for("document.body.innerText.includes('Connected')")
-        _toggle_until(b, "3-D view legend", "Keys:", shown=False)  # folded: the images show
+        b.fold("3-D view legend", "Keys:", shown=False)  # folded: the images show
         eng.call("start")
         eng.wait(lambda s: s.k >= steps or not s.playing, timeout=900)
         eng.call("pause")
@@ -147,7 +132,7 @@ def take_replay(demo: Demo, out: Path, steps: int) -> list[Path]:
         time.sleep(3.0)
         _save(b, paths[0])
         b.evaluate("document.querySelector('[data-dvs-playing]').scrollIntoView({block: 'start'}); true")
-        _toggle_until(b, "Replay: step slider, slow motion, video", "Export video (MP4)", shown=True)
+        b.fold("Replay: step slider, slow motion, video", "Export video (MP4)", shown=True)
         demo.viewer.replay.show(REPLAYED)
         b.wait_for(f"document.body.innerText.includes('replay of step {REPLAYED} ')", timeout=60)
         b.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)  # no hover tooltip

@@ -36,11 +36,7 @@ def test_the_replay_slider_and_the_video_export_in_the_browser(api, demo, tmp_pa
         b.send("Browser.setDownloadBehavior", behavior="allow", downloadPath=str(tmp_path))
         b.open(demo.viewer_url)
         b.wait_for(f"document.body.innerText.includes('step {STEPS} ')")
-        deadline = time.monotonic() + 60
-        while not b.evaluate(f"!!{TRACK} && {TRACK}.getBoundingClientRect().width > 0"):
-            assert time.monotonic() < deadline, "the Replay folder did not open"
-            click_text(b, FOLDER)  # a click while the panel still lays out may miss: again
-            time.sleep(1.0)
+        b.fold(FOLDER, "Export video (MP4)", shown=True)
         x0, y = b.centre(TRACK)
         width = b.evaluate(f"{TRACK}.getBoundingClientRect().width")
         left = x0 - width / 2
