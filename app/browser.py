@@ -137,6 +137,10 @@ class Browser:
         for kind in ("mousePressed", "mouseReleased"):
             self.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
 
+    def click_text(self, selector: str, text: str) -> None:
+        """A real mouse click on the first element matching ``selector`` whose text is ``text``."""
+        self.click(f"[...document.querySelectorAll('{selector}')].find(e => e.innerText.trim() === '{text}')")
+
     def hover(self, element_js: str) -> None:
         """Move the mouse off the page's content, then onto the element (a fresh hover)."""
         self.send("Input.dispatchMouseEvent", type="mouseMoved", x=1, y=1)

@@ -22,12 +22,6 @@ FOLDER = "Replay: step slider, slow motion, video"
 TRACK = "document.querySelector('.mantine-Slider-track')"
 
 
-def click_text(b: Browser, text: str) -> None:
-    """A real click on the innermost element whose text is ``text``."""
-    within = "[...document.querySelectorAll('button, div, p, span')]"
-    b.click(f"{within}.filter(e => e.innerText && e.innerText.trim() === '{text}').at(-1)")
-
-
 def test_the_replay_slider_and_the_video_export_in_the_browser(api, demo, tmp_path):
     for _ in range(STEPS):
         assert api.post("/run/step").status_code == 200
@@ -50,10 +44,10 @@ def test_the_replay_slider_and_the_video_export_in_the_browser(api, demo, tmp_pa
         k = panel.snapshot.k
         assert abs(k - (STEPS - 1) / 3) <= 2, k
         b.wait_for(f"document.body.innerText.includes('replay of step {k} of {STEPS - 1}')", timeout=60)
-        click_text(b, "▶")
+        b.click_text("button", "▶")
         b.wait_for(f"document.body.innerText.includes('replay of step {k + 1} of {STEPS - 1}')", timeout=60)
 
-        click_text(b, "Export video (MP4)")
+        b.click_text("button", "Export video (MP4)")
         deadline = time.monotonic() + 120
         while not [p for p in tmp_path.glob("*.mp4")]:
             assert time.monotonic() < deadline, "no video was downloaded"

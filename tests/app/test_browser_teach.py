@@ -25,24 +25,13 @@ LESSON = "04-path-planning"  # steps: reset, compare (planned / proportional), s
 VARIANTS = ("planned (24)/(26)", "proportional (20)")
 
 
-def click(b: Browser, selector: str, text: str) -> None:
-    """A real mouse click (pressed + released) on the element matching ``selector`` with ``text``."""
-    find = f"[...document.querySelectorAll('{selector}')].find(e => e.innerText.trim() === '{text}')"
-    x, y = b.wait_for(
-        f"(() => {{ const e = {find}; if (!e) return null; const r = e.getBoundingClientRect();"
-        " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
-    )
-    for kind in ("mousePressed", "mouseReleased"):
-        b.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
-
-
 def next_step(b: Browser, tab: LessonsTab, index: int) -> None:
     """Click "Next" until the lesson (server side) is at step ``index`` (0-based): a click that lands
     while the panel is still laying out misses the button, and the lesson stays where it was."""
     deadline = time.monotonic() + 60
     while tab.index < index:
         assert time.monotonic() < deadline, f"the lesson did not reach step {index + 1}"
-        click(b, "button", "Next")
+        b.click_text("button", "Next")
         t_click = time.monotonic()
         while tab.index < index and time.monotonic() < t_click + 10:
             time.sleep(0.2)
@@ -89,7 +78,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         deadline = time.monotonic() + 30
         while not b.evaluate(selected):  # the panel may still be laying out: click until selected
             assert time.monotonic() < deadline, "the Lessons tab could not be selected"
-            click(b, "[role=tab]", "Lessons")
+            b.click_text("[role=tab]", "Lessons")
             time.sleep(0.5)
         b.wait_for("document.body.innerText.includes('Choose a lesson')")
         tab.choice.value = tab.lessons[LESSON].title  # the dropdown, as a user picks it
@@ -121,7 +110,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         next_step(b, tab, 3)  # step 4: back on
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "planned"
-        click(b, "button", "Back")  # going back restores step 3's settings
+        b.click_text("button", "Back")  # going back restores step 3's settings
         b.wait_for("document.body.innerText.includes('step 3 of 4')", timeout=180)
         tab.wait(120)
         assert demo.engine.snapshot.scenario.control.law == "proportional"
@@ -138,7 +127,7 @@ def test_a_lesson_runs_through_its_steps_with_a_comparison(api, demo, short_runs
         assert np.linalg.norm(ends[0] - ends[1]) > 1e-4
 
         run = demo.engine.snapshot.run
-        click(b, "button", "Restart")  # the lesson from its first step, its comparison cleared
+        b.click_text("button", "Restart")  # the lesson from its first step, its comparison cleared
         b.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=180)
         tab.wait(120)
         assert tab.index == 0 and demo.engine.snapshot.run > run

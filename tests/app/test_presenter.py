@@ -101,10 +101,6 @@ LOCKED = (  # every Run button of the page disabled and out of the pointer's rea
 )
 
 
-def click(b: Browser, text: str) -> None:
-    b.click(f"[...document.querySelectorAll('button')].find(e => e.innerText.trim() === '{text}')")
-
-
 @needs_chromium
 @pytest.mark.slow
 def test_in_the_browser_the_presenter_drives_and_a_watcher_follows_read_only(lecture):
@@ -128,7 +124,7 @@ def test_in_the_browser_the_presenter_drives_and_a_watcher_follows_read_only(lec
         lessons.wait(120)
         seat.wait_for("document.body.innerText.includes('step 1 of 4')", timeout=120)
         chair.select_tab("Lessons")
-        click(chair, "Next")  # step 2 starts the run
+        chair.click_text("button", "Next")  # step 2 starts the run
         until(lambda: lessons.index == 1, "the presenter's Next reaches step 2")
         seat.wait_for("document.body.innerText.includes('step 2 of 4')", timeout=120)
         engine.wait(lambda s: s.k > 0, timeout=120)
