@@ -55,6 +55,7 @@ from .page_keys import install_keys
 from .presenter import Roles
 from .replay_view import ReplayPanel
 from .settings import ERROR_LABELS
+from .shared_windows import install as share_windows
 
 PANEL_WIDTH = 320  # display width of the panel images, px
 FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
@@ -222,6 +223,7 @@ class Viewer:
         for name, hz in (("view_hz", view_hz), ("scene_hz", scene_hz)):
             if not (np.isfinite(hz) and 0 < hz <= 60):
                 raise ValueError(f"{name} must be in (0, 60], got {hz!r}")
+        share_windows()  # before any viewer connects: caught-up viewers share each window's encoding
         self.engine = engine
         self.period = 1.0 / view_hz
         self.scene_period = 1.0 / scene_hz
