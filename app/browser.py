@@ -138,8 +138,25 @@ class Browser:
             self.send("Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1)
 
     def click_text(self, selector: str, text: str) -> None:
-        """A real mouse click on the first element matching ``selector`` whose text is ``text``."""
-        self.click(f"[...document.querySelectorAll('{selector}')].find(e => e.innerText.trim() === '{text}')")
+        """A real mouse click on the first shown element matching ``selector`` whose text is ``text``."""
+        self.click(
+            f"[...document.querySelectorAll('{selector}')]"
+            f".find(e => e.offsetParent !== null && e.innerText.trim() === '{text}')"
+        )
+
+    def click_text_until(self, selector: str, text: str, done: str, *, timeout: float = 60.0) -> None:
+        """:meth:`click_text` until the JS expression ``done`` holds: a click while the panel still
+        lays out may miss."""
+        deadline = time.monotonic() + timeout
+        while True:
+            self.click_text(selector, text)
+            end = min(deadline, time.monotonic() + 2.0)
+            while time.monotonic() < end:
+                if self.evaluate(done):
+                    return
+                time.sleep(0.25)
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"clicking {text!r} did not make {done} hold")
 
     def hover(self, element_js: str) -> None:
         """Move the mouse off the page's content, then onto the element (a fresh hover)."""

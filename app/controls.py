@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import viser
+from viser._gui_api import GuiApi
 
 from dvs_core.scenarios import Scenario, list_scenarios
 from dvs_core.sim.overrides import overrides_of
@@ -64,15 +65,15 @@ def _same(a: Any, b: Any) -> bool:
 
 
 class Controls:
-    """The panel on ``server.gui``, kept consistent with the engine: ``__init__`` adds the status
-    line, the scenario choice and the run buttons; :meth:`add_settings` the settings folders (called
-    where they should go, e.g. inside a tab)."""
+    """The panel on ``gui`` (the server's scope, or one client's), kept consistent with the engine:
+    ``__init__`` adds the status line, the scenario choice and the run buttons; :meth:`add_settings`
+    the settings folders (called where they should go, e.g. inside a tab)."""
 
-    def __init__(self, server: viser.ViserServer, engine: Engine) -> None:
+    def __init__(self, gui: GuiApi, engine: Engine) -> None:
         self.engine = engine
         self.error = ""  # the last rejected GUI change, shown in the status line
         self._local = threading.local()
-        self.gui = gui = server.gui
+        self.gui = gui
         self.status = gui.add_html("starting …")  # viewer.status_line
         names = list_scenarios()
         name = engine.snapshot.scenario.name

@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures import wait as wait_futures
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Literal, TypeVar
@@ -253,12 +254,16 @@ class Engine:
         max_queue: int = 16,
         max_merged: int = 256,
         command_timeout: float = 15.0,
+        turn: Callable[[], AbstractContextManager[object]] = contextlib.nullcontext,
+        warm_up: bool = True,
     ) -> None:
         if rate is not None and not (np.isfinite(rate) and rate >= 0):
             raise ValueError(f"rate must be None or a finite number >= 0, got {rate!r}")
         if max_queue < 1 or max_merged < 1 or not command_timeout > 0:
             raise ValueError("max_queue, max_merged and command_timeout must be positive")
         self.rate = rate
+        self._turn = turn  # each playing step runs inside it: a share of the cores (app.sandbox)
+        self._warm = warm_up  # False: the kernels are compiled already in this process (app.sandbox)
         self.defaults = dict(defaults or {})  # overrides applied to every scenario selected later
         self.max_queue, self.max_merged, self.command_timeout = max_queue, max_merged, command_timeout
         self._pending: deque[_Command] = deque()
@@ -576,7 +581,8 @@ class Engine:
         control law).  The live Simulation is not touched.  A failure is only printed: the live run's
         first step meets it again and reports it as its own fault."""
         try:
-            Simulation(self.sim.scenario).step()
+            if self._warm:
+                Simulation(self.sim.scenario).step()
         except Exception:
             traceback.print_exc(file=sys.stderr)
         finally:
@@ -592,7 +598,8 @@ class Engine:
             while not self._closing:
                 self._hold_if_asked()
                 if self._next_step_in() == 0.0:
-                    self._step()
+                    with self._turn():
+                        self._step()
                 cmd = self._take()
                 if cmd is not None:
                     self._run_command(cmd)

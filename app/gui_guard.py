@@ -13,7 +13,7 @@ from the network like a REST body, and the Host/Origin checks (app.security) say
 on each client connection (whose ``client.gui`` registers handlers of its own).  The widget is
 looked up when the message comes, so widgets added later (a comparison's) are covered.  A refused
 message changes nothing, calls no callback, and costs one warning line in the log.  With a presenter
-(app.presenter), a watcher's GUI messages are all refused.
+(app.presenter), a watcher's GUI messages are refused, but for the widgets of its own page's scope.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ MAX_TEXT = 1000  # characters of a text input
 SHOWN = 80  # characters of a refused value quoted in the log
 
 Check = Callable[[Any, Any], str | None]  # (widget, value) → why the value is refused, or None
-Drives = Callable[[ClientId], bool]  # whether a viewer connection may change the run (app.presenter)
+# whether a viewer connection may change a widget, of its own page's scope or not (app.presenter)
+Drives = Callable[[ClientId, bool], bool]
 WATCHING = "this viewer watches: the presenter drives the run"
 
 
@@ -179,7 +180,8 @@ def _checked(
         if not _concerns(gui, client_id, getattr(message, guarded.widget_field)):
             return  # another scope's widget: checked there
         try:
-            why = guarded.refusal(gui, message) if drives(client_id) else WATCHING
+            own = not isinstance(gui._owner, viser.ViserServer)  # the sender's own ``client.gui``
+            why = guarded.refusal(gui, message) if drives(client_id, own) else WATCHING
         except Exception as exc:  # a message of an unforeseen shape: refused, not passed unchecked
             why = f"unreadable ({type(exc).__name__})"
         if why is not None:

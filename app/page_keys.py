@@ -30,8 +30,12 @@ SCRIPT = """
   if (new URLSearchParams(location.search).has("present")) {
     document.documentElement.style.fontSize = "SCALE%";
   }
+  // the shown one: a page on a student's own run keeps the presenter's panel, hidden (app.sandbox)
+  const shown = (el) => el.offsetParent !== null;
   const click = (label) => {
-    const button = [...document.querySelectorAll("button")].find((b) => b.innerText.trim() === label);
+    const button = [...document.querySelectorAll("button")].find(
+      (b) => shown(b) && b.innerText.trim() === label,
+    );
     if (button) button.click();
   };
   document.addEventListener("keydown", (ev) => {
@@ -39,7 +43,7 @@ SCRIPT = """
     const fields = ["INPUT", "TEXTAREA", "SELECT"];
     const typing = t instanceof HTMLElement && (t.isContentEditable || fields.includes(t.tagName));
     if (typing || ev.ctrlKey || ev.metaKey || ev.altKey || ev.repeat) return;
-    const status = document.querySelector("[data-dvs-playing]");
+    const status = [...document.querySelectorAll("[data-dvs-playing]")].find(shown);
     if (ev.key === " ") click(status && status.dataset.dvsPlaying === "1" ? "Pause" : "Start");
     else if (ev.key === "ArrowRight") click("Step");
     else if (ev.key === "r" || ev.key === "R") click("Reset");

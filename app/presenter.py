@@ -9,10 +9,14 @@ handshake before any of its messages is handled:
 
 * a **presenter** drives the run as every viewer did before (each GUI message still checked against
   its widget, app.gui_guard), and its page says how many watch;
-* a **watcher** sends nothing that is applied: the GUI guard refuses all its GUI messages, and its
-  page shows every control disabled with a note.  It sees what the presenter does (there is one
-  engine): the run, the lesson step, the comparisons; a page opened late or reloaded gets the current
-  state, as viser replays it.
+* a **watcher** drives nothing that is shared: the GUI guard refuses its messages to the widgets
+  every page shows, and its page shows those controls disabled with a note.  It sees what the
+  presenter does (there is one engine): the run, the lesson step, the comparisons; a page opened
+  late or reloaded gets the current state, as viser replays it.  The widgets of its own page's scope
+  (``client.gui``) are its own: a student's own run (app.sandbox) is driven there.
+
+Each page also gets a seat cookie (a random id, HttpOnly, SameSite=Strict) with its first answer,
+so that a student who reloads or reopens the page finds their own run again.
 
 Without a token every view drives, as on loopback.  A wrong key is refused (403), so that a lecturer
 who mistyped it is not left watching their own lecture without knowing why.
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import secrets
 import threading
 from http import HTTPStatus
 from http.cookies import CookieError, SimpleCookie
@@ -34,6 +39,8 @@ from viser.infra import WebsockClientConnection
 
 KEY_PARAM = "key"  # the presenter link's query parameter
 COOKIE = "dvs_presenter"  # + "_<port>": cookies are per host, not per port
+SEAT_COOKIE = "dvs_seat"  # + "_<port>": which browser a page is, across reloads (app.sandbox)
+PAGES = ("/", "/index.html")  # the page's own address (viser serves its scripts beside it)
 NOTE_ORDER = -1.0  # the role note comes first in the panel (viser orders by this number)
 
 WATCH_NOTE = (
@@ -65,9 +72,12 @@ WATCH_SCRIPT = """
     while (el && status && !el.contains(status)) el = el.parentElement;
     return status ? el : null;
   };
+  // the buttons of the page's own scope (window.__dvsFree, sent by app.sandbox) stay usable
+  const free = (el) => (window.__dvsFree ?? []).includes(el.innerText?.trim());
   const lock = () => {
+    if (document.querySelector(".dvs-own-run")) return;  // the student's own run: theirs to drive
     for (const el of panel()?.querySelectorAll(controls) ?? []) {
-      if (el.closest("[role=tablist]")) continue;
+      if (el.closest("[role=tablist]") || free(el)) continue;
       if ("disabled" in el && !el.disabled) el.disabled = true;  // again if a redraw enabled it
       if (el.classList.contains("dvs-locked")) continue;
       el.setAttribute("aria-disabled", "true");
@@ -82,6 +92,15 @@ WATCH_SCRIPT = """
 """
 
 
+def _cookie(header: str, name: str) -> str | None:
+    """The value of cookie ``name`` in a Cookie header, or None (also for a malformed header)."""
+    try:
+        morsel = SimpleCookie(header).get(name)
+    except CookieError:
+        return None
+    return None if morsel is None else morsel.value
+
+
 def _digest(token: str) -> str:
     """The cookie's value: a digest of the token, so that the cookie does not carry the REST token."""
     return hmac.new(token.encode(), b"dvs presenter", hashlib.sha256).hexdigest()
@@ -94,9 +113,12 @@ class Roles:
         self.token = token or None
         self.cookie = f"{COOKIE}_{port}"
         self._digest = None if self.token is None else _digest(self.token)
+        self.seat_cookie = f"{SEAT_COOKIE}_{port}"
         self._presenters: set[int] = set()
         self._watchers: set[int] = set()
+        self._seats: dict[int, str] = {}  # each connection's seat cookie, if its handshake had one
         self._notes: dict[int, viser.GuiHtmlHandle] = {}  # each presenter's note
+        self.watch_notes: dict[int, viser.GuiHtmlHandle] = {}  # each watcher's note
         self._lock = threading.Lock()
 
     @property
@@ -104,12 +126,23 @@ class Roles:
         """Whether only presenters drive (a token is set)."""
         return self._digest is not None
 
-    def drives(self, client_id: int) -> bool:
-        """Whether the viewer connection ``client_id`` may change the run."""
-        if not self.locked:
+    def drives(self, client_id: int, own: bool = False) -> bool:
+        """Whether the viewer connection ``client_id`` may change a widget: one of its own page's
+        scope (``own``) always, a shared one if it presents (or there is no key)."""
+        if own or not self.locked:
             return True
         with self._lock:
             return client_id in self._presenters
+
+    def watches(self, client_id: int) -> bool:
+        """Whether ``client_id`` is a watcher's connection."""
+        with self._lock:
+            return client_id in self._watchers
+
+    def seat(self, client_id: int) -> str | None:
+        """The seat cookie of connection ``client_id`` (None if its handshake had none)."""
+        with self._lock:
+            return self._seats.get(client_id)
 
     def counts(self) -> dict[str, int]:
         """The connected viewers by role (without a token, all are presenters)."""
@@ -137,15 +170,21 @@ class Roles:
         response.headers["Cache-Control"] = "no-store"
         return response
 
+    def stamp(self, request: Any, response: Any) -> None:
+        """Give the page a seat cookie with its answer if it has none (the page itself: its scripts
+        and images need none)."""
+        if urlsplit(request.path).path not in PAGES or getattr(response, "status_code", 0) != 200:
+            return
+        if _cookie(request.headers.get("cookie", ""), self.seat_cookie) is None:
+            seat = secrets.token_urlsafe(16)
+            response.headers["Set-Cookie"] = f"{self.seat_cookie}={seat}; Path=/; HttpOnly; SameSite=Strict"
+
     def _presents(self, cookie_header: str) -> bool:
         """Whether a handshake's Cookie header holds the presenter's cookie."""
         if self._digest is None:
             return True
-        try:
-            morsel = SimpleCookie(cookie_header).get(self.cookie)
-        except CookieError:
-            return False
-        return morsel is not None and hmac.compare_digest(morsel.value.encode(), self._digest.encode())
+        value = _cookie(cookie_header, self.cookie)
+        return value is not None and hmac.compare_digest(value.encode(), self._digest.encode())
 
     # ---------------------------------------------------------------------------- connections
     def attach(self, server: viser.ViserServer) -> None:
@@ -155,15 +194,20 @@ class Roles:
 
         def opened(connection: WebsockClientConnection) -> None:
             request = websock._live_connections[connection.client_id].request
-            presents = self._presents(request.headers.get("cookie", "") if request else "")
+            cookies = request.headers.get("cookie", "") if request else ""
+            presents, seat = self._presents(cookies), _cookie(cookies, self.seat_cookie)
             with self._lock:
                 (self._presenters if presents else self._watchers).add(connection.client_id)
+                if seat is not None:
+                    self._seats[connection.client_id] = seat
 
         def closed(connection: WebsockClientConnection) -> None:
             with self._lock:
                 self._presenters.discard(connection.client_id)
                 self._watchers.discard(connection.client_id)
+                self._seats.pop(connection.client_id, None)
                 self._notes.pop(connection.client_id, None)
+                self.watch_notes.pop(connection.client_id, None)
             self._recount()
 
         websock.on_client_connect(opened)
@@ -178,7 +222,9 @@ class Roles:
             with self._lock:
                 self._notes[client.client_id] = note
         else:
-            client.gui.add_html(WATCH_NOTE, order=NOTE_ORDER)
+            note = client.gui.add_html(WATCH_NOTE, order=NOTE_ORDER)
+            with self._lock:
+                self.watch_notes[client.client_id] = note
             client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=WATCH_SCRIPT))
         self._recount()
 

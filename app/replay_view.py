@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import viser
+from viser._gui_api import GuiApi
 
 from dvs_core.sim import Simulation
 from dvs_core.sim.overlay import to_rgb8
@@ -136,9 +137,8 @@ class ReplayPanel:
     """The Replay folder's widgets; :meth:`shown` is what the view draws (the live snapshot, or the
     replayed step while a replay is on)."""
 
-    def __init__(self, server: viser.ViserServer, engine: Engine, redraw: Callable[[], None]) -> None:
+    def __init__(self, gui: GuiApi, engine: Engine, redraw: Callable[[], None]) -> None:
         self.engine, self._redraw = engine, redraw
-        gui = server.gui
         with gui.add_folder("Replay: step slider, slow motion, video", expand_by_default=False):
             self.slider = gui.add_slider(
                 "step", min=0, max=1, step=1, initial_value=0, disabled=True, hint=HINT

@@ -194,13 +194,17 @@ class Guard:
 
 # ------------------------------------------------------------------------------ viser's websocket
 Page = Callable[[Any, Any], Any]  # (connection, request) → a response of its own, or None
+Stamp = Callable[[Any, Any], None]  # (request, response): headers added to the server's own answer
 
 
 @contextmanager
-def guarded_websockets(policy: Policy, page: Page | None = None) -> Iterator[None]:
+def guarded_websockets(
+    policy: Policy, page: Page | None = None, stamp: Stamp | None = None
+) -> Iterator[None]:
     """Within the block, websockets servers (viser's) check :class:`Policy` in their handshake:
     Host on every request, Origin on every websocket; then ``page`` may answer a request that passed
-    (the presenter's link, app.presenter).  Start the ViserServer inside it."""
+    (the presenter's link, app.presenter), and ``stamp`` may add headers to the server's own answer
+    (the seat cookie).  Start the ViserServer inside it."""
     import websockets.asyncio.server as wss
 
     real = wss.serve
@@ -218,7 +222,10 @@ def guarded_websockets(policy: Policy, page: Page | None = None) -> Iterator[Non
             answer = page(connection, request) if page else None
             if answer is not None:
                 return answer
-            return process_request(connection, request) if process_request else None
+            response = process_request(connection, request) if process_request else None
+            if response is not None and stamp is not None:
+                stamp(request, response)
+            return response
 
         return real(*args, process_request=check, **kwargs)
 

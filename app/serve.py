@@ -26,6 +26,7 @@ from .engine import Engine
 from .http_limits import REQUEST_TIMEOUT, bounded_h11
 from .presenter import Roles
 from .runs import RunManager
+from .sandbox import IDLE_S, Seats, default_runs
 from .security import Policy, guarded_websockets
 from .viewer import SCENE_HZ, Viewer
 
@@ -85,7 +86,12 @@ class Demo:
         request_timeout: float = REQUEST_TIMEOUT,
         allow_hosts: tuple[str, ...] = (),
         data_dir: Path | None = None,
+        own_runs: int | None = None,
+        own_idle_s: float = IDLE_S,
     ) -> None:
+        own_runs = default_runs() if own_runs is None else own_runs
+        if own_runs < 0:
+            raise ValueError(f"the number of own runs must be >= 0, got {own_runs}")
         sc = load_scenario(scenario).with_overrides(overrides or {})
         # scripted runs (kept in ``data_dir`` if given) first: a store that cannot be opened is a
         # ValueError before any port is taken
@@ -122,7 +128,9 @@ class Demo:
             self.engine = Engine(sc, rate=rate, defaults=overrides)
             manager_for(self.engine, self.comparisons)  # the REST API's and the Lessons tab's
             self.roles = Roles(token, viser_port)  # with a token, one presenter and many watchers
-            with guarded_websockets(self.policy, self.roles.page):
+            # watchers' own runs (with a token: without one every page drives the shared run)
+            self.seats = Seats(own_runs, idle_s=own_idle_s) if self.roles.locked and own_runs else None
+            with guarded_websockets(self.policy, self.roles.page, self.roles.stamp):
                 self.viewer = Viewer(
                     self.engine,
                     host=host,
@@ -130,6 +138,7 @@ class Demo:
                     view_hz=view_hz,
                     scene_hz=scene_hz,
                     roles=self.roles,
+                    sandboxes=self.seats,
                 )
             if self.viewer.server.get_port() != viser_port:  # taken between the check and viser's bind
                 self.viewer.stop()

@@ -34,7 +34,9 @@ import sys
 import threading
 import time
 import traceback
-from typing import Any
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import trimesh
@@ -42,6 +44,8 @@ import viser
 import viser.transforms as vtf
 from PIL import Image
 from viser import uplot
+from viser._gui_api import GuiApi
+from viser._scene_api import SceneApi
 
 from dvs_core.geometry import transform_points
 from dvs_core.sim.overlay import GREEN, annotate, shrink, whole_planned_path
@@ -56,6 +60,9 @@ from .presenter import Roles
 from .replay_view import ReplayPanel
 from .settings import ERROR_LABELS
 from .shared_windows import install as share_windows
+
+if TYPE_CHECKING:  # app.sandbox builds Views: imported for the type only
+    from .sandbox import Seats
 
 PANEL_WIDTH = 320  # display width of the panel images, px
 FRUSTUM_WIDTH = 160  # width of the images shown on the frustums, px
@@ -207,54 +214,45 @@ def chart_data(tel: dict[str, np.ndarray]) -> tuple[tuple[np.ndarray, ...], ...]
     )
 
 
-class Viewer:
-    """The viser server of the demonstrator; ``start()`` launches its refresh thread."""
+class View:
+    """One engine drawn in one scope of a viser server: the panel (status, run buttons, the View and
+    Settings tabs, and the Lessons tab if ``lessons``) on ``gui`` and the 3-D scene on ``scene``.
+
+    The presenter's view (:class:`Viewer`) draws in the server's scope, which every page shows; a
+    student's own run (app.sandbox) in that student's client scope, whose widgets and scene nodes
+    of the same names shadow the server's on that one page (viser's per-client ``ClientHandle.gui``
+    and ``.scene``).  :meth:`refresh` and the refresh thread bring it up to the engine's snapshot."""
 
     def __init__(
         self,
         engine: Engine,
+        gui: GuiApi,
+        scene: SceneApi,
         *,
-        host: str = "127.0.0.1",
-        port: int = 8080,
+        atomic: Callable[[], AbstractContextManager[None]],
+        looking: Callable[[], bool],
+        aim: Callable[[np.ndarray, np.ndarray, np.ndarray], None],
         view_hz: float = 10.0,
         scene_hz: float = SCENE_HZ,
-        roles: Roles,
     ) -> None:
         for name, hz in (("view_hz", view_hz), ("scene_hz", scene_hz)):
             if not (np.isfinite(hz) and 0 < hz <= 60):
                 raise ValueError(f"{name} must be in (0, 60], got {hz!r}")
-        share_windows()  # before any viewer connects: caught-up viewers share each window's encoding
-        self.engine = engine
+        self.engine, self.gui, self.scene = engine, gui, scene
+        self._atomic, self._looking, self._aim = atomic, looking, aim
         self.period = 1.0 / view_hz
         self.scene_period = 1.0 / scene_hz
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.roles = roles
-        self.roles.attach(self.server)  # each connection's role, before any of its messages
-        # before any widget exists: each GUI message is checked against its widget when it comes, so
-        # the widgets built below and those added later are all covered
-        guard_gui_updates(self.server, self.roles.drives)
-        install_keys(self.server)
-        self.server.scene.set_up_direction("-y")
-        self.server.scene.add_light_ambient("/light", intensity=0.6)
-        # no shadow maps: the 6 m background filling the shadow pass cost a software-WebGL client
-        # ~0.6 s per frame (the textures carry the renderer's own shading anyway)
-        self.server.scene.configure_default_lights(cast_shadow=False)
-        self.server.scene.configure_environment_map(None)
-        # no share button: the guard refuses its request (a public tunnel to the viewer)
-        self.server.gui.configure_theme(control_width="large", show_share_button=False)
-        self.controls = Controls(self.server, engine)
-        self.server.gui.add_html(CARD_STYLE)  # the lesson cards' style, whichever tab is open
-        tabs = self.server.gui.add_tab_group()
-        with tabs.add_tab("View"):
-            self.replay = ReplayPanel(self.server, engine, redraw=self.refresh)  # first: beside the images
-            with self.server.gui.add_folder("3-D view legend"):
-                self.legend = self.server.gui.add_html(legend_html())
-                self.server.gui.add_html(f'<div style="font-size:0.8em">{KEYS_HELP}</div>')
+        self.controls = Controls(gui, engine)
+        gui.add_html(CARD_STYLE)  # the lesson cards' style, whichever tab is open
+        self.tabs = gui.add_tab_group()
+        with self.tabs.add_tab("View"):
+            self.replay = ReplayPanel(gui, engine, redraw=self.refresh)  # first: beside the images
+            with gui.add_folder("3-D view legend"):
+                self.legend = gui.add_html(legend_html())
+                gui.add_html(f'<div style="font-size:0.8em">{KEYS_HELP}</div>')
             self._build_panels(engine.snapshot)
-        with tabs.add_tab("Settings"):
+        with self.tabs.add_tab("Settings"):
             self.controls.add_settings()
-        with tabs.add_tab("Lessons"):
-            self.lessons = LessonsTab(self.server, engine)
         self._drawn_run = -1
         self._drawn_world: str | None = None  # the world spec whose meshes are on screen
         self._meshes: list[viser.GlbHandle] = []  # the objects of that world
@@ -268,7 +266,7 @@ class Viewer:
 
     # ------------------------------------------------------------------ construction
     def _build_panels(self, snap: Snapshot) -> None:
-        gui = self.server.gui
+        gui = self.gui
         blank, _ = shrink(snap.views.reference, PANEL_WIDTH)
         with gui.add_folder("Images (Fig. 2: planned path green, actual blue, p* red)"):
             self.img_reference = gui.add_image(
@@ -342,7 +340,7 @@ class Viewer:
 
         The textured meshes (a glTF export each) are re-sent only when the world's geometry or
         textures changed — a reset of the same scenario keeps them."""
-        scene = self.server.scene
+        scene = self.scene
         world = snap.scenario.world.model_dump_json(exclude={"lighting", "lighting_changes", "noise_sigma"})
         if world != self._drawn_world:
             names = {f"/world/{name}" for name, *_ in info.objects}
@@ -414,20 +412,18 @@ class Viewer:
         side = np.array([1.0, -0.7, -1.0]) / np.linalg.norm([1.0, -0.7, -1.0])  # right, above, behind
         up = np.array([0.0, -1.0, 0.0])
         right = np.cross(-side, up)  # screen-right of a camera looking along −side
-        cam = self.server.initial_camera
-        cam.position = centre + side * (0.8 * extent + 0.35)
-        cam.look_at = centre + right / np.linalg.norm(right) * 0.25 * extent  # content left of the panel
-        cam.up = tuple(up)
+        look_at = centre + right / np.linalg.norm(right) * 0.25 * extent  # content left of the panel
+        self._aim(centre + side * (0.8 * extent + 0.35), look_at, up)
 
     # ------------------------------------------------------------------ refresh
     def start(self) -> None:
         self._thread.start()
 
     def stop(self) -> None:
+        """End the refresh thread (the widgets and nodes stay: their scope removes them)."""
         self._stop.set()
-        if self._thread.is_alive():
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(10.0)
-        self.server.stop()
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -451,15 +447,14 @@ class Viewer:
         return self.replay.shown(live)
 
     def _refresh(self, snap: Snapshot, *, force: bool) -> None:
-        if not force and not self.server.get_clients():
+        if not force and not self._looking():
             return  # nobody is looking: even the status line would cost the loop for nothing
-        with self.server.atomic():  # one message window per tick: the client applies it at once
+        with self._atomic():  # one message window per tick: the client applies it at once
             self._update(snap, force=force)
 
     def _update(self, snap: Snapshot, *, force: bool) -> None:
         # every tick: the settings (a rejected GUI edit is put back) and the status line
-        self.controls.sync(snap)
-        self.lessons.sync(snap)  # a scenario switched by hand leaves the lesson
+        self.sync(snap)
         status = status_line(snap, self.controls.error)
         if self.controls.status.content != status:
             self.controls.status.content = status
@@ -490,6 +485,10 @@ class Viewer:
             self._due["plots"] = t0 + PLOT_PERIOD_S
         for part, sent in due.items():
             self.sent[part] += sent
+
+    def sync(self, snap: Snapshot) -> None:
+        """What follows the snapshot at every tick besides the drawing: the settings' widgets."""
+        self.controls.sync(snap)
 
     def _scene(self, snap: Snapshot, tel: dict[str, np.ndarray]) -> None:
         """The 3-D nodes that follow the run: the current camera (pose and image), its trajectory,
@@ -540,6 +539,70 @@ class Viewer:
         """Every chart from the telemetry (cleared before the run's first step: see chart_data)."""
         for chart, data in zip(self.charts, chart_data(tel), strict=True):
             chart.data = data
+
+
+class Viewer(View):
+    """The viser server of the demonstrator and the presenter's view on it (the server's scope:
+    every page shows it); ``start()`` launches its refresh thread.  With ``sandboxes`` > 0 and a
+    presenter key, a watching student may take an own run (app.sandbox)."""
+
+    def __init__(
+        self,
+        engine: Engine,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        view_hz: float = 10.0,
+        scene_hz: float = SCENE_HZ,
+        roles: Roles,
+        sandboxes: Seats | None = None,
+    ) -> None:
+        share_windows()  # before any viewer connects: caught-up viewers share each window's encoding
+        server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server = server
+        self.roles = roles
+        self.roles.attach(server)  # each connection's role, before any of its messages
+        # before any widget exists: each GUI message is checked against its widget when it comes, so
+        # the widgets built below and those added later are all covered
+        guard_gui_updates(server, self.roles.drives)
+        install_keys(server)
+        server.scene.set_up_direction("-y")
+        server.scene.add_light_ambient("/light", intensity=0.6)
+        # no shadow maps: the 6 m background filling the shadow pass cost a software-WebGL client
+        # ~0.6 s per frame (the textures carry the renderer's own shading anyway)
+        server.scene.configure_default_lights(cast_shadow=False)
+        server.scene.configure_environment_map(None)
+        # no share button: the guard refuses its request (a public tunnel to the viewer)
+        server.gui.configure_theme(control_width="large", show_share_button=False)
+        super().__init__(
+            engine,
+            server.gui,
+            server.scene,
+            atomic=server.atomic,
+            looking=lambda: bool(server.get_clients()),
+            aim=self._aim_new_clients,
+            view_hz=view_hz,
+            scene_hz=scene_hz,
+        )
+        with self.tabs.add_tab("Lessons"):  # the lessons are the presenter's: an own run has none
+            self.lessons = LessonsTab(server, engine)
+        self.seats = sandboxes
+        if sandboxes is not None:
+            sandboxes.attach(self)
+
+    def _aim_new_clients(self, position: np.ndarray, look_at: np.ndarray, up: np.ndarray) -> None:
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = position, look_at, tuple(up)
+
+    def sync(self, snap: Snapshot) -> None:
+        super().sync(snap)
+        self.lessons.sync(snap)  # a scenario switched by hand leaves the lesson
+
+    def stop(self) -> None:
+        if self.seats is not None:
+            self.seats.close()
+        super().stop()
+        self.server.stop()
 
 
 def surface_point(info: SceneInfo, p_star: tuple[float, float]) -> np.ndarray | None:

@@ -3,13 +3,16 @@
     dvs serve [--scenario paper-fig2-saddle] [--host 127.0.0.1] [--viser-port 8080] [--api-port 8000]
               [--rate HZ] [--view-hz HZ] [--scene-hz HZ] [--play] [--token TOKEN] [--set KEY=VALUE ...]
               [--data DIR|none] [--quota MB] [--max-age DAYS] [--max-stored N] [--workers N]
+              [--own-runs N] [--own-idle MINUTES]
 
 Both servers bind --host (loopback by default) and answer only requests that name this server in
 Host and, for changes and the viewer's websocket, in Origin (app.security).  For a bind beyond
 loopback, --token (or the DVS_TOKEN environment variable) makes every REST request carry
 ``Authorization: Bearer TOKEN``, and only the views opened with the presenter's link
 (``http://HOST:PORT/?key=TOKEN``, printed at start) drive the run: every other view watches it
-read-only, controls disabled (app.presenter).
+read-only, controls disabled (app.presenter).  A watching student may take an own run instead,
+a copy of the presenter's setting that their page drives alone: --own-runs of them at once (0: none),
+each ended after --own-idle minutes unseen (app.sandbox).
 
 Scripted runs (POST /runs, POST /runs/batch) are kept in --data DIR (runs.sqlite and runs/<id>/), so
 that their results outlive the server; --workers of them step at once, the others wait queued (and
@@ -37,6 +40,7 @@ from dvs_core.scenarios import add_overrides_argument, list_scenarios, parse_ass
 
 from ..presenter import KEY_PARAM
 from ..run_store import default_data_dir
+from ..sandbox import IDLE_S, RUNS_PER_CORE
 from ..security import ALLOW_ENV, LOOPBACK, TOKEN_ENV, room_hosts
 from ..serve import Demo
 from ..viewer import SCENE_HZ
@@ -125,6 +129,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         metavar="N",
         help="scripted runs (and comparison variants) that step at once; the others wait queued (default 2)",
     )
+    p.add_argument(
+        "--own-runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"with --token: own runs that watching students may take at once (default {RUNS_PER_CORE} "
+        "per core beyond the first; 0: none)",
+    )
+    p.add_argument(
+        "--own-idle",
+        type=positive,
+        default=IDLE_S / 60,
+        metavar="MINUTES",
+        help=f"an own run whose page has been hidden or closed this long is ended (default {IDLE_S / 60:g})",
+    )
     add_overrides_argument(
         p, "scenario override for every scenario of the session, e.g. --set camera.width=320"
     )
@@ -143,6 +162,12 @@ def _print_banner(demo: Demo, host: str, token: str | None) -> None:
             "view watches read-only)",
             flush=True,
         )
+        if demo.seats is not None:
+            print(
+                f"dvs serve: own runs: a watcher may take one ({demo.seats.max_runs} at once, ended "
+                f"{demo.seats.idle_s / 60:g} min after its page is hidden or closed)",
+                flush=True,
+            )
     if host.strip("[]") in LOOPBACK:
         return
     for name in room_hosts(host):
@@ -201,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
             max_runs=args.workers,
             quota_bytes=None if data is None else int(quota_mb * 1e6),
             max_age_s=None if args.max_age is None else args.max_age * 86400,
+            own_runs=args.own_runs,
+            own_idle_s=args.own_idle * 60,
         )
     except (ValueError, OSError) as exc:
         print(f"dvs serve: {exc}", file=sys.stderr)

@@ -5,9 +5,14 @@ with the Host a student's browser would send."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import httpx
 import pytest
 
+from app.sandbox import default_runs
 from app.security import Policy, allowed_name, machine_addresses, machine_names, room_hosts
 
 
@@ -65,4 +70,16 @@ def test_dvs_serve_with_a_token_prints_the_presenter_link_and_no_warning(spawn):
     out = served.stop()
     presenter = f"dvs serve: presenter: http://0.0.0.0:{view}/?key=class-key  (drives the run; every"
     assert presenter in out, out
+    own = f"dvs serve: own runs: a watcher may take one ({default_runs()} at once, ended 10 min after its"
+    assert own in out, out
     assert "without a token" not in out
+
+
+def test_dvs_serve_refuses_a_bad_count_of_own_runs_in_one_line():
+    r = subprocess.run(
+        [str(Path(sys.executable).with_name("dvs")), "serve", "--own-runs", "-1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and r.stderr.strip() == "dvs serve: the number of own runs must be >= 0, got -1"
