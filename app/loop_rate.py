@@ -164,10 +164,12 @@ COLUMNS = (  # the table's columns: header, figure, format (the JSON below it ha
 GOES_ON = {"stop.max_steps": 100_000, "stop.tol_v": 1e-12, "stop.tol_w": 1e-12}  # no budget, no convergence
 
 
-def measured_demo(scenario: str, overrides: dict[str, Any], view_hz: float, scene_hz: float) -> Demo:
+def measured_demo(
+    scenario: str, overrides: dict[str, Any], view_hz: float, scene_hz: float, **options: Any
+) -> Demo:
     """A demonstrator on free loopback ports whose live run goes on (GOES_ON, then ``overrides``)
-    flat out: what a rate is measured on (here and in app.viewers_bench).  ValueError for a bad
-    scenario or override."""
+    flat out: what a rate is measured on (here, in app.viewers_bench and app.own_runs_bench;
+    ``options``: more of Demo's).  ValueError for a bad scenario or override."""
     return Demo(
         scenario,
         viser_port=free_port(),
@@ -176,6 +178,7 @@ def measured_demo(scenario: str, overrides: dict[str, Any], view_hz: float, scen
         overrides=GOES_ON | overrides,
         view_hz=view_hz,
         scene_hz=scene_hz,
+        **options,
     )
 
 

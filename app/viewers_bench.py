@@ -13,7 +13,7 @@ convergence), warms up for 2 s and counts the steps for ``--seconds``; then one 
 while the run plays, as a late student or a page refresh does, and the time until it holds the whole
 current state (viser's replay, ended by its ReplayDoneMessage) is taken.
 
-Reported per count (medians over rounds): the loop rate and its ratio to 0 viewers in the same run,
+Reported per count (medians over rounds): the loop rate and its ratio to 0 viewers in the same round,
 the bytes per second each viewer receives, the server's resident memory (in the first round: it only
 grows) and its growth per viewer beyond the first (the first makes the server build the scene's
 messages, which the others share), the server's cores (all its threads) and the clients', and the
@@ -73,9 +73,12 @@ class _Clients:
         self.bytes = 0
 
     @staticmethod
-    async def _open(url: str) -> Any:
+    async def _open(url: str, cookie: str | None = None) -> Any:
         protocol = Subprotocol(f"viser-v{viser.__version__}")  # viser refuses another version's client
-        ws = await wsc.connect(url, subprotocols=[protocol], max_size=None, compression=None)
+        headers = {} if cookie is None else {"Cookie": cookie}
+        ws = await wsc.connect(
+            url, subprotocols=[protocol], max_size=None, compression=None, additional_headers=headers
+        )
         await ws.send(msgspec.msgpack.encode({"type": "ViewerCameraMessage", **CAMERA}))
         return ws
 
@@ -86,6 +89,18 @@ class _Clients:
     async def connect(self, url: str, n: int) -> None:
         self.sockets = list(await asyncio.gather(*(self._open(url) for _ in range(n))))
         self.tasks = [asyncio.create_task(self._read(ws)) for ws in self.sockets]
+
+    async def add(self, url: str, cookie: str) -> int:
+        """One more client with a Cookie header (a page with its seat); its index."""
+        ws = await self._open(url, cookie)
+        self.sockets.append(ws)
+        self.tasks.append(asyncio.create_task(self._read(ws)))
+        return len(self.sockets) - 1
+
+    async def press(self, index: int, uuid: str, value: Any) -> None:
+        """Client ``index`` sets widget ``uuid`` to ``value``, as its page's click does."""
+        message = {"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}}
+        await self.sockets[index].send(msgspec.msgpack.encode(message))
 
     async def close(self) -> None:
         await asyncio.gather(*(ws.close() for ws in self.sockets), return_exceptions=True)
@@ -120,6 +135,11 @@ def _serve_clients(pipe: Connection) -> None:
             if command == "connect":
                 await clients.connect(*args)
                 pipe.send(len(clients.sockets))
+            elif command == "add":
+                pipe.send(await clients.add(*args))
+            elif command == "press":
+                await clients.press(*args)
+                pipe.send(0)
             elif command == "read":
                 pipe.send(clients.bytes)
             elif command == "join":
@@ -221,10 +241,12 @@ def measure(demo: Demo, counts: tuple[int, ...], *, seconds: float, rounds: int)
     finally:
         clients.close()
     out = {n: {key: float(np.median([r[key] for r in v])) for key in v[0]} for n, v in rows.items()}
-    base = out[counts[0]]
     first = {n: v[0]["server_rss_MB"] for n, v in rows.items()}  # memory only grows: the first round's
     for n, r in out.items():
-        r["vs_0_viewers"] = r["steps_per_s"] / base["steps_per_s"]
+        # each round's ratio to its own 0-count rate, then their median: the machine's speed drifts
+        # between rounds, and the counts of one round share it
+        ratios = [a["steps_per_s"] / b["steps_per_s"] for a, b in zip(rows[n], rows[counts[0]], strict=True)]
+        r["vs_0_viewers"] = float(np.median(ratios))
         r["server_rss_MB"] = first[n]
         # the first viewer makes the server build the scene's messages, which every later one shares
         r["rss_MB_per_viewer"] = (first[n] - first[1]) / (n - 1) if n > 1 else float("nan")
