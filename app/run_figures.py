@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal, get_args
 
@@ -14,7 +13,6 @@ if TYPE_CHECKING:
 
 FigureName = Literal["figure", "errors"]  # paper_figure (Fig. 2 layout), error_figure (Fig. 3 (f)-(g) style)
 FIGURES: tuple[FigureName, ...] = get_args(FigureName)
-PLOT_LOCK = threading.Lock()  # matplotlib's pyplot state is not thread-safe
 
 
 def render_figure(result: RunResult, name: str) -> bytes:
@@ -26,12 +24,8 @@ def render_figure(result: RunResult, name: str) -> bytes:
 
 
 def png_of(draw: Callable[[], Figure]) -> bytes:
-    """PNG bytes of the figure ``draw`` makes (under PLOT_LOCK; the figure is closed after)."""
-    import matplotlib.pyplot as plt
-
-    with PLOT_LOCK:
-        fig = draw()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", bbox_inches="tight")
-        plt.close(fig)
+    """PNG bytes of the figure ``draw`` makes.  The figures are the Figure API's (no pyplot state):
+    threads may draw their own at once."""
+    buf = io.BytesIO()
+    draw().savefig(buf, format="png", bbox_inches="tight")
     return buf.getvalue()

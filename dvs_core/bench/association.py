@@ -232,12 +232,10 @@ def scaling(
 
 
 def plot(results: list[dict[str, dict[str, float]]], path: str) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2)
     labels = [f"{m.upper()}-{x.upper()}" for m, x in COMBOS]
     for ax, field, title in zip(axes, ("fp", "fn"), ("false positives", "false negatives"), strict=True):
         stats = [mean_ci(np.array([r[f"{m}-{x}"][field] for r in results])) for m, x in COMBOS]
@@ -247,7 +245,6 @@ def plot(results: list[dict[str, dict[str, float]]], path: str) -> None:
         ax.set_ylabel("per step")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def main(argv: list[str]) -> int:

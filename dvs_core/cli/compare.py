@@ -12,8 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-
 from ..lessons import list_lessons, load_lesson
 from ..scenarios import add_overrides_argument
 from ..sim.compare import run_comparison
@@ -43,7 +41,7 @@ def main(argv: list[str]) -> int:
         print(f"dvs compare: {exc}", file=sys.stderr)
         return 2
     cmp = run_comparison(base, spec)
-    plt.close(cmp.figure(out / "comparison.png"))
+    cmp.figure(out / "comparison.png")
     cmp.write_csv(out / "comparison.csv")
     for s in cmp.summary():
         pose = f"{s['final_translation_mm']:9.3f} mm  {s['final_rotation_deg']:7.3f}°"

@@ -25,10 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -243,7 +239,7 @@ def _curve(
 def comparison_figure(cmp: Comparison, path: str | Path | None = None) -> Figure:
     """(a) trajectories, (b) control-point paths; (c) |t| mm, (d) |θu| deg, (e) ‖ε‖ of the chosen
     error, (f) RMS grey-level error — every panel with all variants, each in its own colour."""
-    fig = plt.figure(figsize=(12, 7.6), dpi=100)
+    fig = Figure(figsize=(12, 7.6), dpi=100)  # the Figure API: no pyplot state (dvs_core.sim.figures)
     gs = fig.add_gridspec(2, 4, height_ratios=[1.15, 0.85], hspace=0.38, wspace=0.42)
     ax3d = fig.add_subplot(gs[0, 0:2], projection="3d")
     assert isinstance(ax3d, Axes3D)

@@ -4,6 +4,10 @@ Units are the browser view's (app/viewer.py): translation errors in mm, rotation
 v in m/s and ω in deg/s.  The title names the run's scenario, the overrides of its shipped file
 (:func:`dvs_core.sim.overrides.overrides_of`) and the control error with its equations; the layout
 is matplotlib's constrained one, so axis labels never overlap a neighbour's ticks.
+
+Figures are made with matplotlib's ``Figure`` API, without pyplot: no backend is chosen at import,
+no global figure list holds them, and a server's threads may each draw their own (what matplotlib
+advises for web servers).  A figure is freed as any object is.
 """
 
 from __future__ import annotations
@@ -13,10 +17,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -110,7 +110,7 @@ def draw_curves(axes: Sequence[Axes] | np.ndarray, result: RunResult) -> None:
 
 def paper_figure(result: RunResult, path: str | Path | None = None) -> Figure:
     """Three images on top, four curves below; returns the Figure."""
-    fig = plt.figure(figsize=(12, 7.4), dpi=100, layout="constrained")
+    fig = Figure(figsize=(12, 7.4), dpi=100, layout="constrained")
     top, bottom = fig.subfigures(2, 1, squeeze=False, height_ratios=[1.0, 0.9])[:, 0]
     draw_images(top.subplots(1, 3), result)
     draw_curves(bottom.subplots(1, 4), result)
@@ -125,7 +125,8 @@ def error_figure(result: RunResult, path: str | Path | None = None) -> Figure:
     grey-level error of the registration (32) (Fig. 3 (f)–(g) style)."""
     a = result.arrays
     t = a["t"]
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), dpi=100, layout="constrained")
+    fig = Figure(figsize=(12, 3.6), dpi=100, layout="constrained")
+    axes = fig.subplots(1, 3)
     labels = ("εv_x", "εv_y", "εv_z", "εω_x", "εω_y", "εω_z")
     error = error_label(result.scenario)
     _curves(axes[0], t, a["eps"], f"control error ε, {error}", "", labels=labels)
@@ -144,5 +145,5 @@ def error_figure(result: RunResult, path: str | Path | None = None) -> Figure:
 def save_figures(result: RunResult, out: Path) -> list[Path]:
     paths = [out / "figure.png", out / "errors.png"]
     for make, p in zip((paper_figure, error_figure), paths, strict=True):
-        plt.close(make(result, p))
+        make(result, p)
     return paths
