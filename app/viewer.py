@@ -216,7 +216,8 @@ def chart_data(tel: dict[str, np.ndarray]) -> tuple[tuple[np.ndarray, ...], ...]
 
 class View:
     """One engine drawn in one scope of a viser server: the panel (status, run buttons, the View and
-    Settings tabs, and the Lessons tab if ``lessons``) on ``gui`` and the 3-D scene on ``scene``.
+    Settings tabs) on ``gui`` and the 3-D scene on ``scene``.  ``atomic`` makes one message window of
+    a tick, ``looking`` says whether anyone sees the scope, ``aim`` points its camera at the scene.
 
     The presenter's view (:class:`Viewer`) draws in the server's scope, which every page shows; a
     student's own run (app.sandbox) in that student's client scope, whose widgets and scene nodes
@@ -543,8 +544,9 @@ class View:
 
 class Viewer(View):
     """The viser server of the demonstrator and the presenter's view on it (the server's scope:
-    every page shows it); ``start()`` launches its refresh thread.  With ``sandboxes`` > 0 and a
-    presenter key, a watching student may take an own run (app.sandbox)."""
+    every page shows it), with the Lessons tab; ``start()`` launches its refresh thread.  With
+    ``sandboxes`` (a presenter key, and own runs allowed), a watching student may take an own run
+    (app.sandbox)."""
 
     def __init__(
         self,
