@@ -40,9 +40,10 @@ import viser
 from viser import _messages
 
 from .engine import Engine
+from .viewer import View
 
-if TYPE_CHECKING:
-    from .viewer import View, Viewer
+if TYPE_CHECKING:  # the Viewer attaches its Seats
+    from .viewer import Viewer
 
 RUNS_PER_CORE = 4  # own runs at once by default, per spare core (docs/benchmarks.md: what they get)
 IDLE_S = 600.0  # an own run unseen (page hidden or closed) this long is dropped
@@ -304,13 +305,13 @@ class Seats:
                 engine.start()
                 run = self._runs[seat] = OwnRun(seat, engine, key)
             elif run.client is not None and run.client.client_id != client.client_id:
-                self._detach(run)  # the same browser's other page lets it go
+                other = run.client  # the same browser's other page lets it go, and may take it back
+                self._release(run)
+                self._welcome(other)
             self._show(run, client)
 
     def _show(self, run: OwnRun, client: viser.ClientHandle) -> None:
         """Draw ``run`` on ``client``'s page, in its own scope, and hide the presenter's panel there."""
-        from .viewer import View  # app.viewer builds the Seats: imported at use
-
         assert self._viewer is not None
         viewer = self._viewer
         offer = self._offers.pop(client.client_id, None)
@@ -381,11 +382,20 @@ class Seats:
 
     def _end(self, run: OwnRun, *, page: bool) -> None:
         """End ``run``: its engine, and (``page``) its widgets and nodes on the page that shows it."""
-        client = run.client
-        self._detach(run)
+        if page:
+            self._release(run)
+        else:
+            self._detach(run)
         run.engine.close(timeout=2.0)
         self.share.forget(run.key)
-        if not page or client is None:
+
+    def _release(self, run: OwnRun) -> None:
+        """The page that shows ``run`` shows the presenter's run again: the run's widgets and nodes
+        removed there, the presenter's panel and the page's note shown (the run is paused)."""
+        client = run.client
+        self._detach(run)
+        run.client = None
+        if client is None:
             return
         assert self._viewer is not None
         with client.atomic():
@@ -442,9 +452,10 @@ class Seats:
                     del self._runs[run.seat]
                 shown = [r for r in self._runs.values() if r.client is not None]
             for run in stale:
+                client = run.client  # a hidden page, still open: offered a new run
                 self._end(run, page=True)
-                if run.client is not None and run.client.client_id in self._viewer_clients():
-                    self._welcome(run.client)
+                if client is not None and client.client_id in self._viewer_clients():
+                    self._welcome(client)
             for run in shown:
                 self._shadow(run)
 

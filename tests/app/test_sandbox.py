@@ -154,6 +154,29 @@ def test_a_watcher_drives_its_own_run_alone_and_finds_it_again(lecture, caplog):
     lecture.engine.call("update", {"control.lam": 1.0})
 
 
+def test_a_second_page_of_the_same_browser_takes_the_run_over(lecture):
+    seats = lecture.seats
+    assert seats is not None
+    cookie = seat_cookie(lecture)
+    known = set(lecture.viewer.server.get_clients())
+    with viewer_socket(lecture, cookie=cookie) as first:
+        a = client_of(lecture, known)
+        click(first, offer(seats, a), OFFER)
+        until(lambda: seats.run_of(a) is not None and seats.run_of(a).view is not None, "the run on page a")
+        run = seats.run_of(a)
+        widgets = list(run.handles)
+        known = set(lecture.viewer.server.get_clients())
+        with viewer_socket(lecture, cookie=cookie) as second:  # the same browser, another tab
+            b = client_of(lecture, known)
+            click(second, offer(seats, b), RESUME)
+            until(lambda: seats.run_of(b) is run and run.view is not None, "the run moves to page b")
+            assert seats.run_of(a) is None and seats.counts()["open"] == 1
+            assert all(w._impl.removed for w in widgets)  # page a's own-run panel is gone
+            assert offer(seats, a).options == (RESUME,)  # and page a may take it back
+            click(second, run.leave, LEAVE)
+            until(lambda: seats.counts()["open"] == 0, "the run ends")
+
+
 def test_the_next_student_is_told_every_own_run_is_taken(lecture):
     seats = lecture.seats
     assert seats is not None and seats.max_runs == 1
