@@ -30,7 +30,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from .compare import TAG as COMPARISONS
-from .compare import comparisons_router, manager_for
+from .compare import ComparisonManager, comparisons_router
 from .docs_offline import serve_docs_offline
 from .engine import Engine
 from .lessons_api import TAG as LESSONS
@@ -77,10 +77,16 @@ async def _invalid(_: Request, exc: Exception) -> JSONResponse:
 
 
 def create_app(
-    engine: Engine, runs: RunManager, *, viewer_url: str = "", policy: Policy | None = None
+    engine: Engine,
+    runs: RunManager,
+    comparisons: ComparisonManager,
+    *,
+    viewer_url: str = "",
+    policy: Policy | None = None,
 ) -> FastAPI:
-    """The FastAPI application over a running engine and a scripted-run manager, behind the
-    request checks of ``policy`` (default: loopback only, no token)."""
+    """The FastAPI application over a running engine, a scripted-run manager and the comparisons
+    (the Lessons tab's too), behind the request checks of ``policy`` (default: loopback only, no
+    token)."""
     app = FastAPI(
         title="dvs — direct visual servoing demonstrator",
         description="Drive the live closed loop (Silveira & Malis 2012) and run headless scripted runs.",
@@ -94,5 +100,5 @@ def create_app(
     app.include_router(runs_router(runs))
     serve_docs_offline(app)
     app.include_router(lessons_router())
-    app.include_router(comparisons_router(manager_for(engine)))
+    app.include_router(comparisons_router(comparisons))
     return app

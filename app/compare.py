@@ -12,7 +12,8 @@ kept in it (:mod:`app.comparison_store`) and outlive the server, as scripted run
     GET  /comparisons/{id}/telemetry.csv   one row per variant and step
     DELETE /comparisons/{id}               cancel (if running) and forget
 
-There is one :class:`ComparisonManager` per engine (:func:`manager_for`), shared by REST and the GUI.
+A demonstrator has one :class:`ComparisonManager` (app.serve's ``Demo.comparisons``), handed to the
+REST router and to the Lessons tab.
 """
 
 # no `from __future__ import annotations`: FastAPI reads the request model's annotations
@@ -21,7 +22,6 @@ import itertools
 import sys
 import threading
 import time
-import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -319,21 +319,6 @@ class ComparisonManager:
 def _drawn(cmp: Comparison) -> tuple[bytes, bytes]:
     """The comparison's figure (PNG) and CSV (UTF-8)."""
     return png_of(cmp.figure), cmp.csv_text().encode()
-
-
-_MANAGERS: "weakref.WeakKeyDictionary[Any, ComparisonManager]" = weakref.WeakKeyDictionary()
-_MANAGERS_LOCK = threading.Lock()
-
-
-def manager_for(owner: Any, manager: ComparisonManager | None = None) -> ComparisonManager:
-    """The one ComparisonManager of a demonstrator (keyed by its engine): ``manager`` if given (the
-    Demo's, over its data folder), else the one made on first use (in memory)."""
-    with _MANAGERS_LOCK:
-        if manager is not None:
-            _MANAGERS[owner] = manager
-        elif owner not in _MANAGERS:
-            _MANAGERS[owner] = ComparisonManager()
-        return _MANAGERS[owner]
 
 
 def comparisons_router(manager: ComparisonManager) -> APIRouter:

@@ -47,7 +47,7 @@ from dvs_core.sim.compare import (
 from dvs_core.sim.overlay import shrink
 from dvs_core.world.scene import reference_pose
 
-from .compare import ComparisonRecord, manager_for
+from .compare import ComparisonManager, ComparisonRecord
 from .engine import Engine, Snapshot
 from .replay_view import PLAY_PERIOD_S, SliderPlay
 from .runs import Busy
@@ -156,9 +156,9 @@ def aligned_curves(
 class LessonsTab:
     """Builds the tab on ``server.gui`` (call inside ``tabs.add_tab("Lessons")``)."""
 
-    def __init__(self, server: viser.ViserServer, engine: Engine) -> None:
+    def __init__(self, server: viser.ViserServer, engine: Engine, comparisons: ComparisonManager) -> None:
         self.server, self.engine = server, engine
-        self.manager = manager_for(engine)
+        self.manager = comparisons  # shared with the REST API's /comparisons
         self.lessons: dict[str, Lesson] = {n: load_lesson(n) for n in list_lessons()}
         self.lesson: Lesson | None = None
         self.index = 0

@@ -21,7 +21,7 @@ from dvs_core.scenarios import load_scenario
 
 from .api import create_app
 from .compare import MAX_IN_MEMORY as COMPARISONS_IN_MEMORY
-from .compare import ComparisonManager, manager_for
+from .compare import ComparisonManager
 from .engine import Engine
 from .http_limits import REQUEST_TIMEOUT, bounded_h11
 from .presenter import Roles
@@ -126,7 +126,6 @@ class Demo:
             self.host = host
             self.policy = Policy.for_bind(host, token, allow_hosts)
             self.engine = Engine(sc, rate=rate, defaults=overrides)
-            manager_for(self.engine, self.comparisons)  # the REST API's and the Lessons tab's
             self.roles = Roles(token, viser_port)  # with a token, one presenter and many watchers
             # watchers' own runs (with a token: without one every page drives the shared run)
             self.seats = Seats(own_runs, idle_s=own_idle_s) if self.roles.locked and own_runs else None
@@ -138,6 +137,7 @@ class Demo:
                     view_hz=view_hz,
                     scene_hz=scene_hz,
                     roles=self.roles,
+                    comparisons=self.comparisons,  # the Lessons tab's, the REST API's too
                     sandboxes=self.seats,
                 )
             if self.viewer.server.get_port() != viser_port:  # taken between the check and viser's bind
@@ -150,7 +150,9 @@ class Demo:
             raise
         self.viewer_url = f"http://{host}:{viser_port}"
         self.api_url = f"http://{host}:{api_port}"
-        self.app = create_app(self.engine, self.runs, viewer_url=self.viewer_url, policy=self.policy)
+        self.app = create_app(
+            self.engine, self.runs, self.comparisons, viewer_url=self.viewer_url, policy=self.policy
+        )
         config = uvicorn.Config(
             self.app,
             host=host,

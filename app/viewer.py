@@ -50,6 +50,7 @@ from viser._scene_api import SceneApi
 from dvs_core.geometry import transform_points
 from dvs_core.sim.overlay import GREEN, annotate, shrink, whole_planned_path
 
+from .compare import ComparisonManager
 from .controls import Controls
 from .engine import Engine, SceneInfo, Snapshot
 from .gui_guard import guard_gui_updates
@@ -557,6 +558,7 @@ class Viewer(View):
         view_hz: float = 10.0,
         scene_hz: float = SCENE_HZ,
         roles: Roles,
+        comparisons: ComparisonManager,
         sandboxes: Seats | None = None,
     ) -> None:
         share_windows()  # before any viewer connects: caught-up viewers share each window's encoding
@@ -587,7 +589,7 @@ class Viewer(View):
             scene_hz=scene_hz,
         )
         with self.tabs.add_tab("Lessons"):  # the lessons are the presenter's: an own run has none
-            self.lessons = LessonsTab(server, engine)
+            self.lessons = LessonsTab(server, engine, comparisons)
         self.seats = sandboxes
         if sandboxes is not None:
             sandboxes.attach(self)

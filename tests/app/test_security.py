@@ -174,7 +174,7 @@ def _serve(app, port: int) -> uvicorn.Server:
 
 
 def test_token_is_required_when_configured(demo, port):
-    app = create_app(demo.engine, demo.runs, policy=Policy.for_bind("127.0.0.1", "s3cret"))
+    app = create_app(demo.engine, demo.runs, demo.comparisons, policy=Policy.for_bind("127.0.0.1", "s3cret"))
     p = port()
     server = _serve(app, p)
     try:
