@@ -18,7 +18,7 @@ the bytes per second each viewer receives, the server's resident memory (in the 
 grows) and its growth per viewer beyond the first (the first makes the server build the scene's
 messages, which the others share), the server's cores (all its threads) and the clients', and the
 late join (ms, kB).
-Goal (issue 25): at least 85 % of the 0-viewer loop rate with 30 viewers.
+Goal: at least 85 % of the 0-viewer loop rate with 30 viewers.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``dvs bench generalisation``: the estimator on random pairs it was never tuned on (issue 11).
+"""``dvs bench generalisation``: the estimator on random pairs it was never tuned on.
 
 Pair families of ``--pairs`` random pairs per shape (plane, saddle, sphere cap, cylinder, terrain), each
 with a random shipped texture (procedural or photograph), random shape parameters and one random

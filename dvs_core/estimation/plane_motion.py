@@ -11,7 +11,7 @@ squares from the registrations, like the predictor's κ: from each frame, λ G_e
 solved for (λ, b) (9 equations, 4 unknowns), and b is the |step|²-weighted mean over the frames.
 Until b is known the estimator does not predict a translating camera: the rotation alone is worse
 than no prediction when the rotation and the translation cancel in the image (a camera circling the
-object: 0.47 px against 0.12 px in issue 11).
+object).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A real headless Chromium types into the view's settings fields (issue 24 item 6): a value outside a
+"""A real headless Chromium types into the view's settings fields: a value outside a
 field's interval is refused with that interval on screen, playing or paused, and is never clamped into
 it and applied; the field then shows the value in use again (one set over REST included), and an
 allowed value typed in is the one the run uses."""

@@ -1,4 +1,4 @@
-"""Headless Chromium: the presentation view and the keyboard shortcuts (issue 24 item 8).  Keys are
+"""Headless Chromium: the presentation view and the keyboard shortcuts.  Keys are
 real key events sent to the page; each must act on the live run as its Run button would (space
 Start / Pause, → Step, r Reset), never while a field has the focus, and the page says so."""
 

@@ -1,5 +1,5 @@
 """Headless Chromium at a projector's 1400×900: a lesson step's text is on screen together with the
-panels and charts it refers to (issue 24 item 5).  The text is a card over the 3-D view, so the View
+panels and charts it refers to.  The text is a card over the 3-D view, so the View
 tab's images and, scrolled to, its charts are beside it; the whole text shows (viser's 200 px cap on
 a notification is lifted); the card follows Next, comes back at the next step once closed, and goes
 when the lesson is left."""

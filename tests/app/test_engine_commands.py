@@ -1,4 +1,4 @@
-"""The engine's command queue (issue 12 item 3) on a real Engine and Simulation (320×240): bounded,
+"""The engine's command queue on a real Engine and Simulation (320×240): bounded,
 repeats merged, a command that times out is dropped and never applied, due steps run first, hz is live;
 the estimator's warm-up at start is announced, and the commands sent during it are held and applied."""
 

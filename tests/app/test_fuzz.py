@@ -1,6 +1,6 @@
 """Schema fuzzing (schemathesis 4) of every REST operation of a real `dvs serve` on loopback.
 
-Positive and negative data, the checks of issue 12 (no 5xx, documented status codes and content types,
+Positive and negative data, the hardening checks (no 5xx, documented status codes and content types,
 responses that match their schemas), bounded to FUZZ_EXAMPLES test cases per operation and phase —
 an amount of work, not a time window, so that a slow machine runs the same test, only longer.  `make
 fuzz` runs the same command against a server you started.  The figures (operations, examples,

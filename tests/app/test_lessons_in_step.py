@@ -1,4 +1,4 @@
-"""Lessons stay in step with the live run (issue 24 item 4), on the real view and engine: choosing a
+"""Lessons stay in step with the live run, on the real view and engine: choosing a
 lesson again or Restart starts it over on a fresh run; a scenario switched by hand leaves the lesson,
 saying so, and Next then acts on nothing; leaving a lesson clears its comparison, drawings included."""
 

@@ -1,4 +1,4 @@
-"""Load test of a real `dvs serve` on loopback (issue 12 item 3): the loop and /state stay fast under a crowd.
+"""Load test of a real `dvs serve` on loopback: the loop and /state stay fast under a crowd.
 
 1. no load: the loop's rate over NOLOAD_S;
 2. LOAD_S of CLIENTS concurrent clients, each sending a request every THINK_S on the mix

@@ -1,4 +1,4 @@
-"""One presenter, many watchers (issue 25 item 4), on a server started with a token.
+"""One presenter, many watchers, on a server started with a token.
 
 The presenter's link sets a cookie and drops the key from the address; a viewer connection's role
 comes from its websocket handshake; a watcher's GUI messages are refused whatever they are, a

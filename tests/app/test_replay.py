@@ -1,4 +1,4 @@
-"""The live run replayed from its telemetry (issue 24 item 7): the view's Replay folder driven over
+"""The live run replayed from its telemetry: the view's Replay folder driven over
 the real websocket shows a past step (its pose, its image rendered again, the paths up to it) and
 gives way to the live run when that changes; ``GET /video.mp4`` is the run as a video."""
 

@@ -1,4 +1,4 @@
-"""A student's own run (issue 25 item 5), on a server started with a token.
+"""A student's own run, on a server started with a token.
 
 Over real viewer websockets (as a page sends): a watcher takes an own run, a copy of the
 presenter's setting, drives it alone (its widgets are its page's; the presenter's stay refused),

@@ -1,4 +1,4 @@
-"""Hardening of the live server (issue 12) on the real uvicorn + viser servers over loopback:
+"""Hardening of the live server on the real uvicorn + viser servers over loopback:
 no file-system reach, no 5xx from hostile input, bounded bodies and answers, Host/Origin/token checks."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A clean shutdown (issue 12 item 5): SIGTERM stops a busy `dvs serve` — the playing loop, a scripted run,
+"""A clean shutdown: SIGTERM stops a busy `dvs serve` — the playing loop, a scripted run,
 an open viewer websocket and REST keep-alive connections — exits 0 and frees both ports.  Its time is
 bounded by the shutdown's own deadlines (Demo.close: about 7 s in all, however loaded the machine);
 idle it takes 2–3 s, which the test prints."""

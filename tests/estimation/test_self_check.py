@@ -1,4 +1,4 @@
-"""The model choice by the penalised direct cost, and ok=True only for usable estimates (issue 11)."""
+"""The model choice by the penalised direct cost, and ok=True only for usable estimates."""
 
 from __future__ import annotations
 

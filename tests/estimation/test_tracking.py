@@ -1,5 +1,5 @@
-"""Tracking (issue 11): planar to parallax as the parallax becomes observable; the planar predictor; the
-stopping rule and the tracking window (issue 15)."""
+"""Tracking: planar to parallax as the parallax becomes observable; the planar predictor; the
+stopping rule and the tracking window."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""What each lesson tells the class it will see is what the runs it serves do (issue 24 item 3).
+"""What each lesson tells the class it will see is what the runs it serves do.
 
 The runs are the lesson's own (:meth:`Lesson.served_runs`): its scenario at the settings its file
 fixes (320×240 images), the settings its 'set' steps made by then, the live run of each 'start'

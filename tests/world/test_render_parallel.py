@@ -4,7 +4,7 @@ in a forked child, and on one core.
 "The same" against the previous renderer: its texel coordinates come from per-face affine coefficients
 and its mip level from a series (renderer.py), the same quantities in another order of rounding, so the
 unrounded images may differ in the last float32 bits (≤ 1e-3 grey is asserted; 4e-6 seen) and the 8-bit
-images by at most 1 grey level, at most 0.01 grey RMS (issue 15).  Depth and mask stay bit for bit."""
+images by at most 1 grey level, at most 0.01 grey RMS.  Depth and mask stay bit for bit."""
 
 import multiprocessing
 import threading
