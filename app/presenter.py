@@ -28,6 +28,7 @@ import hashlib
 import hmac
 import secrets
 import threading
+from collections.abc import Callable
 from http import HTTPStatus
 from http.cookies import CookieError, SimpleCookie
 from typing import Any
@@ -52,7 +53,7 @@ WATCH_NOTE = (
 PRESENT_NOTE = (
     '<div class="dvs-present-note" style="font-size:0.85em;padding:0.4em 0.75em;margin:0 0.75rem 0.5rem;'
     'border-left:3px solid #2ca02c;background:rgba(44,160,44,0.08)">'
-    "<b>Presenting.</b> You drive this run; {watchers} read-only.</div>"
+    "<b>Presenting.</b> You drive this run; {watchers} read-only{aside}.</div>"
 )
 
 # A watcher's page: every input of the panel disabled (tabs, folders and the charts' legends stay
@@ -119,6 +120,7 @@ class Roles:
         self._seats: dict[int, str] = {}  # each connection's seat cookie, if its handshake had one
         self._notes: dict[int, viser.GuiHtmlHandle] = {}  # each presenter's note
         self.watch_notes: dict[int, viser.GuiHtmlHandle] = {}  # each watcher's note
+        self.aside: Callable[[], str] | None = None  # more for the presenter's note (app.sandbox)
         self._lock = threading.Lock()
 
     @property
@@ -208,7 +210,7 @@ class Roles:
                 self._seats.pop(connection.client_id, None)
                 self._notes.pop(connection.client_id, None)
                 self.watch_notes.pop(connection.client_id, None)
-            self._recount()
+            self.recount()
 
         websock.on_client_connect(opened)
         websock.on_client_disconnect(closed)
@@ -218,7 +220,7 @@ class Roles:
     def _welcome(self, client: viser.ClientHandle) -> None:
         """A page's note (and, for a watcher, the script that shows its controls disabled)."""
         if self.drives(client.client_id):
-            note = client.gui.add_html(PRESENT_NOTE.format(watchers="no one watches"), order=NOTE_ORDER)
+            note = client.gui.add_html("", order=NOTE_ORDER)  # its text: recount() below
             with self._lock:
                 self._notes[client.client_id] = note
         else:
@@ -226,12 +228,15 @@ class Roles:
             with self._lock:
                 self.watch_notes[client.client_id] = note
             client._websock_connection.queue_message(_messages.RunJavascriptMessage(source=WATCH_SCRIPT))
-        self._recount()
+        self.recount()
 
-    def _recount(self) -> None:
-        """Tell each presenter how many watch."""
+    def recount(self) -> None:
+        """Tell each presenter how many watch (and what ``aside`` adds: the own runs in use)."""
         with self._lock:
             n, notes = len(self._watchers), list(self._notes.values())
         watchers = "no one watches" if n == 0 else "1 viewer watches" if n == 1 else f"{n} viewers watch"
+        aside = f"; {self.aside()}" if self.aside is not None else ""
         for note in notes:
-            note.content = PRESENT_NOTE.format(watchers=watchers)
+            content = PRESENT_NOTE.format(watchers=watchers, aside=aside)
+            if note.content != content:
+                note.content = content

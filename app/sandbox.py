@@ -8,8 +8,8 @@ same names shadow the presenter's on that one page, which the others never see).
 presenter** ends the own run and shows the presenter's again.
 
 * **Bounded.** At most ``max_runs`` own runs at once (:func:`default_runs`: RUNS_PER_CORE per core
-  the presenter's loop leaves); the next student is told that every own run is taken, and when one
-  frees, and keeps watching.
+  the presenter's loop leaves), which the presenter's note counts; the next student is told that
+  every own run is taken, and when one frees, and keeps watching.
 * **Fair.** Own runs step in turn (:class:`FairShare`: ``cores − 1`` slots, at least one, each
   stepping at most DUTY of the time; the waiting run that has used the least time steps next), so
   that the presenter's loop keeps most of its rate however many students run, and no student's run
@@ -221,6 +221,7 @@ class Seats:
     def attach(self, viewer: Viewer) -> None:
         """Offer own runs to the watchers of ``viewer``'s server (called by the Viewer)."""
         self._viewer = viewer
+        viewer.roles.aside = self._in_use  # the presenter's note says how many own runs are in use
         viewer.server.on_client_connect(self._welcome)
         viewer.server.on_client_disconnect(self._gone)
         self._reaper.start()
@@ -230,6 +231,15 @@ class Seats:
         with self._lock:
             shown = sum(r.client is not None and r.unseen_since is None for r in self._runs.values())
             return {"open": len(self._runs), "shown": shown, "max": self.max_runs}
+
+    def _in_use(self) -> str:
+        with self._lock:
+            return f"{len(self._runs)} of {self.max_runs} own runs in use"
+
+    def _changed(self) -> None:
+        """Own runs were taken or ended: the presenter's note says how many are in use."""
+        if self._viewer is not None:
+            self._viewer.roles.recount()
 
     def offer(self, client_id: int) -> viser.GuiButtonGroupHandle | None:
         """The "My own run" (or "Back to my run") button of page ``client_id``, while it shows one."""
@@ -304,6 +314,7 @@ class Seats:
                 )
                 engine.start()
                 run = self._runs[seat] = OwnRun(seat, engine, key)
+                self._changed()
             elif run.client is not None and run.client.client_id != client.client_id:
                 other = run.client  # the same browser's other page lets it go, and may take it back
                 self._release(run)
@@ -363,6 +374,7 @@ class Seats:
             if run is not None:
                 del self._runs[run.seat]
                 self._end(run, page=True)
+        self._changed()
         if client.client_id in self._viewer_clients():
             self._welcome(client)
 
@@ -451,6 +463,8 @@ class Seats:
                 for run in stale:
                     del self._runs[run.seat]
                 shown = [r for r in self._runs.values() if r.client is not None]
+            if stale:
+                self._changed()
             for run in stale:
                 client = run.client  # a hidden page, still open: offered a new run
                 self._end(run, page=True)

@@ -306,6 +306,7 @@ def test_in_the_browser_a_student_takes_an_own_run_beside_the_presenter(lecture)
             " && e.innerText.trim() === 'Start'); return b.length === 1 && !b[0].disabled; })()"
         )
         assert not student.evaluate("document.body.innerText.includes('Watching.')")
+        chair.wait_for("document.body.innerText.includes('1 of 1 own runs in use')")  # the lecturer knows
         # its 3-D view is its own: the same nodes in the page's scope, shadowing the presenter's
         assert set(NODES) <= set(run.view.scene._handle_from_node_name)
         assert run.view.scene is run.client.scene
@@ -321,6 +322,7 @@ def test_in_the_browser_a_student_takes_an_own_run_beside_the_presenter(lecture)
         assert not student.evaluate(VISIBLE_BUTTON.format(HIDDEN))  # the page keeps it out of sight
         student.click_text_until("button", LEAVE, "document.body.innerText.includes('Watching.')")
         until(lambda: seats.counts()["open"] == 0, "the own run ends")
+        chair.wait_for("document.body.innerText.includes('0 of 1 own runs in use')")
         student.wait_for(VISIBLE_BUTTON.format(OFFER))
         student.wait_for(  # watching again: the presenter's Run buttons are locked on this page
             "[...document.querySelectorAll('button')].filter(e => e.offsetParent !== null && "
