@@ -30,13 +30,12 @@ import httpx
 import numpy as np
 import psutil
 
-from dvs_core.scenarios import add_overrides_argument, parse_assignments
+from dvs_core.scenarios import parse_assignments
 
 from .loop_rate import measured_demo
 from .sandbox import LEAVE, OFFER, OwnRun
 from .serve import Demo
-from .viewer import SCENE_HZ
-from .viewers_bench import WARMUP_S, ClientProcess
+from .viewers_bench import WARMUP_S, ClientProcess, Figures, add_round_options, interleaved
 
 TOKEN = "own-runs-bench"  # own runs are offered to watchers, and there are watchers only with a key
 
@@ -124,34 +123,17 @@ def _round(demo: Demo, clients: ClientProcess, n: int, seconds: float) -> dict[s
     }
 
 
-Figures = dict[int, dict[str, float]]  # count of own runs → its figures
-
-
 def measure(demo: Demo, counts: tuple[int, ...], *, seconds: float, rounds: int) -> Figures:
-    """Median figures per count of own runs, rounds interleaved (each round visits every count)."""
-    rows: dict[int, list[dict[str, float]]] = {n: [] for n in counts}
-    clients = ClientProcess()
-    try:
-        for _ in range(rounds):
-            for n in counts:
-                rows[n].append(_round(demo, clients, n, seconds))
-    finally:
-        clients.close()
-    out = {n: {key: float(np.median([r[key] for r in v])) for key in v[0]} for n, v in rows.items()}
-    first = {n: v[0]["server_rss_MB"] for n, v in rows.items()}  # memory only grows: the first round's
+    """Median figures per count of own runs, rounds interleaved (app.viewers_bench.interleaved)."""
+    out = interleaved(demo, _round, counts, seconds=seconds, rounds=rounds)
     for n, r in out.items():
-        # each round's ratio to its own 0-count rate, then their median: the machine's speed drifts
-        # between rounds, and the counts of one round share it
-        ratios = [a["steps_per_s"] / b["steps_per_s"] for a, b in zip(rows[n], rows[counts[0]], strict=True)]
-        r["vs_0_own_runs"] = float(np.median(ratios))
-        r["server_rss_MB"] = first[n]
-        r["rss_MB_per_own_run"] = (first[n] - first[0]) / n if n else float("nan")
+        r["rss_MB_per_own_run"] = (r["server_rss_MB"] - out[0]["server_rss_MB"]) / n if n else float("nan")
     return out
 
 
 COLUMNS = (  # the table's columns: header, figure, format
     ("presenter steps/s", "steps_per_s", ".1f"),
-    ("× 0 own runs", "vs_0_own_runs", ".2f"),
+    ("× 0 own runs", "vs_0", ".2f"),
     ("own run steps/s (median)", "own_median", ".1f"),
     ("lowest", "own_lowest", ".1f"),
     ("highest", "own_highest", ".1f"),
@@ -162,25 +144,12 @@ COLUMNS = (  # the table's columns: header, figure, format
 )
 
 
-def _count(text: str) -> int:
-    n = int(text)
-    if not 1 <= n <= 64:
-        raise argparse.ArgumentTypeError(f"must be 1-64, got {n}")
-    return n
-
-
 def main(argv: list[str] | None = None) -> int:
     from dvs_core.bench import machine_line, table
-    from dvs_core.cli import Parser, positive
+    from dvs_core.cli import Parser
 
     p = Parser(prog="dvs bench own-runs", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--n", type=_count, default=8, help="the largest count of own runs (default 8)")
-    p.add_argument("--seconds", type=positive, default=8.0, help="counted seconds per round (default 8)")
-    p.add_argument("--rounds", type=_count, default=2, help="rounds, each visiting every count (default 2)")
-    p.add_argument("--scenario", default="paper-fig2-saddle", help="the live run (default paper-fig2-saddle)")
-    p.add_argument("--view-hz", type=positive, default=10.0, help="status and image panels, Hz (default 10)")
-    p.add_argument("--scene-hz", type=positive, default=SCENE_HZ, help=f"3-D scene Hz (default {SCENE_HZ:g})")
-    add_overrides_argument(p)
+    add_round_options(p, "own runs", 8, 64)
     args = p.parse_args(argv)
     counts = tuple(sorted({0, 1, max(1, args.n // 2), args.n}))
     try:

@@ -30,6 +30,7 @@ import multiprocessing
 import os
 import sys
 import time
+from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -230,32 +231,45 @@ def _round(demo: Demo, clients: ClientProcess, n: int, seconds: float) -> dict[s
 Figures = dict[int, dict[str, float]]  # count of viewers → its figures
 
 
-def measure(demo: Demo, counts: tuple[int, ...], *, seconds: float, rounds: int) -> Figures:
-    """Median figures per count of viewers, rounds interleaved (each round visits every count)."""
-    rows: dict[int, list[dict[str, float]]] = {n: [] for n in counts}
+Rows = dict[int, list[dict[str, float]]]  # count → each round's figures
+Round = Callable[[Demo, ClientProcess, int, float], dict[str, float]]  # one count in one round
+
+
+def interleaved(demo: Demo, one: Round, counts: tuple[int, ...], *, seconds: float, rounds: int) -> Figures:
+    """``one`` for every count in each round (the counts of a round share the machine's speed of
+    the moment); the median of each figure per count, with ``vs_0`` the median of each round's
+    steps/s ratio to that round's first count (0) — the machine's speed drifts between rounds —
+    and ``server_rss_MB`` the first round's (memory only grows).  Shared by app.own_runs_bench."""
+    rows: Rows = {n: [] for n in counts}
     clients = ClientProcess()
     try:
         for _ in range(rounds):
             for n in counts:
-                rows[n].append(_round(demo, clients, n, seconds))
+                rows[n].append(one(demo, clients, n, seconds))
     finally:
         clients.close()
     out = {n: {key: float(np.median([r[key] for r in v])) for key in v[0]} for n, v in rows.items()}
-    first = {n: v[0]["server_rss_MB"] for n, v in rows.items()}  # memory only grows: the first round's
     for n, r in out.items():
-        # each round's ratio to its own 0-count rate, then their median: the machine's speed drifts
-        # between rounds, and the counts of one round share it
         ratios = [a["steps_per_s"] / b["steps_per_s"] for a, b in zip(rows[n], rows[counts[0]], strict=True)]
-        r["vs_0_viewers"] = float(np.median(ratios))
-        r["server_rss_MB"] = first[n]
+        r["vs_0"] = float(np.median(ratios))
+        r["server_rss_MB"] = rows[n][0]["server_rss_MB"]
+    return out
+
+
+def measure(demo: Demo, counts: tuple[int, ...], *, seconds: float, rounds: int) -> Figures:
+    """Median figures per count of viewers, rounds interleaved (:func:`interleaved`)."""
+    out = interleaved(demo, _round, counts, seconds=seconds, rounds=rounds)
+    for n, r in out.items():
         # the first viewer makes the server build the scene's messages, which every later one shares
-        r["rss_MB_per_viewer"] = (first[n] - first[1]) / (n - 1) if n > 1 else float("nan")
+        r["rss_MB_per_viewer"] = (
+            (r["server_rss_MB"] - out[1]["server_rss_MB"]) / (n - 1) if n > 1 else float("nan")
+        )
     return out
 
 
 COLUMNS = (  # the table's columns: header, figure, format
     ("steps/s", "steps_per_s", ".1f"),
-    ("× 0 viewers", "vs_0_viewers", ".2f"),
+    ("× 0 viewers", "vs_0", ".2f"),
     ("kB/s per viewer", "kB_per_s_per_viewer", ".1f"),
     ("server RSS MB", "server_rss_MB", ".0f"),
     ("MB per viewer", "rss_MB_per_viewer", ".2f"),
@@ -266,25 +280,45 @@ COLUMNS = (  # the table's columns: header, figure, format
 )
 
 
-def _count(text: str) -> int:
-    n = int(text)
-    if not 1 <= n <= 200:
-        raise argparse.ArgumentTypeError(f"--n must be 1-200, got {n}")
-    return n
+def count_in(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse type: an integer in [lo, hi]."""
+
+    def count(text: str) -> int:
+        n = int(text)
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"must be {lo}-{hi}, got {n}")
+        return n
+
+    return count
 
 
-def main(argv: list[str] | None = None) -> int:
-    from dvs_core.bench import machine_line, table
-    from dvs_core.cli import Parser, positive
+def add_round_options(p: argparse.ArgumentParser, what: str, largest: int, most: int) -> None:
+    """The options of a bench of the served demonstrator by counts of ``what`` (viewers, own runs):
+    the largest count, the seconds and rounds, the live scenario and its view's rates, overrides."""
+    from dvs_core.cli import positive
 
-    p = Parser(prog="dvs bench viewers", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--n", type=_count, default=30, help="the largest count of viewers (default 30)")
+    p.add_argument(
+        "--n",
+        type=count_in(1, most),
+        default=largest,
+        help=f"the largest count of {what} (default {largest})",
+    )
     p.add_argument("--seconds", type=positive, default=8.0, help="counted seconds per round (default 8)")
-    p.add_argument("--rounds", type=_count, default=2, help="rounds, each visiting every count (default 2)")
+    p.add_argument(
+        "--rounds", type=count_in(1, 200), default=2, help="rounds, each visiting every count (default 2)"
+    )
     p.add_argument("--scenario", default="paper-fig2-saddle", help="the live run (default paper-fig2-saddle)")
     p.add_argument("--view-hz", type=positive, default=10.0, help="status and image panels, Hz (default 10)")
     p.add_argument("--scene-hz", type=positive, default=SCENE_HZ, help=f"3-D scene Hz (default {SCENE_HZ:g})")
     add_overrides_argument(p)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from dvs_core.bench import machine_line, table
+    from dvs_core.cli import Parser
+
+    p = Parser(prog="dvs bench viewers", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    add_round_options(p, "viewers", 30, 200)
     args = p.parse_args(argv)
     counts = tuple(sorted({0, *(c for c in (1, 10) if c < args.n), args.n}))
     try:
@@ -300,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         demo.close()
-    top = result[args.n]["vs_0_viewers"]
+    top = result[args.n]["vs_0"]
     print(
         f"{args.scenario}, engine flat out, panels {args.view_hz:g} Hz, 3-D scene {args.scene_hz:g} Hz, "
         f"viewers read every message and draw nothing; medians of {args.rounds} rounds; "

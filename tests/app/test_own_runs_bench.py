@@ -24,7 +24,7 @@ def test_the_own_runs_bench_reports_each_count_of_own_runs(capsys, small):
     assert math.isnan(figures["0"]["own_median"]) and figures["0"]["kB_per_s_per_page"] == 0
     for n in ("1", "2"):
         f = figures[n]
-        assert f["steps_per_s"] > 0 and f["vs_0_own_runs"] > 0  # the presenter's run goes on
+        assert f["steps_per_s"] > 0 and f["vs_0"] > 0  # the presenter's run goes on
         assert f["own_lowest"] > 0  # and every own run steps
         assert f["kB_per_s_per_page"] > 1  # each own run's page is sent its own view
         assert f["rss_MB_per_own_run"] > 0

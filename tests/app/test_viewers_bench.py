@@ -24,7 +24,7 @@ def test_the_viewers_bench_reports_each_count_of_viewers(capsys, small):
     assert figures["0"]["kB_per_s_per_viewer"] == 0 and math.isnan(figures["0"]["join_ms"])
     for n in ("1", "3"):
         f = figures[n]
-        assert f["steps_per_s"] > 0 and f["vs_0_viewers"] > 0
+        assert f["steps_per_s"] > 0 and f["vs_0"] > 0
         assert f["kB_per_s_per_viewer"] > 1  # the panels and the status reach every viewer while playing
         assert f["join_ms"] > 0 and f["join_kB"] > 100  # the replay holds the scene's meshes and images
 
@@ -32,7 +32,7 @@ def test_the_viewers_bench_reports_each_count_of_viewers(capsys, small):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--n", "0"], "argument --n: --n must be 1-200, got 0"),
+        (["--n", "0"], "argument --n: must be 1-200, got 0"),
         (["--seconds", "-1"], "argument --seconds:"),
         (["--scenario", "nope"], "unknown scenario 'nope'"),
     ],
