@@ -33,7 +33,7 @@ from ..geometry import inv_pose, relative_rt, so3_log
 from ..scenarios import ControlSpec, Scenario
 from ..world.renderer import Frame, Renderer
 from ..world.robots import Mounting, make_robot
-from ..world.scene import make_scene, reference_pose
+from ..world.scene import Scene, make_scene, reference_pose
 from .goal import GoalCheck, check_goal
 from .lighting import lighting_at
 from .telemetry import RunResult, Telemetry
@@ -98,6 +98,20 @@ class StepInfo:
     eps: np.ndarray
 
 
+def scene_of(scenario: Scenario) -> Scene:
+    """The world of ``scenario``: its object and background, textured (ground truth)."""
+    w = scenario.world
+    return make_scene(
+        w.shape,
+        size=w.size,
+        curvature=w.curvature,
+        texture=w.texture,
+        background=w.background,
+        background_texture=w.background_texture,
+        seed=w.seed,
+    )
+
+
 class Simulation:
     """One closed-loop run of a :class:`~dvs_core.scenarios.Scenario`, stepped by the caller.
 
@@ -111,15 +125,7 @@ class Simulation:
         s = scenario
         # ---- the world (ground truth lives here) -------------------------------------------------
         self.true_camera: Camera = s.camera.camera()
-        self.scene = make_scene(
-            s.world.shape,
-            size=s.world.size,
-            curvature=s.world.curvature,
-            texture=s.world.texture,
-            background=s.world.background,
-            background_texture=s.world.background_texture,
-            seed=s.world.seed,
-        )
+        self.scene = scene_of(s)
         self.renderer = Renderer(self.scene, self.true_camera)
         self.rng = np.random.default_rng(s.world.seed)
         self.T_wc_ref = reference_pose(s.world.distance)
