@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import threading
 import time
+import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -198,9 +200,7 @@ class OwnRun:
 class Seats:
     """The own runs of one viewer server (at most ``max_runs``), one per seat cookie."""
 
-    def __init__(
-        self, max_runs: int, *, idle_s: float = IDLE_S, slots: int | None = None
-    ) -> None:
+    def __init__(self, max_runs: int, *, idle_s: float = IDLE_S, slots: int | None = None) -> None:
         if max_runs < 1:
             raise ValueError(f"the number of own runs must be >= 1, got {max_runs}")
         if not (np.isfinite(idle_s) and idle_s > 0):
@@ -453,25 +453,31 @@ class Seats:
                 client.scene.add_frame(name, show_axes=False, visible=False)
 
     def _reap(self) -> None:
-        """Drop the runs unseen for idle_s; keep the shadows of the others up to date."""
+        """Every REAP_PERIOD_S: :meth:`_upkeep`; a fault is reported and the next round goes on (a
+        page that closed meanwhile must not end the upkeep of every other run)."""
         while not self._stop.wait(REAP_PERIOD_S):
-            now = time.monotonic()
-            with self._lock:
-                stale = [
-                    r for r in self._runs.values() if r.unseen_since and now - r.unseen_since > self.idle_s
-                ]
-                for run in stale:
-                    del self._runs[run.seat]
-                shown = [r for r in self._runs.values() if r.client is not None]
-            if stale:
-                self._changed()
+            try:
+                self._upkeep()
+            except Exception:
+                traceback.print_exc(file=sys.stderr)
+
+    def _upkeep(self) -> None:
+        """Drop the runs unseen for idle_s; keep the shadows of the others up to date."""
+        now = time.monotonic()
+        with self._lock:
+            stale = [r for r in self._runs.values() if r.unseen_since and now - r.unseen_since > self.idle_s]
             for run in stale:
-                client = run.client  # a hidden page, still open: offered a new run
-                self._end(run, page=True)
-                if client is not None and client.client_id in self._viewer_clients():
-                    self._welcome(client)
-            for run in shown:
-                self._shadow(run)
+                del self._runs[run.seat]
+            shown = [r for r in self._runs.values() if r.client is not None]
+        if stale:
+            self._changed()
+        for run in stale:
+            client = run.client  # a hidden page, still open: offered a new run
+            self._end(run, page=True)
+            if client is not None and client.client_id in self._viewer_clients():
+                self._welcome(client)
+        for run in shown:
+            self._shadow(run)
 
 
 def _root(gui: Any) -> dict[str, Any]:
