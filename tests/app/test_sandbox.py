@@ -175,6 +175,7 @@ def test_a_second_page_of_the_same_browser_takes_the_run_over(lecture):
             assert offer(seats, a).options == (RESUME,)  # and page a may take it back
             click(second, run.leave, LEAVE)
             until(lambda: seats.counts()["open"] == 0, "the run ends")
+            assert offer(seats, b).options == (OFFER,)  # page b is offered a new one before it closes
 
 
 def test_the_next_student_is_told_every_own_run_is_taken(lecture):
@@ -195,6 +196,7 @@ def test_the_next_student_is_told_every_own_run_is_taken(lecture):
             assert seats.counts()["open"] == 1 and seats.run_of(b) is None
         click(first, seats.run_of(a).leave, LEAVE)
         until(lambda: seats.counts()["open"] == 0, "the seat is free again")
+        assert offer(seats, a).options == (OFFER,)  # before the page closes: it is offered one again
 
 
 def test_an_unseen_own_run_is_dropped_after_the_idle_time():
