@@ -40,6 +40,14 @@ def available() -> str | None:
     return shutil.which("chromium") or (CHROMIUM if Path(CHROMIUM).exists() else None)
 
 
+def _shown_text(selector: str, text: str) -> str:
+    """JS naming the first shown element matching ``selector`` whose text is ``text``."""
+    return (
+        f"[...document.querySelectorAll('{selector}')]"
+        f".find(e => e.offsetParent !== null && e.innerText.trim() === '{text}')"
+    )
+
+
 class Browser:
     """``with Browser() as b: b.open(url); b.wait_for("…js…"); png = b.screenshot()``."""
 
@@ -139,24 +147,30 @@ class Browser:
 
     def click_text(self, selector: str, text: str) -> None:
         """A real mouse click on the first shown element matching ``selector`` whose text is ``text``."""
-        self.click(
-            f"[...document.querySelectorAll('{selector}')]"
-            f".find(e => e.offsetParent !== null && e.innerText.trim() === '{text}')"
-        )
+        self.click(_shown_text(selector, text))
+
+    def click_until(self, element_js: str, done: str, *, settle: float, timeout: float, failure: str) -> None:
+        """Click the element ``element_js`` names until the JS expression ``done`` holds, looking
+        first (a click may toggle what is already so) and for ``settle`` s after each click: a click
+        while the panel still lays out may miss.  TimeoutError ``failure`` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not self.evaluate(done):
+            if time.monotonic() > deadline:
+                raise TimeoutError(failure)
+            self.click(element_js)
+            end = min(deadline, time.monotonic() + settle)
+            while time.monotonic() < end and not self.evaluate(done):
+                time.sleep(0.25)
 
     def click_text_until(self, selector: str, text: str, done: str, *, timeout: float = 60.0) -> None:
-        """:meth:`click_text` until the JS expression ``done`` holds: a click while the panel still
-        lays out may miss."""
-        deadline = time.monotonic() + timeout
-        while True:
-            self.click_text(selector, text)
-            end = min(deadline, time.monotonic() + 2.0)
-            while time.monotonic() < end:
-                if self.evaluate(done):
-                    return
-                time.sleep(0.25)
-            if time.monotonic() >= deadline:
-                raise TimeoutError(f"clicking {text!r} did not make {done} hold")
+        """:meth:`click_text` until the JS expression ``done`` holds."""
+        self.click_until(
+            _shown_text(selector, text),
+            done,
+            settle=2.0,
+            timeout=timeout,
+            failure=f"clicking {text!r} did not make {done} hold",
+        )
 
     def hover(self, element_js: str) -> None:
         """Move the mouse off the page's content, then onto the element (a fresh hover)."""
@@ -167,27 +181,26 @@ class Browser:
     def select_tab(self, title: str, timeout: float = 30.0) -> None:
         """Click a viser tab until it is selected (the panel may still be laying out)."""
         tab = f"document.querySelector('[role=tab][title=\"{title}\"]')"
-        deadline = time.monotonic() + timeout
-        while not self.evaluate(f"{tab} !== null && {tab}.getAttribute('aria-selected') === 'true'"):
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"the {title!r} tab could not be selected")
-            self.click(tab)
-            time.sleep(0.5)
+        selected = f"{tab} !== null && {tab}.getAttribute('aria-selected') === 'true'"
+        self.click_until(
+            tab, selected, settle=0.5, timeout=timeout, failure=f"the {title!r} tab could not be selected"
+        )
 
     def fold(self, folder: str, inside: str, *, shown: bool, timeout: float = 60.0) -> None:
         """Click the viser folder titled ``folder`` until the text ``inside`` it is ``shown`` (or
-        hidden): a click while the panel still lays out may miss, and a folder's state is the page's."""
+        hidden): a folder's state is the page's."""
         texts = "[...document.querySelectorAll('div, p, span, button')].filter(e => e.innerText"
         visible = (
             f"{texts} && e.innerText.trim().startsWith('{inside}'))"
             ".some(e => e.getBoundingClientRect().height > 0)"
         )
-        deadline = time.monotonic() + timeout
-        while self.evaluate(visible) != shown:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"the folder {folder!r} did not {'open' if shown else 'close'}")
-            self.click(f"{texts} && e.innerText.trim() === '{folder}').at(-1)")
-            time.sleep(1.0)
+        self.click_until(
+            f"{texts} && e.innerText.trim() === '{folder}').at(-1)",
+            visible if shown else f"!({visible})",
+            settle=1.0,
+            timeout=timeout,
+            failure=f"the folder {folder!r} did not {'open' if shown else 'close'}",
+        )
 
     def screenshot(self) -> bytes:
         return base64.b64decode(self.send("Page.captureScreenshot", format="png")["data"])
