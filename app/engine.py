@@ -43,8 +43,7 @@ from dvs_core.camera import Camera
 from dvs_core.estimation import Registration
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim import Phase, Simulation, Telemetry
-from dvs_core.sim.lighting import lighting_at
-from dvs_core.sim.loop import LIVE_PREFIXES
+from dvs_core.sim.loop import LIVE_PREFIXES, render_at
 from dvs_core.sim.overlay import error_panel, to_rgb8
 from dvs_core.sim.replay import unregistered_error
 
@@ -191,14 +190,7 @@ def _ro(a: Any) -> np.ndarray:
 def _initial_views(sim: Simulation, reference: np.ndarray) -> Views:
     """Views of a new run: the image the camera sees at step 0 (rendered with a copy of the run's
     noise generator, so it is that very image) and its error I − I* over the template, unregistered."""
-    w = sim.scenario.world
-    frame = sim.renderer.render(
-        sim.robot.T_wc,
-        lighting=lighting_at(w, sim.k),
-        color=w.color,
-        noise_sigma=w.noise_sigma,
-        rng=copy.deepcopy(sim.rng),
-    )
+    frame = render_at(sim.renderer, sim.scenario, sim.robot.T_wc, sim.k, copy.deepcopy(sim.rng))
     return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(unregistered_error(sim, frame.image)))
 
 

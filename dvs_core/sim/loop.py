@@ -112,6 +112,17 @@ def scene_of(scenario: Scenario) -> Scene:
     )
 
 
+def render_at(
+    renderer: Renderer, scenario: Scenario, T_wc: np.ndarray, k: int, rng: np.random.Generator
+) -> Frame:
+    """The image of step ``k`` seen from ``T_wc``: the world's lighting at that step, its colour and
+    its sensor noise (drawn from ``rng``)."""
+    w = scenario.world
+    return renderer.render(
+        T_wc, lighting=lighting_at(w, k), color=w.color, noise_sigma=w.noise_sigma, rng=rng
+    )
+
+
 class Simulation:
     """One closed-loop run of a :class:`~dvs_core.scenarios.Scenario`, stepped by the caller.
 
@@ -221,14 +232,7 @@ class Simulation:
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
     def _render(self, T_wc: np.ndarray, k: int) -> Frame:
-        w = self.scenario.world
-        return self.renderer.render(
-            T_wc,
-            lighting=lighting_at(w, k),
-            color=w.color,
-            noise_sigma=w.noise_sigma,
-            rng=self.rng,
-        )
+        return render_at(self.renderer, self.scenario, T_wc, k, self.rng)
 
     def ground_truth_pose_error(self) -> tuple[np.ndarray, np.ndarray]:
         """Translation (m) and θu (rad) of the current camera in the reference frame, T_c*c."""

@@ -19,13 +19,12 @@ from numpy.typing import NDArray
 from ..camera import SharedCamera
 from ..control.photometric import PhotometricOptions, PhotometricServo, photometric_stop
 from ..estimation.template import as_channels
-from ..geometry import inv_pose, rotation_angle_deg
 from ..scenarios import Scenario
+from ..world.groundtruth import pose_error
 from ..world.renderer import Frame, Renderer
 from ..world.robots import make_robot
 from ..world.scene import reference_pose
-from .lighting import lighting_at
-from .loop import scene_of
+from .loop import render_at, scene_of
 
 F64 = NDArray[np.float64]
 
@@ -51,11 +50,6 @@ class PhotometricRun:
     translation_mm: float
     rotation_deg: float
     twists: F64 = field(repr=False)
-
-
-def _pose_error(T_wc_ref: F64, T_wc: F64) -> tuple[float, float]:
-    T = inv_pose(T_wc_ref) @ T_wc
-    return float(np.linalg.norm(T[:3, 3]) * 1000.0), rotation_angle_deg(T[:3, :3])
 
 
 def _rising(sse: list[float], steps: int) -> bool:
@@ -98,13 +92,7 @@ def run_photometric(
     rng = np.random.default_rng(s.world.seed)
 
     def render(T_wc: F64, k: int) -> Frame:
-        return renderer.render(
-            T_wc,
-            lighting=lighting_at(s.world, k),
-            color=s.world.color,
-            noise_sigma=s.world.noise_sigma,
-            rng=rng,
-        )
+        return render_at(renderer, s, T_wc, k, rng)
 
     def grey(frame: Frame) -> F64:
         return np.asarray(as_channels(frame.image, False), dtype=np.float64)
@@ -135,13 +123,13 @@ def run_photometric(
             break
         twists.append(xi)
         robot.step(xi, s.dt)
-    mm, deg = _pose_error(T_wc_ref, robot.T_wc)
+    metres, deg = pose_error(robot.T_wc, T_wc_ref)
     return PhotometricRun(
         steps=len(twists),
         reason=reason,
         converged=converged,
         sse=sse,
-        translation_mm=mm,
+        translation_mm=1000.0 * metres,
         rotation_deg=deg,
         twists=np.asarray(twists, dtype=np.float64).reshape(-1, 6),
     )

@@ -12,17 +12,13 @@ recording as the run steps, has).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..geometry import make_pose, so3_exp
-from .lighting import lighting_at
+from .loop import Simulation, render_at
 from .overlay import U8, error_rgb
 from .video import HISTORY, Encoder, Layout, compose, slot_of, wrapped
-
-if TYPE_CHECKING:
-    from .loop import Simulation
 
 REPLAYED = "replayed: noise drawn anew, error I - I* unregistered"
 
@@ -38,15 +34,7 @@ def pose_at(sim: Simulation, k: int) -> np.ndarray:
 
 def image_at(sim: Simulation, k: int) -> np.ndarray:
     """The image of step ``k`` rendered again from its recorded pose (noise seeded by ``k``)."""
-    w = sim.scenario.world
-    frame = sim.renderer.render(
-        pose_at(sim, k),
-        lighting=lighting_at(w, k),
-        color=w.color,
-        noise_sigma=w.noise_sigma,
-        rng=np.random.default_rng(k),
-    )
-    return frame.image
+    return render_at(sim.renderer, sim.scenario, pose_at(sim, k), k, np.random.default_rng(k)).image
 
 
 def unregistered_error(sim: Simulation, image: np.ndarray) -> U8:
