@@ -357,16 +357,14 @@ class Seats:
             for handle in _root(viewer.gui).values():  # the presenter's panel, hidden on this page
                 _send(client, _messages.GuiUpdateMessage(handle._impl.uuid, {"visible": False}))
         run.handles = [h for uuid, h in _root(client.gui).items() if uuid not in before]
-        run.client, run.unseen_since, run.leave, run.visibility = client, None, leave, visibility
+        run.client, run.leave, run.visibility = client, leave, visibility
         leave.on_click(lambda _: self._leave(client))
         visibility.on_click(lambda ev: self._seen(run, client, ev.target.value == SHOWN))
         _send(client, _messages.RunJavascriptMessage(source=VISIBILITY_SCRIPT))
         run.view.start()
         run.view.refresh()
         self._shadow(run)
-        if run.resume:
-            run.resume = False
-            run.engine.submit("start")
+        self._seen_again(run)
 
     def _leave(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -387,10 +385,24 @@ class Seats:
         if run.view is not None:
             run.view.stop()
             run.view = None
-        run.resume = run.resume or run.engine.snapshot.playing
-        run.engine.submit("pause")
+        self._unseen(run)
+
+    @staticmethod
+    def _unseen(run: OwnRun) -> None:
+        """No page shows ``run`` now (hidden, closed or left): paused, remembering whether it
+        played, and unseen from now on (the idle time counts)."""
         if run.unseen_since is None:
             run.unseen_since = time.monotonic()
+            run.resume = run.engine.snapshot.playing
+            run.engine.submit("pause")
+
+    @staticmethod
+    def _seen_again(run: OwnRun) -> None:
+        """A page shows ``run`` again: a run that played when it was last seen goes on."""
+        run.unseen_since = None
+        if run.resume:
+            run.resume = False
+            run.engine.submit("start")
 
     def _end(self, run: OwnRun, *, page: bool) -> None:
         """End ``run``: its engine, and (``page``) its widgets and nodes on the page that shows it."""
@@ -428,15 +440,10 @@ class Seats:
         with self._lock:
             if run.client is not client:
                 return
-            if not shown and run.unseen_since is None:
-                run.unseen_since = time.monotonic()
-                run.resume = run.engine.snapshot.playing
-                run.engine.submit("pause")
-            elif shown and run.unseen_since is not None:
-                run.unseen_since = None
-                if run.resume:
-                    run.resume = False
-                    run.engine.submit("start")
+            if not shown:
+                self._unseen(run)
+            elif run.unseen_since is not None:
+                self._seen_again(run)
 
     # ------------------------------------------------------------------ upkeep
     def _shadow(self, run: OwnRun) -> None:
