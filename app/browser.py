@@ -151,16 +151,15 @@ class Browser:
 
     def click_until(self, element_js: str, done: str, *, settle: float, timeout: float, failure: str) -> None:
         """Click the element ``element_js`` names until the JS expression ``done`` holds, looking
-        first (a click may toggle what is already so) and for ``settle`` s after each click: a click
-        while the panel still lays out may miss.  TimeoutError ``failure`` after ``timeout`` s."""
+        first (a click may toggle what is already so) and again ``settle`` s after each click, the
+        time the page takes to answer it (a folder to finish opening): a click while the panel still
+        lays out may miss.  TimeoutError ``failure`` after ``timeout`` s."""
         deadline = time.monotonic() + timeout
         while not self.evaluate(done):
             if time.monotonic() > deadline:
                 raise TimeoutError(failure)
             self.click(element_js)
-            end = min(deadline, time.monotonic() + settle)
-            while time.monotonic() < end and not self.evaluate(done):
-                time.sleep(0.25)
+            time.sleep(settle)
 
     def click_text_until(self, selector: str, text: str, done: str, *, timeout: float = 60.0) -> None:
         """:meth:`click_text` until the JS expression ``done`` holds."""
