@@ -45,6 +45,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from dvs_core.camera import Camera, SharedCamera
 
+from .options import _positive  # the controller options' check: one message for every gain
+
 F64 = NDArray[np.float64]
 
 __all__ = [
@@ -71,13 +73,6 @@ _DERIVATIVE_TAPS = np.array([2047.0, 913.0, 112.0]) / 8418.0
 """ViSP's 7-tap derivative filter (``vpImageFilter::derivativeFilterX/Y``): weights of I(k) − I(−k),
 k = 1, 2, 3, a smoothed central difference with unit gain on a linear ramp (2·Σ k w_k = 1)."""
 _TAP_REACH = len(_DERIVATIVE_TAPS)
-
-
-def _positive(name: str, value: float) -> float:
-    v = float(value)
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return v
 
 
 def _count(name: str, value: int, low: int) -> None:
