@@ -1,4 +1,4 @@
-"""The engine: the one thread that owns the live :class:`~dvs_core.sim.Simulation`.
+"""The engine: the one thread that owns the live run (a :class:`~dvs_core.sim.ClosedLoop`).
 
 Everything else (viser callbacks, REST handlers) talks to it in two ways only:
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import copy
+import functools
 import sys
 import threading
 import time
@@ -40,9 +41,8 @@ import numpy as np
 import trimesh
 
 from dvs_core.camera import Camera
-from dvs_core.estimation import Registration
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
-from dvs_core.sim import Phase, Simulation, Telemetry
+from dvs_core.sim import ClosedLoop, Phase, Telemetry, make_simulation
 from dvs_core.sim.loop import LIVE_PREFIXES, render_at
 from dvs_core.sim.overlay import error_panel, to_rgb8
 from dvs_core.sim.replay import unregistered_error
@@ -104,14 +104,17 @@ class ViewSource:
     initial: Views
     box: tuple[int, int, int, int]
     image: np.ndarray | None = None
-    registration: Registration | None = None
-    error_image: Callable[[np.ndarray, Registration], np.ndarray] | None = None
+    error_crop: Callable[[np.ndarray], np.ndarray | None] | None = None
 
     def views(self) -> Views:
-        if self.image is None or self.registration is None or self.error_image is None:
+        if self.image is None or self.error_crop is None:
             return self.initial
-        full = error_panel(self.error_image(self.image, self.registration), self.box, self.image.shape)
-        return replace(self.initial, current=_frozen(to_rgb8(self.image)), error=_frozen(full))
+        current = _frozen(to_rgb8(self.image))
+        crop = self.error_crop(self.image)
+        if crop is None:
+            return replace(self.initial, current=current)
+        full = error_panel(crop, self.box, self.image.shape)
+        return replace(self.initial, current=current, error=_frozen(full))
 
 
 @dataclass(frozen=True)
@@ -134,7 +137,7 @@ class Snapshot:
     r_err: np.ndarray  # ground truth T_c*c θu, rad
     T_wc: np.ndarray
     links: np.ndarray  # (K, 3) robot chain, world
-    template_box: tuple[int, int, int, int]
+    feature_box: tuple[int, int, int, int]  # what the method compares: the template for DVS
     p_star: tuple[float, float] | None
     scene: SceneInfo
     source: ViewSource = field(repr=False)
@@ -187,14 +190,14 @@ def _ro(a: Any) -> np.ndarray:
     return _frozen(np.array(a, dtype=float))
 
 
-def _initial_views(sim: Simulation, reference: np.ndarray) -> Views:
+def _initial_views(sim: ClosedLoop, reference: np.ndarray) -> Views:
     """Views of a new run: the image the camera sees at step 0 (rendered with a copy of the run's
     noise generator, so it is that very image) and its error I − I* over the template, unregistered."""
     frame = render_at(sim.renderer, sim.scenario, sim.robot.T_wc, sim.k, copy.deepcopy(sim.rng))
     return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(unregistered_error(sim, frame.image)))
 
 
-def _scene_info(sim: Simulation) -> SceneInfo:
+def _scene_info(sim: ClosedLoop) -> SceneInfo:
     objs = tuple((o.name, o.mesh.copy(), o.texture.copy(), _ro(o.T_wo)) for o in sim.scene.objects)
     return SceneInfo(objs, sim.true_camera, _ro(sim.T_wc_ref), sim.scenario.robot.kind)
 
@@ -332,7 +335,7 @@ class Engine:
                 self._hold = None
                 self._qcond.notify_all()
 
-    def replay(self, fn: Callable[[Simulation], T]) -> T:
+    def replay(self, fn: Callable[[ClosedLoop], T]) -> T:
         """``fn(sim)`` on the live run's Simulation between the engine's steps and commands (the
         engine held meanwhile): a replay renders with the run's renderer, which must not run beside
         a step (dvs_core.sim.replay).  ValueError while the run plays: pause it first."""
@@ -394,7 +397,7 @@ class Engine:
     # ------------------------------------------------------------------ engine thread only
     def _build(self, scenario: Scenario) -> None:
         """A new Simulation (a reset); raises, leaving the old one in place, if it cannot be built."""
-        sim = Simulation(scenario)
+        sim = make_simulation(scenario)
         self.sim = sim
         self._run += 1
         self._message = ""
@@ -423,14 +426,14 @@ class Engine:
             playing=self._playing,
             hz=1.0 / float(np.median(self._intervals)) if self._playing and self._intervals else 0.0,
             eps=_ro(last.eps if last else nan6),
-            rms=float(last.registration.rms) if last else np.nan,
+            rms=float(last.rms) if last else np.nan,
             t=(sim.k - 1) * sim.scenario.dt if last else np.nan,
             twist=_ro(last.twist if last else np.zeros(6)),
             t_err=_ro(t_err),
             r_err=_ro(r_err),
             T_wc=_ro(sim.robot.T_wc),
             links=_ro(np.asarray(sim.robot.link_points(), dtype=float).reshape(-1, 3)),
-            template_box=sim.template_box,
+            feature_box=sim.feature_box,
             p_star=_pixel(sim.controller.p_star) if sim.controller else None,
             scene=self._scene,
             source=self._view_source(),
@@ -450,13 +453,12 @@ class Engine:
             if sim.scenario is not self._initial_of:
                 self._initial = _initial_views(sim, self._initial.reference)
                 self._initial_of = sim.scenario
-            return ViewSource(self._initial, sim.template_box)
+            return ViewSource(self._initial, sim.feature_box)
         return ViewSource(
             self._initial,
-            sim.template_box,
+            sim.feature_box,
             _frozen(np.array(sim.current_frame.image, dtype=np.float32)),
-            sim.last.registration,
-            sim.estimator.error_image,
+            functools.partial(sim.error_crop, info=sim.last),
         )
 
     def _updated(self, current: Scenario, overrides: Any) -> Scenario:
@@ -574,7 +576,7 @@ class Engine:
         first step meets it again and reports it as its own fault."""
         try:
             if self._warm:
-                Simulation(self.sim.scenario).step()
+                make_simulation(self.sim.scenario).step()
         except Exception:
             traceback.print_exc(file=sys.stderr)
         finally:

@@ -163,7 +163,7 @@ def live_router(engine: Engine, *, viewer_url: str = "") -> APIRouter:
             raise HTTPException(404, detail=f"no {which} image before the first step")
         if overlay:
             tel = snap.telemetry()
-            box = snap.template_box if which != "current" else None
+            box = snap.feature_box if which != "current" else None
             plan = whole_planned_path(tel, snap.p_star, snap.scenario.control.law)
             img = annotate(
                 img,

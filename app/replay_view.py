@@ -23,7 +23,7 @@ import numpy as np
 import viser
 from viser._gui_api import GuiApi
 
-from dvs_core.sim import Simulation
+from dvs_core.sim import ClosedLoop
 from dvs_core.sim.overlay import to_rgb8
 from dvs_core.sim.replay import image_at, pose_at, replay_video, unregistered_error
 
@@ -127,7 +127,7 @@ def replay_snapshot(
         r_err=row["r_err"][0],
         T_wc=T_wc,
         links=np.repeat(T_wc[None, :3, 3], 2, axis=0),
-        source=ViewSource(views, snap.template_box),
+        source=ViewSource(views, snap.feature_box),
         notice=f"replay of step {k} of {snap.k - 1}",
         reason="",
     )
@@ -192,7 +192,7 @@ class ReplayPanel:
             return
         k = min(max(k, 0), live.k - 1)
 
-        def render(sim: Simulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def render(sim: ClosedLoop) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             image = image_at(sim, k)
             return image, pose_at(sim, k), unregistered_error(sim, image)
 

@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from dvs_core.scenarios import Scenario
-from dvs_core.sim import RunResult, Simulation
+from dvs_core.sim import RunResult, make_simulation
 
 from .run_figures import FIGURES, render_figure
 
@@ -67,7 +67,7 @@ def _serve(conn: Connection) -> None:
 
 
 def _run(conn: Connection, scenario_json: str, figures: bool) -> Outcome:
-    sim = Simulation(Scenario.model_validate_json(scenario_json))
+    sim = make_simulation(Scenario.model_validate_json(scenario_json))
     reported, cancelled = 0.0, False
     while sim.active and not cancelled:
         sim.step()

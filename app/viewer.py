@@ -320,7 +320,7 @@ class View:
             self.plot_rms = gui.add_uplot(
                 rms,
                 self._series(T_LABEL, ["RMS grey levels"]),
-                title="RMS grey-level error of (32), log scale",
+                title=self._rms_title(snap),
                 scales={**x_axis, "y": log},
                 aspect=2.0,
             )
@@ -328,7 +328,14 @@ class View:
 
     @staticmethod
     def _eps_title(snap: Snapshot) -> str:
+        if snap.scenario.method == "photometric":
+            return "the photometric law's step δ = −ξ/λ (m, rad at the assumed depth)"
         return f"control error ε: {ERROR_LABELS[snap.scenario.control.error]}"
+
+    @staticmethod
+    def _rms_title(snap: Snapshot) -> str:
+        what = "I − I* (photometric VS)" if snap.scenario.method == "photometric" else "(32)"
+        return f"RMS grey-level error of {what}, log scale"
 
     @staticmethod
     def _series(x: str, labels: list[str]) -> tuple[uplot.Series, ...]:
@@ -405,6 +412,7 @@ class View:
         scene.add_label("/p_star/label", "p*", anchor="bottom-left")
         self._p_star_run = -1
         self.plot_eps.title = self._eps_title(snap)
+        self.plot_rms.title = self._rms_title(snap)
 
     def _frame_view(self, info: SceneInfo, snap: Snapshot) -> None:
         """Point the initial viewpoint of new clients at the object, both cameras and the robot."""
@@ -529,13 +537,13 @@ class View:
         }
         if reference:
             ref, s = shrink(v.reference, PANEL_WIDTH)
-            self.img_reference.image = annotate(ref, box=snap.template_box, scale=s, **paths)
+            self.img_reference.image = annotate(ref, box=snap.feature_box, scale=s, **paths)
         current = v.initial if v.current is None else v.current  # before step 0: what it will see
         error = v.initial_error if v.error is None else v.error
         cur, s = shrink(current, PANEL_WIDTH)
         self.img_current.image = annotate(cur, scale=s, **paths)
         err, s = shrink(error, PANEL_WIDTH)
-        self.img_error.image = annotate(err, box=snap.template_box, scale=s, **paths)
+        self.img_error.image = annotate(err, box=snap.feature_box, scale=s, **paths)
 
     def _plots(self, tel: dict[str, np.ndarray]) -> None:
         """Every chart from the telemetry (cleared before the run's first step: see chart_data)."""
@@ -640,6 +648,7 @@ def status_line(snap: Snapshot, gui_error: str = "") -> str:
     registration (32)); the ground-truth pose error (final when done).  Unknown values (before step 0,
     a rate while paused) read "—"."""
     ev, ew = (float(np.linalg.norm(snap.eps[i : i + 3])) for i in (0, 3))
+    sym = "δ" if snap.scenario.method == "photometric" else "ε"  # the law's step: its module docstring
     t_mm, r_deg = 1000.0 * float(np.linalg.norm(snap.t_err)), float(np.degrees(np.linalg.norm(snap.r_err)))
     final = "final " if snap.phase not in ("ready", "running") else ""
     name, phase = html.escape(snap.scenario.name), html.escape(snap.notice or snap.phase)
@@ -647,7 +656,8 @@ def status_line(snap: Snapshot, gui_error: str = "") -> str:
     rate = f"{snap.hz:.1f} steps/s ({snap.hz * snap.scenario.dt:.2f}× real time)" if snap.hz > 0 else "—"
     lines = [
         f"{head} · step {snap.k} · simulated t {_fmt(snap.t, '.2f', ' s')} · real rate {rate}",
-        f"{final}method: ‖εv‖ {_fmt(ev, '.2e')} · ‖εω‖ {_fmt(ew, '.2e')} · RMS {_fmt(snap.rms, '.2f')} grey",
+        f"{final}method: ‖{sym}v‖ {_fmt(ev, '.2e')} · ‖{sym}ω‖ {_fmt(ew, '.2e')} · "
+        f"RMS {_fmt(snap.rms, '.2f')} grey",
         f"{final}ground truth: pose error {t_mm:.2f} mm / {r_deg:.3f}°",
     ]
     lines += [f"<i>{html.escape(m)}</i>" for m in (snap.reason, snap.message, gui_error) if m]

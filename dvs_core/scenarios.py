@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 from .association import Method, Metric
 from .camera import Camera
 from .control.options import ErrorName, LawName
+from .control.photometric import InteractionName, PhotometricLawName, PhotometricOptions
 from .estimation.options import INT_BOUNDS, EstimatorOptions, FeatureEstimatorOptions, Parallax, Photometric
 from .geometry import make_pose, so3_exp
 from .shipped import asset_dir
@@ -205,6 +206,51 @@ class ControlSpec(_Model):
     max_angular: float = Field(2.0, gt=0.0, le=20.0, description="rad/s")
 
 
+_PHOTOMETRIC_DEFAULTS = PhotometricOptions()
+
+
+class PhotometricSpec(_Model):
+    """Photometric visual servoing (Collewet & Marchand 2011), the run's method when ``method`` is
+    "photometric"; defaults and meanings are those of
+    :class:`~dvs_core.control.photometric.PhotometricOptions` (ViSP's example), except
+    ``sse_threshold``: off by default, because the shipped worlds are noisy (σ = 0.5 grey on I and on
+    I*) and their Σe² never falls to ViSP's 10⁴ at the goal; the run stops on its settled step
+    instead (``stop.tol_v``, ``stop.tol_w``)."""
+
+    law: PhotometricLawName = _PHOTOMETRIC_DEFAULTS.law
+    interaction: InteractionName | None = _PHOTOMETRIC_DEFAULTS.interaction
+    gain: float = Field(
+        _PHOTOMETRIC_DEFAULTS.gain, gt=0.0, le=1000.0, description="λ of the photometric law, 1/s"
+    )
+    mu: float = Field(_PHOTOMETRIC_DEFAULTS.mu, ge=0.0, le=100.0, description="Levenberg–Marquardt μ")
+    mu_final: float = Field(_PHOTOMETRIC_DEFAULTS.mu_final, ge=0.0, le=100.0, description="μ after mu_steps")
+    mu_steps: int = Field(_PHOTOMETRIC_DEFAULTS.mu_steps, ge=0, le=100_000)
+    depth: float = Field(
+        _PHOTOMETRIC_DEFAULTS.depth, gt=0.01, le=100.0, description="the ASSUMED depth Z of every pixel, m"
+    )
+    border: int = Field(
+        _PHOTOMETRIC_DEFAULTS.border, ge=3, le=256, description="pixels left out at each edge"
+    )
+    sse_threshold: float | None = Field(
+        None, gt=0.0, le=1e12, description="stop when Σ(I − I*)² ≤ this, grey² (ViSP: 1e4); off if null"
+    )
+
+    def options(self, max_steps: int) -> PhotometricOptions:
+        """The law's options with the run's step budget."""
+        return PhotometricOptions(
+            law=self.law,
+            interaction=self.interaction,
+            gain=self.gain,
+            mu=self.mu,
+            mu_final=self.mu_final,
+            mu_steps=self.mu_steps,
+            depth=self.depth,
+            border=self.border,
+            sse_threshold=self.sse_threshold,
+            max_steps=max_steps,
+        )
+
+
 class StopSpec(_Model):
     tol_v: float = Field(
         1e-4,
@@ -232,8 +278,14 @@ class Scenario(_Model):
     assumed: AssumedCamera = AssumedCamera()
     initial: InitialPose = InitialPose()
     robot: RobotSpec = RobotSpec()
+    method: Literal["dvs", "photometric"] = Field(
+        "dvs",
+        description="dvs: the paper's estimation (Section IV) and control (Section III); photometric: "
+        "photometric visual servoing (Collewet & Marchand 2011), the baseline",
+    )
     estimator: EstimatorSpec = EstimatorSpec()
     control: ControlSpec = ControlSpec()
+    photometric: PhotometricSpec = PhotometricSpec()
     stop: StopSpec = StopSpec()
     dt: float = Field(0.01, gt=0.0, le=1.0, description="control period, s")
 

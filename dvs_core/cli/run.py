@@ -11,7 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..scenarios import add_overrides_argument, list_scenarios, load_scenario
-from ..sim import Simulation, StepInfo
+from ..sim import StepInfo, make_simulation
 from ..sim.video import VideoRecorder, check_video_path
 from . import Parser, output_folder
 
@@ -34,7 +34,7 @@ def main(argv: list[str]) -> int:
             output_folder(args.video.parent)
         sc = load_scenario(args.scenario).with_overrides(args.overrides)
         out = output_folder(args.out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}")
-        sim = Simulation(sc)
+        sim = make_simulation(sc)
     except ValueError as exc:
         print(f"dvs run: {exc}", file=sys.stderr)
         return 2

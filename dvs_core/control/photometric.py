@@ -92,7 +92,7 @@ class PhotometricOptions:
                     ``mu_final`` (ViSP: 0.01, 0.0001 from its 90th iteration, i.e. after 89 steps).
     depth:          the ASSUMED depth Z [m] of every pixel (no depth is measured).
     border:         pixels excluded along each edge; at least 3, the reach of the gradient filter.
-    sse_threshold:  stop when Σ (I − I*)² ≤ this [grey²] (ViSP's example: 10⁴).
+    sse_threshold:  stop when Σ (I − I*)² ≤ this [grey²] (ViSP's example: 10⁴); None: no such rule.
     max_steps:      the step budget (ViSP's example: 400).
     """
 
@@ -104,7 +104,7 @@ class PhotometricOptions:
     mu_steps: int = 89
     depth: float = 1.0
     border: int = 10
-    sse_threshold: float = 1e4
+    sse_threshold: float | None = 1e4
     max_steps: int = 400
 
     def __post_init__(self) -> None:
@@ -113,8 +113,10 @@ class PhotometricOptions:
         if self.interaction is not None and self.interaction not in get_args(InteractionName):
             names = list(get_args(InteractionName))
             raise ValueError(f"interaction must be None or one of {names}, got {self.interaction!r}")
-        for name in ("gain", "depth", "sse_threshold"):
+        for name in ("gain", "depth"):
             _positive(name, getattr(self, name))
+        if self.sse_threshold is not None:
+            _positive("sse_threshold", self.sse_threshold)
         for name in ("mu", "mu_final"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -218,7 +220,7 @@ def interaction_matrix(feature: LuminanceFeature, depth: float) -> F64:
 
 def photometric_stop(sse: float, step: int, options: PhotometricOptions) -> str | None:
     """Why to stop before commanding ``step`` (0-based) with Σ e² = ``sse``, or None to go on."""
-    if sse <= options.sse_threshold:
+    if options.sse_threshold is not None and sse <= options.sse_threshold:
         return f"converged: Σe² = {sse:.4g} ≤ {options.sse_threshold:.4g}"
     if step >= options.max_steps:
         return f"budget: {options.max_steps} steps spent, Σe² = {sse:.4g}"

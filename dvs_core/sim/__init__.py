@@ -6,14 +6,33 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .loop import Phase, Simulation, StepInfo
+from .loop import ClosedLoop, Phase, Simulation, StepInfo
+from .photometric import PhotometricSimulation
 from .telemetry import RunResult, Telemetry
 
-__all__ = ["Phase", "RunResult", "Simulation", "StepInfo", "Telemetry", "run_scenario"]
+__all__ = [
+    "ClosedLoop",
+    "Phase",
+    "PhotometricSimulation",
+    "RunResult",
+    "Simulation",
+    "StepInfo",
+    "Telemetry",
+    "make_simulation",
+    "run_scenario",
+]
 
 
 if TYPE_CHECKING:
     from ..scenarios import Scenario
+
+
+def make_simulation(scenario: Scenario) -> ClosedLoop:
+    """The closed loop of ``scenario.method``: direct visual servoing (:class:`Simulation`) or the
+    photometric baseline (:class:`PhotometricSimulation`)."""
+    if scenario.method == "photometric":
+        return PhotometricSimulation(scenario)
+    return Simulation(scenario)
 
 
 def run_scenario(
@@ -28,4 +47,4 @@ def run_scenario(
     sc = name_or_scenario if isinstance(name_or_scenario, Scenario) else load_scenario(name_or_scenario)
     if overrides:
         sc = sc.with_overrides(overrides)
-    return Simulation(sc).run(progress=progress)
+    return make_simulation(sc).run(progress=progress)

@@ -32,8 +32,8 @@ from mpl_toolkits.mplot3d import Axes3D
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ..scenarios import Scenario
+from . import make_simulation
 from .figures import UNITS, _image
-from .loop import Simulation
 from .telemetry import RunResult, columns
 
 MAX_VARIANTS = 4
@@ -152,7 +152,7 @@ def run_comparison(
     """Run every variant of ``base`` to its end, one after the other; ``progress(name, k)`` per step."""
     results = []
     for name, sc in zip(spec.names, spec.scenarios(base), strict=True):
-        sim = Simulation(sc)
+        sim = make_simulation(sc)
         while sim.active:
             sim.step()
             if progress is not None:
@@ -163,7 +163,7 @@ def run_comparison(
 
 def _run_to_end(scenario_json: str) -> RunResult:
     """One run to its end (in a worker process: the scenario travels as its JSON)."""
-    return Simulation(Scenario.model_validate_json(scenario_json)).run()
+    return make_simulation(Scenario.model_validate_json(scenario_json)).run()
 
 
 def run_scenarios(scenarios: list[Scenario], *, workers: int | None = None) -> list[RunResult]:

@@ -50,7 +50,11 @@ LIVE_PREFIXES = (
     "world.lighting",
     "world.noise_sigma",
     "stop.",
+    "photometric.gain",
+    "photometric.mu",
 )
+"""What a running loop takes from the next step on, whatever its method (a method ignores the other
+method's gains); anything else is a new run."""
 
 
 _TREND_STEPS = 50
@@ -93,9 +97,10 @@ class StepInfo:
     k: int
     phase: Phase
     reason: str
-    registration: Registration
+    rms: float  # the RMS grey-level error the method measured: (32)'s, or that of I − I*
     twist: np.ndarray
-    eps: np.ndarray
+    eps: np.ndarray  # the control error (12) (or the selected one); NaN for a method without one
+    registration: Registration | None = None  # the direct estimator's, for DVS
 
 
 def scene_of(scenario: Scenario) -> Scene:
@@ -123,13 +128,20 @@ def render_at(
     )
 
 
-class Simulation:
-    """One closed-loop run of a :class:`~dvs_core.scenarios.Scenario`, stepped by the caller.
+Box = tuple[int, int, int, int]
+"""A pixel rectangle (x0, y0, width, height)."""
 
-    >>> sim = Simulation(load_scenario("paper-fig2-saddle"))
-    >>> result = sim.run()          # or: while sim.active: sim.step()
-    >>> result.plot()
+
+class ClosedLoop:
+    """What the closed loop of every method shares, stepped by the caller: the world (ground truth:
+    scene, true camera, renderer, reference pose), the robot, the assumed K̂'s one owner, the run's
+    phase and its telemetry.  :class:`Simulation` is direct visual servoing;
+    :class:`~dvs_core.sim.photometric.PhotometricSimulation` the photometric baseline.  Build either
+    with :func:`~dvs_core.sim.make_simulation`, which reads ``scenario.method``.
     """
+
+    controller: Controller | None = None
+    """The DVS controller once built (None before step 0 and for methods without one)."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
@@ -142,24 +154,17 @@ class Simulation:
         self.T_wc_ref = reference_pose(s.world.distance)
         self.reference_frame = self._render(self.T_wc_ref, 0)
         self.template_box = self._template_box(self.reference_frame)
+        self.feature_box: Box = self.template_box  # what the method compares: see error_crop
         self.T_wc_initial = self.T_wc_ref @ s.initial.pose()
         self.robot = make_robot(
             s.robot.kind,
             self.T_wc_initial,
             **self._robot_kwargs(),
         )
-        # ---- what the method is given: images, the template and K̂ --------------------------------
-        # K̂ has one owner, shared by the estimator's predictor and the controller (read at call time)
+        # ---- what the method is given: images and K̂ ----------------------------------------------
+        # K̂ has one owner, shared by everything of the method that reads it (read at call time)
         self.intrinsics = SharedCamera(s.assumed.camera(s.camera))
-        self.estimator: Estimator = self._build_estimator()
-        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
-        self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
-        self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
-        self.boost = RateBoost()  # the slowest mode, measured, and the gain it calls for (control/rate.py)
-        self.settled = SettledError()  # the mean ε the convergence test reads (watch.py)
         self.notes: list[str] = []  # what the loop did on its own (e.g. widened the photometric model)
-        self._widened_from: str | None = None  # the gain/bias failure that made it widen
-        self._widened_at = -1  # ... and at which step
         self.telemetry = Telemetry()
         self.k = 0
         self.phase: Phase = "ready"
@@ -186,7 +191,7 @@ class Simulation:
             "mount": Mounting(forward=true_offset, axle=r.axle_length),
         }
 
-    def _template_box(self, ref: Frame) -> tuple[int, int, int, int]:
+    def _template_box(self, ref: Frame) -> Box:
         """The template rectangle: a central fraction of the object's box in the reference image.
 
         This plays the role of the paper's manually selected region (Section IV-C).
@@ -199,6 +204,109 @@ class Simulation:
         w, h = f * (xs.max() - xs.min() + 1), f * (ys.max() - ys.min() + 1)
         x0, y0 = int(round(cx - w / 2)), int(round(cy - h / 2))
         return x0, y0, int(round(w)), int(round(h))
+
+    # ------------------------------------------------------------------ ground truth (telemetry only)
+    def _render(self, T_wc: np.ndarray, k: int) -> Frame:
+        return render_at(self.renderer, self.scenario, T_wc, k, self.rng)
+
+    def ground_truth_pose_error(self) -> tuple[np.ndarray, np.ndarray]:
+        """Translation (m) and θu (rad) of the current camera in the reference frame, T_c*c."""
+        T = inv_pose(self.T_wc_ref) @ self.robot.T_wc
+        return T[:3, 3].copy(), so3_log(T[:3, :3])
+
+    def _ground_truth_pose(self) -> dict[str, np.ndarray | float]:
+        """GROUND TRUTH for the telemetry: the pose error T_c*c, as vectors and magnitudes."""
+        t_err, r_err = self.ground_truth_pose_error()
+        return {
+            "t_err": t_err,
+            "r_err": r_err,
+            "t_err_norm": float(np.linalg.norm(t_err)),
+            "r_err_deg": float(np.degrees(np.linalg.norm(r_err))),
+        }
+
+    # ------------------------------------------------------------------ what the views show
+    def error_crop(self, image: np.ndarray, info: StepInfo) -> np.ndarray | None:
+        """The method's error image for ``image`` of step ``info`` over :attr:`feature_box` (None if
+        the step has none to show)."""
+        raise NotImplementedError
+
+    def feature_mask(self) -> np.ndarray:
+        """The pixels of :attr:`feature_box` the method compares, (h, w) bool: what an unregistered
+        error image I − I* shows before the first step."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def active(self) -> bool:
+        return self.phase in ("ready", "running")
+
+    def stop(self, reason: str = "stopped by the user") -> None:
+        if self.active:
+            self._finish("stopped", reason)
+
+    def _finish(self, phase: Phase, reason: str) -> None:
+        self.phase, self.reason = phase, reason
+        self._twist = np.zeros(6)  # the robot is stopped
+
+    def step(self) -> StepInfo:
+        """Advance the loop by one control period (no-op once finished)."""
+        raise NotImplementedError
+
+    def update(self, overrides: dict) -> Scenario:
+        """Apply dotted-key overrides that can change while running (next step on)."""
+        raise NotImplementedError
+
+    def run(self, *, progress: Callable[[int, StepInfo], None] | None = None) -> RunResult:
+        """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""
+        while self.active:
+            info = self.step()
+            if progress is not None:
+                progress(self.k, info)
+        return self.result()
+
+    def result(self) -> RunResult:
+        ref = self.reference_frame.image
+        return RunResult(
+            scenario=self.scenario.model_dump(mode="json"),
+            arrays=self.telemetry.arrays(),
+            status=self.phase,
+            reason=self.reason,
+            steps=len(self.telemetry),
+            wall_s=time.perf_counter() - self._t0,
+            reference=ref,
+            initial=self.initial_image if self.initial_image is not None else ref,
+            final=self.current_frame.image if self.current_frame is not None else ref,
+            template_box=self.feature_box,  # the region the method compares (the template for DVS)
+            control_point=tuple(self.controller.p_star) if self.controller else (np.nan, np.nan),
+            meta={
+                "method": self.scenario.method,
+                "estimator": self.scenario.estimator.kind,
+                "robot": self.scenario.robot.kind,
+                "notes": list(self.notes),
+            },
+        )
+
+
+class Simulation(ClosedLoop):
+    """One closed-loop run of direct visual servoing on a :class:`~dvs_core.scenarios.Scenario`,
+    stepped by the caller.
+
+    >>> sim = Simulation(load_scenario("paper-fig2-saddle"))
+    >>> result = sim.run()          # or: while sim.active: sim.step()
+    >>> result.plot()
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        super().__init__(scenario)
+        # ---- what the method is given: images, the template and K̂ --------------------------------
+        self.estimator: Estimator = self._build_estimator()
+        self.controller: Controller | None = None  # built at k = 0, once ρ* is known (Corollary 3.2)
+        self.watch = RmsWatch()  # the photometric floor and the checks against it (watch.py)
+        self.trend = ErrorTrend()  # ε must decay under the regulation (20) (watch.py)
+        self.boost = RateBoost()  # the slowest mode, measured, and the gain it calls for (control/rate.py)
+        self.settled = SettledError()  # the mean ε the convergence test reads (watch.py)
+        self._widened_from: str | None = None  # the gain/bias failure that made it widen
+        self._widened_at = -1  # ... and at which step
 
     def _build_estimator(self) -> Estimator:
         """The scenario's estimator, given the reference image, the template box and K̂'s owner."""
@@ -231,14 +339,6 @@ class Simulation:
         return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
-    def _render(self, T_wc: np.ndarray, k: int) -> Frame:
-        return render_at(self.renderer, self.scenario, T_wc, k, self.rng)
-
-    def ground_truth_pose_error(self) -> tuple[np.ndarray, np.ndarray]:
-        """Translation (m) and θu (rad) of the current camera in the reference frame, T_c*c."""
-        T = inv_pose(self.T_wc_ref) @ self.robot.T_wc
-        return T[:3, 3].copy(), so3_log(T[:3, :3])
-
     def _ground_truth_control_point(self, p_star: np.ndarray) -> np.ndarray:
         """Where the 3-D point seen at p* in the reference image projects now."""
         ref = self.reference_frame
@@ -251,8 +351,8 @@ class Simulation:
     def update(self, overrides: dict) -> Scenario:
         """Apply dotted-key overrides that can change while running (next step on).
 
-        Live: control gains and saturation (``control.lambda_v|lambda_w|lam|gamma|max_linear|
-        max_angular``), the assumed intrinsics K̂ (``assumed.*``), the lighting and noise
+        Live (:data:`LIVE_PREFIXES`): control gains and saturation (``control.lambda_v|lambda_w|lam|
+        gamma|max_linear|max_angular``), the assumed intrinsics K̂ (``assumed.*``), the lighting and noise
         (``world.lighting*``, ``world.noise_sigma``, ``world.lighting_changes``) and the stopping rules
         (``stop.*``).  Anything else defines a new run: raises ValueError naming the key (build a new
         Simulation).  Values are validated first; a bad value changes nothing.
@@ -385,18 +485,6 @@ class Simulation:
         )
 
     # ------------------------------------------------------------------ stepping
-    @property
-    def active(self) -> bool:
-        return self.phase in ("ready", "running")
-
-    def stop(self, reason: str = "stopped by the user") -> None:
-        if self.active:
-            self._finish("stopped", reason)
-
-    def _finish(self, phase: Phase, reason: str) -> None:
-        self.phase, self.reason = phase, reason
-        self._twist = np.zeros(6)  # the robot is stopped
-
     def step(self) -> StepInfo:
         """Advance the loop by one control period (no-op once finished): see (render, register),
         decide (the checks, the control error (12) and the law (20)/(27)), act, record."""
@@ -413,10 +501,22 @@ class Simulation:
         twist = self._act(out, eps)
         loop_ms = (time.perf_counter() - t_loop) * 1e3
         self._record(reg, out, twist, truth, render_ms=render_ms, loop_ms=loop_ms)
-        info = StepInfo(self.k, self.phase, self.reason, reg, twist, eps)
+        info = StepInfo(self.k, self.phase, self.reason, reg.rms, twist, eps, reg)
         self.last = info
         self.k += 1
         return info
+
+    def error_crop(self, image: np.ndarray, info: StepInfo) -> np.ndarray | None:
+        """The estimator's error image (32) over the template's box, under the registration of
+        ``info``."""
+        if info.registration is None:
+            return None
+        return self.estimator.error_image(image, info.registration)
+
+    def feature_mask(self) -> np.ndarray:
+        """The template's mask over its box."""
+        x0, y0, w, h = self.template_box
+        return np.asarray(self.estimator.template.mask[y0 : y0 + h, x0 : x0 + w], dtype=bool)
 
     # ---- deciding
     def _register(self, frame: Frame) -> Registration:
@@ -524,16 +624,9 @@ class Simulation:
     # ---- recording
     def _ground_truth_now(self) -> dict[str, np.ndarray | float]:
         """GROUND TRUTH for the telemetry: the pose error T_c*c and where p*'s 3-D point projects."""
-        t_err, r_err = self.ground_truth_pose_error()
         c = self.controller
         cp_true = self._ground_truth_control_point(c.p_star) if c is not None else np.full(2, np.nan)
-        return {
-            "t_err": t_err,
-            "r_err": r_err,
-            "t_err_norm": float(np.linalg.norm(t_err)),
-            "r_err_deg": float(np.degrees(np.linalg.norm(r_err))),
-            "cp_true": cp_true,
-        }
+        return {**self._ground_truth_pose(), "cp_true": cp_true}
 
     def _record(
         self,
@@ -570,33 +663,4 @@ class Simulation:
             visible=reg.visible_fraction,
             **control,
             **truth,
-        )
-
-    def run(self, *, progress: Callable[[int, StepInfo], None] | None = None) -> RunResult:
-        """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""
-        while self.active:
-            info = self.step()
-            if progress is not None:
-                progress(self.k, info)
-        return self.result()
-
-    def result(self) -> RunResult:
-        ref = self.reference_frame.image
-        return RunResult(
-            scenario=self.scenario.model_dump(mode="json"),
-            arrays=self.telemetry.arrays(),
-            status=self.phase,
-            reason=self.reason,
-            steps=len(self.telemetry),
-            wall_s=time.perf_counter() - self._t0,
-            reference=ref,
-            initial=self.initial_image if self.initial_image is not None else ref,
-            final=self.current_frame.image if self.current_frame is not None else ref,
-            template_box=self.template_box,
-            control_point=tuple(self.controller.p_star) if self.controller else (np.nan, np.nan),
-            meta={
-                "estimator": self.scenario.estimator.kind,
-                "robot": self.scenario.robot.kind,
-                "notes": list(self.notes),
-            },
         )

@@ -1,135 +1,205 @@
 """The closed loop of photometric visual servoing (Collewet & Marchand 2011), the baseline of the
-direct methods, run on a :class:`~dvs_core.scenarios.Scenario`'s world.
+direct methods, on a :class:`~dvs_core.scenarios.Scenario` whose ``method`` is "photometric".
 
 Each step: render (true camera, world) → grey image → the photometric law
 (:mod:`dvs_core.control.photometric`, which sees only the images and K̂) → robot → integrate
-T_wc ← T_wc · exp(ξ^ dt) (docs/design.md §2). The world is built from the scenario with the same
-builders and fields as :class:`~dvs_core.sim.loop.Simulation` (scene, renderer, reference pose,
-initial displacement T_c*c, robot, lighting, noise). Ground truth — the true pose and the object
-mask — serves only the view check and the report.
+T_wc ← T_wc · exp(ξ^ dt) (docs/design.md §2).  The world, the robot, K̂'s owner, the run's phase and
+its telemetry are those of every method (:class:`~dvs_core.sim.loop.ClosedLoop`).
+
+The supervision, in the order it is applied to each image:
+
+- **converged**: ViSP's rule Σe² ≤ ``photometric.sse_threshold`` when that is set; otherwise the law's
+  step settles, as the DVS loop's ε does (:class:`~dvs_core.sim.watch.SettledError`).  The step read is
+  δ = −ξ/λ = (H + μ diag H)⁻¹ Lᵀ e, the displacement (m, rad, at the assumed depth) the law estimates
+  from the image error; the run has converged when δ and the mean δ of the last SETTLE steps are within
+  ``stop.tol_v`` (m) and ``stop.tol_w`` (rad).  δ is what the telemetry's ε holds for this method.
+- **diverged**: Σe² grew at each of the last :data:`DIVERGE_STEPS` steps — the law has left its basin.
+- **lost**: less than ``stop.min_visible`` of the object's surface seen in I* is still in view (inside
+  the feature pixels, in front of the camera).  The photometric law has no model of the object, so this
+  is the simulator's safety check and reads the ground truth (the reference depth and the true pose),
+  as a real cell's workspace limits would stop a robot.
+- **budget**: ``stop.max_steps`` images seen.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import SharedCamera
-from ..control.photometric import PhotometricOptions, PhotometricServo, photometric_stop
+from ..control import converged
+from ..control.photometric import PhotometricServo
 from ..estimation.template import as_channels
+from ..geometry import relative_rt
 from ..scenarios import Scenario
-from ..world.groundtruth import pose_error
-from ..world.renderer import Frame, Renderer
-from ..world.robots import make_robot
-from ..world.scene import reference_pose
-from .loop import render_at, scene_of
+from .loop import LIVE_PREFIXES, ClosedLoop, Phase, StepInfo
+from .watch import SETTLE, SettledError
 
 F64 = NDArray[np.float64]
 
-__all__ = ["PhotometricRun", "run_photometric"]
+__all__ = ["DIVERGE_STEPS", "PhotometricSimulation"]
+
+DIVERGE_STEPS = 20
+"""Steps in a row of growing Σe² that stop the run: far from the goal the error of a converging run
+still rises now and then for a few steps, as the law's linearisation swings the camera."""
 
 
-@dataclass(frozen=True)
-class PhotometricRun:
-    """How a photometric run ended.
+_VIEW_STRIDE = 4
+"""The view check samples every 4th feature pixel each way: a share needs no more."""
 
-    steps:        twists commanded.
-    reason:       why it stopped ("converged: …", "budget: …", "diverged: …", "lost: …").
-    converged:    the stop rule Σe² ≤ threshold was met.
-    sse:          Σ (I − I*)² of every image seen (steps + 1 entries), grey².
-    translation_mm, rotation_deg: the true pose error T_c*c at the end (ground truth, report only).
-    twists:       (steps, 6) commanded ξ = (v, ω).
+
+def _grey(frame_image: np.ndarray) -> F64:
+    """The grey image the law compares, as the estimators take it."""
+    return np.asarray(as_channels(frame_image, False), dtype=np.float64)
+
+
+class PhotometricSimulation(ClosedLoop):
+    """One closed-loop run of photometric visual servoing, stepped by the caller (module docstring).
+
+    >>> sim = PhotometricSimulation(load_scenario("plane").with_overrides({"method": "photometric"}))
+    >>> result = sim.run()
     """
 
-    steps: int
-    reason: str
-    converged: bool
-    sse: list[float]
-    translation_mm: float
-    rotation_deg: float
-    twists: F64 = field(repr=False)
+    def __init__(self, scenario: Scenario) -> None:
+        super().__init__(scenario)
+        s = scenario
+        self.servo = PhotometricServo(
+            self.intrinsics, _grey(self.reference_frame.image), s.photometric.options(s.stop.max_steps)
+        )
+        b = s.photometric.border
+        w, h = self.true_camera.size
+        self.feature_box = (b, b, w - 2 * b, h - 2 * b)
+        self.sse: list[float] = []  # Σe² of every image seen
+        self.settled = SettledError()  # the mean step δ the convergence test reads (watch.py)
+        self._object_points = self._reference_surface()  # ground truth: the view check
 
+    def _reference_surface(self) -> F64:
+        """GROUND TRUTH for the view check: 3-D points (N, 3), reference camera frame, of the object
+        seen in I* at the feature pixels (every :data:`_VIEW_STRIDE`-th pixel each way)."""
+        ref = self.reference_frame
+        x0, y0, w, h = self.feature_box
+        inside = np.zeros(ref.mask.shape, dtype=bool)
+        inside[y0 : y0 + h : _VIEW_STRIDE, x0 : x0 + w : _VIEW_STRIDE] = True
+        vs, us = np.nonzero(inside & ref.mask)
+        return ref.camera.backproject(np.stack([us, vs], axis=1), ref.depth[vs, us])
 
-def _rising(sse: list[float], steps: int) -> bool:
-    """Σe² grew at each of the last ``steps`` steps."""
-    if len(sse) <= steps:
-        return False
-    tail = np.asarray(sse[-steps - 1 :])
-    return bool(np.all(np.diff(tail) > 0))
+    def object_in_view(self) -> float:
+        """GROUND TRUTH: the share of the object's surface seen in I* that the camera sees now inside
+        the feature pixels (occlusion aside)."""
+        if len(self._object_points) == 0:
+            return 0.0
+        R, t = relative_rt(self.robot.T_wc, self.T_wc_ref)
+        m = self._object_points @ R.T + t
+        front = m[:, 2] > 1e-6
+        uv = self.true_camera.project(m[front])
+        x0, y0, w, h = self.feature_box
+        seen = (
+            (uv[:, 0] >= x0 - 0.5)
+            & (uv[:, 0] < x0 + w - 0.5)
+            & (uv[:, 1] >= y0 - 0.5)
+            & (uv[:, 1] < y0 + h - 0.5)
+        )
+        return float(np.count_nonzero(seen)) / len(self._object_points)
 
+    # ------------------------------------------------------------------ live changes
+    def update(self, overrides: dict) -> Scenario:
+        """Apply overrides of :data:`LIVE_PREFIXES` from the next step on: the law's gain and damping,
+        K̂ (the servo rebuilds s* and L(I*) for it), the lighting and noise, the stopping rules.
+        Anything else raises ValueError naming the key; a bad value changes nothing."""
+        new = self.scenario.with_overrides(overrides)
+        for key in overrides:
+            if not key.startswith(LIVE_PREFIXES):
+                raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
+        self.scenario = new
+        self.intrinsics.camera = new.assumed.camera(new.camera)
+        self.servo.options = new.photometric.options(new.stop.max_steps)
+        self.settled.restart()  # a new gain or K̂ moves δ by itself
+        return new
 
-def run_photometric(
-    scenario: Scenario,
-    options: PhotometricOptions | None = None,
-    *,
-    renderer: Renderer | None = None,
-    diverge_steps: int = 20,
-    min_visible: float | None = None,
-    v_max: float = np.inf,
-    w_max: float = np.inf,
-) -> PhotometricRun:
-    """Servo the camera of ``scenario`` from its initial pose to the reference image I* by the
-    photometric law of ``options`` (its step budget and Σe² threshold are the stop rule).
+    # ------------------------------------------------------------------ what the views show
+    def error_crop(self, image: np.ndarray, info: StepInfo) -> np.ndarray | None:
+        """I − I* over the feature pixels: the error the law drives to zero."""
+        x0, y0, w, h = self.feature_box
+        diff = _grey(image) - self.servo.desired_image
+        return np.asarray(diff[y0 : y0 + h, x0 : x0 + w], dtype=np.float32)
 
-    The images are converted to grey as the estimators take them
-    (:func:`~dvs_core.estimation.template.as_channels`); the robot is the scenario's (``v_max``,
-    ``w_max`` bound a free flyer's speeds: none by default, as ViSP's simulated camera). The run also
-    stops when Σe² grew at each of ``diverge_steps`` steps in a row, or when less than ``min_visible``
-    (default: the scenario's ``stop.min_visible``) of the feature pixels see the object. ``renderer``
-    may be given to reuse one built for the same scenario's scene and camera.
-    """
-    s = scenario
-    options = options if options is not None else PhotometricOptions()
-    if isinstance(diverge_steps, bool) or not isinstance(diverge_steps, int) or diverge_steps < 1:
-        raise ValueError(f"diverge_steps must be an integer >= 1, got {diverge_steps!r}")
-    visible_floor = s.stop.min_visible if min_visible is None else float(min_visible)
-    if not 0.0 <= visible_floor <= 1.0:
-        raise ValueError(f"min_visible must lie in [0, 1], got {min_visible!r}")
-    if renderer is None:
-        renderer = Renderer(scene_of(s), s.camera.camera())
-    rng = np.random.default_rng(s.world.seed)
+    def feature_mask(self) -> np.ndarray:
+        """Every pixel of the feature box."""
+        return np.ones((self.feature_box[3], self.feature_box[2]), dtype=bool)
 
-    def render(T_wc: F64, k: int) -> Frame:
-        return render_at(renderer, s, T_wc, k, rng)
+    # ------------------------------------------------------------------ stepping
+    def step(self) -> StepInfo:
+        """Advance the loop by one control period: see (render), decide (the photometric law and the
+        supervision of the module docstring), act, record."""
+        if not self.active:
+            raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
+        t_loop = time.perf_counter()
+        self.phase = "running"
+        frame = self._render(self.robot.T_wc, self.k)
+        render_ms = (time.perf_counter() - t_loop) * 1e3
+        self.current_frame = frame
+        if self.k == 0:
+            self.initial_image = frame.image
+        t_law = time.perf_counter()
+        xi, sse = self.servo.twist(_grey(frame.image), self.k)
+        law_ms = (time.perf_counter() - t_law) * 1e3
+        self.sse.append(sse)
+        delta = -xi / self.servo.options.gain  # the law's displacement estimate, m and rad
+        cover = self.object_in_view()
+        truth = self._ground_truth_pose()  # where the camera was when it took the frame
+        ending = self._ending(xi, delta, sse, cover)
+        if ending is not None:
+            self._finish(*ending)
+        elif self.k + 1 >= self.scenario.stop.max_steps:
+            budget = self.scenario.stop.max_steps
+            self._finish("budget", f"step budget of {budget} steps reached, Σe² = {sse:.4g}")
+        twist = xi if self.active else np.zeros(6)
+        self._twist = twist
+        if np.any(twist):
+            self.robot.step(twist, self.scenario.dt)
+        n = self.servo.desired()[0].intensity.size
+        rms = float(np.sqrt(sse / n))
+        self.telemetry.append(
+            t=self.k * self.scenario.dt,
+            twist=twist,
+            eps=delta,
+            rms=rms,
+            reg_ms=law_ms,
+            render_ms=render_ms,
+            loop_ms=(time.perf_counter() - t_loop) * 1e3,
+            visible=cover,
+            **truth,
+        )
+        info = StepInfo(self.k, self.phase, self.reason, rms, twist, delta)
+        self.last = info
+        self.k += 1
+        return info
 
-    def grey(frame: Frame) -> F64:
-        return np.asarray(as_channels(frame.image, False), dtype=np.float64)
-
-    T_wc_ref = reference_pose(s.world.distance)
-    servo = PhotometricServo(SharedCamera(s.assumed.camera(s.camera)), grey(render(T_wc_ref, 0)), options)
-    robot_kw: dict[str, object] = {"v_max": v_max, "w_max": w_max} if s.robot.kind == "free" else {}
-    robot = make_robot(s.robot.kind, T_wc_ref @ s.initial.pose(), **robot_kw)
-    b = options.border
-    sse: list[float] = []
-    twists: list[F64] = []
-    reason = ""
-    converged = False
-    for k in range(options.max_steps + 1):
-        frame = render(robot.T_wc, k)
-        visible = float(np.mean(frame.mask[b:-b, b:-b]))
-        xi, e2 = servo.twist(grey(frame), k)
-        sse.append(e2)
-        stop = photometric_stop(e2, k, options)
-        if stop is not None:
-            reason, converged = stop, stop.startswith("converged")
-            break
-        if visible < visible_floor:
-            reason = f"lost: {visible:.0%} of the feature pixels see the object (< {visible_floor:.0%})"
-            break
-        if _rising(sse, diverge_steps):
-            reason = f"diverged: Σe² grew at each of the last {diverge_steps} steps, to {e2:.4g}"
-            break
-        twists.append(xi)
-        robot.step(xi, s.dt)
-    metres, deg = pose_error(robot.T_wc, T_wc_ref)
-    return PhotometricRun(
-        steps=len(twists),
-        reason=reason,
-        converged=converged,
-        sse=sse,
-        translation_mm=1000.0 * metres,
-        rotation_deg=deg,
-        twists=np.asarray(twists, dtype=np.float64).reshape(-1, 6),
-    )
+    def _ending(self, xi: F64, delta: F64, sse: float, cover: float) -> tuple[Phase, str] | None:
+        """(phase, reason) if the run ends on this image (the supervision of the module docstring)."""
+        s = self.scenario
+        if not np.all(np.isfinite(xi)):
+            return "failed", "the photometric law produced a non-finite twist"
+        mean = self.settled.observe(delta)
+        threshold = s.photometric.sse_threshold
+        if threshold is not None:
+            if sse <= threshold:
+                return "converged", f"Σe² = {sse:.4g} ≤ {threshold:.4g} (ViSP's stop rule)"
+        elif converged(delta, s.stop.tol_v, s.stop.tol_w) and converged(mean, s.stop.tol_v, s.stop.tol_w):
+            return "converged", (
+                f"the law's step δ = −ξ/λ settled: ‖δ_v‖ < {s.stop.tol_v:g} m and ‖δ_ω‖ < {s.stop.tol_w:g} "
+                f"rad (δ and the mean δ of the last {SETTLE} steps), Σe² = {sse:.4g}"
+            )
+        if cover < s.stop.min_visible:
+            return "failed", (
+                f"the object left the view: {cover:.0%} of the surface seen in I* is in view "
+                "(the simulator's view check, ground truth)"
+            )
+        tail = np.asarray(self.sse[-DIVERGE_STEPS - 1 :])
+        if tail.size > DIVERGE_STEPS and np.all(np.diff(tail) > 0):
+            return "failed", (
+                f"diverged: Σe² grew at each of the last {DIVERGE_STEPS} steps, to {sse:.4g}; the "
+                "photometric law left its basin, the robot is stopped"
+            )
+        return None

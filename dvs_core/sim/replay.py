@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import make_pose, so3_exp
-from .loop import Simulation, render_at
+from .loop import ClosedLoop, render_at
 from .overlay import U8, error_rgb
 from .video import HISTORY, Encoder, Layout, compose, slot_of, wrapped
 
 REPLAYED = "replayed: noise drawn anew, error I - I* unregistered"
 
 
-def pose_at(sim: Simulation, k: int) -> np.ndarray:
+def pose_at(sim: ClosedLoop, k: int) -> np.ndarray:
     """T_wc of step ``k`` (0 ≤ k < steps taken), from the telemetry's T_c*c (ground truth)."""
     steps = len(sim.telemetry)
     if not 0 <= k < steps:
@@ -32,19 +32,19 @@ def pose_at(sim: Simulation, k: int) -> np.ndarray:
     return sim.T_wc_ref @ make_pose(so3_exp(row["r_err"][0]), row["t_err"][0])
 
 
-def image_at(sim: Simulation, k: int) -> np.ndarray:
+def image_at(sim: ClosedLoop, k: int) -> np.ndarray:
     """The image of step ``k`` rendered again from its recorded pose (noise seeded by ``k``)."""
     return render_at(sim.renderer, sim.scenario, pose_at(sim, k), k, np.random.default_rng(k)).image
 
 
-def unregistered_error(sim: Simulation, image: np.ndarray) -> U8:
+def unregistered_error(sim: ClosedLoop, image: np.ndarray) -> U8:
     """I − I* over the template (its box and mask), unregistered, as an error image (black
     elsewhere): what the camera sees before, or without, a registration."""
     diff = np.asarray(image, np.float32) - np.asarray(sim.reference_frame.image, np.float32)
     inside = np.zeros(diff.shape[:2], dtype=bool)
-    x0, y0, bw, bh = sim.template_box
-    inside[y0 : y0 + bh, x0 : x0 + bw] = True
-    diff[~(inside & sim.estimator.template.mask)] = np.nan
+    x0, y0, bw, bh = sim.feature_box
+    inside[y0 : y0 + bh, x0 : x0 + bw] = sim.feature_mask()
+    diff[~inside] = np.nan
     return error_rgb(diff)
 
 
@@ -56,7 +56,7 @@ def frame_steps(t: np.ndarray, fps: float) -> list[int]:
     return sorted({*firsts, len(t) - 1}) if len(t) else []
 
 
-def replay_video(sim: Simulation, path: Path, *, fps: float = 25.0) -> Encoder:
+def replay_video(sim: ClosedLoop, path: Path, *, fps: float = 25.0) -> Encoder:
     """Write ``sim``'s run so far as a video (MP4 or GIF, :class:`Encoder`) from its telemetry;
     ValueError before step 0 or for a bad path or rate.  The encoder returned is closed."""
     tel = sim.telemetry.arrays()

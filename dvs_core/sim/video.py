@@ -26,7 +26,7 @@ import numpy as np
 from .overlay import BLUE, GREEN, U8, annotate, error_panel, shrink, to_rgb8, whole_planned_path
 
 if TYPE_CHECKING:
-    from .loop import Simulation, StepInfo
+    from .loop import ClosedLoop, StepInfo
 
 FORMATS = (".mp4", ".gif")
 PANEL_WIDTH = 320  # px of each of the three image panels
@@ -157,13 +157,13 @@ class Layout:
     name: str
 
     @classmethod
-    def of(cls, sim: Simulation, first_position: np.ndarray) -> Layout:
+    def of(cls, sim: ClosedLoop, first_position: np.ndarray) -> Layout:
         """The layout of ``sim``'s run, whose camera started at ``first_position`` (m, in c*)."""
         reference, scale = shrink(to_rgb8(sim.reference_frame.image), PANEL_WIDTH)
         p_star = tuple(sim.controller.p_star) if sim.controller is not None else None
         half = 1.2 * float(np.nanmax(np.abs(first_position))) + 0.02  # the start and some margin
         return cls(
-            reference, scale, sim.template_box, p_star, sim.scenario.control.law, half, sim.scenario.name
+            reference, scale, sim.feature_box, p_star, sim.scenario.control.law, half, sim.scenario.name
         )
 
     @property
@@ -271,7 +271,7 @@ class VideoRecorder:
     ...     result = sim.run(progress=video)
     """
 
-    def __init__(self, sim: Simulation, path: Path, *, fps: float = 25.0) -> None:
+    def __init__(self, sim: ClosedLoop, path: Path, *, fps: float = 25.0) -> None:
         self.sim, self.fps = sim, fps
         self.path = check_video_path(Path(path), fps)
         self._encoder: Encoder | None = None  # opened at step 0, once p* is known
@@ -303,10 +303,9 @@ class VideoRecorder:
         assert sim.current_frame is not None and self._encoder is not None  # a step has been taken
         image = sim.current_frame.image
         error = None
-        if info.registration.ok:
-            error = error_panel(
-                sim.estimator.error_image(image, info.registration), sim.template_box, image.shape
-            )
+        crop = sim.error_crop(image, info) if info.registration is None or info.registration.ok else None
+        if crop is not None:
+            error = error_panel(crop, sim.feature_box, image.shape)
         tel = {name: series.view() for name, series in self._history.items()}
         self._encoder.send(
             compose(self._layout, image, error, tel, ending(sim.phase, sim.reason, sim.active))

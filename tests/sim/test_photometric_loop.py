@@ -8,15 +8,10 @@ import numpy as np
 import pytest
 
 from dvs_core.camera import Camera
-from dvs_core.control.photometric import (
-    PhotometricLawName,
-    PhotometricOptions,
-    interaction_matrix,
-    luminance_feature,
-)
+from dvs_core.control.photometric import PhotometricLawName, interaction_matrix, luminance_feature
 from dvs_core.geometry import inv_pose, make_pose, se3_exp, so3_exp, so3_log
 from dvs_core.scenarios import Scenario, load_scenario
-from dvs_core.sim.photometric import run_photometric
+from dvs_core.sim import PhotometricSimulation
 from dvs_core.world.renderer import Renderer
 from dvs_core.world.scene import make_scene, reference_pose
 
@@ -37,24 +32,11 @@ def _visp_initial() -> tuple[list[float], list[float]]:
 
 
 def _visp_scenario(translation_cm: list[float], rotation_deg: list[float]) -> Scenario:
-    """The shipped "plane" scenario as ViSP's case: K̂ = K = ViSP's camera, no noise (the 8-bit
-    rounding stays), a 60 cm plane at 1 m with black around it (ViSP's image simulator's 0), dt 0.04 s."""
-    c = VISP_CAMERA
-    intrinsics = {"au": c.au, "av": c.av, "u0": c.u0, "v0": c.v0}
-    return load_scenario("plane").with_overrides(
-        {
-            "camera.width": c.width,
-            "camera.height": c.height,
-            **{f"camera.{k}": v for k, v in intrinsics.items()},
-            **{f"assumed.{k}": v for k, v in intrinsics.items()},
-            "world.texture": TEXTURE,
-            "world.size": 0.6,
-            "world.noise_sigma": 0.0,
-            "world.background": False,
-            "initial.translation_cm": translation_cm,
-            "initial.rotation_deg": rotation_deg,
-            "dt": 0.04,
-        }
+    """The shipped ``visp-photometric`` scenario (ViSP's case: K̂ = K = ViSP's camera, no noise but the
+    8-bit rounding, a 60 cm plane at 1 m with black around it, dt 0.04 s, ViSP's stop rule and
+    budget) from another start."""
+    return load_scenario("visp-photometric").with_overrides(
+        {"initial.translation_cm": translation_cm, "initial.rotation_deg": rotation_deg}
     )
 
 
@@ -65,10 +47,17 @@ def renderer() -> Renderer:
 
 def test_visp_start_pose() -> None:
     """ViSP's start read as this project's T_c*c: the inverse rotation, and the camera 1.2 m from the
-    object's centre (which the reference camera sees 1 m ahead, at (0, 0, 100) cm)."""
+    object's centre (which the reference camera sees 1 m ahead, at (0, 0, 100) cm); the shipped
+    scenario holds it, and ViSP's camera."""
     t, r = _visp_initial()
     np.testing.assert_allclose(r, [-15.0, 5.0, -20.0], atol=1e-9)
     assert np.linalg.norm(np.subtract(t, [0.0, 0.0, 100.0])) == pytest.approx(120.0)
+    sc = load_scenario("visp-photometric")
+    np.testing.assert_allclose(sc.initial.translation_cm, t, atol=5e-4)
+    np.testing.assert_allclose(sc.initial.rotation_deg, r, atol=1e-9)
+    assert sc.camera.camera() == sc.assumed.camera(sc.camera) == VISP_CAMERA
+    assert (sc.method, sc.photometric.sse_threshold) == ("photometric", 1e4)
+    assert (sc.stop.max_steps, sc.dt) == (400, 0.04)
 
 
 def test_interaction_matrix_predicts_the_rendered_image_motion(renderer: Renderer) -> None:
@@ -94,37 +83,68 @@ def test_interaction_matrix_predicts_the_rendered_image_motion(renderer: Rendere
 
 
 @pytest.mark.parametrize("law", ["gauss_newton", "levenberg_marquardt", "esm"])
-def test_every_law_converges_from_near_the_goal(law: PhotometricLawName, renderer: Renderer) -> None:
+def test_every_law_converges_from_near_the_goal(law: PhotometricLawName) -> None:
     """The sign of the laws for this project's twist (current frame, T_wc ← T_wc · exp(ξ^ dt)): from
     4.9 mm / 0.5° every law, at ViSP's gain, meets ViSP's stop rule within a few tens of steps."""
     s = _visp_scenario([0.2, -0.2, 0.4], [0.2, 0.2, 0.4])
-    run = run_photometric(s, PhotometricOptions(law=law, max_steps=60), renderer=renderer)
-    assert run.converged, run.reason
-    assert run.translation_mm < 2.0 and run.rotation_deg < 0.1, (run.translation_mm, run.rotation_deg)
-    assert run.sse[-1] < 1e-3 * run.sse[0]
+    sim = PhotometricSimulation(s.with_overrides({"photometric.law": law, "stop.max_steps": 60}))
+    run = sim.run()
+    assert run.status == "converged", run.reason
+    assert run.final_translation_mm < 2.0 and run.final_rotation_deg < 0.1, run.reason
+    assert sim.sse[-1] < 1e-3 * sim.sse[0]
 
 
-def test_visp_example_case_levenberg_marquardt(renderer: Renderer) -> None:
+def test_visp_example_case_levenberg_marquardt() -> None:
     """ViSP's example reproduced: start cMo = (0, 0, 1.2 m, θu = 15°, −5°, 20°), Z = 1, border 10,
     λ = 30, μ = 0.01 then 0.0001 after 89 steps, L and H at the desired image, dt = 0.04 s, K̂ = K.
 
     ViSP's own stop rule, Σe² ≤ 10⁴ (RMS 0.39 grey over the 300 × 220 pixels), is met a few
     millimetres from the goal; continued to Σe² ≤ 100, the same run ends well below 1 mm and 0.1°."""
-    s = _visp_scenario(*_visp_initial())
-    run = run_photometric(s, PhotometricOptions(), renderer=renderer)
-    assert run.converged, run.reason
+    s = load_scenario("visp-photometric")
+    run = PhotometricSimulation(s).run()
+    assert run.status == "converged", run.reason
     assert run.steps < 400
-    assert run.translation_mm < 5.0 and run.rotation_deg < 0.3, (run.translation_mm, run.rotation_deg)
-    tight = run_photometric(s, PhotometricOptions(sse_threshold=100.0), renderer=renderer)
-    assert tight.converged, tight.reason
-    assert tight.translation_mm < 1.0 and tight.rotation_deg < 0.1, (tight.translation_mm, tight.rotation_deg)
+    assert run.final_translation_mm < 5.0 and run.final_rotation_deg < 0.3, run.reason
+    tight = PhotometricSimulation(s.with_overrides({"photometric.sse_threshold": 100.0})).run()
+    assert tight.status == "converged", tight.reason
+    assert tight.final_translation_mm < 1.0 and tight.final_rotation_deg < 0.1, tight.reason
 
 
-def test_runner_stops_when_the_error_grows(renderer: Renderer) -> None:
+def test_the_run_stops_when_the_error_grows() -> None:
     """Gauss–Newton on the current image's matrix, at λ = 30 from ViSP's start, leaves its basin on
-    this texture: the run stops with a reason (diverged or lost), never at the budget."""
+    this texture: the run stops with a reason (diverged or the object left the view), never at the
+    budget, and the robot is stopped."""
     s = _visp_scenario(*_visp_initial())
-    run = run_photometric(s, PhotometricOptions(law="gauss_newton"), renderer=renderer)
-    assert not run.converged
-    assert run.reason.startswith(("diverged", "lost")), run.reason
-    assert len(run.sse) == run.steps + 1 and run.twists.shape == (run.steps, 6)
+    sim = PhotometricSimulation(s.with_overrides({"photometric.law": "gauss_newton"}))
+    run = sim.run()
+    assert run.status == "failed"
+    assert run.reason.startswith(("diverged", "the object left the view")), run.reason
+    assert len(sim.sse) == run.steps and not np.any(run.arrays["twist"][-1])
+
+
+def test_view_check_stops_a_start_that_sees_too_little() -> None:
+    """The simulator's view check (ground truth): at the goal all of I*'s surface is in view; from a
+    start 25 cm to the side (the view is 37 cm wide at 1 m) about a third is, below
+    ``stop.min_visible``, and the run stops at its first image without moving the robot."""
+    assert PhotometricSimulation(_visp_scenario([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])).object_in_view() == 1.0
+    sim = PhotometricSimulation(_visp_scenario([25.0, 0.0, 0.0], [0.0, 0.0, 0.0]))
+    share = sim.object_in_view()
+    assert 0.25 < share < 0.4, share
+    run = sim.run()
+    assert run.status == "failed" and run.steps == 1, run.reason
+    assert run.reason.startswith("the object left the view") and not np.any(run.arrays["twist"])
+
+
+def test_live_changes_reach_the_law_and_the_rest_is_refused() -> None:
+    """The law's gain and K̂ change a running photometric loop (the servo rebuilds s* and L(I*) for
+    the new K̂); a change of the world's shape is a new run, refused with its key."""
+    sim = PhotometricSimulation(_visp_scenario([0.2, -0.2, 0.4], [0.2, 0.2, 0.4]))
+    sim.step()
+    before = sim.servo.desired()[1].copy()
+    sim.update({"photometric.gain": 10.0, "assumed.au": 900.0})
+    assert sim.servo.options.gain == 10.0
+    assert not np.allclose(sim.servo.desired()[1], before)  # L(I*) under the new α̂u
+    info = sim.step()
+    np.testing.assert_allclose(info.twist, -10.0 * info.eps)  # ξ = −λ δ, the new λ
+    with pytest.raises(ValueError, match=r"world\.shape"):
+        sim.update({"world.shape": "saddle"})
