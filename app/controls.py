@@ -126,7 +126,10 @@ class Controls:
         with gui.add_folder("Gains (20), (28)"):
             for field, label in (("lambda_v", "λv"), ("lambda_w", "λω"), ("lam", "λ"), ("gamma", "γ")):
                 number("gains", field, label)
+            number("gains", "photometric_gain", "λ photometric")
         with gui.add_folder("Method (changes reset)"):
+            dropdown("method", "method", "Method")
+            dropdown("method", "photometric_law", "Photometric law")
             self._bind(
                 "method",
                 "law",

@@ -31,6 +31,7 @@ from dvs_core.scenarios import (
     ControlSpec,
     EstimatorSpec,
     LightingSpec,
+    PhotometricSpec,
     Pixel,
     Position,
     Scenario,
@@ -47,7 +48,7 @@ ERROR_LABELS = {  # the control errors as the GUI and the docs name them: with t
 }
 _LIVE, _RESETS = "Live: the running loop changes at once.", "Changing it starts a new run (reset)."
 
-DOCS: dict[str, str] = {  # field -> description (REST docs, GUI hints), each naming its equation
+DOCS: dict[str, str] = {  # field -> description (REST docs, GUI hints), each naming its equation or paper
     "lambda_v": f"λ_v of the proportional law (20)-(21), v = λ_v ε_v (path planning off). {_LIVE}",
     "lambda_w": f"λ_ω of the proportional law (20)-(21), ω = λ_ω ε_ω (path planning off). {_LIVE}",
     "lam": f"λ of the variable gain (28) of the time-varying law (27) (path planning on). {_LIVE}",
@@ -65,6 +66,14 @@ DOCS: dict[str, str] = {  # field -> description (REST docs, GUI hints), each na
     f"surface (a smooth gain surface S). {_RESETS}",
     "robust": f"Robust (Tukey) weights in the registration (32), against occlusions. {_RESETS}",
     "pyramid_levels": f"Levels of the coarse-to-fine pyramid of the registration (32). {_RESETS}",
+    "method": "dvs: the paper's method, the registration (32) of the warp (29) and the control error (12); "
+    "photometric: photometric visual servoing (Collewet & Marchand 2011), the image intensities as the "
+    f"feature, at an assumed constant depth, the baseline of direct methods. {_RESETS}",
+    "photometric_law": "The law of photometric visual servoing (Collewet & Marchand 2011): "
+    "levenberg_marquardt (ViSP's example: L at I*, μ 0.01 then 0.0001), gauss_newton (L at the current "
+    f"image) or esm (the mean of the two). {_RESETS}",
+    "photometric_gain": "λ of the law of photometric visual servoing (Collewet & Marchand 2011), "
+    f"ξ = −λ (H + μ diag H)⁻¹ Lᵀ (I − I*). {_LIVE}",
     "au": "αu of the assumed K̂, px: it enters the normalisation (11) of the control error and the "
     f"estimator. The true K renders the images (ground truth). {_LIVE}",
     "av": f"αv of the assumed K̂, px (normalisation (11)). {_LIVE}",
@@ -135,7 +144,7 @@ class Section:
 def _mapped(name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]], *, live: bool) -> Section:
     """A section whose fields are scenario fields one-to-one; ``fields``: name -> (model, dotted key)."""
     spec: dict[str, Any] = {
-        f: _optional(model.model_fields[key.rsplit(".", 1)[1]], f) for f, (model, key) in fields.items()
+        f: _optional(model.model_fields[key.rsplit(".", 1)[-1]], f) for f, (model, key) in fields.items()
     }
     model = create_model(name, __doc__=doc, __config__=STRICT, **spec)
     keys = {f: key for f, (_, key) in fields.items()}
@@ -151,21 +160,26 @@ def _mapped(name: str, doc: str, fields: dict[str, tuple[type[BaseModel], str]],
 
 GAINS = _mapped(
     "Gains",
-    "Gains of the laws: λ_v, λ_ω of (20)-(21); λ, γ of the variable gain (28). Live.",
+    "Gains of the laws: λ_v, λ_ω of (20)-(21); λ, γ of the variable gain (28); λ of the photometric "
+    "law. Live.",
     {
         "lambda_v": (ControlSpec, "control.lambda_v"),
         "lambda_w": (ControlSpec, "control.lambda_w"),
         "lam": (ControlSpec, "control.lam"),
         "gamma": (ControlSpec, "control.gamma"),
+        "photometric_gain": (PhotometricSpec, "photometric.gain"),
     },
     live=True,
 )
 
 METHOD = _mapped(
     "Method",
-    "The method: control error, law ('planned' = path (24)/(26) on, of T = waypoints steps) and the "
-    "estimator options. Changing any of these starts a new run (reset).",
+    "The method: direct visual servoing (its control error, law ('planned' = path (24)/(26) on, of "
+    "T = waypoints steps) and estimator options) or photometric visual servoing (its law). Changing any "
+    "of these starts a new run (reset).",
     {
+        "method": (Scenario, "method"),
+        "photometric_law": (PhotometricSpec, "photometric.law"),
         "error": (ControlSpec, "control.error"),
         "law": (ControlSpec, "control.law"),
         "waypoints": (ControlSpec, "control.waypoints"),

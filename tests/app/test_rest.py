@@ -209,3 +209,29 @@ def test_openapi_groups_every_endpoint_under_one_tag(api):
     assert all(t is not None and len(t) == 1 and t[0] in groups for t in tags.values()), tags
     assert tags["/run/{action}", "post"] == ["live run"] and tags["/gains", "put"] == ["settings"]
     assert tags["/runs/{run_id}", "delete"] == ["scripted runs"] and tags["/lessons", "get"] == ["lessons"]
+
+
+def test_photometric_method_over_rest_and_in_the_gui(api, demo):
+    """``method`` selects photometric visual servoing: a new run of that method, stepped, imaged and
+    retuned live over REST, and shown in the GUI's Method folder; a bad value is a 422 naming it."""
+    try:
+        r = api.put("/method", json={"method": "photometric", "photometric_law": "levenberg_marquardt"})
+        assert r.status_code == 200, r.text
+        assert (r.json()["method"], r.json()["photometric_law"]) == ("photometric", "levenberg_marquardt")
+        assert demo.engine.snapshot.scenario.method == "photometric"
+        s = api.post("/run/step").json()
+        assert (s["phase"], s["step"]) == ("running", 1)
+        assert s["eps_v_norm"] > 0  # ε holds the law's step δ = −ξ/λ
+        error = decode(api.get("/images/error.png"))
+        assert error[12:-12, 12:-12].std() > 5  # I − I* over the whole image but its border
+        r = api.put("/gains", json={"photometric_gain": 20.0})  # live: the run goes on
+        assert r.status_code == 200, r.text
+        assert api.post("/run/step").json()["step"] == 2
+        assert demo.engine.snapshot.scenario.photometric.gain == 20.0
+        demo.viewer.refresh()
+        assert demo.viewer.controls.value("method", "method") == "photometric"
+        bad = api.put("/method", json={"method": "bogus"})
+        assert bad.status_code == 422 and "method" in bad.json()["detail"][0]["loc"]
+    finally:
+        api.put("/method", json={"method": "dvs"})
+        api.put("/gains", json={"photometric_gain": 30.0})

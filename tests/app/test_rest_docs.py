@@ -27,7 +27,8 @@ def test_every_settings_field_is_described_with_an_equation_and_a_sensible_examp
     keys = {"gamma": "control.gamma", "pyramid_levels": "estimator.pyramid_levels", "lam": "control.lam"}
     for section in ("Gains", "Method", "Calibration", "Lighting"):
         for name, prop in schemas[section]["properties"].items():
-            assert re.search(r"\(\d{1,2}\)", prop["description"]), (section, name)
+            # its equation of the paper, or for photometric visual servoing, its paper
+            assert re.search(r"\(\d{1,2}\)|Collewet & Marchand 2011", prop["description"]), (section, name)
             (example,) = prop["examples"]
             bounds = [a for a in prop["anyOf"] if a.get("type") in ("number", "integer")]
             for b in bounds:  # inside the field's own range, not at a bound

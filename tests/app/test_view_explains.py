@@ -16,7 +16,8 @@ from app.settings import DOCS, ERROR_LABELS
 from app.viewer import LEGEND, LOG_FLOOR, log_values
 from dvs_core.sim.overlay import whole_planned_path
 
-EQUATION = re.compile(r"\(\d{1,2}\)")
+EQUATION = re.compile(r"\(\d{1,2}\)|Collewet & Marchand 2011")
+"""A hint names its equation of the paper, or, for photometric visual servoing, its paper."""
 
 
 def _hinted(viewer) -> dict[str, str | None]:
