@@ -10,14 +10,13 @@ import sys
 from dvs_core.cli import COMMANDS as LIBRARY_COMMANDS
 from dvs_core.cli import dispatch
 
+from .bench import BENCHMARKS
+
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("app.cli.serve", "start the demonstrator: engine thread + viser view + REST API"),
     "runs": ("app.cli.runs", "list, show and export the scripted runs a dvs serve keeps (its --data)"),
     **LIBRARY_COMMANDS,
-    "bench": (
-        "app.cli.bench",
-        "benchmarks: render, registration, generalisation, loop, association, features, viewers, all",
-    ),
+    "bench": ("app.cli.bench", f"benchmarks: {', '.join((*BENCHMARKS, 'all'))}"),
 }
 
 

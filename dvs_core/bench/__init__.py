@@ -10,7 +10,7 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
-BENCHMARKS = ("render", "registration", "generalisation", "loop", "association", "features")
+BENCHMARKS = ("render", "registration", "generalisation", "loop", "association", "features", "domain")
 
 
 def machine_line() -> str:

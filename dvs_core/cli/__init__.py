@@ -13,15 +13,14 @@ import math
 from pathlib import Path
 from typing import NoReturn
 
+from ..bench import BENCHMARKS
+
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("dvs_core.cli.run", "run a scenario headless and write telemetry and figures"),
     "compare": ("dvs_core.cli.compare", "run a lesson's side-by-side comparison headless: figure + CSV"),
     "sweep": ("dvs_core.cli.sweep", "Monte-Carlo sweep of initial poses and calibration errors"),
     "snapshot": ("dvs_core.cli.snapshot", "render a reference and a displaced image to PNG"),
-    "bench": (
-        "dvs_core.cli.bench",
-        "benchmarks: render, registration, generalisation, loop, association, features, all",
-    ),
+    "bench": ("dvs_core.cli.bench", f"benchmarks: {', '.join((*BENCHMARKS, 'all'))}"),
 }
 """command → (module with ``main(argv) -> int``, one line of help)."""
 

@@ -143,13 +143,21 @@ def sample_random_start(
     }
 
 
-def run_one(scenario: dict, overrides: dict, sample: int, variant: str) -> Outcome:
-    """One run (executed in a worker process)."""
-    from .loop import Simulation
+def run_one(
+    scenario: dict,
+    overrides: dict,
+    sample: int,
+    variant: str,
+    variants: dict[str, dict[str, Any]] | None = None,
+) -> Outcome:
+    """One run (executed in a worker process) of ``variant``, a name of ``variants`` (default
+    :data:`VARIANTS`)."""
+    from . import make_simulation
 
-    sc = Scenario.model_validate(scenario).with_overrides({**overrides, **VARIANTS[variant]})
+    table = VARIANTS if variants is None else variants
+    sc = Scenario.model_validate(scenario).with_overrides({**overrides, **table[variant]})
     try:
-        res = Simulation(sc).run()
+        res = make_simulation(sc).run()
         return Outcome(
             sample,
             variant,
@@ -317,11 +325,27 @@ def run_sweep(
     """Every run of :func:`jobs`, in sample order; ``progress(outcome)`` as each one finishes."""
     variants = variants or list(VARIANTS)
     todo = list(jobs(base, n, seed, focal_error, pp_error, variants, random_seeds))
+    return run_jobs(todo, workers=workers, dask_address=dask_address, progress=progress)
+
+
+def run_jobs(
+    todo: list[tuple[Any, ...]],
+    *,
+    workers: int | None = None,
+    dask_address: str | None = None,
+    progress: Callable[[Outcome], None] | None = None,
+) -> list[Outcome]:
+    """:func:`run_one` of every job (its arguments), in job order, on a process pool of ``workers``
+    or on the Dask cluster at ``dask_address``; ``progress(outcome)`` as each one finishes."""
     if dask_address:
         from distributed import Client
+        from distributed import as_completed as dask_completed
 
         with Client(dask_address) as client:
             futures = [client.submit(run_one, *job, pure=False) for job in todo]
+            if progress is not None:
+                for done in dask_completed(futures):
+                    progress(done.result())
             return client.gather(futures)
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
         futures = [pool.submit(run_one, *job) for job in todo]

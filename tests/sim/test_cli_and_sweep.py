@@ -158,3 +158,20 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
         ("angle", "≥ 32"),
     ]
     assert "| 100% (1) |" in format_by_start(rows)
+
+
+def test_domain_bench_on_a_local_dask_cluster(dask_cluster):
+    """``dvs bench domain --dask``: the runs go to the cluster, each reported to the progress bar as
+    it finishes, and come back in job order."""
+    from dvs_core.bench.domain import base_scenario, draw_starts, run_domain
+
+    starts = draw_starts(base_scenario(), 1, seed=5)
+    done: list[str] = []
+    rows = run_domain(
+        starts[:2],
+        ["photometric"],
+        dask_address=dask_cluster.scheduler_address,
+        progress=lambda o: done.append(o.variant),
+    )
+    assert [r.start.sample for r in rows] == [0, 1] and done == ["photometric"] * 2
+    assert all(r.outcome.status in ("converged", "budget", "failed") and r.outcome.steps > 0 for r in rows)
