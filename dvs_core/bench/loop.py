@@ -14,6 +14,12 @@ cores: each splits its work over the calling thread and one helper that sleeps w
 the template's pixel count (10k, 30k, 100k, set by the template's fraction of the object's box; a row
 says so when the object is too small in that image), with the current renderer, from a small start
 (:data:`SCALE_START`).
+
+``--photometric`` prints a DVS tracking step beside a photometric visual servoing step of each of its
+laws (:mod:`dvs_core.control.photometric`), the same task from the same small start: the render, the
+registration (32) or the photometric law, the whole step.  The Levenberg–Marquardt law evaluates L and
+H at I* once; Gauss–Newton and the ESM-like law rebuild L at every image, and solve a least-squares
+problem over every pixel.
 """
 
 from __future__ import annotations
@@ -112,10 +118,10 @@ class _CpuTimed:
 
 def run(sc: Scenario, *, previous: bool = False) -> Stages:
     """One closed loop of ``sc``; ``previous`` renders its steps with the previous (single-threaded) one."""
-    from ..sim import Simulation
+    from ..sim import make_simulation
     from .previous import PreviousRenderer
 
-    sim = Simulation(sc)  # construction compiles/warms the kernels
+    sim = make_simulation(sc)  # construction compiles/warms the kernels
     timed = _CpuTimed(PreviousRenderer(sim.scene, sim.true_camera) if previous else sim.renderer)
     sim.renderer = timed  # type: ignore[assignment]  # a stand-in: Renderer.render, timed
     step_cpu = []
@@ -147,7 +153,7 @@ def run(sc: Scenario, *, previous: bool = False) -> Stages:
         status=res.status,
         final_mm=res.final_translation_mm,
         final_deg=res.final_rotation_deg,
-        template_px=int(sim.estimator.template.n_pixels),
+        template_px=int(np.count_nonzero(sim.feature_mask())),
     )
 
 
@@ -195,6 +201,30 @@ def _compare(args: argparse.Namespace) -> None:
         f"loop rate now {now.hz:.1f} Hz, target ≥ {TARGET_HZ:.0f} Hz: ratio {now.hz / TARGET_HZ:.2f} "
         f"({verdict}); speed-up vs previous {before.loop / now.loop:.2f}x"
     )
+
+
+PHOTOMETRIC_LAWS = ("levenberg_marquardt", "gauss_newton", "esm")
+
+
+def _photometric(args: argparse.Namespace) -> None:
+    """A DVS tracking step against a photometric VS step of each law, on the same task and start."""
+    w, h = args.size
+    sc = scenario(args.scenario, w, h, args.steps, SCALE_START)
+    rows = [("DVS (12), registration (32)", run(sc))]
+    for law in PHOTOMETRIC_LAWS:
+        photometric = sc.with_overrides({"method": "photometric", "photometric.law": law})
+        rows.append((f"photometric, {law}", run(photometric)))
+    print(f"scenario {sc.name} at {w}×{h} from {SCALE_START}; medians per step after step 0")
+    print("| method | pixels compared | render ms | registration / law ms | loop ms | Hz | steps, status |")
+    print("|---|---|---|---|---|---|---|")
+    for label, s in rows:
+        print(
+            f"| {label} | {s.template_px} | {s.render:.2f} | {s.reg:.2f} | {s.loop:.2f} | {s.hz:.0f} | "
+            f"{s.steps}, {s.status} |"
+        )
+    dvs = rows[0][1]
+    for label, s in rows[1:]:
+        print(f"{label}: step / DVS tracking step = {s.loop / dvs.loop:.2f}")
 
 
 def _scale(args: argparse.Namespace) -> None:
@@ -251,11 +281,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--steps", type=int, default=300, help="steps per run")
     p.add_argument("--size", type=parse_size, default=(320, 240), help="WxH, e.g. 640x480 (default 320x240)")
     p.add_argument("--scale", action="store_true", help="the table of step time vs image size and template")
+    p.add_argument(
+        "--photometric", action="store_true", help="a DVS step beside a photometric VS step of each law"
+    )
     args = p.parse_args(argv)
     if args.steps < 3:
         p.error("--steps must be at least 3")
     print(machine_line())
     print(f"load average (1 min) at the start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    _scale(args) if args.scale else _compare(args)
+    _scale(args) if args.scale else _photometric(args) if args.photometric else _compare(args)
     print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     return 0
