@@ -142,7 +142,7 @@ def test_the_wheel_ships_the_assets_and_runs_outside_the_repository(installed: P
     assert out.returncode == 0, out.stderr
     module, scenarios, n_sc, n_les, n_photo = out.stdout.split()
     assert not Path(module).is_relative_to(ROOT) and not Path(scenarios).is_relative_to(ROOT), out.stdout
-    assert (int(n_sc), int(n_les), int(n_photo)) == (6, 7, 7), out.stdout
+    assert (int(n_sc), int(n_les), int(n_photo)) == (7, 8, 7), out.stdout
     print(f"\ninstalled: {module}\nassets: {scenarios} ({n_sc} scenarios, {n_les} lessons, {n_photo} photos)")
 
     budget = ["--set", "stop.max_steps=3", "--no-figures", "--quiet", "--out", str(tmp_path / "run")]

@@ -203,3 +203,22 @@ def test_07_direct_vs_features(served):
     near = [eps_norm(r)[-50:] for r in (direct, features)]  # the last 50 steps: near the goal
     assert np.median(near[1]) > 3.0 * np.median(near[0])  # "its ε stays several times larger"
     assert np.std(near[1]) > 3.0 * np.std(near[0])  # "and noisier"
+
+
+def test_08_dvs_vs_photometric(served):
+    runs = served["08-dvs-vs-photometric"]
+    far_dvs, far_photo = runs["DVS (12), far"], runs["photometric, far"]
+    near_dvs, near_photo = runs["DVS (12), near"], runs["photometric, near"]
+    for run, cm, deg in ((far_dvs, 22.0, 16.0), (near_dvs, 5.6, 4.4)):  # "22 cm and 16°", "5.6 cm and 4.4°"
+        start = run.scenario["initial"]
+        assert round(float(np.linalg.norm(start["translation_cm"])), 1) == pytest.approx(cm, abs=0.5)
+        assert round(float(np.linalg.norm(start["rotation_deg"])), 1) == pytest.approx(deg, abs=0.5)
+    assert converged_close(far_dvs, 0.5) and about(far_dvs.steps, 260)
+    assert far_photo.status == "budget" and far_photo.steps == 600  # "spends its budget of 600 steps"
+    assert far_photo.final_translation_mm > 10.0  # "more than 1 cm away"
+    rms = far_photo.arrays["rms"]
+    assert rms[-1] > rms[0] / 3.0  # "more than a third of its start value"
+    assert rms[-1] < rms[0]  # the "your turn": "shrinks but does not clear"
+    assert converged_close(near_dvs, 0.5) and converged_close(near_photo, 0.5)  # "both converge"
+    assert about(near_photo.steps, 85) and about(near_dvs.steps, 225)
+    assert far_photo.meta["method"] == near_photo.meta["method"] == "photometric"
