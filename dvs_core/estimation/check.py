@@ -9,9 +9,8 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    out: saturation flattens the image, so their residual says nothing about the warp.  At least
    :data:`_MIN_USABLE` of the template must remain.  The median absolute residual must stay below
    0.35 × the template's contrast (and 4 grey levels): above it the fit has diverged, or much of the
-   template shows what the photometric model (30) cannot explain (of the occluded generalisation pairs
-   it refused on fresh seeds 79–82, 25 of 27 were within 1 px: the occluder's residuals, not a
-   divergence, so the verdict says both).
+   template shows what the photometric model (30) cannot explain (most occluded pairs it refuses are
+   within 1 px: the occluder's residuals, not a divergence, so the verdict says both).
 1. **Warp sanity.**  The warp must be an orientation-preserving, unfolded map of the template: q₃ keeps
    the sign it has at the centre and det ∂p/∂p* stays positive and within a factor
    :data:`_MAX_AREA_SPREAD` of its median over a grid of template pixels (a fold or a near-degenerate
@@ -20,8 +19,8 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    :data:`_SLACK_PX` (half the usable limit) can leave: |r| ≤ 4.685 σ + 0.5 px·|∇I*| (σ = 1.4826·MAD,
    4.685 Tukey's rejection point).  Without the gradient term a correct registration of a photograph
    fails: its flat parts set σ near the quantisation floor and resampling leaves residuals ∝ |∇I*| on
-   its edges (on the shipped photographs, registrations 0.002–0.05 px off had only 22–70 % of their
-   gradient energy within 4.685 σ).  The inliers must hold
+   its edges (on the shipped photographs, registrations a few hundredths of a pixel off keep far less
+   than the required share of their gradient energy within 4.685 σ).  The inliers must hold
    :data:`_MIN_INLIERS` of the visible template's information, counted as its gradient energy Σ|∇I*|²
    (the information of (32) about a shift): below it the template is mostly occluded, or the fit
    explains less than half of it.  Counting pixels instead would let the flat parts of a photograph
@@ -30,13 +29,13 @@ thresholds are fractions of it or statistics of the residuals, none fitted to a 
    In each, the inlier residuals are regressed on the template gradient, a local bias and a local gain,
    r ≈ ∇I*ᵀδ + α + γ(I* − Ī*) (the first-order expansion of (32) for a local shift δ of the warp and a
    local error of (30): a light the gain surface cannot follow, a nearly clipped patch, which
-   otherwise read as shifts of 0.5–2.4 px at registrations 0.04–0.12 px off): δ is the misregistration the
+   otherwise read as shifts of pixels at registrations a tenth of a pixel off): δ is the misregistration the
    warp leaves there.  At the optimum the global parameters have removed every shift the model can
    represent, so δ measures what it cannot (a wrong model, an occluder that pulled the fit).  The
    pixel-weighted RMS of δ over the tiles with enough texture, less the part the noise alone gives,
    must stay below :data:`_MAX_MISREGISTRATION_PX`, half the 1 px an estimate may be off: the read
-   is about a lower bound (a tile reads the mean of the error field over it; 16 × 16 tiles of ~13 px
-   read 0.4–1.0 of the true RMS error on relief the polynomial ρ* cannot follow), and shifts of
+   is about a lower bound (a tile reads the mean of the error field over it, less than its RMS on
+   relief the polynomial ρ* cannot follow), and shifts of
    several pixels leave residuals beyond the rejection point instead, which test 2 counts.
 4. **What cannot be read.**  Where the template has no texture (the tiles test 3 cannot read), or the
    current image shows less than :data:`_MIN_CONTRAST` of its contrast at the warp (an occluder: the

@@ -497,8 +497,8 @@ class DirectEstimator:
         ranked by their cost alone).  A ``tracked`` frame starts from the last frame's h and the predicted
         warp, so robust weights skip :meth:`_repolish`'s trimmed restart of h: on the saddle and the plane
         tracked under a square over a quarter of the template that appears and changes its grey, Tukey
-        weights gave the same errors without it (to 0.003 px) in 55–75 % of the time; Huber weights,
-        which never reach 0, on the plane at most 0.051 px against 0.035 px with it."""
+        weights give the same errors without it in less time; Huber weights, which never reach 0, errors
+        a little larger (docs/benchmarks.md)."""
         if theta is None:
             pb = self._problem(pyr, levels[0], None)
             ev = evaluate(pb, geo, self.model.identity(), system=False)
@@ -541,8 +541,8 @@ class DirectEstimator:
 
         IRLS takes its scale from the residuals: started with large ones (a coarse estimate, an occluder
         over a quarter of the template), the scale is large, the occluder keeps its weight and the gain
-        collapses towards a flat image that splits the difference (0.3–0.5 on the Fig. 2 start with a
-        25 % occluder); from the aligned warp the trimmed fit ignores the occluder."""
+        collapses towards a flat image that splits the difference (on the Fig. 2 start with an occluder
+        over a quarter of the template); from the aligned warp the trimmed fit ignores the occluder."""
         assert res.warped is not None
         vis = np.all(np.isfinite(res.warped), axis=0)
         theta = self.model.initial(res.warped[:, vis], pb.level.ref[:, vis], trimmed=True)

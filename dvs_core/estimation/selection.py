@@ -21,10 +21,10 @@ curved surface the planar fit leaves the parallax in its residuals and the ratio
 The likelihood ratio compares the two models' least-squares minima over the same pixels.  With robust
 weights the fits minimise a weighted cost instead, and the solver stops them where their steps get
 short, not where their RSS over the common pixels is least: on planes, the RSS ratio of the robust fits
-read 1.006–1.43 and the test chose the parallax model for 8 of 46 planes of fresh seeds 79–80.  So with
-robust weights both fits are first refitted by least squares over the common pixels (from the robust
-estimates, on the finest level), and the test reads their residuals there (ratios 0.997–1.004 on those
-planes).
+can then exceed 1 by far more than noise does, and the test chose the parallax model for planes.  So
+with robust weights both fits are first refitted by least squares over the common pixels (from the
+robust estimates, on the finest level), and the test reads their residuals there (ratios within
+noise of 1 on those planes).
 """
 
 from __future__ import annotations
