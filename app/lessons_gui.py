@@ -129,11 +129,12 @@ def _norm(
 
 # The comparison's charts: (title, the per-step value, log scale).  The lessons point at these:
 # the pose error (ground truth), the control error (12), the registration RMS of (32), the velocities.
+# A photometric VS variant plots its law's step δ and the RMS of I − I* there (sim/photometric.py).
 COMPARISON_CHARTS: tuple[tuple[str, Callable[[dict[str, np.ndarray]], np.ndarray], bool], ...] = (
     ("translation error |t| (mm, log)", _norm("t_err_norm", 1000.0), True),
     ("rotation error |θu| (deg, log)", _norm("r_err_deg"), True),
-    ("control error ‖ε‖ of (12) (log)", _norm("eps"), True),
-    ("RMS grey-level error of (32) (log)", _norm("rms"), True),
+    ("control error ‖ε‖ of (12); photometric VS: its step ‖δ‖ (log)", _norm("eps"), True),
+    ("RMS grey-level error of (32); photometric VS: of I − I* (log)", _norm("rms"), True),
     ("speed ‖v‖ (m/s)", _norm("twist", 1.0, slice(0, 3)), False),
     ("rotation speed ‖ω‖ (deg/s)", _norm("twist", float(np.degrees(1.0)), slice(3, 6)), False),
 )

@@ -1,8 +1,8 @@
 """The README's screenshots: a lesson, a side-by-side comparison, the charts, a replay and a video
 frame, JPEG, each under 200 kB.
 
-    python -m app.screenshots [--out docs/img] [--lesson 04-path-planning] [--steps 120] [--only replay]
-                              [--set K=V ...]
+    python -m app.screenshots [--out docs/img] [--lesson 04-path-planning] [--steps 120]
+                              [--only lesson|replay] [--prefix 08-] [--set K=V ...]
 
 One real demonstrator (the engine flat out, the viser view, the REST API on free loopback ports)
 and one headless Chromium.  The lesson is opened in the Lessons tab and the live run played for
@@ -60,13 +60,13 @@ def _save(b: Browser, path: Path) -> None:
     print(f"{path}: {path.stat().st_size / 1000:.0f} kB")
 
 
-def take(demo: Demo, out: Path, lesson: str, steps: int) -> list[Path]:
+def take(demo: Demo, out: Path, lesson: str, steps: int, prefix: str = "") -> list[Path]:
     tab, eng = demo.viewer.lessons, demo.engine
     compare_at = next(
         i for i, s in enumerate(tab.lessons[lesson].steps) if s.action and s.action.kind == "compare"
     )
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / "lesson.jpg", out / "comparison.jpg"]
+    paths = [out / f"{prefix}lesson.jpg", out / f"{prefix}comparison.jpg"]
     with Browser(width=WIDTH, height=HEIGHT, timeout=120) as b:
         b.open(demo.viewer_url)
         b.wait_for("document.body.innerText.includes('Connected')")
@@ -158,7 +158,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("docs/img"))
     p.add_argument("--lesson", default="04-path-planning")
     p.add_argument("--steps", type=int, default=120, help="live steps played before the lesson shot")
-    p.add_argument("--only", choices=("all", "replay"), default="all", help="replay: the last three only")
+    p.add_argument(
+        "--only",
+        choices=("all", "lesson", "replay"),
+        default="all",
+        help="lesson: the lesson's two only; replay: the last three only",
+    )
+    p.add_argument("--prefix", default="", help="before the lesson's two file names, e.g. 08-")
     add_overrides_argument(p, help="override a scenario field (after the half-size defaults)")
     args = p.parse_args(argv)
     overrides = HALF | parse_assignments(args.overrides)
@@ -167,9 +173,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         demo.start(play=False)
-        if args.only == "all":
-            take(demo, args.out, args.lesson, args.steps)
-        take_replay(demo, args.out, max(args.steps, REPLAYED + 1))
+        if args.only in ("all", "lesson"):
+            take(demo, args.out, args.lesson, args.steps, args.prefix)
+        if args.only in ("all", "replay"):
+            take_replay(demo, args.out, max(args.steps, REPLAYED + 1))
     finally:
         demo.close()
     return 0
