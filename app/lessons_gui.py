@@ -71,6 +71,7 @@ PRESETS: dict[str, dict[str, Any]] = {  # "compare the live task against …": o
     "planar model (ρ* = 0)": {"estimator.parallax": "off"},
     "no photometric model (30)": {"estimator.photometric": "none"},
     "feature-based estimation": {"estimator.kind": "features"},
+    "photometric visual servoing": {"method": "photometric"},
 }
 BUSY_WAIT_S = 30.0
 HINTS = {
@@ -80,7 +81,8 @@ HINTS = {
     "settings of the step before; Restart starts the lesson over from its first step on a fresh run. "
     "The text cites the equations involved, e.g. (12), (24), (30).",
     "against": "The one setting the comparison changes: path planning (24)/(26) off, the error (9), "
-    "(16) or the pose oracle (4), the planar model (29), no photometric model (30), features.",
+    "(16) or the pose oracle (4), the planar model (29), no photometric model (30), features, or "
+    "photometric visual servoing (Collewet & Marchand 2011).",
     "compare": "Runs the live task and its variant side by side from the same start pose (2), as "
     "scripted runs; the trajectories, paths and the curves of |t|, |θu|, ε (12), the RMS of (32) "
     "and the velocities are drawn per variant, with each run's outcome and why it ended.",

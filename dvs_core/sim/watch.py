@@ -5,7 +5,7 @@ With the current image I and the reference I* both noisy (σ) and a correct warp
 (32) is r = n − n* + m, m the model and interpolation error, so RMS² ≈ 2σ² + ⟨m²⟩.  At the start of a
 run the object is seen from far and resampled (⟨m²⟩ largest); at the goal the current view is the
 reference view and m → 0.  A correct estimate therefore never explains the image much worse than it
-did at the start: over the shipped scenarios the RMS stays ≤ 1.014 × its start-of-run value.
+did at the start: over the shipped scenarios the RMS stays close to its start-of-run value.
 
 The floor is the median RMS of the first :data:`FLOOR_FRAMES` registrations (re-measured after a live
 change of the world: lighting or noise).  The limit is ``RATIO · floor + MARGIN``: the ratio leaves
@@ -26,9 +26,8 @@ loop ε_{k+1} = (I − λT_s L) ε_k it never grows (the largest ‖(I − λT_s
 from α/2 to 1.8 α, with the gain boost of control/rate.py), while one part alone can: from a state
 with ε_v = 0, ‖ε_v‖ rises to 0.9 ‖ε_ω‖ as the rotation is corrected (translation and rotation are
 coupled, control/rate.py), e.g. after a change of the estimate's model moved ε.
-The median ignores the step-to-step noise of ε_ω near the goal (±3·10⁻⁴ rad at 320×240).  Measured
-growth of the parts: 1.00 on paper-fig2-saddle, paper-fig2-arm, lighting-change, color and plane; 4.5–8.6
-on the two runaways of a 20-start random sweep, whose RMS had risen by 25 % only.
+The median ignores the step-to-step noise of ε_ω near the goal.  On the shipped scenarios the median
+does not grow; on runaways it grows several-fold while their RMS rises only a little.
 
 Near the noise floor a doubling of the median is not evidence by itself: the minimum of many windowed
 medians is the luckiest window, and the median of a noise-dominated ‖ε‖ scales with the noise.  The rise
@@ -36,21 +35,19 @@ must therefore also be significant against the noise of ‖ε‖ itself: med −
 σ the robust step-to-step noise of the window, 1.4826 · MAD(Δ‖ε‖)/√2 (the first differences of a smooth
 decay are nearly equal and add nothing; those of white noise of σ have a spread of σ√2).  The median of a
 noise-dominated ‖ε‖ is about 2.6 σ of that noise, so a noise level that grows fails this test unless it
-grows a lot, while a runaway's median grows smoothly over a small σ.  Simulated (300 runs each: ε decaying
-3 %/step to a noise of 3·10⁻⁴ whose level then grows ×2 or ×3 over 200 steps, tolerances 5·10⁻⁵ / 10⁻⁴):
-alarms 46 and 215 of 300 without this test, 1 and 28 with it; runaways growing 2 %/step from 10⁻³ under
-the same noise are stopped at the same step (median 59–60 steps) with and without it.  The test only
-removes alarms of the rule without it.  (The norm of the component-wise median ε, which averages the
-noise out, was tried as the level instead: on 100 random starts it stopped two runs this rule let go on,
-one of them 33 mm away in a run that converges.)
+grows a lot, while a runaway's median grows smoothly over a small σ.  In simulation (ε decaying to a
+noise whose level then grows two- or threefold, and runaways under the same noise) it removes most
+false alarms and stops the runaways at the same step; it only ever removes alarms of the rule without
+it.  (The norm of the component-wise median ε, which averages the noise out, was tried as the level
+instead: on random starts it stopped runs that converge.)
 
-``SettledError``: the per-step noise of ε near the goal (±3·10⁻⁴ rad at 320×240) exceeds the stop
-tolerances of the Fig. 2 scenarios (10⁻⁴), so a single ε below them is a lucky sample as often as the
-goal: on a random start a run stopped as "converged" 1.01 mm away, where ‖ε_v‖ had hovered at 2–4·10⁻⁴
-and dipped to 4.6·10⁻⁵ for one step.  The convergence test (the tolerances of ``stop.*``) asks that ε
+``SettledError``: the per-step noise of ε near the goal at 320×240 exceeds the stop tolerances of the
+Fig. 2 scenarios (10⁻⁴), so a single ε below them is a lucky sample as often as the goal: on a random
+start a run stopped as "converged" over 1 mm away, where ‖ε_v‖ had hovered above the tolerance and
+dipped below it for one step.  The convergence test (the tolerances of ``stop.*``) asks that ε
 AND the mean of ε over the last :data:`SETTLE` commands be within them: the mean's noise is √SETTLE
 smaller, and a decaying ε (≈ 3 %/step) costs about SETTLE/2 steps of lag.  The mean alone is not
-enough: where the estimate is biased (ε ≈ 0 with the camera 1.6–2 mm away, a wrong ρ*/G split) its
+enough: where the estimate is biased (ε ≈ 0 with the camera millimetres away, a wrong ρ*/G split) its
 noise averages out and it declared such runs converged, which the single ε had not; with both, a run
 is declared converged only where the previous rule (ε alone) would have declared it too.
 """
