@@ -550,6 +550,8 @@ class Simulation(ClosedLoop):
         ending = self._control_ending(out, reg)
         if ending is not None:
             self._finish(*ending)
+        else:
+            self._boost_gain(out)  # the rate measured so far may raise the next commands' gains
         return out
 
     def _registration_rejected(self, reg: Registration) -> str | None:
@@ -575,7 +577,6 @@ class Simulation(ClosedLoop):
         jump = self._jump_after_widening(eps)
         growing = self._error_growth(eps)  # observed on every command: the trend needs each step
         settled = self.settled.observe(eps)
-        self._boost_gain(out)
         if not np.all(np.isfinite(out.twist)):
             return "failed", "the control law produced a non-finite twist"
         if jump > _MAX_JUMP:
