@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import copy
 import functools
 import sys
 import threading
@@ -43,7 +42,7 @@ import trimesh
 from dvs_core.camera import Camera
 from dvs_core.scenarios import Scenario, list_scenarios, load_scenario, served
 from dvs_core.sim import ClosedLoop, Phase, Telemetry, make_simulation
-from dvs_core.sim.loop import LIVE_PREFIXES, render_at
+from dvs_core.sim.loop import LIVE_PREFIXES
 from dvs_core.sim.overlay import error_panel, to_rgb8
 from dvs_core.sim.replay import unregistered_error
 
@@ -192,8 +191,9 @@ def _ro(a: Any) -> np.ndarray:
 
 def _initial_views(sim: ClosedLoop, reference: np.ndarray) -> Views:
     """Views of a new run: the image the camera sees at step 0 (rendered with a copy of the run's
-    noise generator, so it is that very image) and its error I − I* over the template, unregistered."""
-    frame = render_at(sim.renderer, sim.scenario, sim.robot.T_wc, sim.k, copy.deepcopy(sim.rng))
+    noise generator, so it is that very image) and its error I − I* over what the method compares,
+    unregistered."""
+    frame = sim.preview()
     return Views(reference, _frozen(to_rgb8(frame.image)), _frozen(unregistered_error(sim, frame.image)))
 
 

@@ -11,6 +11,7 @@ the estimate.  The true camera, depth and poses are used by the renderer and by 
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -213,6 +214,11 @@ class ClosedLoop:
         """Translation (m) and θu (rad) of the current camera in the reference frame, T_c*c."""
         T = inv_pose(self.T_wc_ref) @ self.robot.T_wc
         return T[:3, 3].copy(), so3_log(T[:3, :3])
+
+    def preview(self) -> Frame:
+        """The image the next step will see, rendered now with a copy of the run's noise generator (so
+        it is that very image) and without advancing the run: what a view shows before a step."""
+        return render_at(self.renderer, self.scenario, self.robot.T_wc, self.k, copy.deepcopy(self.rng))
 
     def _ground_truth_pose(self) -> dict[str, np.ndarray | float]:
         """GROUND TRUTH for the telemetry: the pose error T_c*c, as vectors and magnitudes."""
