@@ -19,11 +19,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 RING = 0.5  # the ring: the template box grown by this fraction of its larger side on each side
 MIN_ZNCC = 0.5  # at the goal ≥ 0.8 for a ring texture twice the noise; a look-alike gives ≈ 0
 TEXTURE_OVER_NOISE = 2.0  # below this ratio of σ(I* ring) to the noise the ring cannot tell
+_IMMERKAER = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -69,9 +71,24 @@ def check_goal(
 
     ``rms_floor`` is the template's start-of-run RMS (grey levels): with both images noisy it is about
     √2 σ_n, so σ_n ≈ floor / √2 is the noise the ring's texture must stand out of."""
-    mask = ring_mask(reference.shape[:2], box)
-    a, b = _grey(current)[mask], _grey(reference)[mask]
     noise = float(rms_floor) / np.sqrt(2.0) if np.isfinite(rms_floor) else 0.0
+    return compare_region(current, reference, ring_mask(reference.shape[:2], box), noise)
+
+
+def noise_sigma(image: np.ndarray) -> float:
+    """The white noise σ of a grey image (grey levels), by Immerkær's estimator (J. Immerkær, *Fast
+    noise variance estimation*, CVIU 64(2), 1996): the difference of two Laplacians
+    N = [[1, −2, 1], [−2, 4, −2], [1, −2, 1]] cancels the image's smooth part, and
+    σ = √(π/2) · Σ|I ∗ N| / (6 (W − 2)(H − 2)).  Texture leaks into it, so it errs high: a ring or an
+    image it calls too flat to tell may have some texture, never the other way round."""
+    n = cv2.filter2D(_grey(image), cv2.CV_64F, _IMMERKAER)[1:-1, 1:-1]
+    return float(np.sqrt(np.pi / 2.0) * np.abs(n).mean() / 6.0)
+
+
+def compare_region(current: np.ndarray, reference: np.ndarray, mask: np.ndarray, noise: float) -> GoalCheck:
+    """The ZNCC of ``current`` and ``reference`` over ``mask`` (module docstring), or no verdict when
+    the reference has too little texture there to stand out of the noise σ ``noise``."""
+    a, b = _grey(current)[mask], _grey(reference)[mask]
     texture = float(b.std()) if b.size else 0.0
     if b.size < 16 or texture < TEXTURE_OVER_NOISE * noise or texture == 0.0:
         return GoalCheck(None, float("nan"), texture, noise, int(b.size))

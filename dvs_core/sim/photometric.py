@@ -8,11 +8,15 @@ its telemetry are those of every method (:class:`~dvs_core.sim.loop.ClosedLoop`)
 
 The supervision, in the order it is applied to each image:
 
-- **converged**: ViSP's rule Σe² ≤ ``photometric.sse_threshold`` when that is set; otherwise the law's
+- **converged**, when the image also matches I* (below; else **suspect**): ViSP's rule
+  Σe² ≤ ``photometric.sse_threshold`` when that is set; otherwise the law's
   step settles, as the DVS loop's ε does (:class:`~dvs_core.sim.watch.SettledError`).  The step read is
   δ = −ξ/λ = (H + μ diag H)⁻¹ Lᵀ e, the displacement (m, rad, at the assumed depth) the law estimates
   from the image error; the run has converged when δ and the mean δ of the last SETTLE steps are within
   ``stop.tol_v`` (m) and ``stop.tol_w`` (rad).  δ is what the telemetry's ε holds for this method.
+  The step also settles where Σe² has a local minimum, or where the image error is one the law is
+  blind to (Lᵀe ≈ 0), so at convergence the image is compared with I* over the feature pixels by the
+  goal check of DVS (:mod:`~dvs_core.sim.goal`: ZNCC ≥ 0.5, the noise σ estimated from I* itself).
 - **diverged**: Σe² grew at each of the last :data:`DIVERGE_STEPS` steps — the law has left its basin.
 - **lost**: less than ``stop.min_visible`` of the object's surface seen in I* is still in view (inside
   the feature pixels, in front of the camera).  The photometric law has no model of the object, so this
@@ -33,6 +37,7 @@ from ..control.photometric import PhotometricServo
 from ..estimation.template import as_channels
 from ..geometry import relative_rt
 from ..scenarios import Scenario
+from .goal import MIN_ZNCC, GoalCheck, compare_region, noise_sigma
 from .loop import LIVE_PREFIXES, ClosedLoop, Phase, StepInfo
 from .watch import SETTLE, SettledError
 
@@ -73,6 +78,9 @@ class PhotometricSimulation(ClosedLoop):
         self.sse: list[float] = []  # Σe² of every image seen
         self.settled = SettledError()  # the mean step δ the convergence test reads (watch.py)
         self._object_points = self._reference_surface()  # ground truth: the view check
+        self._feature_pixels = np.zeros(self.reference_frame.mask.shape, dtype=bool)
+        self._feature_pixels[b : h - b, b : w - b] = True
+        self._noise = noise_sigma(self.servo.desired_image)  # I*'s own: the goal check's noise
 
     def _reference_surface(self) -> F64:
         """GROUND TRUTH for the view check: 3-D points (N, 3), reference camera frame, of the object
@@ -142,13 +150,16 @@ class PhotometricSimulation(ClosedLoop):
         if self.k == 0:
             self.initial_image = frame.image
         t_law = time.perf_counter()
-        xi, sse = self.servo.twist(_grey(frame.image), self.k)
+        grey = _grey(frame.image)
+        xi, sse = self.servo.twist(grey, self.k)
         law_ms = (time.perf_counter() - t_law) * 1e3
         self.sse.append(sse)
         delta = -xi / self.servo.options.gain  # the law's displacement estimate, m and rad
         cover = self.object_in_view()
         truth = self._ground_truth_pose()  # where the camera was when it took the frame
         ending = self._ending(xi, delta, sse, cover)
+        if ending is not None and ending[0] == "converged":
+            ending = self._verified(ending[1], grey)
         if ending is not None:
             self._finish(*ending)
         elif self.k + 1 >= self.scenario.stop.max_steps:
@@ -175,6 +186,23 @@ class PhotometricSimulation(ClosedLoop):
         self.last = info
         self.k += 1
         return info
+
+    def goal_check(self, grey: F64) -> GoalCheck:
+        """The grey image ``grey`` against I* over the feature pixels (:func:`~dvs_core.sim.goal.
+        compare_region`, σ of the noise estimated from I*): the goal is I = I*."""
+        return compare_region(grey, self.servo.desired_image, self._feature_pixels, self._noise)
+
+    def _verified(self, reason: str, grey: F64) -> tuple[Phase, str]:
+        """"converged" when the image agrees with I*, else "suspect": the law's step also settles at a
+        local minimum of Σe², or where the image error is blind to the law (Lᵀe ≈ 0)."""
+        goal = self.goal_check(grey)
+        if goal.agrees is False:
+            return "suspect", (
+                f"{reason}, but the image does not match I*: ZNCC {goal.zncc:.2f} < {MIN_ZNCC:g} over "
+                f"{goal.pixels} feature pixels (texture {goal.texture:.1f} grey, noise {goal.noise:.1f}); "
+                "the law stopped at a local minimum of Σe², the camera is not at the goal"
+            )
+        return "converged", reason
 
     def _ending(self, xi: F64, delta: F64, sse: float, cover: float) -> tuple[Phase, str] | None:
         """(phase, reason) if the run ends on this image (the supervision of the module docstring)."""

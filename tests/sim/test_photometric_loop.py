@@ -148,3 +148,30 @@ def test_live_changes_reach_the_law_and_the_rest_is_refused() -> None:
     np.testing.assert_allclose(info.twist, -10.0 * info.eps)  # ξ = −λ δ, the new λ
     with pytest.raises(ValueError, match=r"world\.shape"):
         sim.update({"world.shape": "saddle"})
+
+
+def test_a_settled_step_away_from_the_goal_is_suspect() -> None:
+    """The law's step also settles where the image error is one it is blind to: from this pure
+    rotation of 11.6° the camera hardly moves, δ falls below the tolerances with the camera 73 mm from
+    the goal, and the goal check (the image against I*, ZNCC over the feature) makes the run suspect,
+    not converged."""
+    from dvs_core.bench.domain import base_scenario
+
+    start = {"initial.translation_cm": [0.0, 0.0, 0.0], "initial.rotation_deg": [2.434, -10.042, 5.31]}
+    run = PhotometricSimulation(base_scenario().with_overrides({"method": "photometric", **start})).run()
+    assert run.status == "suspect", run.reason
+    assert "settled" in run.reason and "does not match I*" in run.reason
+    assert run.final_translation_mm > 10.0  # the verdict is true: the camera is not at the goal
+
+
+def test_noise_sigma_reads_white_noise_and_errs_high_on_texture() -> None:
+    """Immerkær's estimate: σ of white noise on a flat image to a few per cent; on a textured image
+    the texture leaks in, so it reads more than the noise added, never less."""
+    from dvs_core.sim.goal import noise_sigma
+
+    rng = np.random.default_rng(4)
+    flat = 120.0 + rng.normal(0.0, 2.0, (240, 320))
+    assert noise_sigma(flat) == pytest.approx(2.0, rel=0.05)
+    sim = PhotometricSimulation(_visp_scenario([0.0, 0.0, 0.0], [0.0, 0.0, 0.0]))
+    textured = sim.servo.desired_image + rng.normal(0.0, 2.0, sim.servo.desired_image.shape)
+    assert noise_sigma(textured) > 2.0
