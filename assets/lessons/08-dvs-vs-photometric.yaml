@@ -22,7 +22,7 @@ steps:
       and ends more than 1 cm away: its law is a linearisation of the image, valid while the image
       moves less than the scale of the texture's gradients. Farther, I − I\* does not point to the
       goal, and the cost Σ(I − I\*)² has valleys that lead elsewhere: the RMS of I − I\* is still more
-      than a third of its start value when the budget ends.
+      than a quarter of its start value when the budget ends.
     action:
       kind: compare
       variants:

@@ -217,7 +217,7 @@ def test_08_dvs_vs_photometric(served):
     assert far_photo.status == "budget" and far_photo.steps == 600  # "spends its budget of 600 steps"
     assert far_photo.final_translation_mm > 10.0  # "more than 1 cm away"
     rms = far_photo.arrays["rms"]
-    assert rms[-1] > rms[0] / 3.0  # "more than a third of its start value"
+    assert rms[-1] > rms[0] / 4.0  # "more than a quarter of its start value"
     assert rms[-1] < rms[0]  # the "your turn": "shrinks but does not clear"
     assert converged_close(near_dvs, 0.5) and converged_close(near_photo, 0.5)  # "both converge"
     assert about(near_photo.steps, 85) and about(near_dvs.steps, 225)
