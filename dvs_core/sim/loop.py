@@ -262,6 +262,17 @@ class ClosedLoop:
         """Apply dotted-key overrides that can change while running (next step on)."""
         raise NotImplementedError
 
+    def _take_live(self, overrides: dict) -> Scenario:
+        """The scenario with ``overrides``, validated, made the run's, and K̂ set on its owner; a key
+        outside :data:`LIVE_PREFIXES` raises ValueError naming it, and a bad value changes nothing."""
+        new = self.scenario.with_overrides(overrides)
+        for key in overrides:
+            if not key.startswith(LIVE_PREFIXES):
+                raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
+        self.scenario = new
+        self.intrinsics.camera = new.assumed.camera(new.camera)
+        return new
+
     def run(self, *, progress: Callable[[int, StepInfo], None] | None = None) -> RunResult:
         """Step until converged, failed or out of budget; ``progress(k, info)`` is called per step."""
         while self.active:
@@ -368,12 +379,7 @@ class Simulation(ClosedLoop):
         predictor restarts as a fresh one for the new K̂ and the controller gives the twists of a fresh
         controller built with it and fed the k = 0 estimate (see :class:`~dvs_core.control.Controller`).
         """
-        new = self.scenario.with_overrides(overrides)
-        for key in overrides:
-            if not key.startswith(LIVE_PREFIXES):
-                raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
-        self.scenario = new
-        self.intrinsics.camera = new.assumed.camera(new.camera)
+        new = self._take_live(overrides)
         if self.controller is not None:
             # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
             self.controller.reconfigure(options=_controller_options(new.control, new.dt))

@@ -38,7 +38,7 @@ from ..estimation.template import as_channels
 from ..geometry import relative_rt
 from ..scenarios import Scenario
 from .goal import MIN_ZNCC, GoalCheck, compare_region, noise_sigma
-from .loop import LIVE_PREFIXES, ClosedLoop, Phase, StepInfo
+from .loop import ClosedLoop, Phase, StepInfo
 from .watch import SETTLE, SettledError
 
 F64 = NDArray[np.float64]
@@ -115,12 +115,7 @@ class PhotometricSimulation(ClosedLoop):
         """Apply overrides of :data:`LIVE_PREFIXES` from the next step on: the law's gain and damping,
         K̂ (the servo rebuilds s* and L(I*) for it), the lighting and noise, the stopping rules.
         Anything else raises ValueError naming the key; a bad value changes nothing."""
-        new = self.scenario.with_overrides(overrides)
-        for key in overrides:
-            if not key.startswith(LIVE_PREFIXES):
-                raise ValueError(f"{key}: cannot change during a run; start a new run (reset) instead")
-        self.scenario = new
-        self.intrinsics.camera = new.assumed.camera(new.camera)
+        new = self._take_live(overrides)
         self.servo.options = new.photometric.options(new.stop.max_steps)
         self.settled.restart()  # a new gain or K̂ moves δ by itself
         return new
