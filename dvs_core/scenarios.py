@@ -236,19 +236,8 @@ class PhotometricSpec(_Model):
     )
 
     def options(self, max_steps: int) -> PhotometricOptions:
-        """The law's options with the run's step budget."""
-        return PhotometricOptions(
-            law=self.law,
-            interaction=self.interaction,
-            gain=self.gain,
-            mu=self.mu,
-            mu_final=self.mu_final,
-            mu_steps=self.mu_steps,
-            depth=self.depth,
-            border=self.border,
-            sse_threshold=self.sse_threshold,
-            max_steps=max_steps,
-        )
+        """The law's options (the same fields) with the run's step budget."""
+        return PhotometricOptions(**self.model_dump(), max_steps=max_steps)
 
 
 class StopSpec(_Model):

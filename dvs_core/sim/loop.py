@@ -258,6 +258,16 @@ class ClosedLoop:
         """Advance the loop by one control period (no-op once finished)."""
         raise NotImplementedError
 
+    def _see(self) -> tuple[Frame, float, float]:
+        """A step's start: a finished run refuses it, else the run is running and the image of the
+        robot's pose is rendered; (frame, the step's start time from perf_counter, render ms)."""
+        if not self.active:
+            raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
+        t_loop = time.perf_counter()
+        self.phase = "running"
+        frame = self._render(self.robot.T_wc, self.k)
+        return frame, t_loop, (time.perf_counter() - t_loop) * 1e3
+
     def update(self, overrides: dict) -> Scenario:
         """Apply dotted-key overrides that can change while running (next step on)."""
         raise NotImplementedError
@@ -500,12 +510,7 @@ class Simulation(ClosedLoop):
     def step(self) -> StepInfo:
         """Advance the loop by one control period (no-op once finished): see (render, register),
         decide (the checks, the control error (12) and the law (20)/(27)), act, record."""
-        if not self.active:
-            raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
-        t_loop = time.perf_counter()
-        self.phase = "running"
-        frame = self._render(self.robot.T_wc, self.k)
-        render_ms = (time.perf_counter() - t_loop) * 1e3
+        frame, t_loop, render_ms = self._see()
         reg = self._register(frame)
         out = self._decide(reg)
         eps = out.eps if out is not None else np.full(6, np.nan)

@@ -135,12 +135,7 @@ class PhotometricSimulation(ClosedLoop):
     def step(self) -> StepInfo:
         """Advance the loop by one control period: see (render), decide (the photometric law and the
         supervision of the module docstring), act, record."""
-        if not self.active:
-            raise RuntimeError(f"the run has finished ({self.phase}: {self.reason})")
-        t_loop = time.perf_counter()
-        self.phase = "running"
-        frame = self._render(self.robot.T_wc, self.k)
-        render_ms = (time.perf_counter() - t_loop) * 1e3
+        frame, t_loop, render_ms = self._see()
         self.current_frame = frame
         if self.k == 0:
             self.initial_image = frame.image
