@@ -307,7 +307,7 @@ class ClosedLoop:
             control_point=tuple(self.controller.p_star) if self.controller else (np.nan, np.nan),
             meta={
                 "method": self.scenario.method,
-                "estimator": self.scenario.estimator.kind,
+                **({"estimator": self.scenario.estimator.kind} if self.scenario.method == "dvs" else {}),
                 "robot": self.scenario.robot.kind,
                 "notes": list(self.notes),
             },
