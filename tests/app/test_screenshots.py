@@ -15,7 +15,7 @@ from app.screenshots import MAX_BYTES, jpeg
 IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 
 
-@pytest.mark.parametrize("name", ["lesson.jpg", "comparison.jpg"])
+@pytest.mark.parametrize("name", ["lesson.jpg", "comparison.jpg", "08-comparison.jpg"])
 def test_readme_screenshots_are_jpeg_under_200_kb(name):
     data = (IMG / name).read_bytes()
     assert len(data) < MAX_BYTES == 200_000
