@@ -64,6 +64,7 @@ def dask_cluster():
 
 def test_sweep_on_a_local_dask_cluster(dask_cluster):
     base = load_scenario("plane").with_overrides([*SMALL, "stop.max_steps=40"])
+    done: list[str] = []  # the progress bar's feed (dvs sweep --progress, dvs bench domain --dask)
     outcomes = run_sweep(
         base,
         1,
@@ -72,8 +73,10 @@ def test_sweep_on_a_local_dask_cluster(dask_cluster):
         variants=["nonmetric", "plane"],
         focal_error=0.1,
         pp_error=0.01,
+        progress=lambda o: done.append(o.variant),
     )
-    assert [o.variant for o in outcomes] == ["nonmetric", "plane"]
+    assert [o.variant for o in outcomes] == ["nonmetric", "plane"]  # in job order
+    assert sorted(done) == ["nonmetric", "plane"]  # each reported as it finished
     assert all(o.status in ("converged", "budget") for o in outcomes), outcomes
     # each variant turned the camera towards the goal from the same sampled start (16.3° away)
     start_deg = float(np.linalg.norm(base.initial.rotation_deg))
@@ -159,19 +162,3 @@ def test_random_starts_cover_the_stated_ranges_and_the_report_names_failures():
     ]
     assert "| 100% (1) |" in format_by_start(rows)
 
-
-def test_domain_bench_on_a_local_dask_cluster(dask_cluster):
-    """``dvs bench domain --dask``: the runs go to the cluster, each reported to the progress bar as
-    it finishes, and come back in job order."""
-    from dvs_core.bench.domain import base_scenario, draw_starts, run_domain
-
-    starts = draw_starts(base_scenario(), 1, seed=5)
-    done: list[str] = []
-    rows = run_domain(
-        starts[:2],
-        ["photometric"],
-        dask_address=dask_cluster.scheduler_address,
-        progress=lambda o: done.append(o.variant),
-    )
-    assert [r.start.sample for r in rows] == [0, 1] and done == ["photometric"] * 2
-    assert all(r.outcome.status in ("converged", "budget", "failed") and r.outcome.steps > 0 for r in rows)
