@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -100,7 +101,7 @@ class StepInfo:
     reason: str
     rms: float  # the RMS grey-level error the method measured: (32)'s, or that of I − I*
     twist: np.ndarray
-    eps: np.ndarray  # the control error (12) (or the selected one); NaN for a method without one
+    eps: np.ndarray  # the control error (12) (or the selected one); photometric VS: its law's step δ
     registration: Registration | None = None  # the direct estimator's, for DVS
 
 
@@ -133,7 +134,7 @@ Box = tuple[int, int, int, int]
 """A pixel rectangle (x0, y0, width, height)."""
 
 
-class ClosedLoop:
+class ClosedLoop(ABC):
     """What the closed loop of every method shares, stepped by the caller: the world (ground truth:
     scene, true camera, renderer, reference pose), the robot, the assumed K̂'s one owner, the run's
     phase and its telemetry.  :class:`Simulation` is direct visual servoing;
@@ -231,11 +232,13 @@ class ClosedLoop:
         }
 
     # ------------------------------------------------------------------ what the views show
+    @abstractmethod
     def error_crop(self, image: np.ndarray, info: StepInfo) -> np.ndarray | None:
         """The method's error image for ``image`` of step ``info`` over :attr:`feature_box` (None if
         the step has none to show)."""
         raise NotImplementedError
 
+    @abstractmethod
     def feature_mask(self) -> np.ndarray:
         """The pixels of :attr:`feature_box` the method compares, (h, w) bool: what an unregistered
         error image I − I* shows before the first step."""
@@ -254,6 +257,7 @@ class ClosedLoop:
         self.phase, self.reason = phase, reason
         self._twist = np.zeros(6)  # the robot is stopped
 
+    @abstractmethod
     def step(self) -> StepInfo:
         """Advance the loop by one control period (no-op once finished)."""
         raise NotImplementedError
@@ -268,6 +272,7 @@ class ClosedLoop:
         frame = self._render(self.robot.T_wc, self.k)
         return frame, t_loop, (time.perf_counter() - t_loop) * 1e3
 
+    @abstractmethod
     def update(self, overrides: dict) -> Scenario:
         """Apply dotted-key overrides that can change while running (next step on)."""
         raise NotImplementedError

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 # name -> width of each per-step field
 FIELDS: dict[str, int] = {
     "t": 1,
-    "eps": 6,  # control error (12) (or the selected one)
+    "eps": 6,  # control error (12) (or the selected one); photometric VS: its law's step δ = −ξ/λ
     "eps_star": 6,  # planned error ε*(t) (24)/(26)
     "twist": 6,  # commanded camera twist (v, ω), camera frame
     "t_err": 3,  # ground truth: translation of T_c*c, m (telemetry only)
