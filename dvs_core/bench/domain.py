@@ -33,7 +33,6 @@ process pool, or to a Dask cluster with ``--dask ADDRESS``; a progress bar count
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from collections.abc import Callable
@@ -44,6 +43,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..cli import Parser
 from ..scenarios import Scenario, load_scenario, small_images
 from ..sim.sweep import Outcome, run_jobs
 
@@ -340,7 +340,7 @@ def report(rows: list[Row], starts: list[Start]) -> str:
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="dvs bench domain", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="dvs bench domain", description=__doc__.split("\n\n")[0])
     p.add_argument("--per-family", type=int, default=70, help="starts of each family (default 70)")
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of: {', '.join(METHODS)}")
