@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 
 from .association import Method, Metric
 from .camera import Camera
-from .control.options import ErrorName, LawName
+from .control.options import ControllerOptions, ErrorName, LawName
 from .control.photometric import InteractionName, PhotometricLawName, PhotometricOptions
 from .estimation.options import INT_BOUNDS, EstimatorOptions, FeatureEstimatorOptions, Parallax, Photometric
 from .geometry import make_pose, so3_exp
@@ -204,6 +204,10 @@ class ControlSpec(_Model):
     geodesic: bool = True
     max_linear: float = Field(1.0, gt=0.0, le=10.0, description="m/s")
     max_angular: float = Field(2.0, gt=0.0, le=20.0, description="rad/s")
+
+    def options(self, dt: float) -> ControllerOptions:
+        """The controller's options (the same fields) with the run's control period."""
+        return ControllerOptions(**self.model_dump(), dt=dt)
 
 
 _PHOTOMETRIC_DEFAULTS = PhotometricOptions()

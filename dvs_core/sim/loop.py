@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 
 from ..camera import Camera, SharedCamera
-from ..control import Controller, ControllerOptions, ControlOutput, converged
+from ..control import Controller, ControlOutput, converged
 from ..control.rate import MU_REF, RateBoost
 from ..estimation import (
     DirectEstimator,
@@ -32,7 +32,7 @@ from ..estimation import (
     Registration,
 )
 from ..geometry import inv_pose, relative_rt, so3_log
-from ..scenarios import ControlSpec, Scenario
+from ..scenarios import Scenario
 from ..world.renderer import Frame, Renderer
 from ..world.robots import Mounting, make_robot
 from ..world.scene import Scene, make_scene, reference_pose
@@ -69,23 +69,6 @@ _REMEDY = (
     'surface, surface_degree=4: PUT /method {"photometric": "surface"}), robust weights '
     "(estimator.robust=true) to discount the pixels the model cannot explain, or a smaller change"
 )
-
-
-def _controller_options(c: ControlSpec, dt: float) -> ControllerOptions:
-    """The controller's options from the scenario's control section and period."""
-    return ControllerOptions(
-        error=c.error,
-        law=c.law,
-        waypoints=c.waypoints,
-        dt=dt,
-        geodesic=c.geodesic,
-        lambda_v=c.lambda_v,
-        lambda_w=c.lambda_w,
-        lam=c.lam,
-        gamma=c.gamma,
-        max_linear=c.max_linear,
-        max_angular=c.max_angular,
-    )
 
 
 Phase = Literal["ready", "running", "converged", "suspect", "failed", "budget", "stopped"]
@@ -367,7 +350,7 @@ class Simulation(ClosedLoop):
 
         c = self.scenario.control
         p_star = choose_control_point(self.estimator.template.mask, rho_at=reg.rho_at)
-        options = _controller_options(c, self.scenario.dt)
+        options = c.options(self.scenario.dt)
         return Controller(self.intrinsics, p_star, options=options)
 
     # ------------------------------------------------------------------ ground truth (telemetry only)
@@ -397,7 +380,7 @@ class Simulation(ClosedLoop):
         new = self._take_live(overrides)
         if self.controller is not None:
             # only the live fields (LIVE_PREFIXES) can differ: the gains and the saturation
-            self.controller.reconfigure(options=_controller_options(new.control, new.dt))
+            self.controller.reconfigure(options=new.control.options(new.dt))
         self.trend.restart()  # K̂ and the gains move ε by themselves
         self.settled.restart()
         self.boost.restart()  # ... and change the rate (the controller has the scenario's gains again)
