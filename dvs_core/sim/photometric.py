@@ -78,18 +78,20 @@ class PhotometricSimulation(ClosedLoop):
         self.sse: list[float] = []  # Σe² of every image seen
         self.settled = SettledError()  # the mean step δ the convergence test reads (watch.py)
         self._object_points = self._reference_surface()  # ground truth: the view check
-        self._feature_pixels = np.zeros(self.reference_frame.mask.shape, dtype=bool)
-        self._feature_pixels[b : h - b, b : w - b] = True
         self._noise = noise_sigma(self.servo.desired_image)  # I*'s own: the goal check's noise
+
+    def _feature_pixels(self, stride: int = 1) -> np.ndarray:
+        """The feature pixels (every ``stride``-th each way) as a mask of the whole image."""
+        x0, y0, w, h = self.feature_box
+        inside = np.zeros(self.reference_frame.mask.shape, dtype=bool)
+        inside[y0 : y0 + h : stride, x0 : x0 + w : stride] = True
+        return inside
 
     def _reference_surface(self) -> F64:
         """GROUND TRUTH for the view check: 3-D points (N, 3), reference camera frame, of the object
         seen in I* at the feature pixels (every :data:`_VIEW_STRIDE`-th pixel each way)."""
         ref = self.reference_frame
-        x0, y0, w, h = self.feature_box
-        inside = np.zeros(ref.mask.shape, dtype=bool)
-        inside[y0 : y0 + h : _VIEW_STRIDE, x0 : x0 + w : _VIEW_STRIDE] = True
-        vs, us = np.nonzero(inside & ref.mask)
+        vs, us = np.nonzero(self._feature_pixels(_VIEW_STRIDE) & ref.mask)
         return ref.camera.backproject(np.stack([us, vs], axis=1), ref.depth[vs, us])
 
     def object_in_view(self) -> float:
@@ -101,13 +103,7 @@ class PhotometricSimulation(ClosedLoop):
         m = self._object_points @ R.T + t
         front = m[:, 2] > 1e-6
         uv = self.true_camera.project(m[front])
-        x0, y0, w, h = self.feature_box
-        seen = (
-            (uv[:, 0] >= x0 - 0.5)
-            & (uv[:, 0] < x0 + w - 0.5)
-            & (uv[:, 1] >= y0 - 0.5)
-            & (uv[:, 1] < y0 + h - 0.5)
-        )
+        seen = self.true_camera.in_image(uv, margin=self.scenario.photometric.border)  # the feature box
         return float(np.count_nonzero(seen)) / len(self._object_points)
 
     # ------------------------------------------------------------------ live changes
@@ -180,7 +176,7 @@ class PhotometricSimulation(ClosedLoop):
     def goal_check(self, grey: F64) -> GoalCheck:
         """The grey image ``grey`` against I* over the feature pixels (:func:`~dvs_core.sim.goal.
         compare_region`, σ of the noise estimated from I*): the goal is I = I*."""
-        return compare_region(grey, self.servo.desired_image, self._feature_pixels, self._noise)
+        return compare_region(grey, self.servo.desired_image, self._feature_pixels(), self._noise)
 
     def _verified(self, reason: str, grey: F64) -> tuple[Phase, str]:
         """"converged" when the image agrees with I*, else "suspect": the law's step also settles at a
